@@ -1,0 +1,67 @@
+"""The run configuration: one frozen dataclass per TOML section, loaded with ``tomllib``.
+
+Unknown keys and bad values raise :class:`ConfigError` naming the key. ``resolved_toml(cfg)`` gives the
+complete configuration (defaults filled in) that every run writes next to its results.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Literal
+
+from .base import ConfigError, check, dump_toml, from_dict, to_dict
+from .dataset import DatasetConfig, OutageProtocol
+from .ekf import EkfConfig
+from .evaluation import EvaluationConfig, SectionConfig
+from .graph import GraphConfig
+from .sensors import AidingConfig, AlignmentConfig, ConstraintConfig, GnssAidingConfig, ImuNoiseConfig
+
+BACKENDS = ("gnss", "ekf", "ekf-rts", "isam2", "batch")
+
+
+@dataclass(frozen=True)
+class Config:
+    """A complete run configuration."""
+
+    backend: Literal["gnss", "ekf", "ekf-rts", "isam2", "batch"] = "ekf"
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    imu: ImuNoiseConfig = field(default_factory=ImuNoiseConfig)
+    aiding: AidingConfig = field(default_factory=AidingConfig)
+    alignment: AlignmentConfig = field(default_factory=AlignmentConfig)
+    ekf: EkfConfig = field(default_factory=EkfConfig)
+    graph: GraphConfig = field(default_factory=GraphConfig)
+    evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+
+
+def config_from_dict(data: dict, source: str = "") -> Config:
+    """Build a :class:`Config` from a parsed TOML dict; errors name the key (and ``source``)."""
+    try:
+        return from_dict(Config, data)
+    except ConfigError as e:
+        raise ConfigError(f"{source}: {e}" if source else str(e)) from None
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a TOML config file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    return config_from_dict(data, str(path))
+
+
+def resolved_toml(cfg: Config) -> str:
+    """The complete configuration as TOML text."""
+    return dump_toml(to_dict(cfg))
+
+
+__all__ = [
+    "BACKENDS", "Config", "ConfigError", "DatasetConfig", "OutageProtocol", "ImuNoiseConfig", "AidingConfig",
+    "GnssAidingConfig", "ConstraintConfig", "AlignmentConfig", "EkfConfig", "GraphConfig", "EvaluationConfig",
+    "SectionConfig", "load_config", "config_from_dict", "resolved_toml", "check", "replace",
+]

@@ -1,0 +1,38 @@
+"""Section ``[dataset]``: which drive, where its files are, and injected GNSS outages."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .base import check
+
+
+@dataclass(frozen=True)
+class OutageProtocol:
+    """GNSS outages injected by protocol: ``duration_s`` every ``period_s``, the first ``start_after_first_fix_s``
+    after the first GNSS fix; ``count`` = 0 means as many as fit."""
+
+    start_after_first_fix_s: float = 150.0
+    duration_s: float = 0.0
+    period_s: float = 180.0
+    count: int = 0
+
+    def __post_init__(self):
+        check(self.duration_s >= 0, "dataset.outages.duration_s", "must be >= 0")
+        check(self.period_s > 0, "dataset.outages.period_s", "must be > 0")
+        check(self.duration_s <= self.period_s, "dataset.outages.duration_s", "must not exceed period_s")
+        check(self.count >= 0, "dataset.outages.count", "must be >= 0")
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """Which data to load. ``kind`` selects the loader in :mod:`fgnav.datasets`."""
+
+    name: str = "hguide-hill"
+    kind: str = "hguide"
+    #: loader-specific options (drive name, file paths, grade, seed ...); keys are checked by the loader
+    options: dict = field(default_factory=dict)
+    outages: OutageProtocol = field(default_factory=OutageProtocol)
+    #: use only data in [t_start_s, t_end_s] on the display clock (None = all)
+    t_start_s: float | None = None
+    t_end_s: float | None = None

@@ -1,0 +1,151 @@
+"""IMU noise, aiding and alignment settings shared by every backend (one configuration for ekf and the graph).
+
+Noise parameters are given in datasheet units; :mod:`fgnav.ins.noise` converts them to SI densities:
+``ARW [deg/√h] -> rad/s/√Hz : × π/180 / 60``, ``VRW [m/s/√h] -> m/s²/√Hz : / 60``,
+bias instability ``[deg/h] -> rad/s : × π/180 / 3600``, ``[mg] -> m/s² : × 9.80665e-3``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from .base import check
+
+
+@dataclass(frozen=True)
+class ImuNoiseConfig:
+    """IMU error model in datasheet units (section ``[imu]``)."""
+
+    gyro_arw_deg_rthr: float = 0.15
+    acc_vrw_mps_rthr: float = 0.06
+    #: first-order Gauss-Markov bias: steady-state sigma and correlation time
+    gyro_bias_sigma_deg_per_h: float = 1.0
+    acc_bias_sigma_mg: float = 0.1
+    bias_tau_s: float = 3600.0
+    #: turn-on (repeatability) bias: initial sigma of the bias states
+    gyro_turn_on_sigma_deg_per_h: float = 100.0
+    acc_turn_on_sigma_mg: float = 5.0
+    #: scale factors (used by the 21- and 27-state models)
+    gyro_sf_sigma_ppm: float = 1000.0
+    acc_sf_sigma_ppm: float = 1000.0
+    sf_tau_s: float = 3600.0
+    #: multiplies the white-noise densities (vibration, unmodelled errors)
+    noise_inflation: float = 1.0
+    #: IMU data rate used when rates must be converted from increments [Hz]; 0 = from the time stamps
+    rate_hz: float = 0.0
+
+    def __post_init__(self):
+        for name in ("gyro_arw_deg_rthr", "acc_vrw_mps_rthr", "gyro_bias_sigma_deg_per_h", "acc_bias_sigma_mg",
+                     "bias_tau_s", "gyro_turn_on_sigma_deg_per_h", "acc_turn_on_sigma_mg", "sf_tau_s",
+                     "noise_inflation"):
+            check(getattr(self, name) > 0, f"imu.{name}", f"must be > 0, got {getattr(self, name)!r}")
+        for name in ("gyro_sf_sigma_ppm", "acc_sf_sigma_ppm", "rate_hz"):
+            check(getattr(self, name) >= 0, f"imu.{name}", f"must be >= 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class GnssAidingConfig:
+    """How GNSS fixes are used (section ``[aiding.gnss]``)."""
+
+    use_position: bool = True
+    use_velocity: bool = True
+    #: antenna lever arm, body frame FRD [m]; empty = the dataset's value
+    lever_arm_b_m: tuple[float, ...] = ()
+    #: estimate the lever arm as extra states / a graph variable, starting from the value above
+    estimate_lever_arm: bool = False
+    lever_arm_sigma_m: float = 0.5
+    #: floors and multipliers on the reported sigmas
+    pos_sigma_floor_m: float = 0.05
+    vel_sigma_floor_mps: float = 0.02
+    pos_sigma_scale: float = 1.0
+    vel_sigma_scale: float = 1.0
+    #: innovation gating: chi-square probability (0 disables gating)
+    gate_probability: float = 0.9999
+    #: robust kernel for graph factors
+    robust_kernel: Literal["none", "huber", "cauchy"] = "none"
+    robust_k: float = 1.345
+
+    def __post_init__(self):
+        check(len(self.lever_arm_b_m) in (0, 3), "aiding.gnss.lever_arm_b_m", "must have 3 elements or be empty")
+        for name in ("pos_sigma_floor_m", "vel_sigma_floor_mps", "pos_sigma_scale", "vel_sigma_scale",
+                     "lever_arm_sigma_m", "robust_k"):
+            check(getattr(self, name) > 0, f"aiding.gnss.{name}", f"must be > 0, got {getattr(self, name)!r}")
+        check(0 <= self.gate_probability < 1, "aiding.gnss.gate_probability", "must be in [0, 1)")
+
+
+@dataclass(frozen=True)
+class ConstraintConfig:
+    """ZUPT, non-holonomic, height and heading constraints (section ``[aiding.constraints]``)."""
+
+    #: `thesis`: NHC/height only during GNSS outages at 1 Hz; `always`: at every constraint epoch; `off`
+    policy: Literal["thesis", "always", "off"] = "thesis"
+    rate_hz: float = 1.0
+    zupt: bool = True
+    #: ZUPT when the GNSS horizontal speed is below this [m/s] (thesis: 0.05)
+    zupt_gnss_speed_mps: float = 0.05
+    #: ZUPT also from IMU stillness (works in outages)
+    zupt_imu: bool = True
+    zupt_window_s: float = 1.0
+    zupt_gyro_std_radps: float = 0.01
+    zupt_acc_std_mps2: float = 0.1
+    zupt_sigma_mps: float = 0.01
+    nhc: bool = True
+    nhc_sigma_lateral_mps: float = 0.1
+    nhc_sigma_vertical_mps: float = 0.1
+    #: IMU-to-vehicle mounting angles roll, pitch, yaw [deg]; empty = the dataset's (or zero)
+    mounting_rpy_deg: tuple[float, ...] = ()
+    estimate_mounting: bool = False
+    #: point the NHC applies at, relative to the IMU, body FRD [m] (e.g. the rear axle)
+    nhc_point_b_m: tuple[float, ...] = (0.0, 0.0, 0.0)
+    height: bool = False
+    heading: bool = False
+
+    def __post_init__(self):
+        check(self.rate_hz > 0, "aiding.constraints.rate_hz", "must be > 0")
+        check(len(self.mounting_rpy_deg) in (0, 3), "aiding.constraints.mounting_rpy_deg", "3 elements or empty")
+        check(len(self.nhc_point_b_m) == 3, "aiding.constraints.nhc_point_b_m", "must have 3 elements")
+        for name in ("zupt_gnss_speed_mps", "zupt_window_s", "zupt_gyro_std_radps", "zupt_acc_std_mps2",
+                     "zupt_sigma_mps", "nhc_sigma_lateral_mps", "nhc_sigma_vertical_mps"):
+            check(getattr(self, name) > 0, f"aiding.constraints.{name}", f"must be > 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class AidingConfig:
+    """Section ``[aiding]``."""
+
+    gnss: GnssAidingConfig = field(default_factory=GnssAidingConfig)
+    constraints: ConstraintConfig = field(default_factory=ConstraintConfig)
+
+
+@dataclass(frozen=True)
+class AlignmentConfig:
+    """Initial alignment (section ``[alignment]``); every automatic choice can be overridden here."""
+
+    #: `auto`: static coarse roll/pitch + kinematic heading from GNSS velocity; `given`: use the values below
+    mode: Literal["auto", "given"] = "auto"
+    #: GNSS horizontal speed above which the course gives the heading [m/s]
+    min_speed_mps: float = 3.0
+    max_yaw_rate_radps: float = 0.05
+    #: minimum standstill before the start for turn-on bias estimation [s]
+    static_min_s: float = 10.0
+    estimate_gyro_bias_from_static: bool = True
+    #: overrides (NaN/empty = automatic)
+    t_start_s: float | None = None
+    roll_deg: float | None = None
+    pitch_deg: float | None = None
+    heading_deg: float | None = None
+    gyro_bias_radps: tuple[float, ...] = ()
+    acc_bias_mps2: tuple[float, ...] = ()
+    #: initial sigmas
+    sigma_pos_m: float = 1.0
+    sigma_vel_mps: float = 0.1
+    sigma_roll_pitch_deg: float = 0.5
+    sigma_heading_deg: float = 2.0
+
+    def __post_init__(self):
+        check(self.min_speed_mps > 0, "alignment.min_speed_mps", "must be > 0")
+        check(len(self.gyro_bias_radps) in (0, 3), "alignment.gyro_bias_radps", "3 elements or empty")
+        check(len(self.acc_bias_mps2) in (0, 3), "alignment.acc_bias_mps2", "3 elements or empty")
+        for name in ("sigma_pos_m", "sigma_vel_mps", "sigma_roll_pitch_deg", "sigma_heading_deg"):
+            check(getattr(self, name) > 0, f"alignment.{name}", "must be > 0")

@@ -1,0 +1,97 @@
+"""The two containers every module shares: :class:`Dataset` (inputs) and :class:`Solution` (one result type
+for every backend)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from . import schema as S
+
+
+@dataclass
+class Dataset:
+    """Loaded, validated inputs of one drive.
+
+    Attributes
+    ----------
+    name : dataset name (the config name, e.g. ``hguide-hill``)
+    imu : IMU DataFrame (:data:`fgnav.schema.IMU_REQUIRED`), body frame FRD
+    gnss : GNSS-fix DataFrame (:data:`fgnav.schema.GNSS_REQUIRED`), antenna positions
+    truth : reference trajectory DataFrame or None
+    lever_arm_b_m : (3,) GNSS antenna position relative to the IMU, body frame FRD [m]; None if unknown
+    truth_lever_arm_b_m : (3,) point the truth refers to, relative to the IMU, body FRD [m]
+    R_v_b : (3, 3) IMU-to-vehicle mounting rotation (None: identity / unknown)
+    outages : list of (t_start_s, t_end_s) GNSS outages (injected or real), seconds on the data clock
+    sections : dict name -> (t_start_s, t_end_s) evaluation sections
+    t_display0_s : time shown as zero in tables and figures (e.g. the device's system-time zero)
+    meta : provenance and facts (source, licence, rates, truth source, sensor grade)
+    """
+
+    name: str
+    imu: pd.DataFrame
+    gnss: pd.DataFrame
+    truth: pd.DataFrame | None = None
+    lever_arm_b_m: np.ndarray | None = None
+    truth_lever_arm_b_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    R_v_b: np.ndarray | None = None
+    outages: list[tuple[float, float]] = field(default_factory=list)
+    sections: dict[str, tuple[float, float]] = field(default_factory=dict)
+    t_display0_s: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def imu_rate_hz(self) -> float:
+        return float(1.0 / np.median(np.diff(self.imu[S.T].to_numpy())))
+
+    @property
+    def gnss_rate_hz(self) -> float:
+        t = self.gnss[S.T].to_numpy()
+        return float(1.0 / np.median(np.diff(t))) if t.size > 1 else 0.0
+
+    @property
+    def duration_s(self) -> float:
+        t = self.imu[S.T].to_numpy()
+        return float(t[-1] - t[0])
+
+    def gnss_available(self) -> pd.DataFrame:
+        """GNSS fixes outside the dataset's outages (what a backend may use)."""
+        if not self.outages:
+            return self.gnss
+        t = self.gnss[S.T].to_numpy()
+        keep = np.ones(t.size, bool)
+        for t0, t1 in self.outages:
+            keep &= ~((t >= t0) & (t < t1))
+        return self.gnss.loc[keep].reset_index(drop=True)
+
+
+@dataclass
+class Solution:
+    """What every backend returns.
+
+    Attributes
+    ----------
+    backend : backend name (``gnss``, ``ekf``, ``ekf-rts``, ``isam2``, ``batch``)
+    traj : DataFrame with :data:`fgnav.schema.SOLUTION_COLUMNS` (IMU point; sigmas NaN where unknown)
+    alignment_time_s : time from which the backend's solution is navigation-grade (``converged`` starts 60 s later)
+    innovations : optional DataFrame of measurement innovations (t_s, kind, component columns, normalised values)
+    wall_time_s : processing wall time [s]
+    info : counts and automatic choices (rejected measurements, alignment choices, latency figures ...)
+    smoothed : for incremental backends, the smoothed trajectory obtained at the end of the run
+    """
+
+    backend: str
+    traj: pd.DataFrame
+    alignment_time_s: float = float("nan")
+    innovations: pd.DataFrame | None = None
+    wall_time_s: float = float("nan")
+    info: dict = field(default_factory=dict)
+    smoothed: "Solution | None" = None
+
+    def __post_init__(self) -> None:
+        missing = [c for c in S.SOLUTION_COLUMNS if c not in self.traj.columns]
+        for c in missing:
+            self.traj[c] = np.nan
+        self.traj = self.traj[S.SOLUTION_COLUMNS + [c for c in self.traj.columns if c not in S.SOLUTION_COLUMNS]]
