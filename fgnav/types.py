@@ -95,3 +95,36 @@ class Solution:
         for c in missing:
             self.traj[c] = np.nan
         self.traj = self.traj[S.SOLUTION_COLUMNS + [c for c in self.traj.columns if c not in S.SOLUTION_COLUMNS]]
+
+
+@dataclass
+class InitialState:
+    """Result of the initial alignment, shared by every backend (ekf and graph start from the same state).
+
+    Attributes
+    ----------
+    t_s : time of the state (an IMU sample time)
+    lat_rad, lon_rad, h_m : IMU position
+    vel_ned_mps : (3,) IMU velocity, NED [m/s]
+    R_ned_b : (3, 3) attitude
+    gyro_bias_radps, acc_bias_mps2 : (3,) bias estimates, body frame [rad/s], [m/s^2]
+    sigma_pos_ned_m, sigma_vel_ned_mps, sigma_att_rad : (3,) initial standard deviations
+        (attitude: roll/pitch/heading-like small angles about N, E, D)
+    sigma_gyro_bias_radps, sigma_acc_bias_mps2 : (3,) initial bias standard deviations
+    info : every automatic choice made (static period used, heading source, speed, ...)
+    """
+
+    t_s: float
+    lat_rad: float
+    lon_rad: float
+    h_m: float
+    vel_ned_mps: np.ndarray
+    R_ned_b: np.ndarray
+    gyro_bias_radps: np.ndarray
+    acc_bias_mps2: np.ndarray
+    sigma_pos_ned_m: np.ndarray
+    sigma_vel_ned_mps: np.ndarray
+    sigma_att_rad: np.ndarray
+    sigma_gyro_bias_radps: np.ndarray
+    sigma_acc_bias_mps2: np.ndarray
+    info: dict = field(default_factory=dict)

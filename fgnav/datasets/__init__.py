@@ -1,0 +1,83 @@
+"""Dataset registry: ``load_dataset(cfg.dataset) -> Dataset``.
+
+A loader kind (``DatasetConfig.kind``) maps to a function ``load(cfg: DatasetConfig) -> Dataset`` in one of
+the modules below: real drives in :mod:`fgnav.datasets.real`, simulated/semi-synthetic sets in
+:mod:`fgnav.datasets.synthetic`. Injected outages (``[dataset.outages]``) are applied here, once, for every kind.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .. import schema as S
+from ..config import DatasetConfig
+from ..types import Dataset
+
+#: loader kind -> "module:function"
+_LOADERS: dict[str, str] = {
+    "hguide": "fgnav.datasets.real:load_hguide",
+    "rtklib-car": "fgnav.datasets.real:load_rtklib_car",
+    "kitti": "fgnav.datasets.real:load_kitti",
+    "kfgins": "fgnav.datasets.real:load_kfgins",
+    "nagoya": "fgnav.datasets.synthetic:load_nagoya",
+    "hguide-motox": "fgnav.datasets.synthetic:load_hguide_motox",
+    "sim": "fgnav.datasets.synthetic:load_sim",
+}
+
+
+def shared_dir() -> Path:
+    """The ``shared`` folder holding the real drives: ``$FGNAV_SHARED`` or ``../shared`` beside the repository."""
+    env = os.environ.get("FGNAV_SHARED")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve().parents[2]
+    for cand in (here.parent / "shared", Path.cwd().parent / "shared", Path.cwd() / "shared"):
+        if cand.is_dir():
+            return cand
+    return here.parent / "shared"
+
+
+def outage_windows(first_fix_s: float, t_end_s: float, start_after_s: float, duration_s: float,
+                   period_s: float, count: int = 0) -> list[tuple[float, float]]:
+    """Outage windows ``duration_s`` long every ``period_s``, the first ``start_after_s`` after the first fix."""
+    out = []
+    if duration_s <= 0:
+        return out
+    t = first_fix_s + start_after_s
+    while t + duration_s <= t_end_s and (count == 0 or len(out) < count):
+        out.append((t, t + duration_s))
+        t += period_s
+    return out
+
+
+def load_dataset(cfg: DatasetConfig) -> Dataset:
+    """Load, validate and (if configured) cut and outage-inject the dataset ``cfg`` describes."""
+    if cfg.kind not in _LOADERS:
+        raise ValueError(f"config key 'dataset.kind': unknown dataset kind {cfg.kind!r}; "
+                         f"choose one of {sorted(_LOADERS)}")
+    mod, fn = _LOADERS[cfg.kind].split(":")
+    data: Dataset = getattr(importlib.import_module(mod), fn)(cfg)
+    data.name = cfg.name
+    if cfg.t_start_s is not None or cfg.t_end_s is not None:
+        lo = data.t_display0_s + (cfg.t_start_s if cfg.t_start_s is not None else -np.inf)
+        hi = data.t_display0_s + (cfg.t_end_s if cfg.t_end_s is not None else np.inf)
+        for attr in ("imu", "gnss", "truth"):
+            df = getattr(data, attr)
+            if df is not None:
+                t = df[S.T].to_numpy()
+                setattr(data, attr, df.loc[(t >= lo) & (t <= hi)].reset_index(drop=True))
+    p = cfg.outages
+    if p.duration_s > 0:
+        t_fix = float(data.gnss[S.T].iloc[0])
+        t_end = float(data.imu[S.T].iloc[-1])
+        data.outages = sorted(data.outages + outage_windows(t_fix, t_end, p.start_after_first_fix_s, p.duration_s,
+                                                           p.period_s, p.count))
+    return data
+
+
+def known_kinds() -> list[str]:
+    return sorted(_LOADERS)

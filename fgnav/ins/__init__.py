@@ -1,0 +1,1 @@
+"""Inertial navigation: noise-unit conversion, strapdown mechanization, alignment, the INS error model."""
