@@ -1,0 +1,7 @@
+"""``python -m fgnav`` = the ``fgnav`` command."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

@@ -1,0 +1,123 @@
+"""Command-line interface: ``fgnav run | datasets | evaluate``.
+
+Bad input and bad configuration end with one line ``fgnav: error: ...`` naming the file, key, column or row,
+and exit status 2 — never a traceback (``--debug`` shows it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import warnings
+from pathlib import Path
+
+from .config import BACKENDS, ConfigError
+from .schema import InputError
+
+EXIT_BAD_INPUT = 2
+
+
+def _cmd_run(args) -> int:
+    from .evaluation import comparison_table_markdown
+    from .pipeline import default_out_dir, get_config, run
+
+    cfg = get_config(args.config, args.backend)
+    out = Path(args.out) if args.out else default_out_dir(cfg)
+    res = run(cfg, out, progress=not args.quiet, figures=False if args.no_figures else None,
+              overwrite=args.overwrite)
+    print(comparison_table_markdown({cfg.backend: res.metrics}))
+    print(f"\nresults in {res.out_dir}")
+    return 0
+
+
+def _cmd_datasets(args) -> int:
+    from .datasets import load_dataset
+    from .pipeline import REPO_CONFIGS, get_config
+
+    folders = [Path.cwd() / "configs", REPO_CONFIGS]
+    seen = {}
+    for folder in folders:
+        for p in sorted(folder.glob("*.toml")) if folder.is_dir() else []:
+            seen.setdefault(p.stem, p)
+    rows = []
+    for name, path in sorted(seen.items()):
+        try:
+            cfg = get_config(str(path))
+        except ConfigError as e:
+            rows.append((name, f"bad config: {e}"))
+            continue
+        if args.brief:
+            rows.append((name, f"kind={cfg.dataset.kind} ({path})"))
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                d = load_dataset(cfg.dataset)
+            except Exception as e:  # report and go on: one broken set must not hide the others
+                rows.append((name, f"cannot load: {type(e).__name__}: {e}"))
+                continue
+        truth = d.meta.get("truth_source", "none" if d.truth is None else "yes")
+        rows.append((name, f"{d.duration_s / 60:.1f} min, IMU {len(d.imu)} rows @ {d.imu_rate_hz:.1f} Hz, "
+                           f"GNSS {len(d.gnss)} fixes @ {d.gnss_rate_hz:.2f} Hz, outages {len(d.outages)}, "
+                           f"truth: {truth}"))
+    width = max(len(r[0]) for r in rows) if rows else 0
+    for name, text in rows:
+        print(f"{name:<{width}}  {text}")
+    return 0
+
+
+def _cmd_evaluate(args) -> int:
+    from .evaluation import evaluate_files, section_table_markdown
+
+    metrics = evaluate_files(args.solution, args.reference, out_dir=args.out)
+    print(section_table_markdown(metrics))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="fgnav", description="GNSS/INS navigation: EKF and factor-graph backends.")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="run one backend on a dataset and evaluate it")
+    r.add_argument("config", nargs="?", default=None,
+                   help="TOML config path or dataset name (default: hguide-hill, the HGuide n380 hill drive)")
+    r.add_argument("--backend", choices=BACKENDS, default=None, help="override the config's backend")
+    r.add_argument("--out", default=None, help="output folder (default runs/<dataset>-<backend>-<time>)")
+    r.add_argument("--overwrite", action="store_true", help="allow writing into a folder with earlier results")
+    r.add_argument("--no-figures", action="store_true", help="skip the figures")
+    r.add_argument("--quiet", action="store_true", help="no progress bars")
+    r.set_defaults(func=_cmd_run)
+
+    d = sub.add_parser("datasets", help="list the datasets the configs know")
+    d.add_argument("--brief", action="store_true", help="names only; do not load the data")
+    d.set_defaults(func=_cmd_datasets)
+
+    e = sub.add_parser("evaluate", help="evaluate a solution CSV against a reference")
+    e.add_argument("solution")
+    e.add_argument("reference")
+    e.add_argument("--out", default=None, help="folder for metrics.json and table.md")
+    e.set_defaults(func=_cmd_evaluate)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if not getattr(args, "quiet", False) else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except (InputError, ConfigError, FileExistsError, FileNotFoundError, NotImplementedError, ValueError) as e:
+        if args.debug:
+            raise
+        print(f"fgnav: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("fgnav: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,114 @@
+"""config -> loaded data -> backend -> Solution -> evaluation -> files.
+
+:func:`run` is the Python API behind ``fgnav run``. Every run writes into its output folder:
+``solution.csv``, ``config.toml`` (the resolved configuration), ``metrics.json``, ``table.md`` and
+``figures/*.png``; every file is written atomically (temporary file + rename), so an interrupted run never
+leaves a half-written file that looks complete.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from .backends import get_backend
+from .config import Config, ConfigError, load_config, resolved_toml
+from .datasets import load_dataset
+from .types import Dataset, Solution
+
+log = logging.getLogger(__name__)
+
+#: the folder of the configs shipped with the repository
+REPO_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+DEFAULT_DATASET = "hguide-hill"
+
+
+def resolve_config_path(name_or_path: str | None) -> Path | None:
+    """A config path from a path or a dataset name (``hguide-hill`` -> ``configs/hguide-hill.toml``)."""
+    if name_or_path is None:
+        name_or_path = DEFAULT_DATASET
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ConfigError(f"config file {p} does not exist")
+        return p
+    for folder in (Path.cwd() / "configs", REPO_CONFIGS):
+        cand = folder / f"{name_or_path}.toml"
+        if cand.is_file():
+            return cand
+    raise ConfigError(f"no config named {name_or_path!r} (looked for {name_or_path}.toml in ./configs and "
+                      f"{REPO_CONFIGS}); run 'fgnav datasets' for the list")
+
+
+def get_config(name_or_path: str | None, backend: str | None = None) -> Config:
+    """Load a config by path or dataset name, optionally overriding the backend."""
+    cfg = load_config(resolve_config_path(name_or_path))
+    if backend is not None:
+        from .config import BACKENDS
+        if backend not in BACKENDS:
+            raise ConfigError(f"unknown backend {backend!r}; choose one of {list(BACKENDS)}")
+        cfg = replace(cfg, backend=backend)
+    return cfg
+
+
+@dataclass
+class RunResult:
+    """What :func:`run` returns: the solution, its metrics and where the files are."""
+
+    config: Config
+    dataset: Dataset
+    solution: Solution
+    metrics: dict
+    out_dir: Path | None
+    files: list[Path]
+
+
+def default_out_dir(cfg: Config) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{cfg.dataset.name}-{cfg.backend}-{stamp}"
+
+
+def prepare_out_dir(out_dir: Path, overwrite: bool = False) -> Path:
+    """Create the output folder; refuse to overwrite a folder holding earlier results unless ``overwrite``."""
+    out_dir = Path(out_dir)
+    if (out_dir / "metrics.json").exists() and not overwrite:
+        raise FileExistsError(f"{out_dir} already holds results (metrics.json); choose another --out or pass "
+                              f"--overwrite")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return out_dir
+
+
+def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, figures: bool | None = None,
+        overwrite: bool = False, data: Dataset | None = None) -> RunResult:
+    """Run ``cfg.backend`` on ``cfg.dataset``, evaluate against the truth, write the results to ``out_dir``.
+
+    ``out_dir=None`` writes nothing (Python API use); ``data`` reuses an already loaded dataset.
+    """
+    from .evaluation import evaluate, make_figures, section_table_markdown
+    from .io.solution import write_solution_csv
+    from .util import atomic_write_json, atomic_write_text
+
+    if out_dir is not None:
+        out_dir = prepare_out_dir(Path(out_dir), overwrite)
+        atomic_write_text(out_dir / "config.toml", resolved_toml(cfg))
+    if data is None:
+        data = load_dataset(cfg.dataset)
+    solution = get_backend(cfg.backend)(data, cfg, progress)
+    metrics = evaluate(solution, data, cfg.evaluation)
+    files: list[Path] = []
+    if out_dir is not None:
+        write_solution_csv(solution, out_dir / "solution.csv")
+        files.append(out_dir / "solution.csv")
+        if solution.smoothed is not None:
+            write_solution_csv(solution.smoothed, out_dir / "solution_smoothed.csv")
+            files.append(out_dir / "solution_smoothed.csv")
+        atomic_write_text(out_dir / "table.md", section_table_markdown(metrics))
+        files.append(out_dir / "table.md")
+        if figures if figures is not None else cfg.evaluation.figures:
+            files += make_figures(solution, data, metrics, out_dir / "figures")
+        # metrics.json last: its presence marks a complete run
+        atomic_write_json(out_dir / "metrics.json", metrics)
+        files.append(out_dir / "metrics.json")
+    return RunResult(cfg, data, solution, metrics, out_dir, files)
