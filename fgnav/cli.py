@@ -26,7 +26,9 @@ def _cmd_run(args) -> int:
     out = Path(args.out) if args.out else default_out_dir(cfg)
     res = run(cfg, out, progress=not args.quiet, figures=False if args.no_figures else None,
               overwrite=args.overwrite)
-    print(comparison_table_markdown({cfg.backend: res.metrics}))
+    rows = {"gnss (raw fixes)": res.gnss_metrics} if cfg.backend != "gnss" else {}
+    rows[cfg.backend] = res.metrics
+    print(comparison_table_markdown(rows))
     print(f"\nresults in {res.out_dir}")
     return 0
 

@@ -63,6 +63,8 @@ class RunResult:
     metrics: dict
     out_dir: Path | None
     files: list[Path]
+    #: metrics of the raw GNSS fixes on the same data (the raw-GNSS row of the tables)
+    gnss_metrics: dict | None = None
 
 
 def default_out_dir(cfg: Config) -> Path:
@@ -97,6 +99,8 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
         data = load_dataset(cfg.dataset)
     solution = get_backend(cfg.backend)(data, cfg, progress)
     metrics = evaluate(solution, data, cfg.evaluation)
+    gnss_metrics = metrics if cfg.backend == "gnss" else evaluate(get_backend("gnss")(data, cfg, False), data,
+                                                                  cfg.evaluation)
     files: list[Path] = []
     if out_dir is not None:
         write_solution_csv(solution, out_dir / "solution.csv")
@@ -104,11 +108,12 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
         if solution.smoothed is not None:
             write_solution_csv(solution.smoothed, out_dir / "solution_smoothed.csv")
             files.append(out_dir / "solution_smoothed.csv")
-        atomic_write_text(out_dir / "table.md", section_table_markdown(metrics))
+        atomic_write_text(out_dir / "table.md", section_table_markdown(metrics) + "\n\n## Raw GNSS\n\n"
+                          + section_table_markdown(gnss_metrics))
         files.append(out_dir / "table.md")
         if figures if figures is not None else cfg.evaluation.figures:
             files += make_figures(solution, data, metrics, out_dir / "figures")
         # metrics.json last: its presence marks a complete run
         atomic_write_json(out_dir / "metrics.json", metrics)
         files.append(out_dir / "metrics.json")
-    return RunResult(cfg, data, solution, metrics, out_dir, files)
+    return RunResult(cfg, data, solution, metrics, out_dir, files, gnss_metrics)
