@@ -3,7 +3,8 @@
 :func:`run` is the Python API behind ``fgnav run``. Every run writes into its output folder:
 ``solution.csv``, ``config.toml`` (the resolved configuration), ``metrics.json``, ``table.md`` and
 ``figures/*.png``; every file is written atomically (temporary file + rename), so an interrupted run never
-leaves a half-written file that looks complete.
+leaves a half-written file that looks complete. A run stopped by SIGINT/SIGTERM writes the results so far with
+``"partial": true`` in ``metrics.json``.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 from .backends import get_backend
 from .config import Config, ConfigError, load_config, resolved_toml
 from .datasets import load_dataset
+from .runctl import install_stop_handlers
 from .types import Dataset, Solution
 
 log = logging.getLogger(__name__)
@@ -97,8 +99,11 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
         atomic_write_text(out_dir / "config.toml", resolved_toml(cfg))
     if data is None:
         data = load_dataset(cfg.dataset)
-    solution = get_backend(cfg.backend)(data, cfg, progress)
+    with install_stop_handlers():
+        solution = get_backend(cfg.backend)(data, cfg, progress)
+    partial = bool(solution.info.get("partial", False))
     metrics = evaluate(solution, data, cfg.evaluation)
+    metrics["partial"] = partial
     gnss_metrics = metrics if cfg.backend == "gnss" else evaluate(get_backend("gnss")(data, cfg, False), data,
                                                                   cfg.evaluation)
     files: list[Path] = []
