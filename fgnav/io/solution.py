@@ -1,0 +1,125 @@
+"""The solution CSV every run writes, and the reference files ``fgnav evaluate`` accepts.
+
+The solution file has one header line with the :data:`fgnav.schema.SOLUTION_COLUMNS` names (``t_s``, ``lat_deg``,
+``lon_deg``, ``h_m``, ``vel_north_mps`` ... ``heading_deg`` and their ``sigma_*`` columns), comma separated, one row
+per epoch. Floats are written with Python's shortest round-trip representation (``repr``), so latitude and
+longitude survive a write/read cycle bit for bit (1e-9 deg ≈ 0.1 mm would need 11 significant digits; repr
+keeps all 17). Unknown values (e.g. the attitude of the ``gnss`` baseline) are empty fields.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import schema as S
+from ..schema import InputError
+from ..types import Solution
+from ..util import atomic_open
+
+#: columns a solution file must have (the rest of SOLUTION_COLUMNS is optional and read as NaN when absent)
+SOLUTION_REQUIRED = [S.T, S.LAT, S.LON, S.H]
+_SIGMAS = [*S.POS_SIGMA, *S.VEL_SIGMA, *S.ATT_SIGMA]
+
+
+def write_solution_csv(solution: Solution | pd.DataFrame, path: str | Path) -> Path:
+    """Write the trajectory of ``solution`` (a :class:`Solution` or its ``traj`` frame) to ``path`` atomically.
+
+    Only :data:`fgnav.schema.SOLUTION_COLUMNS` are written (missing ones as empty fields), in that order; heading
+    is written in [0, 360) deg. Returns the path.
+    """
+    traj = solution.traj if isinstance(solution, Solution) else solution
+    out = pd.DataFrame({c: (traj[c].to_numpy(float) if c in traj.columns else np.full(len(traj), np.nan))
+                        for c in S.SOLUTION_COLUMNS})
+    out[S.ATT[2]] = np.mod(out[S.ATT[2]].to_numpy(float), 360.0)
+    path = Path(path)
+    with atomic_open(path, "w", newline="") as f:
+        out.to_csv(f, index=False, na_rep="", lineterminator="\n")
+    return path
+
+
+def _read_csv(path: str | Path) -> tuple[pd.DataFrame, str]:
+    path = Path(path)
+    src = str(path)
+    if not path.is_file():
+        raise InputError("file does not exist", src)
+    try:
+        df = pd.read_csv(path, skipinitialspace=True, float_precision="round_trip")
+    except pd.errors.EmptyDataError:
+        raise InputError("empty file", src) from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as e:
+        raise InputError(f"not a readable CSV file: {e}", src) from None
+    df.columns = [str(c).strip() for c in df.columns]
+    if len(df) == 0:
+        raise InputError("no data rows", src, S.T)
+    return df, src
+
+
+def _validate_extra_numeric(df: pd.DataFrame, cols, src: str) -> None:
+    """Optional numeric columns (sigmas): numbers or empty, never text or infinity, positive when given."""
+    for col in cols:
+        if col not in df.columns:
+            continue
+        s = df[col]
+        num = pd.to_numeric(s, errors="coerce")
+        bad = np.flatnonzero(num.isna().to_numpy() & s.notna().to_numpy())
+        if bad.size:
+            raise InputError(f"non-numeric value {s.iloc[bad[0]]!r}", src, col, int(bad[0]))
+        v = num.to_numpy(float)
+        bad = np.flatnonzero(np.isinf(v))
+        if bad.size:
+            raise InputError("infinite value", src, col, int(bad[0]))
+        bad = np.flatnonzero(np.isfinite(v) & (v <= 0))
+        if bad.size:
+            raise InputError(f"standard deviation must be > 0, got {v[bad[0]]!r}", src, col, int(bad[0]))
+        df[col] = v
+
+
+def read_solution_csv(path: str | Path) -> pd.DataFrame:
+    """Read a solution CSV (as :func:`write_solution_csv` writes) into a frame with all SOLUTION_COLUMNS.
+
+    Raises :class:`fgnav.schema.InputError` naming the file, column and (0-based data) row for a missing
+    required column (``t_s``, ``lat_deg``, ``lon_deg``, ``h_m``), non-numeric or infinite values, NaN in a
+    required column, non-positive sigmas, and duplicate or decreasing time. Extra columns are kept after the
+    standard ones.
+    """
+    df, src = _read_csv(path)
+    df = S.validate_truth(df, src)
+    _validate_extra_numeric(df, _SIGMAS, src)
+    for c in S.SOLUTION_COLUMNS:
+        if c not in df.columns:
+            df[c] = np.nan
+    for c in S.SOLUTION_COLUMNS:
+        df[c] = df[c].astype(float)
+    return df[S.SOLUTION_COLUMNS + [c for c in df.columns if c not in S.SOLUTION_COLUMNS]]
+
+
+def read_reference_file(path: str | Path) -> pd.DataFrame:
+    """A reference trajectory for ``fgnav evaluate``: a solution CSV or a truth CSV in fgnav's schema.
+
+    Returns a truth-schema frame (``t_s``, ``lat_deg``, ``lon_deg``, ``h_m`` and, where the file has them,
+    velocity ``vel_*_mps`` and attitude ``roll_deg``/``pitch_deg``/``heading_deg``); velocity or attitude columns
+    that are entirely empty are dropped. Bad files raise :class:`fgnav.schema.InputError`.
+    """
+    df, src = _read_csv(path)
+    df = S.validate_truth(df, src)
+    cols = [S.T, S.LAT, S.LON, S.H]
+    for group in (S.VEL, S.ATT):
+        present = [c for c in group if c in df.columns]
+        if present and len(present) != 3:
+            raise InputError(f"needs all of {group} or none", src, present[0])
+        if present and df[group].notna().any().any():
+            cols += group
+    return df[cols].astype(float).reset_index(drop=True)
+
+
+def solution_from_csv(path: str | Path, backend: str | None = None) -> Solution:
+    """A :class:`Solution` from a solution CSV (backend name from ``backend`` or the file stem)."""
+    traj = read_solution_csv(path)
+    return Solution(backend or Path(path).stem, traj)
+
+
+__all__ = ["SOLUTION_REQUIRED", "write_solution_csv", "read_solution_csv", "read_reference_file",
+           "solution_from_csv"]
