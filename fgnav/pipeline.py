@@ -92,7 +92,7 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
     """
     from .evaluation import evaluate, make_figures, section_table_markdown
     from .io.solution import write_solution_csv
-    from .util import atomic_write_json, atomic_write_text
+    from .util import atomic_write_text, write_json
 
     if out_dir is not None:
         out_dir = prepare_out_dir(Path(out_dir), overwrite)
@@ -119,6 +119,6 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
         if figures if figures is not None else cfg.evaluation.figures:
             files += make_figures(solution, data, metrics, out_dir / "figures")
         # metrics.json last: its presence marks a complete run
-        atomic_write_json(out_dir / "metrics.json", metrics)
+        write_json(out_dir / "metrics.json", metrics)
         files.append(out_dir / "metrics.json")
     return RunResult(cfg, data, solution, metrics, out_dir, files, gnss_metrics)
