@@ -1,4 +1,4 @@
-"""Command-line interface: ``fgnav run | datasets | evaluate``.
+"""Command-line interface: ``fgnav run | compare | replay | datasets | evaluate``.
 
 Bad input and bad configuration end with one line ``fgnav: error: ...`` naming the file, key, column or row,
 and exit status 2 — never a traceback (``--debug`` shows it).
@@ -30,6 +30,23 @@ def _cmd_run(args) -> int:
     rows[cfg.backend] = res.metrics
     print(comparison_table_markdown(rows))
     print(f"\nresults in {res.out_dir}")
+    return 0
+
+
+def _cmd_compare(args) -> int:
+    from .compare import compare
+    from .evaluation import comparison_table_markdown
+    from .pipeline import get_config
+
+    cfg = get_config(args.config)
+    backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+    bad = [b for b in backends if b not in BACKENDS]
+    if bad:
+        raise ConfigError(f"--backends: unknown backend(s) {bad}; choose from {list(BACKENDS)}")
+    out = Path(args.out) if args.out else Path("runs") / f"{cfg.dataset.name}-compare"
+    res = compare(cfg, backends, out, progress=not args.quiet, overwrite=args.overwrite)
+    print(comparison_table_markdown(res.metrics, "converged"))
+    print(f"\nreport: {res.out_dir / 'report.html'}")
     return 0
 
 
@@ -91,6 +108,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-figures", action="store_true", help="skip the figures")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.set_defaults(func=_cmd_run)
+
+    c = sub.add_parser("compare", help="run several backends on the same data and write one report")
+    c.add_argument("config", nargs="?", default=None, help="TOML config path or dataset name")
+    c.add_argument("--backends", default="gnss,ekf,ekf-rts,isam2,batch", help="comma-separated backend names")
+    c.add_argument("--out", default=None, help="output folder (default runs/<dataset>-compare)")
+    c.add_argument("--overwrite", action="store_true")
+    c.add_argument("--quiet", action="store_true")
+    c.set_defaults(func=_cmd_compare)
 
     d = sub.add_parser("datasets", help="list the datasets the configs know")
     d.add_argument("--brief", action="store_true", help="names only; do not load the data")
