@@ -1,0 +1,65 @@
+"""Evaluation against a reference: alignment and differences (:mod:`.errors`), thesis-style statistics and the
+``metrics.json`` contract (:mod:`.metrics`), Markdown tables (:mod:`.tables`) and figures (:mod:`.plots`).
+
+Only this package imports matplotlib (lazily, in :func:`make_figures`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from .. import schema as S
+from ..config import EvaluationConfig
+from ..types import Dataset, Solution
+from .errors import ERROR_COLUMNS, EvaluationWarning, compute_errors, interpolate_truth, resample_indices
+from .metrics import evaluate, evaluate_with_errors, solution_errors
+from .tables import (
+    comparison_table_markdown,
+    error_table_markdown,
+    outage_table_markdown,
+    section_table_markdown,
+)
+
+
+def make_figures(solutions, dataset: Dataset, metrics, out_dir) -> list[Path]:
+    """See :func:`fgnav.evaluation.plots.make_figures` (imported lazily: matplotlib loads only when drawing)."""
+    from .plots import make_figures as _make_figures
+
+    return _make_figures(solutions, dataset, metrics, out_dir)
+
+
+def evaluate_files(solution_path: str | Path, reference_path: str | Path, out_dir: str | Path | None = None,
+                   eval_cfg: EvaluationConfig | None = None) -> dict:
+    """``fgnav evaluate SOLUTION REFERENCE``: metrics of a solution CSV against a reference CSV.
+
+    The reference is a solution CSV or a truth CSV in fgnav's schema, at the same point as the solution (no lever
+    arm is applied); sections other than ``all``/``converged`` are not known here. With ``out_dir`` the folder
+    receives ``metrics.json`` and ``table.md`` (atomically). Bad files raise :class:`fgnav.schema.InputError`.
+    """
+    from ..io.solution import read_reference_file, solution_from_csv
+    from ..util import atomic_write_text, write_json
+
+    solution = solution_from_csv(solution_path)
+    truth = read_reference_file(reference_path)
+    empty_imu = pd.DataFrame({c: pd.Series(dtype=float) for c in S.IMU_REQUIRED})
+    empty_gnss = pd.DataFrame({c: pd.Series(dtype=float) for c in S.GNSS_REQUIRED})
+    data = Dataset(name=Path(reference_path).stem, imu=empty_imu, gnss=empty_gnss, truth=truth,
+                   t_display0_s=float(truth[S.T].iloc[0]))
+    metrics = evaluate(solution, data, eval_cfg or EvaluationConfig())
+    metrics["solution_file"] = str(solution_path)
+    metrics["reference_file"] = str(reference_path)
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "table.md", section_table_markdown(metrics) + "\n")
+        write_json(out / "metrics.json", metrics)
+    return metrics
+
+
+__all__ = [
+    "ERROR_COLUMNS", "EvaluationWarning", "compute_errors", "interpolate_truth", "resample_indices", "evaluate",
+    "evaluate_with_errors", "solution_errors", "make_figures", "evaluate_files", "comparison_table_markdown",
+    "error_table_markdown", "outage_table_markdown", "section_table_markdown",
+]
