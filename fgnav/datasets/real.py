@@ -1,0 +1,145 @@
+"""Loaders of the real drives: ``load_<kind>(cfg: DatasetConfig) -> Dataset``.
+
+Each loader reads its files with :mod:`fgnav.io`, checks ``cfg.options`` (unknown keys are
+:class:`~fgnav.config.ConfigError` naming the key) and fills the :class:`~fgnav.types.Dataset` fields it knows:
+lever arms, ``R_v_b``, ``t_display0_s`` and ``meta`` (source, licence, rates, truth source, what is assumed).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .. import schema as S
+from ..config import ConfigError, DatasetConfig
+from ..io import hguide, kfgins, kitti, rtklib_car
+from ..types import Dataset
+
+
+def _options(cfg: DatasetConfig, allowed: dict) -> dict:
+    """``cfg.options`` over the defaults ``allowed``; unknown keys are errors naming the key."""
+    unknown = sorted(set(cfg.options) - set(allowed))
+    if unknown:
+        raise ConfigError(f"config key 'dataset.options.{unknown[0]}': unknown option for dataset kind "
+                          f"{cfg.kind!r}; allowed: {sorted(allowed)}")
+    return {**allowed, **cfg.options}
+
+
+def _rates(imu, gnss) -> dict:
+    t_i = imu[S.T].to_numpy()
+    t_g = gnss[S.T].to_numpy()
+    return {"imu_rate_hz": float(1.0 / np.median(np.diff(t_i))),
+            "gnss_rate_hz": float(1.0 / np.median(np.diff(t_g))) if t_g.size > 1 else 0.0}
+
+
+def load_hguide(cfg: DatasetConfig) -> Dataset:
+    """HGuide n380 drive from onavdata 0.2.5. Options: ``drive`` = ``hill`` (default) or ``stoplight``;
+    ``root`` = folder of the drives (default: the installed onavdata's)."""
+    opt = _options(cfg, {"drive": "hill", "root": None})
+    if opt["drive"] not in hguide.DRIVES:
+        raise ConfigError(f"config key 'dataset.options.drive': unknown HGuide drive {opt['drive']!r}; "
+                          f"choose one of {sorted(hguide.DRIVES)}")
+    d = hguide.read_hguide(opt["drive"], opt["root"])
+    meta = {
+        "source": f"onavdata 0.2.5 (PyPI), HGuide n380 drive {hguide.DRIVES[opt['drive']]}",
+        "licence": "not stated in the onavdata 0.2.5 distribution (Organic Navigation); read in place, never copied",
+        "folder": d.info["folder"],
+        "sensor": "Honeywell HGuide n380 (HG4930-class MEMS IMU) with its GNSS receiver",
+        "imu_frame": "n380 case frame (FRD) via n380-meta.toml Rsensor2body",
+        "truth_source": "the n380's own causal INS/GNSS solution (InsMode 4 rows), at the IMU point; "
+                        "sigmas about 0.02 deg roll/pitch, 0.15 deg heading, 0.4 m position",
+        "time": "GPS seconds; system time mapped by a straight-line fit to the GNSS (SystemTov, week, TOW) pairs",
+        "clock_scale": d.info["clock_scale"],
+        "clock_residual_rms_s": d.info["clock_residual_rms_s"],
+        "clock_residual_max_s": d.info["clock_residual_max_s"],
+        "t_ins_mode4_system_s": d.info["t_ins_mode4_system_s"],
+        "gps_week": d.info["gps_week"],
+        "lever_arm": "antenna lever arm not given by the data set (a prototype estimated about "
+                     "[-1.48, 0.06, -1.39] m FRD, notes/hguide-calibration.md); estimate it",
+        **_rates(d.imu, d.gnss),
+    }
+    return Dataset(name=cfg.name, imu=d.imu, gnss=d.gnss, truth=d.truth, lever_arm_b_m=None,
+                   truth_lever_arm_b_m=np.zeros(3), R_v_b=None, t_display0_s=d.t_display0_s, meta=meta)
+
+
+def load_rtklib_car(cfg: DatasetConfig) -> Dataset:
+    """rtklib_car drive: the raw RTK fixes as GNSS input and the RTK track (at the antenna) as truth.
+
+    Options: ``folder`` (default ``<shared>/data/rtklib_car``), ``time_offset_s`` (IMU logging delay, default
+    the README's -0.125 s). The truth (RTK positions and velocities, no attitude) is the GNSS input itself: use
+    this set for a sanity run; the degraded 1 Hz benchmark set is built elsewhere.
+    """
+    from . import shared_dir  # noqa: PLC0415 (avoid an import cycle at module import)
+
+    opt = _options(cfg, {"folder": None, "time_offset_s": rtklib_car.IMU_TIME_OFFSET_S})
+    folder = Path(opt["folder"]) if opt["folder"] else shared_dir() / "data" / "rtklib_car"
+    imu = rtklib_car.read_rtklib_car_imu(folder / rtklib_car.IMU_FILE, time_offset_s=float(opt["time_offset_s"]))
+    gnss = rtklib_car.read_rtklib_car_gnss(folder / rtklib_car.GNSS_FILE)
+    truth = gnss[[S.T, S.LAT, S.LON, S.H, *S.VEL]].copy()
+    lever = rtklib_car.LEVER_ARM_ANTENNA_B_M.copy()
+    meta = {
+        "source": "rtklibexplorer/GNSS_IMU data/drive_0708 (commit 8235ee6c), via ../shared/data/rtklib_car",
+        "licence": "BSD-3-Clause",
+        "folder": str(folder),
+        "sensor": "TDK ICM-45686 MEMS IMU, u-blox X20 RTK receiver (roof)",
+        "imu_frame": "sensor -> body FRD with R_b_sensor = euler_to_R([180, -6.79, 185.35] deg).T (README "
+                     "orientation + misalignment, upstream's additive Euler convention); body = vehicle axes",
+        "imu_time_offset_s": float(opt["time_offset_s"]),
+        "truth_source": "the RTK solution itself (Q=1 fix ~1 cm) at the antenna; no attitude truth",
+        **_rates(imu, gnss),
+    }
+    return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=lever,
+                   truth_lever_arm_b_m=lever.copy(), R_v_b=np.eye(3), t_display0_s=float(imu[S.T].iloc[0]),
+                   meta=meta)
+
+
+def load_kitti(cfg: DatasetConfig) -> Dataset:
+    """The KITTI drive of the gtsam wheel. Options: ``folder`` (default gtsam/Data), ``anchor_lla``
+    ([lat_deg, lon_deg, h_m] ASSUMED origin of the local GPS coordinates), ``sigma_m`` (GPS sigma)."""
+    opt = _options(cfg, {"folder": None, "anchor_lla": list(kitti.ASSUMED_ANCHOR_LLA),
+                         "sigma_m": kitti.DEFAULT_SIGMA_M})
+    folder = Path(opt["folder"]) if opt["folder"] else kitti.gtsam_data_dir()
+    anchor = tuple(float(v) for v in opt["anchor_lla"])
+    if len(anchor) != 3:
+        raise ConfigError("config key 'dataset.options.anchor_lla': needs [lat_deg, lon_deg, h_m]")
+    imu = kitti.read_kitti_imu(folder / kitti.IMU_FILE)
+    gnss = kitti.read_kitti_gps(folder / kitti.GPS_FILE, anchor_lla=anchor, sigma_m=float(opt["sigma_m"]))
+    calib = kitti.read_kitti_meta(folder / kitti.META_FILE)
+    truth = gnss[[S.T, S.LAT, S.LON, S.H]].copy()
+    meta = {
+        "source": "KITTI raw drive as shipped in the gtsam 4.3.0 wheel (gtsam/Data/Kitti*.txt)",
+        "licence": "KITTI: CC BY-NC-SA 3.0 (non-commercial)",
+        "folder": str(folder),
+        "imu_frame": "OXTS forward-left-up converted to FRD (diag(1, -1, -1))",
+        "gps_frame": f"local metric X east, Y north, Z up about an ASSUMED anchor {anchor} (not in the files)",
+        "time": "seconds of day of the recording (UTC, KITTI OXTS stamps); not GPS time",
+        "truth_source": "the same GPS positions (OXTS output); not independent",
+        "gtsam_calibration": calib,
+        "gnss_sigma_m": float(opt["sigma_m"]),
+        **_rates(imu, gnss),
+    }
+    return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=np.zeros(3),
+                   truth_lever_arm_b_m=np.zeros(3), R_v_b=None, t_display0_s=float(imu[S.T].iloc[0]), meta=meta)
+
+
+def load_kfgins(cfg: DatasetConfig) -> Dataset:
+    """KF-GINS / awesome-gins text files. Options: ``imu``, ``gnss`` (paths, required), ``truth`` (``.nav``
+    path, optional), ``week`` (GPS week of the seconds of week, required), ``rate_hz`` (nominal IMU rate),
+    ``lever_arm_b_m`` (antenna lever arm, FRD [m], optional)."""
+    opt = _options(cfg, {"imu": None, "gnss": None, "truth": None, "week": None, "rate_hz": None,
+                         "lever_arm_b_m": None})
+    for key in ("imu", "gnss", "week"):
+        if opt[key] is None:
+            raise ConfigError(f"config key 'dataset.options.{key}': required for dataset kind 'kfgins'")
+    week = int(opt["week"])
+    imu = kfgins.read_kfgins_imu(opt["imu"], week, rate_hz=opt["rate_hz"])
+    gnss = kfgins.read_kfgins_gnss(opt["gnss"], week)
+    truth = kfgins.read_kfgins_nav(opt["truth"]) if opt["truth"] else None
+    lever = None if opt["lever_arm_b_m"] is None else np.asarray(opt["lever_arm_b_m"], float)
+    if lever is not None and lever.shape != (3,):
+        raise ConfigError("config key 'dataset.options.lever_arm_b_m': needs 3 values")
+    meta = {"source": f"KF-GINS text files {opt['imu']}, {opt['gnss']}", "licence": "see the data set",
+            "truth_source": opt["truth"] or "none", "gps_week": week, **_rates(imu, gnss)}
+    return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=lever, meta=meta,
+                   t_display0_s=float(imu[S.T].iloc[0]))

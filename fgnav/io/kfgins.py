@@ -1,0 +1,140 @@
+"""Readers and writers for the KF-GINS / awesome-gins text formats (i2Nav-WHU KF-GINS, OB-GINS datasets).
+
+All files are whitespace separated, no header. Layouts (KF-GINS ``src/fileio/*fileloader.h``):
+
+IMU (``*.txt``, >= 7 columns)
+    ``sow  dθx dθy dθz [rad]  dvx dvy dvz [m/s]`` — GPS seconds of week, increments over (t[k-1], t[k]] (stamped at
+    the END of the interval), body frame forward-right-down. Extra columns (an odometer) are ignored. The file has
+    no week: the reader takes it as an argument. Mean rates = increment / Δt of the stamps; the first row and rows
+    after a gap (> 1.5 × the median Δt) use the nominal interval (``1 / rate_hz``, default the median Δt) — as
+    KF-GINS does for a first row.
+GNSS (7 or 13 columns)
+    7: ``sow  lat lon [deg]  h [m]  σN σE σD [m]``;
+    13: ``sow  lat lon h  vN vE vD [m/s]  σN σE σD [m]  σvN σvE σvD [m/s]`` (KF-GINS reads σ from columns 7-9
+    when there are 13). σD is the vertical sigma (``sigma_up_m``); vD -> ``vel_up_mps = -vD``.
+Truth ``.nav`` (11 columns)
+    ``week  sow  lat lon [deg]  h [m]  vN vE vD [m/s]  roll pitch yaw [deg]`` — yaw is the heading (wrapped to
+    [0, 360) on reading, written in (-180, 180]).
+
+Time in fgnav is GPS seconds since 1980-01-06 (``t_s = week · 604800 + sow``). Writers use ``%.17g`` so that a
+write -> read round trip reproduces every value to the last bit of the time stamps.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import schema as S
+from ..constants import SECONDS_PER_WEEK
+from ..rotations import wrap_180
+from .common import gps_seconds, gps_week_sow, numeric, rates_from_increments, read_csv_checked
+
+_FMT = "%.17g"
+
+
+def _read_table(path: str | Path, widths: tuple[int, ...] | None = None, min_width: int | None = None):
+    source = str(path)
+    raw = read_csv_checked(path, sep=r"\s+", header=None, dtype=str)
+    n = raw.shape[1]
+    if widths is not None and n not in widths:
+        raise S.InputError(f"expected {' or '.join(map(str, widths))} columns, found {n}", source, None, 0)
+    if min_width is not None and n < min_width:
+        raise S.InputError(f"expected at least {min_width} columns, found {n}", source, None, 0)
+    raw.columns = [f"col{j}" for j in range(n)]
+    return raw, source
+
+
+def read_kfgins_imu(path: str | Path, week: int, rate_hz: float | None = None) -> pd.DataFrame:
+    """KF-GINS IMU increments -> validated IMU DataFrame (mean rates, body FRD, GPS seconds).
+
+    Parameters
+    ----------
+    path : IMU text file
+    week : GPS week of the seconds of week in the file
+    rate_hz : nominal IMU rate, used for the first row and after gaps (default: 1 / median Δt)
+    """
+    raw, source = _read_table(path, min_width=7)
+    x = numeric(raw, [f"col{j}" for j in range(7)], source)
+    t = gps_seconds(week, x[:, 0])
+    rates, _ = rates_from_increments(t, x[:, 1:7], dt_nominal_s=(1.0 / rate_hz) if rate_hz else None)
+    df = pd.DataFrame({S.T: t})
+    for j, c in enumerate(S.GYRO + S.ACC):
+        df[c] = rates[:, j]
+    return S.validate_imu(df, source=source)
+
+
+def write_kfgins_imu(path: str | Path, imu: pd.DataFrame, rate_hz: float | None = None) -> int:
+    """Write an IMU DataFrame (mean rates) as KF-GINS increments; returns the GPS week of the first sample.
+
+    Increments = rate × Δt with the same Δt rule as :func:`read_kfgins_imu`. Seconds of week are relative to the
+    week of the first sample (they may exceed 604800 if the data cross a week boundary, as KF-GINS expects).
+    """
+    t = imu[S.T].to_numpy(float)
+    week = int(gps_week_sow(t[0])[0])
+    sow = t - week * SECONDS_PER_WEEK
+    rates = imu[S.GYRO + S.ACC].to_numpy(float)
+    _, dt = rates_from_increments(t, rates, dt_nominal_s=(1.0 / rate_hz) if rate_hz else None)
+    np.savetxt(path, np.column_stack([sow, rates * dt[:, None]]), fmt=_FMT)
+    return week
+
+
+def read_kfgins_gnss(path: str | Path, week: int) -> pd.DataFrame:
+    """KF-GINS GNSS file (7 or 13 columns) -> validated GNSS DataFrame."""
+    raw, source = _read_table(path, widths=(7, 13))
+    n = raw.shape[1]
+    x = numeric(raw, list(raw.columns), source)
+    df = pd.DataFrame({S.T: gps_seconds(week, x[:, 0]), S.LAT: x[:, 1], S.LON: x[:, 2], S.H: x[:, 3]})
+    if n == 7:
+        df["sigma_north_m"], df["sigma_east_m"], df["sigma_up_m"] = x[:, 4], x[:, 5], x[:, 6]
+    else:
+        df["sigma_north_m"], df["sigma_east_m"], df["sigma_up_m"] = x[:, 7], x[:, 8], x[:, 9]
+        df["vel_north_mps"], df["vel_east_mps"], df["vel_up_mps"] = x[:, 4], x[:, 5], -x[:, 6]
+        df["sigma_vel_north_mps"], df["sigma_vel_east_mps"], df["sigma_vel_up_mps"] = x[:, 10], x[:, 11], x[:, 12]
+    return S.validate_gnss(df, source=source)
+
+
+def write_kfgins_gnss(path: str | Path, gnss: pd.DataFrame, velocity: bool | None = None) -> int:
+    """Write GNSS fixes in the 7-column layout, or the 13-column one when ``velocity`` (default: if the frame
+    has velocity and velocity sigmas). Returns the GPS week the seconds of week refer to."""
+    t = gnss[S.T].to_numpy(float)
+    week = int(gps_week_sow(t[0])[0])
+    sow = t - week * SECONDS_PER_WEEK
+    has_vel = all(c in gnss for c in S.VEL + S.VEL_SIGMA)
+    if velocity is None:
+        velocity = has_vel
+    if velocity and not has_vel:
+        raise ValueError(f"13-column GNSS output needs the columns {S.VEL + S.VEL_SIGMA}")
+    pos = gnss[[S.LAT, S.LON, S.H]].to_numpy(float)
+    sig = gnss[S.POS_SIGMA].to_numpy(float)
+    if velocity:
+        v = gnss[S.VEL].to_numpy(float) * np.array([1.0, 1.0, -1.0])
+        cols = [sow, pos, v, sig, gnss[S.VEL_SIGMA].to_numpy(float)]
+    else:
+        cols = [sow, pos, sig]
+    np.savetxt(path, np.column_stack(cols), fmt=_FMT)
+    return week
+
+
+def read_kfgins_nav(path: str | Path) -> pd.DataFrame:
+    """KF-GINS truth ``.nav`` (11 columns) -> validated truth DataFrame."""
+    raw, source = _read_table(path, widths=(11,))
+    x = numeric(raw, list(raw.columns), source)
+    df = pd.DataFrame({S.T: gps_seconds(x[:, 0], x[:, 1]), S.LAT: x[:, 2], S.LON: x[:, 3], S.H: x[:, 4],
+                       "vel_north_mps": x[:, 5], "vel_east_mps": x[:, 6], "vel_up_mps": -x[:, 7],
+                       "roll_deg": x[:, 8], "pitch_deg": x[:, 9], "heading_deg": np.mod(x[:, 10], 360.0)})
+    return S.validate_truth(df, source=source)
+
+
+def write_kfgins_nav(path: str | Path, truth: pd.DataFrame) -> None:
+    """Write a truth/solution DataFrame (needs velocity and attitude) as a KF-GINS ``.nav`` file."""
+    missing = [c for c in S.VEL + S.ATT if c not in truth]
+    if missing:
+        raise ValueError(f".nav output needs the columns {missing}")
+    week, sow = gps_week_sow(truth[S.T].to_numpy(float))
+    v = truth[S.VEL].to_numpy(float) * np.array([1.0, 1.0, -1.0])
+    att = truth[S.ATT].to_numpy(float).copy()
+    att[:, 2] = wrap_180(att[:, 2])
+    np.savetxt(path, np.column_stack([week, sow, truth[[S.LAT, S.LON, S.H]].to_numpy(float), v, att]), fmt=_FMT)
