@@ -1,0 +1,161 @@
+"""Phone GNSS fixes → position sigmas and a horizontal velocity with sigmas (thesis §6.2.1).
+
+A phone reports latitude, longitude, height, a horizontal accuracy and a horizontal speed (Android
+``Location``: ``getAccuracy()`` is the radius of 68 % horizontal confidence; newer phones add a bearing, speed and
+bearing accuracies and a vertical accuracy). The thesis turned that into an e-frame position/velocity update:
+
+- velocity: the course made good from consecutive positions gives the direction, the reported speed the length,
+  ``v_N = s cos c``, ``v_E = s sin c``, ``v_U = 0``;
+- position sigmas: σ_U = 2 × horizontal accuracy; σ_N, σ_E the horizontal accuracy split along the course
+  (``σ_N = hacc |cos c|``, ``σ_E = hacc |sin c|``; ``pos_sigma_model="thesis"``) — or, model ``isotropic``,
+  the per-axis sigma of a circular Gaussian whose 68 % radius is hacc: ``σ = hacc / 1.5096``;
+- velocity sigmas by covariance propagation (first order) of ``v = s [cos c, sin c]``::
+
+      σ²_vN = cos²c σ_s² + s² sin²c σ_c²,   σ²_vE = sin²c σ_s² + s² cos²c σ_c²
+
+  with the course sigma of differenced positions ``σ_c = σ_⊥ / |Δr|`` (σ_⊥² = σ_h,a² + σ_h,b², per-axis
+  horizontal sigmas of the two fixes, isotropic model) and, when no speed accuracy is reported, the speed
+  sigma of the same differences along the track, ``σ_s = σ_∥ / Δt``. Reported speed / bearing accuracies replace
+  the propagated values. σ_vU is the propagated sigma of differenced heights, ``√(σ_U,a² + σ_U,b²) / Δt``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+
+from .. import schema as S
+from ..constants import DEG
+from ..frames import lla_to_ned
+
+#: optional columns a phone reader may provide beyond :mod:`fgnav.schema`
+SIGMA_SPEED = "sigma_speed_mps"
+SIGMA_COURSE = "sigma_course_deg"
+VACC = "vert_acc_m"
+#: 68 % radius of a circular 2-D Gaussian in units of its per-axis sigma: sqrt(-2 ln 0.32)
+R68_PER_SIGMA = float(np.sqrt(-2.0 * np.log(0.32)))
+#: thesis: vertical position sigma = 2 × horizontal accuracy
+VERTICAL_FACTOR = 2.0
+
+
+@dataclass(frozen=True)
+class PhoneGnssReport:
+    """How the velocities and sigmas were made.
+
+    course_source : per-epoch ``made_good`` / ``reported`` counts
+    pos_sigma_model : ``thesis`` or ``isotropic``
+    median_sigma_vel_h_mps : median horizontal velocity sigma √(σ_vN² + σ_vE²)
+    n_low_speed : epochs below ``min_speed_mps`` (course undefined: σ_c = π/√3, uniform course)
+    """
+
+    course_source: dict
+    pos_sigma_model: str
+    median_sigma_vel_h_mps: float
+    n_low_speed: int
+
+
+def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good", "reported"] = "auto",
+                        pos_sigma_model: Literal["thesis", "isotropic"] = "thesis", min_speed_mps: float = 0.5,
+                        min_split_fraction: float = 0.1, source: str = "") -> tuple[pd.DataFrame, PhoneGnssReport]:
+    """GNSS DataFrame with ``vel_*`` and ``sigma_vel_*`` (and position sigmas) from phone fixes.
+
+    Parameters
+    ----------
+    fixes : DataFrame with ``t_s, lat_deg, lon_deg, h_m, horiz_acc_m, speed_mps`` and optionally
+        ``course_deg`` (reported bearing, clockwise from north), ``sigma_speed_mps``, ``sigma_course_deg``,
+        ``vert_acc_m``
+    course : ``made_good`` (thesis: from the positions k-1 → k+1; one-sided at the ends), ``reported`` (the
+        bearing column), ``auto`` (the bearing where finite and the speed ≥ ``min_speed_mps``, else made good)
+    pos_sigma_model : see module docstring; ``thesis`` sigmas are floored at ``min_split_fraction`` × hacc so
+        that the axis across the course never gets a zero sigma
+    min_speed_mps : below it the course carries no information (σ_c = π/√3) — the velocity is still s·[cos, sin]
+    source : name for error messages
+
+    Returns
+    -------
+    (validated GNSS DataFrame, :class:`PhoneGnssReport`)
+    """
+    for col in (S.T, S.LAT, S.LON, S.H, S.HACC, S.SPEED):
+        if col not in fixes.columns:
+            raise S.InputError(f"phone fixes need column {col!r}", source, col)
+    df = fixes.reset_index(drop=True)
+    n = len(df)
+    t = df[S.T].to_numpy(float)
+    lat = df[S.LAT].to_numpy(float) * DEG
+    lon = df[S.LON].to_numpy(float) * DEG
+    h = df[S.H].to_numpy(float)
+    hacc = df[S.HACC].to_numpy(float)
+    speed = df[S.SPEED].to_numpy(float)
+    if n < 2:
+        raise S.InputError("need at least 2 fixes for a course made good", source, S.T)
+    ned = lla_to_ned(lat, lon, h, (lat[0], lon[0], h[0]))
+    # differencing pairs: central (k-1, k+1), one-sided at the ends
+    ia = np.concatenate([[0], np.arange(0, n - 2), [n - 2]])
+    ib = np.concatenate([[1], np.arange(2, n), [n - 1]])
+    dN = ned[ib, 0] - ned[ia, 0]
+    dE = ned[ib, 1] - ned[ia, 1]
+    dt = t[ib] - t[ia]
+    dist = np.hypot(dN, dE)
+    c_made = np.arctan2(dE, dN)
+    sig_h_axis = hacc / R68_PER_SIGMA
+    sig_perp = np.sqrt(sig_h_axis[ia] ** 2 + sig_h_axis[ib] ** 2)
+    sig_c_made = np.where(dist > 0, sig_perp / np.maximum(dist, 1e-9), np.inf)
+
+    rep_c = df[S.COURSE].to_numpy(float) * DEG if S.COURSE in df.columns else np.full(n, np.nan)
+    if course == "made_good":
+        use_rep = np.zeros(n, bool)
+    elif course == "reported":
+        if S.COURSE not in df.columns:
+            raise S.InputError("course='reported' needs a course_deg column", source, S.COURSE)
+        use_rep = np.isfinite(rep_c)
+    elif course == "auto":
+        use_rep = np.isfinite(rep_c) & (speed >= min_speed_mps)
+    else:
+        raise ValueError(f"course must be 'auto', 'made_good' or 'reported', got {course!r}")
+    c = np.where(use_rep, rep_c, c_made)
+    sig_c = sig_c_made.copy()
+    if SIGMA_COURSE in df.columns:
+        rep_sc = df[SIGMA_COURSE].to_numpy(float) * DEG
+        sig_c = np.where(use_rep & np.isfinite(rep_sc) & (rep_sc > 0), rep_sc, sig_c)
+    low = speed < min_speed_mps
+    sig_c = np.where(low, np.pi / np.sqrt(3.0), np.minimum(sig_c, np.pi / np.sqrt(3.0)))
+
+    sig_s = sig_perp / np.maximum(dt, 1e-9)  # along-track sigma of the same differences (isotropic: = σ_⊥)
+    if SIGMA_SPEED in df.columns:
+        rep_ss = df[SIGMA_SPEED].to_numpy(float)
+        sig_s = np.where(np.isfinite(rep_ss) & (rep_ss > 0), rep_ss, sig_s)
+
+    cc, sc = np.cos(c), np.sin(c)
+    v_n, v_e = speed * cc, speed * sc
+    # covariance propagation of v = s [cos c, sin c]
+    s_vn = np.sqrt(cc**2 * sig_s**2 + speed**2 * sc**2 * sig_c**2)
+    s_ve = np.sqrt(sc**2 * sig_s**2 + speed**2 * cc**2 * sig_c**2)
+    if pos_sigma_model == "thesis":
+        floor = min_split_fraction * hacc
+        s_n = np.maximum(hacc * np.abs(cc), floor)
+        s_e = np.maximum(hacc * np.abs(sc), floor)
+    elif pos_sigma_model == "isotropic":
+        s_n = s_e = sig_h_axis
+    else:
+        raise ValueError(f"pos_sigma_model must be 'thesis' or 'isotropic', got {pos_sigma_model!r}")
+    s_u = VERTICAL_FACTOR * hacc
+    if VACC in df.columns:
+        va = df[VACC].to_numpy(float)
+        s_u = np.where(np.isfinite(va) & (va > 0), va, s_u)
+    s_vu = np.sqrt(s_u[ia] ** 2 + s_u[ib] ** 2) / np.maximum(dt, 1e-9)
+
+    out = pd.DataFrame({S.T: t, S.LAT: df[S.LAT].to_numpy(float), S.LON: df[S.LON].to_numpy(float), S.H: h,
+                        S.POS_SIGMA[0]: s_n, S.POS_SIGMA[1]: s_e, S.POS_SIGMA[2]: s_u,
+                        S.VEL[0]: v_n, S.VEL[1]: v_e, S.VEL[2]: np.zeros(n),
+                        S.VEL_SIGMA[0]: s_vn, S.VEL_SIGMA[1]: s_ve, S.VEL_SIGMA[2]: s_vu,
+                        S.SPEED: speed, S.COURSE: np.mod(c / DEG, 360.0), S.HACC: hacc})
+    for extra in (S.QUALITY, S.NSAT):
+        if extra in df.columns:
+            out[extra] = df[extra].to_numpy()
+    out = S.validate_gnss(out, source)
+    rep = PhoneGnssReport({"made_good": int(np.sum(~use_rep)), "reported": int(np.sum(use_rep))}, pos_sigma_model,
+                          float(np.median(np.hypot(s_vn, s_ve))), int(np.sum(low)))
+    return out, rep
