@@ -139,7 +139,8 @@ def _bracket(t_tr: np.ndarray, t_s: np.ndarray, max_gap_s: float | None):
     if max_gap_s is None:
         max_gap_s = TRUTH_GAP_FACTOR * float(np.median(dt_tr))
     k = np.clip(np.searchsorted(t_tr, t_s, side="right") - 1, 0, t_tr.size - 2)
-    ok = (t_s >= t_tr[0]) & (t_s <= t_tr[-1]) & (dt_tr[k] <= max_gap_s + 1e-9)
+    on_sample = (t_s == t_tr[k]) | (t_s == t_tr[k + 1])  # a truth epoch next to a gap is still usable
+    ok = (t_s >= t_tr[0]) & (t_s <= t_tr[-1]) & ((dt_tr[k] <= max_gap_s + 1e-9) | on_sample)
     tau = (t_s - t_tr[k]) / dt_tr[k]
     return ok, k, tau
 
@@ -193,6 +194,9 @@ def compute_errors(traj: pd.DataFrame | Solution, truth: pd.DataFrame, *,
     """
     if isinstance(traj, Solution):
         traj = traj.traj
+    missing = [c for c in S.SOLUTION_COLUMNS if c not in traj.columns]
+    if missing:
+        traj = traj.assign(**{c: np.nan for c in missing})
     if point not in (POINT_IMU, POINT_ANTENNA):
         raise ValueError(f"point must be 'imu' or 'antenna', got {point!r}")
     l_truth = np.zeros(3) if truth_lever_arm_b_m is None else np.asarray(truth_lever_arm_b_m, float).reshape(3)

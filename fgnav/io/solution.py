@@ -46,7 +46,7 @@ def _read_csv(path: str | Path) -> tuple[pd.DataFrame, str]:
     if not path.is_file():
         raise InputError("file does not exist", src)
     try:
-        df = pd.read_csv(path, skipinitialspace=True, float_precision="round_trip")
+        df = pd.read_csv(path, skipinitialspace=True)
     except pd.errors.EmptyDataError:
         raise InputError("empty file", src) from None
     except (pd.errors.ParserError, UnicodeDecodeError) as e:

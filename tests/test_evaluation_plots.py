@@ -1,0 +1,74 @@
+"""Figures: smoke tests with the Agg canvas (files exist, are PNG, are not empty; no temporary files left)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fgnav import schema as S
+from fgnav.backends.gnss import run as run_gnss
+from fgnav.config import EvaluationConfig, SectionConfig
+from fgnav.evaluation import evaluate, make_figures
+from test_evaluation_fixtures import T0_S, circle_truth, make_dataset, make_solution, offset_positions
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+MIN_PNG_BYTES = 5000  # a 150 dpi figure with axes and lines is far larger
+
+
+@pytest.fixture(scope="module")
+def run_data():
+    rng = np.random.default_rng(3)
+    truth = circle_truth(rate_hz=10.0, duration_s=200.0)
+    data = make_dataset(truth, lever_arm_b_m=np.array([0.3, 0.0, -1.0]), outages=[(T0_S + 60.0, T0_S + 90.0)],
+                        sections={"loop": (T0_S + 100.0, T0_S + 150.0)})
+    traj = offset_positions(truth, rng.normal(0.0, 0.2, size=(len(truth), 3)))
+    traj["heading_deg"] = np.mod(truth["heading_deg"] + rng.normal(0.0, 0.5, len(truth)), 360.0)
+    for c, s in zip([*S.POS_SIGMA, *S.VEL_SIGMA, *S.ATT_SIGMA], [0.2, 0.2, 0.3, 0.05, 0.05, 0.05, 0.1, 0.1, 0.5]):
+        traj[c] = s
+    ekf = make_solution(traj, alignment_time_s=T0_S + 5.0)
+    return data, ekf, run_gnss(data, None)
+
+
+def _check_pngs(paths, out_dir):
+    assert paths, "no figure written"
+    for p in paths:
+        assert p.is_file() and p.parent == out_dir
+        blob = p.read_bytes()
+        assert blob[:8] == PNG_MAGIC
+        assert len(blob) > MIN_PNG_BYTES
+    assert not [p for p in out_dir.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_figures_of_two_solutions_are_written(tmp_path, run_data):
+    data, ekf, gnss = run_data
+    cfg = EvaluationConfig(sections=[SectionConfig("early", 10.0, 40.0)])
+    m = evaluate(ekf, data, cfg)
+    out = tmp_path / "figures"
+    paths = make_figures({"ekf": ekf, "gnss": gnss}, data, [m, evaluate(gnss, data, cfg)], out)
+    names = {p.name for p in paths}
+    assert names == {"trajectory.png", "position_errors.png", "velocity_errors.png", "attitude_errors.png",
+                     "gnss_sigmas.png", "heading.png"}
+    _check_pngs(paths, out)
+
+
+def test_figures_without_reference_and_without_attitude(tmp_path, run_data):
+    data, _, gnss = run_data
+    bare = make_dataset(data.truth)
+    bare.truth = None
+    paths = make_figures(gnss, bare, None, tmp_path)
+    # no reference: no difference figures; the gnss solution has no heading: no heading figure
+    assert {p.name for p in paths} == {"trajectory.png", "gnss_sigmas.png"}
+    _check_pngs(paths, tmp_path)
+
+
+def test_make_figures_leaves_no_open_pyplot_figures(tmp_path, run_data):
+    # figures are Figure objects on an Agg canvas: nothing accumulates in pyplot's global figure list
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data, ekf, _ = run_data
+    before = list(plt.get_fignums())
+    make_figures(ekf, data, None, tmp_path)
+    assert plt.get_fignums() == before
