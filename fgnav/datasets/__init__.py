@@ -26,6 +26,7 @@ _LOADERS: dict[str, str] = {
     "nagoya": "fgnav.datasets.synthetic:load_nagoya",
     "hguide-motox": "fgnav.datasets.synthetic:load_hguide_motox",
     "sim": "fgnav.datasets.synthetic:load_sim",
+    "rtklib-car-spp": "fgnav.datasets.synthetic:load_rtklib_car_spp",
 }
 
 

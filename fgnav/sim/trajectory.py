@@ -394,7 +394,7 @@ def _pspline_fit(knots, k, t_val, y_val, w_val, t_der=None, y_der=None, w_der=No
     return BSpline(knots, np.asarray(c).reshape(n, -1), k)
 
 
-def from_reference(ref: pd.DataFrame, knot_spacing_s: float = 0.4, sigma_pos_m: float = 0.02,
+def from_reference(ref: pd.DataFrame, knot_spacing_s: float = 0.2, sigma_pos_m: float = 0.02,
                    sigma_vel_mps: float = 0.02, sigma_att_deg: float = 0.02, sigma_jerk_mps3: float = 5.0,
                    sigma_ang_jerk_radps3: float = 2.0, anchor_lla=None) -> Trajectory:
     """Fit a smooth trajectory through a reference (position, velocity and attitude).
