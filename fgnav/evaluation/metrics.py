@@ -193,13 +193,9 @@ def solution_errors(solution: Solution, dataset: Dataset, eval_cfg: EvaluationCo
     eval_cfg = eval_cfg or EvaluationConfig()
     if dataset.truth is None:
         raise ValueError(f"dataset {dataset.name!r} has no reference trajectory")
-    err = compute_errors(solution.traj, dataset.truth, truth_lever_arm_b_m=dataset.truth_lever_arm_b_m,
-                         point=solution.info.get("point", POINT_IMU), antenna_lever_arm_b_m=dataset.lever_arm_b_m)
-    if resample and eval_cfg.rate_hz > 0:
-        attrs = dict(err.attrs)
-        err = err.iloc[resample_indices(err[S.T].to_numpy(float), eval_cfg.rate_hz)].reset_index(drop=True)
-        err.attrs.update(attrs)
-    return err
+    return compute_errors(solution.traj, dataset.truth, truth_lever_arm_b_m=dataset.truth_lever_arm_b_m,
+                          point=solution.info.get("point", POINT_IMU), antenna_lever_arm_b_m=dataset.lever_arm_b_m,
+                          rate_hz=eval_cfg.rate_hz if resample else 0.0)
 
 
 def _data_duration_s(solution: Solution, dataset: Dataset) -> float:

@@ -15,6 +15,7 @@ library never touches the global backend or opens a window. Each file is written
 from __future__ import annotations
 
 import logging
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from ..config import EvaluationConfig
 from ..frames import lla_to_ned
 from ..types import Dataset, Solution
 from ..util import atomic_open
-from .errors import ATT_ERR, POS_ERR, SIGMA_OF, VEL_ERR
+from .errors import ATT_ERR, POS_ERR, SIGMA_OF, VEL_ERR, EvaluationWarning
 from .metrics import ALL, CONVERGED, solution_errors
 
 log = logging.getLogger(__name__)
@@ -274,7 +275,9 @@ def make_figures(solutions: Solution | Sequence[Solution] | Mapping[str, Solutio
         for s, lab in zip(sols, labels):
             if len(s.traj) == 0:
                 continue
-            errs.append(solution_errors(s, dataset, eval_cfg))
+            with warnings.catch_warnings():  # evaluate() has already reported what the alignment could not do
+                warnings.simplefilter("ignore", EvaluationWarning)
+                errs.append(solution_errors(s, dataset, eval_cfg))
             elabs.append(lab)
         if errs:
             for cols, name, title in ((POS_ERR, "position_errors.png", "position difference solution − reference"),
