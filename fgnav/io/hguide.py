@@ -170,7 +170,8 @@ def read_imu(folder: Path, clock: ClockFit, meta: dict) -> pd.DataFrame:
     x = numeric(raw.loc[keep], ["SystemTov", *inc_cols], src, file_rows=file_rows[keep])
     rows = file_rows[keep]
     t = clock(x[:, 0])
-    rates, _ = rates_from_increments(t, x[:, 1:])
+    # Δt on the GPS clock from system-time differences (GPS seconds ~1.3e9 as float64 resolve only ~0.24 µs)
+    rates, _ = rates_from_increments(clock.scale * (x[:, 0] - x[0, 0]), x[:, 1:])
     R_g, R_a = R_body_sensor(meta)
     gyro_b = rates[:, :3] @ R_g.T   # x_b = R_b_sensor @ x_sensor, row-wise
     acc_b = rates[:, 3:] @ R_a.T

@@ -59,7 +59,8 @@ def read_kfgins_imu(path: str | Path, week: int, rate_hz: float | None = None) -
     raw, source = _read_table(path, min_width=7)
     x = numeric(raw, [f"col{j}" for j in range(7)], source)
     t = gps_seconds(week, x[:, 0])
-    rates, _ = rates_from_increments(t, x[:, 1:7], dt_nominal_s=(1.0 / rate_hz) if rate_hz else None)
+    # Δt from the seconds of week: GPS seconds (~1.4e9) as float64 resolve only ~0.24 µs
+    rates, _ = rates_from_increments(x[:, 0], x[:, 1:7], dt_nominal_s=(1.0 / rate_hz) if rate_hz else None)
     df = pd.DataFrame({S.T: t})
     for j, c in enumerate(S.GYRO + S.ACC):
         df[c] = rates[:, j]
@@ -76,7 +77,7 @@ def write_kfgins_imu(path: str | Path, imu: pd.DataFrame, rate_hz: float | None 
     week = int(gps_week_sow(t[0])[0])
     sow = t - week * SECONDS_PER_WEEK
     rates = imu[S.GYRO + S.ACC].to_numpy(float)
-    _, dt = rates_from_increments(t, rates, dt_nominal_s=(1.0 / rate_hz) if rate_hz else None)
+    _, dt = rates_from_increments(sow, rates, dt_nominal_s=(1.0 / rate_hz) if rate_hz else None)
     np.savetxt(path, np.column_stack([sow, rates * dt[:, None]]), fmt=_FMT)
     return week
 
