@@ -60,6 +60,8 @@ class GnssAidingConfig:
     vel_sigma_floor_mps: float = 0.02
     pos_sigma_scale: float = 1.0
     vel_sigma_scale: float = 1.0
+    #: velocity sigma used when the fixes carry velocity without sigmas [m/s]
+    vel_sigma_default_mps: float = 0.1
     #: innovation gating: chi-square probability (0 disables gating)
     gate_probability: float = 0.9999
     #: robust kernel for graph factors
@@ -69,7 +71,7 @@ class GnssAidingConfig:
     def __post_init__(self):
         check(len(self.lever_arm_b_m) in (0, 3), "aiding.gnss.lever_arm_b_m", "must have 3 elements or be empty")
         for name in ("pos_sigma_floor_m", "vel_sigma_floor_mps", "pos_sigma_scale", "vel_sigma_scale",
-                     "lever_arm_sigma_m", "robust_k"):
+                     "vel_sigma_default_mps", "lever_arm_sigma_m", "robust_k"):
             check(getattr(self, name) > 0, f"aiding.gnss.{name}", f"must be > 0, got {getattr(self, name)!r}")
         check(0 <= self.gate_probability < 1, "aiding.gnss.gate_probability", "must be in [0, 1)")
 
@@ -90,6 +92,9 @@ class ConstraintConfig:
     zupt_gyro_std_radps: float = 0.01
     zupt_acc_std_mps2: float = 0.1
     zupt_sigma_mps: float = 0.01
+    #: an IMU-stillness ZUPT is applied only while the backend's own speed is below this [m/s]
+    #: (steady driving without vibration looks still to an IMU)
+    zupt_imu_max_speed_mps: float = 1.0
     nhc: bool = True
     nhc_sigma_lateral_mps: float = 0.1
     nhc_sigma_vertical_mps: float = 0.1
@@ -106,7 +111,7 @@ class ConstraintConfig:
         check(len(self.mounting_rpy_deg) in (0, 3), "aiding.constraints.mounting_rpy_deg", "3 elements or empty")
         check(len(self.nhc_point_b_m) == 3, "aiding.constraints.nhc_point_b_m", "must have 3 elements")
         for name in ("zupt_gnss_speed_mps", "zupt_window_s", "zupt_gyro_std_radps", "zupt_acc_std_mps2",
-                     "zupt_sigma_mps", "nhc_sigma_lateral_mps", "nhc_sigma_vertical_mps"):
+                     "zupt_sigma_mps", "zupt_imu_max_speed_mps", "nhc_sigma_lateral_mps", "nhc_sigma_vertical_mps"):
             check(getattr(self, name) > 0, f"aiding.constraints.{name}", f"must be > 0, got {getattr(self, name)!r}")
 
 

@@ -1,0 +1,243 @@
+"""Initial alignment without hand-fed states (thesis "Alignment and calibration"), shared by every backend.
+
+``align(dataset, cfg) -> InitialState`` at the IMU point, at an IMU sample time:
+
+1. Alignment epoch: the first available GNSS fix whose horizontal speed exceeds ``alignment.min_speed_mps`` while the
+   yaw rate (gyro projected on the gravity direction, mean over the preceding second) is below
+   ``alignment.max_yaw_rate_radps`` (override: ``alignment.t_start_s`` = the first fix at or after it).
+2. Static period: the last run of IMU stillness (:func:`fgnav.models.stillness.detect_stillness`) of at least
+   ``alignment.static_min_s`` ending before the alignment epoch (and at most ``MAX_BRIDGE_S`` before it).
+   - Coarse roll/pitch from its mean specific force: pitch = atan2(f_x, √(f_y²+f_z²)), roll = atan2(−f_y, −f_z)
+     (body FRD; thesis: f_y = g sin pitch, f_x = −g sin roll in its right-forward-up frame).
+   - Turn-on biases (thesis): b_g = mean(ω̃) − R_b_n ω_ie^n, b_a = mean(f̃) − R_b_n (0, 0, −g) (only the component
+     along gravity is observable; the horizontal part is absorbed by the tilt).
+   - The attitude is carried from the end of the static period to the alignment epoch by integrating the
+     bias-corrected gyros (Earth rate removed); the heading at the static period follows from the one at the
+     alignment epoch, and the Earth-rate part of the gyro bias is recomputed with it (two passes).
+   Without a static period: roll/pitch from the mean specific force over the second before the alignment epoch
+   (quasi-static assumption), biases zero (or configured) with the turn-on sigmas.
+3. Kinematic heading: course of the GNSS velocity, atan2(v_E, v_N); σ_ψ = max(σ_v / v_h, ``sigma_heading_deg``).
+4. Position and velocity moved from the antenna to the IMU with the lever arm (:func:`initial_calib`):
+   p_imu = p_ant − R_n_b l_b, v_imu = v_ant − R_n_b (ω_nb × l_b), and extrapolated to the IMU sample time.
+
+Every automatic choice goes into ``InitialState.info``; every value can be overridden in ``[alignment]``.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from .. import schema as S
+from ..config import Config, ConfigError
+from ..constants import DEG, OMEGA_IE_RADPS
+from ..frames import lla_to_ecef, ecef_to_lla, normal_gravity, R_ecef_ned
+from ..models.installation import initial_calib
+from ..models.stillness import detect_stillness, still_runs
+from ..models.stream import gnss_table, imu_arrays
+from ..rotations import R_to_euler, euler_to_R, exp_so3, wrap_pi
+from ..types import Dataset, InitialState
+from .noise import to_si
+
+#: longest time the attitude is carried by gyro integration from a static period to the alignment epoch [s]
+MAX_BRIDGE_S = 120.0
+#: window before the alignment epoch for the yaw-rate check and the quasi-static tilt [s]
+YAW_WINDOW_S = 1.0
+
+
+def _omega_ie_ned(lat_rad: float) -> np.ndarray:
+    return OMEGA_IE_RADPS * np.array([np.cos(lat_rad), 0.0, -np.sin(lat_rad)])
+
+
+def _tilt_from_f(f_b: np.ndarray) -> tuple[float, float]:
+    """(roll, pitch) [rad] from a mean specific force at rest, body FRD."""
+    roll = float(np.arctan2(-f_b[1], -f_b[2]))
+    pitch = float(np.arctan2(f_b[0], np.hypot(f_b[1], f_b[2])))
+    return roll, pitch
+
+
+def _velocities(g) -> np.ndarray:
+    """GNSS NED velocity (n, 3): reported, or central differences of the positions where absent."""
+    v = g.vel_ned_mps.copy()
+    missing = ~np.all(np.isfinite(v), axis=1)
+    if missing.any() and g.n >= 2:
+        r = lla_to_ecef(g.lat_rad, g.lon_rad, g.h_m)
+        i = np.arange(g.n)
+        lo, hi = np.maximum(i - 1, 0), np.minimum(i + 1, g.n - 1)
+        dt = g.t_s[hi] - g.t_s[lo]
+        d_ecef = (r[hi] - r[lo]) / np.where(dt > 0, dt, np.nan)[:, None]
+        d_ned = np.einsum("nji,nj->ni", R_ecef_ned(g.lat_rad, g.lon_rad), d_ecef)
+        v[missing] = d_ned[missing]
+    return v
+
+
+def _integrate(R_n_b: np.ndarray, gyro: np.ndarray, dt: np.ndarray, bias: np.ndarray, lat_rad: float) -> np.ndarray:
+    """Carry R_ned_b through gyro samples (bias and Earth rate removed; transport rate neglected)."""
+    w_ie_n = _omega_ie_ned(lat_rad)
+    R = R_n_b.copy()
+    for w, d in zip(gyro, dt):
+        R = R @ exp_so3((w - bias - R.T @ w_ie_n) * d)
+    return R
+
+
+def align(dataset: Dataset, cfg: Config) -> InitialState:
+    """Initial state at the IMU from the data alone (see module docstring); overrides from ``cfg.alignment``."""
+    ac = cfg.alignment
+    noise = to_si(cfg.imu)
+    info: dict = {}
+    t, gyro, acc = imu_arrays(dataset)
+    g = gnss_table(dataset, cfg)
+    if g.n == 0:
+        raise ValueError("alignment needs at least one GNSS fix")
+    calib, cinfo = initial_calib(dataset, cfg)
+    info.update(cinfo)
+    lever = calib.lever_arm_b_m
+    lat0, h0 = float(g.lat_rad[0]), float(g.h_m[0])
+    grav = float(normal_gravity(lat0, h0))
+    still = detect_stillness(dataset.imu, cfg.aiding.constraints, lat0, h0)
+    v_ned = _velocities(g)
+    speed_h = np.hypot(v_ned[:, 0], v_ned[:, 1])
+    info["velocity_source"] = "reported" if np.all(np.isfinite(g.vel_ned_mps)) else "reported/differenced"
+
+    # --- 1. alignment epoch -----------------------------------------------------------------
+    in_imu = (g.t_s > t[0] + YAW_WINDOW_S) & (g.t_s <= t[-1])
+    if ac.mode == "given" and (ac.roll_deg is None or ac.pitch_deg is None or ac.heading_deg is None):
+        raise ConfigError("config key 'alignment.mode': 'given' needs roll_deg, pitch_deg and heading_deg")
+    if ac.t_start_s is not None:
+        cand = np.flatnonzero(in_imu & (g.t_s >= ac.t_start_s - 1e-9))
+        if cand.size == 0:
+            raise ConfigError(f"config key 'alignment.t_start_s': no GNSS fix at or after {ac.t_start_s}")
+        k_fix = int(cand[0])
+        info["alignment_epoch_source"] = "config t_start_s"
+    else:
+        k_fix = -1
+        for k in np.flatnonzero(in_imu & (speed_h > ac.min_speed_mps)):
+            w_sel = (t > g.t_s[k] - YAW_WINDOW_S) & (t <= g.t_s[k])
+            f_m = acc[w_sel].mean(axis=0)
+            down_b = -f_m / np.linalg.norm(f_m)
+            yaw_rate = float(gyro[w_sel].mean(axis=0) @ down_b)
+            if abs(yaw_rate) < ac.max_yaw_rate_radps:
+                k_fix = int(k)
+                info["alignment_yaw_rate_radps"] = yaw_rate
+                break
+        if k_fix < 0:
+            need_heading = ac.heading_deg is None
+            k_fix = int(np.flatnonzero(in_imu)[0]) if in_imu.any() else 0
+            if need_heading:
+                warnings.warn(f"alignment: GNSS speed never exceeds {ac.min_speed_mps} m/s with a low yaw rate; "
+                              "heading unknown (0 deg, sigma 180 deg)", stacklevel=2)
+            info["alignment_epoch_source"] = "first fix (no kinematic heading possible)"
+        else:
+            info["alignment_epoch_source"] = "first fix above min_speed_mps with low yaw rate"
+    t_fix = float(g.t_s[k_fix])
+    info["alignment_fix_time_s"] = t_fix
+    info["alignment_speed_mps"] = float(speed_h[k_fix])
+    k_imu = int(np.clip(np.searchsorted(t, t_fix), 0, t.size - 1))
+    t_state = float(t[k_imu])
+
+    # --- 2. static period ------------------------------------------------------------------------
+    static = None
+    moving_fix_t = g.t_s[np.isfinite(speed_h) & (speed_h > cfg.aiding.constraints.zupt_gnss_speed_mps)]
+    for a, b in reversed(still_runs(t, still)):
+        # end the run before the first GNSS fix that shows motion (a smooth start can look still to the IMU)
+        k_mv = np.searchsorted(moving_fix_t, t[a])
+        if k_mv < moving_fix_t.size:
+            b = min(b, int(np.searchsorted(t, moving_fix_t[k_mv] - 1.0)))
+        if b <= a:
+            continue
+        # the detector's flag at b describes the window ending at b: the static data start one window earlier
+        a0 = int(np.searchsorted(t, t[a] - cfg.aiding.constraints.zupt_window_s))
+        if t[b] <= t_fix and t[b] - t[a0] >= ac.static_min_s and t_fix - t[b] <= MAX_BRIDGE_S:
+            static = (a0, b)
+            break
+    # heading at the alignment epoch
+    if ac.heading_deg is not None:
+        heading = ac.heading_deg * DEG
+        sig_heading = ac.sigma_heading_deg * DEG
+        info["heading_source"] = "config"
+    elif speed_h[k_fix] > ac.min_speed_mps or ac.t_start_s is not None:
+        heading = float(np.arctan2(v_ned[k_fix, 1], v_ned[k_fix, 0]))
+        sv = g.sigma_vel_ned_mps[k_fix, :2]
+        sv_h = float(np.max(sv)) if np.all(np.isfinite(sv)) else cfg.aiding.gnss.vel_sigma_default_mps
+        sig_heading = max(sv_h / max(speed_h[k_fix], 1e-3), ac.sigma_heading_deg * DEG)
+        info["heading_source"] = "kinematic (GNSS course)"
+    else:
+        heading, sig_heading = 0.0, np.pi
+        info["heading_source"] = "unknown (0, sigma 180 deg)"
+
+    bg = np.zeros(3)
+    ba = np.zeros(3)
+    sig_bg = np.full(3, noise.gyro_turn_on_sigma_radps)
+    sig_ba = np.full(3, noise.acc_turn_on_sigma_mps2)
+    if static is not None:
+        a, b = static
+        f_mean = acc[a:b + 1].mean(axis=0)
+        w_mean = gyro[a:b + 1].mean(axis=0)
+        n_s = b + 1 - a
+        roll, pitch = _tilt_from_f(f_mean)
+        info["static_period_s"] = (float(t[a]), float(t[b]))
+        info["tilt_source"] = "static coarse alignment"
+        seg = slice(b + 1, k_imu + 1)
+        dt_seg = np.diff(t[b:k_imu + 1])
+        w_ie_n = _omega_ie_ned(lat0)
+        heading_static = 0.0
+        for _ in range(2):  # pass 1: vertical Earth rate only; pass 2: full Earth rate with the derived heading
+            R_s = euler_to_R(roll, pitch, heading_static)
+            bg_s = w_mean - R_s.T @ w_ie_n
+            R_a = _integrate(R_s, gyro[seg], dt_seg, bg_s, lat0)
+            heading_static = float(wrap_pi(heading_static + heading - R_to_euler(R_a)[2]))
+        if ac.estimate_gyro_bias_from_static:
+            bg = bg_s
+            # per-sample spread -> sigma of the mean, never below the Gauss-Markov sigma
+            sig_bg = np.maximum(3.0 * gyro[a:b + 1].std(axis=0) / np.sqrt(n_s), noise.gyro_bias_sigma_radps)
+            info["gyro_bias_source"] = "static mean minus Earth rate"
+        else:
+            info["gyro_bias_source"] = "zero (estimate_gyro_bias_from_static = false)"
+        ba = f_mean - R_s.T @ np.array([0.0, 0.0, -grav])
+        info["acc_bias_source"] = "static mean minus gravity (component along gravity only)"
+        R_n_b = euler_to_R(*R_to_euler(R_a)[:2], heading)
+        roll_a, pitch_a = R_to_euler(R_a)[:2]
+        info["heading_at_static_deg"] = heading_static / DEG
+    else:
+        w_sel = (t > t_fix - YAW_WINDOW_S) & (t <= t_fix)
+        roll_a, pitch_a = _tilt_from_f(acc[w_sel].mean(axis=0))
+        info["tilt_source"] = "quasi-static mean specific force before the alignment epoch (no static period)"
+        info["gyro_bias_source"] = "zero (no static period)"
+        info["acc_bias_source"] = "zero (no static period)"
+    if ac.roll_deg is not None:
+        roll_a = ac.roll_deg * DEG
+        info["tilt_source"] += "; roll from config"
+    if ac.pitch_deg is not None:
+        pitch_a = ac.pitch_deg * DEG
+        info["tilt_source"] += "; pitch from config"
+    if len(ac.gyro_bias_radps) == 3:
+        bg = np.array(ac.gyro_bias_radps, float)
+        info["gyro_bias_source"] = "config"
+    if len(ac.acc_bias_mps2) == 3:
+        ba = np.array(ac.acc_bias_mps2, float)
+        info["acc_bias_source"] = "config"
+    R_n_b = euler_to_R(roll_a, pitch_a, heading)
+
+    # --- 4. antenna -> IMU, fix time -> IMU sample time ----------------------------------------
+    w_sel = (t > t_fix - 0.1) & (t <= t_fix)
+    w_b = (gyro[w_sel].mean(axis=0) if w_sel.any() else np.zeros(3)) - bg
+    w_nb_b = w_b - R_n_b.T @ _omega_ie_ned(float(g.lat_rad[k_fix]))
+    v_ant = v_ned[k_fix] if np.all(np.isfinite(v_ned[k_fix])) else np.zeros(3)
+    v_imu = v_ant - R_n_b @ np.cross(w_nb_b, lever)
+    R_e_n = R_ecef_ned(g.lat_rad[k_fix], g.lon_rad[k_fix])
+    p_ant = lla_to_ecef(g.lat_rad[k_fix], g.lon_rad[k_fix], g.h_m[k_fix])
+    p_imu = p_ant - R_e_n @ (R_n_b @ lever) + R_e_n @ v_imu * (t_state - t_fix)
+    lat, lon, h = ecef_to_lla(p_imu)
+    info["state_time_s"] = t_state
+    info["roll_pitch_heading_deg"] = [float(roll_a / DEG), float(pitch_a / DEG), float(heading / DEG)]
+    info["gyro_bias_deg_per_h"] = (bg / (DEG / 3600.0)).tolist()
+    info["acc_bias_mg"] = (ba / 9.80665e-3).tolist()
+
+    sig_pos = np.maximum(ac.sigma_pos_m, g.sigma_ned_m[k_fix])
+    sig_att = np.array([ac.sigma_roll_pitch_deg * DEG, ac.sigma_roll_pitch_deg * DEG, sig_heading])
+    info["sigma_heading_deg"] = float(sig_heading / DEG)
+    return InitialState(t_s=t_state, lat_rad=float(lat), lon_rad=float(lon), h_m=float(h), vel_ned_mps=v_imu,
+                        R_ned_b=R_n_b, gyro_bias_radps=bg, acc_bias_mps2=ba, sigma_pos_ned_m=sig_pos,
+                        sigma_vel_ned_mps=np.full(3, ac.sigma_vel_mps), sigma_att_rad=sig_att,
+                        sigma_gyro_bias_radps=sig_bg, sigma_acc_bias_mps2=sig_ba, info=info)

@@ -1,0 +1,266 @@
+"""Measurement and constraint models shared by every backend (EKF rows, factor-graph factors).
+
+Interface
+---------
+A measurement is a small frozen dataclass holding its time ``t_s``, the measured value and its uncertainty. Its
+``linearize(nav, calib, world) -> Linearized`` gives, at the navigation state ``nav`` (a :class:`NavPoint` in the
+Earth-fixed world frame ``world``, see :mod:`fgnav.models.world`):
+
+- ``residual`` ``r = z - h(x̂)``, shape (m,), the measured minus the predicted measurement;
+- ``jac``: dict of Jacobians ``∂h/∂δ`` of the PREDICTED measurement, shape (m, 3) each, with respect to the error
+  blocks named below (only the blocks the model depends on are present);
+- ``cov``: (m, m) measurement covariance in the units of ``r``.
+
+Error (perturbation) conventions, identical for every model:
+
+``pos``        δp_w, world frame:          p_true = p̂ + δp_w                                  [m]
+``vel``        δv_w, world frame:          v_true = v̂ + δv_w                                  [m/s]
+``att``        δθ_w, world frame (left):   R_w_b,true = Exp(δθ_w) R̂_w_b                       [rad]
+               (for a body-frame right perturbation R̂ Exp(δθ_b) use ``J_att_b = J_att @ R_w_b``,
+               see :func:`att_jacobian_body`)
+``bg``         gyro bias error δb_g:       b_g,true = b̂_g + δb_g, so ω_true = ω̂ − δb_g         [rad/s]
+``lever``      antenna lever arm error δl_b, body frame                                        [m]
+``mount``      mounting error δm_v, vehicle frame (left): R_v_b,true = Exp(δm_v) R̂_v_b        [rad]
+``nhc_point``  NHC point error δc_b, body frame                                               [m]
+
+With these, a filter row is ``H = [jac[k] placed in its state columns]``, ``y = residual``, ``R = cov``; a factor's
+error is ``h - z = -residual`` with the same Jacobians.
+
+The models implement the thesis's loosely-coupled update (``../shared/notes/thesis.md``, "Error-state EKF"):
+antenna position ``p + R_w_b l_b``, antenna velocity ``v + R_w_b (ω_eb^b × l_b)``, ZUPT ``v = 0``, NHC
+(lateral and vertical velocity of the NHC point in the vehicle frame = 0), height and external heading.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..frames import lla_to_ecef
+from ..rotations import skew, wrap_pi
+from .world import World
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+@dataclass
+class NavPoint:
+    """The navigation state a model is evaluated at (IMU point).
+
+    Attributes
+    ----------
+    pos_w : (3,) IMU position in the world frame [m]
+    vel_w : (3,) IMU velocity relative to the Earth, world frame [m/s]
+    R_w_b : (3, 3) attitude, body FRD -> world
+    omega_eb_b : (3,) bias-corrected angular rate of the body relative to the Earth, body frame [rad/s]
+    """
+
+    pos_w: np.ndarray
+    vel_w: np.ndarray
+    R_w_b: np.ndarray
+    omega_eb_b: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass
+class Calib:
+    """Installation parameters the models need (current estimates when a backend estimates them).
+
+    Attributes
+    ----------
+    lever_arm_b_m : (3,) GNSS antenna relative to the IMU, body FRD [m]
+    R_v_b : (3, 3) IMU body -> vehicle frame (mounting angles)
+    nhc_point_b_m : (3,) point where the non-holonomic constraint holds (e.g. rear axle), relative to the IMU [m]
+    """
+
+    lever_arm_b_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    R_v_b: np.ndarray = field(default_factory=lambda: np.eye(3))
+    nhc_point_b_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass
+class Linearized:
+    """A linearised measurement: ``residual = z - h``, ``jac[block] = ∂h/∂δblock``, ``cov`` (see module doc)."""
+
+    kind: str
+    t_s: float
+    residual: np.ndarray
+    jac: dict
+    cov: np.ndarray
+
+    @property
+    def dim(self) -> int:
+        return int(self.residual.size)
+
+
+def att_jacobian_body(J_att_w: np.ndarray, R_w_b: np.ndarray) -> np.ndarray:
+    """Jacobian w.r.t. a body-frame right perturbation ``R̂ Exp(δθ_b)`` from the world-frame one (δθ_w = R δθ_b)."""
+    return J_att_w @ R_w_b
+
+
+@dataclass(frozen=True)
+class GnssPosMeas:
+    """GNSS antenna position fix (thesis: loosely-coupled position update with lever arm Δr^e = R_b^e l^b).
+
+    Attributes
+    ----------
+    t_s : fix time
+    lat_rad, lon_rad, h_m : antenna position
+    sigma_ned_m : (3,) standard deviations north, east, down [m] (floors/scales already applied)
+    """
+
+    t_s: float
+    lat_rad: float
+    lon_rad: float
+    h_m: float
+    sigma_ned_m: np.ndarray
+    kind: str = "gnss_pos"
+
+    @property
+    def pos_ecef(self) -> np.ndarray:
+        return lla_to_ecef(self.lat_rad, self.lon_rad, self.h_m)
+
+    def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
+        R_w_ned = world.R_w_ned(self.lat_rad, self.lon_rad)
+        z_w = world.pos_from_ecef(self.pos_ecef)
+        l_w = nav.R_w_b @ calib.lever_arm_b_m
+        h = nav.pos_w + l_w
+        cov = (R_w_ned * self.sigma_ned_m**2) @ R_w_ned.T
+        jac = {"pos": np.eye(3), "att": -_skew(l_w), "lever": nav.R_w_b.copy()}
+        return Linearized(self.kind, self.t_s, z_w - h, jac, cov)
+
+
+@dataclass(frozen=True)
+class GnssVelMeas:
+    """GNSS antenna velocity (thesis: Δv^e = R_b^e (ω_eb^b × l^b)).
+
+    Attributes
+    ----------
+    t_s : fix time
+    lat_rad, lon_rad : where the NED axes of the measurement are defined
+    vel_ned_mps : (3,) antenna velocity north, east, down [m/s]
+    sigma_ned_mps : (3,) standard deviations [m/s]
+    """
+
+    t_s: float
+    lat_rad: float
+    lon_rad: float
+    vel_ned_mps: np.ndarray
+    sigma_ned_mps: np.ndarray
+    kind: str = "gnss_vel"
+
+    def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
+        R_w_ned = world.R_w_ned(self.lat_rad, self.lon_rad)
+        z_w = R_w_ned @ self.vel_ned_mps
+        l = calib.lever_arm_b_m
+        u_w = nav.R_w_b @ np.cross(nav.omega_eb_b, l)
+        h = nav.vel_w + u_w
+        cov = (R_w_ned * self.sigma_ned_mps**2) @ R_w_ned.T
+        jac = {"vel": np.eye(3), "att": -_skew(u_w), "bg": nav.R_w_b @ _skew(l),
+               "lever": nav.R_w_b @ _skew(nav.omega_eb_b)}
+        return Linearized(self.kind, self.t_s, z_w - h, jac, cov)
+
+
+@dataclass(frozen=True)
+class ZuptMeas:
+    """Zero-velocity update at the IMU: v = 0 with a small sigma (thesis: from GNSS speed < 5 cm/s).
+
+    ``source`` is ``gnss_speed`` or ``imu_still``.
+    """
+
+    t_s: float
+    sigma_mps: float
+    source: str = "imu_still"
+    kind: str = "zupt"
+
+    def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
+        return Linearized(self.kind, self.t_s, -nav.vel_w.copy(), {"vel": np.eye(3)},
+                          np.eye(3) * self.sigma_mps**2)
+
+
+@dataclass(frozen=True)
+class NhcMeas:
+    """Non-holonomic constraint: the NHC point moves along the vehicle's x axis only.
+
+    h = rows (y, z) of ``R_v_b (R_w_bᵀ v_w + ω_eb^b × c_b)``, z = 0 (thesis: v^b = R_e^b v^e, lateral and
+    vertical components zero; here with the mounting rotation R_v_b and the NHC point c_b).
+    """
+
+    t_s: float
+    sigma_lateral_mps: float
+    sigma_vertical_mps: float
+    kind: str = "nhc"
+
+    def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
+        R_b_w = nav.R_w_b.T
+        v_b = R_b_w @ nav.vel_w
+        u_b = v_b + np.cross(nav.omega_eb_b, calib.nhc_point_b_m)
+        u_v = calib.R_v_b @ u_b
+        S = calib.R_v_b[1:3]
+        jac = {"vel": S @ R_b_w,
+               "att": S @ R_b_w @ _skew(nav.vel_w),
+               "bg": S @ _skew(calib.nhc_point_b_m),
+               "nhc_point": S @ _skew(nav.omega_eb_b),
+               "mount": -_skew(u_v)[1:3]}
+        cov = np.diag([self.sigma_lateral_mps**2, self.sigma_vertical_mps**2])
+        return Linearized(self.kind, self.t_s, -u_v[1:3].copy(), jac, cov)
+
+
+@dataclass(frozen=True)
+class HeightMeas:
+    """Height constraint on the IMU's ellipsoidal height (thesis: h = height at the last updated epoch).
+
+    ``h_m``/``sigma_m`` may be None in the stream: the backend fills them with :meth:`with_value` from its state
+    at the last GNSS-updated epoch (the thesis's rule), since only the backend knows it.
+    """
+
+    t_s: float
+    h_m: float | None = None
+    sigma_m: float | None = None
+    kind: str = "height"
+
+    def with_value(self, h_m: float, sigma_m: float) -> "HeightMeas":
+        return HeightMeas(self.t_s, float(h_m), float(sigma_m))
+
+    def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
+        if self.h_m is None or self.sigma_m is None:
+            raise ValueError("HeightMeas needs h_m and sigma_m (use with_value) before linearize")
+        lat, lon, h = world.lla(nav.pos_w)
+        up_w = -world.R_w_ned(lat, lon)[:, 2]
+        return Linearized(self.kind, self.t_s, np.array([self.h_m - h]), {"pos": up_w[None, :]},
+                          np.array([[self.sigma_m**2]]))
+
+
+@dataclass(frozen=True)
+class HeadingMeas:
+    """External heading of the body x axis (magnetometer, dual antenna): ψ = atan2(R_ned_b[1,0], R_ned_b[0,0]).
+
+    ``heading_rad`` clockwise from north; the residual is wrapped to (-π, π]. The dependence of the NED axes on
+    position (≈ 1.6e-7 rad per metre) is neglected.
+    """
+
+    t_s: float
+    heading_rad: float
+    sigma_rad: float
+    kind: str = "heading"
+
+    def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
+        lat, lon, _ = world.lla(nav.pos_w)
+        R_w_ned = world.R_w_ned(lat, lon)
+        C = R_w_ned.T @ nav.R_w_b
+        c0 = C[:, 0]
+        psi = np.arctan2(c0[1], c0[0])
+        d = c0[0] ** 2 + c0[1] ** 2
+        # dC = [δn×] C  ->  dc0 = δn × c0; dψ = (c00 dc10 - c10 dc00) / (c00² + c10²)
+        dc10 = np.array([-c0[2], 0.0, c0[0]])   # ∂(δn × c0)_1 / ∂δn
+        dc00 = np.array([0.0, c0[2], -c0[1]])   # ∂(δn × c0)_0 / ∂δn
+        J_n = (c0[0] * dc10 - c0[1] * dc00) / d
+        J_w = J_n @ R_w_ned.T
+        r = float(wrap_pi(self.heading_rad - psi))
+        return Linearized(self.kind, self.t_s, np.array([r]), {"att": J_w[None, :]}, np.array([[self.sigma_rad**2]]))
+
+
+__all__ = ["NavPoint", "Calib", "Linearized", "GnssPosMeas", "GnssVelMeas", "ZuptMeas", "NhcMeas", "HeightMeas",
+           "HeadingMeas", "att_jacobian_body", "skew"]

@@ -1,0 +1,138 @@
+"""Alignment from unknown heading, stillness detector, epoch stream."""
+
+import numpy as np
+import pytest
+
+from fgnav import schema as S
+from fgnav.config import Config, ConfigError, replace
+from fgnav.constants import DEG
+from fgnav.frames import lla_to_ecef
+from fgnav.ins.alignment import align
+from fgnav.models.measurements import GnssPosMeas, GnssVelMeas, NhcMeas, ZuptMeas
+from fgnav.models.stillness import detect_stillness
+from fgnav.models.stream import iter_epochs
+from fgnav.rotations import R_to_euler, wrap_pi
+from fgnav.sim import gnss as simg
+from fgnav.sim import imu as simi
+
+from test_ekf_support import LEVER_B_M, make_dataset, short_drive
+
+ATOL_TILT_RAD = 0.01 * DEG          # static coarse tilt with a perfect IMU
+ATOL_HEADING_RAD = 0.05 * DEG       # kinematic heading from noise-free GNSS velocity, no sideslip
+ATOL_POS_M = 0.01                   # lever arm removed, extrapolated to the IMU time
+ATOL_GYRO_BIAS_RADPS = 0.5 * DEG / 3600   # static mean minus Earth rate, noise-free
+ATOL_VEL_MPS = 0.01
+
+
+def _truth_at(ds, t):
+    tr = ds.truth
+    k = int(np.argmin(np.abs(tr[S.T].to_numpy() - t)))
+    assert abs(tr[S.T].iloc[k] - t) < 1e-9
+    return tr.iloc[k]
+
+
+@pytest.mark.parametrize("heading0_deg", [237.0, 12.0])
+def test_alignment_from_unknown_heading_noise_free(heading0_deg):
+    traj = short_drive(heading0_deg=heading0_deg)
+    bias = (30 * DEG / 3600, -50 * DEG / 3600, 20 * DEG / 3600)
+    imu_model = simi.PERFECT.replace(gyro_turn_on_mean_radps=bias)
+    ds, _ = make_dataset(traj, imu_model, simg.PERFECT, seed=1)
+    init = align(ds, Config())
+    tr = _truth_at(ds, init.t_s)
+    eul = R_to_euler(init.R_ned_b)
+    assert abs(wrap_pi(eul[2] - tr[S.ATT[2]] * DEG)) < ATOL_HEADING_RAD
+    assert abs(eul[0] - tr[S.ATT[0]] * DEG) < ATOL_TILT_RAD
+    assert abs(eul[1] - tr[S.ATT[1]] * DEG) < ATOL_TILT_RAD
+    np.testing.assert_allclose(init.gyro_bias_radps, bias, atol=ATOL_GYRO_BIAS_RADPS)
+    p = lla_to_ecef(init.lat_rad, init.lon_rad, init.h_m)
+    p_true = lla_to_ecef(tr[S.LAT] * DEG, tr[S.LON] * DEG, tr[S.H])
+    assert np.linalg.norm(p - p_true) < ATOL_POS_M
+    v_true = np.array([tr[S.VEL[0]], tr[S.VEL[1]], -tr[S.VEL[2]]])
+    np.testing.assert_allclose(init.vel_ned_mps, v_true, atol=ATOL_VEL_MPS)
+    assert init.info["heading_source"].startswith("kinematic")
+    assert init.info["tilt_source"] == "static coarse alignment"
+    assert "static_period_s" in init.info
+    assert np.linalg.norm(np.hypot(*init.vel_ned_mps[:2])) > Config().alignment.min_speed_mps
+
+
+def test_alignment_overrides_are_honoured():
+    ds, _ = make_dataset(short_drive(), simi.PERFECT, simg.PERFECT, seed=2)
+    cfg = Config()
+    cfg = replace(cfg, alignment=replace(cfg.alignment, heading_deg=10.0, roll_deg=1.0,
+                                         gyro_bias_radps=(0.0, 0.0, 1e-5)))
+    init = align(ds, cfg)
+    eul = R_to_euler(init.R_ned_b) / DEG
+    assert eul[2] == pytest.approx(10.0, abs=1e-9)
+    assert eul[0] == pytest.approx(1.0, abs=1e-9)
+    np.testing.assert_allclose(init.gyro_bias_radps, [0.0, 0.0, 1e-5])
+    assert init.info["heading_source"] == "config" and init.info["gyro_bias_source"] == "config"
+
+
+def test_alignment_given_mode_needs_angles():
+    ds, _ = make_dataset(short_drive(), simi.PERFECT, simg.PERFECT, seed=2)
+    cfg = replace(Config(), alignment=replace(Config().alignment, mode="given"))
+    with pytest.raises(ConfigError, match="alignment.mode"):
+        align(ds, cfg)
+
+
+def test_alignment_without_static_period():
+    """A drive that starts moving: tilt from the quasi-static specific force, biases zero, heading kinematic."""
+    from fgnav.sim import trajectory as simt
+    traj = simt.from_segments([simt.Straight(60.0), simt.Turn(45.0, 10.0), simt.Straight(30.0)],
+                              (0.8, 0.2, 50.0), t_start_s=0.0, heading0_deg=100.0, speed0_mps=8.0)
+    ds, _ = make_dataset(traj, simi.PERFECT, simg.PERFECT, seed=3)
+    init = align(ds, Config())
+    tr = _truth_at(ds, init.t_s)
+    eul = R_to_euler(init.R_ned_b)
+    assert "static_period_s" not in init.info
+    assert init.info["gyro_bias_source"].startswith("zero")
+    assert abs(wrap_pi(eul[2] - tr[S.ATT[2]] * DEG)) < ATOL_HEADING_RAD
+    assert abs(eul[1] - tr[S.ATT[1]] * DEG) < 0.05 * DEG
+
+
+def test_stillness_detector_on_simulated_stops():
+    traj = short_drive()
+    ds, _ = make_dataset(traj, simi.grade("hg4930"), simg.PERFECT, seed=4)
+    cfg = Config()
+    still = detect_stillness(ds.imu, cfg.aiding.constraints, 45 * DEG, 300.0)
+    t = ds.imu[S.T].to_numpy()
+    speed = np.linalg.norm(traj.vel_ecef(t), axis=1)
+    # without vibration (the simulator has none) steady straight driving looks still to an IMU; a backend gates
+    # IMU ZUPTs with its own speed (zupt_imu_max_speed_mps). Manoeuvres must never be flagged:
+    # below the backend's IMU-ZUPT speed gate, manoeuvres held over the whole causal window must never be flagged
+    # (a sustained constant acceleration is a tilt to an accelerometer: only its tiny norm change betrays it)
+    import pandas as pd
+    w = int(cfg.aiding.constraints.zupt_window_s * 200)
+    acc_n = pd.Series(np.linalg.norm(traj.acc_ecef(t), axis=1)).rolling(w, min_periods=1).min().to_numpy()
+    rate_n = pd.Series(np.linalg.norm(traj.omega_eb_b(t), axis=1)).rolling(w, min_periods=1).min().to_numpy()
+    manoeuvre = ((acc_n > 0.3) | (rate_n > 0.02)) & (speed < cfg.aiding.constraints.zupt_imu_max_speed_mps)
+    assert not np.any(still & manoeuvre), "a manoeuvring sample flagged still"
+    # standstill samples with a full window of standstill behind them are caught
+    fully = np.convolve((speed < 1e-6).astype(float), np.ones(w), "full")[: t.size] >= w
+    assert still[fully].mean() > 0.95
+
+
+def test_epoch_stream_contents_and_exact_segments():
+    traj = short_drive()
+    outage = (1100.0, 1130.0)
+    ds, _ = make_dataset(traj, simi.PERFECT, simg.PERFECT, seed=5, outages=[outage])
+    # fixes at x.5 s, IMU at 200 Hz: every fix splits an IMU interval
+    cfg = Config()
+    info = {}
+    epochs = list(iter_epochs(ds, cfg, t_start_s=float(ds.imu[S.T].iloc[10]), info=info))
+    dt_total = sum(float(e.segment.dt_s.sum()) for e in epochs)
+    assert dt_total == pytest.approx(epochs[-1].t_s - float(ds.imu[S.T].iloc[10]), abs=1e-9)
+    for e in epochs:
+        if e.segment.n:
+            assert e.segment.t_s[-1] == pytest.approx(e.t_s, abs=1e-9)
+    in_out = [e for e in epochs if outage[0] + 2 < e.t_s < outage[1]]
+    assert in_out and all(not any(isinstance(m, (GnssPosMeas, GnssVelMeas)) for m in e.measurements) for e in in_out)
+    assert all(e.outage for e in in_out)
+    # thesis policy: NHC only inside outages, at 1 Hz
+    nhc_t = [e.t_s for e in epochs if any(isinstance(m, NhcMeas) for m in e.measurements)]
+    assert nhc_t and all(outage[0] < t <= outage[1] + 1.5 for t in nhc_t)
+    assert np.all(np.diff(nhc_t) == pytest.approx(1.0, abs=1e-6))
+    zupt = [e for e in epochs if any(isinstance(m, ZuptMeas) and m.source == "gnss_speed" for m in e.measurements)]
+    speeds = np.linalg.norm(traj.vel_ecef(np.array([e.t_s for e in zupt])), axis=1)
+    assert zupt and speeds.max() < cfg.aiding.constraints.zupt_gnss_speed_mps
+    assert info["measurement_counts"]["gnss_pos"] == sum(e.gnss for e in epochs)
