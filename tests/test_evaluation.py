@@ -487,3 +487,13 @@ def test_tables_show_the_numbers_of_the_metrics():
     assert len(lines) == 2 and all("1.234" in ln for ln in lines)
     out = outage_table_markdown({"ekf": m})
     assert "30.0" in out and "1.234" in out
+
+
+def test_dataset_sections_are_on_the_data_clock_and_unknown_alignment_starts_converged_at_the_first_epoch():
+    truth = circle_truth(rate_hz=10.0, duration_s=200.0)
+    data = make_dataset(truth, t_display0_s=T0_S - 500.0, sections={"hill": (T0_S + 10.0, T0_S + 19.0)})
+    m = evaluate(make_solution(truth), data, EvaluationConfig(rate_hz=1.0, converged_after_alignment_s=60.0))
+    assert m["alignment_time_s"] is None
+    assert m["errors"]["hill"]["n_epochs"] == 10
+    assert m["errors"]["converged"]["t_start_s"] == pytest.approx(T0_S + 60.0)
+    assert m["sections"]["hill"] == {"t_start_s": T0_S + 10.0, "t_end_s": T0_S + 19.0}

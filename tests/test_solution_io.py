@@ -189,3 +189,9 @@ def test_json_writer_turns_nan_and_inf_into_null(tmp_path):
     assert json_clean(-math.inf) is None
     with pytest.raises(TypeError, match="cannot serialise"):
         dumps_json({"x": object()})
+
+
+def test_atomic_write_creates_missing_parent_folders(tmp_path):
+    p = atomic_write_text(tmp_path / "ekf" / "deep" / "metrics.json", "{}")
+    assert p.read_text() == "{}"
+    assert [q.name for q in p.parent.iterdir()] == ["metrics.json"]

@@ -201,7 +201,8 @@ def compute_errors(traj: pd.DataFrame | Solution, truth: pd.DataFrame, *,
         raise ValueError(f"point must be 'imu' or 'antenna', got {point!r}")
     l_truth = np.zeros(3) if truth_lever_arm_b_m is None else np.asarray(truth_lever_arm_b_m, float).reshape(3)
     if point == POINT_ANTENNA and antenna_lever_arm_b_m is None:
-        warnings.warn("antenna lever arm unknown: the antenna solution is compared with the IMU reference",
+        warnings.warn("antenna lever arm unknown: the antenna solution (e.g. raw GNSS fixes) is compared with "
+                      "the reference at the IMU",
                       EvaluationWarning, stacklevel=2)
         point = POINT_IMU
     l_point = np.zeros(3) if point == POINT_IMU else np.asarray(antenna_lever_arm_b_m, float).reshape(3)
