@@ -74,8 +74,13 @@ def numeric(df: pd.DataFrame, columns: Sequence[str], source: str, row_offset: i
         bad = np.flatnonzero(~np.isfinite(vals))
         if bad.size:
             k = int(bad[0])
-            what = (f"non-numeric value {s.iloc[k]!r}" if pd.isna(num.iloc[k]) and not pd.isna(s.iloc[k])
-                    else ("NaN / empty value" if np.isnan(vals[k]) else "infinite value"))
+            blank = pd.isna(s.iloc[k]) or str(s.iloc[k]).strip() == ""
+            if np.isinf(vals[k]):
+                what = "infinite value"
+            elif blank or str(s.iloc[k]).strip().lower() == "nan":
+                what = "NaN / empty value"
+            else:
+                what = f"non-numeric value {s.iloc[k]!r}"
             raise InputError(what, source, col, _file_row(k, row_offset, file_rows))
         out[:, j] = vals
     return out
