@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import warnings
 
 import numpy as np
 import pandas as pd
@@ -23,7 +22,7 @@ from fgnav.evaluation import (
 )
 from fgnav.evaluation.errors import quat_from_euler, quat_slerp
 from fgnav.evaluation.metrics import consistency_metrics, metrics_from_errors, outage_metrics
-from fgnav.frames import R_ecef_ned, ecef_to_lla, lla_to_ecef, ned_to_ecef
+from fgnav.frames import ecef_to_lla, ned_to_ecef
 from fgnav.rotations import R_to_euler, euler_to_R, quat_to_R
 from fgnav.util import dumps_json
 from test_evaluation_fixtures import (

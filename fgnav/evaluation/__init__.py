@@ -12,7 +12,7 @@ import pandas as pd
 
 from .. import schema as S
 from ..config import EvaluationConfig
-from ..types import Dataset, Solution
+from ..types import Dataset
 from .errors import ERROR_COLUMNS, EvaluationWarning, compute_errors, interpolate_truth, resample_indices
 from .metrics import evaluate, evaluate_with_errors, solution_errors
 from .tables import (
