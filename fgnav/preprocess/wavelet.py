@@ -59,7 +59,7 @@ def approximation(x, level: int, wavelet: str = DEFAULT_WAVELET, mode: str = DEF
     pad : samples of reflective (``numpy.pad`` 'reflect') padding added at each end before the transform and
         removed afterwards; reduces end effects beyond what ``mode`` does for signals with a trend.
     """
-    x = np.asarray(x, float)
+    x = np.array(x, dtype=float)  # a writable copy: PyWavelets rejects read-only (pandas copy-on-write) buffers
     if x.ndim != 1:
         raise ValueError(f"approximation expects a 1-D signal, got shape {x.shape}")
     if level <= 0:

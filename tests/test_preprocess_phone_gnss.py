@@ -1,0 +1,86 @@
+"""Phone fixes -> velocity (course made good × speed, v_U = 0) and sigmas as the thesis derived them."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fgnav import schema as S
+from fgnav.constants import DEG
+from fgnav.frames import ecef_to_lla, ned_to_ecef
+from fgnav.preprocess import phone_gnss as P
+
+ATOL_VEL_MPS = 1e-3  # the course made good of exact positions on a straight line
+COURSE_DEG = 30.0
+SPEED_MPS = 12.0
+HACC_M = 4.0
+
+
+def _straight_fixes(n=20, course_deg=COURSE_DEG, speed=SPEED_MPS, dt=1.0):
+    ref = (np.deg2rad(51.0), np.deg2rad(-114.0), 1100.0)
+    t = np.arange(n) * dt
+    d = speed * t
+    ned = np.column_stack([d * np.cos(course_deg * DEG), d * np.sin(course_deg * DEG), np.zeros(n)])
+    lat, lon, h = ecef_to_lla(ned_to_ecef(ned, ref))
+    return pd.DataFrame({S.T: 1000.0 + t, S.LAT: np.rad2deg(lat), S.LON: np.rad2deg(lon), S.H: h,
+                         S.HACC: HACC_M, S.SPEED: speed})
+
+
+def test_velocity_from_course_made_good():
+    gnss, rep = P.phone_fixes_to_gnss(_straight_fixes())
+    np.testing.assert_allclose(gnss[S.VEL[0]], SPEED_MPS * np.cos(COURSE_DEG * DEG), atol=ATOL_VEL_MPS)
+    np.testing.assert_allclose(gnss[S.VEL[1]], SPEED_MPS * np.sin(COURSE_DEG * DEG), atol=ATOL_VEL_MPS)
+    np.testing.assert_array_equal(gnss[S.VEL[2]], 0.0)
+    assert rep.course_source == {"made_good": 20, "reported": 0}
+    S.validate_gnss(gnss)
+
+
+def test_thesis_sigmas():
+    gnss, _ = P.phone_fixes_to_gnss(_straight_fixes(), pos_sigma_model="thesis")
+    c = COURSE_DEG * DEG
+    np.testing.assert_allclose(gnss[S.POS_SIGMA[2]], 2.0 * HACC_M)           # σ_U = 2 × horizontal accuracy
+    np.testing.assert_allclose(gnss[S.POS_SIGMA[0]], HACC_M * abs(np.cos(c)), rtol=1e-6)
+    np.testing.assert_allclose(gnss[S.POS_SIGMA[1]], HACC_M * abs(np.sin(c)), rtol=1e-6)
+    # central difference at an inner epoch: Δt = 2 s, |Δr| = 2 s · v; per-axis σ_h = hacc / 1.5096
+    sh = HACC_M / np.sqrt(-2 * np.log(0.32))
+    sig_perp = np.sqrt(2.0) * sh
+    sig_s = sig_perp / 2.0
+    sig_c = sig_perp / (2.0 * SPEED_MPS)
+    s_vn = np.sqrt(np.cos(c) ** 2 * sig_s**2 + SPEED_MPS**2 * np.sin(c) ** 2 * sig_c**2)
+    s_ve = np.sqrt(np.sin(c) ** 2 * sig_s**2 + SPEED_MPS**2 * np.cos(c) ** 2 * sig_c**2)
+    assert gnss[S.VEL_SIGMA[0]].iloc[5] == pytest.approx(s_vn, rel=1e-3)
+    assert gnss[S.VEL_SIGMA[1]].iloc[5] == pytest.approx(s_ve, rel=1e-3)
+    # vertical velocity: differenced heights, sqrt(2) · 2 hacc / 2 s
+    assert gnss[S.VEL_SIGMA[2]].iloc[5] == pytest.approx(np.sqrt(2.0) * 2.0 * HACC_M / 2.0, rel=1e-9)
+
+
+def test_thesis_split_is_floored_and_isotropic_model():
+    gnss, _ = P.phone_fixes_to_gnss(_straight_fixes(course_deg=90.0), pos_sigma_model="thesis")
+    np.testing.assert_allclose(gnss[S.POS_SIGMA[0]], 0.1 * HACC_M)  # across a due-east course: the floor
+    iso, _ = P.phone_fixes_to_gnss(_straight_fixes(), pos_sigma_model="isotropic")
+    np.testing.assert_allclose(iso[S.POS_SIGMA[0]], HACC_M / np.sqrt(-2 * np.log(0.32)))
+
+
+def test_reported_bearing_and_accuracies_are_used():
+    fx = _straight_fixes()
+    fx[S.COURSE] = COURSE_DEG + 5.0  # a reported bearing that differs from the made-good course
+    fx[P.SIGMA_SPEED] = 0.2
+    fx[P.SIGMA_COURSE] = 1.0
+    gnss, rep = P.phone_fixes_to_gnss(fx, course="auto")
+    c = (COURSE_DEG + 5.0) * DEG
+    assert rep.course_source["reported"] == 20
+    np.testing.assert_allclose(gnss[S.VEL[1]], SPEED_MPS * np.sin(c), atol=1e-9)
+    s_vn = np.sqrt(np.cos(c) ** 2 * 0.2**2 + SPEED_MPS**2 * np.sin(c) ** 2 * (1.0 * DEG) ** 2)
+    np.testing.assert_allclose(gnss[S.VEL_SIGMA[0]], s_vn, rtol=1e-9)
+    made, _ = P.phone_fixes_to_gnss(fx, course="made_good")
+    np.testing.assert_allclose(made[S.VEL[1]], SPEED_MPS * np.sin(COURSE_DEG * DEG), atol=ATOL_VEL_MPS)
+
+
+def test_low_speed_course_is_uninformative_and_errors():
+    fx = _straight_fixes(speed=0.1)
+    gnss, rep = P.phone_fixes_to_gnss(fx)
+    assert rep.n_low_speed == 20
+    assert gnss[S.VEL_SIGMA[0]].iloc[5] >= 0.1 * np.pi / np.sqrt(3) * abs(np.sin(COURSE_DEG * DEG))
+    with pytest.raises(S.InputError, match="horiz_acc_m"):
+        P.phone_fixes_to_gnss(fx.drop(columns=[S.HACC]), source="phone.csv")
+    with pytest.raises(S.InputError, match="course_deg"):
+        P.phone_fixes_to_gnss(fx, course="reported")
