@@ -1,20 +1,68 @@
-"""Section ``[graph]``: the GTSAM factor graph (isam2 and batch backends)."""
+"""Section ``[graph]``: the GTSAM factor graph (isam2 and batch backends).
+
+IMU noise, GNSS and constraint settings are shared with the EKF (``[imu]``, ``[aiding.*]``, ``[alignment]``); this
+section only holds what is specific to the graph: keyframes, solver, factor formulations and per-type robust kernels.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from .base import check
+
+Kernel = Literal["none", "huber", "cauchy"]
 
 
 @dataclass(frozen=True)
 class GraphConfig:
-    #: keyframe rate where GNSS is missing [Hz]
+    #: maximum keyframe spacing where GNSS is missing [Hz] (keyframes are inserted where epochs are sparser)
     keyframe_rate_hz: float = 1.0
     #: fixed-lag window of the incremental smoother [s]
     lag_s: float = 10.0
+    #: Earth rate and Coriolis in the preintegration (``setOmegaCoriolis``)
     use_earth_rate: bool = True
+    #: incremental solver: ``fixed_lag`` (IncrementalFixedLagSmoother, bounded latency) or ``full`` (one iSAM2 over
+    #: the whole history: exact incremental smoothing, latency grows with time)
+    smoother: Literal["fixed_lag", "full"] = "fixed_lag"
+    relinearize_threshold: float = 0.1
+    relinearize_skip: int = 10
+    #: linear solver of iSAM2 (QR is slower but copes with the badly scaled bias random walks of good IMUs)
+    factorization: Literal["qr", "cholesky"] = "qr"
+    #: non-holonomic constraint: ``between`` (C++ BetweenFactorPose3 with a rank-2 information on the lateral and
+    #: vertical displacement of the NHC point; flat cost) or ``custom`` (Python CustomFactor on velocity, for comparison)
+    nhc_factor: Literal["between", "custom"] = "between"
+    #: robust kernels per measurement type; ``default`` = ``aiding.gnss.robust_kernel`` (with ``aiding.gnss.robust_k``)
+    robust_kernel_gnss_pos: Literal["default", "none", "huber", "cauchy"] = "default"
+    robust_kernel_gnss_vel: Literal["default", "none", "huber", "cauchy"] = "default"
+    robust_kernel_nhc: Kernel = "none"
+    robust_kernel_zupt: Kernel = "none"
+    robust_kernel_height: Kernel = "none"
+    robust_kernel_heading: Kernel = "none"
+    #: kernel width for the constraint kernels (in sigmas)
+    robust_k_constraints: float = 1.345
+    #: a ZUPT is rejected when the predicted speed exceeds this (a stillness detector fooled by smooth driving) [m/s]
+    zupt_max_predicted_speed_mps: float = 1.0
+    #: zero relative rotation between consecutive standstill keyframes (angular-rate sigma) [rad/s]
+    zaru_sigma_radps: float = 1e-4
+    #: preintegration integration-noise density [m²/s³] (GTSAM's integrationCovariance)
+    integration_sigma: float = 1e-4
+    #: floor on the height-constraint sigma [m]
+    height_sigma_floor_m: float = 0.1
+    #: filtered output at keyframes (``keyframe``) or at every IMU sample by integrating from the last keyframe
+    output: Literal["keyframe", "imu"] = "keyframe"
+    #: compute the smoothed trajectory at the end of an isam2 run
+    smoothed_output: bool = True
+    #: final smoothing and batch solver iterations and tolerance
+    max_iterations: int = 100
+    relative_error_tol: float = 1e-12
 
     def __post_init__(self):
         check(self.keyframe_rate_hz > 0, "graph.keyframe_rate_hz", "must be > 0")
         check(self.lag_s > 0, "graph.lag_s", "must be > 0")
+        check(self.relinearize_threshold > 0, "graph.relinearize_threshold", "must be > 0")
+        check(self.relinearize_skip >= 1, "graph.relinearize_skip", "must be >= 1")
+        for name in ("robust_k_constraints", "zaru_sigma_radps", "integration_sigma", "height_sigma_floor_m",
+                     "relative_error_tol", "zupt_max_predicted_speed_mps"):
+            check(getattr(self, name) > 0, f"graph.{name}", f"must be > 0, got {getattr(self, name)!r}")
+        check(self.max_iterations >= 1, "graph.max_iterations", "must be >= 1")

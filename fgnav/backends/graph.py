@@ -1,0 +1,827 @@
+"""The ``isam2`` and ``batch`` backends: one GTSAM factor graph over the shared epochs, models and alignment.
+
+Frame
+    A local-level **NED** frame ``t`` fixed to the Earth at the alignment position (:func:`fgnav.models.world.local_ned`;
+    GTSAM navigation frame, ``PreintegrationCombinedParams`` with gravity pointing +z). Because ``t`` is Earth-fixed,
+    velocities are Earth-relative and the Earth rate enters the preintegration through ``setOmegaCoriolis(ω_ie^t)``
+    (rotation of the frame and the Coriolis term, first order). Gravity is NOT taken as constant: every keyframe
+    interval gets its own parameters with the gravity vector (J2 gravitation + centrifugal,
+    :func:`fgnav.frames.gravity_ecef`) at the interval's start position expressed in ``t`` — over 5 km the direction
+    of gravity in a fixed tangent frame turns by 0.8 mrad (7.7 mm/s² horizontal), which a constant gravity would
+    book as accelerometer bias.
+Keyframes
+    One per epoch of the shared stream (:func:`fgnav.models.stream.iter_epochs`: GNSS fixes and constraint slots);
+    where epochs are sparser than ``graph.keyframe_rate_hz`` extra keyframes (no measurements) are inserted.
+    Variables per keyframe k: ``x_k`` Pose3 (R_t_b, p_t of the IMU), ``v_k`` velocity in ``t``, ``b_k`` IMU bias
+    (accel, gyro). Optional ``l0``: the GNSS lever arm (``aiding.gnss.estimate_lever_arm``).
+Factors
+    - ``CombinedImuFactor`` (bias random walk with density 2σ²/τ of the configured Gauss-Markov bias). IMU rows are
+      mean rates over their interval (fgnav convention); the specific force is rotation-compensated to the interval
+      mid-point, f + ½ Δθ × f (thesis mechanization step 4), because GTSAM rotates each sample with the attitude at
+      the start of the sample interval.
+    - GNSS position with lever arm ``GPSFactorArm`` (error p + R l − z), or ``GPSFactorArmCalib`` with the lever arm
+      variable; GNSS velocity: a velocity prior at the IMU after removing the lever-arm velocity R (ω_eb × l)
+      (computed at the predicted state).
+    - ZUPT: zero-velocity prior; between two consecutive standstill keyframes also an identity ``BetweenFactorPose3``
+      (zero displacement, rotation sigma ``graph.zaru_sigma_radps`` · Δt).
+    - NHC (see below), height (a translation prior whose information acts along the local up axis only), external
+      heading (a rotation prior whose information acts about the local down axis only).
+    - Priors on x_0, v_0, b_0 from :func:`fgnav.ins.alignment.align` (the same initial state as the EKF).
+    - Robust kernels (Huber, Cauchy) per measurement type (``graph.robust_kernel_*``).
+Non-holonomic constraint without Python callbacks
+    NHC says the NHC point c (vehicle axes R_v_b) moves along the vehicle's x axis. Between keyframes i and j the
+    relative motion of the vehicle frame P = X·T (T = (R_b_v, c_b)) is P_i⁻¹P_j = T⁻¹ (X_i⁻¹ X_j) T, and its SE(3)
+    logarithm (ω, ρ) is the constant twist that produces it: ρ = the NHC point's velocity in vehicle axes × Δt for
+    a constant-twist (constant speed and curvature) motion. NHC is therefore ρ_y = ρ_z = 0, i.e. a
+    ``BetweenFactorPose3(x_i, x_j, identity)`` (error Log(X_i⁻¹X_j)) whose square-root information is
+    ``S Ad(T⁻¹) / (σ Δt)`` (S picks ρ_y, ρ_z): rotation and forward displacement stay free. Everything is C++; the
+    cost per factor does not depend on the size of the graph (the Python ``CustomFactor`` alternative,
+    ``graph.nhc_factor = "custom"``, receives a copy of the solver's whole Values on every call).
+isam2 (filtered output)
+    ``IncrementalFixedLagSmoother`` (lag ``graph.lag_s``, bounded latency) or one full ``ISAM2``
+    (``graph.smoother = "full"``). After every keyframe: the estimate of the newest state and its marginal
+    covariance — the real-time-style output in ``Solution.traj``.
+isam2 (smoothed output)
+    The fixed-lag smoother marginalizes states older than the lag, so its window cannot re-estimate a 60 s outage.
+    Every factor is also kept in a full graph; each state's estimate is saved at the moment it leaves the window,
+    and at the end the full graph is solved by a fresh iSAM2 (batch elimination, relinearized to convergence)
+    started from those estimates; marginal covariances come from its Bayes tree. This costs one batch solve at the
+    end instead of an ever-growing iSAM2 alongside the filter (measured: its latency grows 0.5 → 15 ms per epoch
+    over an hour). With ``smoother = "full"`` the same convergence step runs on the incremental iSAM2 itself.
+batch
+    Levenberg–Marquardt over the whole graph, initialised from the causal (fixed-lag) run, ``Marginals``.
+Failures
+    GTSAM's "indeterminant linear system" errors become :class:`GraphSolverError` naming the variable (``x12``) and
+    its time. In the final smoothing and batch solve a failure near a variable is recovered once by adding a weak
+    prior on it (reported in ``info["recovered"]``).
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+import pandas as pd
+from gtsam.symbol_shorthand import B, L, V, X
+
+from .. import schema as S
+from ..config import Config
+from ..constants import DEG, OMEGA_IE_ECEF
+from ..frames import R_ecef_ned, ecef_to_lla, gravity_ecef, lla_to_ecef
+from ..ins.alignment import align
+from ..ins.noise import to_si
+from ..models.installation import initial_calib
+from ..models.stream import iter_epochs
+from ..models.world import World, local_ned
+from ..rotations import R_to_euler, exp_so3, skew
+from ..types import Dataset, InitialState, Solution
+
+log = logging.getLogger(__name__)
+
+#: sub-steps shorter than this are skipped [s]
+MIN_DT_S = 1e-9
+#: weight of the "free" rows of rank-deficient square-root informations (keeps them invertible) [-]
+FREE_ROW_WEIGHT = 1e-9
+#: position change after which the gravity vector of the preintegration is recomputed [m]
+GRAVITY_UPDATE_M = 20.0
+
+
+class GraphSolverError(RuntimeError):
+    """The factor-graph solver failed; the message names the variable, its time and a likely cause."""
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the local frame
+
+
+@dataclass
+class LocalFrame:
+    """The Earth-fixed NED tangent frame ``t`` of the graph, anchored at (lat0, lon0, h0)."""
+
+    world: World
+    lat0_rad: float
+    lon0_rad: float
+    h0_m: float
+
+    @classmethod
+    def at(cls, lat_rad: float, lon_rad: float, h_m: float) -> "LocalFrame":
+        return cls(local_ned(lat_rad, lon_rad, h_m), lat_rad, lon_rad, h_m)
+
+    @property
+    def omega_ie_t(self) -> np.ndarray:
+        """Earth rate in ``t`` [rad/s], (3,)."""
+        return self.world.R_w_ecef @ OMEGA_IE_ECEF
+
+    def gravity_t(self, pos_t: np.ndarray) -> np.ndarray:
+        """Gravity (gravitation + centrifugal) at ``pos_t`` expressed in ``t`` [m/s²], (3,)."""
+        return self.world.R_w_ecef @ gravity_ecef(self.world.pos_to_ecef(pos_t))
+
+    def pos_t(self, lat_rad, lon_rad, h_m) -> np.ndarray:
+        return self.world.pos_from_ecef(lla_to_ecef(lat_rad, lon_rad, h_m))
+
+    def R_t_ned(self, lat_rad, lon_rad) -> np.ndarray:
+        """(3, 3) or (n, 3, 3): local NED at (lat, lon) -> ``t``."""
+        return self.world.R_w_ecef @ R_ecef_ned(lat_rad, lon_rad)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# noise models and factors
+
+
+def _robust(kind: str, k: float, base):
+    if kind == "none":
+        return base
+    est = gtsam.noiseModel.mEstimator.Huber.Create(k) if kind == "huber" else gtsam.noiseModel.mEstimator.Cauchy.Create(k)
+    return gtsam.noiseModel.Robust.Create(est, base)
+
+
+def _pose_cov_to_tangent(R_t_b: np.ndarray, cov_att_t: np.ndarray, cov_pos_t: np.ndarray) -> np.ndarray:
+    """6x6 Pose3 covariance [rot_b, trans_b] from world-frame attitude and position covariances."""
+    P = np.zeros((6, 6))
+    P[:3, :3] = R_t_b.T @ cov_att_t @ R_t_b
+    P[3:, 3:] = R_t_b.T @ cov_pos_t @ R_t_b
+    return P
+
+
+def nhc_sqrt_information(R_v_b: np.ndarray, nhc_point_b_m: np.ndarray, sigma_lat_mps: float, sigma_vert_mps: float,
+                         dt_s: float) -> np.ndarray:
+    """Square-root information (6, 6) of the NHC between-factor on Log(X_i⁻¹ X_j) = [ω; ρ] (GTSAM order).
+
+    Rows 4, 5 are S Ad(T⁻¹) / (σ Δt) with T = (R_b_v, c_b) the vehicle frame at the NHC point (see module doc);
+    the other rows carry a negligible weight so that the matrix stays invertible.
+    """
+    T = gtsam.Pose3(gtsam.Rot3(R_v_b.T), np.asarray(nhc_point_b_m, float))
+    Ad = T.inverse().AdjointMap()
+    R = np.zeros((6, 6))
+    R[:4] = Ad[:4] * FREE_ROW_WEIGHT
+    R[4] = Ad[4] / (sigma_lat_mps * dt_s)
+    R[5] = Ad[5] / (sigma_vert_mps * dt_s)
+    return R
+
+
+def _nhc_custom_factor(kx: int, kv: int, R_v_b: np.ndarray, c_b: np.ndarray, omega_eb_b: np.ndarray, model):
+    """NHC as a Python CustomFactor on (x, v): h = rows (y, z) of R_v_b (R_t_bᵀ v + ω_eb × c) (for comparison)."""
+    Sv = np.ascontiguousarray(R_v_b[1:3])
+    wc = np.cross(omega_eb_b, c_b)
+
+    def error(this, values, H):
+        pose = values.atPose3(kx)
+        v = values.atVector(kv)
+        R = pose.rotation().matrix()
+        v_b = R.T @ v
+        if H is not None:
+            H[0] = np.hstack([Sv @ skew(v_b), np.zeros((2, 3))])
+            H[1] = Sv @ R.T
+        return Sv @ (v_b + wc)
+
+    return gtsam.CustomFactor(model, [kx, kv], error)
+
+
+def _partial_sqrt_info(rows: np.ndarray, dim: int = 6) -> np.ndarray:
+    """A (dim, dim) square-root information with the given leading rows and negligible weight elsewhere."""
+    R = np.eye(dim) * FREE_ROW_WEIGHT
+    R[: rows.shape[0]] = rows
+    # rotate the free rows away from the informative ones so the matrix has full rank
+    q, _ = np.linalg.qr(np.vstack([rows, np.eye(dim)]).T)
+    R[rows.shape[0]:] = q[:, rows.shape[0]:dim].T * FREE_ROW_WEIGHT
+    return R
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# results of the causal pass
+
+
+@dataclass
+class _State:
+    pose: gtsam.Pose3
+    vel: np.ndarray
+    bias: gtsam.imuBias.ConstantBias
+
+
+@dataclass
+class _Causal:
+    """Everything the causal pass produces."""
+
+    t_key: list = field(default_factory=list)             # time of keyframe k
+    filt_R: list = field(default_factory=list)
+    filt_p: list = field(default_factory=list)
+    filt_v: list = field(default_factory=list)
+    filt_bias: list = field(default_factory=list)
+    filt_P_pose: list = field(default_factory=list)
+    filt_P_vel: list = field(default_factory=list)
+    latency_s: list = field(default_factory=list)          # solver time per keyframe update
+    epoch_time_s: list = field(default_factory=list)       # wall time per keyframe (factors + solver + output)
+    graph: gtsam.NonlinearFactorGraph = field(default_factory=gtsam.NonlinearFactorGraph)
+    departed: gtsam.Values = field(default_factory=gtsam.Values)   # estimates when leaving the window
+    imu_out: dict | None = None
+    counts: dict = field(default_factory=dict)
+    solver: object = None
+    lever_key: int | None = None
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the graph builder and causal run
+
+
+class GraphNavigator:
+    """Builds the factor graph epoch by epoch and runs the incremental solver (the causal pass).
+
+    Parameters
+    ----------
+    dataset, cfg : inputs and configuration (``[imu]``, ``[aiding]``, ``[alignment]``, ``[graph]``)
+    initial : initial state (default: :func:`fgnav.ins.alignment.align`)
+    """
+
+    def __init__(self, dataset: Dataset, cfg: Config, initial: InitialState | None = None):
+        self.data = dataset
+        self.cfg = cfg
+        self.gc = cfg.graph
+        self.noise = to_si(cfg.imu)
+        self.init = initial if initial is not None else align(dataset, cfg)
+        self.calib, self.calib_info = initial_calib(dataset, cfg)
+        self.frame = LocalFrame.at(self.init.lat_rad, self.init.lon_rad, self.init.h_m)
+        self.res = _Causal()
+        self.info: dict = {"frame": "local-level NED fixed at the alignment position",
+                           "anchor_lla_deg_m": [self.init.lat_rad / DEG, self.init.lon_rad / DEG, self.init.h_m],
+                           "earth_rate": bool(self.gc.use_earth_rate), "nhc_factor": self.gc.nhc_factor,
+                           "smoother": self.gc.smoother, "lag_s": self.gc.lag_s,
+                           "factorization": self.gc.factorization, **self.calib_info}
+        if cfg.aiding.constraints.estimate_mounting:
+            warnings.warn("graph backends do not estimate the mounting angles or the NHC point yet; using the "
+                          "configured/dataset values", stacklevel=2)
+            self.info["mounting_estimated"] = False
+        self._gravity_pos = None
+        self._params = None
+        self._last_zupt_k = -10
+        self._last_gnss_height = None
+
+    # --- parameters ------------------------------------------------------------------------------------
+    def _imu_params(self, pos_t: np.ndarray):
+        if self._params is not None and np.linalg.norm(pos_t - self._gravity_pos) < GRAVITY_UPDATE_M:
+            return self._params
+        n = self.noise
+        p = gtsam.PreintegrationCombinedParams(self.frame.gravity_t(pos_t))
+        p.setGyroscopeCovariance(np.eye(3) * n.gyro_wn_radps_rthz**2)
+        p.setAccelerometerCovariance(np.eye(3) * n.acc_wn_mps2_rthz**2)
+        p.setIntegrationCovariance(np.eye(3) * self.gc.integration_sigma**2)
+        # Gauss-Markov bias approximated by a random walk of the same driving density q = 2σ²/τ
+        p.setBiasOmegaCovariance(np.eye(3) * n.gyro_bias_q)
+        p.setBiasAccCovariance(np.eye(3) * n.acc_bias_q)
+        if self.gc.use_earth_rate:
+            p.setOmegaCoriolis(self.frame.omega_ie_t)
+        self._params, self._gravity_pos = p, np.asarray(pos_t, float).copy()
+        return p
+
+    def _isam2_params(self, tight: bool = False) -> gtsam.ISAM2Params:
+        p = gtsam.ISAM2Params()
+        if tight:
+            p.setRelinearizeThreshold(1e-12)
+            p.relinearizeSkip = 1
+            gn = gtsam.ISAM2GaussNewtonParams()
+            gn.setWildfireThreshold(0.0)
+            p.setOptimizationParams(gn)
+        else:
+            p.setRelinearizeThreshold(self.gc.relinearize_threshold)
+            p.relinearizeSkip = self.gc.relinearize_skip
+        p.setFactorization("QR" if self.gc.factorization == "qr" else "CHOLESKY")
+        return p
+
+    # --- error messages --------------------------------------------------------------------------------
+    def describe_key(self, key: int) -> str:
+        sym = gtsam.Symbol(key)
+        name = f"{chr(sym.chr())}{sym.index()}"
+        what = {"x": "pose", "v": "velocity", "b": "IMU bias", "l": "GNSS lever arm"}.get(chr(sym.chr()), "variable")
+        k = sym.index()
+        if chr(sym.chr()) in "xvb" and k < len(self.res.t_key):
+            return f"{name} ({what} at t = {self.res.t_key[k]:.3f} s)"
+        return f"{name} ({what})"
+
+    def solver_error(self, exc: Exception, during: str) -> GraphSolverError:
+        msg = str(exc)
+        m = re.search(r"variable (\d+)", msg)
+        if m is None:
+            return GraphSolverError(f"{during}: GTSAM failed: {msg.splitlines()[0] if msg else type(exc).__name__}")
+        where = self.describe_key(int(m.group(1)))
+        hint = ("the system is indeterminate there: a variable without enough constraints (a missing prior, a "
+                "rank-deficient factor) or badly scaled noise (try graph.factorization = 'qr')")
+        return GraphSolverError(f"{during}: the linear system is indeterminate near {where}; {hint}")
+
+    @staticmethod
+    def key_in_error(exc: Exception) -> int | None:
+        m = re.search(r"variable (\d+)", str(exc))
+        return int(m.group(1)) if m else None
+
+    # --- initial factors -------------------------------------------------------------------------------
+    def _initial(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, stamps: dict) -> _State:
+        ini = self.init
+        fr = self.frame
+        R_t_ned = fr.R_t_ned(ini.lat_rad, ini.lon_rad)
+        R_t_b = R_t_ned @ ini.R_ned_b
+        p_t = fr.pos_t(ini.lat_rad, ini.lon_rad, ini.h_m)
+        v_t = R_t_ned @ ini.vel_ned_mps
+        pose = gtsam.Pose3(gtsam.Rot3(R_t_b), p_t)
+        cov_att = R_t_ned @ np.diag(ini.sigma_att_rad**2) @ R_t_ned.T
+        cov_pos = R_t_ned @ np.diag(ini.sigma_pos_ned_m**2) @ R_t_ned.T
+        P0 = _pose_cov_to_tangent(R_t_b, cov_att, cov_pos)
+        bias = gtsam.imuBias.ConstantBias(np.asarray(ini.acc_bias_mps2, float), np.asarray(ini.gyro_bias_radps, float))
+        graph.add(gtsam.PriorFactorPose3(X(0), pose, gtsam.noiseModel.Gaussian.Covariance(P0)))
+        graph.add(gtsam.PriorFactorVector(V(0), v_t, gtsam.noiseModel.Gaussian.Covariance(
+            R_t_ned @ np.diag(ini.sigma_vel_ned_mps**2) @ R_t_ned.T)))
+        graph.add(gtsam.PriorFactorConstantBias(B(0), bias, gtsam.noiseModel.Diagonal.Sigmas(
+            np.concatenate([ini.sigma_acc_bias_mps2, ini.sigma_gyro_bias_radps]))))
+        values.insert(X(0), pose)
+        values.insert(V(0), v_t)
+        values.insert(B(0), bias)
+        for k in (X(0), V(0), B(0)):
+            stamps[k] = ini.t_s
+        if self.cfg.aiding.gnss.estimate_lever_arm:
+            self.res.lever_key = L(0)
+            graph.add(gtsam.PriorFactorPoint3(L(0), self.calib.lever_arm_b_m,
+                                              gtsam.noiseModel.Isotropic.Sigma(3, self.cfg.aiding.gnss.lever_arm_sigma_m)))
+            values.insert(L(0), np.asarray(self.calib.lever_arm_b_m, float))
+            stamps[L(0)] = ini.t_s
+        return _State(pose, v_t, bias)
+
+    # --- measurement factors ---------------------------------------------------------------------------
+    def _measurement_factors(self, k: int, t_s: float, meas: list, pred: _State, omega_ib_b: np.ndarray,
+                             dt_prev_s: float, graph: gtsam.NonlinearFactorGraph) -> None:
+        gc, gg = self.cfg.aiding.gnss, self.gc
+        fr = self.frame
+        R_hat = pred.pose.rotation().matrix()
+        omega_eb_b = omega_ib_b - pred.bias.gyroscope() - (R_hat.T @ fr.omega_ie_t if gg.use_earth_rate else 0.0)
+        lever = self.calib.lever_arm_b_m
+        counts = self.res.counts
+        zupt_here = False
+        for m in meas:
+            kind = m.kind
+            counts[kind] = counts.get(kind, 0) + 1
+            if kind == "gnss_pos":
+                z_t = fr.world.pos_from_ecef(m.pos_ecef)
+                R_t_ned = fr.R_t_ned(m.lat_rad, m.lon_rad)
+                cov = (R_t_ned * np.asarray(m.sigma_ned_m, float) ** 2) @ R_t_ned.T
+                kern = gg.robust_kernel_gnss_pos if gg.robust_kernel_gnss_pos != "default" else gc.robust_kernel
+                model = _robust(kern, gc.robust_k, gtsam.noiseModel.Gaussian.Covariance(cov))
+                if self.res.lever_key is not None:
+                    graph.add(gtsam.GPSFactorArmCalib(X(k), self.res.lever_key, z_t, model))
+                else:
+                    graph.add(gtsam.GPSFactorArm(X(k), z_t, lever, model))
+            elif kind == "gnss_vel":
+                R_t_ned = fr.R_t_ned(m.lat_rad, m.lon_rad)
+                v_t = R_t_ned @ np.asarray(m.vel_ned_mps, float) - R_hat @ np.cross(omega_eb_b, lever)
+                cov = (R_t_ned * np.asarray(m.sigma_ned_mps, float) ** 2) @ R_t_ned.T
+                kern = gg.robust_kernel_gnss_vel if gg.robust_kernel_gnss_vel != "default" else gc.robust_kernel
+                graph.add(gtsam.PriorFactorVector(V(k), v_t, _robust(kern, gc.robust_k,
+                                                                     gtsam.noiseModel.Gaussian.Covariance(cov))))
+            elif kind == "zupt":
+                if np.linalg.norm(pred.vel) > gg.zupt_max_predicted_speed_mps:
+                    counts["zupt_rejected_moving"] = counts.get("zupt_rejected_moving", 0) + 1
+                    continue
+                model = _robust(gg.robust_kernel_zupt, gg.robust_k_constraints,
+                                gtsam.noiseModel.Isotropic.Sigma(3, m.sigma_mps))
+                graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3), model))
+                if self._last_zupt_k == k - 1 and k > 0:
+                    sig = np.concatenate([np.full(3, gg.zaru_sigma_radps * dt_prev_s),
+                                          np.full(3, m.sigma_mps * dt_prev_s)])
+                    graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(), _robust(
+                        gg.robust_kernel_zupt, gg.robust_k_constraints, gtsam.noiseModel.Diagonal.Sigmas(sig))))
+                zupt_here = True
+            elif kind == "nhc":
+                if k == 0:
+                    continue
+                if gg.nhc_factor == "between":
+                    Rsi = nhc_sqrt_information(self.calib.R_v_b, self.calib.nhc_point_b_m, m.sigma_lateral_mps,
+                                               m.sigma_vertical_mps, dt_prev_s)
+                    model = _robust(gg.robust_kernel_nhc, gg.robust_k_constraints,
+                                    gtsam.noiseModel.Gaussian.SqrtInformation(Rsi, False))
+                    graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(), model))
+                else:
+                    model = _robust(gg.robust_kernel_nhc, gg.robust_k_constraints, gtsam.noiseModel.Diagonal.Sigmas(
+                        np.array([m.sigma_lateral_mps, m.sigma_vertical_mps])))
+                    graph.add(_nhc_custom_factor(X(k), V(k), self.calib.R_v_b, self.calib.nhc_point_b_m,
+                                                 omega_eb_b, model))
+            elif kind == "height":
+                if self._last_gnss_height is None:
+                    continue
+                _, h_ref, sig_ref = self._last_gnss_height
+                sig = max(sig_ref, gg.height_sigma_floor_m)
+                p_hat = pred.pose.translation()
+                lat, lon, h_hat = fr.world.lla(p_hat)
+                up_t = -fr.R_t_ned(lat, lon)[:, 2]
+                z = p_hat + up_t * (h_ref - h_hat)
+                Rsi = _partial_sqrt_info((up_t / sig)[None, :], 3)
+                graph.add(gtsam.PoseTranslationPrior3D(X(k), z, _robust(
+                    gg.robust_kernel_height, gg.robust_k_constraints, gtsam.noiseModel.Gaussian.SqrtInformation(Rsi, False))))
+            elif kind == "heading":
+                p_hat = pred.pose.translation()
+                lat, lon, _ = fr.world.lla(p_hat)
+                R_t_ned = fr.R_t_ned(lat, lon)
+                psi_hat = R_to_euler(R_t_ned.T @ R_hat)[2]
+                d_psi = float(np.angle(np.exp(1j * (m.heading_rad - psi_hat))))
+                d_t = R_t_ned[:, 2]
+                R_meas = exp_so3(d_psi * d_t) @ R_hat
+                Rsi = _partial_sqrt_info(((R_hat.T @ d_t) / m.sigma_rad)[None, :], 3)
+                graph.add(gtsam.PoseRotationPrior3D(X(k), gtsam.Rot3(R_meas), _robust(
+                    gg.robust_kernel_heading, gg.robust_k_constraints,
+                    gtsam.noiseModel.Gaussian.SqrtInformation(Rsi, False))))
+            else:
+                counts[f"ignored_{kind}"] = counts.get(f"ignored_{kind}", 0) + 1
+        if zupt_here:
+            self._last_zupt_k = k
+
+    # --- the causal pass -------------------------------------------------------------------------------
+    def run(self, progress: bool = False) -> _Causal:
+        """Process every epoch; fill the filtered output and the full graph."""
+        gg = self.gc
+        res = self.res
+        fixed_lag = gg.smoother == "fixed_lag"
+        solver = (gtsam.IncrementalFixedLagSmoother(gg.lag_s, self._isam2_params()) if fixed_lag
+                  else gtsam.ISAM2(self._isam2_params()))
+        res.solver = solver
+        graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
+        state = self._initial(graph, values, stamps)
+        res.t_key.append(self.init.t_s)
+        self._update(solver, graph, values, stamps, fixed_lag, 0)
+        self._store_output(0, solver)
+        state = self._estimate(solver, 0)
+        window: list[int] = [0]
+        want_imu = gg.output == "imu"
+        if want_imu:
+            res.imu_out = {"t": [], "R": [], "p": [], "v": []}
+        stream_info: dict = {}
+        epochs = iter_epochs(self.data, self.cfg, self.init.t_s, info=stream_info)
+        kf_dt = 1.0 / gg.keyframe_rate_hz
+        pbar = None
+        if progress:
+            from tqdm import tqdm
+            pbar = tqdm(total=self.data.duration_s, unit="s", desc=f"{self.cfg.backend}", leave=False)
+        k = 0
+        omega_last = np.zeros(3)
+        for ep in epochs:
+            seg = ep.segment
+            if seg.n == 0:
+                res.counts["empty_epochs"] = res.counts.get("empty_epochs", 0) + 1
+                continue
+            # split a long segment into keyframes at most kf_dt apart (only the last carries measurements)
+            bounds = [seg.t_start_s]
+            n_sub = int(np.ceil((seg.t_end_s - seg.t_start_s) / kf_dt - 1e-6))
+            for i in range(1, n_sub):
+                bounds.append(seg.t_start_s + i * (seg.t_end_s - seg.t_start_s) / n_sub)
+            bounds.append(seg.t_end_s)
+            t_start_sub = np.concatenate([[seg.t_start_s], seg.t_s[:-1]])
+            for j in range(1, len(bounds)):
+                tic = time.perf_counter()
+                ta, tb = bounds[j - 1], bounds[j]
+                last = j == len(bounds) - 1
+                # sub-steps of this keyframe interval (split at the bounds; rows are mean rates)
+                s0 = np.maximum(t_start_sub, ta)
+                s1 = np.minimum(seg.t_s, tb)
+                dts = s1 - s0
+                use = dts > MIN_DT_S
+                if not use.any():
+                    continue
+                w = seg.gyro_radps[use]
+                f = seg.acc_mps2[use]
+                dts = dts[use]
+                t_ends = s1[use]
+                # rotation compensation of the specific force to the sample's mid-interval attitude (thesis step 4)
+                f_c = f + 0.5 * np.cross(w * dts[:, None], f)
+                pim = gtsam.PreintegratedCombinedMeasurements(self._imu_params(state.pose.translation()), state.bias)
+                nav0 = gtsam.NavState(state.pose, state.vel)
+                for i in range(dts.size):
+                    pim.integrateMeasurement(f_c[i], w[i], float(dts[i]))
+                    if want_imu:
+                        nav = pim.predict(nav0, state.bias)
+                        res.imu_out["t"].append(float(t_ends[i]))
+                        res.imu_out["R"].append(nav.attitude().matrix())
+                        res.imu_out["p"].append(nav.position())
+                        res.imu_out["v"].append(nav.velocity())
+                omega_last = w[-1]
+                k += 1
+                res.t_key.append(float(tb))
+                pred_nav = pim.predict(nav0, state.bias)
+                pred = _State(pred_nav.pose(), pred_nav.velocity(), state.bias)
+                graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
+                graph.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim))
+                values.insert(X(k), pred.pose)
+                values.insert(V(k), pred.vel)
+                values.insert(B(k), state.bias)
+                for key in (X(k), V(k), B(k)):
+                    stamps[key] = float(tb)
+                if res.lever_key is not None:
+                    stamps[res.lever_key] = float(tb)          # never marginalize the static lever arm
+                if last and ep.measurements:
+                    self._measurement_factors(k, float(tb), ep.measurements, pred, omega_last, tb - ta, graph)
+                if fixed_lag:
+                    self._save_departing(solver, window, float(tb) - gg.lag_s)
+                window.append(k)
+                self._update(solver, graph, values, stamps, fixed_lag, k)
+                self._store_output(k, solver)
+                state = self._estimate(solver, k)
+                if last and ep.gnss:
+                    self._last_gnss_height = (float(tb), self.frame.world.lla(res.filt_p[-1])[2],
+                                              float(np.sqrt(res.filt_P_pose[-1][5, 5])))
+                res.epoch_time_s.append(time.perf_counter() - tic)
+            if pbar is not None:
+                pbar.update(seg.t_end_s - seg.t_start_s)
+        if pbar is not None:
+            pbar.close()
+        for key_k in window:
+            self._save_one(solver, key_k)
+        if res.lever_key is not None:
+            res.departed.insert(res.lever_key, solver.calculateEstimatePoint3(res.lever_key))
+        self.info["stream"] = stream_info
+        return res
+
+    def _update(self, solver, graph, values, stamps, fixed_lag: bool, k: int) -> None:
+        tic = time.perf_counter()
+        try:
+            if fixed_lag:
+                solver.update(graph, values, stamps)
+            else:
+                solver.update(graph, values)
+        except RuntimeError as e:
+            raise self.solver_error(e, f"isam2 update at keyframe {k} (t = {self.res.t_key[k]:.3f} s)") from None
+        self.res.latency_s.append(time.perf_counter() - tic)
+        self.res.graph.push_back(graph)
+
+    def _estimate(self, solver, k: int) -> _State:
+        return _State(solver.calculateEstimatePose3(X(k)), solver.calculateEstimateVector(V(k)),
+                      solver.calculateEstimateConstantBias(B(k)))
+
+    def _store_output(self, k: int, solver) -> None:
+        res = self.res
+        st = self._estimate(solver, k)
+        res.filt_R.append(st.pose.rotation().matrix())
+        res.filt_p.append(st.pose.translation())
+        res.filt_v.append(st.vel)
+        res.filt_bias.append(st.bias.vector())
+        res.filt_P_pose.append(solver.marginalCovariance(X(k)))
+        res.filt_P_vel.append(solver.marginalCovariance(V(k)))
+
+    def _save_one(self, solver, k: int) -> None:
+        d = self.res.departed
+        if d.exists(X(k)):
+            return
+        st = self._estimate(solver, k)
+        d.insert(X(k), st.pose)
+        d.insert(V(k), st.vel)
+        d.insert(B(k), st.bias)
+
+    def _save_departing(self, solver, window: list, cutoff_s: float) -> None:
+        t_key = self.res.t_key
+        while window and t_key[window[0]] < cutoff_s + 1e-6:
+            self._save_one(solver, window.pop(0))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# smoothing over the whole graph
+
+
+def _weak_prior(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, key: int) -> None:
+    sym = chr(gtsam.Symbol(key).chr())
+    if sym == "x":
+        graph.add(gtsam.PriorFactorPose3(key, values.atPose3(key), gtsam.noiseModel.Isotropic.Sigma(6, 1e3)))
+    elif sym == "v":
+        graph.add(gtsam.PriorFactorVector(key, values.atVector(key), gtsam.noiseModel.Isotropic.Sigma(3, 1e3)))
+    elif sym == "b":
+        graph.add(gtsam.PriorFactorConstantBias(key, values.atConstantBias(key), gtsam.noiseModel.Isotropic.Sigma(6, 1.0)))
+    elif sym == "l":
+        graph.add(gtsam.PriorFactorPoint3(key, values.atPoint3(key), gtsam.noiseModel.Isotropic.Sigma(3, 1e2)))
+
+
+def _with_recovery(nav: GraphNavigator, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, solve, during: str,
+                   info: dict):
+    """Run ``solve(graph)``; on an indeterminate system add one weak prior at the named variable and retry once."""
+    try:
+        return solve(graph)
+    except RuntimeError as e:
+        key = nav.key_in_error(e)
+        if key is None or not values.exists(key):
+            raise nav.solver_error(e, during) from None
+        info.setdefault("recovered", []).append(f"{during}: weak prior added at {nav.describe_key(key)}")
+        log.warning("%s: indeterminate near %s; added a weak prior and retried", during, nav.describe_key(key))
+        g2 = gtsam.NonlinearFactorGraph(graph)
+        _weak_prior(g2, values, key)
+        try:
+            return solve(g2)
+        except RuntimeError as e2:
+            raise nav.solver_error(e2, during) from None
+
+
+def _smooth_isam2(nav: GraphNavigator, res: _Causal, info: dict):
+    """Converged iSAM2 over the full graph (see module doc); returns (values, pose covs, vel covs)."""
+    gg = nav.gc
+    n = len(res.t_key)
+    tic = time.perf_counter()
+
+    init = res.departed if gg.smoother == "fixed_lag" else res.solver.calculateEstimate()
+
+    def solve(graph):
+        tight = gtsam.ISAM2(nav._isam2_params(tight=True))
+        tight.update(graph, init)
+        err_prev = np.inf
+        for it in range(gg.max_iterations):
+            est = tight.calculateEstimate()
+            err = graph.error(est)
+            if abs(err_prev - err) <= gg.relative_error_tol * max(err, 1.0):
+                break
+            err_prev = err
+            tight.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), force_relinearize=True)
+        info["smoother_iterations"] = it + 1
+        info["smoother_final_error"] = float(err)
+        return tight
+
+    tight = _with_recovery(nav, res.graph, init, solve, "final iSAM2 smoothing", info)
+    est = tight.calculateEstimate()
+    Pp = [tight.marginalCovariance(X(k)) for k in range(n)]
+    Pv = [tight.marginalCovariance(V(k)) for k in range(n)]
+    info["smoothing_wall_time_s"] = time.perf_counter() - tic
+    return est, Pp, Pv
+
+
+def _smooth_batch(nav: GraphNavigator, res: _Causal, info: dict):
+    """Levenberg–Marquardt over the full graph from the causal estimates, with ``Marginals``."""
+    gg = nav.gc
+    n = len(res.t_key)
+    tic = time.perf_counter()
+    init = res.departed if gg.smoother == "fixed_lag" else res.solver.calculateEstimate()
+
+    def solve(graph):
+        p = gtsam.LevenbergMarquardtParams()
+        p.setMaxIterations(gg.max_iterations)
+        p.setRelativeErrorTol(gg.relative_error_tol)
+        p.setAbsoluteErrorTol(0.0)
+        if gg.factorization == "qr":
+            p.setLinearSolverType("MULTIFRONTAL_QR")
+        opt = gtsam.LevenbergMarquardtOptimizer(graph, init, p)
+        out = opt.optimize()
+        info["batch_iterations"] = int(opt.iterations())
+        info["batch_final_error"] = float(graph.error(out))
+        marg = gtsam.Marginals(graph, out)
+        return out, marg
+
+    out, marg = _with_recovery(nav, res.graph, init, solve, "batch Levenberg-Marquardt", info)
+    Pp = [marg.marginalCovariance(X(k)) for k in range(n)]
+    Pv = [marg.marginalCovariance(V(k)) for k in range(n)]
+    info["batch_wall_time_s"] = time.perf_counter() - tic
+    return out, Pp, Pv
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# output
+
+
+def _euler_sigma(R_ned_b: np.ndarray, P_att_ned: np.ndarray) -> np.ndarray:
+    """Standard deviations of roll, pitch, heading [rad] from the NED small-angle covariance, (n, 3).
+
+    δn = Rz(ψ)Ry(θ) e1 δφ + Rz(ψ) e2 δθ + e3 δψ (left perturbation of the z-y-x Euler angles).
+    """
+    e = R_to_euler(R_ned_b)
+    th, ps = e[:, 1], e[:, 2]
+    M = np.zeros((e.shape[0], 3, 3))
+    M[:, 0, 0] = np.cos(th) * np.cos(ps)
+    M[:, 1, 0] = np.cos(th) * np.sin(ps)
+    M[:, 2, 0] = -np.sin(th)
+    M[:, 0, 1] = -np.sin(ps)
+    M[:, 1, 1] = np.cos(ps)
+    M[:, 2, 2] = 1.0
+    Mi = np.linalg.inv(M)
+    P = Mi @ P_att_ned @ np.transpose(Mi, (0, 2, 1))
+    return np.sqrt(np.maximum(np.diagonal(P, axis1=1, axis2=2), 0.0))
+
+
+def trajectory_frame(frame: LocalFrame, t_s, R_t_b, p_t, v_t, P_pose=None, P_vel=None, bias=None) -> pd.DataFrame:
+    """Solution DataFrame (:data:`fgnav.schema.SOLUTION_COLUMNS`) from graph states in ``t``.
+
+    R_t_b (n, 3, 3); p_t, v_t (n, 3); P_pose (n, 6, 6) Pose3 covariances [rot_b, trans_b]; P_vel (n, 3, 3) in ``t``;
+    bias (n, 6) [accel, gyro].
+    """
+    R_t_b, p_t, v_t = np.asarray(R_t_b), np.asarray(p_t), np.asarray(v_t)
+    pos_e = frame.world.pos_to_ecef(p_t)
+    lat, lon, h = ecef_to_lla(pos_e)
+    R_t_n = frame.R_t_ned(lat, lon)
+    R_n_t = np.transpose(R_t_n, (0, 2, 1))
+    R_n_b = R_n_t @ R_t_b
+    v_n = np.einsum("nij,nj->ni", R_n_t, v_t)
+    e = R_to_euler(R_n_b)
+    out = {S.T: np.asarray(t_s, float), S.LAT: lat / DEG, S.LON: lon / DEG, S.H: h,
+           S.VEL[0]: v_n[:, 0], S.VEL[1]: v_n[:, 1], S.VEL[2]: -v_n[:, 2],
+           S.ATT[0]: e[:, 0] / DEG, S.ATT[1]: e[:, 1] / DEG, S.ATT[2]: np.mod(e[:, 2] / DEG, 360.0)}
+    if P_pose is not None:
+        P_pose = np.asarray(P_pose)
+        P_rot_b, P_tr_b = P_pose[:, :3, :3], P_pose[:, 3:, 3:]
+        Rt = np.transpose(R_n_b, (0, 2, 1))
+        P_pos_n = R_n_b @ P_tr_b @ Rt
+        P_att_n = R_n_b @ P_rot_b @ Rt
+        sp = np.sqrt(np.diagonal(P_pos_n, axis1=1, axis2=2))
+        sa = _euler_sigma(R_n_b, P_att_n)
+        out.update({S.POS_SIGMA[0]: sp[:, 0], S.POS_SIGMA[1]: sp[:, 1], S.POS_SIGMA[2]: sp[:, 2],
+                    S.ATT_SIGMA[0]: sa[:, 0] / DEG, S.ATT_SIGMA[1]: sa[:, 1] / DEG, S.ATT_SIGMA[2]: sa[:, 2] / DEG})
+    if P_vel is not None:
+        P_v_n = R_n_t @ np.asarray(P_vel) @ R_t_n
+        sv = np.sqrt(np.diagonal(P_v_n, axis1=1, axis2=2))
+        out.update({S.VEL_SIGMA[0]: sv[:, 0], S.VEL_SIGMA[1]: sv[:, 1], S.VEL_SIGMA[2]: sv[:, 2]})
+    if bias is not None:
+        bias = np.asarray(bias)
+        for i, ax in enumerate("xyz"):
+            out[f"acc_bias_{ax}_mps2"] = bias[:, i]
+            out[f"gyro_bias_{ax}_radps"] = bias[:, 3 + i]
+    return pd.DataFrame(out)
+
+
+def _values_to_frame(nav: GraphNavigator, vals: gtsam.Values, Pp, Pv) -> pd.DataFrame:
+    n = len(nav.res.t_key)
+    R = np.empty((n, 3, 3))
+    p = np.empty((n, 3))
+    v = np.empty((n, 3))
+    b = np.empty((n, 6))
+    for k in range(n):
+        pose = vals.atPose3(X(k))
+        R[k] = pose.rotation().matrix()
+        p[k] = pose.translation()
+        v[k] = vals.atVector(V(k))
+        b[k] = vals.atConstantBias(B(k)).vector()
+    return trajectory_frame(nav.frame, nav.res.t_key, R, p, v, Pp, Pv, b)
+
+
+def _latency_info(res: _Causal, t_key: np.ndarray, block_s: float = 600.0) -> dict:
+    lat = np.asarray(res.latency_s[1:]) * 1e3
+    ep = np.asarray(res.epoch_time_s) * 1e3
+    if lat.size == 0:
+        return {}
+    tk = t_key[1:1 + lat.size]
+    blocks = []
+    b = np.floor((tk - tk[0]) / block_s).astype(int)
+    for i in np.unique(b):
+        x = lat[b == i]
+        blocks.append({"block": int(i), "n": int(x.size), "p50_ms": float(np.percentile(x, 50)),
+                       "p95_ms": float(np.percentile(x, 95)), "max_ms": float(x.max())})
+    return {"latency_solver_ms": {"p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95)),
+                                  "max": float(lat.max())},
+            "latency_epoch_ms": {"p50": float(np.percentile(ep, 50)), "p95": float(np.percentile(ep, 95)),
+                                 "max": float(ep.max())} if ep.size else {},
+            "latency_blocks": blocks}
+
+
+def _filtered_solution(nav: GraphNavigator, res: _Causal, backend: str) -> pd.DataFrame:
+    t_key = np.asarray(res.t_key)
+    if res.imu_out is not None and res.imu_out["t"]:
+        io = res.imu_out
+        return trajectory_frame(nav.frame, io["t"], io["R"], io["p"], io["v"])
+    return trajectory_frame(nav.frame, t_key, res.filt_R, res.filt_p, res.filt_v, res.filt_P_pose, res.filt_P_vel,
+                            res.filt_bias)
+
+
+def _base_info(nav: GraphNavigator, res: _Causal) -> dict:
+    info = dict(nav.info)
+    info["alignment"] = nav.init.info
+    info["n_keyframes"] = len(res.t_key)
+    info["n_factors"] = int(res.graph.size())
+    info["factor_counts"] = dict(res.counts)
+    info.update(_latency_info(res, np.asarray(res.t_key)))
+    if res.lever_key is not None:
+        info["lever_arm_estimated_b_m"] = np.asarray(res.departed.atPoint3(res.lever_key)).tolist()
+    return info
+
+
+def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: InitialState | None = None) -> Solution:
+    """The ``isam2`` backend: filtered output per keyframe (``traj``) and, at the end, the smoothed trajectory."""
+    tic = time.perf_counter()
+    nav = GraphNavigator(dataset, cfg, initial)
+    res = nav.run(progress)
+    t_causal = time.perf_counter() - tic
+    info = _base_info(nav, res)
+    info["causal_wall_time_s"] = t_causal
+    traj = _filtered_solution(nav, res, "isam2")
+    smoothed = None
+    if cfg.graph.smoothed_output:
+        est, Pp, Pv = _smooth_isam2(nav, res, info)
+        smoothed = Solution("isam2-smoothed", _values_to_frame(nav, est, Pp, Pv), alignment_time_s=nav.init.t_s,
+                            wall_time_s=info["smoothing_wall_time_s"], info={"source": "final iSAM2 over all factors"})
+        if res.lever_key is not None:
+            info["lever_arm_smoothed_b_m"] = np.asarray(est.atPoint3(res.lever_key)).tolist()
+    return Solution("isam2", traj, alignment_time_s=nav.init.t_s, wall_time_s=time.perf_counter() - tic, info=info,
+                    smoothed=smoothed)
+
+
+def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: InitialState | None = None) -> Solution:
+    """The ``batch`` backend: Levenberg–Marquardt over the whole graph, initialised from the causal iSAM2 run."""
+    tic = time.perf_counter()
+    nav = GraphNavigator(dataset, cfg, initial)
+    res = nav.run(progress)
+    info = _base_info(nav, res)
+    info["causal_wall_time_s"] = time.perf_counter() - tic
+    est, Pp, Pv = _smooth_batch(nav, res, info)
+    if res.lever_key is not None:
+        info["lever_arm_smoothed_b_m"] = np.asarray(est.atPoint3(res.lever_key)).tolist()
+    return Solution("batch", _values_to_frame(nav, est, Pp, Pv), alignment_time_s=nav.init.t_s,
+                    wall_time_s=time.perf_counter() - tic, info=info)
+
+
+__all__ = ["run_isam2", "run_batch", "GraphNavigator", "GraphSolverError", "LocalFrame", "nhc_sqrt_information",
+           "trajectory_frame"]
