@@ -321,6 +321,9 @@ def simulate_imu(traj: Trajectory, model: ImuErrorModel, seed: int, t_start_s: f
                  t_end_s: float | None = None) -> tuple[pd.DataFrame, dict]:
     """Synthesize the IMU of grade ``model`` along ``traj``, deterministic for ``seed``.
 
+    Samples are taken at the model's rate (with its sampling jitter), the exact increments over the true
+    intervals are computed (:func:`perfect_increments`) and corrupted by :func:`corrupt_imu`.
+
     Returns
     -------
     imu : IMU DataFrame (schema layout, body FRD), rows stamped with the (noisy) reported times
@@ -332,9 +335,37 @@ def simulate_imu(traj: Trajectory, model: ImuErrorModel, seed: int, t_start_s: f
     tau, stamps = sample_times(model, t0, t1, rng)
     dth, dv = perfect_increments(traj, tau, t_prev0_s=t0)
     dt = np.diff(np.concatenate([[t0], tau]))
-    gyro, acc = dth / dt[:, None], dv / dt[:, None]
+    perfect = imu_frame(tau, dth / dt[:, None], dv / dt[:, None])
+    return corrupt_imu(perfect, model, rng, dt_s=dt, stamps_s=stamps)
+
+
+def corrupt_imu(perfect: pd.DataFrame, model: ImuErrorModel, seed_or_rng, dt_s: np.ndarray | None = None,
+                stamps_s: np.ndarray | None = None) -> tuple[pd.DataFrame, dict]:
+    """Apply the error model to a perfect IMU (mean rates over the true intervals).
+
+    Parameters
+    ----------
+    perfect : IMU DataFrame of exact mean rates, ``t_s`` = true sampling instants
+    model : error model (its rate, jitter and stamp fields are not used here except ``drop_probability``)
+    seed_or_rng : seed or ``numpy.random.Generator``
+    dt_s : (n,) true interval lengths [s] (default: from ``t_s``, the first one = the second)
+    stamps_s : (n,) reported time stamps (default ``t_s``)
+
+    Returns
+    -------
+    imu, info : as :func:`simulate_imu`
+    """
+    rng = seed_or_rng if isinstance(seed_or_rng, np.random.Generator) else np.random.default_rng(seed_or_rng)
+    tau = perfect[S.T].to_numpy(float)
+    if dt_s is None:
+        d = np.diff(tau)
+        dt_s = np.concatenate([[d[0]], d]) if d.size else np.array([1.0 / model.rate_hz])
+    dt = np.asarray(dt_s, float)
+    stamps = tau if stamps_s is None else np.asarray(stamps_s, float)
+    gyro = perfect[S.GYRO].to_numpy(float)
+    acc = perfect[S.ACC].to_numpy(float)
     info: dict = {}
-    dt_nom = 1.0 / model.rate_hz
+    dt_nom = float(np.median(dt))
     out = []
     for name, x, wn, bi, on_mean, on_sig, sf, mis in (
             ("gyro", gyro, model.gyro_wn_radps_rthz, model.gyro_bias_instability_radps,
@@ -346,7 +377,7 @@ def simulate_imu(traj: Trajectory, model: ImuErrorModel, seed: int, t_start_s: f
         A = _error_matrix(rng, sf, mis)
         gm = _gauss_markov(rng, x.shape[0], dt_nom, bi, model.bias_tau_s)
         white = rng.standard_normal(x.shape) * (wn / np.sqrt(dt))[:, None]
-        y = x @ A.T + turn_on + gm + white
+        y = x @ A.T + turn_on + gm + white  # Groves eq. 4.16/4.17
         info[f"{name}_turn_on"] = turn_on
         info[f"{name}_error_matrix"] = A
         out.append(y)
