@@ -259,6 +259,7 @@ class GraphNavigator:
         self._params = None
         self._last_zupt_k = -10
         self._last_gnss_height = None
+        self._lever_hat = np.asarray(self.calib.lever_arm_b_m, float)
 
     # --- parameters ------------------------------------------------------------------------------------
     def _imu_params(self, pos_t: np.ndarray):
@@ -303,9 +304,10 @@ class GraphNavigator:
 
     def solver_error(self, exc: Exception, during: str) -> GraphSolverError:
         msg = str(exc)
-        m = re.search(r"variable (\d+)", msg)
+        m = re.search(r"variable\s+(\d+)", msg)
         if m is None:
-            return GraphSolverError(f"{during}: GTSAM failed: {msg.splitlines()[0] if msg else type(exc).__name__}")
+            first = next((line for line in msg.splitlines() if line.strip()), type(exc).__name__)
+            return GraphSolverError(f"{during}: GTSAM failed: {first.strip()}")
         where = self.describe_key(int(m.group(1)))
         hint = ("the system is indeterminate there: a variable without enough constraints (a missing prior, a "
                 "rank-deficient factor) or badly scaled noise (try graph.factorization = 'qr')")
@@ -313,7 +315,7 @@ class GraphNavigator:
 
     @staticmethod
     def key_in_error(exc: Exception) -> int | None:
-        m = re.search(r"variable (\d+)", str(exc))
+        m = re.search(r"variable\s+(\d+)", str(exc))
         return int(m.group(1)) if m else None
 
     # --- initial factors -------------------------------------------------------------------------------
@@ -354,7 +356,7 @@ class GraphNavigator:
         fr = self.frame
         R_hat = pred.pose.rotation().matrix()
         omega_eb_b = omega_ib_b - pred.bias.gyroscope() - (R_hat.T @ fr.omega_ie_t if gg.use_earth_rate else 0.0)
-        lever = self.calib.lever_arm_b_m
+        lever = self._lever_hat
         counts = self.res.counts
         zupt_here = False
         for m in meas:
@@ -522,6 +524,8 @@ class GraphNavigator:
                 self._update(solver, graph, values, stamps, fixed_lag, k)
                 self._store_output(k, solver)
                 state = self._estimate(solver, k)
+                if res.lever_key is not None and last and ep.gnss:
+                    self._lever_hat = np.asarray(solver.calculateEstimatePoint3(res.lever_key), float)
                 if last and ep.gnss:
                     self._last_gnss_height = (float(tb), self.frame.world.lla(res.filt_p[-1])[2],
                                               float(np.sqrt(res.filt_P_pose[-1][5, 5])))

@@ -1,0 +1,212 @@
+"""The factor-graph backends (isam2, batch) on exact simulated drives (:mod:`test_graph_sim`)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import gtsam
+import numpy as np
+import pytest
+
+from fgnav import schema as S
+from fgnav.backends.graph import (GraphNavigator, GraphSolverError, _with_recovery, nhc_sqrt_information, run_batch,
+                                  run_isam2)
+from fgnav.config import Config, ConfigError, config_from_dict
+from fgnav.config.sensors import AidingConfig, ConstraintConfig, GnssAidingConfig
+from fgnav.rotations import euler_to_R
+from test_graph_sim import TACTICAL, simulate_drive, truth_errors
+
+DEG = np.pi / 180
+ATOL_POS_NOISE_FREE_M = 0.005      # 5 mm: noise-free IMU and GNSS, ~150 s with turns
+ATOL_VEL_NOISE_FREE_MPS = 0.001
+ATOL_ATT_NOISE_FREE_DEG = 0.002
+
+
+def _cfg(**graph):
+    cfg = Config(backend="isam2", imu=TACTICAL)
+    return replace(cfg, graph=replace(cfg.graph, **graph)) if graph else cfg
+
+
+def _with_constraints(cfg: Config, **kw) -> Config:
+    return replace(cfg, aiding=replace(cfg.aiding, constraints=replace(cfg.aiding.constraints, **kw)))
+
+
+def _with_gnss(cfg: Config, **kw) -> Config:
+    return replace(cfg, aiding=replace(cfg.aiding, gnss=replace(cfg.aiding.gnss, **kw)))
+
+
+def _hmax_in(err, t, window):
+    sel = (t >= window[0]) & (t < window[1])
+    return float(np.max(np.hypot(err["pos_n"].to_numpy()[sel], err["pos_e"].to_numpy()[sel])))
+
+
+@pytest.fixture(scope="module")
+def noise_free():
+    return simulate_drive(duration_s=150.0, seed=1, imu_errors=False, gnss_noise=False)
+
+
+def test_noise_free_data_reproduce_the_truth(noise_free):
+    """Error-free IMU and GNSS: the filtered and the smoothed solutions equal the truth (mm, mdeg)."""
+    sol = run_isam2(noise_free, _cfg(), progress=False)
+    for traj in (sol.traj, sol.smoothed.traj):
+        e = truth_errors(traj, noise_free.truth)
+        assert np.max(np.abs(e[["pos_n", "pos_e", "pos_d"]].to_numpy())) < ATOL_POS_NOISE_FREE_M
+        assert np.max(np.abs(e[["vel_n", "vel_e", "vel_u"]].to_numpy())) < ATOL_VEL_NOISE_FREE_MPS
+        # the alignment's kinematic heading is the only error source at the first epochs
+        assert np.max(np.abs(e[["roll", "pitch", "heading"]].to_numpy()[20:])) < ATOL_ATT_NOISE_FREE_DEG
+    assert sol.info["n_keyframes"] == len(sol.traj)
+    assert sol.info["frame"].startswith("local-level NED")
+
+
+def test_imu_rate_output_follows_the_truth(noise_free):
+    sol = run_isam2(noise_free, _cfg(output="imu", smoothed_output=False), progress=False)
+    t = sol.traj[S.T].to_numpy()
+    assert np.all(np.diff(t) > 0)
+    assert np.median(np.diff(t)) == pytest.approx(0.01, abs=1e-9)           # every IMU sample
+    e = truth_errors(sol.traj, noise_free.truth)
+    assert np.max(np.abs(e[["pos_n", "pos_e", "pos_d"]].to_numpy())) < ATOL_POS_NOISE_FREE_M
+
+
+def test_earth_rate_is_worth_metres_in_a_60_s_outage():
+    """60 s without GNSS, tactical IMU, 49° N: preintegration with Earth rate and Coriolis drifts cm, without m.
+
+    Expected size without: the gyros sense Ω_ie (15 deg/h) that the IMU factor books as body rotation, plus the
+    unmodelled Coriolis 2 Ω v ≈ 1.5 mm/s² at 10 m/s: 0.5 · 1.5e-3 · 60² ≈ 2.7 m from Coriolis alone.
+    """
+    outage = (1100.0, 1160.0)
+    data = simulate_drive(duration_s=200.0, seed=2, imu_errors=False, gnss_noise=False, outages=[outage])
+    cfg = _with_constraints(_cfg(smoothed_output=False), nhc=False, zupt=False)
+    errs = {}
+    for on in (True, False):
+        sol = run_isam2(data, replace(cfg, graph=replace(cfg.graph, use_earth_rate=on)), progress=False)
+        errs[on] = _hmax_in(truth_errors(sol.traj, data.truth), sol.traj[S.T].to_numpy(), outage)
+    assert errs[True] < 0.05
+    assert errs[False] > 1.0
+    assert errs[False] > 20 * errs[True]
+
+
+def test_nhc_bridges_an_outage():
+    """A 60 s outage with a MEMS-like gyro: NHC (C++ between-factor) keeps the filtered drift smaller than without."""
+    outage = (1100.0, 1160.0)
+    mems = replace(TACTICAL, gyro_arw_deg_rthr=0.3, gyro_turn_on_sigma_deg_per_h=50.0, acc_turn_on_sigma_mg=3.0,
+                   acc_vrw_mps_rthr=0.1, gyro_bias_sigma_deg_per_h=5.0, acc_bias_sigma_mg=0.2)
+    data = simulate_drive(duration_s=200.0, seed=4, noise=mems, outages=[outage])
+    base = replace(Config(backend="isam2", imu=mems), graph=replace(Config().graph, smoothed_output=False))
+    out = {}
+    for nhc in (True, False):
+        cfg = _with_constraints(base, nhc=nhc, policy="thesis")
+        sol = run_isam2(data, cfg, progress=False)
+        out[nhc] = _hmax_in(truth_errors(sol.traj, data.truth), sol.traj[S.T].to_numpy(), outage)
+        if nhc:
+            assert sol.info["factor_counts"].get("nhc", 0) >= 55
+    assert out[True] < out[False]
+
+
+def test_nhc_between_factor_measures_lateral_velocity_of_the_nhc_point():
+    """Constant-twist motion: the whitened NHC error is (u_y, u_z) / σ of the NHC point's velocity, vehicle axes."""
+    R_v_b = euler_to_R(0.01, 0.02, -0.036)           # mounting
+    c_b = np.array([-1.9, 0.1, 0.4])                 # NHC point (rear axle)
+    dt, sig_lat, sig_vert = 0.5, 0.1, 0.2
+    omega_v = np.array([0.01, -0.02, 0.3])           # vehicle-frame twist (rad/s)
+    u_v = np.array([12.0, 0.07, -0.03])              # NHC point velocity, vehicle axes (m/s)
+    T = gtsam.Pose3(gtsam.Rot3(R_v_b.T), c_b)        # vehicle frame at the NHC point, in the body frame
+    P_rel = gtsam.Pose3.Expmap(np.concatenate([omega_v, u_v]) * dt)
+    A = T.compose(P_rel).compose(T.inverse())        # body relative motion X_i^-1 X_j
+    X_i = gtsam.Pose3(gtsam.Rot3(euler_to_R(0.1, -0.05, 2.0)), np.array([10.0, -4.0, 1.0]))
+    X_j = X_i.compose(A)
+    model = gtsam.noiseModel.Gaussian.SqrtInformation(nhc_sqrt_information(R_v_b, c_b, sig_lat, sig_vert, dt), False)
+    f = gtsam.BetweenFactorPose3(1, 2, gtsam.Pose3(), model)
+    vals = gtsam.Values()
+    vals.insert(1, X_i)
+    vals.insert(2, X_j)
+    w = model.whiten(f.unwhitenedError(vals))
+    np.testing.assert_allclose(w[4:], [u_v[1] / sig_lat, u_v[2] / sig_vert], rtol=1e-9)
+    assert np.max(np.abs(w[:4])) < 1e-6                 # rotation and forward motion are free
+
+
+def test_robust_kernel_rejects_a_gnss_outlier():
+    """One fix 30 m off: with a Cauchy kernel the filtered error at that epoch stays sub-metre; without it does not."""
+    data = simulate_drive(duration_s=120.0, seed=5)
+    bad_t = 1080.0
+    i = int(np.flatnonzero(np.isclose(data.gnss[S.T].to_numpy(), bad_t))[0])
+    data.gnss.loc[i, S.LAT] += 30.0 / 6.37e6 / DEG
+    errs = {}
+    for kern in ("none", "cauchy"):
+        cfg = _with_gnss(_cfg(smoothed_output=False), robust_kernel=kern, robust_k=2.0)
+        sol = run_isam2(data, cfg, progress=False)
+        e = truth_errors(sol.traj, data.truth)
+        j = int(np.flatnonzero(np.isclose(sol.traj[S.T].to_numpy(), bad_t))[0])
+        errs[kern] = float(np.hypot(e["pos_n"][j], e["pos_e"][j]))
+    # a Gaussian update moves the state by the gain P / (P + R) ≈ 0.15² / (0.15² + 0.5²) ≈ 0.08 of the 30 m
+    assert errs["none"] > 1.5
+    assert errs["cauchy"] < 0.5
+
+
+def test_lever_arm_is_estimated():
+    data = simulate_drive(duration_s=240.0, seed=6, sigma_pos_h_m=0.1, sigma_pos_v_m=0.15, sigma_vel_mps=0.02)
+    cfg = _with_gnss(_cfg(), lever_arm_b_m=(0.0, 0.0, 0.0), estimate_lever_arm=True, lever_arm_sigma_m=1.0)
+    sol = run_isam2(data, cfg, progress=False)
+    # horizontal components are observable through the turns; the vertical one only through roll/pitch changes
+    # (here < 1.2 deg), so it is shared with the IMU height and not checked
+    np.testing.assert_allclose(sol.info["lever_arm_smoothed_b_m"][:2], data.lever_arm_b_m[:2], atol=0.1)
+
+
+def test_batch_has_marginal_covariances(noise_free):
+    sol = run_batch(noise_free, _cfg(), progress=False)
+    sig = sol.traj[S.POS_SIGMA + S.VEL_SIGMA + S.ATT_SIGMA].to_numpy()
+    assert np.all(np.isfinite(sig)) and np.all(sig > 0)
+    assert sol.info["batch_iterations"] >= 1
+
+
+def test_indeterminate_system_names_the_variable_and_time(noise_free):
+    """A GTSAM indeterminate-system error becomes a GraphSolverError naming the pose variable and its time."""
+    nav = GraphNavigator(noise_free, _cfg(factorization="cholesky"))
+    nav.res.t_key = [1000.0, 1001.0, 1002.5]
+    g = gtsam.NonlinearFactorGraph()
+    v = gtsam.Values()
+    x = gtsam.symbol("x", 2)
+    v.insert(x, gtsam.Pose3())
+    R = np.zeros((6, 6))
+    R[3:, 3:] = np.eye(3)                                   # translation only: rotation unconstrained
+    g.add(gtsam.PriorFactorPose3(x, gtsam.Pose3(), gtsam.noiseModel.Gaussian.SqrtInformation(R, False)))
+    isam = gtsam.ISAM2(nav._isam2_params())
+    with pytest.raises(RuntimeError) as exc_info:
+        isam.update(g, v)
+    err = nav.solver_error(exc_info.value, "isam2 update")
+    assert isinstance(err, GraphSolverError)
+    assert "x2 (pose at t = 1002.500 s)" in str(err)
+    with pytest.raises(GraphSolverError, match=r"x2 \(pose at t = 1002\.500 s\)"):
+        nav._update(isam, g, gtsam.Values(), {}, False, 2)
+
+
+def test_batch_recovers_by_adding_a_weak_prior(noise_free):
+    nav = GraphNavigator(noise_free, _cfg(factorization="cholesky"))
+    nav.res.t_key = [1000.0, 1001.0]
+    x0, x1 = gtsam.symbol("x", 0), gtsam.symbol("x", 1)
+    g = gtsam.NonlinearFactorGraph()
+    g.add(gtsam.PriorFactorPose3(x0, gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 0.1)))
+    R = np.zeros((6, 6))
+    R[3:, 3:] = np.eye(3)
+    g.add(gtsam.BetweenFactorPose3(x0, x1, gtsam.Pose3(), gtsam.noiseModel.Gaussian.SqrtInformation(R, False)))
+    v = gtsam.Values()
+    v.insert(x0, gtsam.Pose3())
+    v.insert(x1, gtsam.Pose3())
+
+    def solve(graph):
+        isam = gtsam.ISAM2(nav._isam2_params())
+        isam.update(graph, v)
+        return isam.calculateEstimate()
+
+    info: dict = {}
+    out = _with_recovery(nav, g, v, solve, "test solve", info)
+    assert out.exists(x1)
+    assert "x1 (pose at t = 1001.000 s)" in info["recovered"][0]
+
+
+def test_graph_config_errors_name_the_key():
+    with pytest.raises(ConfigError, match="graph.lag_s"):
+        config_from_dict({"graph": {"lag_s": 0.0}})
+    with pytest.raises(ConfigError, match="graph.nhc_factor"):
+        config_from_dict({"graph": {"nhc_factor": "python"}})
+    with pytest.raises(ConfigError, match="graph.robust_kernel_nhc"):
+        config_from_dict({"graph": {"robust_kernel_nhc": "tukey"}})
