@@ -3,8 +3,10 @@
 import numpy as np
 import pandas as pd
 import pytest
+from scipy.integrate import cumulative_trapezoid
 
 from fgnav import schema as S
+from fgnav.frames import ecef_to_lla, ned_to_ecef
 from fgnav.preprocess import timebase as T
 
 FS_HZ = 25.5
@@ -99,7 +101,11 @@ def _turning_drive(seed, imu_late_s):
                         "acc_z_mps2": -9.8 + rng.normal(0, 0.05, tt.size)})
     tg = np.arange(5.0, 595.0, 1.0)
     yg, sg = np.interp(tg, tt, yaw), np.interp(tg, tt, speed)
-    gnss = pd.DataFrame({S.T: tg, S.LAT: 0.0, S.LON: 0.0, S.H: 0.0, "sigma_north_m": 1.0, "sigma_east_m": 1.0,
+    pos_n = cumulative_trapezoid(speed * np.cos(yaw), tt, initial=0.0)
+    pos_e = cumulative_trapezoid(speed * np.sin(yaw), tt, initial=0.0)
+    ned = np.column_stack([np.interp(tg, tt, pos_n), np.interp(tg, tt, pos_e), np.zeros(tg.size)])
+    lat, lon, h = ecef_to_lla(ned_to_ecef(ned, (0.7, -1.8, 1000.0)))
+    gnss = pd.DataFrame({S.T: tg, S.LAT: np.rad2deg(lat), S.LON: np.rad2deg(lon), S.H: h, "sigma_north_m": 1.0, "sigma_east_m": 1.0,
                          "sigma_up_m": 1.0, "vel_north_mps": sg * np.cos(yg) + rng.normal(0, 0.05, tg.size),
                          "vel_east_mps": sg * np.sin(yg) + rng.normal(0, 0.05, tg.size), "vel_up_mps": 0.0})
     return imu, gnss
@@ -115,3 +121,11 @@ def test_clock_offset_recovered(signal, atol_s):
     assert est.correlation > 0.8
     with pytest.raises(ValueError, match="signal must be"):
         T.estimate_clock_offset(imu, gnss, signal="speed")
+
+
+def test_clock_offset_from_positions_only():
+    # course from differenced 1 Hz positions: central differences of a curved path, 20 ms tolerance
+    late = -0.08
+    imu, gnss = _turning_drive(6, late)
+    est = T.estimate_clock_offset(imu, gnss.drop(columns=S.VEL), use_velocity=False)
+    assert est.offset_s == pytest.approx(-late, abs=0.020)

@@ -210,9 +210,10 @@ class ClockOffset:
     correlations: np.ndarray
 
 
-def _gnss_velocity_ne(gnss: pd.DataFrame) -> np.ndarray:
+def _gnss_velocity_ne(gnss: pd.DataFrame, use_velocity: bool = True) -> np.ndarray:
     """(n, 2) north/east velocity [m/s]: the velocity columns, else central differences of positions."""
-    if all(c in gnss.columns for c in S.VEL[:2]) and np.isfinite(gnss[S.VEL[:2]].to_numpy(float)).all():
+    if use_velocity and all(c in gnss.columns for c in S.VEL[:2]) and \
+            np.isfinite(gnss[S.VEL[:2]].to_numpy(float)).all():
         return gnss[S.VEL[:2]].to_numpy(float)
     lat = gnss[S.LAT].to_numpy(float) * DEG
     lon = gnss[S.LON].to_numpy(float) * DEG
@@ -233,7 +234,8 @@ def _boxcar(t, x, width_s):
 
 
 def estimate_clock_offset(imu: pd.DataFrame, gnss: pd.DataFrame, signal: Literal["turn_rate", "acc_h"] = "turn_rate",
-                          max_offset_s: float = 1.0, step_s: float = 0.002, min_speed_mps: float = 2.0) -> ClockOffset:
+                          max_offset_s: float = 1.0, step_s: float = 0.002, min_speed_mps: float = 2.0,
+                          use_velocity: bool = True) -> ClockOffset:
     """Estimate the IMU–GNSS clock offset by cross-correlation.
 
     Parameters
@@ -245,6 +247,8 @@ def estimate_clock_offset(imu: pd.DataFrame, gnss: pd.DataFrame, signal: Literal
         |dv_NE/dt| vs the horizontal part of the specific force ``|f - (f·u)u|``
     max_offset_s, step_s : scanned offsets ±max and resolution (refined by a parabola through the peak)
     min_speed_mps : GNSS epochs slower than this are ignored (course undefined)
+    use_velocity : use the GNSS velocity columns when present; False differentiates the positions (immune to a
+        receiver whose velocity output is filtered or time-tagged differently from its positions)
 
     The IMU signal is averaged over the GNSS differencing window (two GNSS intervals) so that both sides are the
     same mean over the same interval; the correlation is scanned over ``offset`` by interpolating the IMU
@@ -256,7 +260,7 @@ def estimate_clock_offset(imu: pd.DataFrame, gnss: pd.DataFrame, signal: Literal
     up_b = f.mean(axis=0)
     up_b /= np.linalg.norm(up_b)
     t_g = gnss[S.T].to_numpy(float)
-    v = _gnss_velocity_ne(gnss)
+    v = _gnss_velocity_ne(gnss, use_velocity)
     dt_g = float(np.median(np.diff(t_g)))
     speed = np.hypot(v[:, 0], v[:, 1])
     if signal == "turn_rate":

@@ -235,7 +235,8 @@ def denoise(x, fs_hz: float, kind: Literal["kinematic", "static"] = "kinematic",
 def denoise_frame(df: pd.DataFrame, columns, fs_hz: float | None = None, kind: str = "kinematic",
                   levels: dict[str, int] | None = None, threshold_hz: float | dict[str, float] | None = None,
                   wavelet: str = DEFAULT_WAVELET, mode: str = DEFAULT_MODE,
-                  rule: Literal["auto", "thesis", "keep_motion"] = "auto") -> tuple[pd.DataFrame, dict[str, LevelChoice]]:
+                  rule: Literal["auto", "thesis", "keep_motion"] = "auto",
+                  ) -> tuple[pd.DataFrame, dict[str, LevelChoice]]:
     """Denoise the given columns of a schema'd DataFrame (e.g. IMU ``gyro_*``/``acc_*``), each with its own level.
 
     ``fs_hz`` defaults to 1 / median Δt of ``t_s``. Returns a copy of ``df`` with the columns replaced and the
