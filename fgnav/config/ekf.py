@@ -12,8 +12,23 @@ from .base import check
 class EkfConfig:
     #: 15: pos, vel, att, accel/gyro bias; 21: + scale factors; 27: + turn-on biases
     n_states: Literal[15, 21, 27] = 15
-    #: output at GNSS epochs (`gnss`) or at every IMU sample (`imu`)
+    #: output at the epochs (GNSS fixes, plus the constraint grid inside outages) (`gnss`) or at every IMU
+    #: sample (`imu`)
     output: Literal["gnss", "imu"] = "gnss"
+    #: covariance propagation step [s]: 0 = at every IMU sample with Φ = I + FΔt (thesis); > 0 = IMU samples are
+    #: grouped into steps of about this length with the mean F and a second-order Φ (faster)
+    cov_interval_s: float = 0.0
+    #: coning/sculling compensation of the increments (mechanization step 1)
+    coning_sculling: bool = True
+    #: innovation outliers: a measurement whose normalised innovation squared exceeds the chi-square quantile
+    #: of ``aiding.gnss.gate_probability`` is rejected; after this many consecutive rejected GNSS fixes the next
+    #: one is accepted with its covariance inflated to pass (recovery from a diverged state)
+    gate_reset_after: int = 10
+    #: process noise (random walk) on estimated calibration states [unit/√s] (0 = random constants)
+    calib_random_walk: float = 0.0
 
     def __post_init__(self):
         check(self.n_states in (15, 21, 27), "ekf.n_states", "must be 15, 21 or 27")
+        check(self.cov_interval_s >= 0, "ekf.cov_interval_s", "must be >= 0")
+        check(self.gate_reset_after >= 1, "ekf.gate_reset_after", "must be >= 1")
+        check(self.calib_random_walk >= 0, "ekf.calib_random_walk", "must be >= 0")

@@ -86,6 +86,9 @@ class ConstraintConfig:
     zupt: bool = True
     #: ZUPT when the GNSS horizontal speed is below this [m/s] (thesis: 0.05)
     zupt_gnss_speed_mps: float = 0.05
+    #: a GNSS-speed ZUPT also needs the IMU stillness detector to agree (false: the thesis's speed-only rule,
+    #: which also fires in the last centimetres per second of a stop)
+    zupt_gnss_requires_imu_still: bool = True
     #: ZUPT also from IMU stillness (works in outages)
     zupt_imu: bool = True
     zupt_window_s: float = 1.0
@@ -101,8 +104,13 @@ class ConstraintConfig:
     #: IMU-to-vehicle mounting angles roll, pitch, yaw [deg]; empty = the dataset's (or zero)
     mounting_rpy_deg: tuple[float, ...] = ()
     estimate_mounting: bool = False
+    #: prior sigma of the mounting angles when estimated [deg]
+    mounting_sigma_deg: float = 3.0
     #: point the NHC applies at, relative to the IMU, body FRD [m] (e.g. the rear axle)
     nhc_point_b_m: tuple[float, ...] = (0.0, 0.0, 0.0)
+    #: estimate the NHC point (extra states / graph variable), prior sigma per axis [m]
+    estimate_nhc_point: bool = False
+    nhc_point_sigma_m: float = 2.0
     height: bool = False
     heading: bool = False
 
@@ -111,7 +119,8 @@ class ConstraintConfig:
         check(len(self.mounting_rpy_deg) in (0, 3), "aiding.constraints.mounting_rpy_deg", "3 elements or empty")
         check(len(self.nhc_point_b_m) == 3, "aiding.constraints.nhc_point_b_m", "must have 3 elements")
         for name in ("zupt_gnss_speed_mps", "zupt_window_s", "zupt_gyro_std_radps", "zupt_acc_std_mps2",
-                     "zupt_sigma_mps", "zupt_imu_max_speed_mps", "nhc_sigma_lateral_mps", "nhc_sigma_vertical_mps"):
+                     "zupt_sigma_mps", "zupt_imu_max_speed_mps", "nhc_sigma_lateral_mps", "nhc_sigma_vertical_mps",
+                     "mounting_sigma_deg", "nhc_point_sigma_m"):
             check(getattr(self, name) > 0, f"aiding.constraints.{name}", f"must be > 0, got {getattr(self, name)!r}")
 
 

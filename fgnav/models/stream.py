@@ -11,7 +11,8 @@ Measurements at an epoch
     - GNSS fix: :class:`GnssPosMeas` (``use_position``) and :class:`GnssVelMeas` (``use_velocity`` and the fix has
       velocity). Sigmas: ``max(reported × scale, floor)``.
     - ZUPT (:class:`ZuptMeas`) if ``zupt``: at a GNSS fix whose horizontal speed is below ``zupt_gnss_speed_mps``
-      (the thesis's rule; the ZUPT then replaces that fix's velocity update), or, if ``zupt_imu``, at the first epoch of
+      (the thesis's rule; the ZUPT then replaces that fix's velocity update; with ``zupt_gnss_requires_imu_still``
+      the IMU stillness detector must agree), or, if ``zupt_imu``, at the first epoch of
       each constraint slot when the IMU stillness detector flags the sample containing the epoch time. Backends
       apply an ``imu_still`` ZUPT only while their own speed is below ``zupt_imu_max_speed_mps`` (a vibration-free
       steady drive looks still to an IMU).
@@ -238,7 +239,8 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
         outage = (j < 0) or (te - all_fix_t[j] > outage_gap)
         zupt = False
         if fix:
-            slow = bool(np.isfinite(g.speed_mps[row]) and g.speed_mps[row] < cc.zupt_gnss_speed_mps)
+            slow = bool(np.isfinite(g.speed_mps[row]) and g.speed_mps[row] < cc.zupt_gnss_speed_mps
+                        and (is_still or not cc.zupt_gnss_requires_imu_still))
             if gc.use_position:
                 meas.append(GnssPosMeas(te, float(g.lat_rad[row]), float(g.lon_rad[row]), float(g.h_m[row]),
                                         g.sigma_ned_m[row].copy()))

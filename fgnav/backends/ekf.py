@@ -1,0 +1,568 @@
+"""The ``ekf`` backend: the thesis's loosely-coupled e-frame error-state EKF with feedback, and ``ekf-rts``.
+
+Per epoch of :func:`fgnav.models.stream.iter_epochs`:
+
+1. propagate: e-frame mechanization (:mod:`fgnav.ins.mechanization`) of every IMU sub-step of the segment, and the
+   covariance with Φ and Q_k of :mod:`fgnav.ins.error_model` (one numba loop per segment);
+2. update: each measurement of the epoch is linearised with the shared models (:mod:`fgnav.models.measurements`,
+   world = ECEF), gated on its own normalised innovation squared against the chi-square quantile of
+   ``aiding.gnss.gate_probability``, and the accepted rows are applied in one Joseph-form update
+   (P = (I−KH) P (I−KH)ᵀ + K R Kᵀ, symmetrised);
+3. feedback: the error estimate is added to the nominal state (attitude: R ← Exp(δθ) R) and reset to zero.
+
+Rules for the constraint measurements: an ``imu_still`` ZUPT is used only while the filter speed is below
+``aiding.constraints.zupt_imu_max_speed_mps``; when a ZUPT is applied, the NHC of the same epoch is dropped; the
+height constraint holds the IMU height of the last epoch with an accepted GNSS position, with that epoch's height
+sigma (thesis).
+
+Installation parameters: ``aiding.gnss.estimate_lever_arm`` adds lever-arm states;
+``aiding.constraints.estimate_mounting`` / ``estimate_nhc_point`` add mounting-angle / NHC-point states and, since
+these are observable only through the NHC, apply the NHC at every constraint slot (``info["nhc_forced_for_
+calibration"]``) whatever the policy.
+
+``run_rts`` runs the filter storing, per epoch, the predicted and updated covariances, the segment transition
+matrix Φ_seg and the applied correction, then a Rauch–Tung–Striebel backward pass in error-state form:
+e_k = A_k (c_{k+1} + e_{k+1}), A_k = P⁺_k Φ_segᵀ (P⁻_{k+1})⁻¹, P^s_k = P⁺_k + A_k (P^s_{k+1} − P⁻_{k+1}) A_kᵀ,
+smoothed state = filtered nominal ⊕ e_k. Smoothed output is at the epochs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from numba import njit
+from scipy.linalg import cho_factor, cho_solve
+from scipy.stats import chi2
+
+from .. import schema as S
+from ..config import Config
+from ..constants import DEG, OMEGA_IE_RADPS
+from ..frames import R_ecef_ned, R_ned_ecef, ecef_to_lla, lla_to_ecef
+from ..ins.alignment import align
+from ..ins.error_model import Err, Layout, fill_F, propagate_cov, qc_diagonal
+from ..ins.mechanization import correct_increments, mech_step, quat_to_R_nb
+from ..ins.noise import DEG_PER_H, MG, to_si
+from ..models.installation import initial_calib
+from ..models.measurements import Calib, HeightMeas, NavPoint, NhcMeas, ZuptMeas
+from ..models.stillness import detect_stillness
+from ..models.stream import iter_epochs
+from ..models.world import ECEF
+from ..rotations import R_to_euler, R_to_quat, exp_so3, quat_from_rotvec, quat_mul, quat_to_R
+from ..types import Dataset, InitialState, Solution
+
+OMEGA_IE_E = np.array([0.0, 0.0, OMEGA_IE_RADPS])
+
+
+# --------------------------------------------------------------------------------------------------------------
+# numba propagation kernel
+# --------------------------------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def _propagate(r, v, q, bg, ba, sg, sa, P, n_core, tau_b, tau_s, qc, dts, gyro, acc, rows, cov_dt, coning,
+               prev_dth, prev_dv, w_last, do_phi, Phi_seg, store, out_t, t_sub, out_r, out_v, out_q, out_P):
+    """Mechanize the segment's sub-steps and propagate P (module docstring). Arrays are updated in place.
+
+    w_last receives the corrected angular rate ω_ib^b of the last sub-step; with ``store`` the state after each
+    sub-step is written to row ``rows[k]`` of the out arrays (and the pos/vel/att covariance blocks to ``out_P``).
+    """
+    n = P.shape[0]
+    R = np.empty((3, 3))
+    t4a = np.empty(4)
+    t4b = np.empty(4)
+    fe = np.empty(3)
+    dth = np.empty(3)
+    dv = np.empty(3)
+    F = np.zeros((n, n))
+    Phi = np.empty((n, n))
+    s_fe = np.zeros(3)
+    s_dv = np.zeros(3)
+    s_dth = np.zeros(3)
+    acc_dt = 0.0
+    n_acc = 0
+    m = dts.size
+    for k in range(m):
+        dt = dts[k]
+        correct_increments(gyro[k], acc[k], dt, bg, ba, sg, sa, prev_dth, prev_dv, coning, dth, dv)
+        mech_step(r, v, q, dth, dv, dt, R, t4a, t4b, fe)
+        for i in range(3):
+            s_fe[i] += fe[i] * dt
+            s_dv[i] += prev_dv[i]
+            s_dth[i] += prev_dth[i]
+        acc_dt += dt
+        n_acc += 1
+        if acc_dt >= cov_dt or k == m - 1:
+            quat_to_R_nb(q, R)
+            fill_F(F, n_core, R, s_fe / acc_dt, s_dv / acc_dt, s_dth / acc_dt, r, tau_b, tau_s)
+            propagate_cov(P, F, qc, acc_dt, n_acc > 1, Phi)
+            if do_phi:
+                Phi_seg[:, :] = Phi @ Phi_seg
+            s_fe[:] = 0.0
+            s_dv[:] = 0.0
+            s_dth[:] = 0.0
+            acc_dt = 0.0
+            n_acc = 0
+        if store:
+            j = rows[k]
+            out_t[j] = t_sub[k]
+            for i in range(3):
+                out_r[j, i] = r[i]
+                out_v[j, i] = v[i]
+            for i in range(4):
+                out_q[j, i] = q[i]
+            for b in range(3):
+                for i in range(3):
+                    for l in range(3):
+                        out_P[j, b, i, l] = P[3 * b + i, 3 * b + l]
+    for i in range(3):
+        w_last[i] = prev_dth[i] / dts[m - 1]
+
+
+# --------------------------------------------------------------------------------------------------------------
+# nominal state
+# --------------------------------------------------------------------------------------------------------------
+
+@dataclass
+class Nominal:
+    """The filter's nominal (total) state; the error state is kept zero after every feedback.
+
+    r, v : (3,) ECEF position [m], velocity [m/s] of the IMU; q : (4,) q_e_b;
+    bg, ba : (3,) Gauss-Markov bias estimates [rad/s], [m/s²]; sg, sa : (3,) scale factors [-];
+    bg0, ba0 : (3,) turn-on biases (27 states); calib : lever arm, mounting rotation, NHC point.
+    """
+
+    r: np.ndarray
+    v: np.ndarray
+    q: np.ndarray
+    bg: np.ndarray
+    ba: np.ndarray
+    sg: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    sa: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    bg0: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    ba0: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    calib: Calib = field(default_factory=Calib)
+
+    def copy(self) -> "Nominal":
+        c = self.calib
+        return Nominal(self.r.copy(), self.v.copy(), self.q.copy(), self.bg.copy(), self.ba.copy(), self.sg.copy(),
+                       self.sa.copy(), self.bg0.copy(), self.ba0.copy(),
+                       Calib(c.lever_arm_b_m.copy(), c.R_v_b.copy(), c.nhc_point_b_m.copy()))
+
+    @property
+    def R_e_b(self) -> np.ndarray:
+        return quat_to_R(self.q)
+
+    def apply(self, dx: np.ndarray, layout: Layout) -> None:
+        """Feedback of an error estimate ``dx`` (n,) (true = nominal ⊕ dx)."""
+        self.r += dx[Err.POS]
+        self.v += dx[Err.VEL]
+        self.q = quat_mul(quat_from_rotvec(dx[Err.ATT]), self.q)
+        self.q /= np.linalg.norm(self.q)
+        self.ba += dx[Err.BA]
+        self.bg += dx[Err.BG]
+        if layout.n_core >= 21:
+            self.sa += dx[Err.SA]
+            self.sg += dx[Err.SG]
+        if layout.n_core == 27:
+            self.ba0 += dx[Err.BA0]
+            self.bg0 += dx[Err.BG0]
+        c = self.calib
+        if layout.lever is not None:
+            c.lever_arm_b_m = c.lever_arm_b_m + dx[layout.lever]
+        if layout.mount is not None:
+            c.R_v_b = exp_so3(dx[layout.mount]) @ c.R_v_b
+        if layout.nhc_point is not None:
+            c.nhc_point_b_m = c.nhc_point_b_m + dx[layout.nhc_point]
+
+
+def _initial(init: InitialState, calib: Calib, cfg: Config, layout: Layout, noise) -> tuple[Nominal, np.ndarray]:
+    """Nominal state and P0 from the alignment."""
+    R_e_n = R_ecef_ned(init.lat_rad, init.lon_rad)
+    r = lla_to_ecef(init.lat_rad, init.lon_rad, init.h_m)
+    nom = Nominal(r=np.asarray(r, float), v=R_e_n @ init.vel_ned_mps, q=R_to_quat(R_e_n @ init.R_ned_b),
+                  bg=np.array(init.gyro_bias_radps, float), ba=np.array(init.acc_bias_mps2, float), calib=calib)
+    P = np.zeros((layout.n, layout.n))
+
+    def ned_block(sig):
+        return (R_e_n * np.asarray(sig, float) ** 2) @ R_e_n.T
+
+    P[Err.POS, Err.POS] = ned_block(init.sigma_pos_ned_m)
+    P[Err.VEL, Err.VEL] = ned_block(init.sigma_vel_ned_mps)
+    P[Err.ATT, Err.ATT] = ned_block(init.sigma_att_rad)
+    if layout.n_core == 27:
+        # Gauss-Markov part at its steady state, the turn-on part carries the alignment's uncertainty
+        P[Err.BA, Err.BA] = np.eye(3) * noise.acc_bias_sigma_mps2**2
+        P[Err.BG, Err.BG] = np.eye(3) * noise.gyro_bias_sigma_radps**2
+        P[Err.BA0, Err.BA0] = np.diag(np.asarray(init.sigma_acc_bias_mps2, float) ** 2)
+        P[Err.BG0, Err.BG0] = np.diag(np.asarray(init.sigma_gyro_bias_radps, float) ** 2)
+    else:
+        P[Err.BA, Err.BA] = np.diag(np.asarray(init.sigma_acc_bias_mps2, float) ** 2)
+        P[Err.BG, Err.BG] = np.diag(np.asarray(init.sigma_gyro_bias_radps, float) ** 2)
+    if layout.n_core >= 21:
+        P[Err.SA, Err.SA] = np.eye(3) * noise.acc_sf_sigma**2
+        P[Err.SG, Err.SG] = np.eye(3) * noise.gyro_sf_sigma**2
+    cc = cfg.aiding.constraints
+    if layout.lever is not None:
+        P[layout.lever, layout.lever] = np.eye(3) * cfg.aiding.gnss.lever_arm_sigma_m**2
+    if layout.mount is not None:
+        P[layout.mount, layout.mount] = np.eye(3) * (cc.mounting_sigma_deg * DEG) ** 2
+    if layout.nhc_point is not None:
+        P[layout.nhc_point, layout.nhc_point] = np.eye(3) * cc.nhc_point_sigma_m**2
+    return nom, P
+
+
+def _H_of(lin, layout: Layout) -> np.ndarray:
+    H = np.zeros((lin.dim, layout.n))
+    for block, J in lin.jac.items():
+        for sl in layout.columns(block):
+            H[:, sl] += J
+    return H
+
+
+# --------------------------------------------------------------------------------------------------------------
+# the filter
+# --------------------------------------------------------------------------------------------------------------
+
+@dataclass
+class _Record:
+    """What the forward pass keeps per epoch."""
+
+    t: list = field(default_factory=list)
+    r: list = field(default_factory=list)
+    v: list = field(default_factory=list)
+    q: list = field(default_factory=list)
+    Pb: list = field(default_factory=list)     # (9, 9) pos/vel/att block after the update
+    # RTS only
+    nom: list = field(default_factory=list)
+    P_pred: list = field(default_factory=list)
+    P_upd: list = field(default_factory=list)
+    Phi: list = field(default_factory=list)
+    dx: list = field(default_factory=list)
+
+
+class _Filter:
+    def __init__(self, dataset: Dataset, cfg: Config, init: InitialState, rts: bool):
+        self.cfg = cfg
+        ec, gc, cc = cfg.ekf, cfg.aiding.gnss, cfg.aiding.constraints
+        self.noise = to_si(cfg.imu)
+        calib, self.calib_info = initial_calib(dataset, cfg)
+        self.layout = Layout.build(ec.n_states, gc.estimate_lever_arm, cc.estimate_mounting, cc.estimate_nhc_point)
+        self.nom, self.P = _initial(init, calib, cfg, self.layout, self.noise)
+        self.qc = qc_diagonal(self.layout, self.noise)
+        for sl in (self.layout.lever, self.layout.mount, self.layout.nhc_point):
+            if sl is not None:
+                self.qc[sl] = ec.calib_random_walk**2
+        self.rts = rts
+        self.prev_dth = np.zeros(3)
+        self.prev_dv = np.zeros(3)
+        self.w_ib_b = np.zeros(3)
+        self.gate_p = gc.gate_probability
+        self.chi2 = {m: float(chi2.ppf(self.gate_p, m)) for m in (1, 2, 3)} if self.gate_p > 0 else {}
+        self.counts: dict = {}
+        self.innov: list = []
+        self.rec = _Record()
+        self.last_h = None
+        self.gnss_rejected_run = 0
+
+    def count(self, key: str) -> None:
+        self.counts[key] = self.counts.get(key, 0) + 1
+
+    def propagate(self, seg, store=None) -> np.ndarray | None:
+        if seg.n == 0:
+            return None
+        nom, ec = self.nom, self.cfg.ekf
+        Phi_seg = np.eye(self.layout.n) if self.rts else np.zeros((1, 1))
+        if store is None:
+            dummy2 = np.zeros((1, 3))
+            store = (np.zeros(1), dummy2, dummy2, np.zeros((1, 4)), np.zeros((1, 3, 3, 3), np.float32))
+            do_store = False
+        else:
+            do_store = True
+        _propagate(nom.r, nom.v, nom.q, nom.bg + nom.bg0, nom.ba + nom.ba0, nom.sg, nom.sa, self.P,
+                   self.layout.n_core, self.noise.bias_tau_s, self.noise.sf_tau_s, self.qc,
+                   seg.dt_s, seg.gyro_radps, seg.acc_mps2, seg.rows, ec.cov_interval_s, ec.coning_sculling,
+                   self.prev_dth, self.prev_dv, self.w_ib_b, self.rts, Phi_seg, do_store, store[0], seg.t_s,
+                   store[1], store[2], store[3], store[4])
+        return Phi_seg if self.rts else None
+
+    def nav_point(self) -> NavPoint:
+        R = self.nom.R_e_b
+        return NavPoint(self.nom.r, self.nom.v, R, self.w_ib_b - R.T @ OMEGA_IE_E)
+
+    def update(self, t: float, measurements) -> np.ndarray:
+        cc = self.cfg.aiding.constraints
+        nav = self.nav_point()
+        rows_H, rows_y, rows_R = [], [], []
+        zupt_used = False
+        gnss_pos_ok = False
+        speed = float(np.linalg.norm(self.nom.v))
+        ordered = sorted(measurements, key=lambda m: isinstance(m, NhcMeas))  # ZUPT decisions before NHC
+        for m in ordered:
+            if isinstance(m, ZuptMeas) and m.source == "imu_still" and speed > cc.zupt_imu_max_speed_mps:
+                self.count("zupt_imu_still_speed_gated")
+                continue
+            if isinstance(m, NhcMeas) and zupt_used:
+                self.count("nhc_dropped_at_zupt")
+                continue
+            if isinstance(m, HeightMeas):
+                if self.last_h is None:
+                    self.count("height_no_reference")
+                    continue
+                m = m.with_value(*self.last_h)
+            lin = m.linearize(nav, self.nom.calib, ECEF)
+            H = _H_of(lin, self.layout)
+            S_ = H @ self.P @ H.T + lin.cov
+            y = lin.residual
+            try:
+                nis = float(y @ np.linalg.solve(S_, y))
+            except np.linalg.LinAlgError:
+                nis = np.inf
+            key = m.kind if m.kind != "zupt" else f"zupt_{m.source}"
+            accepted = True
+            if self.chi2 and nis > self.chi2[lin.dim]:
+                accepted = False
+                if m.kind.startswith("gnss"):
+                    self.gnss_rejected_run += 1
+                    if self.gnss_rejected_run > self.cfg.ekf.gate_reset_after * 2:  # pos and vel per fix
+                        accepted = True
+                        self.count(f"{key}_accepted_after_gate_reset")
+            if accepted:
+                rows_H.append(H)
+                rows_y.append(y)
+                rows_R.append(lin.cov)
+                self.count(f"{key}_accepted")
+                if m.kind == "zupt":
+                    zupt_used = True
+                if m.kind == "gnss_pos":
+                    gnss_pos_ok = True
+            else:
+                self.count(f"{key}_rejected")
+            sig = np.sqrt(np.diag(S_))
+            for i in range(lin.dim):
+                self.innov.append((t, m.kind, i, float(y[i]), float(sig[i]), float(y[i] / sig[i]), accepted, nis))
+        if gnss_pos_ok:
+            self.gnss_rejected_run = 0
+        dx = np.zeros(self.layout.n)
+        if rows_H:
+            H = np.vstack(rows_H)
+            y = np.concatenate(rows_y)
+            Rm = np.zeros((y.size, y.size))
+            k = 0
+            for Rb in rows_R:
+                d = Rb.shape[0]
+                Rm[k:k + d, k:k + d] = Rb
+                k += d
+            P = self.P
+            PHt = P @ H.T
+            S_ = H @ PHt + Rm
+            cf = cho_factor(S_)
+            K = cho_solve(cf, PHt.T).T
+            dx = K @ y
+            IKH = np.eye(self.layout.n) - K @ H
+            P = IKH @ P @ IKH.T + K @ Rm @ K.T      # Joseph form
+            self.P = 0.5 * (P + P.T)
+            self.nom.apply(dx, self.layout)
+        if gnss_pos_ok:
+            _, _, h = ecef_to_lla(self.nom.r)
+            lat, lon, _ = ecef_to_lla(self.nom.r)
+            up = -R_ecef_ned(lat, lon)[:, 2]
+            self.last_h = (float(h), float(np.sqrt(up @ self.P[Err.POS, Err.POS] @ up)))
+        return dx
+
+    def record(self, t: float, P_pred=None, Phi=None, dx=None) -> None:
+        rec = self.rec
+        rec.t.append(t)
+        rec.r.append(self.nom.r.copy())
+        rec.v.append(self.nom.v.copy())
+        rec.q.append(self.nom.q.copy())
+        rec.Pb.append(self.P[:9, :9].copy())
+        if self.rts:
+            rec.nom.append(self.nom.copy())
+            rec.P_pred.append(P_pred)
+            rec.P_upd.append(self.P.copy())
+            rec.Phi.append(Phi)
+            rec.dx.append(dx)
+
+
+def _euler_jacobian(R_n_b: np.ndarray) -> np.ndarray:
+    """∂(roll, pitch, heading)/∂δn for a left NED perturbation, shape (n, 3, 3): M(φ, θ) R_b_n."""
+    eul = R_to_euler(R_n_b)
+    sr, cr = np.sin(eul[:, 0]), np.cos(eul[:, 0])
+    tp, cp = np.tan(eul[:, 1]), np.cos(eul[:, 1])
+    M = np.zeros((eul.shape[0], 3, 3))
+    M[:, 0, 0] = 1.0
+    M[:, 0, 1] = sr * tp
+    M[:, 0, 2] = cr * tp
+    M[:, 1, 1] = cr
+    M[:, 1, 2] = -sr
+    M[:, 2, 1] = sr / cp
+    M[:, 2, 2] = cr / cp
+    return M @ np.swapaxes(R_n_b, 1, 2)
+
+
+def _traj(t, r, v, q, Pb) -> pd.DataFrame:
+    """Solution DataFrame from ECEF states (n, 3), quaternions (n, 4) and pos/vel/att covariance blocks."""
+    lat, lon, h = ecef_to_lla(r)
+    R_n_e = R_ned_ecef(lat, lon)
+    vel_ned = np.einsum("nij,nj->ni", R_n_e, v)
+    R_n_b = R_n_e @ quat_to_R(q)
+    eul = R_to_euler(R_n_b)
+    R_e_n = np.swapaxes(R_n_e, 1, 2)
+    P_pos = R_n_e @ Pb[:, 0] @ R_e_n
+    P_vel = R_n_e @ Pb[:, 1] @ R_e_n
+    J = _euler_jacobian(R_n_b) @ R_n_e
+    P_att = J @ Pb[:, 2] @ np.swapaxes(J, 1, 2)
+    df = pd.DataFrame({S.T: t, S.LAT: lat / DEG, S.LON: lon / DEG, S.H: h,
+                       S.VEL[0]: vel_ned[:, 0], S.VEL[1]: vel_ned[:, 1], S.VEL[2]: -vel_ned[:, 2],
+                       S.ATT[0]: eul[:, 0] / DEG, S.ATT[1]: eul[:, 1] / DEG,
+                       S.ATT[2]: np.mod(eul[:, 2] / DEG, 360.0)})
+    for i, c in enumerate(S.POS_SIGMA):
+        df[c] = np.sqrt(np.maximum(P_pos[:, i, i], 0.0))
+    for i, c in enumerate(S.VEL_SIGMA):
+        df[c] = np.sqrt(np.maximum(P_vel[:, i, i], 0.0))
+    for i, c in enumerate(S.ATT_SIGMA):
+        df[c] = np.sqrt(np.maximum(P_att[:, i, i], 0.0)) / DEG
+    return df
+
+
+def _blocks(P9: np.ndarray) -> np.ndarray:
+    """(n, 9, 9) -> (n, 3, 3, 3) diagonal pos/vel/att blocks."""
+    return np.stack([P9[:, 0:3, 0:3], P9[:, 3:6, 3:6], P9[:, 6:9, 6:9]], axis=1)
+
+
+def _forward(dataset: Dataset, cfg: Config, progress: bool, rts: bool, init: InitialState | None = None):
+    t_wall = time.perf_counter()
+    if init is None:
+        init = align(dataset, cfg)
+    f = _Filter(dataset, cfg, init, rts)
+    cc = cfg.aiding.constraints
+    force_nhc = cc.nhc and (cc.estimate_mounting or cc.estimate_nhc_point)
+    stream_info: dict = {}
+    lat0 = init.lat_rad
+    still = detect_stillness(dataset.imu, cc, lat0, init.h_m)
+    imu_out = None
+    if cfg.ekf.output == "imu":
+        n_imu = len(dataset.imu)
+        imu_out = (np.full(n_imu, np.nan), np.full((n_imu, 3), np.nan), np.full((n_imu, 3), np.nan),
+                   np.full((n_imu, 4), np.nan), np.full((n_imu, 3, 3, 3), np.nan, np.float32))
+    f.record(init.t_s, f.P.copy() if rts else None, np.eye(f.layout.n) if rts else None,
+             np.zeros(f.layout.n) if rts else None)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=float(dataset.imu[S.T].iloc[-1] - init.t_s), unit="s", desc="ekf", leave=False)
+    for ep in iter_epochs(dataset, cfg, init.t_s, still=still, force_nhc=force_nhc, info=stream_info):
+        Phi = f.propagate(ep.segment, imu_out)
+        P_pred = f.P.copy() if rts else None
+        dx = f.update(ep.t_s, ep.measurements)
+        if imu_out is not None and ep.segment.n:
+            j = ep.segment.rows[-1]
+            imu_out[1][j], imu_out[2][j], imu_out[3][j] = f.nom.r, f.nom.v, f.nom.q
+            imu_out[4][j] = _blocks(f.P[None, :9, :9])[0]
+        f.record(ep.t_s, P_pred, Phi if Phi is not None else (np.eye(f.layout.n) if rts else None), dx)
+        if bar is not None:
+            bar.update(ep.segment.dt_s.sum())
+    if bar is not None:
+        bar.close()
+    info = _info(f, init, stream_info)
+    return f, init, info, imu_out, time.perf_counter() - t_wall
+
+
+def _info(f: _Filter, init: InitialState, stream_info: dict) -> dict:
+    nom, lay = f.nom, f.layout
+    info = {"n_states": lay.n, "n_core_states": lay.n_core, "alignment": init.info, **f.calib_info,
+            "update_counts": dict(sorted(f.counts.items())), **stream_info}
+    info["rejected_counts"] = {k[:-9]: v for k, v in f.counts.items() if k.endswith("_rejected")}
+    info["final_gyro_bias_deg_per_h"] = ((nom.bg + nom.bg0) / DEG_PER_H).tolist()
+    info["final_acc_bias_mg"] = ((nom.ba + nom.ba0) / MG).tolist()
+    if lay.n_core >= 21:
+        info["final_gyro_sf_ppm"] = (nom.sg * 1e6).tolist()
+        info["final_acc_sf_ppm"] = (nom.sa * 1e6).tolist()
+    estimated = []
+    if lay.lever is not None:
+        estimated.append("lever_arm")
+        info["lever_arm_estimated_b_m"] = nom.calib.lever_arm_b_m.tolist()
+        info["lever_arm_sigma_b_m"] = np.sqrt(np.diag(f.P[lay.lever, lay.lever])).tolist()
+    if lay.mount is not None:
+        estimated.append("mounting")
+        info["mounting_estimated_rpy_deg"] = (R_to_euler(nom.calib.R_v_b) / DEG).tolist()
+        info["mounting_sigma_deg"] = (np.sqrt(np.diag(f.P[lay.mount, lay.mount])) / DEG).tolist()
+    if lay.nhc_point is not None:
+        estimated.append("nhc_point")
+        info["nhc_point_estimated_b_m"] = nom.calib.nhc_point_b_m.tolist()
+        info["nhc_point_sigma_b_m"] = np.sqrt(np.diag(f.P[lay.nhc_point, lay.nhc_point])).tolist()
+    info["estimated_installation"] = estimated
+    return info
+
+
+def _innovations(f: _Filter) -> pd.DataFrame:
+    return pd.DataFrame(f.innov, columns=[S.T, "kind", "component", "innovation", "sigma", "normalized",
+                                          "accepted", "nis"])
+
+
+def run(dataset: Dataset, cfg: Config, progress: bool = True, init: InitialState | None = None) -> Solution:
+    """The ``ekf`` backend: causal filter solution (epochs, or every IMU sample with ``ekf.output = 'imu'``)."""
+    f, init, info, imu_out, wall = _forward(dataset, cfg, progress, rts=False, init=init)
+    rec = f.rec
+    if imu_out is not None:
+        ok = np.isfinite(imu_out[0])
+        traj = _traj(imu_out[0][ok], imu_out[1][ok], imu_out[2][ok], imu_out[3][ok], imu_out[4][ok].astype(float))
+        info["output"] = "imu"
+    else:
+        traj = _traj(np.array(rec.t), np.array(rec.r), np.array(rec.v), np.array(rec.q), _blocks(np.array(rec.Pb)))
+        info["output"] = "epochs"
+    return Solution("ekf", traj, alignment_time_s=init.t_s, innovations=_innovations(f), wall_time_s=wall,
+                    info=info)
+
+
+def _smooth(f: _Filter):
+    """RTS backward pass in error-state form over the stored epochs (module docstring)."""
+    rec, lay = f.rec, f.layout
+    n_ep = len(rec.t)
+    e = np.zeros(lay.n)
+    Ps = rec.P_upd[-1].copy()
+    noms = [None] * n_ep
+    Pbs = np.empty((n_ep, 9, 9))
+    noms[-1] = rec.nom[-1]
+    Pbs[-1] = Ps[:9, :9]
+    for k in range(n_ep - 2, -1, -1):
+        Pf = rec.P_upd[k]
+        Pp = rec.P_pred[k + 1]
+        Phi = rec.Phi[k + 1]
+        # A = Pf Φᵀ Pp⁻¹  (Pp symmetric PD)
+        cf = cho_factor(Pp)
+        A = cho_solve(cf, Phi @ Pf).T
+        e = A @ (rec.dx[k + 1] + e)
+        Ps = Pf + A @ (Ps - Pp) @ A.T
+        Ps = 0.5 * (Ps + Ps.T)
+        nom = rec.nom[k].copy()
+        nom.apply(e, lay)
+        noms[k] = nom
+        Pbs[k] = Ps[:9, :9]
+    return noms, Pbs
+
+
+def run_rts(dataset: Dataset, cfg: Config, progress: bool = True, init: InitialState | None = None) -> Solution:
+    """The ``ekf-rts`` backend: the filter plus a Rauch–Tung–Striebel backward pass (output at the epochs).
+
+    The returned Solution is the smoothed one; ``smoothed`` is None and ``info["filter"]`` holds the forward
+    filter's trajectory as a nested :class:`Solution` under ``info["forward_solution"]``.
+    """
+    f, init, info, _, wall_f = _forward(dataset, cfg, progress, rts=True, init=init)
+    t0 = time.perf_counter()
+    noms, Pbs = _smooth(f)
+    wall = wall_f + time.perf_counter() - t0
+    rec = f.rec
+    traj = _traj(np.array(rec.t), np.array([n.r for n in noms]), np.array([n.v for n in noms]),
+                 np.array([n.q for n in noms]), _blocks(Pbs))
+    fwd = Solution("ekf", _traj(np.array(rec.t), np.array(rec.r), np.array(rec.v), np.array(rec.q),
+                                _blocks(np.array(rec.Pb))), alignment_time_s=init.t_s,
+                   innovations=_innovations(f), wall_time_s=wall_f, info=dict(info))
+    info = dict(info)
+    info["output"] = "epochs"
+    info["smoother"] = "rts (error-state, epochs)"
+    info["forward_solution"] = fwd
+    return Solution("ekf-rts", traj, alignment_time_s=init.t_s, innovations=fwd.innovations, wall_time_s=wall,
+                    info=info)
