@@ -227,15 +227,16 @@ def load_hguide_motox(cfg: DatasetConfig) -> Dataset:
 _RTKLIB_CROSS = ["sdne_m", "sdeu_m", "sdun_m", "sdvne_mps", "sdveu_mps", "sdvun_mps"]
 
 
-def decimate_to_1hz(gnss: pd.DataFrame) -> pd.DataFrame:
-    """The fix closest to each whole GPS second (within 0.5 s); one per second."""
+def decimate_to_1hz(gnss: pd.DataFrame, tol_s: float = 0.1) -> pd.DataFrame:
+    """The fix closest to each whole GPS second, if within ``tol_s`` of it; at most one per second."""
     t = gnss[S.T].to_numpy(float)
     sec = np.round(t)
     off = np.abs(t - sec)
     order = np.lexsort((off, sec))
     first = np.ones(order.size, bool)
     first[1:] = sec[order][1:] != sec[order][:-1]
-    idx = np.sort(order[first])
+    idx = order[first]
+    idx = np.sort(idx[off[idx] <= tol_s])
     return gnss.iloc[idx].reset_index(drop=True)
 
 

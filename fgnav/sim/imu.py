@@ -266,7 +266,9 @@ def perfect_imu(traj: Trajectory, rate_hz: float, t_start_s: float | None = None
     dt = 1.0 / rate_hz
     t = t0 + dt * np.arange(1, int(np.floor((t1 - t0) / dt + 1e-9)) + 1)
     dth, dv = perfect_increments(traj, t, t_prev0_s=t0)
-    return imu_frame(t, dth / dt, dv / dt)
+    # divide by the intervals as stored (GPS seconds carry ~0.24 µs resolution), so rate × Δt(stamps) = increment
+    dt_k = np.diff(np.concatenate([[t0], t]))[:, None]
+    return imu_frame(t, dth / dt_k, dv / dt_k)
 
 
 # --- errors ---------------------------------------------------------------------------------------------------
