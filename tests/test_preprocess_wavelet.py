@@ -117,3 +117,15 @@ def test_causal_filter_is_causal():
     x2[1500:] += 10.0
     f1, f2 = W.CausalWaveletFilter(4, 25.0), W.CausalWaveletFilter(4, 25.0)
     np.testing.assert_array_equal(f1.process(x)[:1500], f2.process(x2)[:1500])
+
+
+def test_threshold_ignores_vibration_peak_and_falls_back_to_motion_bandwidth():
+    t, clean, x = _motion_signal(6)
+    vib = 2.0 * np.sin(2 * np.pi * 9.0 * t)  # engine-like narrow-band vibration, far above the motion
+    thr = W.motion_threshold_hz(x + vib, FS_PHONE_HZ)
+    assert max(MOTION_HZ) <= thr <= W.cutoff_hz(5, FS_PHONE_HZ)
+    assert W.select_level_spectrum(x + vib, FS_PHONE_HZ).level == 5
+    # pure noise: nothing stands out, the vehicle-dynamics bound is returned (cuts no possible motion)
+    rng = np.random.default_rng(7)
+    noise = rng.normal(size=t.size)
+    assert W.motion_threshold_hz(noise, FS_PHONE_HZ) == pytest.approx(min(W.MAX_MOTION_HZ, FS_PHONE_HZ / 4))

@@ -33,6 +33,8 @@ DEFAULT_WAVELET = "db8"
 DEFAULT_MODE = "symmetric"
 #: spectrum threshold: the motion band ends where the smoothed PSD falls below this multiple of the noise floor
 DEFAULT_SNR_FACTOR = 10.0
+#: highest frequency taken for vehicle motion by the automatic threshold [Hz] (car dynamics: a few Hz)
+MAX_MOTION_HZ = 5.0
 #: the std-of-approximation curve "stops falling" when one more level lowers it by less than this fraction
 DEFAULT_STD_TOL = 0.05
 
@@ -82,22 +84,28 @@ def amplitude_spectrum(x, fs_hz: float, nperseg: int | None = None) -> tuple[np.
 
 
 def motion_threshold_hz(x, fs_hz: float, snr_factor: float = DEFAULT_SNR_FACTOR,
-                        nperseg: int | None = None) -> float:
+                        max_motion_hz: float = MAX_MOTION_HZ, nperseg: int | None = None) -> float:
     """Frequency [Hz] separating motion (low frequencies) from the noise floor, found from the spectrum.
 
     The noise floor is the median PSD over the upper half of the band (fs/4 .. fs/2), where a vehicle's motion
-    has no power. The PSD, smoothed over 5 bins, is scanned from the top down; the threshold is the highest
-    frequency at which it still exceeds ``snr_factor`` × floor (10 = 10 dB above the noise), i.e. where the motion
-    stops standing out from the noise (thesis step 2, done by eye there: ≈ 0.5 Hz). If nothing stands out the
-    lowest non-zero Welch frequency is returned.
+    has no power. On the PSD smoothed over 5 bins, the threshold is the first frequency (from DC up) where it
+    falls below ``snr_factor`` × floor (10 = 10 dB above the noise) and stays below for a full octave — the end of
+    the motion band (thesis step 2, done by eye there: ≈ 0.5 Hz). Requiring an octave skips dips between motion
+    components; starting from DC keeps narrow-band vibration peaks (engine, road) on the noise side. Only
+    frequencies up to ``max_motion_hz`` (the vehicle-dynamics bandwidth) count as motion; when nothing below it
+    stands out from the noise (e.g. a car's pitch rate under engine vibration), ``max_motion_hz`` itself is
+    returned — the conservative choice that cuts no possible motion.
     """
     f, p = amplitude_spectrum(x, fs_hz, nperseg)
     floor = float(np.median(p[f >= fs_hz / 4.0]))
     ps = np.convolve(p, np.ones(5) / 5.0, mode="same")
-    above = np.flatnonzero((ps > snr_factor * floor) & (f > 0))
-    if above.size == 0:
-        return float(f[1])
-    return float(f[above[-1]])
+    top = min(max_motion_hz, fs_hz / 4.0)
+    above = (ps > snr_factor * floor) & (f > 0) & (f <= top)
+    for i in np.flatnonzero(above[:-1] & ~above[1:]):
+        octave = (f > f[i]) & (f <= 2.0 * f[i])
+        if not above[octave].any():
+            return float(f[i])
+    return float(top)
 
 
 @dataclass(frozen=True)
@@ -129,7 +137,8 @@ class LevelChoice:
 
 def select_level_spectrum(x, fs_hz: float, threshold_hz: float | None = None, wavelet: str = DEFAULT_WAVELET,
                           mode: str = DEFAULT_MODE, rule: Literal["auto", "thesis", "keep_motion"] = "auto",
-                          snr_factor: float = DEFAULT_SNR_FACTOR, max_lod: int | None = None) -> LevelChoice:
+                          snr_factor: float = DEFAULT_SNR_FACTOR, max_lod: int | None = None,
+                          max_motion_hz: float = MAX_MOTION_HZ) -> LevelChoice:
     """Level for a kinematic signal from its spectrum (thesis §6.2.3 steps 1-3).
 
     Parameters
@@ -144,11 +153,12 @@ def select_level_spectrum(x, fs_hz: float, threshold_hz: float | None = None, wa
         motion ends, as the automatic one does); ``auto`` — ``thesis`` for a given threshold, ``keep_motion``
         for the automatic one.
     max_lod : cap on the level (default: :func:`max_level`)
+    snr_factor, max_motion_hz : parameters of :func:`motion_threshold_hz`
     """
     x = np.asarray(x, float)
     source = "given"
     if threshold_hz is None:
-        threshold_hz = motion_threshold_hz(x, fs_hz, snr_factor)
+        threshold_hz = motion_threshold_hz(x, fs_hz, snr_factor, max_motion_hz)
         source = "auto"
     if rule == "auto":
         rule = "thesis" if source == "given" else "keep_motion"
