@@ -125,3 +125,12 @@ def test_csv_bundle(tmp_path):
     (tmp_path / "gyro.csv").write_text("elapsed_ns,x,y,z\n1000000000,0.1,abc,0.2\n")
     with pytest.raises(S.InputError, match=r"gyro\.csv.*column 'y'.*row 0"):
         A.read_phone_csv_bundle(tmp_path)
+
+
+def test_raw_records_give_the_clock_when_linked(tmp_path):
+    # GPS time of a Raw record = TimeNanos - (FullBiasNanos + BiasNanos) = 65969 s + 1347133848 s - 0.25 ns;
+    # a ChipsetElapsedRealtimeNanos 2 ms earlier than TimeNanos makes the offset 1347133848.002 s
+    p, _ = _corrupt(tmp_path, ",C,\n", ",C,65968998000000\n")
+    log = A.read_gnsslogger(p)
+    assert log.clock.source == "raw"
+    assert log.clock.offset_s == pytest.approx(OFFSET_S + 0.002, abs=ATOL_T_S)
