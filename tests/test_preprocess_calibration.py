@@ -89,6 +89,11 @@ def test_detect_static_periods():
     # within one moving window of the true edges (30 s and 90 s)
     assert s0 == pytest.approx(a[S.T].iloc[0], abs=0.1) and e0 == pytest.approx(30.0, abs=1.0)
     assert s1 == pytest.approx(90.0, abs=1.0) and e1 == pytest.approx(110.0, abs=0.1)
+    # a GNSS speed above the ZUPT threshold vetoes the IMU's verdict (e.g. smooth cruising on a highway)
+    tg = np.arange(0.0, 111.0, 1.0)
+    gnss = pd.DataFrame({S.T: tg, S.SPEED: np.where(tg > 95.0, 5.0, 0.0)})
+    det_g = C.detect_static(imu, gnss=gnss)
+    assert len(det_g.intervals) == 1 and det_g.intervals[0][1] <= 30.0 + 1.0
 
 
 def test_noise_density_1s_and_allan_on_white_noise():
