@@ -68,14 +68,13 @@ def test_sim_noise_free_is_a_perfect_30_minute_drive():
     assert d.duration_s == pytest.approx(1800.0, abs=1.0)
     assert d.imu_rate_hz == pytest.approx(200.0, rel=1e-4)
     assert d.meta["imu_grade"] == "perfect" and d.meta["gnss_model"] == "perfect"
-    truth_ant = d.truth.copy()
-    # truth is at the IMU; GNSS at the antenna: compare against the antenna truth of the same trajectory
+    truth = d.truth
     t = d.gnss[S.T].to_numpy()
     assert np.all(d.gnss[S.POS_SIGMA].to_numpy() == 0.01) and np.all(d.gnss[S.VEL_SIGMA].to_numpy() == 0.01)
-    speed = np.hypot(truth_ant[S.VEL[0]], truth_ant[S.VEL[1]]).to_numpy()
+    speed = np.hypot(truth[S.VEL[0]], truth[S.VEL[1]]).to_numpy()
     assert np.mean(speed < 1e-6) > 0.1  # stops and the initial standstill
-    assert truth_ant[S.H].max() - truth_ant[S.H].min() > 20.0  # hills
-    assert np.max(np.abs(np.diff(np.unwrap(truth_ant["heading_deg"].to_numpy() * DEG)))) > 0.0
+    assert truth[S.H].max() - truth[S.H].min() > 20.0  # hills
+    assert np.max(np.abs(np.diff(np.unwrap(truth["heading_deg"].to_numpy() * DEG)))) > 0.0
     # the same drive rebuilt: GNSS = antenna truth exactly, and the IMU equals a perfect synthesis
     from fgnav.datasets.synthetic import SIM_ANCHOR_LLA, SIM_T0_S
     from fgnav.sim import car_drive
@@ -184,3 +183,20 @@ def test_imu_rate_override_and_grade_option():
     assert d.imu_rate_hz == pytest.approx(50.0, rel=1e-4)
     assert d.meta["imu_grade"] == "hg4930"
     assert simimu.grade("hg4930").rate_hz == 100.0
+
+
+@pytest.mark.skipif(not NAGOYA.is_dir(), reason="needs ../shared/data/nagoya_urban")
+def test_sim_with_transplanted_urban_errors():
+    d = _load(DatasetConfig(name="urban-sim", kind="sim", options={
+        "duration_s": 1200.0, "imu_grade": "perfect", "imu_rate_hz": 10.0, "gnss_errors": "nagoya"}))
+    from fgnav.datasets.synthetic import SIM_ANCHOR_LLA, SIM_T0_S
+    from fgnav.sim import car_drive
+
+    traj = car_drive((SIM_ANCHOR_LLA[0] * DEG, SIM_ANCHOR_LLA[1] * DEG, SIM_ANCHOR_LLA[2]), t_start_s=SIM_T0_S,
+                     duration_s=1200.0, heading0_deg=30.0)
+    ant = traj.truth(np.arange(traj.t_start_s, traj.t_end_s, 0.1), lever_arm_b_m=d.lever_arm_b_m)
+    st = simgnss.fix_error_stats(d.gnss, ant)
+    assert st.horiz_rms_m == pytest.approx(9.8, abs=0.05)  # the Nagoya figures (data/nagoya_urban/README.md)
+    assert st.horiz_p95_m == pytest.approx(13.9, abs=0.05)
+    assert len(st.gaps_s) == 6
+    assert d.meta["gnss_model"] == "nagoya"

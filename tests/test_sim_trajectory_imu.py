@@ -179,3 +179,40 @@ def test_reference_fit_follows_the_reference_and_its_derivatives():
     v_fit = traj.truth(t)[S.VEL].to_numpy()
     dv = np.diff(v_fit, axis=0) - np.diff(ref[S.VEL].to_numpy(), axis=0)
     assert np.sqrt(np.mean(dv**2)) < 0.05  # m/s per 0.2 s
+
+
+RTKLIB = shared_dir() / "data" / "rtklib_car"
+
+
+@pytest.mark.skipif(not RTKLIB.is_dir(), reason="needs ../shared/data/rtklib_car")
+def test_imu_synthesized_from_the_rtk_track_matches_the_real_imu():
+    """The rtklib_car RTK track (no attitude: heading = course, pitch = path angle) fitted and synthesized gives
+    the yaw rate and forward specific force the car's real MEMS IMU measured (1-s averages while moving)."""
+    import warnings
+
+    from scipy.ndimage import uniform_filter1d
+
+    from fgnav.config import DatasetConfig
+    from fgnav.datasets import load_dataset
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", S.InputWarning)
+        d = load_dataset(DatasetConfig(name="rtklib-car", kind="rtklib-car"))
+    with pytest.raises(ValueError, match="attitude"):
+        simtraj.from_reference(d.truth)
+    traj = simtraj.from_reference(d.truth, attitude_from_course=True)
+    t_all = d.imu[S.T].to_numpy()
+    keep = (t_all > traj.t_start_s + 1.0) & (t_all < traj.t_end_s - 1.0)
+    t = t_all[keep]
+    kin = traj.kinematics(t)
+    moving = np.linalg.norm(kin["vel_ecef"], axis=1) > 3.0
+    n_avg = 100  # 1 s at 100 Hz
+    real_wz = uniform_filter1d(d.imu[S.GYRO[2]].to_numpy()[keep], n_avg)
+    sim_wz = uniform_filter1d(kin["omega_ib_b"][:, 2], n_avg)
+    real_fx = uniform_filter1d(d.imu[S.ACC[0]].to_numpy()[keep], n_avg)
+    sim_fx = uniform_filter1d(kin["f_ib_b"][:, 0], n_avg)
+    assert np.sqrt(np.mean(sim_wz[moving] ** 2)) > 0.1  # rad/s: the drive turns
+    # consumer-MEMS gyro bias (~0.01 rad/s class) and the antenna-vs-IMU point bound the agreement
+    assert np.sqrt(np.mean((real_wz - sim_wz)[moving] ** 2)) < 0.02
+    # accelerometer bias, the mounting-angle uncertainty (a 1 deg pitch error is 0.17 m/s^2) and road slope
+    assert np.sqrt(np.mean((real_fx - sim_fx)[moving] ** 2)) < 0.25

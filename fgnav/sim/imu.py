@@ -396,4 +396,5 @@ def corrupt_imu(perfect: pd.DataFrame, model: ImuErrorModel, seed_or_rng, dt_s: 
     if model.drop_probability > 0:
         keep[1:] = rng.random(tau.size - 1) >= model.drop_probability
     info["dropped_samples"] = int((~keep).sum())
-    return imu_frame(stamps[keep], gyro[keep], acc[keep]), info
+    imu = S.validate_imu(imu_frame(stamps[keep], gyro[keep], acc[keep]), source=f"simulated IMU ({model.name})")
+    return imu, info

@@ -394,9 +394,37 @@ def _pspline_fit(knots, k, t_val, y_val, w_val, t_der=None, y_der=None, w_der=No
     return BSpline(knots, np.asarray(c).reshape(n, -1), k)
 
 
+#: below this horizontal speed the course is not used for the heading [m/s]
+COURSE_MIN_SPEED_MPS = 1.0
+
+
+def attitude_from_velocity(ref: pd.DataFrame, min_speed_mps: float = COURSE_MIN_SPEED_MPS) -> pd.DataFrame:
+    """Add roll/pitch/heading columns to a track with NED velocity columns: heading = course, pitch = flight-path
+    angle atan(v_up / v_h), roll = 0 (a car with its axes along its velocity, the non-holonomic constraint).
+    Where the speed is below ``min_speed_mps`` the heading is interpolated (unwrapped) between the moving epochs
+    and the pitch is held at the nearest moving value."""
+    missing = [c for c in S.VEL if c not in ref.columns]
+    if missing:
+        raise ValueError(f"attitude from the course needs velocity columns, missing {missing}")
+    vn, ve, vu = (ref[c].to_numpy(float) for c in S.VEL)
+    vh = np.hypot(vn, ve)
+    moving = vh >= min_speed_mps
+    if moving.sum() < 2:
+        raise ValueError(f"attitude from the course needs at least two epochs faster than {min_speed_mps} m/s")
+    t = ref[S.T].to_numpy(float)
+    psi = np.unwrap(np.arctan2(ve[moving], vn[moving]))
+    theta = np.arctan2(vu[moving], vh[moving])
+    out = ref.copy()
+    out[S.ATT[0]] = 0.0
+    out[S.ATT[1]] = np.interp(t, t[moving], theta) / DEG
+    out[S.ATT[2]] = np.mod(np.interp(t, t[moving], psi) / DEG, 360.0)
+    return out
+
+
 def from_reference(ref: pd.DataFrame, knot_spacing_s: float = 0.2, sigma_pos_m: float = 0.02,
                    sigma_vel_mps: float = 0.02, sigma_att_deg: float = 0.02, sigma_jerk_mps3: float = 5.0,
-                   sigma_ang_jerk_radps3: float = 2.0, anchor_lla=None) -> Trajectory:
+                   sigma_ang_jerk_radps3: float = 2.0, anchor_lla=None,
+                   attitude_from_course: bool = False) -> Trajectory:
     """Fit a smooth trajectory through a reference (position, velocity and attitude).
 
     Parameters
@@ -408,12 +436,18 @@ def from_reference(ref: pd.DataFrame, knot_spacing_s: float = 0.2, sigma_pos_m: 
     sigma_jerk_mps3, sigma_ang_jerk_radps3 : prior on the third derivative (P-spline penalty on third differences of
         the coefficients, Eilers & Marx 1996); keeps the fit well posed across gaps
     anchor_lla : tangent-frame origin (default: the first reference position)
+    attitude_from_course : a reference without attitude (e.g. an RTK track) gets the attitude of a car that
+        follows its velocity (:func:`attitude_from_velocity`)
 
     The fit residuals (RMS position [m], velocity [m/s], attitude [deg]) are stored in ``info``.
     """
-    missing = [c for c in S.ATT if c not in ref.columns]
-    if missing:
-        raise ValueError(f"reference trajectory needs attitude columns, missing {missing}")
+    has_att = all(c in ref.columns for c in S.ATT)
+    if not has_att:
+        if attitude_from_course:
+            ref = attitude_from_velocity(ref)
+        else:
+            raise ValueError(f"reference trajectory needs attitude columns {S.ATT} "
+                             f"(or attitude_from_course=True with velocity columns)")
     t = ref[S.T].to_numpy(float)
     lat = ref[S.LAT].to_numpy(float) * DEG
     lon = ref[S.LON].to_numpy(float) * DEG
