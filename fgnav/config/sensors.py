@@ -95,6 +95,11 @@ class ConstraintConfig:
     zupt_gyro_std_radps: float = 0.01
     zupt_acc_std_mps2: float = 0.1
     zupt_sigma_mps: float = 0.01
+    #: stillness: largest change of the window-mean gyro rate / specific force from the previous window
+    #: [rad/s], [m/s²], and largest accelerometer spread (engine vibration at idle is allowed) [m/s²]
+    zupt_gyro_change_radps: float = 0.002
+    zupt_acc_change_mps2: float = 0.03
+    zupt_acc_vibration_max_mps2: float = 1.0
     #: an IMU-stillness ZUPT is applied only while the backend's own speed is below this [m/s]
     #: (steady driving without vibration looks still to an IMU)
     zupt_imu_max_speed_mps: float = 1.0
@@ -120,7 +125,8 @@ class ConstraintConfig:
         check(len(self.nhc_point_b_m) == 3, "aiding.constraints.nhc_point_b_m", "must have 3 elements")
         for name in ("zupt_gnss_speed_mps", "zupt_window_s", "zupt_gyro_std_radps", "zupt_acc_std_mps2",
                      "zupt_sigma_mps", "zupt_imu_max_speed_mps", "nhc_sigma_lateral_mps", "nhc_sigma_vertical_mps",
-                     "mounting_sigma_deg", "nhc_point_sigma_m"):
+                     "mounting_sigma_deg", "nhc_point_sigma_m", "zupt_gyro_change_radps", "zupt_acc_change_mps2",
+                     "zupt_acc_vibration_max_mps2"):
             check(getattr(self, name) > 0, f"aiding.constraints.{name}", f"must be > 0, got {getattr(self, name)!r}")
 
 

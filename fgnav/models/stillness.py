@@ -2,11 +2,16 @@
 
 A sample is *still* when, over the trailing window of ``zupt_window_s`` ending at it (causal),
 - every gyro axis has standard deviation < ``zupt_gyro_std_radps`` and the mean rate norm is below the same value
-  (a steady turn has a small spread but a large mean), and
-- every accelerometer axis has standard deviation < ``zupt_acc_std_mps2`` and the mean specific-force norm is
-  within ``zupt_acc_std_mps2`` of normal gravity (rules out a steady acceleration), and
-- the window means differ from those of the window before by less than the same thresholds (a smooth,
-  vibration-free acceleration changes the direction of the mean specific force but hardly its spread or norm).
+  (a steady turn has a small spread but a large mean);
+- the mean specific-force norm is within ``zupt_acc_std_mps2`` of normal gravity (rules out a steady
+  acceleration of more than ≈ √(2 g · threshold)), and no accelerometer axis spreads more than
+  ``zupt_acc_vibration_max_mps2`` (engine vibration at idle is allowed: on the HGuide drive it is 0.17-0.32 m/s²,
+  as large as while driving, so the spread alone does not separate standstill from motion);
+- the window means differ from those of the window before by less than ``zupt_gyro_change_radps`` and
+  ``zupt_acc_change_mps2`` (any manoeuvre changes them; HGuide standstill: 99 % below 0.0009 rad/s and
+  0.012 m/s², driving: 99 % above 0.0022 rad/s and 0.043 m/s²).
+Steady straight driving without vibration (a simulator) passes these tests: backends gate IMU ZUPTs with their
+own speed (``zupt_imu_max_speed_mps``).
 """
 
 from __future__ import annotations
@@ -58,10 +63,10 @@ def detect_stillness(imu, cons: ConstraintConfig, lat_rad: float = 0.0, h_m: flo
     g = float(normal_gravity(lat_rad, h_m))
     still = ((w_std.max(axis=1) < cons.zupt_gyro_std_radps)
              & (np.linalg.norm(w_mean, axis=1) < cons.zupt_gyro_std_radps)
-             & (f_std.max(axis=1) < cons.zupt_acc_std_mps2)
+             & (f_std.max(axis=1) < cons.zupt_acc_vibration_max_mps2)
              & (np.abs(np.linalg.norm(f_mean, axis=1) - g) < cons.zupt_acc_std_mps2)
-             & (np.abs(w_mean - w_mean[before]).max(axis=1) < cons.zupt_gyro_std_radps)
-             & (np.abs(f_mean - f_mean[before]).max(axis=1) < cons.zupt_acc_std_mps2))
+             & (np.abs(w_mean - w_mean[before]).max(axis=1) < cons.zupt_gyro_change_radps)
+             & (np.abs(f_mean - f_mean[before]).max(axis=1) < cons.zupt_acc_change_mps2))
     still &= (t - t[np.maximum(idx - n + 1, 0)]) >= 0.5 * cons.zupt_window_s  # a full-enough window
     return still
 
