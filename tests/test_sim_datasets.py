@@ -74,7 +74,7 @@ def test_sim_noise_free_is_a_perfect_30_minute_drive():
     speed = np.hypot(truth[S.VEL[0]], truth[S.VEL[1]]).to_numpy()
     assert np.mean(speed < 1e-6) > 0.1  # stops and the initial standstill
     assert truth[S.H].max() - truth[S.H].min() > 20.0  # hills
-    assert np.max(np.abs(np.diff(np.unwrap(truth["heading_deg"].to_numpy() * DEG)))) > 0.0
+    assert np.sum(np.abs(np.diff(np.unwrap(truth["heading_deg"].to_numpy() * DEG)))) > 4 * np.pi  # turns, figure-8
     # the same drive rebuilt: GNSS = antenna truth exactly, and the IMU equals a perfect synthesis
     from fgnav.datasets.synthetic import SIM_ANCHOR_LLA, SIM_T0_S
     from fgnav.sim import car_drive
