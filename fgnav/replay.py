@@ -1,0 +1,520 @@
+"""``fgnav replay``: a recorded drive replayed as if it were arriving live.
+
+The logs become one causal message stream (:func:`message_stream`): every IMU row and every available GNSS fix is a
+message with a time stamp ``t_s`` and an arrival time ``arrival_s`` on the data clock. IMU rows arrive at their stamp
+(plus ``LatencyModel.imu_delay_s``); GNSS fixes arrive ``gnss_delay_s`` after their stamp plus an optional seeded
+exponential jitter of mean ``gnss_jitter_s``; with ``in_order`` (a serial link, the default) a fix never overtakes
+the one before it. A fix that arrives later than ``max_delay_s`` after its stamp is *dropped* (counted, never used);
+a fix that is late but within ``max_delay_s`` is used.
+
+The driver (:func:`replay`) feeds the backend epoch by epoch (:func:`fgnav.models.stream.iter_epochs`, the same
+epochs as the batch run) and emits every new estimate the moment it exists.
+
+Late GNSS: the estimator waits (no reprocessing)
+    An epoch is processed only when everything it depends on has arrived, so the replayed estimates are the batch
+    ``isam2``/``ekf`` filtered estimates of the delivered data, bit for bit; the price is latency. An epoch at
+    ``t`` needs (``epoch_ready_time``):
+
+    - the IMU row containing ``t`` (the segment ends there);
+    - at a GNSS epoch, its fix; and the knowledge that no other fix stamped before ``t`` is still on its way —
+      the arrival of a later-stamped fix proves it on an in-order link, otherwise ``t + max_delay_s`` passing;
+    - at a constraint-grid epoch (no fix), the knowledge that no fix is stamped in its constraint slot
+      ``[t, t + 1/aiding.constraints.rate_hz)`` — the stream drops a grid epoch whose slot holds a fix, which
+      looks one slot ahead; the driver waits for it (``t + slot + max_delay_s``, earlier on an in-order link when a
+      later fix arrives);
+    - every earlier epoch processed.
+
+    The first estimate (the alignment, :func:`fgnav.ins.alignment.align`) is emitted when the alignment fix (and,
+    for fixes without velocity, the next fix, used for the differenced velocity) and the IMU row at the state time
+    have arrived.
+Clock and latency
+    ``latency_s`` of an estimate = the data-clock time at which it is emitted minus its time ``t_s``. With
+    ``speed=None`` (as fast as possible) the data clock is simulated: an epoch starts at ``max(its ready time,
+    the end of the previous epoch)`` and takes its measured compute time, i.e. the latency a real-time (1×) run on
+    this machine would see, queueing included. With ``speed=X`` messages are paced on the wall clock (``X`` × real
+    time) and the data clock is ``t0 + X · elapsed wall time``.
+Output
+    :func:`replay` yields one dict per estimate (``type = "estimate"``: time, position, velocity, attitude, their
+    sigmas, latency) and at the end one ``type = "summary"`` dict (latency p50/p95/max, counts of messages, late
+    and dropped fixes). ``fgnav replay`` writes them as JSON lines.
+Backends
+    ``isam2`` (the fixed-lag filter of :mod:`fgnav.backends.graph`) and ``ekf`` (:mod:`fgnav.backends.ekf`).
+    Until their run loops offer a per-epoch step API, :class:`RunLoopStepper` drives the unchanged ``run`` loop in a
+    worker thread and hands it one epoch at a time; the epochs are the backend's own ``iter_epochs`` call, gated.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+import types
+from dataclasses import asdict, dataclass, field, replace
+from typing import Callable, Iterator
+
+import numpy as np
+import pandas as pd
+
+from . import schema as S
+from .config import Config
+from .models import stream as _stream
+from .types import Dataset, InitialState
+
+log = logging.getLogger(__name__)
+
+#: backends that run online
+ONLINE_BACKENDS = ("isam2", "ekf")
+#: message kinds
+IMU, GNSS = "imu", "gnss"
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the causal message stream
+
+
+@dataclass(frozen=True)
+class LatencyModel:
+    """When messages arrive, on the data clock.
+
+    Attributes
+    ----------
+    gnss_delay_s : fixed GNSS latency (receiver computation + link) [s]
+    gnss_jitter_s : mean of an extra exponential GNSS delay (0 = none) [s]
+    max_delay_s : a fix arriving later than this after its stamp is dropped; later-but-within fixes are used [s]
+    in_order : a fix never arrives before the previous one (serial link)
+    imu_delay_s : fixed IMU latency [s]
+    seed : seed of the jitter draws
+    """
+
+    gnss_delay_s: float = 0.1
+    gnss_jitter_s: float = 0.0
+    max_delay_s: float = 1.0
+    in_order: bool = True
+    imu_delay_s: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ("gnss_delay_s", "gnss_jitter_s", "max_delay_s", "imu_delay_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"replay latency model: {name} must be a finite number >= 0, got {v!r}")
+
+
+@dataclass
+class MessageStream:
+    """The messages of one drive (arrays by kind) and the fixes the estimator receives in time.
+
+    Attributes
+    ----------
+    imu_t_s, imu_arrival_s : (n,) IMU row stamps and arrival times
+    gnss_t_s, gnss_arrival_s : (m,) stamps and arrival times of the available fixes (outages removed)
+    gnss_rows : (m,) row of each fix in ``Dataset.gnss``
+    gnss_dropped : (m,) arrived later than ``max_delay_s`` after the stamp (never used)
+    latency : the model that drew the arrivals
+    """
+
+    imu_t_s: np.ndarray
+    imu_arrival_s: np.ndarray
+    gnss_t_s: np.ndarray
+    gnss_arrival_s: np.ndarray
+    gnss_rows: np.ndarray
+    gnss_dropped: np.ndarray
+    latency: LatencyModel
+
+    @property
+    def n_messages(self) -> int:
+        return int(self.imu_t_s.size + self.gnss_t_s.size)
+
+    @property
+    def gnss_late(self) -> np.ndarray:
+        """(m,) used fixes that arrived after ``stamp + gnss_delay_s`` (jitter or queueing behind a late fix)."""
+        late = self.gnss_arrival_s - self.gnss_t_s > self.latency.gnss_delay_s + 1e-9
+        return late & ~self.gnss_dropped
+
+    def messages(self) -> Iterator[tuple[float, str, float, int]]:
+        """The messages in arrival order as ``(arrival_s, kind, t_s, row)`` (IMU before GNSS at equal arrival)."""
+        arrival = np.concatenate([self.imu_arrival_s, self.gnss_arrival_s])
+        kind = np.concatenate([np.zeros(self.imu_t_s.size, np.int8), np.ones(self.gnss_t_s.size, np.int8)])
+        t = np.concatenate([self.imu_t_s, self.gnss_t_s])
+        row = np.concatenate([np.arange(self.imu_t_s.size), self.gnss_rows])
+        order = np.lexsort((kind, arrival))
+        for i in order.tolist():
+            yield float(arrival[i]), (IMU if kind[i] == 0 else GNSS), float(t[i]), int(row[i])
+
+    def delivered(self, dataset: Dataset) -> Dataset:
+        """``dataset`` without the dropped fixes: what the estimator receives."""
+        if not self.gnss_dropped.any():
+            return dataset
+        gnss = dataset.gnss.drop(index=self.gnss_rows[self.gnss_dropped]).reset_index(drop=True)
+        return replace(dataset, gnss=gnss, meta={**dataset.meta, "replay_dropped_fixes": int(self.gnss_dropped.sum())})
+
+    # --- what is known when ---------------------------------------------------------------------------------
+    def fix_arrival(self, t_s: float) -> float:
+        """Arrival time of the delivered fix stamped ``t_s``."""
+        ok = ~self.gnss_dropped
+        t, a = self.gnss_t_s[ok], self.gnss_arrival_s[ok]
+        k = int(np.searchsorted(t, t_s - _stream.T_EPS_S))
+        if k >= t.size or abs(t[k] - t_s) > _stream.T_EPS_S:
+            raise ValueError(f"replay: no delivered GNSS fix at t = {t_s:.6f} s")
+        return float(a[k])
+
+    def fixes_known_before(self, t_s: float) -> float:
+        """Earliest data-clock time at which the set of usable fixes stamped before ``t_s`` is known.
+
+        Any such fix has arrived by ``t_s + max_delay_s`` or is dropped; on an in-order link the arrival of a
+        fix stamped at or after ``t_s`` tells it earlier.
+        """
+        known = t_s + self.latency.max_delay_s
+        if self.latency.in_order:
+            k = int(np.searchsorted(self.gnss_t_s, t_s - _stream.T_EPS_S))
+            if k < self.gnss_t_s.size:
+                known = min(known, float(self.gnss_arrival_s[k:].min()))
+        return known
+
+    def imu_arrival(self, t_s: float) -> float:
+        """Arrival time of the IMU row containing ``t_s`` (the first row stamped at or after it)."""
+        k = min(int(np.searchsorted(self.imu_t_s, t_s - _stream.T_EPS_S)), self.imu_t_s.size - 1)
+        return float(self.imu_arrival_s[k])
+
+
+def _available_rows(dataset: Dataset) -> np.ndarray:
+    """Rows of ``dataset.gnss`` that :meth:`Dataset.gnss_available` keeps (outside the outages)."""
+    t = dataset.gnss[S.T].to_numpy(float)
+    keep = np.ones(t.size, bool)
+    for t0, t1 in dataset.outages:
+        keep &= ~((t >= t0) & (t < t1))
+    return np.flatnonzero(keep)
+
+
+def message_stream(dataset: Dataset, latency: LatencyModel | None = None) -> MessageStream:
+    """The causal message stream of ``dataset`` under ``latency`` (see the module docstring)."""
+    lat = latency if latency is not None else LatencyModel()
+    t_imu = dataset.imu[S.T].to_numpy(float)
+    rows = _available_rows(dataset)
+    t_g = dataset.gnss[S.T].to_numpy(float)[rows]
+    rng = np.random.default_rng(lat.seed)
+    jitter = rng.exponential(lat.gnss_jitter_s, t_g.size) if lat.gnss_jitter_s > 0 else np.zeros(t_g.size)
+    arrival = t_g + lat.gnss_delay_s + jitter
+    if lat.in_order:
+        arrival = np.maximum.accumulate(arrival) if arrival.size else arrival
+    dropped = arrival - t_g > lat.max_delay_s + 1e-12
+    return MessageStream(t_imu, t_imu + lat.imu_delay_s, t_g, arrival, rows, dropped, lat)
+
+
+def alignment_ready_time(stream: MessageStream, dataset: Dataset, initial: InitialState) -> float:
+    """Data-clock time at which everything :func:`fgnav.ins.alignment.align` used has arrived.
+
+    The alignment fix (and every fix before it, since it is the first fix that qualifies), the next fix when the
+    fix has no velocity (the alignment then differences positions), and the IMU row at the state time.
+    """
+    t_fix = float(initial.info.get("alignment_fix_time_s", initial.t_s))
+    ready = max(stream.imu_arrival(initial.t_s), stream.fix_arrival(t_fix), stream.fixes_known_before(t_fix))
+    g = dataset.gnss
+    k = int(np.argmin(np.abs(g[S.T].to_numpy(float) - t_fix)))
+    has_vel = all(c in g.columns for c in S.VEL) and bool(np.all(np.isfinite(g.loc[k, S.VEL].to_numpy(float))))
+    if not has_vel:
+        later = stream.gnss_t_s[(stream.gnss_t_s > t_fix + _stream.T_EPS_S) & ~stream.gnss_dropped]
+        if later.size:
+            ready = max(ready, stream.fix_arrival(float(later[0])))
+    return ready
+
+
+def epoch_ready_time(stream: MessageStream, epoch, slot_dt_s: float) -> float:
+    """Data-clock time at which everything ``epoch`` depends on is known (not counting earlier epochs)."""
+    t = float(epoch.t_s)
+    ready = stream.imu_arrival(t)
+    if epoch.gnss:
+        ready = max(ready, stream.fix_arrival(t), stream.fixes_known_before(t))
+    else:
+        ready = max(ready, stream.fixes_known_before(t + slot_dt_s - _stream.T_EPS_S))
+    return ready
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# backends driven one epoch at a time
+
+
+class ReplayError(RuntimeError):
+    """The backend failed during a replay (the message carries the backend's error)."""
+
+
+class RunLoopStepper:
+    """A backend whose ``run`` loop pulls epochs from ``iter_epochs``, driven one epoch at a time.
+
+    ``start(iter_epochs)`` must run the backend's loop with ``iter_epochs`` in place of
+    :func:`fgnav.models.stream.iter_epochs`; it runs in a worker thread. :meth:`next_epoch` returns the next epoch
+    the loop asks for once everything before it is processed (``None`` at the end); :meth:`release` lets the
+    loop process it. ``rows(n)`` returns the backend's estimate rows from row ``n`` on (a Solution-like frame).
+    """
+
+    def __init__(self, start: Callable[[Callable], None], rows: Callable[[int], pd.DataFrame]):
+        self._start = start
+        self._rows = rows
+        self._to_driver: queue.Queue = queue.Queue()
+        self._to_loop: queue.Queue = queue.Queue()
+        self._thread: threading.Thread | None = None
+        self._ended = False
+        self._finished = False
+        self.stream_info: dict = {}
+
+    def _gated(self, *args, **kwargs):
+        if kwargs.get("info") is None:
+            kwargs["info"] = self.stream_info
+        else:
+            self.stream_info = kwargs["info"]
+        for ep in _stream.iter_epochs(*args, **kwargs):
+            self._to_driver.put(("epoch", ep))
+            if self._to_loop.get() == "stop":
+                return
+            yield ep
+        self._to_driver.put(("end", None))
+
+    def _work(self) -> None:
+        try:
+            self._start(self._gated)
+        except Exception as e:  # handed to the driver thread, which re-raises it
+            self._to_driver.put(("error", e))
+            return
+        self._to_driver.put(("done", None))
+
+    def _finish(self, kind: str, obj) -> None:
+        self._thread.join()
+        self._finished = True
+        if kind == "error":
+            raise ReplayError(f"backend failed during replay: {type(obj).__name__}: {obj}") from obj
+
+    def next_epoch(self):
+        """Start the loop if needed; block until it asks for the next epoch; ``None`` when the epochs are over."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._work, name="fgnav-replay-backend", daemon=True)
+            self._thread.start()
+        if self._ended or self._finished:
+            return None
+        kind, obj = self._to_driver.get()
+        if kind == "epoch":
+            return obj
+        if kind == "end":
+            self._ended = True
+        else:
+            self._finish(kind, obj)
+        return None
+
+    def release(self) -> None:
+        """Let the loop process the epoch :meth:`next_epoch` returned."""
+        self._to_loop.put("go")
+
+    def rows(self, start: int) -> pd.DataFrame:
+        return self._rows(start)
+
+    def close(self) -> None:
+        """Let the loop finish (stopping it early if epochs are left) and join the worker thread."""
+        if self._thread is None or self._finished:
+            return
+        if not self._ended:
+            self._to_loop.put("stop")   # the loop waits for a command on the epoch it offered last
+        while True:
+            kind, obj = self._to_driver.get()
+            if kind in ("done", "error"):
+                self._finish(kind, obj)
+                return
+            if kind == "epoch":
+                self._to_loop.put("stop")
+
+
+def _with_globals(fn, **names):
+    """A copy of function ``fn`` that sees ``names`` in place of its module globals (no module is modified)."""
+    g = {**fn.__globals__, **names}
+    return types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
+
+
+def _isam2_stepper(data: Dataset, cfg: Config, initial: InitialState) -> RunLoopStepper:
+    from .backends import graph  # noqa: PLC0415 (gtsam loads only when the graph backend is used)
+
+    nav = graph.GraphNavigator(data, cfg, initial)
+
+    def start(gated):
+        _with_globals(graph.GraphNavigator.run, iter_epochs=gated)(nav, False)
+
+    def rows(a: int) -> pd.DataFrame:
+        res = nav.res
+        if res.imu_out is not None:
+            io = res.imu_out
+            n = len(io["t"])
+            if n <= a:
+                return pd.DataFrame(columns=S.SOLUTION_COLUMNS)
+            return graph.trajectory_frame(nav.frame, io["t"][a:n], io["R"][a:n], io["p"][a:n], io["v"][a:n])
+        n = len(res.filt_P_vel)   # the last list _store_output fills: rows [0, n) are complete
+        if n <= a:
+            return pd.DataFrame(columns=S.SOLUTION_COLUMNS)
+        return graph.trajectory_frame(nav.frame, res.t_key[a:n], res.filt_R[a:n], res.filt_p[a:n], res.filt_v[a:n],
+                                      res.filt_P_pose[a:n], res.filt_P_vel[a:n], res.filt_bias[a:n])
+
+    stepper = RunLoopStepper(start, rows)
+    stepper.navigator = nav
+    return stepper
+
+
+def _ekf_stepper(data: Dataset, cfg: Config, initial: InitialState):
+    raise NotImplementedError("replay with the ekf backend needs fgnav.backends.ekf's incremental core; "
+                              "it is not available yet")
+
+
+_STEPPERS: dict[str, Callable[[Dataset, Config, InitialState], RunLoopStepper]] = {
+    "isam2": _isam2_stepper,
+    "ekf": _ekf_stepper,
+}
+
+
+def online_config(cfg: Config, backend: str) -> Config:
+    """``cfg`` for an online run of ``backend`` (the isam2 final smoothing is not part of the filtered output)."""
+    if backend not in ONLINE_BACKENDS:
+        raise ValueError(f"replay: backend {backend!r} does not run online; choose one of {list(ONLINE_BACKENDS)}")
+    cfg = replace(cfg, backend=backend)
+    if backend == "isam2":
+        cfg = replace(cfg, graph=replace(cfg.graph, smoothed_output=False))
+    return cfg
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the driver
+
+
+@dataclass
+class _Clock:
+    """The data clock of a replay: simulated (``speed=None``) or paced on the wall clock."""
+
+    speed: float | None
+    t0_s: float
+    wall0_s: float = field(default_factory=time.perf_counter)
+    now_s: float = -np.inf
+
+    def start_epoch(self, ready_s: float) -> float:
+        """Wait until ``ready_s`` (paced) or advance to it (simulated); returns the data-clock start time."""
+        if self.speed is None:
+            self.now_s = max(self.now_s, ready_s)
+            return self.now_s
+        wait = self.wall0_s + (ready_s - self.t0_s) / self.speed - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+        self.now_s = self.t0_s + (time.perf_counter() - self.wall0_s) * self.speed
+        return self.now_s
+
+    def finish_epoch(self, compute_s: float) -> float:
+        """Data-clock time at which the epoch's estimates exist."""
+        if self.speed is None:
+            self.now_s += compute_s
+        else:
+            self.now_s = self.t0_s + (time.perf_counter() - self.wall0_s) * self.speed
+        return self.now_s
+
+
+def _percentiles(x) -> dict:
+    x = np.asarray(x, float)
+    if x.size == 0:
+        return {"p50": None, "p95": None, "max": None}
+    return {"p50": float(np.percentile(x, 50)), "p95": float(np.percentile(x, 95)), "max": float(x.max())}
+
+
+def _estimate_dicts(rows: pd.DataFrame, emitted_s: float, epoch_t_s: float, compute_s: float, gnss: bool):
+    cols = [c for c in S.SOLUTION_COLUMNS if c in rows.columns]
+    vals = rows[cols].to_numpy(float)
+    for r in vals:
+        d = {"type": "estimate"}
+        d.update({c: (float(v) if np.isfinite(v) else None) for c, v in zip(cols, r.tolist())})
+        d["epoch_t_s"] = epoch_t_s
+        d["emitted_s"] = emitted_s
+        d["latency_s"] = emitted_s - d[S.T]
+        d["compute_s"] = compute_s
+        d["gnss"] = gnss
+        yield d
+
+
+def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, latency: LatencyModel | None = None,
+           speed: float | None = None, stepper_factory: Callable | None = None) -> Iterator[dict]:
+    """Replay ``cfg``'s drive through ``backend`` as a live stream; yield each estimate when it exists.
+
+    Parameters
+    ----------
+    cfg : run configuration (``cfg.dataset`` is loaded unless ``data`` is given)
+    backend : ``isam2`` or ``ekf``
+    data : an already loaded dataset
+    latency : message latency model (default :class:`LatencyModel()`)
+    speed : × real time for paced replay; ``None`` = as fast as possible (simulated clock)
+    stepper_factory : ``(dataset, cfg, initial) -> RunLoopStepper`` (tests; default: the backend's)
+
+    Yields
+    ------
+    dict
+        ``type = "estimate"`` rows (:data:`fgnav.schema.SOLUTION_COLUMNS` plus ``epoch_t_s``, ``emitted_s``,
+        ``latency_s``, ``compute_s``, ``gnss``), then one ``type = "summary"`` dict.
+    """
+    from .datasets import load_dataset  # noqa: PLC0415
+    from .ins.alignment import align  # noqa: PLC0415
+
+    if speed is not None and not (np.isfinite(speed) and speed > 0):
+        raise ValueError(f"replay: speed must be > 0 (× real time), got {speed!r}")
+    cfg = online_config(cfg, backend)
+    lat = latency if latency is not None else LatencyModel()
+    if data is None:
+        data = load_dataset(cfg.dataset)
+    stream = message_stream(data, lat)
+    delivered = stream.delivered(data)
+    initial = align(delivered, cfg)
+    factory = stepper_factory if stepper_factory is not None else _STEPPERS[backend]
+    stepper = factory(delivered, cfg, initial)
+    slot_dt = 1.0 / cfg.aiding.constraints.rate_hz
+    t0 = float(min(stream.imu_arrival_s[0], stream.gnss_arrival_s[0] if stream.gnss_arrival_s.size else np.inf))
+    clock = _Clock(speed, t0)
+    wall0 = time.perf_counter()
+
+    latencies, computes, waits = [], [], []
+    n_rows = n_epochs = 0
+    ready_prev = alignment_ready_time(stream, delivered, initial)
+    epoch_t, epoch_gnss = float(initial.t_s), False
+    clock.start_epoch(ready_prev)
+    tic = time.perf_counter()
+    try:
+        while True:
+            ep = stepper.next_epoch()           # everything before `ep` is processed: its rows exist
+            rows = stepper.rows(n_rows)
+            compute = time.perf_counter() - tic
+            emitted = clock.finish_epoch(compute)
+            computes.append(compute)
+            for d in _estimate_dicts(rows, emitted, epoch_t, compute, epoch_gnss):
+                latencies.append(d["latency_s"])
+                yield d
+            n_rows += len(rows)
+            if ep is None:
+                break
+            ready = max(epoch_ready_time(stream, ep, slot_dt), ready_prev)
+            waits.append(ready - float(ep.t_s))
+            ready_prev = ready
+            clock.start_epoch(ready)
+            epoch_t, epoch_gnss = float(ep.t_s), bool(ep.gnss)
+            n_epochs += 1
+            tic = time.perf_counter()
+            stepper.release()
+    finally:
+        stepper.close()
+    wall = time.perf_counter() - wall0
+    nav_s = float(stream.imu_t_s[-1] - initial.t_s)
+    yield {
+        "type": "summary", "backend": backend, "dataset": data.name,
+        "speed": speed, "as_fast_as_possible": speed is None,
+        "latency_model": asdict(lat),
+        "n_estimates": n_rows, "n_epochs": n_epochs,
+        "latency_s": _percentiles(latencies),
+        "wait_s": _percentiles(waits),
+        "compute_ms": {k: (None if v is None else 1e3 * v) for k, v in _percentiles(computes).items()},
+        "messages": {"imu": int(stream.imu_t_s.size), "gnss": int(stream.gnss_t_s.size),
+                     "gnss_used": int((~stream.gnss_dropped).sum()), "gnss_late_used": int(stream.gnss_late.sum()),
+                     "gnss_dropped": int(stream.gnss_dropped.sum())},
+        "alignment_t_s": float(initial.t_s),
+        "wall_time_s": wall, "x_real_time": nav_s / wall if wall > 0 else None,
+        "stream": dict(stepper.stream_info),
+    }
+
+
+__all__ = ["LatencyModel", "MessageStream", "message_stream", "alignment_ready_time", "epoch_ready_time",
+           "RunLoopStepper", "ReplayError", "online_config", "replay", "ONLINE_BACKENDS"]
