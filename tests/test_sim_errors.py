@@ -20,10 +20,14 @@ ATOL_SLOPE = 0.05
 RTOL_SPREAD = 0.15  # sample std over 300 seeds: 1σ relative error 4 %
 
 
-def _zero_imu(n=N_STATIC, rate_hz=RATE_HZ):
-    """An error-free IMU of zero rates (the error model is additive, so this isolates the errors)."""
+G_B = np.array([0.0, 0.0, -9.80665])  # m/s²: specific force of a level IMU at rest (FRD)
+
+
+def _static_imu(n=N_STATIC, rate_hz=RATE_HZ):
+    """An error-free level IMU at rest, no Earth rate (the error model is additive: subtracting this isolates
+    the errors; scale factors are zero in these tests)."""
     t = np.arange(1, n + 1) / rate_hz
-    return simimu.imu_frame(t, np.zeros((n, 3)), np.zeros((n, 3)))
+    return simimu.imu_frame(t, np.zeros((n, 3)), np.tile(G_B, (n, 1)))
 
 
 def _allan_dev(x, rate_hz, m):
@@ -37,7 +41,8 @@ def _allan_dev(x, rate_hz, m):
 def test_white_noise_allan_slope_and_level():
     n_g, n_a = 0.1 * DEG / 60.0, 0.05 / 60.0  # 0.1 deg/√h, 0.05 m/s/√h
     model = simimu.ImuErrorModel(name="wn", rate_hz=RATE_HZ, gyro_wn_radps_rthz=n_g, acc_wn_mps2_rthz=n_a)
-    imu, _ = simimu.corrupt_imu(_zero_imu(), model, 11)
+    imu, _ = simimu.corrupt_imu(_static_imu(), model, 11)
+    imu[S.ACC] = imu[S.ACC].to_numpy() - G_B
     taus = np.array([0.1, 1.0, 10.0])
     for cols, density in ((S.GYRO, n_g), (S.ACC, n_a)):
         for c in cols:
@@ -52,7 +57,7 @@ def test_white_noise_allan_slope_and_level():
 def test_gauss_markov_bias_variance_and_correlation_time():
     sigma, tau = 0.01, 5.0
     model = simimu.ImuErrorModel(name="gm", rate_hz=RATE_HZ, gyro_bias_instability_radps=sigma, bias_tau_s=tau)
-    imu, _ = simimu.corrupt_imu(_zero_imu(), model, 12)
+    imu, _ = simimu.corrupt_imu(_static_imu(), model, 12)
     lag = int(tau * RATE_HZ)
     for c in S.GYRO:
         b = imu[c].to_numpy()
@@ -60,7 +65,7 @@ def test_gauss_markov_bias_variance_and_correlation_time():
         assert np.std(b) == pytest.approx(sigma, rel=0.15)
         rho = np.corrcoef(b[:-lag], b[lag:])[0, 1]
         assert rho == pytest.approx(np.exp(-1.0), abs=0.12)
-    assert np.all(imu[S.ACC].to_numpy() == 0.0)
+    assert np.all(imu[S.ACC].to_numpy() == G_B)
 
 
 def test_turn_on_bias_and_scale_factor_spread_over_seeds():
@@ -71,14 +76,14 @@ def test_turn_on_bias_and_scale_factor_spread_over_seeds():
                                  acc_turn_on_sigma_mps2=on_a, acc_turn_on_mean_mps2=tuple(mean_a),
                                  gyro_sf_sigma=sf_g)
     w = np.array([0.3, -0.2, 0.5])  # constant true rate, so the scale factor shows as a bias of s·ω
-    base = simimu.imu_frame(np.arange(1, 11) / RATE_HZ, np.tile(w, (10, 1)), np.zeros((10, 3)))
+    base = simimu.imu_frame(np.arange(1, 11) / RATE_HZ, np.tile(w, (10, 1)), np.tile(G_B, (10, 1)))
     bias_g, bias_a, sfs = [], [], []
     for seed in range(300):
         imu, info = simimu.corrupt_imu(base, model, seed)
         A = info["gyro_error_matrix"]
         sfs.append(np.diag(A) - 1.0)
         bias_g.append(imu[S.GYRO].to_numpy()[0] - w @ A.T)
-        bias_a.append(imu[S.ACC].to_numpy()[0])
+        bias_a.append(imu[S.ACC].to_numpy()[0] - G_B)
     bias_g, bias_a, sfs = np.array(bias_g), np.array(bias_a), np.array(sfs)
     np.testing.assert_allclose(bias_g.std(axis=0), on_g, rtol=RTOL_SPREAD)
     np.testing.assert_allclose(bias_a.std(axis=0), on_a, rtol=RTOL_SPREAD)
@@ -95,7 +100,7 @@ def test_increment_quantization_carries_the_residual():
     model = simimu.ImuErrorModel(name="q", rate_hz=RATE_HZ, gyro_quant_rad=lsb)
     rng = np.random.default_rng(5)
     w = 0.01 + 1e-3 * rng.standard_normal((5000, 3))
-    base = simimu.imu_frame(np.arange(1, 5001) / RATE_HZ, w, np.zeros((5000, 3)))
+    base = simimu.imu_frame(np.arange(1, 5001) / RATE_HZ, w, np.tile(G_B, (5000, 1)))
     imu, _ = simimu.corrupt_imu(base, model, 1)
     inc = imu[S.GYRO].to_numpy() / RATE_HZ
     np.testing.assert_allclose(inc / lsb, np.round(inc / lsb), atol=1e-6)  # whole LSBs
@@ -106,7 +111,8 @@ def test_increment_quantization_carries_the_residual():
 def test_phone_time_base_jitter_stamps_and_drops():
     model = simimu.MOTOX.replace(drop_probability=0.01)
     traj = simtraj.from_segments([simtraj.Stop(200.0)], (51.0 * DEG, -114.0 * DEG, 1100.0))
-    imu, info = simimu.simulate_imu(traj, model, 3)
+    with pytest.warns(S.InputWarning, match="gap"):  # dropped samples are gaps for the schema check
+        imu, info = simimu.simulate_imu(traj, model, 3)
     t = imu[S.T].to_numpy()
     n_expected = 200.0 / 0.0392
     assert np.all(np.diff(t) > 0)
