@@ -5,7 +5,8 @@ A :class:`Trajectory` is a pair of quintic B-splines over time:
 - ``pos_t(t)``: position of the IMU in a fixed tangent frame ``t`` [m] — the NED axes at an anchor point,
   fixed to the Earth, so that ``pos_ecef = pos0_ecef + R_ecef_t @ pos_t`` is an exact linear map and the
   spline's derivatives are the e-frame velocity and acceleration;
-- ``euler_t(t)``: roll, pitch and (unwrapped) heading [rad] of ``R_t_b`` (z-y-x, as in :mod:`fgnav.rotations`).
+- ``euler_t(t)``: roll, pitch and (unwrapped) heading [rad] of ``R_t_b`` (z-y-x, as in :mod:`fgnav.rotations`);
+  Euler angles are singular at pitch ±90°, which no ground vehicle reaches.
 
 Because ``t`` is fixed in the e-frame, ``ω_eb^b`` is the body rate of the Euler-angle spline and
 ``ω_ib^b = R_b_e ω_ie^e + ω_eb^b``; the specific force is ``f^e = r̈^e + 2 Ω_ie ṙ^e − g^e(r)`` (thesis eq. 2.28,
