@@ -137,15 +137,25 @@ def imu_gaps(imu: pd.DataFrame, factor: float = IMU_GAP_FACTOR) -> list[Gap]:
     return [Gap(int(i) + 1, float(t[i]), float(t[i + 1])) for i in idx]
 
 
-def validate_imu(df: pd.DataFrame, source: str = "", row_offset: int = 0, report_gaps: bool = True) -> pd.DataFrame:
+def validate_imu(df: pd.DataFrame, source: str = "", row_offset: int = 0, report_gaps: bool = True,
+                 check_units: bool = False) -> pd.DataFrame:
     """Validate an IMU DataFrame in place (numeric, finite, strictly increasing time); warn about gaps.
 
     ``row_offset`` maps DataFrame rows to file rows for messages (e.g. header lines).
+    ``check_units``: the unit and plausibility checks of :func:`fgnav.io.checks.check_imu_units` (accelerometer in
+    g is converted with a warning; deg/s, zeros, full-scale violations are errors) and a mixed-rate warning.
+    Off by default because they assume physical data (gravity in the specific force); every file reader turns
+    them on.
     Returns the frame with a fresh RangeIndex.
     """
     df = df.reset_index(drop=True)
     _check_columns(df, IMU_REQUIRED, IMU_OPTIONAL, source, row_offset)
     _check_time(df[T].to_numpy(float), source, row_offset)
+    if check_units:
+        from .io.checks import check_imu_rates, check_imu_units  # noqa: PLC0415 (io.checks imports this module)
+
+        df = check_imu_units(df, source, row_offset)
+        check_imu_rates(df, source)
     if report_gaps:
         gaps = imu_gaps(df)
         if gaps:
@@ -156,8 +166,12 @@ def validate_imu(df: pd.DataFrame, source: str = "", row_offset: int = 0, report
     return df
 
 
-def validate_gnss(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> pd.DataFrame:
-    """Validate a GNSS-fix DataFrame (position, positive sigmas, optional velocity)."""
+def validate_gnss(df: pd.DataFrame, source: str = "", row_offset: int = 0, check_units: bool = True) -> pd.DataFrame:
+    """Validate a GNSS-fix DataFrame (position, positive sigmas, optional velocity).
+
+    ``check_units``: the plausibility checks of :func:`fgnav.io.checks.check_positions` (radians given as degrees,
+    0-360 longitudes wrapped with a warning, implausible heights and speeds).
+    """
     df = df.reset_index(drop=True)
     _check_columns(df, GNSS_REQUIRED, GNSS_OPTIONAL, source, row_offset)
     _check_time(df[T].to_numpy(float), source, row_offset)
@@ -170,12 +184,20 @@ def validate_gnss(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> pd
     has_vel = [c for c in VEL if c in df.columns]
     if has_vel and len(has_vel) != 3:
         raise InputError(f"velocity needs all of {VEL}", source, has_vel[0])
+    if check_units:
+        from .io.checks import check_positions  # noqa: PLC0415 (io.checks imports this module)
+
+        df = check_positions(df, source, row_offset)
     return df
 
 
-def validate_truth(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> pd.DataFrame:
-    """Validate a truth/reference DataFrame."""
+def validate_truth(df: pd.DataFrame, source: str = "", row_offset: int = 0, check_units: bool = True) -> pd.DataFrame:
+    """Validate a truth/reference DataFrame (``check_units``: as :func:`validate_gnss`)."""
     df = df.reset_index(drop=True)
     _check_columns(df, TRUTH_REQUIRED, TRUTH_OPTIONAL, source, row_offset)
     _check_time(df[T].to_numpy(float), source, row_offset)
+    if check_units:
+        from .io.checks import check_positions  # noqa: PLC0415 (io.checks imports this module)
+
+        df = check_positions(df, source, row_offset)
     return df

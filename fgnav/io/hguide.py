@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import tomllib
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -182,7 +183,7 @@ def read_imu(folder: Path, clock: ClockFit, meta: dict) -> pd.DataFrame:
         df[c] = acc_b[:, j]
     if "InsGnssBIT.InsMode" in raw:
         df["ins_mode"] = raw.loc[keep, "InsGnssBIT.InsMode"].to_numpy()
-    return validate_mapped(S.validate_imu, df, src, rows)
+    return validate_mapped(partial(S.validate_imu, check_units=True), df, src, rows)
 
 
 def read_truth(folder: Path, clock: ClockFit) -> pd.DataFrame:

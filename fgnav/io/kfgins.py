@@ -64,7 +64,7 @@ def read_kfgins_imu(path: str | Path, week: int, rate_hz: float | None = None) -
     df = pd.DataFrame({S.T: t})
     for j, c in enumerate(S.GYRO + S.ACC):
         df[c] = rates[:, j]
-    return S.validate_imu(df, source=source)
+    return S.validate_imu(df, source=source, check_units=True)
 
 
 def write_kfgins_imu(path: str | Path, imu: pd.DataFrame, rate_hz: float | None = None) -> int:

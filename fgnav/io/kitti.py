@@ -88,7 +88,7 @@ def read_kitti_imu(path: str | Path) -> pd.DataFrame:
         df[c] = gyro_b[:, j]
     for j, c in enumerate(S.ACC):
         df[c] = acc_b[:, j]
-    return S.validate_imu(df, source=source, row_offset=2)
+    return S.validate_imu(df, source=source, row_offset=2, check_units=True)
 
 
 def read_kitti_gps(path: str | Path, anchor_lla=ASSUMED_ANCHOR_LLA, sigma_m: float = DEFAULT_SIGMA_M

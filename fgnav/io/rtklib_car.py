@@ -78,7 +78,7 @@ def read_rtklib_car_imu(path: str | Path, time_offset_s: float = IMU_TIME_OFFSET
         df[c] = gyro_b[:, j]
     for j, c in enumerate(S.ACC):
         df[c] = acc_b[:, j]
-    return S.validate_imu(df, source=source, row_offset=1)
+    return S.validate_imu(df, source=source, row_offset=1, check_units=True)
 
 
 def read_rtklib_car_gnss(path: str | Path) -> pd.DataFrame:

@@ -1,0 +1,312 @@
+"""Unit and plausibility checks of the input streams: data in the wrong units or the wrong columns must never pass
+as valid numbers.
+
+The schema validators (:func:`fgnav.schema.validate_imu`, ``validate_gnss``, ``validate_truth``) call the
+single-stream checks below after their own checks (columns, numbers, time order); :func:`check_imu_gnss`
+cross-checks the two streams of one dataset. Each check either passes, repairs with an
+:class:`~fgnav.schema.InputWarning` (only where the repair is exact and the evidence unambiguous), or raises an
+:class:`~fgnav.schema.InputError` naming the file, the column and, where one row is at fault, the row.
+
+IMU (mean rates, body frame; needs :data:`MIN_ROWS_STATS` rows for the statistics)
+    * Specific force: on or near the Earth's surface a vehicle's specific force magnitude has a median within a
+      few per cent of g (accelerations are brief and small against 9.8 m/s²; the drives here give 9.83-9.98).
+      Median ``|f|`` in [:data:`ACC_MEDIAN_G_MIN`, :data:`ACC_MEDIAN_G_MAX`] (≈ 1) with a tight spread (10th
+      percentile above :data:`ACC_G_P10_MIN_FRACTION` × the median) means the file holds g: REPAIRED
+      by × 9.80665 m/s²/g (the definition of the unit) with a warning. Median outside
+      [:data:`ACC_MEDIAN_MIN_MPS2`, :data:`ACC_MEDIAN_MAX_MPS2`] otherwise is an error (zeros: gravity removed or no
+      sensor; ≈ 980/1000: cm/s² or mg; ≈ 32: ft/s²; any other: a wrong column).
+    * Angular rate: a ground vehicle's 99th percentile ``|ω|`` is below 1 rad/s (0.33-0.65 rad/s on the drives
+      here); the same data in deg/s read as rad/s give 19-38. 99th percentile above :data:`GYRO_P99_MAX_RADPS` or
+      median above :data:`GYRO_MEDIAN_MAX_RADPS` is an error (deg/s given as rad/s, or an accelerometer column):
+      not repaired, because the same signature also fits swapped columns.
+    * Full scale: any row with ``|ω|`` > :data:`GYRO_FULL_SCALE_MAX_RADPS` or ``|f|`` >
+      :data:`ACC_FULL_SCALE_MAX_MPS2` exceeds every navigation sensor's range: an error naming that row.
+GNSS fixes and truth
+    * Every position inside ±π/2 deg latitude and ±π deg longitude of 0°N 0°E (open ocean in the Gulf of Guinea):
+      radians given as degrees, an error.
+    * Longitude in (180, 360] deg (east-positive 0-360 convention): REPAIRED to (-180, 180] with a warning;
+      beyond ±360 an error naming the row.
+    * Height outside [:data:`HEIGHT_MIN_M`, :data:`HEIGHT_MAX_M`] (ECEF coordinates or a shifted column): an error
+      naming the row. Speed above :data:`SPEED_MAX_MPS`: an error naming the row.
+IMU against GNSS (:func:`check_imu_gnss`)
+    * The GNSS fixes must overlap the IMU time span (else: different clocks), an error.
+    * The gyro's rotation about the local vertical (gravity direction from the mean specific force), integrated
+      between GNSS epochs, against the change of the GNSS course over ground while moving: the least-squares ratio
+      is 1 for rad/s, ≈ 57.3 for deg/s given as rad/s, negative for a sign (handedness) error. Outside
+      [:data:`COURSE_RATIO_MIN`, :data:`COURSE_RATIO_MAX`] is an error; the check needs at least
+      :data:`COURSE_MIN_TURN_RAD` of total turning.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .. import schema as S
+from ..constants import STANDARD_GRAVITY_MPS2, WGS84_A_M
+from ..schema import InputError, InputWarning
+
+#: statistics need this many rows (1 s at 100 Hz); shorter streams get only the full-scale checks
+MIN_ROWS_STATS = 100
+#: median specific-force magnitude of data in m/s² on the Earth's surface [m/s²]
+ACC_MEDIAN_MIN_MPS2 = 5.0
+ACC_MEDIAN_MAX_MPS2 = 12.5
+#: median specific-force magnitude of data in g [g]
+ACC_MEDIAN_G_MIN = 0.8
+ACC_MEDIAN_G_MAX = 1.25
+#: data in g are tight around 1: their 10th percentile is above this fraction of the median (0.86-0.93 on the
+#: drives here); gravity-free (linear) accelerations with a median near 1 m/s² spread down to 0 and are not g
+ACC_G_P10_MIN_FRACTION = 0.7
+#: median and 99th-percentile angular-rate magnitude above which rad/s is implausible [rad/s]
+GYRO_MEDIAN_MAX_RADPS = 1.0
+GYRO_P99_MAX_RADPS = 8.0
+#: beyond the full scale of navigation MEMS gyros (4000 deg/s, e.g. TDK ICM-45686) [rad/s]
+GYRO_FULL_SCALE_MAX_RADPS = np.radians(4000.0)
+#: beyond the full scale of navigation accelerometers (100 g; MEMS parts saturate at 16-32 g) [m/s²]
+ACC_FULL_SCALE_MAX_MPS2 = 100.0 * STANDARD_GRAVITY_MPS2
+#: plausible ellipsoidal heights of a ground or air track [m]
+HEIGHT_MIN_M = -1000.0
+HEIGHT_MAX_M = 100_000.0
+#: fastest plausible vehicle [m/s]
+SPEED_MAX_MPS = 1000.0
+#: course check: GNSS speed above which the course is used [m/s], total turning needed [rad], accepted ratio
+COURSE_MIN_SPEED_MPS = 5.0
+COURSE_MIN_TURN_RAD = np.pi
+COURSE_RATIO_MIN = 0.8
+COURSE_RATIO_MAX = 1.25
+#: GNSS intervals longer than this multiple of the median are skipped by the course check
+COURSE_MAX_GAP_FACTOR = 2.5
+
+_DEG_PER_RAD = 180.0 / np.pi
+
+
+def _warn(message: str) -> None:
+    warnings.warn(message, InputWarning, stacklevel=4)
+
+
+def _where(source: str) -> str:
+    return f"file {source}" if source else "input"
+
+
+def _first_row(mask: np.ndarray, row_offset: int) -> int:
+    return int(np.flatnonzero(mask)[0]) + row_offset
+
+
+def check_imu_units(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> pd.DataFrame:
+    """Check an IMU frame (columns :data:`fgnav.schema.IMU_REQUIRED`, already numeric and finite) for SI units.
+
+    Returns the frame, with the accelerometer columns converted g -> m/s² if they are in g (InputWarning).
+    Raises :class:`InputError` for implausible magnitudes (see the module docstring).
+    """
+    gyro = df[S.GYRO].to_numpy(float)
+    acc = df[S.ACC].to_numpy(float)
+    w = np.linalg.norm(gyro, axis=1)
+    f = np.linalg.norm(acc, axis=1)
+    over = w > GYRO_FULL_SCALE_MAX_RADPS
+    if over.any():
+        k = int(np.flatnonzero(over)[0])
+        col = S.GYRO[int(np.argmax(np.abs(gyro[k])))]
+        raise InputError(f"angular rate |ω| = {w[k]:.4g} rad/s exceeds any gyro's full scale "
+                         f"({GYRO_FULL_SCALE_MAX_RADPS:.1f} rad/s = 4000 deg/s): deg/s given as rad/s, or a "
+                         f"corrupt row?", source, col, k + row_offset)
+    if len(df) >= MIN_ROWS_STATS:
+        f_med = float(np.median(f))
+        f_p10 = float(np.percentile(f, 10.0))
+        if ACC_MEDIAN_G_MIN <= f_med <= ACC_MEDIAN_G_MAX and f_p10 > ACC_G_P10_MIN_FRACTION * f_med:
+            df = df.copy()
+            for c in S.ACC:
+                df[c] = df[c].to_numpy(float) * STANDARD_GRAVITY_MPS2
+            acc = acc * STANDARD_GRAVITY_MPS2
+            f = f * STANDARD_GRAVITY_MPS2
+            _warn(f"{_where(source)}: columns {S.ACC}: median specific-force magnitude {f_med:.3f} ≈ 1 means the "
+                  f"accelerometer is in g, not m/s²; converted (× {STANDARD_GRAVITY_MPS2} m/s² per g)")
+        elif not ACC_MEDIAN_MIN_MPS2 <= f_med <= ACC_MEDIAN_MAX_MPS2:
+            col = S.ACC[int(np.argmax(np.median(np.abs(acc), axis=0)))]
+            raise InputError(f"median specific-force magnitude {f_med:.4g} m/s² is implausible (≈ 9.8 m/s² at any "
+                             f"speed on Earth; ≈ 1 would be g, ≈ 0 gravity removed, ≈ 980/1000 cm/s² or mg, ≈ 32 "
+                             f"ft/s², anything else a wrong column)", source, col)
+        w_med, w_99 = float(np.median(w)), float(np.percentile(w, 99.0))
+        if w_med > GYRO_MEDIAN_MAX_RADPS or w_99 > GYRO_P99_MAX_RADPS:
+            col = S.GYRO[int(np.argmax(np.percentile(np.abs(gyro), 99.0, axis=0)))]
+            raise InputError(f"angular rates implausible for rad/s: median |ω| {w_med:.3g}, 99th percentile "
+                             f"{w_99:.3g} rad/s (a vehicle stays below {GYRO_MEDIAN_MAX_RADPS:g} and "
+                             f"{GYRO_P99_MAX_RADPS:g}); deg/s given as rad/s (would be {w_99 / _DEG_PER_RAD:.3g} "
+                             f"rad/s), or an accelerometer column?", source, col)
+    over = f > ACC_FULL_SCALE_MAX_MPS2
+    if over.any():
+        k = int(np.flatnonzero(over)[0])
+        col = S.ACC[int(np.argmax(np.abs(acc[k])))]
+        raise InputError(f"specific force |f| = {f[k]:.4g} m/s² exceeds any accelerometer's full scale "
+                         f"({ACC_FULL_SCALE_MAX_MPS2:.0f} m/s² = 100 g): wrong units or a corrupt row?",
+                         source, col, k + row_offset)
+    return df
+
+
+def check_imu_rates(df: pd.DataFrame, source: str = "") -> None:
+    """Warn about mixed sampling rates: many intervals far from the median Δt (gaps are reported separately)."""
+    t = df[S.T].to_numpy(float)
+    if t.size < MIN_ROWS_STATS:
+        return
+    d = np.diff(t)
+    med = float(np.median(d))
+    short = int(np.count_nonzero(d < 0.5 * med))
+    long = int(np.count_nonzero(d > S.IMU_GAP_FACTOR * med))
+    if short > 0.01 * d.size or long > 0.01 * d.size:
+        _warn(f"{_where(source)}: column '{S.T}': mixed sampling rates: median Δt {med:.4g} s, {short} interval(s) "
+              f"shorter than half of it and {long} longer than {S.IMU_GAP_FACTOR:g} × it "
+              f"(Δt from {d.min():.4g} to {d.max():.4g} s); rows are used with their own Δt")
+
+
+def check_positions(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> pd.DataFrame:
+    """Check lat/lon/h (and velocity, if present) of a GNSS or truth frame; returns it (longitudes wrapped to
+    (-180, 180] deg when given as 0-360)."""
+    lat = df[S.LAT].to_numpy(float)
+    lon = df[S.LON].to_numpy(float)
+    h = df[S.H].to_numpy(float)
+    bad = np.abs(lat) > 90.0
+    if bad.any():
+        raise InputError(f"latitude {lat[bad][0]!r} deg outside [-90, 90]", source, S.LAT,
+                         _first_row(bad, row_offset))
+    bad = np.abs(lon) > 360.0
+    if bad.any():
+        raise InputError(f"longitude {lon[bad][0]!r} deg outside [-360, 360]", source, S.LON,
+                         _first_row(bad, row_offset))
+    if lat.size and np.all(np.abs(lat) <= np.pi / 2) and np.all(np.abs(lon) <= np.pi):
+        raise InputError("every position lies within ±π/2 deg latitude and ±π deg longitude of 0°N 0°E "
+                         "(open ocean): latitude/longitude in radians given as degrees?", source, S.LAT)
+    east = lon > 180.0
+    if east.any():
+        df = df.copy()
+        df[S.LON] = np.where(east, lon - 360.0, lon)
+        _warn(f"{_where(source)}: column '{S.LON}': {int(east.sum())} longitude(s) in (180, 360] deg "
+              f"(0-360 convention, first at row {_first_row(east, row_offset)}); wrapped to (-180, 180]")
+    bad = (h < HEIGHT_MIN_M) | (h > HEIGHT_MAX_M)
+    if bad.any():
+        raise InputError(f"height {h[bad][0]!r} m outside [{HEIGHT_MIN_M:g}, {HEIGHT_MAX_M:g}] (ECEF coordinates "
+                         f"or a shifted column?)", source, S.H, _first_row(bad, row_offset))
+    if all(c in df.columns for c in S.VEL):
+        v = df[S.VEL].to_numpy(float)
+        speed = np.linalg.norm(v, axis=1)
+        bad = np.isfinite(speed) & (speed > SPEED_MAX_MPS)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            col = S.VEL[int(np.argmax(np.abs(v[k])))]
+            raise InputError(f"speed {speed[k]:.4g} m/s above {SPEED_MAX_MPS:g} m/s (wrong units or column?)",
+                             source, col, k + row_offset)
+    return df
+
+
+@dataclass(frozen=True)
+class CourseCheck:
+    """Result of the gyro-vs-GNSS-course comparison.
+
+    ratio : least-squares ratio (gyro rotation about the vertical) / (GNSS course change); 1 for rad/s
+    total_turn_rad : total absolute course change used [rad]
+    n_intervals : GNSS intervals used
+    """
+    ratio: float
+    total_turn_rad: float
+    n_intervals: int
+
+
+def _moving_mean(x: np.ndarray, n: int) -> np.ndarray:
+    """Centred moving mean over ``n`` rows of an (m, k) array (shorter windows at the ends)."""
+    if n <= 1:
+        return x
+    c = np.vstack([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
+    m = x.shape[0]
+    lo = np.clip(np.arange(m) - n // 2, 0, m)
+    hi = np.clip(np.arange(m) + n - n // 2, 0, m)
+    return (c[hi] - c[lo]) / (hi - lo)[:, None]
+
+
+def _gnss_course(gnss: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """GNSS times [s], horizontal speed [m/s] and course over ground [rad] (from velocity, else positions)."""
+    t = gnss[S.T].to_numpy(float)
+    if all(c in gnss.columns for c in S.VEL[:2]) and np.isfinite(gnss[S.VEL[:2]].to_numpy(float)).mean() > 0.5:
+        vn = gnss[S.VEL[0]].to_numpy(float)
+        ve = gnss[S.VEL[1]].to_numpy(float)
+    else:
+        # spherical approximation: enough for the course (direction), not for distances
+        lat = np.radians(gnss[S.LAT].to_numpy(float))
+        lon = np.radians(gnss[S.LON].to_numpy(float))
+        dt = np.diff(t)
+        vn_mid = np.diff(lat) * WGS84_A_M / dt
+        ve_mid = np.diff(np.unwrap(lon)) * WGS84_A_M * np.cos(0.5 * (lat[1:] + lat[:-1])) / dt
+        t = 0.5 * (t[1:] + t[:-1])
+        vn, ve = vn_mid, ve_mid
+    return t, np.hypot(vn, ve), np.arctan2(ve, vn)
+
+
+def gyro_course_ratio(imu: pd.DataFrame, gnss: pd.DataFrame) -> CourseCheck | None:
+    """Compare the gyro's rotation about the local vertical with the GNSS course change between fixes.
+
+    The down direction in the body frame is minus the specific force averaged over 1 s; the vertical rate
+    ``ω · d_b`` (positive = clockwise seen from above, as the course) is integrated between consecutive GNSS epochs
+    where the speed exceeds :data:`COURSE_MIN_SPEED_MPS`. The ratio is ``Σ Δψ_gyro² / Σ Δψ_gyro Δχ_gnss`` (the
+    gyro, much less noisy than the course, is the regressor). Returns None with less than
+    :data:`COURSE_MIN_TURN_RAD` of total turning.
+    """
+    t_i = imu[S.T].to_numpy(float)
+    if t_i.size < MIN_ROWS_STATS or len(gnss) < 3:
+        return None
+    dt_i = np.diff(t_i)
+    med = float(np.median(dt_i))
+    acc = imu[S.ACC].to_numpy(float)
+    f_mean = _moving_mean(acc, max(1, int(round(1.0 / med))))
+    norm = np.linalg.norm(f_mean, axis=1)
+    d_b = -f_mean / np.where(norm > 0, norm, 1.0)[:, None]
+    rate_v = np.sum(imu[S.GYRO].to_numpy(float) * d_b, axis=1)
+    # row k is the mean rate over (t[k-1], t[k]]: the angle at t[k] is the sum of rate[j] Δt[j] for j <= k
+    dt_row = np.concatenate([[med], np.where(dt_i > S.IMU_GAP_FACTOR * med, med, dt_i)])
+    psi = np.cumsum(rate_v * dt_row)
+    t_g, speed, course = _gnss_course(gnss)
+    ok = np.isfinite(speed) & (speed > COURSE_MIN_SPEED_MPS) & (t_g > t_i[0]) & (t_g < t_i[-1])
+    if np.count_nonzero(ok) < 3:
+        return None
+    dtg = np.diff(t_g)
+    med_g = float(np.median(dtg))
+    pair = ok[1:] & ok[:-1] & (dtg > 0) & (dtg < COURSE_MAX_GAP_FACTOR * med_g)
+    if not pair.any():
+        return None
+    i0 = np.flatnonzero(pair)
+    d_chi = np.angle(np.exp(1j * (course[i0 + 1] - course[i0])))
+    psi_g = np.interp(t_g, t_i, psi)
+    d_psi = psi_g[i0 + 1] - psi_g[i0]
+    total = float(np.sum(np.abs(d_chi)))
+    den = float(np.sum(d_psi * d_chi))
+    if total < COURSE_MIN_TURN_RAD or den == 0.0:
+        return None
+    return CourseCheck(float(np.sum(d_psi**2)) / den, total, int(i0.size))
+
+
+def check_imu_gnss(imu: pd.DataFrame, gnss: pd.DataFrame, imu_source: str = "", gnss_source: str = "",
+                   ) -> CourseCheck | None:
+    """Cross-check the IMU and GNSS streams of one dataset (time overlap, gyro scale against the GNSS course).
+
+    Returns the course check (None when the drive turns too little to judge). Raises :class:`InputError`.
+    """
+    t_i = imu[S.T].to_numpy(float)
+    t_g = gnss[S.T].to_numpy(float)
+    if t_i.size and t_g.size:
+        inside = np.count_nonzero((t_g >= t_i[0]) & (t_g <= t_i[-1]))
+        if inside == 0:
+            raise InputError(f"no GNSS time stamp ({t_g[0]:.3f} .. {t_g[-1]:.3f} s) falls inside the IMU's "
+                             f"({t_i[0]:.3f} .. {t_i[-1]:.3f} s{', ' + imu_source if imu_source else ''}): the two "
+                             f"files use different clocks (GPS seconds vs seconds of week or device time?)",
+                             gnss_source, S.T)
+    res = gyro_course_ratio(imu, gnss)
+    if res is not None and not COURSE_RATIO_MIN <= res.ratio <= COURSE_RATIO_MAX:
+        if res.ratio < 0:
+            why = "opposite sign: a left-handed body frame or a sign error in the gyro or accelerometer axes?"
+        elif 0.5 * _DEG_PER_RAD < res.ratio < 2.0 * _DEG_PER_RAD:
+            why = f"≈ {_DEG_PER_RAD:.1f}: the gyro is in deg/s, not rad/s"
+        else:
+            why = "wrong units or a wrong column?"
+        raise InputError(f"gyro rotation about the vertical is {res.ratio:.3g} × the GNSS course change over "
+                         f"{np.degrees(res.total_turn_rad):.0f} deg of turning ({why}); GNSS file "
+                         f"{gnss_source or '?'}", imu_source, S.GYRO[2])
+    return res
