@@ -124,15 +124,21 @@ def test_nhc_between_factor_measures_lateral_velocity_of_the_nhc_point():
     assert np.max(np.abs(w[:4])) < 1e-6                 # rotation and forward motion are free
 
 
-def test_robust_kernel_rejects_a_gnss_outlier():
-    """One fix 30 m off: with a Cauchy kernel the filtered error at that epoch stays sub-metre; without it does not."""
+@pytest.fixture(scope="module")
+def outlier_drive():
+    """A drive with one GNSS fix moved 30 m north at t = 1080 s."""
     data = simulate_drive(duration_s=120.0, seed=5)
-    bad_t = 1080.0
-    i = int(np.flatnonzero(np.isclose(data.gnss[S.T].to_numpy(), bad_t))[0])
+    i = int(np.flatnonzero(np.isclose(data.gnss[S.T].to_numpy(), 1080.0))[0])
     data.gnss.loc[i, S.LAT] += 30.0 / 6.37e6 / DEG
+    return data
+
+
+def test_robust_kernel_rejects_a_gnss_outlier(outlier_drive):
+    """One fix 30 m off, no gating: with a Cauchy kernel the filtered error at that epoch stays sub-metre."""
+    data, bad_t = outlier_drive, 1080.0
     errs = {}
     for kern in ("none", "cauchy"):
-        cfg = _with_gnss(_cfg(smoothed_output=False), robust_kernel=kern, robust_k=2.0)
+        cfg = _with_gnss(_cfg(smoothed_output=False), robust_kernel=kern, robust_k=2.0, gate_probability=0.0)
         sol = run_isam2(data, cfg, progress=False)
         e = truth_errors(sol.traj, data.truth)
         j = int(np.flatnonzero(np.isclose(sol.traj[S.T].to_numpy(), bad_t))[0])
@@ -140,6 +146,19 @@ def test_robust_kernel_rejects_a_gnss_outlier():
     # a Gaussian update moves the state by the gain P / (P + R) ≈ 0.15² / (0.15² + 0.5²) ≈ 0.08 of the 30 m
     assert errs["none"] > 1.5
     assert errs["cauchy"] < 0.5
+
+
+def test_chi_square_gate_rejects_a_gnss_outlier(outlier_drive):
+    """With the shared gate (aiding.gnss.gate_probability) and no kernel the outlier is gated (one more gated fix
+    than on the clean drive) and the solution at that epoch is unaffected."""
+    cfg = _with_gnss(_cfg(smoothed_output=False), robust_kernel="none")
+    clean = run_isam2(simulate_drive(duration_s=120.0, seed=5), cfg, progress=False)
+    sol = run_isam2(outlier_drive, cfg, progress=False)
+    n_clean = clean.info["factor_counts"].get("gnss_pos_gated", 0)
+    assert sol.info["factor_counts"].get("gnss_pos_gated", 0) == n_clean + 1
+    e = truth_errors(sol.traj, outlier_drive.truth)
+    j = int(np.flatnonzero(np.isclose(sol.traj[S.T].to_numpy(), 1080.0))[0])
+    assert np.hypot(e["pos_n"][j], e["pos_e"][j]) < 0.5
 
 
 def test_lever_arm_is_estimated():

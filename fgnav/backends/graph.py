@@ -27,7 +27,11 @@ Factors
     - NHC (see below), height (a translation prior whose information acts along the local up axis only), external
       heading (a rotation prior whose information acts about the local down axis only).
     - Priors on x_0, v_0, b_0 from :func:`fgnav.ins.alignment.align` (the same initial state as the EKF).
-    - Robust kernels (Huber, Cauchy) per measurement type (``graph.robust_kernel_*``).
+    - Robust kernels (Huber, Cauchy) per measurement type (``graph.robust_kernel_*``), and the shared chi-square
+      gate (``aiding.gnss.gate_probability``) on GNSS position and velocity against the predicted state (covariance:
+      the previous keyframe's marginals carried over the interval plus the preintegration noise, cross-covariances
+      ignored). After ``graph.gate_reset_count`` consecutive rejections of a kind the next one is accepted: a run
+      of rejections means the state is wrong, and gating it out forever would lock the filter out.
 Non-holonomic constraint without Python callbacks
     NHC says the NHC point c (vehicle axes R_v_b) moves along the vehicle's x axis. Between keyframes i and j the
     relative motion of the vehicle frame P = X·T (T = (R_b_v, c_b)) is P_i⁻¹P_j = T⁻¹ (X_i⁻¹ X_j) T, and its SE(3)
@@ -259,6 +263,8 @@ class GraphNavigator:
         self._params = None
         self._last_zupt_k = -10
         self._last_gnss_height = None
+        self._chi2 = None
+        self._gate_run: dict[str, int] = {}
         self._lever_hat = np.asarray(self.calib.lever_arm_b_m, float)
 
     # --- parameters ------------------------------------------------------------------------------------
@@ -350,15 +356,54 @@ class GraphNavigator:
         return _State(pose, v_t, bias)
 
     # --- measurement factors ---------------------------------------------------------------------------
+    def _predicted_cov(self, pim, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Approximate predicted position and velocity covariances in ``t`` at the new keyframe (for gating).
+
+        Previous keyframe's marginals carried over Δt (cross-covariances ignored: a conservative gate) plus the
+        preintegration noise (GTSAM order [rot, pos, vel, ...], frame of the previous keyframe).
+        """
+        res = self.res
+        R = res.filt_R[-1]
+        Pp, Pv = res.filt_P_pose[-1], res.filt_P_vel[-1]
+        C = pim.preintMeasCov()
+        P_att = R @ Pp[:3, :3] @ R.T
+        g_x = skew(np.asarray(self._params.n_gravity, float))
+        P_pos = R @ Pp[3:, 3:] @ R.T + dt_s**2 * Pv + R @ C[3:6, 3:6] @ R.T
+        P_vel = Pv + dt_s**2 * g_x @ P_att @ g_x.T + R @ C[6:9, 6:9] @ R.T
+        return P_pos, P_vel
+
+    def _gate(self, kind: str, r: np.ndarray, S_cov: np.ndarray) -> bool:
+        """True if the innovation ``r`` passes the chi-square gate (``aiding.gnss.gate_probability``)."""
+        p = self.cfg.aiding.gnss.gate_probability
+        if p <= 0:
+            return True
+        if self._chi2 is None:
+            from scipy.stats import chi2
+            self._chi2 = {d: float(chi2.ppf(p, d)) for d in (1, 2, 3)}
+        nis = float(r @ np.linalg.solve(S_cov, r))
+        if nis > self._chi2[r.size]:
+            n_rej = self._gate_run.get(kind, 0) + 1
+            if n_rej <= self.gc.gate_reset_count:
+                self._gate_run[kind] = n_rej
+                self.res.counts[f"{kind}_gated"] = self.res.counts.get(f"{kind}_gated", 0) + 1
+                return False
+            # a long run of rejections means the state, not the measurements, is wrong: accept again
+            self.res.counts[f"{kind}_gate_reset"] = self.res.counts.get(f"{kind}_gate_reset", 0) + 1
+        self._gate_run[kind] = 0
+        return True
+
     def _measurement_factors(self, k: int, t_s: float, meas: list, pred: _State, omega_ib_b: np.ndarray,
-                             dt_prev_s: float, graph: gtsam.NonlinearFactorGraph) -> None:
-        gc, gg = self.cfg.aiding.gnss, self.gc
+                             dt_prev_s: float, graph: gtsam.NonlinearFactorGraph, pim=None) -> None:
+        gc, cc, gg = self.cfg.aiding.gnss, self.cfg.aiding.constraints, self.gc
         fr = self.frame
         R_hat = pred.pose.rotation().matrix()
         omega_eb_b = omega_ib_b - pred.bias.gyroscope() - (R_hat.T @ fr.omega_ie_t if gg.use_earth_rate else 0.0)
         lever = self._lever_hat
         counts = self.res.counts
         zupt_here = False
+        P_pos_pred = P_vel_pred = None
+        if pim is not None and self.res.filt_P_pose:
+            P_pos_pred, P_vel_pred = self._predicted_cov(pim, dt_prev_s)
         for m in meas:
             kind = m.kind
             counts[kind] = counts.get(kind, 0) + 1
@@ -366,6 +411,10 @@ class GraphNavigator:
                 z_t = fr.world.pos_from_ecef(m.pos_ecef)
                 R_t_ned = fr.R_t_ned(m.lat_rad, m.lon_rad)
                 cov = (R_t_ned * np.asarray(m.sigma_ned_m, float) ** 2) @ R_t_ned.T
+                if P_pos_pred is not None:
+                    r = z_t - (pred.pose.translation() + R_hat @ lever)
+                    if not self._gate(kind, r, P_pos_pred + cov):
+                        continue
                 kern = gg.robust_kernel_gnss_pos if gg.robust_kernel_gnss_pos != "default" else gc.robust_kernel
                 model = _robust(kern, gc.robust_k, gtsam.noiseModel.Gaussian.Covariance(cov))
                 if self.res.lever_key is not None:
@@ -376,11 +425,15 @@ class GraphNavigator:
                 R_t_ned = fr.R_t_ned(m.lat_rad, m.lon_rad)
                 v_t = R_t_ned @ np.asarray(m.vel_ned_mps, float) - R_hat @ np.cross(omega_eb_b, lever)
                 cov = (R_t_ned * np.asarray(m.sigma_ned_mps, float) ** 2) @ R_t_ned.T
+                if P_vel_pred is not None and not self._gate(kind, v_t - pred.vel, P_vel_pred + cov):
+                    continue
                 kern = gg.robust_kernel_gnss_vel if gg.robust_kernel_gnss_vel != "default" else gc.robust_kernel
                 graph.add(gtsam.PriorFactorVector(V(k), v_t, _robust(kern, gc.robust_k,
                                                                      gtsam.noiseModel.Gaussian.Covariance(cov))))
             elif kind == "zupt":
-                if np.linalg.norm(pred.vel) > gg.zupt_max_predicted_speed_mps:
+                # the shared rule: an IMU-stillness ZUPT only while our own speed is low (a vibration-free steady
+                # drive looks still to an IMU)
+                if m.source == "imu_still" and np.linalg.norm(pred.vel) > cc.zupt_imu_max_speed_mps:
                     counts["zupt_rejected_moving"] = counts.get("zupt_rejected_moving", 0) + 1
                     continue
                 model = _robust(gg.robust_kernel_zupt, gg.robust_k_constraints,
@@ -517,7 +570,7 @@ class GraphNavigator:
                 if res.lever_key is not None:
                     stamps[res.lever_key] = float(tb)          # never marginalize the static lever arm
                 if last and ep.measurements:
-                    self._measurement_factors(k, float(tb), ep.measurements, pred, omega_last, tb - ta, graph)
+                    self._measurement_factors(k, float(tb), ep.measurements, pred, omega_last, tb - ta, graph, pim)
                 if fixed_lag:
                     self._save_departing(solver, window, float(tb) - gg.lag_s)
                 window.append(k)

@@ -39,10 +39,10 @@ class GraphConfig:
     robust_kernel_zupt: Kernel = "none"
     robust_kernel_height: Kernel = "none"
     robust_kernel_heading: Kernel = "none"
+    #: after this many consecutive chi-square rejections of a measurement kind the next one is accepted
+    gate_reset_count: int = 5
     #: kernel width for the constraint kernels (in sigmas)
     robust_k_constraints: float = 1.345
-    #: a ZUPT is rejected when the predicted speed exceeds this (a stillness detector fooled by smooth driving) [m/s]
-    zupt_max_predicted_speed_mps: float = 1.0
     #: zero relative rotation between consecutive standstill keyframes (angular-rate sigma) [rad/s]
     zaru_sigma_radps: float = 1e-4
     #: preintegration integration-noise density [m²/s³] (GTSAM's integrationCovariance)
@@ -63,6 +63,7 @@ class GraphConfig:
         check(self.relinearize_threshold > 0, "graph.relinearize_threshold", "must be > 0")
         check(self.relinearize_skip >= 1, "graph.relinearize_skip", "must be >= 1")
         for name in ("robust_k_constraints", "zaru_sigma_radps", "integration_sigma", "height_sigma_floor_m",
-                     "relative_error_tol", "zupt_max_predicted_speed_mps"):
+                     "relative_error_tol"):
             check(getattr(self, name) > 0, f"graph.{name}", f"must be > 0, got {getattr(self, name)!r}")
+        check(self.gate_reset_count >= 0, "graph.gate_reset_count", "must be >= 0")
         check(self.max_iterations >= 1, "graph.max_iterations", "must be >= 1")
