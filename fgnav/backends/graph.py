@@ -71,6 +71,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 import pandas as pd
+from scipy.stats import chi2
 from gtsam.symbol_shorthand import B, L, V, X
 
 from .. import schema as S
@@ -263,7 +264,8 @@ class GraphNavigator:
         self._params = None
         self._last_zupt_k = -10
         self._last_gnss_height = None
-        self._chi2 = None
+        p_gate = cfg.aiding.gnss.gate_probability
+        self._chi2 = {d: float(chi2.ppf(p_gate, d)) for d in (1, 2, 3)} if p_gate > 0 else {}
         self._gate_run: dict[str, int] = {}
         self._lever_hat = np.asarray(self.calib.lever_arm_b_m, float)
 
@@ -377,9 +379,6 @@ class GraphNavigator:
         p = self.cfg.aiding.gnss.gate_probability
         if p <= 0:
             return True
-        if self._chi2 is None:
-            from scipy.stats import chi2
-            self._chi2 = {d: float(chi2.ppf(p, d)) for d in (1, 2, 3)}
         nis = float(r @ np.linalg.solve(S_cov, r))
         if nis > self._chi2[r.size]:
             n_rej = self._gate_run.get(kind, 0) + 1

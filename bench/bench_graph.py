@@ -1,0 +1,197 @@
+"""Benchmarks of the factor-graph backends (isam2, batch); every figure is printed.
+
+    python bench/bench_graph.py speed [--hours 1.0]     one hour of 200 Hz IMU + 1 Hz GNSS (simulated, tactical IMU)
+    python bench/bench_graph.py nhc                      NHC as C++ between-factor vs Python CustomFactor
+    python bench/bench_graph.py datasets [NAME ...]      filter vs smoother on the shared datasets
+    python bench/bench_graph.py all
+
+Targets (issue 5): isam2 ≥ 100× real time, per-epoch latency p95 ≤ 5 ms and max ≤ 50 ms, flat over the hour
+(p50/p95/max per 10-minute block), batch ≤ 120 s, peak memory ≤ 1 GB. Each backend of the speed benchmark runs in
+its own process so that its peak resident memory (``ru_maxrss``) is its own (data generation included).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pickle
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from fgnav.config import Config  # noqa: E402
+
+DATASETS = ["hguide-hill", "hguide-hill-outage", "nagoya-ln200", "nagoya-motox"]
+
+
+def _maxrss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _speed_config(nhc_factor: str = "between", smoother: str = "fixed_lag") -> Config:
+    from test_graph_sim import TACTICAL
+    cfg = Config(backend="isam2", imu=replace(TACTICAL, rate_hz=200.0))
+    cons = replace(cfg.aiding.constraints, policy="always", zupt_gnss_speed_mps=0.2)
+    return replace(cfg, aiding=replace(cfg.aiding, constraints=cons),
+                   graph=replace(cfg.graph, nhc_factor=nhc_factor, smoother=smoother))
+
+
+def _make_drive(duration_s: float, path: Path, seed: int = 7) -> None:
+    from test_graph_sim import simulate_drive
+    data = simulate_drive(duration_s=duration_s, seed=seed, imu_rate_hz=200.0)
+    with open(path, "wb") as f:
+        pickle.dump(data, f)
+
+
+def _child(backend: str, data_path: str, nhc_factor: str, smoother: str) -> None:
+    """Run one backend on a pickled drive; print one JSON line with the figures."""
+    from fgnav.backends.graph import run_batch, run_isam2
+    with open(data_path, "rb") as f:
+        data = pickle.load(f)
+    rss0 = _maxrss_mb()
+    cfg = _speed_config(nhc_factor, smoother)
+    tic = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sol = (run_isam2 if backend == "isam2" else run_batch)(data, cfg, progress=False)
+    wall = time.perf_counter() - tic
+    info = sol.info
+    out = {"backend": backend, "wall_s": wall, "duration_s": data.duration_s,
+           "causal_s": info.get("causal_wall_time_s"), "smoothing_s": info.get("smoothing_wall_time_s"),
+           "batch_lm_s": info.get("batch_wall_time_s"), "n_keyframes": info["n_keyframes"],
+           "n_factors": info["n_factors"], "latency_solver_ms": info.get("latency_solver_ms"),
+           "latency_epoch_ms": info.get("latency_epoch_ms"), "blocks": info.get("latency_blocks"),
+           "maxrss_before_mb": rss0, "maxrss_mb": _maxrss_mb(), "factor_counts": info.get("factor_counts")}
+    print("RESULT " + json.dumps(out))
+
+
+def _run_child(backend: str, data_path: Path, nhc_factor: str = "between", smoother: str = "fixed_lag") -> dict:
+    cmd = [sys.executable, __file__, "_child", backend, str(data_path), nhc_factor, smoother]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    for line in proc.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    raise RuntimeError(f"child {backend} failed:\n{proc.stderr[-3000:]}")
+
+
+def bench_speed(hours: float) -> None:
+    duration = hours * 3600.0
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "drive.pkl"
+        tic = time.perf_counter()
+        _make_drive(duration, path)
+        print(f"## speed: {duration:.0f} s simulated drive, 200 Hz IMU, 1 Hz GNSS, NHC every second "
+              f"(generated in {time.perf_counter() - tic:.1f} s)")
+        r = _run_child("isam2", path)
+        lat, ep = r["latency_solver_ms"], r["latency_epoch_ms"]
+        rt = r["duration_s"] / r["causal_s"]
+        print(f"isam2 causal pass: {r['causal_s']:.1f} s for {r['duration_s']:.0f} s of data = {rt:.0f}x real time "
+              f"(target >= 100x); keyframes {r['n_keyframes']}, factors {r['n_factors']}")
+        print(f"  solver latency per keyframe: p50 {lat['p50']:.2f} ms, p95 {lat['p95']:.2f} ms, max {lat['max']:.2f} ms "
+              f"(targets p95 <= 5 ms, max <= 50 ms)")
+        print(f"  whole keyframe (preintegration + factors + solver + output): p50 {ep['p50']:.2f} ms, "
+              f"p95 {ep['p95']:.2f} ms, max {ep['max']:.2f} ms")
+        print("  per 10-minute block (solver latency):  block | n | p50 ms | p95 ms | max ms")
+        for b in r["blocks"]:
+            print(f"    {b['block']:2d} | {b['n']:5d} | {b['p50_ms']:.2f} | {b['p95_ms']:.2f} | {b['max_ms']:.2f}")
+        print(f"  final smoothing of the whole graph: {r['smoothing_s']:.1f} s; isam2 total wall {r['wall_s']:.1f} s")
+        print(f"  peak memory (process, incl. data): {r['maxrss_mb']:.0f} MB (after loading data "
+              f"{r['maxrss_before_mb']:.0f} MB) (target <= 1024 MB)")
+        b = _run_child("batch", path)
+        print(f"batch: total {b['wall_s']:.1f} s (causal initialisation {b['causal_s']:.1f} s + LM and marginals "
+              f"{b['batch_lm_s']:.1f} s) (target <= 120 s); peak memory {b['maxrss_mb']:.0f} MB")
+
+
+def bench_nhc() -> None:
+    """Cost of the NHC formulation vs trajectory length, in the fixed-lag filter and in the whole-graph solve."""
+    print("## NHC formulation: C++ BetweenFactorPose3 (rank-2 information) vs Python CustomFactor")
+    print("| NHC factor | drive s | keyframes | filter solver p50 / p95 / max ms | final smoothing s | batch LM s |")
+    print("|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for dur in (300.0, 1200.0):
+            path = Path(tmp) / f"drive{dur:.0f}.pkl"
+            _make_drive(dur, path)
+            for nf in ("between", "custom"):
+                r = _run_child("isam2", path, nf)
+                b = _run_child("batch", path, nf)
+                lat = r["latency_solver_ms"]
+                print(f"| {nf} | {dur:.0f} | {r['n_keyframes']} | {lat['p50']:.2f} / {lat['p95']:.2f} / "
+                      f"{lat['max']:.2f} | {r['smoothing_s']:.2f} | {b['batch_lm_s']:.2f} |")
+
+
+def _dataset_row(name: str) -> list[str]:
+    from fgnav.backends import get_backend
+    from fgnav.datasets import load_dataset
+    from fgnav.evaluation import evaluate
+    from fgnav.pipeline import get_config
+    cfg = get_config(name, "isam2")
+    data = load_dataset(cfg.dataset)
+    rows = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        tic = time.perf_counter()
+        sol = get_backend("isam2")(data, cfg, False)
+        t_isam = time.perf_counter() - tic
+        tic = time.perf_counter()
+        bat = get_backend("batch")(data, replace(cfg, backend="batch"), False)
+        t_bat = time.perf_counter() - tic
+        for label, s, wall in (("isam2 filter", sol, t_isam), ("isam2 smoothed", sol.smoothed, t_isam),
+                               ("batch", bat, t_bat)):
+            s.alignment_time_s = sol.alignment_time_s
+            m = evaluate(s, data, cfg.evaluation)
+            c = m["errors"]["converged"]
+            h = c["horizontal_m"]
+            o = m.get("outages")
+            out = (f"{o['mean_max_horizontal_m']:.2f} / {o['worst_max_horizontal_m']:.2f}" if o and
+                   o.get("mean_max_horizontal_m") is not None else "-")
+            rows.append(f"| {name} | {label} | {h['rms']:.2f} | {h['p95']:.2f} | {c['up_m']['rms']:.2f} | "
+                        f"{c['roll_deg']['rms']:.3f} | {c['pitch_deg']['rms']:.3f} | {c['heading_deg']['rms']:.3f} | "
+                        f"{out} | {wall:.1f} |")
+    return rows
+
+
+def bench_datasets(names: list[str]) -> None:
+    print("## filter vs smoother (section: converged = alignment + 60 s to the end; outages: mean / worst of the "
+          "per-outage maximum horizontal error)")
+    print("| dataset | solution | horiz RMS m | horiz p95 m | up RMS m | roll ° | pitch ° | heading ° | outage max "
+          "mean / worst m | wall s |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for name in names:
+        try:
+            for row in _dataset_row(name):
+                print(row)
+        except (FileNotFoundError, NotImplementedError, ValueError, RuntimeError) as e:
+            print(f"| {name} | not run: {type(e).__name__}: {str(e).splitlines()[0][:150]} |")
+        sys.stdout.flush()
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("what", choices=["speed", "nhc", "datasets", "all", "_child"])
+    ap.add_argument("rest", nargs="*")
+    ap.add_argument("--hours", type=float, default=1.0)
+    a = ap.parse_args(argv)
+    if a.what == "_child":
+        _child(*a.rest)
+        return
+    if a.what in ("speed", "all"):
+        bench_speed(a.hours)
+    if a.what in ("nhc", "all"):
+        bench_nhc()
+    if a.what in ("datasets", "all"):
+        bench_datasets(a.rest or DATASETS)
+
+
+if __name__ == "__main__":
+    main()
