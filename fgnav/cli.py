@@ -94,6 +94,39 @@ def _cmd_evaluate(args) -> int:
     return 0
 
 
+def _cmd_replay(args) -> int:
+    from .pipeline import get_config
+    from .replay import LatencyModel, replay
+    from .util import dumps_json
+
+    cfg = get_config(args.config)
+    latency = LatencyModel(gnss_delay_s=args.gnss_delay_s, gnss_jitter_s=args.gnss_jitter_s,
+                           max_delay_s=args.max_delay_s, in_order=not args.out_of_order, seed=args.seed)
+    speed = None if args.as_fast_as_possible else args.speed
+    out = open(args.out, "w", encoding="utf-8") if args.out else sys.stdout
+    summary = None
+    try:
+        for d in replay(cfg, args.backend, latency=latency, speed=speed):
+            out.write(dumps_json(d, indent=None))
+            out.flush()                     # each estimate leaves the moment it exists
+            if d["type"] == "summary":
+                summary = d
+    finally:
+        if out is not sys.stdout:
+            out.close()
+    if summary is not None:
+        lat, m = summary["latency_s"], summary["messages"]
+
+        def ms(v):
+            return "—" if v is None else f"{1e3 * v:.1f}"
+
+        print(f"fgnav replay {summary['dataset']} {summary['backend']}: {summary['n_estimates']} estimates; latency "
+              f"p50 {ms(lat['p50'])} ms, p95 {ms(lat['p95'])} ms, max {ms(lat['max'])} ms; GNSS {m['gnss']} fixes, "
+              f"{m['gnss_late_used']} late but used, {m['gnss_dropped']} dropped (later than {latency.max_delay_s} s); "
+              f"{summary['wall_time_s']:.1f} s wall", file=sys.stderr)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fgnav", description="GNSS/INS navigation: EKF and factor-graph backends.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -116,6 +149,23 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--overwrite", action="store_true")
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(func=_cmd_compare)
+
+    rp = sub.add_parser("replay", help="replay a drive as a live stream through an online backend (JSON lines)")
+    rp.add_argument("config", nargs="?", default=None, help="TOML config path or dataset name")
+    rp.add_argument("--backend", choices=("isam2", "ekf"), default="isam2")
+    pace = rp.add_mutually_exclusive_group()
+    pace.add_argument("--speed", type=float, default=1.0, help="× real time (default 1: live)")
+    pace.add_argument("--as-fast-as-possible", action="store_true",
+                      help="no pacing; latencies from a simulated 1× clock with the measured compute times")
+    rp.add_argument("--gnss-delay-s", type=float, default=0.1, help="fixed GNSS latency [s] (default 0.1)")
+    rp.add_argument("--gnss-jitter-s", type=float, default=0.0, help="mean extra exponential GNSS delay [s]")
+    rp.add_argument("--max-delay-s", type=float, default=1.0,
+                    help="fixes later than this after their stamp are dropped [s] (default 1)")
+    rp.add_argument("--out-of-order", action="store_true", help="fixes may overtake each other (no serial link)")
+    rp.add_argument("--seed", type=int, default=0, help="seed of the jitter")
+    rp.add_argument("--out", default=None, help="JSON-lines file (default: stdout)")
+    rp.add_argument("--quiet", action="store_true")
+    rp.set_defaults(func=_cmd_replay)
 
     d = sub.add_parser("datasets", help="list the datasets the configs know")
     d.add_argument("--brief", action="store_true", help="names only; do not load the data")
