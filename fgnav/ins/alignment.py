@@ -32,7 +32,7 @@ import numpy as np
 from .. import schema as S
 from ..config import Config, ConfigError
 from ..constants import DEG, OMEGA_IE_RADPS
-from ..frames import lla_to_ecef, ecef_to_lla, normal_gravity, R_ecef_ned
+from ..frames import R_ecef_ned, ecef_to_lla, gravity_ecef, lla_to_ecef
 from ..models.installation import initial_calib
 from ..models.stillness import detect_stillness, still_runs
 from ..models.stream import gnss_table, imu_arrays
@@ -81,6 +81,32 @@ def _integrate(R_n_b: np.ndarray, gyro: np.ndarray, dt: np.ndarray, bias: np.nda
     return R
 
 
+def _kinematic_tilt(t, acc, g, v_ned, k_fix, heading, grav_fn):
+    """(roll, pitch) such that R_n_b(roll, pitch, heading) f̄_b = ā_n − γ_n over the second before fix ``k_fix``.
+
+    ā_n from the GNSS velocity difference across the window, f̄_b the mean specific force (least squares in the
+    two tilt angles, started from the quasi-static tilt).
+    """
+    from scipy.optimize import least_squares
+
+    t_fix = g.t_s[k_fix]
+    w_sel = (t > t_fix - YAW_WINDOW_S) & (t <= t_fix)
+    f_b = acc[w_sel].mean(axis=0)
+    k0 = int(np.searchsorted(g.t_s, t_fix - YAW_WINDOW_S - 1e-6))
+    dt = g.t_s[k_fix] - g.t_s[k0]
+    a_n = (v_ned[k_fix] - v_ned[k0]) / dt if dt > 0 and np.all(np.isfinite(v_ned[[k0, k_fix]])) else np.zeros(3)
+    r_e = lla_to_ecef(g.lat_rad[k_fix], g.lon_rad[k_fix], g.h_m[k_fix])
+    gam_n = R_ecef_ned(g.lat_rad[k_fix], g.lon_rad[k_fix]).T @ grav_fn(r_e)
+    u_n = a_n - gam_n
+    r0, p0 = _tilt_from_f(f_b)
+
+    def res(x):
+        return euler_to_R(x[0], x[1], heading) @ f_b - u_n
+
+    sol = least_squares(res, [r0, p0])
+    return float(sol.x[0]), float(sol.x[1])
+
+
 def align(dataset: Dataset, cfg: Config) -> InitialState:
     """Initial state at the IMU from the data alone (see module docstring); overrides from ``cfg.alignment``."""
     ac = cfg.alignment
@@ -94,7 +120,6 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     info.update(cinfo)
     lever = calib.lever_arm_b_m
     lat0, h0 = float(g.lat_rad[0]), float(g.h_m[0])
-    grav = float(normal_gravity(lat0, h0))
     still = detect_stillness(dataset.imu, cfg.aiding.constraints, lat0, h0)
     v_ned = _velocities(g)
     speed_h = np.hypot(v_ned[:, 0], v_ned[:, 1])
@@ -138,7 +163,12 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
 
     # --- 2. static period ------------------------------------------------------------------------
     static = None
-    moving_fix_t = g.t_s[np.isfinite(speed_h) & (speed_h > cfg.aiding.constraints.zupt_gnss_speed_mps)]
+    # a fix shows motion when its speed exceeds the ZUPT threshold and three times its own velocity sigma, and the
+    # next fix agrees (a noisy fix at standstill must not end the static period)
+    sv_h = np.where(np.isfinite(g.sigma_vel_ned_mps[:, 0]), g.sigma_vel_ned_mps[:, 0], 0.0)
+    fast = np.isfinite(speed_h) & (speed_h > np.maximum(cfg.aiding.constraints.zupt_gnss_speed_mps, 3.0 * sv_h))
+    fast = fast & np.concatenate([fast[1:], [True]])
+    moving_fix_t = g.t_s[fast]
     for a, b in reversed(still_runs(t, still)):
         # end the run before the first GNSS fix that shows motion (a smooth start can look still to the IMU)
         k_mv = np.searchsorted(moving_fix_t, t[a])
@@ -176,6 +206,11 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
         w_mean = gyro[a:b + 1].mean(axis=0)
         n_s = b + 1 - a
         roll, pitch = _tilt_from_f(f_mean)
+        # gravity of the mechanization's model (J2 + centrifugal) at the IMU (antenna height + down component of
+        # R_n_b l, which does not depend on the heading), so that a perfect IMU gives a zero bias
+        k_g = int(np.clip(np.searchsorted(g.t_s, 0.5 * (t[a] + t[b])), 0, g.n - 1))
+        h_imu = float(g.h_m[k_g]) + float(euler_to_R(roll, pitch, 0.0)[2] @ lever)
+        grav = float(np.linalg.norm(gravity_ecef(lla_to_ecef(float(g.lat_rad[k_g]), float(g.lon_rad[k_g]), h_imu))))
         info["static_period_s"] = (float(t[a]), float(t[b]))
         info["tilt_source"] = "static coarse alignment"
         seg = slice(b + 1, k_imu + 1)
@@ -200,9 +235,9 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
         roll_a, pitch_a = R_to_euler(R_a)[:2]
         info["heading_at_static_deg"] = heading_static / DEG
     else:
-        w_sel = (t > t_fix - YAW_WINDOW_S) & (t <= t_fix)
-        roll_a, pitch_a = _tilt_from_f(acc[w_sel].mean(axis=0))
-        info["tilt_source"] = "quasi-static mean specific force before the alignment epoch (no static period)"
+        roll_a, pitch_a = _kinematic_tilt(t, acc, g, v_ned, k_fix, heading, grav_fn=gravity_ecef)
+        info["tilt_source"] = ("mean specific force over the second before the alignment epoch matched to the GNSS "
+                               "acceleration minus gravity (no static period)")
         info["gyro_bias_source"] = "zero (no static period)"
         info["acc_bias_source"] = "zero (no static period)"
     if ac.roll_deg is not None:

@@ -6,7 +6,8 @@
 Epoch times
     - every available GNSS fix (``Dataset.gnss_available()``, i.e. injected outages removed) after ``t_start_s``;
     - constraint slots: a grid at ``aiding.constraints.rate_hz`` from ``t_start_s``; a grid time is dropped when a
-      GNSS fix falls in its slot [t_k, t_k + 1/rate) (the fix carries the constraints instead).
+      GNSS fix falls in its slot [t_k, t_k + 1/rate) (the fix carries the constraints instead);
+    - the end of the IMU data (so that every IMU sample belongs to a segment).
 Measurements at an epoch
     - GNSS fix: :class:`GnssPosMeas` (``use_position``) and :class:`GnssVelMeas` (``use_velocity`` and the fix has
       velocity). Sigmas: ``max(reported × scale, floor)``.
@@ -214,9 +215,11 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
         k = np.searchsorted(t_g, grid - T_EPS_S, side="left")
         has_fix = (k < t_g.size) & (t_g[np.minimum(k, t_g.size - 1)] < grid + slot_dt - T_EPS_S)
         grid = grid[~has_fix]
-    times = np.concatenate([t_g, grid])
-    is_fix = np.concatenate([np.ones(t_g.size, bool), np.zeros(grid.size, bool)])
-    fix_row = np.concatenate([gi, -np.ones(grid.size, int)])
+    # a last epoch at the end of the IMU data, so that every sample is processed
+    last = [t_end] if max(t_g.max() if t_g.size else t0, grid.max() if grid.size else t0) < t_end - T_EPS_S else []
+    times = np.concatenate([t_g, grid, last])
+    is_fix = np.concatenate([np.ones(t_g.size, bool), np.zeros(grid.size + len(last), bool)])
+    fix_row = np.concatenate([gi, -np.ones(grid.size + len(last), int)])
     order = np.argsort(times, kind="stable")
     times, is_fix, fix_row = times[order], is_fix[order], fix_row[order]
 
