@@ -167,8 +167,8 @@ def test_every_epoch_can_be_built_from_the_messages_arrived_by_its_ready_time(dr
     ready = np.maximum.accumulate([R.epoch_ready_time(st, ep, slot) for ep in full])
     grid = [i for i, ep in enumerate(full) if not ep.gnss]
     assert len(grid) >= 20                                   # the outage's constraint epochs are exercised
-    checks = sorted({0, 1, grid[0], grid[0] - 1, grid[len(grid) // 2], grid[-1], grid[-1] + 1, len(full) // 3,
-                     len(full) - 2})
+    checks = sorted({min(i, len(full) - 1) for i in (0, 1, grid[0], grid[0] - 1, grid[len(grid) // 2], grid[-1],
+                                                      grid[-1] + 1, len(full) // 3, len(full) - 2)})
     for n in checks:
         cut = _arrived(data, st, float(ready[n]))
         partial = list(iter_epochs(cut, cfg, initial.t_s))
