@@ -20,6 +20,7 @@ import numpy as np
 from .backends import get_backend
 from .config import Config, resolved_toml
 from .datasets import load_dataset
+from .preprocess.apply import prepare
 from .runctl import install_stop_handlers, stop_requested
 from .types import Dataset, Solution
 
@@ -118,6 +119,7 @@ def compare(cfg: Config, backends=DEFAULT_BACKENDS, out_dir: str | Path | None =
         atomic_write_text(out_dir / "config.toml", resolved_toml(cfg))
     if data is None:
         data = load_dataset(cfg.dataset)
+    data, preprocess_info = prepare(data, cfg)
     solutions, metrics, timing, errors = {}, {}, {}, {}
     with install_stop_handlers():
         for name in backends:
@@ -130,6 +132,7 @@ def compare(cfg: Config, backends=DEFAULT_BACKENDS, out_dir: str | Path | None =
             solutions[name] = sol
             m, err = evaluate_with_errors(sol, data, cfg.evaluation)
             m["partial"] = bool(sol.info.get("partial", False))
+            m["preprocess"] = preprocess_info
             metrics[name] = m
             timing[name] = timing_figures(sol, m["data_duration_s"])
             if err is not None:

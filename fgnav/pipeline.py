@@ -17,6 +17,7 @@ from pathlib import Path
 from .backends import get_backend
 from .config import Config, ConfigError, load_config, resolved_toml
 from .datasets import load_dataset
+from .preprocess.apply import prepare
 from .runctl import install_stop_handlers
 from .types import Dataset, Solution
 
@@ -99,11 +100,13 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
         atomic_write_text(out_dir / "config.toml", resolved_toml(cfg))
     if data is None:
         data = load_dataset(cfg.dataset)
+    data, preprocess_info = prepare(data, cfg)
     with install_stop_handlers():
         solution = get_backend(cfg.backend)(data, cfg, progress)
     partial = bool(solution.info.get("partial", False))
     metrics = evaluate(solution, data, cfg.evaluation)
     metrics["partial"] = partial
+    metrics["preprocess"] = preprocess_info
     gnss_metrics = metrics if cfg.backend == "gnss" else evaluate(get_backend("gnss")(data, cfg, False), data,
                                                                   cfg.evaluation)
     files: list[Path] = []

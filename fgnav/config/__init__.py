@@ -16,6 +16,7 @@ from .dataset import DatasetConfig, OutageProtocol
 from .ekf import EkfConfig
 from .evaluation import EvaluationConfig, SectionConfig
 from .graph import GraphConfig
+from .preprocess import PreprocessConfig
 from .sensors import AidingConfig, AlignmentConfig, ConstraintConfig, GnssAidingConfig, ImuNoiseConfig
 
 BACKENDS = ("gnss", "ekf", "ekf-rts", "isam2", "batch")
@@ -32,6 +33,7 @@ class Config:
     alignment: AlignmentConfig = field(default_factory=AlignmentConfig)
     ekf: EkfConfig = field(default_factory=EkfConfig)
     graph: GraphConfig = field(default_factory=GraphConfig)
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
 
 
