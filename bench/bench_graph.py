@@ -36,6 +36,10 @@ DATASETS = ["hguide-hill", "hguide-hill-outage", "nagoya-ln200", "nagoya-motox"]
 
 
 def _maxrss_mb() -> float:
+    """Peak resident memory of this process [MB] (VmHWM: unlike ru_maxrss it is not inherited across exec)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return float(line.split()[1]) / 1024.0
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
@@ -45,6 +49,11 @@ def _speed_config(nhc_factor: str = "between", smoother: str = "fixed_lag") -> C
     cons = replace(cfg.aiding.constraints, policy="always", zupt_gnss_speed_mps=0.2)
     return replace(cfg, aiding=replace(cfg.aiding, constraints=cons),
                    graph=replace(cfg.graph, nhc_factor=nhc_factor, smoother=smoother))
+
+
+def _make_drive_child(duration_s: float, path: Path) -> None:
+    """Generate the drive in a separate process (keeps this process small)."""
+    subprocess.run([sys.executable, __file__, "_child", "make", str(duration_s), str(path)], check=True, cwd=ROOT)
 
 
 def _make_drive(duration_s: float, path: Path, seed: int = 7) -> None:
@@ -71,7 +80,7 @@ def _child(backend: str, data_path: str, nhc_factor: str, smoother: str) -> None
            "causal_s": info.get("causal_wall_time_s"), "smoothing_s": info.get("smoothing_wall_time_s"),
            "batch_lm_s": info.get("batch_wall_time_s"), "n_keyframes": info["n_keyframes"],
            "n_factors": info["n_factors"], "latency_solver_ms": info.get("latency_solver_ms"),
-           "latency_epoch_ms": info.get("latency_epoch_ms"), "blocks": info.get("latency_blocks"),
+           "latency_epoch_ms": info.get("latency_epoch_ms"), "latency_cpu_ms": info.get("latency_solver_cpu_ms"), "blocks": info.get("latency_blocks"),
            "maxrss_before_mb": rss0, "maxrss_mb": _maxrss_mb(), "factor_counts": info.get("factor_counts")}
     print("RESULT " + json.dumps(out))
 
@@ -90,7 +99,7 @@ def bench_speed(hours: float) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "drive.pkl"
         tic = time.perf_counter()
-        _make_drive(duration, path)
+        _make_drive_child(duration, path)
         print(f"## speed: {duration:.0f} s simulated drive, 200 Hz IMU, 1 Hz GNSS, NHC every second "
               f"(generated in {time.perf_counter() - tic:.1f} s)")
         r = _run_child("isam2", path)
@@ -102,9 +111,13 @@ def bench_speed(hours: float) -> None:
               f"(targets p95 <= 5 ms, max <= 50 ms)")
         print(f"  whole keyframe (preintegration + factors + solver + output): p50 {ep['p50']:.2f} ms, "
               f"p95 {ep['p95']:.2f} ms, max {ep['max']:.2f} ms")
-        print("  per 10-minute block (solver latency):  block | n | p50 ms | p95 ms | max ms")
+        cpu = r["latency_cpu_ms"]
+        print(f"  solver CPU time per keyframe: p50 {cpu['p50']:.2f} ms, p95 {cpu['p95']:.2f} ms, max {cpu['max']:.2f} ms "
+              f"(insensitive to other processes on the shared cores)")
+        print("  per 10-minute block:  block | n | wall p50 / p95 / max ms | CPU p50 / p95 / max ms")
         for b in r["blocks"]:
-            print(f"    {b['block']:2d} | {b['n']:5d} | {b['p50_ms']:.2f} | {b['p95_ms']:.2f} | {b['max_ms']:.2f}")
+            print(f"    {b['block']:2d} | {b['n']:5d} | {b['p50_ms']:.2f} / {b['p95_ms']:.2f} / {b['max_ms']:.2f} | "
+                  f"{b['cpu_p50_ms']:.2f} / {b['cpu_p95_ms']:.2f} / {b['cpu_max_ms']:.2f}")
         print(f"  final smoothing of the whole graph: {r['smoothing_s']:.1f} s; isam2 total wall {r['wall_s']:.1f} s")
         print(f"  peak memory (process, incl. data): {r['maxrss_mb']:.0f} MB (after loading data "
               f"{r['maxrss_before_mb']:.0f} MB) (target <= 1024 MB)")
@@ -121,7 +134,7 @@ def bench_nhc() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for dur in (300.0, 1200.0):
             path = Path(tmp) / f"drive{dur:.0f}.pkl"
-            _make_drive(dur, path)
+            _make_drive_child(dur, path)
             for nf in ("between", "custom"):
                 r = _run_child("isam2", path, nf)
                 b = _run_child("batch", path, nf)
@@ -183,7 +196,10 @@ def main(argv=None) -> None:
     ap.add_argument("--hours", type=float, default=1.0)
     a = ap.parse_args(argv)
     if a.what == "_child":
-        _child(*a.rest)
+        if a.rest[0] == "make":
+            _make_drive(float(a.rest[1]), Path(a.rest[2]))
+        else:
+            _child(*a.rest)
         return
     if a.what in ("speed", "all"):
         bench_speed(a.hours)

@@ -14,7 +14,7 @@ from fgnav.backends.graph import (GraphNavigator, GraphSolverError, _with_recove
 from fgnav.config import Config, ConfigError, config_from_dict
 from fgnav.config.sensors import AidingConfig, ConstraintConfig, GnssAidingConfig
 from fgnav.rotations import euler_to_R
-from test_graph_sim import TACTICAL, simulate_drive, truth_errors
+from test_graph_sim import TACTICAL, simulate_drive, truth_errors, truth_initial_state
 
 DEG = np.pi / 180
 ATOL_POS_NOISE_FREE_M = 0.005      # 5 mm: noise-free IMU and GNSS, ~150 s with turns
@@ -46,20 +46,20 @@ def noise_free():
 
 
 def test_noise_free_data_reproduce_the_truth(noise_free):
-    """Error-free IMU and GNSS: the filtered and the smoothed solutions equal the truth (mm, mdeg)."""
-    sol = run_isam2(noise_free, _cfg(), progress=False)
+    """Error-free IMU and GNSS, started from the true state: filtered and smoothed solutions equal the truth."""
+    sol = run_isam2(noise_free, _cfg(), progress=False, initial=truth_initial_state(noise_free, 1025.0))
     for traj in (sol.traj, sol.smoothed.traj):
         e = truth_errors(traj, noise_free.truth)
         assert np.max(np.abs(e[["pos_n", "pos_e", "pos_d"]].to_numpy())) < ATOL_POS_NOISE_FREE_M
         assert np.max(np.abs(e[["vel_n", "vel_e", "vel_u"]].to_numpy())) < ATOL_VEL_NOISE_FREE_MPS
-        # the alignment's kinematic heading is the only error source at the first epochs
-        assert np.max(np.abs(e[["roll", "pitch", "heading"]].to_numpy()[20:])) < ATOL_ATT_NOISE_FREE_DEG
+        assert np.max(np.abs(e[["roll", "pitch", "heading"]].to_numpy())) < ATOL_ATT_NOISE_FREE_DEG
     assert sol.info["n_keyframes"] == len(sol.traj)
     assert sol.info["frame"].startswith("local-level NED")
 
 
 def test_imu_rate_output_follows_the_truth(noise_free):
-    sol = run_isam2(noise_free, _cfg(output="imu", smoothed_output=False), progress=False)
+    sol = run_isam2(noise_free, _cfg(output="imu", smoothed_output=False), progress=False,
+                    initial=truth_initial_state(noise_free, 1025.0))
     t = sol.traj[S.T].to_numpy()
     assert np.all(np.diff(t) > 0)
     assert np.median(np.diff(t)) == pytest.approx(0.01, abs=1e-9)           # every IMU sample
@@ -68,7 +68,8 @@ def test_imu_rate_output_follows_the_truth(noise_free):
 
 
 def test_earth_rate_is_worth_metres_in_a_60_s_outage():
-    """60 s without GNSS, tactical IMU, 49° N: preintegration with Earth rate and Coriolis drifts cm, without m.
+    """60 s without GNSS, error-free IMU, 49° N, true initial state: with Earth rate and Coriolis in the
+    preintegration the drift is cm, without it metres.
 
     Expected size without: the gyros sense Ω_ie (15 deg/h) that the IMU factor books as body rotation, plus the
     unmodelled Coriolis 2 Ω v ≈ 1.5 mm/s² at 10 m/s: 0.5 · 1.5e-3 · 60² ≈ 2.7 m from Coriolis alone.
@@ -78,7 +79,8 @@ def test_earth_rate_is_worth_metres_in_a_60_s_outage():
     cfg = _with_constraints(_cfg(smoothed_output=False), nhc=False, zupt=False)
     errs = {}
     for on in (True, False):
-        sol = run_isam2(data, replace(cfg, graph=replace(cfg.graph, use_earth_rate=on)), progress=False)
+        sol = run_isam2(data, replace(cfg, graph=replace(cfg.graph, use_earth_rate=on)), progress=False,
+                        initial=truth_initial_state(data, 1025.0))
         errs[on] = _hmax_in(truth_errors(sol.traj, data.truth), sol.traj[S.T].to_numpy(), outage)
     assert errs[True] < 0.05
     assert errs[False] > 1.0

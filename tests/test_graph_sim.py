@@ -260,3 +260,20 @@ def truth_errors(traj: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
                        ("pos_n", "pos_e", "pos_d", "vel_n", "vel_e", "vel_u", "roll", "pitch", "heading")):
         out["sigma_" + name] = traj[c].to_numpy()
     return pd.DataFrame(out)
+
+
+def truth_initial_state(data: Dataset, t_s: float, noise: ImuNoiseConfig = TACTICAL):
+    """An :class:`fgnav.types.InitialState` equal to the truth at IMU sample time ``t_s`` (biases zero), with
+    the configuration's turn-on sigmas for the biases and 1 m / 0.1 m/s / 0.5° / 2° state sigmas."""
+    from fgnav.types import InitialState
+    tr = data.truth
+    k = int(np.argmin(np.abs(tr[S.T].to_numpy() - t_s)))
+    row = tr.iloc[k]
+    si = to_si(noise)
+    return InitialState(
+        t_s=float(row[S.T]), lat_rad=float(row[S.LAT]) * DEG, lon_rad=float(row[S.LON]) * DEG, h_m=float(row[S.H]),
+        vel_ned_mps=np.array([row[S.VEL[0]], row[S.VEL[1]], -row[S.VEL[2]]], float),
+        R_ned_b=euler_to_R(*(row[S.ATT].to_numpy(float) * DEG)), gyro_bias_radps=np.zeros(3),
+        acc_bias_mps2=np.zeros(3), sigma_pos_ned_m=np.ones(3), sigma_vel_ned_mps=np.full(3, 0.1),
+        sigma_att_rad=np.array([0.5, 0.5, 2.0]) * DEG, sigma_gyro_bias_radps=np.full(3, si.gyro_turn_on_sigma_radps),
+        sigma_acc_bias_mps2=np.full(3, si.acc_turn_on_sigma_mps2), info={"source": "truth"})

@@ -219,7 +219,8 @@ class _Causal:
     filt_bias: list = field(default_factory=list)
     filt_P_pose: list = field(default_factory=list)
     filt_P_vel: list = field(default_factory=list)
-    latency_s: list = field(default_factory=list)          # solver time per keyframe update
+    latency_s: list = field(default_factory=list)          # solver wall time per keyframe update
+    latency_cpu_s: list = field(default_factory=list)      # solver CPU time (all threads) per keyframe update
     epoch_time_s: list = field(default_factory=list)       # wall time per keyframe (factors + solver + output)
     graph: gtsam.NonlinearFactorGraph = field(default_factory=gtsam.NonlinearFactorGraph)
     departed: gtsam.Values = field(default_factory=gtsam.Values)   # estimates when leaving the window
@@ -595,6 +596,7 @@ class GraphNavigator:
 
     def _update(self, solver, graph, values, stamps, fixed_lag: bool, k: int) -> None:
         tic = time.perf_counter()
+        cpu = time.process_time()
         try:
             if fixed_lag:
                 solver.update(graph, values, stamps)
@@ -603,6 +605,7 @@ class GraphNavigator:
         except RuntimeError as e:
             raise self.solver_error(e, f"isam2 update at keyframe {k} (t = {self.res.t_key[k]:.3f} s)") from None
         self.res.latency_s.append(time.perf_counter() - tic)
+        self.res.latency_cpu_s.append(time.process_time() - cpu)
         self.res.graph.push_back(graph)
 
     def _estimate(self, solver, k: int) -> _State:
@@ -810,15 +813,21 @@ def _latency_info(res: _Causal, t_key: np.ndarray, block_s: float = 600.0) -> di
     ep = np.asarray(res.epoch_time_s) * 1e3
     if lat.size == 0:
         return {}
+    cpu = np.asarray(res.latency_cpu_s[1:]) * 1e3
     tk = t_key[1:1 + lat.size]
     blocks = []
     b = np.floor((tk - tk[0]) / block_s).astype(int)
     for i in np.unique(b):
         x = lat[b == i]
+        c = cpu[b == i]
         blocks.append({"block": int(i), "n": int(x.size), "p50_ms": float(np.percentile(x, 50)),
-                       "p95_ms": float(np.percentile(x, 95)), "max_ms": float(x.max())})
+                       "p95_ms": float(np.percentile(x, 95)), "max_ms": float(x.max()),
+                       "cpu_p50_ms": float(np.percentile(c, 50)), "cpu_p95_ms": float(np.percentile(c, 95)),
+                       "cpu_max_ms": float(c.max())})
     return {"latency_solver_ms": {"p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95)),
                                   "max": float(lat.max())},
+            "latency_solver_cpu_ms": {"p50": float(np.percentile(cpu, 50)), "p95": float(np.percentile(cpu, 95)),
+                                      "max": float(cpu.max())},
             "latency_epoch_ms": {"p50": float(np.percentile(ep, 50)), "p95": float(np.percentile(ep, 95)),
                                  "max": float(ep.max())} if ep.size else {},
             "latency_blocks": blocks}
