@@ -22,6 +22,7 @@ Late GNSS: the estimator waits (no reprocessing)
       ``[t, t + 1/aiding.constraints.rate_hz)`` — the stream drops a grid epoch whose slot holds a fix, which
       looks one slot ahead; the driver waits for it (``t + slot + max_delay_s``, earlier on an in-order link when a
       later fix arrives);
+    - at the last epoch (the end of the IMU data, which closes the last segment), the end of the log;
     - every earlier epoch processed.
 
     The first estimate (the alignment, :func:`fgnav.ins.alignment.align`) is emitted when the alignment fix (and,
@@ -127,6 +128,12 @@ class MessageStream:
         return int(self.imu_t_s.size + self.gnss_t_s.size)
 
     @property
+    def end_of_stream_s(self) -> float:
+        """Arrival time of the last message."""
+        last_g = float(self.gnss_arrival_s.max()) if self.gnss_arrival_s.size else -np.inf
+        return max(float(self.imu_arrival_s[-1]), last_g)
+
+    @property
     def gnss_late(self) -> np.ndarray:
         """(m,) used fixes that arrived after ``stamp + gnss_delay_s`` (jitter or queueing behind a late fix)."""
         late = self.gnss_arrival_s - self.gnss_t_s > self.latency.gnss_delay_s + 1e-9
@@ -226,6 +233,8 @@ def epoch_ready_time(stream: MessageStream, epoch, slot_dt_s: float) -> float:
     ready = stream.imu_arrival(t)
     if epoch.gnss:
         ready = max(ready, stream.fix_arrival(t), stream.fixes_known_before(t))
+    elif t >= stream.imu_t_s[-1] - _stream.T_EPS_S:
+        ready = stream.end_of_stream_s          # the epoch at the end of the IMU data: known when the log ends
     else:
         ready = max(ready, stream.fixes_known_before(t + slot_dt_s - _stream.T_EPS_S))
     return ready
@@ -245,12 +254,13 @@ class RunLoopStepper:
     ``start(iter_epochs)`` must run the backend's loop with ``iter_epochs`` in place of
     :func:`fgnav.models.stream.iter_epochs`; it runs in a worker thread. :meth:`next_epoch` returns the next epoch
     the loop asks for once everything before it is processed (``None`` at the end); :meth:`release` lets the
-    loop process it. ``rows(n)`` returns the backend's estimate rows from row ``n`` on (a Solution-like frame).
+    loop process it. ``new_rows()`` returns the estimate rows the backend produced since its previous call
+    (:data:`fgnav.schema.SOLUTION_COLUMNS` frame).
     """
 
-    def __init__(self, start: Callable[[Callable], None], rows: Callable[[int], pd.DataFrame]):
+    def __init__(self, start: Callable[[Callable], None], new_rows: Callable[[], pd.DataFrame]):
         self._start = start
-        self._rows = rows
+        self._new_rows = new_rows
         self._to_driver: queue.Queue = queue.Queue()
         self._to_loop: queue.Queue = queue.Queue()
         self._thread: threading.Thread | None = None
@@ -304,8 +314,9 @@ class RunLoopStepper:
         """Let the loop process the epoch :meth:`next_epoch` returned."""
         self._to_loop.put("go")
 
-    def rows(self, start: int) -> pd.DataFrame:
-        return self._rows(start)
+    def new_rows(self) -> pd.DataFrame:
+        """Estimate rows produced since the previous call (call only while the loop waits for an epoch)."""
+        return self._new_rows()
 
     def close(self) -> None:
         """Let the loop finish (stopping it early if epochs are left) and join the worker thread."""
@@ -328,36 +339,90 @@ def _with_globals(fn, **names):
     return types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
 
 
+def _empty_rows() -> pd.DataFrame:
+    return pd.DataFrame(columns=S.SOLUTION_COLUMNS)
+
+
 def _isam2_stepper(data: Dataset, cfg: Config, initial: InitialState) -> RunLoopStepper:
+    """``isam2``: :class:`fgnav.backends.graph.GraphNavigator`'s causal pass; rows = its filtered keyframe output
+    (or, with ``graph.output = "imu"``, its per-IMU-sample output), as :func:`fgnav.backends.graph.run_isam2`."""
     from .backends import graph  # noqa: PLC0415 (gtsam loads only when the graph backend is used)
 
     nav = graph.GraphNavigator(data, cfg, initial)
+    done = [0]
 
     def start(gated):
         _with_globals(graph.GraphNavigator.run, iter_epochs=gated)(nav, False)
 
-    def rows(a: int) -> pd.DataFrame:
-        res = nav.res
+    def new_rows() -> pd.DataFrame:
+        res, a = nav.res, done[0]
         if res.imu_out is not None:
             io = res.imu_out
             n = len(io["t"])
-            if n <= a:
-                return pd.DataFrame(columns=S.SOLUTION_COLUMNS)
-            return graph.trajectory_frame(nav.frame, io["t"][a:n], io["R"][a:n], io["p"][a:n], io["v"][a:n])
-        n = len(res.filt_P_vel)   # the last list _store_output fills: rows [0, n) are complete
+            frame = (graph.trajectory_frame(nav.frame, io["t"][a:n], io["R"][a:n], io["p"][a:n], io["v"][a:n])
+                     if n > a else _empty_rows())
+        else:
+            n = len(res.filt_P_vel)   # the last list _store_output fills: rows [0, n) are complete
+            frame = (graph.trajectory_frame(nav.frame, res.t_key[a:n], res.filt_R[a:n], res.filt_p[a:n],
+                                            res.filt_v[a:n], res.filt_P_pose[a:n], res.filt_P_vel[a:n],
+                                            res.filt_bias[a:n]) if n > a else _empty_rows())
+        done[0] = n
+        return frame
+
+    return RunLoopStepper(start, new_rows)
+
+
+def _ekf_stepper(data: Dataset, cfg: Config, initial: InitialState) -> RunLoopStepper:
+    """``ekf``: :mod:`fgnav.backends.ekf`'s forward pass; rows = its epoch output (or, with ``ekf.output = "imu"``,
+    every IMU sample), as :func:`fgnav.backends.ekf.run`."""
+    from .backends import ekf  # noqa: PLC0415
+
+    held: dict = {}
+    t_imu = data.imu[S.T].to_numpy(float)
+
+    class _Held(ekf._Filter):
+        """The backend's filter, kept reachable so that its records can be read between epochs."""
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            held["filter"] = self
+            held["imu_done"] = 0
+            held["done"] = 0
+
+        def propagate(self, seg, store=None):
+            held["imu_out"] = store
+            if seg.n:
+                # the IMU row that the segment's end splits is written again by the next segment: not final yet
+                j = int(seg.rows[-1])
+                held["imu_last"] = j if seg.t_s[-1] >= t_imu[j] - _stream.T_EPS_S else j - 1
+            return super().propagate(seg, store)
+
+    def start(gated):
+        _with_globals(ekf._forward, iter_epochs=gated, _Filter=_Held)(data, cfg, False, False, initial)
+
+    def new_rows() -> pd.DataFrame:
+        f = held.get("filter")
+        if f is None:
+            return _empty_rows()
+        if cfg.ekf.output == "imu":
+            io = held.get("imu_out")
+            a, b = held["imu_done"], held.get("imu_last", -1) + 1
+            if io is None or b <= a:
+                return _empty_rows()
+            ok = a + np.flatnonzero(np.isfinite(io[0][a:b]))
+            held["imu_done"] = b
+            if ok.size == 0:
+                return _empty_rows()
+            return ekf._traj(io[0][ok], io[1][ok], io[2][ok], io[3][ok], io[4][ok].astype(float))
+        rec, a = f.rec, held["done"]
+        n = len(rec.Pb)
+        held["done"] = n
         if n <= a:
-            return pd.DataFrame(columns=S.SOLUTION_COLUMNS)
-        return graph.trajectory_frame(nav.frame, res.t_key[a:n], res.filt_R[a:n], res.filt_p[a:n], res.filt_v[a:n],
-                                      res.filt_P_pose[a:n], res.filt_P_vel[a:n], res.filt_bias[a:n])
+            return _empty_rows()
+        return ekf._traj(np.array(rec.t[a:n]), np.array(rec.r[a:n]), np.array(rec.v[a:n]), np.array(rec.q[a:n]),
+                         ekf._blocks(np.array(rec.Pb[a:n])))
 
-    stepper = RunLoopStepper(start, rows)
-    stepper.navigator = nav
-    return stepper
-
-
-def _ekf_stepper(data: Dataset, cfg: Config, initial: InitialState):
-    raise NotImplementedError("replay with the ekf backend needs fgnav.backends.ekf's incremental core; "
-                              "it is not available yet")
+    return RunLoopStepper(start, new_rows)
 
 
 _STEPPERS: dict[str, Callable[[Dataset, Config, InitialState], RunLoopStepper]] = {
@@ -441,7 +506,7 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
     data : an already loaded dataset
     latency : message latency model (default :class:`LatencyModel()`)
     speed : × real time for paced replay; ``None`` = as fast as possible (simulated clock)
-    stepper_factory : ``(dataset, cfg, initial) -> RunLoopStepper`` (tests; default: the backend's)
+    stepper_factory : ``(dataset, cfg, initial) -> RunLoopStepper`` (default: the backend's)
 
     Yields
     ------
@@ -477,7 +542,7 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
     try:
         while True:
             ep = stepper.next_epoch()           # everything before `ep` is processed: its rows exist
-            rows = stepper.rows(n_rows)
+            rows = stepper.new_rows()
             compute = time.perf_counter() - tic
             emitted = clock.finish_epoch(compute)
             computes.append(compute)

@@ -188,6 +188,8 @@ def test_the_epoch_waits_for_its_fix_and_for_the_slot_lookahead(drive):
         if ep.gnss:
             # not in order: an earlier fix could still be on its way until t + max_delay
             assert r == pytest.approx(ep.t_s + lat.max_delay_s, abs=1e-9)
+        elif ep.t_s >= data.imu[S.T].iloc[-1] - 1e-6:
+            assert r == st.end_of_stream_s               # the epoch closing the IMU data: when the log ends
         else:
             assert r == pytest.approx(ep.t_s + slot + lat.max_delay_s, abs=1e-5)
 
@@ -218,9 +220,24 @@ def test_replayed_isam2_equals_the_batch_filtered_output(drive, batch_isam2):
     assert np.all(np.diff(est["emitted_s"].to_numpy()) >= 0)
     for _, row in est[est["gnss"]].iterrows():
         assert row["emitted_s"] > st.fix_arrival(row["epoch_t_s"])
-    assert (est["latency_s"] >= lat.gnss_delay_s).all()
+    assert (est.loc[est["gnss"], "latency_s"] >= lat.gnss_delay_s).all()
+    assert (est["latency_s"] > 0).all()
     assert summary["latency_s"]["p50"] >= lat.gnss_delay_s
     assert summary["n_estimates"] == len(est)
+
+
+@pytest.mark.parametrize("output", ["gnss", "imu"])
+def test_replayed_ekf_equals_the_batch_filtered_output(drive, output):
+    from fgnav.backends.ekf import run as run_ekf
+
+    cfg, data = drive
+    cfg = replace(cfg, backend="ekf", ekf=replace(cfg.ekf, output=output))
+    lat = R.LatencyModel(gnss_delay_s=0.1, gnss_jitter_s=0.2, max_delay_s=3.0, seed=5)
+    est, summary = _estimates(list(R.replay(cfg, "ekf", data=data, latency=lat)))
+    assert summary["messages"]["gnss_dropped"] == 0
+    assert_same_trajectory(est, run_ekf(data, cfg, False).traj)
+    assert np.all(np.diff(est["emitted_s"].to_numpy()) >= 0)
+    assert (est.loc[est["gnss"], "latency_s"] >= lat.gnss_delay_s).all()
 
 
 def test_fixes_later_than_the_maximum_delay_are_dropped_and_the_rest_used(drive):
@@ -271,7 +288,7 @@ def test_a_backend_failure_is_reported(drive):
             for i, _ in enumerate(iter_epochs(dataset, cfg_, initial.t_s)):
                 if i == 5:
                     raise RuntimeError("solver exploded")
-        return R.RunLoopStepper(start, lambda n: pd.DataFrame(columns=S.SOLUTION_COLUMNS))
+        return R.RunLoopStepper(start, lambda: pd.DataFrame(columns=S.SOLUTION_COLUMNS))
 
     with pytest.raises(R.ReplayError, match="RuntimeError: solver exploded"):
         list(R.replay(cfg, "isam2", data=data, stepper_factory=failing))
