@@ -1,0 +1,75 @@
+"""ekf: mounting-angle estimation through the NHC, height constraint and external heading on simulated drives."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fgnav import schema as S
+from fgnav.backends.ekf import run
+from fgnav.constants import DEG
+from fgnav.rotations import R_to_euler, euler_to_R, wrap_pi
+
+from test_ekf import MATCHED_IMU, WHITE_GNSS, _cfg, _errors
+from test_ekf_support import make_dataset, short_drive
+
+ATOL_MOUNT_DEG = 0.15       # yaw/pitch mounting recovered through the NHC over a 300 s drive
+
+
+def test_mounting_angles_estimated_through_nhc():
+    traj = short_drive(300.0)
+    ds, _ = make_dataset(traj, MATCHED_IMU, WHITE_GNSS, seed=61)
+    # re-mount the IMU: body b = vehicle v rotated by R_v_b (roll 0, pitch -1 deg, yaw 2 deg)
+    R_v_b = euler_to_R(0.0, -1.0 * DEG, 2.0 * DEG)
+    imu = ds.imu.copy()
+    imu[S.GYRO] = imu[S.GYRO].to_numpy() @ R_v_b          # ω_b = R_b_v ω_v  (row form: ω_vᵀ R_v_b)
+    imu[S.ACC] = imu[S.ACC].to_numpy() @ R_v_b
+    ds.imu = imu
+    ds.lever_arm_b_m = R_v_b.T @ ds.lever_arm_b_m
+    cfg = _cfg(MATCHED_IMU.to_noise_config(), constraints=dict(policy="always", estimate_mounting=True))
+    sol = run(ds, cfg, progress=False)
+    rpy = np.array(sol.info["mounting_estimated_rpy_deg"])
+    assert sol.info["nhc_forced_for_calibration"] and "mounting" in sol.info["estimated_installation"]
+    np.testing.assert_allclose(rpy[1:], [-1.0, 2.0], atol=ATOL_MOUNT_DEG)
+    # the solution's attitude is the IMU's: R_n_b = R_n_v R_v_b
+    t = sol.traj[S.T].to_numpy()
+    sel = t > sol.alignment_time_s + 60
+    R_n_b_true = traj.R_ned_b(t[sel]) @ R_v_b
+    hd_true = R_to_euler(R_n_b_true)[:, 2]
+    d = wrap_pi(sol.traj[S.ATT[2]].to_numpy()[sel] * DEG - hd_true)
+    assert np.sqrt(np.mean(d**2)) < 0.05 * DEG
+
+
+def test_height_constraint_limits_vertical_drift_in_outage():
+    traj = short_drive(300.0)
+    ds, _ = make_dataset(traj, MATCHED_IMU.replace(acc_bias_instability_mps2=5e-3, bias_tau_s=200.0),
+                         WHITE_GNSS, seed=71)
+    outage = (1150.0, 1240.0)
+    ds.outages = [outage]
+    noise = MATCHED_IMU.replace(acc_bias_instability_mps2=5e-3, bias_tau_s=200.0).to_noise_config()
+    off = run(ds, _cfg(noise, constraints=dict(policy="thesis", height=False, nhc=False)), progress=False)
+    on = run(ds, _cfg(noise, constraints=dict(policy="thesis", height=True, nhc=False)), progress=False)
+    # the drive between the outage bounds has no hills, so "height = last updated height" holds
+    _, ep_off, *_ = _errors(off, traj, *outage)
+    _, ep_on, *_ = _errors(on, traj, *outage)
+    assert on.info["update_counts"].get("height_accepted", 0) > 60
+    assert np.abs(ep_on[:, 2]).max() < 0.5 * np.abs(ep_off[:, 2]).max()
+
+
+def test_external_heading_updates_are_used():
+    traj = short_drive(200.0)
+    ds, _ = make_dataset(traj, MATCHED_IMU, WHITE_GNSS, seed=81)
+    rng = np.random.default_rng(3)
+    g = ds.gnss.copy()
+    hd_true = R_to_euler(traj.R_ned_b(g[S.T].to_numpy()))[:, 2] / DEG
+    g["heading_deg"] = hd_true + rng.normal(0.0, 0.05, len(g))
+    g["sigma_heading_deg"] = 0.05
+    ds.gnss = g
+    cfg_off = _cfg(MATCHED_IMU.to_noise_config(), constraints=dict(policy="off"))
+    cfg_on = _cfg(MATCHED_IMU.to_noise_config(), constraints=dict(policy="off", heading=True))
+    off, on = run(ds, cfg_off, progress=False), run(ds, cfg_on, progress=False)
+    assert on.info["update_counts"]["heading_accepted"] > 100
+    t0 = on.alignment_time_s + 5.0
+    e_off = _errors(off, traj, t0, t0 + 30.0)[3][:, 2]
+    e_on = _errors(on, traj, t0, t0 + 30.0)[3][:, 2]
+    assert np.sqrt(np.mean(e_on**2)) < 0.5 * np.sqrt(np.mean(e_off**2))
+    assert on.traj[S.ATT_SIGMA[2]].iloc[-1] < off.traj[S.ATT_SIGMA[2]].iloc[-1]
