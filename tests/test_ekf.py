@@ -7,7 +7,7 @@ import pytest
 
 from fgnav import schema as S
 from fgnav.backends import get_backend
-from fgnav.backends.ekf import run, run_rts
+from fgnav.backends.ekf import filter_and_smoother, run, run_rts
 from fgnav.config import Config, replace
 from fgnav.constants import DEG
 from fgnav.frames import R_ned_ecef, lla_to_ecef
@@ -176,8 +176,8 @@ def test_nhc_and_zupt_reduce_outage_drift(outage_drive):
 def test_rts_smoother_beats_filter_in_outage(outage_drive):
     traj, ds, outage, noise = outage_drive
     cfg = _cfg(noise, constraints=dict(policy="off", zupt=False))
-    sm = run_rts(ds, cfg, progress=False)
-    fw = sm.info["forward_solution"]
+    fw, sm = filter_and_smoother(ds, cfg, progress=False)
+    assert sm.backend == "ekf-rts" and fw.backend == "ekf"
     _, ep_s, *_, sig_s = _errors(sm, traj, *outage)
     _, ep_f, *_, sig_f = _errors(fw, traj, *outage)
     rms_s = np.sqrt(np.mean(np.sum(ep_s[:, :2] ** 2, axis=1)))
@@ -255,3 +255,20 @@ def test_imu_rate_output():
     assert np.all(np.isfinite(sol.traj[S.POS_SIGMA].to_numpy()))
     S_cols = list(sol.traj.columns[: len(S.SOLUTION_COLUMNS)])
     assert S_cols == S.SOLUTION_COLUMNS
+
+
+def test_stop_request_gives_partial_solution_and_info_is_json():
+    from fgnav import runctl
+    from fgnav.util import json_clean
+    traj = short_drive(120.0)
+    ds, _ = make_dataset(traj, MATCHED_IMU, WHITE_GNSS, seed=52)
+    cfg = _cfg(MATCHED_IMU.to_noise_config())
+    full = run(ds, cfg, progress=False)
+    json_clean(full.info)            # raises TypeError for anything JSON cannot hold
+    assert "partial" not in full.info
+    runctl.request_stop()
+    try:
+        part = run(ds, cfg, progress=False)
+    finally:
+        runctl.clear_stop()
+    assert part.info["partial"] is True and len(part.traj) < len(full.traj)

@@ -37,6 +37,7 @@ from numba import njit
 from scipy.linalg import cho_factor, cho_solve
 from scipy.stats import chi2
 
+from .. import runctl
 from .. import schema as S
 from ..config import Config
 from ..constants import DEG, OMEGA_IE_RADPS
@@ -449,11 +450,13 @@ def _forward(dataset: Dataset, cfg: Config, progress: bool, rts: bool, init: Ini
                    np.full((n_imu, 4), np.nan), np.full((n_imu, 3, 3, 3), np.nan, np.float32))
     f.record(init.t_s, f.P.copy() if rts else None, np.eye(f.layout.n) if rts else None,
              np.zeros(f.layout.n) if rts else None)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=float(dataset.imu[S.T].iloc[-1] - init.t_s), unit="s", desc="ekf", leave=False)
-    for ep in iter_epochs(dataset, cfg, init.t_s, still=still, force_nhc=force_nhc, info=stream_info):
+    bar = runctl.progress(float(dataset.imu[S.T].iloc[-1] - init.t_s), "ekf", enabled=progress)
+    partial = False
+    for i_ep, ep in enumerate(iter_epochs(dataset, cfg, init.t_s, still=still, force_nhc=force_nhc,
+                                          info=stream_info)):
+        if i_ep % 200 == 0 and runctl.stop_requested():
+            partial = True
+            break
         Phi = f.propagate(ep.segment, imu_out)
         P_pred = f.P.copy() if rts else None
         dx = f.update(ep.t_s, ep.measurements)
@@ -462,11 +465,11 @@ def _forward(dataset: Dataset, cfg: Config, progress: bool, rts: bool, init: Ini
             imu_out[1][j], imu_out[2][j], imu_out[3][j] = f.nom.r, f.nom.v, f.nom.q
             imu_out[4][j] = _blocks(f.P[None, :9, :9])[0]
         f.record(ep.t_s, P_pred, Phi if Phi is not None else (np.eye(f.layout.n) if rts else None), dx)
-        if bar is not None:
-            bar.update(ep.segment.dt_s.sum())
-    if bar is not None:
-        bar.close()
+        bar.update(float(ep.segment.dt_s.sum()))
+    bar.close()
     info = _info(f, init, stream_info)
+    if partial:
+        info["partial"] = True
     return f, init, info, imu_out, time.perf_counter() - t_wall
 
 
@@ -544,25 +547,29 @@ def _smooth(f: _Filter):
     return noms, Pbs
 
 
-def run_rts(dataset: Dataset, cfg: Config, progress: bool = True, init: InitialState | None = None) -> Solution:
-    """The ``ekf-rts`` backend: the filter plus a Rauch–Tung–Striebel backward pass (output at the epochs).
-
-    The returned Solution is the smoothed one; ``smoothed`` is None and ``info["filter"]`` holds the forward
-    filter's trajectory as a nested :class:`Solution` under ``info["forward_solution"]``.
-    """
+def filter_and_smoother(dataset: Dataset, cfg: Config, progress: bool = True,
+                        init: InitialState | None = None) -> tuple[Solution, Solution]:
+    """One forward pass and its RTS backward pass: (causal ``ekf`` Solution, smoothed ``ekf-rts`` Solution)."""
     f, init, info, _, wall_f = _forward(dataset, cfg, progress, rts=True, init=init)
     t0 = time.perf_counter()
     noms, Pbs = _smooth(f)
     wall = wall_f + time.perf_counter() - t0
     rec = f.rec
-    traj = _traj(np.array(rec.t), np.array([n.r for n in noms]), np.array([n.v for n in noms]),
-                 np.array([n.q for n in noms]), _blocks(Pbs))
+    innovations = _innovations(f)
     fwd = Solution("ekf", _traj(np.array(rec.t), np.array(rec.r), np.array(rec.v), np.array(rec.q),
                                 _blocks(np.array(rec.Pb))), alignment_time_s=init.t_s,
-                   innovations=_innovations(f), wall_time_s=wall_f, info=dict(info))
-    info = dict(info)
-    info["output"] = "epochs"
-    info["smoother"] = "rts (error-state, epochs)"
-    info["forward_solution"] = fwd
-    return Solution("ekf-rts", traj, alignment_time_s=init.t_s, innovations=fwd.innovations, wall_time_s=wall,
-                    info=info)
+                   innovations=innovations, wall_time_s=wall_f, info={**info, "output": "epochs"})
+    traj = _traj(np.array(rec.t), np.array([n.r for n in noms]), np.array([n.v for n in noms]),
+                 np.array([n.q for n in noms]), _blocks(Pbs))
+    sm_info = {**info, "output": "epochs", "smoother": "rts (error-state, at the epochs)",
+               "forward_wall_time_s": wall_f}
+    return fwd, Solution("ekf-rts", traj, alignment_time_s=init.t_s, innovations=innovations, wall_time_s=wall,
+                         info=sm_info)
+
+
+def run_rts(dataset: Dataset, cfg: Config, progress: bool = True, init: InitialState | None = None) -> Solution:
+    """The ``ekf-rts`` backend: the filter plus a Rauch–Tung–Striebel backward pass (output at the epochs).
+
+    The innovations are the forward filter's; :func:`filter_and_smoother` returns both solutions.
+    """
+    return filter_and_smoother(dataset, cfg, progress, init)[1]
