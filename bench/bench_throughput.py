@@ -141,6 +141,7 @@ def child(backend: str, cache: Path, minutes_list: list[float], repeats: int, re
         if minutes == max(minutes_list) and backend == "isam2":
             out["latency_blocks_solver"] = sol.info.get("latency_blocks")
             out["latency_solver_ms"] = sol.info.get("latency_solver_ms")
+            out["latency_epoch_ms"] = sol.info.get("latency_epoch_ms")
     out["peak_rss_mb"] = peak_rss_mb()
     if replay_latency and backend in ("isam2", "ekf"):
         from fgnav.replay import LatencyModel, replay
@@ -225,6 +226,11 @@ def report(results: list[dict], minutes: float, minutes_list, repeats: int, gen_
                 lines.append(md_table(["block", "epochs", "p50 [ms]", "p95 [ms]", "max [ms]"],
                                       [[f"{b['block'] * 10}-{b['block'] * 10 + 10} min", b["n"], fmt(b["p50_ms"], 2),
                                         fmt(b["p95_ms"], 2), fmt(b["max_ms"], 2)] for b in blocks]))
+        le = r.get("latency_epoch_ms")
+        if le:
+            lines.append(f"\n{r['backend']} whole {max(minutes_list):g}-min run, per keyframe (factors + solver + "
+                         f"output, info['latency_epoch_ms']): p50 {fmt(le.get('p50'), 2)} ms, p95 "
+                         f"{fmt(le.get('p95'), 2)} ms, max {fmt(le.get('max'), 2)} ms.")
         rs = r.get("replay_summary")
         if rs:
             lat = rs["latency_s"]

@@ -25,9 +25,13 @@ Late GNSS: the estimator waits (no reprocessing)
     - at the last epoch (the end of the IMU data, which closes the last segment), the end of the log;
     - every earlier epoch processed.
 
-    The first estimate (the alignment, :func:`fgnav.ins.alignment.align`) is emitted when the alignment fix (and,
-    for fixes without velocity, the next fix, used for the differenced velocity) and the IMU row at the state time
-    have arrived.
+    The first estimate (the alignment, :func:`fgnav.ins.alignment.align`) is emitted when the alignment fix, the
+    fix after it (the alignment looks one fix ahead: "a moving fix needs the next fix to agree", and differenced
+    velocities) and the IMU row at the state time have arrived.
+Known look-ahead left in the shared stream (not changed here)
+    :func:`fgnav.models.stream.iter_epochs` sets the outage gap to 1.5 × the median interval of *all* available
+    fixes of the log. With a constant GNSS rate this equals the receiver's nominal interval; with a rate that
+    changes during the drive, a live system could not know it in advance.
 Clock and latency
     ``latency_s`` of an estimate = the data-clock time at which it is emitted minus its time ``t_s``. With
     ``speed=None`` (as fast as possible) the data clock is simulated: an epoch starts at ``max(its ready time,
@@ -212,18 +216,16 @@ def message_stream(dataset: Dataset, latency: LatencyModel | None = None) -> Mes
 def alignment_ready_time(stream: MessageStream, dataset: Dataset, initial: InitialState) -> float:
     """Data-clock time at which everything :func:`fgnav.ins.alignment.align` used has arrived.
 
-    The alignment fix (and every fix before it, since it is the first fix that qualifies), the next fix when the
-    fix has no velocity (the alignment then differences positions), and the IMU row at the state time.
+    The alignment fix and every fix before it (it is the first fix that qualifies), the IMU row at the state time,
+    and the next delivered fix: the alignment looks one fix ahead — a fix counts as moving (ending the static
+    period) only when the next fix agrees, and fixes without velocity get central-difference velocities.
     """
+    del dataset  # the dependencies are the stream's; kept in the signature for callers that pass the data
     t_fix = float(initial.info.get("alignment_fix_time_s", initial.t_s))
     ready = max(stream.imu_arrival(initial.t_s), stream.fix_arrival(t_fix), stream.fixes_known_before(t_fix))
-    g = dataset.gnss
-    k = int(np.argmin(np.abs(g[S.T].to_numpy(float) - t_fix)))
-    has_vel = all(c in g.columns for c in S.VEL) and bool(np.all(np.isfinite(g.loc[k, S.VEL].to_numpy(float))))
-    if not has_vel:
-        later = stream.gnss_t_s[(stream.gnss_t_s > t_fix + _stream.T_EPS_S) & ~stream.gnss_dropped]
-        if later.size:
-            ready = max(ready, stream.fix_arrival(float(later[0])))
+    later = stream.gnss_t_s[(stream.gnss_t_s > t_fix + _stream.T_EPS_S) & ~stream.gnss_dropped]
+    if later.size:
+        ready = max(ready, stream.fix_arrival(float(later[0])))
     return ready
 
 
