@@ -127,10 +127,18 @@ class MagnetometerConfig:
     declination_deg: float = 0.0
     #: expected field magnitude [µT] (World Magnetic Model); 0 = unknown (test skipped)
     expected_field_ut: float = 0.0
+    #: field inclination, down positive [deg] (World Magnetic Model). A car turns about the vertical only, so the
+    #: hard iron along the body's down axis is not observable from the sphere fit; with the magnitude and the
+    #: inclination known it follows from the vertical field B_D = B sin I. Unused when the magnitude is 0.
+    inclination_deg: float = 0.0
     #: sigma given to each magnetic heading [deg]
     sigma_heading_deg: float = 5.0
     #: trailing window of the accelerometer levelling that gives roll/pitch causally [s]
     level_window_s: float = 1.0
+    #: remove the vehicle acceleration (forward: GNSS speed change; lateral: speed × GNSS course rate, both from
+    #: the last two fixes, so causal) from the specific force before levelling; assumes the body x axis points
+    #: forward (or the dataset's R_v_b)
+    level_compensation: bool = True
     #: GNSS course is the quality test's reference heading above this speed [m/s]
     reference_min_speed_mps: float = 3.0
     #: quality-test limit on the heading RMS against the reference [deg]
@@ -140,6 +148,7 @@ class MagnetometerConfig:
         for name in ("sigma_heading_deg", "level_window_s", "reference_min_speed_mps", "max_heading_rms_deg"):
             check(getattr(self, name) > 0, f"preprocess.magnetometer.{name}", "must be > 0")
         check(self.expected_field_ut >= 0, "preprocess.magnetometer.expected_field_ut", "must be >= 0")
+        check(-90 <= self.inclination_deg <= 90, "preprocess.magnetometer.inclination_deg", "must be in [-90, 90]")
 
 
 @dataclass(frozen=True)

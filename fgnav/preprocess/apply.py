@@ -18,7 +18,8 @@
 5. ``denoise``    — wavelet approximation of ``gyro_*``/``acc_*`` (:mod:`fgnav.preprocess.wavelet`), offline
    (zero phase) or causal (FIR, output re-stamped by its low-frequency delay);
 6. ``magnetometer`` — calibration (sphere/ellipsoid), roll/pitch by causal accelerometer levelling (trailing mean
-   of the specific force over ``level_window_s``), tilt-compensated heading with declination (Groves eq. 6.7) at
+   of the specific force over ``level_window_s``, optionally after removing the vehicle acceleration derived from
+   the last two GNSS fixes), tilt-compensated heading with declination (Groves eq. 6.7) at
    every GNSS fix, the quality test of :func:`fgnav.preprocess.magnetometer.magnetometer_quality` against the GNSS
    course at speed; only when it passes are ``heading_deg`` and ``sigma_heading_deg`` attached to the fixes
    (read by :func:`fgnav.models.stream.gnss_table`; ``aiding.constraints.heading`` turns their use on).
@@ -202,7 +203,27 @@ def _step_denoise(imu, c):
                  "selection_s": c.causal_selection_s}
 
 
-def _step_magnetometer(imu, gnss, c):
+def _vehicle_acc_b(t_s: np.ndarray, gnss: pd.DataFrame, R_v_b) -> np.ndarray:
+    """Causal vehicle acceleration in body axes (n, 3) [m/s²] at IMU times from the last two GNSS fixes.
+
+    Vehicle frame: forward a = Δs/Δt (reported speed), lateral a = s · Δc/Δt (course rate), vertical 0; rotated
+    into the body with R_v_b (identity when unknown). Zero before the second fix and where the course is unknown.
+    """
+    tg = gnss[S.T].to_numpy(float)
+    sp = _gnss_speed(gnss)
+    c = _gnss_course_rad(gnss)
+    dt = np.diff(tg)
+    a_fwd = np.concatenate([[0.0], np.diff(sp) / dt])
+    c_rate = np.concatenate([[0.0], wrap_pi(np.diff(c)) / dt])
+    a_lat = sp * c_rate
+    a_v = np.column_stack([np.nan_to_num(a_fwd), np.nan_to_num(a_lat), np.zeros(tg.size)])
+    j = np.searchsorted(tg, t_s, side="right") - 1
+    out = np.where((j >= 1)[:, None], a_v[np.clip(j, 0, tg.size - 1)], 0.0)
+    R = np.eye(3) if R_v_b is None else np.asarray(R_v_b, float)
+    return out @ R  # a_b = R_v_bᵀ a_v, row-wise
+
+
+def _step_magnetometer(imu, gnss, c, R_v_b=None):
     if not all(col in imu.columns for col in S.MAG):
         return gnss, {"usable": False, "applied": False, "reasons": ["the IMU has no magnetometer columns"]}
     m_raw = imu[S.MAG].to_numpy(float)
@@ -214,8 +235,30 @@ def _step_magnetometer(imu, gnss, c):
     except ValueError as e:
         return gnss, {"usable": False, "applied": False, "reasons": [f"calibration failed: {e}"]}
     t = imu[S.T].to_numpy(float)[ok_rows]
+    f_b = imu[S.ACC].to_numpy(float)[ok_rows]
+    if c.level_compensation:
+        f_b = f_b - _vehicle_acc_b(t, gnss, R_v_b)  # f = a - g: what is left is the gravity reaction
+    f_lvl = _trailing_mean(f_b, max(1, int(round(c.level_window_s * _fs(imu)))))
+    vertical_fix = None
+    if c.expected_field_ut > 0:
+        # hard iron along the mean down axis u from the vertical field: d_b · (m_b - V - δ u) = B sin I
+        # (least squares in δ over every sample; d_b = levelled down direction)
+        d_b = -f_lvl / np.linalg.norm(f_lvl, axis=1)[:, None]
+        u = d_b.mean(axis=0)
+        u /= np.linalg.norm(u)
+        b_down = c.expected_field_ut * np.sin(c.inclination_deg * DEG)
+        r = np.einsum("ij,ij->i", d_b, m_raw[ok_rows] - cal.offset_ut) - b_down
+        a = d_b @ u
+        delta = float(np.dot(a, r) / np.dot(a, a))
+        offset = cal.offset_ut + delta * u
+        if cal.model == "sphere":  # the fitted radius belonged to the old centre: unit soft iron, field = mean |m - V|
+            mags = np.linalg.norm(m_raw[ok_rows] - offset, axis=1)
+            cal = replace(cal, offset_ut=offset, W_inv=np.eye(3), field_ut=float(mags.mean()),
+                          residual_rel=float(np.sqrt(np.mean((mags - mags.mean()) ** 2)) / mags.mean()))
+        else:
+            cal = replace(cal, offset_ut=offset)
+        vertical_fix = delta
     m_cal = cal.apply(m_raw[ok_rows])
-    f_lvl = _trailing_mean(imu[S.ACC].to_numpy(float)[ok_rows], max(1, int(round(c.level_window_s * _fs(imu)))))
     roll = np.arctan2(-f_lvl[:, 1], -f_lvl[:, 2])
     pitch = np.arctan2(f_lvl[:, 0], np.hypot(f_lvl[:, 1], f_lvl[:, 2]))
     psi = mag.tilt_compensated_heading(m_cal, roll, pitch, c.declination_deg * DEG)
@@ -227,7 +270,9 @@ def _step_magnetometer(imu, gnss, c):
     at_speed = inside & np.isfinite(ref) & (_gnss_speed(gnss) > c.reference_min_speed_mps)
     info = {"calibration_model": cal.model, "offset_ut": cal.offset_ut.tolist(), "W_inv": cal.W_inv.tolist(),
             "field_ut": cal.field_ut, "fit_residual_rel": cal.residual_rel, "condition": cal.condition,
-            "declination_deg": c.declination_deg, "n_reference_epochs": int(at_speed.sum())}
+            "declination_deg": c.declination_deg, "level_compensation": c.level_compensation,
+            "vertical_hard_iron_shift_ut": vertical_fix,
+            "n_reference_epochs": int(at_speed.sum())}
     if at_speed.sum() < 10:
         info.update(usable=False, applied=False,
                     reasons=[f"only {int(at_speed.sum())} GNSS fixes above {c.reference_min_speed_mps} m/s to test "
@@ -282,7 +327,7 @@ def prepare(dataset: Dataset, cfg: Config) -> tuple[Dataset, dict]:
     if pc.denoise.enabled:
         imu, info["denoise"] = _step_denoise(imu, pc.denoise)
     if pc.magnetometer.heading:
-        gnss, info["magnetometer"] = _step_magnetometer(imu, gnss, pc.magnetometer)
+        gnss, info["magnetometer"] = _step_magnetometer(imu, gnss, pc.magnetometer, dataset.R_v_b)
     if not info:
         return dataset, info
     for k, v in info.items():
