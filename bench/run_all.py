@@ -20,6 +20,7 @@ import ast
 import datetime as _dt
 import os
 import platform
+import signal
 import subprocess
 import sys
 import time
@@ -81,14 +82,16 @@ def run_script(path: Path, args: list[str], timeout_s: float) -> dict:
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     env.setdefault("MPLBACKEND", "Agg")
     t0 = time.perf_counter()
+    # own process group: a timeout stops the script and the worker processes it started
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                         start_new_session=True)
     try:
-        p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout_s, env=env)
+        out, err = p.communicate(timeout=timeout_s)
         status = "ok" if p.returncode == 0 else f"failed (exit {p.returncode})"
-        out, err = p.stdout, p.stderr
-    except subprocess.TimeoutExpired as e:
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        out, err = p.communicate()
         status = f"timeout after {timeout_s:.0f} s"
-        out = e.stdout.decode(errors="replace") if isinstance(e.stdout, bytes) else (e.stdout or "")
-        err = e.stderr.decode(errors="replace") if isinstance(e.stderr, bytes) else (e.stderr or "")
     return {"script": path.name, "command": " ".join(["python", *cmd[1:]]), "status": status,
             "wall_s": time.perf_counter() - t0, "stdout": out, "stderr_tail": err.strip().splitlines()[-STDERR_TAIL:]}
 
