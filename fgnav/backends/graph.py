@@ -72,7 +72,7 @@ import gtsam
 import numpy as np
 import pandas as pd
 from scipy.stats import chi2
-from gtsam.symbol_shorthand import B, L, V, X
+from gtsam.symbol_shorthand import B, L, M, V, X
 
 from .. import schema as S
 from ..config import Config
@@ -169,6 +169,140 @@ def nhc_sqrt_information(R_v_b: np.ndarray, nhc_point_b_m: np.ndarray, sigma_lat
     return R
 
 
+class NhcCalibration:
+    """Mounting angles (pitch, yaw of R_v_b) and NHC point c_b fitted to relative motions (alternating estimation).
+
+    With the between-factor formulation the installation enters only the NHC noise model: the whitened NHC error
+    of a keyframe pair is ``[R_v_b (ρ + ω × c_b)]_{y,z} / (σ Δt)`` with (ω, ρ) = Log(X_i⁻¹ X_j) — the NHC point's
+    constant-twist velocity in vehicle axes. Given the trajectory, :meth:`fit` minimises these residuals over the
+    installation (Gauss-Newton via ``scipy.optimize.least_squares``) with priors from ``[aiding.constraints]``;
+    the mounting roll is not observable from NHC (it mixes two zero components) and stays at its initial value.
+    The uncertainty of the fitted installation is not propagated into the state covariances.
+    """
+
+    def __init__(self, R_v_b: np.ndarray, c_b: np.ndarray, cons, estimate_mounting: bool, estimate_point: bool):
+        self.rpy0 = R_to_euler(np.asarray(R_v_b, float))
+        self.c0 = np.asarray(c_b, float).copy()
+        self.rpy = self.rpy0.copy()
+        self.c = self.c0.copy()
+        self.sig_m = cons.mounting_sigma_deg * DEG
+        self.sig_c = cons.nhc_point_sigma_m
+        self.est_m, self.est_c = bool(estimate_mounting), bool(estimate_point)
+        self.n_fits = 0
+
+    @property
+    def active(self) -> bool:
+        return self.est_m or self.est_c
+
+    @property
+    def R_v_b(self) -> np.ndarray:
+        from ..rotations import euler_to_R
+        return euler_to_R(*self.rpy)
+
+    def _unpack(self, x):
+        rpy, c = self.rpy0.copy(), self.c0.copy()
+        i = 0
+        if self.est_m:
+            rpy[1:] = x[:2]
+            i = 2
+        if self.est_c:
+            c = x[i:i + 3]
+        return rpy, c
+
+    def fit(self, xi: np.ndarray, dt: np.ndarray, sig: np.ndarray) -> None:
+        """Fit to twists ``xi`` (n, 6) [ω, ρ] over ``dt`` (n,) with NHC sigmas ``sig`` (n, 2)."""
+        from scipy.optimize import least_squares
+        from ..rotations import euler_to_R
+        if not self.active or xi.shape[0] < 5:
+            return
+        w, rho = xi[:, :3], xi[:, 3:]
+        scale = 1.0 / (sig * dt[:, None])
+
+        def resid(x):
+            rpy, c = self._unpack(x)
+            u = (rho + np.cross(w, c)) @ euler_to_R(*rpy).T
+            r = [(u[:, 1:] * scale).ravel()]
+            if self.est_m:
+                r.append((x[:2] - self.rpy0[1:]) / self.sig_m)
+            if self.est_c:
+                r.append((x[-3:] - self.c0) / self.sig_c)
+            return np.concatenate(r)
+
+        x0 = np.array(([*self.rpy[1:]] if self.est_m else []) + ([*self.c] if self.est_c else []), float)
+        sol = least_squares(resid, x0, method="trf")
+        self.rpy, self.c = self._unpack(sol.x)
+        self.n_fits += 1
+
+    def info(self) -> dict:
+        return {"mounting_rpy_deg": (self.rpy / DEG).tolist(), "nhc_point_b_m": self.c.tolist(),
+                "estimated": {"mounting": self.est_m, "nhc_point": self.est_c}, "fits": self.n_fits}
+
+
+def _twists(vals_or_poses, pairs: np.ndarray) -> np.ndarray:
+    """Log(X_i⁻¹ X_j) (n, 6) for keyframe pairs (n, 2) from Values or a list of Pose3."""
+    out = np.empty((pairs.shape[0], 6))
+    for r, (i, j) in enumerate(pairs):
+        if isinstance(vals_or_poses, gtsam.Values):
+            a, b = vals_or_poses.atPose3(X(int(i))), vals_or_poses.atPose3(X(int(j)))
+        else:
+            a, b = vals_or_poses[int(i)], vals_or_poses[int(j)]
+        out[r] = gtsam.Pose3.Logmap(a.between(b))
+    return out
+
+
+def nhc_installation_factor(ki: int, kj: int, km: int, sig_lat_mps: float, sig_vert_mps: float, dt_s: float,
+                            kernel: str = "none", k: float = 1.345):
+    """NHC between keyframes i, j with the installation T_b_v = (R_b_v, c_b) as a variable (Python CustomFactor).
+
+    error = rows (y, z) of Log(T⁻¹ X_i⁻¹ X_j T) (the NHC point's constant-twist displacement in vehicle axes),
+    sigmas σ Δt. Jacobians (B = T⁻¹ A T, ξ = Log B, J = LogmapDerivative(B) = J_r⁻¹(ξ)):
+    ∂ξ/∂X_j = J Ad(T⁻¹), ∂ξ/∂X_i = −J Ad(B⁻¹) Ad(T⁻¹), ∂ξ/∂T = J (I − Ad(B⁻¹)) (right perturbations).
+    Used in the causal pass only, where the Values handed to Python are bounded by the fixed-lag window.
+    """
+    model = _robust(kernel, k, gtsam.noiseModel.Diagonal.Sigmas(np.array([sig_lat_mps * dt_s, sig_vert_mps * dt_s])))
+
+    def error(this, values, H):
+        Xi, Xj, T = values.atPose3(ki), values.atPose3(kj), values.atPose3(km)
+        Ti = T.inverse()
+        Bp = Ti.compose(Xi.between(Xj)).compose(T)
+        xi = gtsam.Pose3.Logmap(Bp)
+        if H is not None:
+            J = gtsam.Pose3.LogmapDerivative(Bp)[4:6]
+            Ad_Ti = Ti.AdjointMap()
+            Ad_Bi = Bp.inverse().AdjointMap()
+            H[0] = -J @ Ad_Bi @ Ad_Ti
+            H[1] = J @ Ad_Ti
+            H[2] = J @ (np.eye(6) - Ad_Bi)
+        return xi[4:6]
+
+    return gtsam.CustomFactor(model, [ki, kj, km], error)
+
+
+def gnss_velocity_lever_factor(kx: int, kv: int, kl: int, z_ant_t: np.ndarray, omega_eb_b: np.ndarray, model):
+    """GNSS antenna velocity with the lever arm as a variable (Python CustomFactor, causal pass only).
+
+    error = v + R (ω_eb × l) − z (thesis: Δv = R_b (ω_eb^b × l^b)); Jacobians for right perturbations:
+    ∂/∂X = [−R [(ω × l)×], 0], ∂/∂v = I, ∂/∂l = R [ω×].
+    """
+    z = np.asarray(z_ant_t, float).copy()
+    w = np.asarray(omega_eb_b, float).copy()
+    w_x = skew(w)
+
+    def error(this, values, H):
+        pose = values.atPose3(kx)
+        v = values.atVector(kv)
+        l_b = values.atPoint3(kl)
+        R = pose.rotation().matrix()
+        u_b = np.cross(w, l_b)
+        if H is not None:
+            H[0] = np.hstack([-R @ skew(u_b), np.zeros((3, 3))])
+            H[1] = np.eye(3)
+            H[2] = R @ w_x
+        return v + R @ u_b - z
+
+    return gtsam.CustomFactor(model, [kx, kv, kl], error)
+
+
 def _nhc_custom_factor(kx: int, kv: int, R_v_b: np.ndarray, c_b: np.ndarray, omega_eb_b: np.ndarray, model):
     """NHC as a Python CustomFactor on (x, v): h = rows (y, z) of R_v_b (R_t_bᵀ v + ω_eb × c) (for comparison)."""
     Sv = np.ascontiguousarray(R_v_b[1:3])
@@ -226,8 +360,12 @@ class _Causal:
     departed: gtsam.Values = field(default_factory=gtsam.Values)   # estimates when leaving the window
     imu_out: dict | None = None
     counts: dict = field(default_factory=dict)
+    nhc_meta: list = field(default_factory=list)           # (factor index, k, Δt, σ_lat, σ_vert) per NHC factor
+    filt_pose: list = field(default_factory=list)
     solver: object = None
     lever_key: int | None = None
+    install_key: int | None = None
+    vel_meta: list = field(default_factory=list)           # (factor index, k, z_ant_t, ω_eb_b, model, cov) with a lever
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -257,10 +395,13 @@ class GraphNavigator:
                            "earth_rate": bool(self.gc.use_earth_rate), "nhc_factor": self.gc.nhc_factor,
                            "smoother": self.gc.smoother, "lag_s": self.gc.lag_s,
                            "factorization": self.gc.factorization, **self.calib_info}
-        if cfg.aiding.constraints.estimate_mounting:
-            warnings.warn("graph backends do not estimate the mounting angles or the NHC point yet; using the "
-                          "configured/dataset values", stacklevel=2)
-            self.info["mounting_estimated"] = False
+        cc = cfg.aiding.constraints
+        self.nhc_calib = NhcCalibration(self.calib.R_v_b, self.calib.nhc_point_b_m, cc, cc.estimate_mounting,
+                                        getattr(cc, "estimate_nhc_point", False))
+        if self.nhc_calib.active and self.gc.nhc_factor != "between":
+            warnings.warn("graph.nhc_factor = 'custom' does not estimate the mounting/NHC point; using the "
+                          "initial values", stacklevel=2)
+            self.nhc_calib.est_m = self.nhc_calib.est_c = False
         self._gravity_pos = None
         self._params = None
         self._last_zupt_k = -10
@@ -356,6 +497,16 @@ class GraphNavigator:
                                               gtsam.noiseModel.Isotropic.Sigma(3, self.cfg.aiding.gnss.lever_arm_sigma_m)))
             values.insert(L(0), np.asarray(self.calib.lever_arm_b_m, float))
             stamps[L(0)] = ini.t_s
+        c = self.nhc_calib
+        if c.active:
+            self.res.install_key = M(0)
+            T0 = gtsam.Pose3(gtsam.Rot3(c.R_v_b.T), c.c)
+            tight = 1e-6
+            sig = np.array([tight, c.sig_m if c.est_m else tight, c.sig_m if c.est_m else tight,
+                            *(np.full(3, c.sig_c) if c.est_c else np.full(3, tight))])
+            graph.add(gtsam.PriorFactorPose3(M(0), T0, gtsam.noiseModel.Diagonal.Sigmas(sig)))
+            values.insert(M(0), T0)
+            stamps[M(0)] = ini.t_s
         return _State(pose, v_t, bias)
 
     # --- measurement factors ---------------------------------------------------------------------------
@@ -428,8 +579,14 @@ class GraphNavigator:
                 if P_vel_pred is not None and not self._gate(kind, v_t - pred.vel, P_vel_pred + cov):
                     continue
                 kern = gg.robust_kernel_gnss_vel if gg.robust_kernel_gnss_vel != "default" else gc.robust_kernel
-                graph.add(gtsam.PriorFactorVector(V(k), v_t, _robust(kern, gc.robust_k,
-                                                                     gtsam.noiseModel.Gaussian.Covariance(cov))))
+                model = _robust(kern, gc.robust_k, gtsam.noiseModel.Gaussian.Covariance(cov))
+                if self.res.lever_key is not None:
+                    z_ant_t = R_t_ned @ np.asarray(m.vel_ned_mps, float)
+                    self.res.vel_meta.append((self.res.graph.size() + graph.size(), k, z_ant_t, omega_eb_b.copy(),
+                                              model, cov))
+                    graph.add(gnss_velocity_lever_factor(X(k), V(k), self.res.lever_key, z_ant_t, omega_eb_b, model))
+                else:
+                    graph.add(gtsam.PriorFactorVector(V(k), v_t, model))
             elif kind == "zupt":
                 # the shared rule: an IMU-stillness ZUPT only while our own speed is low (a vibration-free steady
                 # drive looks still to an IMU)
@@ -449,11 +606,14 @@ class GraphNavigator:
                 if k == 0:
                     continue
                 if gg.nhc_factor == "between":
-                    Rsi = nhc_sqrt_information(self.calib.R_v_b, self.calib.nhc_point_b_m, m.sigma_lateral_mps,
-                                               m.sigma_vertical_mps, dt_prev_s)
-                    model = _robust(gg.robust_kernel_nhc, gg.robust_k_constraints,
-                                    gtsam.noiseModel.Gaussian.SqrtInformation(Rsi, False))
-                    graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(), model))
+                    self.res.nhc_meta.append((self.res.graph.size() + graph.size(), k, dt_prev_s,
+                                              m.sigma_lateral_mps, m.sigma_vertical_mps))
+                    if self.res.install_key is not None:
+                        graph.add(nhc_installation_factor(X(k - 1), X(k), self.res.install_key, m.sigma_lateral_mps,
+                                                          m.sigma_vertical_mps, dt_prev_s, gg.robust_kernel_nhc,
+                                                          gg.robust_k_constraints))
+                    else:
+                        graph.add(self.nhc_between(k, dt_prev_s, m.sigma_lateral_mps, m.sigma_vertical_mps))
                 else:
                     model = _robust(gg.robust_kernel_nhc, gg.robust_k_constraints, gtsam.noiseModel.Diagonal.Sigmas(
                         np.array([m.sigma_lateral_mps, m.sigma_vertical_mps])))
@@ -488,6 +648,65 @@ class GraphNavigator:
         if zupt_here:
             self._last_zupt_k = k
 
+    def nhc_between(self, k: int, dt_s: float, sig_lat: float, sig_vert: float):
+        """The NHC between-factor of keyframes (k-1, k) with the current installation estimate."""
+        c = self.nhc_calib
+        Rsi = nhc_sqrt_information(c.R_v_b, c.c, sig_lat, sig_vert, dt_s)
+        model = _robust(self.gc.robust_kernel_nhc, self.gc.robust_k_constraints,
+                        gtsam.noiseModel.Gaussian.SqrtInformation(Rsi, False))
+        return gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(), model)
+
+    def refit_installation(self, poses) -> None:
+        """Fit the mounting/NHC point to the NHC keyframe pairs of ``poses`` (Values or list of Pose3)."""
+        meta = self.res.nhc_meta
+        if not self.nhc_calib.active or not meta:
+            return
+        m = np.asarray(meta, float)
+        pairs = np.column_stack([m[:, 1] - 1, m[:, 1]]).astype(int)
+        self.nhc_calib.fit(_twists(poses, pairs), m[:, 2], m[:, 3:5])
+
+    def graph_for_smoothing(self, vals: gtsam.Values | None) -> gtsam.NonlinearFactorGraph:
+        """The full graph with C++ factors only, for the whole-graph solves.
+
+        The causal pass's Python factors (NHC with the installation variable, GNSS velocity with the lever-arm
+        variable) are replaced by NHC between-factors with the current installation estimate and velocity priors
+        compensated with the lever arm and attitude of ``vals`` (the latest solution); the alternation in
+        :func:`_smooth` refits both.
+        """
+        res = self.res
+        if not ((self.nhc_calib.active and res.nhc_meta) or res.vel_meta):
+            return res.graph
+        skip = {int(m[0]) for m in res.nhc_meta} if self.nhc_calib.active else set()
+        skip |= {int(m[0]) for m in res.vel_meta}
+        g = gtsam.NonlinearFactorGraph()
+        for i in range(res.graph.size()):
+            f = res.graph.at(i)
+            if i in skip or (res.install_key is not None and res.install_key in f.keys()):
+                continue
+            g.add(f)
+        if self.nhc_calib.active:
+            for _, k, dt, sl, sv in res.nhc_meta:
+                g.add(self.nhc_between(int(k), dt, sl, sv))
+        if res.vel_meta:
+            # velocity priors compensated with the current lever arm, and the velocities' information on the lever
+            # arm as a prior on l: its gradient at the current velocities equals the joint factor's (thesis
+            # Δv = R (ω × l)), so the alternation's fixed point is the joint optimum (the lever covariance counts
+            # the velocity information twice and is optimistic)
+            l_b = np.asarray(vals.atPoint3(res.lever_key), float)
+            info = np.zeros((3, 3))
+            rhs = np.zeros(3)
+            for _, k, z, w, model, cov in res.vel_meta:
+                R = vals.atPose3(X(int(k))).rotation().matrix()
+                g.add(gtsam.PriorFactorVector(V(int(k)), z - R @ np.cross(w, l_b), model))
+                A = R @ skew(w)
+                Wc = np.linalg.inv(cov)
+                info += A.T @ Wc @ A
+                rhs += A.T @ Wc @ (z - vals.atVector(V(int(k))))
+            if np.linalg.cond(info) < 1e12:
+                g.add(gtsam.PriorFactorPoint3(res.lever_key, np.linalg.solve(info, rhs),
+                                              gtsam.noiseModel.Gaussian.Information(info)))
+        return g
+
     # --- the causal pass -------------------------------------------------------------------------------
     def run(self, progress: bool = False) -> _Causal:
         """Process every epoch; fill the filtered output and the full graph."""
@@ -508,7 +727,8 @@ class GraphNavigator:
         if want_imu:
             res.imu_out = {"t": [], "R": [], "p": [], "v": []}
         stream_info: dict = {}
-        epochs = iter_epochs(self.data, self.cfg, self.init.t_s, info=stream_info)
+        epochs = iter_epochs(self.data, self.cfg, self.init.t_s, info=stream_info,
+                             force_nhc=self.nhc_calib.active)
         kf_dt = 1.0 / gg.keyframe_rate_hz
         pbar = None
         if progress:
@@ -567,8 +787,9 @@ class GraphNavigator:
                 values.insert(B(k), state.bias)
                 for key in (X(k), V(k), B(k)):
                     stamps[key] = float(tb)
-                if res.lever_key is not None:
-                    stamps[res.lever_key] = float(tb)          # never marginalize the static lever arm
+                for static_key in (res.lever_key, res.install_key):
+                    if static_key is not None:
+                        stamps[static_key] = float(tb)     # never marginalize the static calibration variables
                 if last and ep.measurements:
                     self._measurement_factors(k, float(tb), ep.measurements, pred, omega_last, tb - ta, graph, pim)
                 if fixed_lag:
@@ -592,6 +813,11 @@ class GraphNavigator:
         if res.lever_key is not None:
             res.departed.insert(res.lever_key, solver.calculateEstimatePoint3(res.lever_key))
         self.info["stream"] = stream_info
+        if res.install_key is not None:
+            T = solver.calculateEstimatePose3(res.install_key)
+            self.nhc_calib.rpy = R_to_euler(T.rotation().matrix().T)
+            self.nhc_calib.c = np.asarray(T.translation(), float)
+            self.info["installation_causal"] = self.nhc_calib.info()
         return res
 
     def _update(self, solver, graph, values, stamps, fixed_lag: bool, k: int) -> None:
@@ -615,6 +841,7 @@ class GraphNavigator:
     def _store_output(self, k: int, solver) -> None:
         res = self.res
         st = self._estimate(solver, k)
+        res.filt_pose.append(st.pose)
         res.filt_R.append(st.pose.rotation().matrix())
         res.filt_p.append(st.pose.translation())
         res.filt_v.append(st.vel)
@@ -672,21 +899,17 @@ def _with_recovery(nav: GraphNavigator, graph: gtsam.NonlinearFactorGraph, value
             raise nav.solver_error(e2, during) from None
 
 
-def _smooth_isam2(nav: GraphNavigator, res: _Causal, info: dict):
-    """Converged iSAM2 over the full graph (see module doc); returns (values, pose covs, vel covs)."""
+def _solve_isam2(nav: GraphNavigator, graph, init, info: dict):
+    """A fresh iSAM2 with tight relinearization over ``graph``, iterated to convergence."""
     gg = nav.gc
-    n = len(res.t_key)
-    tic = time.perf_counter()
 
-    init = res.departed if gg.smoother == "fixed_lag" else res.solver.calculateEstimate()
-
-    def solve(graph):
+    def solve(g):
         tight = gtsam.ISAM2(nav._isam2_params(tight=True))
-        tight.update(graph, init)
+        tight.update(g, init)
         err_prev = np.inf
         for it in range(gg.max_iterations):
             est = tight.calculateEstimate()
-            err = graph.error(est)
+            err = g.error(est)
             if abs(err_prev - err) <= gg.relative_error_tol * max(err, 1.0):
                 break
             err_prev = err
@@ -695,40 +918,59 @@ def _smooth_isam2(nav: GraphNavigator, res: _Causal, info: dict):
         info["smoother_final_error"] = float(err)
         return tight
 
-    tight = _with_recovery(nav, res.graph, init, solve, "final iSAM2 smoothing", info)
-    est = tight.calculateEstimate()
-    Pp = [tight.marginalCovariance(X(k)) for k in range(n)]
-    Pv = [tight.marginalCovariance(V(k)) for k in range(n)]
-    info["smoothing_wall_time_s"] = time.perf_counter() - tic
-    return est, Pp, Pv
+    tight = _with_recovery(nav, graph, init, solve, "final iSAM2 smoothing", info)
+    return tight.calculateEstimate(), tight
 
 
-def _smooth_batch(nav: GraphNavigator, res: _Causal, info: dict):
-    """Levenberg–Marquardt over the full graph from the causal estimates, with ``Marginals``."""
+def _solve_lm(nav: GraphNavigator, graph, init, info: dict):
+    """Levenberg–Marquardt over ``graph`` from ``init``, with ``Marginals``."""
     gg = nav.gc
-    n = len(res.t_key)
-    tic = time.perf_counter()
-    init = res.departed if gg.smoother == "fixed_lag" else res.solver.calculateEstimate()
 
-    def solve(graph):
+    def solve(g):
         p = gtsam.LevenbergMarquardtParams()
         p.setMaxIterations(gg.max_iterations)
         p.setRelativeErrorTol(gg.relative_error_tol)
         p.setAbsoluteErrorTol(0.0)
         if gg.factorization == "qr":
             p.setLinearSolverType("MULTIFRONTAL_QR")
-        opt = gtsam.LevenbergMarquardtOptimizer(graph, init, p)
+        opt = gtsam.LevenbergMarquardtOptimizer(g, init, p)
         out = opt.optimize()
         info["batch_iterations"] = int(opt.iterations())
-        info["batch_final_error"] = float(graph.error(out))
-        marg = gtsam.Marginals(graph, out)
-        return out, marg
+        info["batch_final_error"] = float(g.error(out))
+        return out, gtsam.Marginals(g, out)
 
-    out, marg = _with_recovery(nav, res.graph, init, solve, "batch Levenberg-Marquardt", info)
-    Pp = [marg.marginalCovariance(X(k)) for k in range(n)]
-    Pv = [marg.marginalCovariance(V(k)) for k in range(n)]
-    info["batch_wall_time_s"] = time.perf_counter() - tic
-    return out, Pp, Pv
+    return _with_recovery(nav, graph, init, solve, "batch Levenberg-Marquardt", info)
+
+
+def _smooth(nav: GraphNavigator, res: _Causal, info: dict, method: str):
+    """Solve the whole graph (``isam2``: converged iSAM2, ``lm``: Levenberg–Marquardt); with installation
+    estimation, alternate solve → refit mounting/NHC point → rebuild NHC factors (``graph.installation_iterations``).
+
+    Returns (values, pose covariances, velocity covariances).
+    """
+    gg = nav.gc
+    n = len(res.t_key)
+    tic = time.perf_counter()
+    init = res.departed if gg.smoother == "fixed_lag" else res.solver.calculateEstimate()
+    calibrating = (nav.nhc_calib.active and bool(res.nhc_meta)) or bool(res.vel_meta)
+    rounds = 1 + (gg.installation_iterations if calibrating else 0)
+    # all-C++ factors with the causal installation / lever-arm estimates (no Python callback over the whole graph)
+    graph = nav.graph_for_smoothing(init) if calibrating else res.graph
+    for r in range(rounds):
+        if r > 0:
+            nav.refit_installation(est)
+            graph = nav.graph_for_smoothing(est)
+            init = est
+        if method == "isam2":
+            est, solver = _solve_isam2(nav, graph, init, info)
+        else:
+            est, solver = _solve_lm(nav, graph, init, info)
+    Pp = [solver.marginalCovariance(X(k)) for k in range(n)]
+    Pv = [solver.marginalCovariance(V(k)) for k in range(n)]
+    info["smoothing_wall_time_s" if method == "isam2" else "batch_wall_time_s"] = time.perf_counter() - tic
+    if nav.nhc_calib.active:
+        info["installation_smoothed" if method == "isam2" else "installation_batch"] = nav.nhc_calib.info()
+    return est, Pp, Pv
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -865,7 +1107,7 @@ def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
     traj = _filtered_solution(nav, res, "isam2")
     smoothed = None
     if cfg.graph.smoothed_output:
-        est, Pp, Pv = _smooth_isam2(nav, res, info)
+        est, Pp, Pv = _smooth(nav, res, info, "isam2")
         smoothed = Solution("isam2-smoothed", _values_to_frame(nav, est, Pp, Pv), alignment_time_s=nav.init.t_s,
                             wall_time_s=info["smoothing_wall_time_s"], info={"source": "final iSAM2 over all factors"})
         if res.lever_key is not None:
@@ -881,7 +1123,7 @@ def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
     res = nav.run(progress)
     info = _base_info(nav, res)
     info["causal_wall_time_s"] = time.perf_counter() - tic
-    est, Pp, Pv = _smooth_batch(nav, res, info)
+    est, Pp, Pv = _smooth(nav, res, info, "lm")
     if res.lever_key is not None:
         info["lever_arm_smoothed_b_m"] = np.asarray(est.atPoint3(res.lever_key)).tolist()
     return Solution("batch", _values_to_frame(nav, est, Pp, Pv), alignment_time_s=nav.init.t_s,

@@ -53,6 +53,9 @@ class GraphConfig:
     output: Literal["keyframe", "imu"] = "keyframe"
     #: compute the smoothed trajectory at the end of an isam2 run
     smoothed_output: bool = True
+    #: installation estimation (``aiding.constraints.estimate_mounting`` / ``estimate_nhc_point``): solve/refit
+    #: alternations of the final smoothing and the batch solve
+    installation_iterations: int = 3
     #: final smoothing and batch solver iterations and tolerance
     max_iterations: int = 100
     relative_error_tol: float = 1e-12
@@ -65,5 +68,6 @@ class GraphConfig:
         for name in ("robust_k_constraints", "zaru_sigma_radps", "integration_sigma", "height_sigma_floor_m",
                      "relative_error_tol"):
             check(getattr(self, name) > 0, f"graph.{name}", f"must be > 0, got {getattr(self, name)!r}")
+        check(self.installation_iterations >= 0, "graph.installation_iterations", "must be >= 0")
         check(self.gate_reset_count >= 0, "graph.gate_reset_count", "must be >= 0")
         check(self.max_iterations >= 1, "graph.max_iterations", "must be >= 1")
