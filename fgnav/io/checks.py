@@ -21,6 +21,8 @@ IMU (mean rates, body frame; needs :data:`MIN_ROWS_STATS` rows for the statistic
       not repaired, because the same signature also fits swapped columns.
     * Full scale: any row with ``|ω|`` > :data:`GYRO_FULL_SCALE_MAX_RADPS` or ``|f|`` >
       :data:`ACC_FULL_SCALE_MAX_MPS2` exceeds every navigation sensor's range: an error naming that row.
+Every stream
+    * Time stamps beyond ±:data:`TIME_MAX_S` (week and seconds of week swapped, nanoseconds): an error.
 GNSS fixes and truth
     * Every position inside ±π/2 deg latitude and ±π deg longitude of 0°N 0°E (open ocean in the Gulf of Guinea):
       radians given as degrees, an error.
@@ -70,6 +72,9 @@ ACC_FULL_SCALE_MAX_MPS2 = 100.0 * STANDARD_GRAVITY_MPS2
 #: plausible ellipsoidal heights of a ground or air track [m]
 HEIGHT_MIN_M = -1000.0
 HEIGHT_MAX_M = 100_000.0
+#: largest plausible time stamp magnitude: 317 years of GPS seconds (larger: week and seconds of week swapped,
+#: nanoseconds given as seconds) [s]
+TIME_MAX_S = 1e10
 #: fastest plausible vehicle [m/s]
 SPEED_MAX_MPS = 1000.0
 #: course check: GNSS speed above which the course is used [m/s], total turning needed [rad], accepted ratio
@@ -95,12 +100,23 @@ def _first_row(mask: np.ndarray, row_offset: int) -> int:
     return int(np.flatnonzero(mask)[0]) + row_offset
 
 
+def check_time_range(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> None:
+    """Time stamps beyond ±:data:`TIME_MAX_S` are an error naming the first such row."""
+    t = df[S.T].to_numpy(float)
+    bad = np.abs(t) > TIME_MAX_S
+    if bad.any():
+        raise InputError(f"time stamp {t[bad][0]:.6g} s is beyond ±{TIME_MAX_S:.0e} s (317 years): GPS week and "
+                         f"seconds of week swapped, or nanoseconds given as seconds?", source, S.T,
+                         _first_row(bad, row_offset))
+
+
 def check_imu_units(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> pd.DataFrame:
     """Check an IMU frame (columns :data:`fgnav.schema.IMU_REQUIRED`, already numeric and finite) for SI units.
 
     Returns the frame, with the accelerometer columns converted g -> m/s² if they are in g (InputWarning).
     Raises :class:`InputError` for implausible magnitudes (see the module docstring).
     """
+    check_time_range(df, source, row_offset)
     gyro = df[S.GYRO].to_numpy(float)
     acc = df[S.ACC].to_numpy(float)
     w = np.linalg.norm(gyro, axis=1)
@@ -163,6 +179,7 @@ def check_imu_rates(df: pd.DataFrame, source: str = "") -> None:
 def check_positions(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> pd.DataFrame:
     """Check lat/lon/h (and velocity, if present) of a GNSS or truth frame; returns it (longitudes wrapped to
     (-180, 180] deg when given as 0-360)."""
+    check_time_range(df, source, row_offset)
     lat = df[S.LAT].to_numpy(float)
     lon = df[S.LON].to_numpy(float)
     h = df[S.H].to_numpy(float)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 import warnings
+import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -111,11 +112,59 @@ def validate_mapped(fn: Callable[..., pd.DataFrame], df: pd.DataFrame, source: s
         raise InputError(message, source, err.column, _file_row(err.row, 0, file_rows)) from None
 
 
+def _decimals(field: str) -> int:
+    """Characters after the decimal point of a number's text (its whole length when in exponent notation)."""
+    if "e" in field.lower():
+        return len(field)
+    return len(field) - field.index(".") - 1 if "." in field else 0
+
+
+def _cut_last_line(path: str | Path, whitespace: bool) -> int | None:
+    """0-based index of the file's last line if it was cut while being written, else None.
+
+    Evidence of a cut: the last line has no line end AND has fewer fields than the line before, or its last field
+    has fewer decimals than that field on each of the five lines before (a cut inside an earlier field leaves
+    fewer fields; only a cut inside the last field can still read as a valid number). A complete last line
+    without a line end (the onavdata files end so) is kept.
+    """
+    path = Path(path)
+    if path.suffix == ".zip":
+        with zipfile.ZipFile(path) as z:
+            names = z.namelist()
+            if len(names) != 1:
+                return None
+            data = z.read(names[0])
+    else:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    tail = data[data.rfind(b"\n") + 1:]
+    if not tail.strip():
+        return None
+    before = data[:data.rfind(b"\n")].decode("utf-8", "replace").splitlines()[-5:]
+    split = (lambda s: s.split()) if whitespace else (lambda s: [f.strip() for f in s.split(",")])
+    last = split(tail.decode("utf-8", "replace"))
+    prev = [split(s) for s in before if s.strip()]
+    if not prev or not last:
+        return None
+    if len(last) < len(prev[-1]):
+        return data.count(b"\n")
+    if all(len(p) == len(last) for p in prev) and _decimals(last[-1]) < min(_decimals(p[-1]) for p in prev):
+        return data.count(b"\n")
+    return None
+
+
 def read_csv_checked(path: str | Path, **kwargs) -> pd.DataFrame:
-    """``pandas.read_csv`` whose parser errors become :class:`InputError` naming the file (and line if known)."""
+    """``pandas.read_csv`` whose parser errors become :class:`InputError` naming the file (and line if known).
+
+    A last line cut while the file was being written (no line end, and fewer fields or fewer decimals in its last
+    field than the lines before: :func:`_cut_last_line`) is dropped with an :class:`InputWarning`: its last field
+    may be a cut number that would otherwise read as a valid value.
+    """
     source = str(path)
     try:
         df = pd.read_csv(path, **kwargs)
+        sep = kwargs.get("sep", kwargs.get("delimiter", ","))
+        cut_line = _cut_last_line(path, whitespace=sep in (r"\s+", " ")) if len(df) else None
     except pd.errors.ParserError as err:
         msg = str(err)
         row = None
@@ -125,7 +174,13 @@ def read_csv_checked(path: str | Path, **kwargs) -> pd.DataFrame:
         raise InputError(f"cannot parse CSV: {msg}", source, None, row) from None
     except pd.errors.EmptyDataError:
         raise InputError("empty file", source) from None
+    except (UnicodeDecodeError, zipfile.BadZipFile) as err:
+        raise InputError(f"not a readable text file ({type(err).__name__}: {err})", source) from None
     df.columns = [str(c).strip() for c in df.columns]
+    if cut_line is not None:
+        df = df.iloc[:-1]
+        warn(f"{source}: line {cut_line} (the last) is cut (no line end, a field short): the file was cut while "
+             f"being written?; that line is dropped")
     return df
 
 
@@ -133,9 +188,10 @@ def rates_from_increments(t_s: np.ndarray, increments: np.ndarray, gap_factor: f
                           dt_nominal_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Mean rates from increments stamped at the END of each interval: ``rate[k] = inc[k] / (t[k] - t[k-1])``.
 
-    The first row (no previous stamp) and rows after a gap longer than ``gap_factor`` × the median Δt use the
-    nominal interval ``dt_nominal_s`` (default: the median Δt): after a lost record the increment still spans
-    one sample period, not the whole gap.
+    The first row (no previous stamp) and rows after an isolated gap longer than ``gap_factor`` × the median Δt
+    use the nominal interval ``dt_nominal_s`` (default: the median Δt): after a lost record the increment still
+    spans one sample period, not the whole gap. Consecutive long intervals are a lower sampling rate (mixed rates),
+    whose increments span their whole interval: they use the actual Δt.
 
     Parameters
     ----------
@@ -153,7 +209,9 @@ def rates_from_increments(t_s: np.ndarray, increments: np.ndarray, gap_factor: f
     nominal = float(dt_nominal_s) if dt_nominal_s else med
     dt = np.empty_like(t)
     dt[0] = nominal
-    dt[1:] = np.where((d > gap_factor * med) | (d <= 0), nominal, d)
+    long = d > gap_factor * med
+    lost = long & ~np.r_[False, long[:-1]] & ~np.r_[long[1:], False]
+    dt[1:] = np.where(lost | (d <= 0), nominal, d)
     return np.asarray(increments, float) / dt[:, None], dt
 
 

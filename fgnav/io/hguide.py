@@ -147,6 +147,9 @@ def read_gnss_pvt(folder: Path, clock: ClockFit | None = None) -> tuple[pd.DataF
     t_sys = x[:, 0]
     t_gps_file = gps_seconds(x[:, 1], x[:, 2])
     if clock is None:
+        if t_sys.size < 2:
+            raise S.InputError(f"{t_sys.size} valid row(s): the clock fit needs two (SystemTov, GpsWeek, GpsTov) "
+                               f"rows", src, "SystemTov")
         clock = fit_system_to_gps(t_sys, t_gps_file)
     df = pd.DataFrame({
         S.T: clock(t_sys),
@@ -170,6 +173,9 @@ def read_imu(folder: Path, clock: ClockFit, meta: dict) -> pd.DataFrame:
     keep = raw["SystemTov"].to_numpy() != INVALID_SYSTEM_TIME if "SystemTov" in raw else np.ones(len(raw), bool)
     x = numeric(raw.loc[keep], ["SystemTov", *inc_cols], src, file_rows=file_rows[keep])
     rows = file_rows[keep]
+    if x.shape[0] < 2:
+        raise S.InputError(f"{x.shape[0]} valid data row(s): increments need two rows to give the interval", src,
+                           "SystemTov")
     t = clock(x[:, 0])
     # Δt on the GPS clock from system-time differences (GPS seconds ~1.3e9 as float64 resolve only ~0.24 µs)
     rates, _ = rates_from_increments(clock.scale * (x[:, 0] - x[0, 0]), x[:, 1:])

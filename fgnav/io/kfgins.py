@@ -58,6 +58,9 @@ def read_kfgins_imu(path: str | Path, week: int, rate_hz: float | None = None) -
     """
     raw, source = _read_table(path, min_width=7)
     x = numeric(raw, [f"col{j}" for j in range(7)], source)
+    if x.shape[0] < 2 and not rate_hz:
+        raise S.InputError(f"{x.shape[0]} data row(s): increments need two rows (or rate_hz) to give the interval",
+                           source, "col0")
     t = gps_seconds(week, x[:, 0])
     # Δt from the seconds of week: GPS seconds (~1.4e9) as float64 resolve only ~0.24 µs
     rates, _ = rates_from_increments(x[:, 0], x[:, 1:7], dt_nominal_s=(1.0 / rate_hz) if rate_hz else None)
