@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from fgnav import schema as S
-from fgnav.backends.graph import (GraphNavigator, GraphSolverError, _with_recovery, nhc_sqrt_information, run_batch,
-                                  run_isam2)
+from fgnav.backends.graph import (GraphNavigator, GraphSolverError, _with_recovery, gnss_velocity_lever_factor,
+                                  nhc_installation_factor, nhc_sqrt_information, run_batch, run_isam2)
 from fgnav.config import Config, ConfigError, config_from_dict
 from fgnav.config.sensors import AidingConfig, ConstraintConfig, GnssAidingConfig
 from fgnav.rotations import euler_to_R
@@ -135,6 +135,64 @@ def outlier_drive():
     return data
 
 
+def _numeric_jacobians(factor, values, keys):
+    """Central differences of the unwhitened error w.r.t. each key (retract perturbations), list of (m, d)."""
+    eps = 1e-6
+    out = []
+    for key in keys:
+        if values.exists(key) and isinstance(_value(values, key), gtsam.Pose3):
+            d = 6
+        else:
+            d = 3
+        J = np.zeros((factor.dim(), d))
+        for i in range(d):
+            cols = []
+            for sgn in (1.0, -1.0):
+                v2 = gtsam.Values(values)
+                delta = np.zeros(d)
+                delta[i] = sgn * eps
+                x = _value(values, key)
+                v2.update(key, x.retract(delta) if d == 6 else x + delta)
+                cols.append(factor.unwhitenedError(v2))
+            J[:, i] = (cols[0] - cols[1]) / (2 * eps)
+        out.append(J)
+    return out
+
+
+def _value(values, key):
+    try:
+        return values.atPose3(key)
+    except RuntimeError:
+        return values.atVector(key)
+
+
+@pytest.mark.parametrize("which", ["nhc_installation", "gnss_velocity_lever"])
+def test_python_factor_jacobians_match_finite_differences(which):
+    rng = np.random.default_rng(3)
+    vals = gtsam.Values()
+    xi, xj, m, v, lk = (gtsam.symbol("x", 1), gtsam.symbol("x", 2), gtsam.symbol("m", 0), gtsam.symbol("v", 2),
+                        gtsam.symbol("l", 0))
+    X_i = gtsam.Pose3(gtsam.Rot3(euler_to_R(0.1, -0.05, 2.0)), np.array([10.0, -4.0, 1.0]))
+    vals.insert(xi, X_i)
+    vals.insert(xj, X_i.compose(gtsam.Pose3.Expmap(np.array([0.02, -0.01, 0.3, 9.0, 0.4, -0.2]))))
+    if which == "nhc_installation":
+        vals.insert(m, gtsam.Pose3(gtsam.Rot3(euler_to_R(0.0, 0.01, 0.04)), np.array([-1.8, 0.1, 0.3])))
+        f = nhc_installation_factor(xi, xj, m, 0.1, 0.2, 1.0)
+        keys = [xi, xj, m]
+    else:
+        vals.insert(v, rng.standard_normal(3) * 5)
+        vals.insert(lk, np.array([-1.4, 0.1, -1.0]))
+        f = gnss_velocity_lever_factor(xj, v, lk, rng.standard_normal(3), np.array([0.05, -0.02, 0.3]),
+                                       gtsam.noiseModel.Isotropic.Sigma(3, 1.0))
+        keys = [xj, v, lk]
+    lin = f.linearize(vals)
+    A = lin.jacobian()[0]
+    sig = np.array([0.1, 0.2]) if which == "nhc_installation" else np.ones(3)
+    A_unwhitened = A * sig[:, None]
+    numeric = np.hstack(_numeric_jacobians(f, vals, keys))
+    np.testing.assert_allclose(A_unwhitened, numeric, atol=1e-5)
+
+
 def test_robust_kernel_rejects_a_gnss_outlier(outlier_drive):
     """One fix 30 m off, no gating: with a Cauchy kernel the filtered error at that epoch stays sub-metre."""
     data, bad_t = outlier_drive, 1080.0
@@ -170,6 +228,23 @@ def test_lever_arm_is_estimated():
     # horizontal components are observable through the turns; the vertical one only through roll/pitch changes
     # (here < 1.2 deg), so it is shared with the IMU height and not checked
     np.testing.assert_allclose(sol.info["lever_arm_smoothed_b_m"][:2], data.lever_arm_b_m[:2], atol=0.1)
+
+
+def test_mounting_angles_are_estimated():
+    """IMU mounted 1.5° pitched and −2.5° yawed in the car (unknown to the estimator): the graph's installation
+    estimate (NHC with the installation variable) recovers pitch and yaw; roll is not observable from NHC."""
+    mount = (0.0, 1.5, -2.5)
+    data = simulate_drive(duration_s=240.0, seed=8, mount_rpy_deg=mount)
+    cfg = _with_constraints(_cfg(), policy="always", estimate_mounting=True, mounting_sigma_deg=5.0)
+    sol = run_isam2(data, cfg, progress=False)
+    ATOL_MOUNT_DEG = 0.3
+    for key in ("installation_causal", "installation_smoothed"):
+        np.testing.assert_allclose(sol.info[key]["mounting_rpy_deg"][1:], mount[1:], atol=ATOL_MOUNT_DEG)
+    # the same drive without estimating the mounting: NHC with the wrong axes biases the heading
+    plain = run_isam2(data, _with_constraints(_cfg(), policy="always"), progress=False)
+    err = [np.sqrt(np.mean(truth_errors(s.smoothed.traj, data.truth)["heading"].to_numpy()[30:] ** 2))
+           for s in (sol, plain)]
+    assert err[0] < err[1]
 
 
 def test_batch_has_marginal_covariances(noise_free):

@@ -73,11 +73,13 @@ def simulate_drive(duration_s: float = 120.0, seed: int = 0, imu_rate_hz: float 
                    sigma_vel_mps: float = 0.05, lever_arm_b_m=(0.5, 0.2, -1.0), t0_s: float = 1000.0,
                    t_static_s: float = 20.0, v_cruise_mps: float = 10.0, turn_amp_rad: float = 0.8,
                    imu_errors: bool = True, gnss_noise: bool = True, earth_rate: bool = True,
-                   outages: list | None = None) -> Dataset:
+                   outages: list | None = None, mount_rpy_deg=(0.0, 0.0, 0.0)) -> Dataset:
     """A simulated car drive: parked ``t_static_s``, then driving with turns, 1 Hz GNSS at the antenna.
 
     Returns a :class:`Dataset` with IMU (body FRD mean rates), GNSS fixes (antenna, NED sigmas, velocities) and truth
     at every IMU sample (IMU point). ``earth_rate=False`` simulates a non-rotating Earth (for the Earth-rate test).
+    ``mount_rpy_deg``: the IMU body is rotated from the vehicle axes by R_v_b = euler_to_R(roll, pitch, yaw) (the
+    dataset does not tell the estimator: ``Dataset.R_v_b`` stays identity); the lever arm is in IMU axes.
     """
     rng = np.random.default_rng(seed)
     dt = 1.0 / imu_rate_hz
@@ -105,6 +107,11 @@ def simulate_drive(duration_s: float = 120.0, seed: int = 0, imu_rate_hz: float 
     R_ib = exp_so3(w_ie_t[None, :] * tau_f[::2, None]) @ R_t_b[::2]
     w_rows = log_so3(np.einsum("nji,njk->nik", R_ib[:-1], R_ib[1:])) / dt
     t = t0_s + tau_f[::2]
+    R_v_b = euler_to_R(*(np.asarray(mount_rpy_deg, float) * DEG))
+    w_rows = w_rows @ R_v_b                                                  # R_b_v ω_v, by rows
+    f_rows = f_rows @ R_v_b
+    R_t_b = R_t_b @ R_v_b                                                    # from here on: the IMU body
+    w_eb_b = w_eb_b @ R_v_b
     gyro = np.vstack([w_rows[:1], w_rows])
     acc = np.vstack([f_rows[:1], f_rows])
     if imu_errors:
@@ -157,7 +164,8 @@ def simulate_drive(duration_s: float = 120.0, seed: int = 0, imu_rate_hz: float 
     return Dataset(name=f"graph-sim-{seed}", imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=l_b,
                    R_v_b=np.eye(3), outages=list(outages or []),
                    meta={"source": "tests/test_graph_sim.py", "grade": "tactical", "seed": seed,
-                         "anchor_lla": ANCHOR_LLA, "earth_rate": earth_rate})
+                         "anchor_lla": ANCHOR_LLA, "earth_rate": earth_rate,
+                         "mount_rpy_deg": tuple(float(x) for x in mount_rpy_deg)})
 
 
 # ----------------------------------------------------------------------------------------------------------------
