@@ -161,6 +161,11 @@ def bench_outage() -> None:
                        ("no NHC, IMU ZUPT", _with(base, "aiding.constraints", nhc=False)),
                        ("NHC, thesis policy (NHC only in outages, mounting/NHC point calibrated by NHC at every slot)",
                         _with(base, "aiding.constraints", policy="thesis")),
+                       ("NHC, thesis policy, installation from a calibration pass (ekf.installation_calibration"
+                        " = 'pass')", _with(_with(base, "aiding.constraints", policy="thesis"), "ekf",
+                                             installation_calibration="pass")),
+                       ("NHC, policy always, installation from a calibration pass",
+                        _with(base, "ekf", installation_calibration="pass")),
                        ("config as shipped (NHC point not estimated)", _hguide_cfg("hguide-hill-outage", False))):
         for backend, fn in (("ekf", run), ("ekf-rts", run_rts)):
             sol = fn(ds, cfg, progress=False)
@@ -192,8 +197,15 @@ def _speed_child(hours: float, backend: str, output: str, n_states: int, repeats
         t1 = time.perf_counter()
         sol = fn(ds, cfg, progress=False)
         times.append(time.perf_counter() - t1)
+    rss_after = _maxrss_mb()
+    import tracemalloc  # noqa: PLC0415
+    tracemalloc.start()
+    fn(ds, cfg, progress=False)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
     return {"data_s": ds.duration_s, "imu_rate_hz": ds.imu_rate_hz, "gen_s": t_gen, "times_s": times,
-            "median_s": float(np.median(times)), "peak_mb": _maxrss_mb(), "n_out": len(sol.traj)}
+            "median_s": float(np.median(times)), "peak_mb": rss_after, "backend_peak_mb": peak / 2**20,
+            "n_out": len(sol.traj)}
 
 
 def bench_speed(hours: float, repeats: int) -> None:
@@ -207,7 +219,8 @@ def bench_speed(hours: float, repeats: int) -> None:
         r = json.loads(out.stdout.strip().splitlines()[-1])
         print(f"{backend} n_states={n} output={output}: median {r['median_s']:.1f} s for {r['data_s']:.0f} s "
               f"of data = {r['data_s'] / r['median_s']:.0f}x real time (runs {np.round(r['times_s'], 1).tolist()}), "
-              f"peak RSS {r['peak_mb']:.0f} MB, {r['n_out']} output rows")
+              f"peak RSS {r['peak_mb']:.0f} MB (process, incl. simulating the data), backend's own peak "
+              f"allocation {r['backend_peak_mb']:.0f} MB (tracemalloc), {r['n_out']} output rows")
     print("target: >= 120x real time (<= 30 s per hour), peak memory <= 1 GB")
 
 

@@ -73,3 +73,23 @@ def test_external_heading_updates_are_used():
     e_on = _errors(on, traj, t0, t0 + 30.0)[3][:, 2]
     assert np.sqrt(np.mean(e_on**2)) < 0.5 * np.sqrt(np.mean(e_off**2))
     assert on.traj[S.ATT_SIGMA[2]].iloc[-1] < off.traj[S.ATT_SIGMA[2]].iloc[-1]
+
+
+def test_calibration_pass_keeps_the_thesis_policy():
+    traj = short_drive(300.0)
+    ds, _ = make_dataset(traj, MATCHED_IMU, WHITE_GNSS, seed=62)
+    R_v_b = euler_to_R(0.0, 1.0 * DEG, -1.5 * DEG)
+    imu = ds.imu.copy()
+    imu[S.GYRO] = imu[S.GYRO].to_numpy() @ R_v_b
+    imu[S.ACC] = imu[S.ACC].to_numpy() @ R_v_b
+    ds.imu = imu
+    ds.lever_arm_b_m = R_v_b.T @ ds.lever_arm_b_m
+    ds.outages = [(1150.0, 1180.0)]
+    cfg = _cfg(MATCHED_IMU.to_noise_config(), constraints=dict(policy="thesis", estimate_mounting=True),
+               ekf=dict(installation_calibration="pass"))
+    sol = run(ds, cfg, progress=False)
+    found = sol.info["installation_calibration_pass"]
+    np.testing.assert_allclose(found["mounting_rpy_deg"][1:], [1.0, -1.5], atol=ATOL_MOUNT_DEG)
+    assert sol.info["nhc_forced_for_calibration"] is False
+    # thesis policy in the second pass: NHC only inside the 30 s outage (1 Hz)
+    assert 0 < sol.info["update_counts"]["nhc_accepted"] <= 32

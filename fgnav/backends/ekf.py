@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from dataclasses import replace as replace_dc
 
 import numpy as np
 import pandas as pd
@@ -403,8 +404,20 @@ def _euler_jacobian(R_n_b: np.ndarray) -> np.ndarray:
     return M @ np.swapaxes(R_n_b, 1, 2)
 
 
+#: rows converted at a time by :func:`_traj` (bounds the temporaries of IMU-rate output)
+TRAJ_CHUNK = 50_000
+
+
 def _traj(t, r, v, q, Pb) -> pd.DataFrame:
-    """Solution DataFrame from ECEF states (n, 3), quaternions (n, 4) and pos/vel/att covariance blocks."""
+    """Solution DataFrame from ECEF states (n, 3), quaternions (n, 4) and pos/vel/att blocks (n, 3, 3, 3)."""
+    if len(t) > TRAJ_CHUNK:
+        parts = [_traj_chunk(t[i:i + TRAJ_CHUNK], r[i:i + TRAJ_CHUNK], v[i:i + TRAJ_CHUNK], q[i:i + TRAJ_CHUNK],
+                             np.asarray(Pb[i:i + TRAJ_CHUNK], float)) for i in range(0, len(t), TRAJ_CHUNK)]
+        return pd.concat(parts, ignore_index=True)
+    return _traj_chunk(t, r, v, q, np.asarray(Pb, float))
+
+
+def _traj_chunk(t, r, v, q, Pb) -> pd.DataFrame:
     lat, lon, h = ecef_to_lla(r)
     R_n_e = R_ned_ecef(lat, lon)
     vel_ned = np.einsum("nij,nj->ni", R_n_e, v)
@@ -433,10 +446,34 @@ def _blocks(P9: np.ndarray) -> np.ndarray:
     return np.stack([P9[:, 0:3, 0:3], P9[:, 3:6, 3:6], P9[:, 6:9, 6:9]], axis=1)
 
 
-def _forward(dataset: Dataset, cfg: Config, progress: bool, rts: bool, init: InitialState | None = None):
+def _calibration_pass(dataset: Dataset, cfg: Config, init: InitialState) -> tuple[Config, dict]:
+    """``ekf.installation_calibration = 'pass'``: estimate mounting/NHC point over the whole drive, return the
+    configuration with those values fixed (and the estimation switched off) and what was found."""
+    f, _, info, _, wall = _forward(dataset, cfg, False, rts=False, init=init, allow_pass=False)
+    cc = cfg.aiding.constraints
+    c = f.nom.calib
+    changes = {"estimate_mounting": False, "estimate_nhc_point": False}
+    found = {"wall_time_s": wall}
+    if cc.estimate_mounting:
+        changes["mounting_rpy_deg"] = tuple(float(x) for x in R_to_euler(c.R_v_b) / DEG)
+        found["mounting_rpy_deg"] = list(changes["mounting_rpy_deg"])
+    if cc.estimate_nhc_point:
+        changes["nhc_point_b_m"] = tuple(float(x) for x in c.nhc_point_b_m)
+        found["nhc_point_b_m"] = list(changes["nhc_point_b_m"])
+    new_cc = replace_dc(cc, **changes)
+    return replace_dc(cfg, aiding=replace_dc(cfg.aiding, constraints=new_cc)), found
+
+
+def _forward(dataset: Dataset, cfg: Config, progress: bool, rts: bool, init: InitialState | None = None,
+             allow_pass: bool = True):
     t_wall = time.perf_counter()
     if init is None:
         init = align(dataset, cfg)
+    cc = cfg.aiding.constraints
+    calib_pass = None
+    if (allow_pass and cfg.ekf.installation_calibration == "pass" and cc.nhc
+            and (cc.estimate_mounting or cc.estimate_nhc_point)):
+        cfg, calib_pass = _calibration_pass(dataset, cfg, init)
     f = _Filter(dataset, cfg, init, rts)
     cc = cfg.aiding.constraints
     force_nhc = cc.nhc and (cc.estimate_mounting or cc.estimate_nhc_point)
@@ -468,6 +505,11 @@ def _forward(dataset: Dataset, cfg: Config, progress: bool, rts: bool, init: Ini
         bar.update(float(ep.segment.dt_s.sum()))
     bar.close()
     info = _info(f, init, stream_info)
+    if calib_pass is not None:
+        info["installation_calibration_pass"] = calib_pass
+        info["estimated_installation"] = info["estimated_installation"] + [
+            f"{k} (calibration pass)" for k in ("mounting", "nhc_point") if f"{k}_rpy_deg" in calib_pass
+            or f"{k}_b_m" in calib_pass]
     if partial:
         info["partial"] = True
     return f, init, info, imu_out, time.perf_counter() - t_wall
@@ -511,7 +553,7 @@ def run(dataset: Dataset, cfg: Config, progress: bool = True, init: InitialState
     rec = f.rec
     if imu_out is not None:
         ok = np.isfinite(imu_out[0])
-        traj = _traj(imu_out[0][ok], imu_out[1][ok], imu_out[2][ok], imu_out[3][ok], imu_out[4][ok].astype(float))
+        traj = _traj(imu_out[0][ok], imu_out[1][ok], imu_out[2][ok], imu_out[3][ok], imu_out[4][ok])
         info["output"] = "imu"
     else:
         traj = _traj(np.array(rec.t), np.array(rec.r), np.array(rec.v), np.array(rec.q), _blocks(np.array(rec.Pb)))

@@ -26,6 +26,11 @@ class EkfConfig:
     gate_reset_after: int = 10
     #: process noise (random walk) on estimated calibration states [unit/√s] (0 = random constants)
     calib_random_walk: float = 0.0
+    #: how mounting angles / NHC point are estimated (``aiding.constraints.estimate_mounting`` /
+    #: ``estimate_nhc_point``): `states` = extra filter states, NHC applied at every constraint slot whatever the
+    #: policy; `pass` = a first calibration pass with those states over the whole drive, then the configured
+    #: policy with the calibrated values fixed (not causal: the second pass uses values learnt from all the data)
+    installation_calibration: Literal["states", "pass"] = "states"
 
     def __post_init__(self):
         check(self.n_states in (15, 21, 27), "ekf.n_states", "must be 15, 21 or 27")
