@@ -185,7 +185,8 @@ def bench_datasets(names: list[str]) -> None:
             for row in _dataset_row(name):
                 print(row)
         except (FileNotFoundError, NotImplementedError, ValueError, RuntimeError) as e:
-            print(f"| {name} | not run: {type(e).__name__}: {str(e).splitlines()[0][:150]} |")
+            first = next((ln.strip() for ln in str(e).splitlines() if ln.strip()), "")
+            print(f"| {name} | not run: {type(e).__name__}: {first[:150]} |")
         sys.stdout.flush()
 
 

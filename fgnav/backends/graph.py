@@ -41,6 +41,15 @@ Non-holonomic constraint without Python callbacks
     ``S Ad(T⁻¹) / (σ Δt)`` (S picks ρ_y, ρ_z): rotation and forward displacement stay free. Everything is C++; the
     cost per factor does not depend on the size of the graph (the Python ``CustomFactor`` alternative,
     ``graph.nhc_factor = "custom"``, receives a copy of the solver's whole Values on every call).
+Installation and lever arm (``estimate_mounting``, ``estimate_nhc_point``, ``estimate_lever_arm``)
+    In the causal pass they are graph variables (``m0`` = T_b_v, ``l0``), jointly estimated like the EKF's extra
+    states: the NHC factors of :func:`nhc_installation_factor` and the GNSS velocity factors of
+    :func:`gnss_velocity_lever_factor` are Python factors, but inside the fixed-lag smoother the Values handed to
+    them are bounded by the window, so their cost stays flat. The whole-graph solves (final smoothing, batch)
+    replace them by C++ factors built with the current estimates (NHC between-factors; lever-compensated velocity
+    priors plus the velocities' information on the lever arm as a prior on ``l0``) and alternate solve → refit
+    (:class:`NhcCalibration`) ``graph.installation_iterations`` times; the installation's own uncertainty is not
+    propagated there.
 isam2 (filtered output)
     ``IncrementalFixedLagSmoother`` (lag ``graph.lag_s``, bounded latency) or one full ``ISAM2``
     (``graph.smoother = "full"``). After every keyframe: the estimate of the newest state and its marginal
@@ -428,7 +437,7 @@ class GraphNavigator:
         self._params, self._gravity_pos = p, np.asarray(pos_t, float).copy()
         return p
 
-    def _isam2_params(self, tight: bool = False) -> gtsam.ISAM2Params:
+    def _isam2_params(self, tight: bool = False, factorization: str | None = None) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
         if tight:
             p.setRelinearizeThreshold(1e-12)
@@ -439,7 +448,7 @@ class GraphNavigator:
         else:
             p.setRelinearizeThreshold(self.gc.relinearize_threshold)
             p.relinearizeSkip = self.gc.relinearize_skip
-        p.setFactorization("QR" if self.gc.factorization == "qr" else "CHOLESKY")
+        p.setFactorization("QR" if (factorization or self.gc.factorization) == "qr" else "CHOLESKY")
         return p
 
     # --- error messages --------------------------------------------------------------------------------
@@ -965,8 +974,22 @@ def _smooth(nav: GraphNavigator, res: _Causal, info: dict, method: str):
             est, solver = _solve_isam2(nav, graph, init, info)
         else:
             est, solver = _solve_lm(nav, graph, init, info)
-    Pp = [solver.marginalCovariance(X(k)) for k in range(n)]
-    Pv = [solver.marginalCovariance(V(k)) for k in range(n)]
+    try:
+        Pp = [solver.marginalCovariance(X(k)) for k in range(n)]
+        Pv = [solver.marginalCovariance(V(k)) for k in range(n)]
+        info["marginals" if method == "isam2" else "batch_marginals"] = (
+            "iSAM2 Bayes tree" if method == "isam2" else "gtsam.Marginals (Cholesky)")
+    except RuntimeError as e:
+        # Cholesky marginals fail on the badly scaled bias random walks of good IMUs: QR elimination at the optimum
+        try:
+            qr = gtsam.ISAM2(nav._isam2_params(tight=True, factorization="qr"))
+            qr.update(graph, est)
+            Pp = [qr.marginalCovariance(X(k)) for k in range(n)]
+            Pv = [qr.marginalCovariance(V(k)) for k in range(n)]
+        except RuntimeError as e2:
+            raise nav.solver_error(e2, "marginal covariances") from None
+        info["marginals" if method == "isam2" else "batch_marginals"] = (
+            f"QR elimination at the optimum ({nav.solver_error(e, 'Cholesky marginals')})")
     info["smoothing_wall_time_s" if method == "isam2" else "batch_wall_time_s"] = time.perf_counter() - tic
     if nav.nhc_calib.active:
         info["installation_smoothed" if method == "isam2" else "installation_batch"] = nav.nhc_calib.info()
