@@ -137,6 +137,36 @@ def imu_gaps(imu: pd.DataFrame, factor: float = IMU_GAP_FACTOR) -> list[Gap]:
     return [Gap(int(i) + 1, float(t[i]), float(t[i + 1])) for i in idx]
 
 
+#: IMU gaps up to this long are bridged by holding the next row's mean rate over the gap (a few samples at
+#: 100 Hz: the motion of a vehicle changes little in 0.1 s); longer gaps are reported by :func:`check_imu_for_run`
+IMU_BRIDGE_MAX_S = 0.1
+
+
+def check_imu_for_run(imu: pd.DataFrame, source: str = "IMU", max_bridge_s: float = IMU_BRIDGE_MAX_S) -> list[Gap]:
+    """The checks a backend makes before integrating an IMU stream (whatever built the Dataset).
+
+    Every gyro/accelerometer value must be finite (:class:`InputError` naming the column and the first bad row);
+    gaps longer than ``max_bridge_s`` [s] are reported with one :class:`InputWarning` (count, longest, first) and
+    returned — the backend bridges them with the next row's mean rate and should expect a degraded solution.
+    """
+    for col in GYRO + ACC:
+        v = imu[col].to_numpy(float)
+        bad = np.flatnonzero(~np.isfinite(v))
+        if bad.size:
+            raise InputError(f"{'NaN' if np.isnan(v[bad[0]]) else 'infinite'} value ({bad.size} non-finite rows "
+                             f"in this column)", source, col, int(bad[0]))
+    t = imu[T].to_numpy(float)
+    idx = np.flatnonzero(np.diff(t) > max_bridge_s)
+    gaps = [Gap(int(i) + 1, float(t[i]), float(t[i + 1])) for i in idx]
+    if gaps:
+        longest = max(gaps, key=lambda g: g.length_s)
+        warnings.warn(f"{source}: {len(gaps)} IMU gap(s) longer than {max_bridge_s:g} s, longest "
+                      f"{longest.length_s:.3f} s at t = {longest.t_start_s:.3f} s (row {longest.row}), first at "
+                      f"t = {gaps[0].t_start_s:.3f} s; bridged with the next sample's mean rate", InputWarning,
+                      stacklevel=3)
+    return gaps
+
+
 def validate_imu(df: pd.DataFrame, source: str = "", row_offset: int = 0, report_gaps: bool = True,
                  check_units: bool = False) -> pd.DataFrame:
     """Validate an IMU DataFrame in place (numeric, finite, strictly increasing time); warn about gaps.
