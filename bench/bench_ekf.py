@@ -30,7 +30,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from fgnav import schema as S  # noqa: E402
 from fgnav.backends.ekf import run, run_rts  # noqa: E402
 from fgnav.config import Config, DatasetConfig, load_config, replace  # noqa: E402
 from fgnav.datasets import load_dataset  # noqa: E402

@@ -265,6 +265,7 @@ def test_stop_request_gives_partial_solution_and_info_is_json():
     cfg = _cfg(MATCHED_IMU.to_noise_config())
     full = run(ds, cfg, progress=False)
     json_clean(full.info)            # raises TypeError for anything JSON cannot hold
+    assert full.info["final_P_min_eigenvalue"] > 0
     assert "partial" not in full.info
     runctl.request_stop()
     try:

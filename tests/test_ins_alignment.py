@@ -15,7 +15,7 @@ from fgnav.rotations import R_to_euler, wrap_pi
 from fgnav.sim import gnss as simg
 from fgnav.sim import imu as simi
 
-from test_ekf_support import LEVER_B_M, make_dataset, short_drive
+from test_ekf_support import make_dataset, short_drive
 
 ATOL_TILT_RAD = 0.01 * DEG          # static coarse tilt with a perfect IMU
 ATOL_HEADING_RAD = 0.05 * DEG       # kinematic heading from noise-free GNSS velocity, no sideslip

@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from fgnav.constants import DEG
 from fgnav.frames import R_ecef_ned, lla_to_ecef
 from fgnav.ins.error_model import Err, F_matrix, Layout, propagate_cov, qc_diagonal
 from fgnav.ins.mechanization import mechanize

@@ -367,8 +367,7 @@ class _Filter:
             self.P = 0.5 * (P + P.T)
             self.nom.apply(dx, self.layout)
         if gnss_pos_ok:
-            _, _, h = ecef_to_lla(self.nom.r)
-            lat, lon, _ = ecef_to_lla(self.nom.r)
+            lat, lon, h = ecef_to_lla(self.nom.r)
             up = -R_ecef_ned(lat, lon)[:, 2]
             self.last_h = (float(h), float(np.sqrt(up @ self.P[Err.POS, Err.POS] @ up)))
         return dx
@@ -539,6 +538,7 @@ def _info(f: _Filter, init: InitialState, stream_info: dict) -> dict:
         info["nhc_point_estimated_b_m"] = nom.calib.nhc_point_b_m.tolist()
         info["nhc_point_sigma_b_m"] = np.sqrt(np.diag(f.P[lay.nhc_point, lay.nhc_point])).tolist()
     info["estimated_installation"] = estimated
+    info["final_P_min_eigenvalue"] = float(np.linalg.eigvalsh(f.P).min())
     return info
 
 

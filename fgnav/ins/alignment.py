@@ -29,7 +29,6 @@ import warnings
 
 import numpy as np
 
-from .. import schema as S
 from ..config import Config, ConfigError
 from ..constants import DEG, OMEGA_IE_RADPS
 from ..frames import R_ecef_ned, ecef_to_lla, gravity_ecef, lla_to_ecef
@@ -231,7 +230,6 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
             info["gyro_bias_source"] = "zero (estimate_gyro_bias_from_static = false)"
         ba = f_mean - R_s.T @ np.array([0.0, 0.0, -grav])
         info["acc_bias_source"] = "static mean minus gravity (component along gravity only)"
-        R_n_b = euler_to_R(*R_to_euler(R_a)[:2], heading)
         roll_a, pitch_a = R_to_euler(R_a)[:2]
         info["heading_at_static_deg"] = heading_static / DEG
     else:
