@@ -111,9 +111,9 @@ def summary_markdown(results: list[dict], quick: bool) -> str:
     parts = [f"# fgnav benchmark summary{' (quick)' if quick else ''}",
              f"{now}, commit {_git_commit()}, {platform.machine()} with {os.cpu_count()} cores, Python "
              f"{platform.python_version()}. Command: `python bench/run_all.py{' --quick' if quick else ''}`.",
-             "| script | command | status | wall time [s] |", "|---|---|---|---|"]
-    parts[-1] += "\n" + "\n".join(f"| {r['script']} | `{r['command']}` | {r['status']} | {r['wall_s']:.0f} |"
-                                  for r in results)
+             "\n".join(["| script | command | status | wall time [s] |", "|---|---|---|---|"]
+                       + [f"| {r['script']} | `{r['command']}` | {r['status']} | {r['wall_s']:.0f} |"
+                          for r in results])]
     for r in results:
         parts.append(f"## {r['script']}\n\n`{r['command']}` — {r['status']}, {r['wall_s']:.0f} s")
         text = r["stdout"].strip()
