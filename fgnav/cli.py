@@ -16,6 +16,8 @@ from .config import BACKENDS, ConfigError
 from .schema import InputError
 
 EXIT_BAD_INPUT = 2
+#: a run stopped by SIGINT/SIGTERM (128 + SIGINT, the shell's convention); its partial results are written
+EXIT_INTERRUPTED = 130
 
 
 def _cmd_run(args) -> int:
@@ -30,6 +32,10 @@ def _cmd_run(args) -> int:
     rows[cfg.backend] = res.metrics
     print(comparison_table_markdown(rows))
     print(f"\nresults in {res.out_dir}")
+    if res.metrics.get("partial"):
+        print(f"fgnav: interrupted: partial results (to t = {res.metrics.get('partial_t_end_s')} s) in "
+              f"{res.out_dir}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0
 
 
@@ -179,21 +185,35 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _one_line(e: BaseException | str) -> str:
+    return " ".join(str(e).split())
+
+
+def _format_warning(message, category, filename, lineno, line=None) -> str:
+    return f"fgnav: warning: {_one_line(message)}\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if not getattr(args, "quiet", False) else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    previous_format = warnings.formatwarning
+    if not args.debug:
+        warnings.formatwarning = _format_warning  # one line per warning, no source line
     try:
         return args.func(args)
-    except (InputError, ConfigError, FileExistsError, FileNotFoundError, NotImplementedError, ValueError) as e:
+    except (InputError, ConfigError, OSError, NotImplementedError, ValueError) as e:
+        # OSError covers FileNotFoundError, FileExistsError, IsADirectoryError, PermissionError (they name the path)
         if args.debug:
             raise
-        print(f"fgnav: error: {e}", file=sys.stderr)
+        print(f"fgnav: error: {_one_line(e)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("fgnav: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    finally:
+        warnings.formatwarning = previous_format
 
 
 if __name__ == "__main__":

@@ -4,7 +4,9 @@
 ``solution.csv``, ``config.toml`` (the resolved configuration), ``metrics.json``, ``table.md`` and
 ``figures/*.png``; every file is written atomically (temporary file + rename), so an interrupted run never
 leaves a half-written file that looks complete. A run stopped by SIGINT/SIGTERM writes the results so far with
-``"partial": true`` in ``metrics.json``.
+``"partial": true`` in ``metrics.json`` (and a note at the top of ``table.md``); stopped before its backend began,
+it writes no results. ``metrics.json`` is written last and marks a finished run: a folder holding one is never
+written into again without ``overwrite`` (which removes it first).
 """
 
 from __future__ import annotations
@@ -14,11 +16,12 @@ import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from . import schema as S
 from .backends import get_backend
 from .config import Config, ConfigError, load_config, resolved_toml
 from .datasets import load_dataset
 from .preprocess.apply import prepare
-from .runctl import install_stop_handlers
+from .runctl import install_stop_handlers, stop_requested
 from .types import Dataset, Solution
 
 log = logging.getLogger(__name__)
@@ -78,9 +81,14 @@ def default_out_dir(cfg: Config) -> Path:
 def prepare_out_dir(out_dir: Path, overwrite: bool = False) -> Path:
     """Create the output folder; refuse to overwrite a folder holding earlier results unless ``overwrite``."""
     out_dir = Path(out_dir)
-    if (out_dir / "metrics.json").exists() and not overwrite:
-        raise FileExistsError(f"{out_dir} already holds results (metrics.json); choose another --out or pass "
-                              f"--overwrite")
+    marker = out_dir / "metrics.json"
+    if marker.exists():
+        if not overwrite:
+            raise FileExistsError(f"{out_dir} already holds results (metrics.json); choose another --out or pass "
+                                  f"--overwrite")
+        # the completion marker goes first: a re-run that dies midway must not leave the old metrics.json beside
+        # new files, where it would vouch for results it does not describe
+        marker.unlink()
     out_dir.mkdir(parents=True, exist_ok=True)
     return out_dir
 
@@ -95,33 +103,42 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
     from .io.solution import write_solution_csv
     from .util import atomic_write_text, write_json
 
-    if out_dir is not None:
-        out_dir = prepare_out_dir(Path(out_dir), overwrite)
-        atomic_write_text(out_dir / "config.toml", resolved_toml(cfg))
-    if data is None:
-        data = load_dataset(cfg.dataset)
-    data, preprocess_info = prepare(data, cfg)
+    # the stop handlers cover writing, loading, the backend and evaluation: a first SIGINT/SIGTERM never kills the
+    # process half-way through a file (a second one aborts, and atomic_open removes its temporary file)
     with install_stop_handlers():
+        if out_dir is not None:
+            out_dir = prepare_out_dir(Path(out_dir), overwrite)
+            atomic_write_text(out_dir / "config.toml", resolved_toml(cfg))
+        if data is None:
+            data = load_dataset(cfg.dataset)
+        data, preprocess_info = prepare(data, cfg)
+        if stop_requested():
+            raise KeyboardInterrupt  # stopped before the backend began: there are no results to keep
         solution = get_backend(cfg.backend)(data, cfg, progress)
-    partial = bool(solution.info.get("partial", False))
-    metrics = evaluate(solution, data, cfg.evaluation)
-    metrics["partial"] = partial
-    metrics["preprocess"] = preprocess_info
-    gnss_metrics = metrics if cfg.backend == "gnss" else evaluate(get_backend("gnss")(data, cfg, False), data,
-                                                                  cfg.evaluation)
-    files: list[Path] = []
-    if out_dir is not None:
-        write_solution_csv(solution, out_dir / "solution.csv")
-        files.append(out_dir / "solution.csv")
-        if solution.smoothed is not None:
-            write_solution_csv(solution.smoothed, out_dir / "solution_smoothed.csv")
-            files.append(out_dir / "solution_smoothed.csv")
-        atomic_write_text(out_dir / "table.md", section_table_markdown(metrics) + "\n\n## Raw GNSS\n\n"
-                          + section_table_markdown(gnss_metrics))
-        files.append(out_dir / "table.md")
-        if figures if figures is not None else cfg.evaluation.figures:
-            files += make_figures(solution, data, metrics, out_dir / "figures")
-        # metrics.json last: its presence marks a complete run
-        write_json(out_dir / "metrics.json", metrics)
-        files.append(out_dir / "metrics.json")
+        partial = bool(solution.info.get("partial", False))
+        metrics = evaluate(solution, data, cfg.evaluation)
+        metrics["partial"] = partial
+        if partial:
+            t = solution.traj[S.T].to_numpy(float)
+            metrics["partial_t_end_s"] = float(t[-1]) if t.size else None
+        metrics["preprocess"] = preprocess_info
+        gnss_metrics = metrics if cfg.backend == "gnss" else evaluate(get_backend("gnss")(data, cfg, False), data,
+                                                                      cfg.evaluation)
+        files: list[Path] = []
+        if out_dir is not None:
+            write_solution_csv(solution, out_dir / "solution.csv")
+            files.append(out_dir / "solution.csv")
+            if solution.smoothed is not None:
+                write_solution_csv(solution.smoothed, out_dir / "solution_smoothed.csv")
+                files.append(out_dir / "solution_smoothed.csv")
+            note = (f"**Partial results**: the run was stopped by a signal; the solution ends at t = "
+                    f"{metrics['partial_t_end_s']} s.\n\n" if partial else "")
+            atomic_write_text(out_dir / "table.md", note + section_table_markdown(metrics) + "\n\n## Raw GNSS\n\n"
+                              + section_table_markdown(gnss_metrics))
+            files.append(out_dir / "table.md")
+            if figures if figures is not None else cfg.evaluation.figures:
+                files += make_figures(solution, data, metrics, out_dir / "figures")
+            # metrics.json last: its presence marks a finished run ("partial": true if it was stopped)
+            write_json(out_dir / "metrics.json", metrics)
+            files.append(out_dir / "metrics.json")
     return RunResult(cfg, data, solution, metrics, out_dir, files, gnss_metrics)
