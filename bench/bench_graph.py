@@ -129,8 +129,9 @@ def bench_speed(hours: float) -> None:
 def bench_nhc() -> None:
     """Cost of the NHC formulation vs trajectory length, in the fixed-lag filter and in the whole-graph solve."""
     print("## NHC formulation: C++ BetweenFactorPose3 (rank-2 information) vs Python CustomFactor")
-    print("| NHC factor | drive s | keyframes | filter solver p50 / p95 / max ms | final smoothing s | batch LM s |")
-    print("|---|---|---|---|---|---|")
+    print("| NHC factor | drive s | keyframes | filter solver wall p50 / p95 / max ms | filter solver CPU p50 / p95 / "
+          "max ms | final smoothing s | batch LM s |")
+    print("|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for dur in (300.0, 1200.0):
             path = Path(tmp) / f"drive{dur:.0f}.pkl"
@@ -138,17 +139,28 @@ def bench_nhc() -> None:
             for nf in ("between", "custom"):
                 r = _run_child("isam2", path, nf)
                 b = _run_child("batch", path, nf)
-                lat = r["latency_solver_ms"]
+                lat, cpu = r["latency_solver_ms"], r["latency_cpu_ms"]
                 print(f"| {nf} | {dur:.0f} | {r['n_keyframes']} | {lat['p50']:.2f} / {lat['p95']:.2f} / "
-                      f"{lat['max']:.2f} | {r['smoothing_s']:.2f} | {b['batch_lm_s']:.2f} |")
+                      f"{lat['max']:.2f} | {cpu['p50']:.2f} / {cpu['p95']:.2f} / {cpu['max']:.2f} | "
+                      f"{r['smoothing_s']:.2f} | {b['batch_lm_s']:.2f} |")
 
 
-def _dataset_row(name: str) -> list[str]:
+def _override(cfg, key: str, value):
+    """``cfg`` with the dotted ``key`` (e.g. ``aiding.constraints.estimate_nhc_point``) set to ``value``."""
+    head, _, rest = key.partition(".")
+    if not rest:
+        return replace(cfg, **{head: value})
+    return replace(cfg, **{head: _override(getattr(cfg, head), rest, value)})
+
+
+def _dataset_row(name: str, overrides: dict) -> list[str]:
     from fgnav.backends import get_backend
     from fgnav.datasets import load_dataset
     from fgnav.evaluation import evaluate
     from fgnav.pipeline import get_config
     cfg = get_config(name, "isam2")
+    for k, v in overrides.items():
+        cfg = _override(cfg, k, v)
     data = load_dataset(cfg.dataset)
     rows = []
     with warnings.catch_warnings():
@@ -174,7 +186,9 @@ def _dataset_row(name: str) -> list[str]:
     return rows
 
 
-def bench_datasets(names: list[str]) -> None:
+def bench_datasets(names: list[str], overrides: dict) -> None:
+    if overrides:
+        print(f"config overrides: {overrides}")
     print("## filter vs smoother (section: converged = alignment + 60 s to the end; outages: mean / worst of the "
           "per-outage maximum horizontal error)")
     print("| dataset | solution | horiz RMS m | horiz p95 m | up RMS m | roll ° | pitch ° | heading ° | outage max "
@@ -182,7 +196,7 @@ def bench_datasets(names: list[str]) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name in names:
         try:
-            for row in _dataset_row(name):
+            for row in _dataset_row(name, overrides):
                 print(row)
         except (FileNotFoundError, NotImplementedError, ValueError, RuntimeError) as e:
             first = next((ln.strip() for ln in str(e).splitlines() if ln.strip()), "")
@@ -195,6 +209,8 @@ def main(argv=None) -> None:
     ap.add_argument("what", choices=["speed", "nhc", "datasets", "all", "_child"])
     ap.add_argument("rest", nargs="*")
     ap.add_argument("--hours", type=float, default=1.0)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override for the datasets benchmark, e.g. aiding.constraints.estimate_nhc_point=True")
     a = ap.parse_args(argv)
     if a.what == "_child":
         if a.rest[0] == "make":
@@ -207,7 +223,9 @@ def main(argv=None) -> None:
     if a.what in ("nhc", "all"):
         bench_nhc()
     if a.what in ("datasets", "all"):
-        bench_datasets(a.rest or DATASETS)
+        import ast
+        overrides = {k: ast.literal_eval(v) for k, v in (kv.split("=", 1) for kv in a.set)}
+        bench_datasets(a.rest or DATASETS, overrides)
 
 
 if __name__ == "__main__":
