@@ -26,6 +26,41 @@ def _options(cfg: DatasetConfig, allowed: dict) -> dict:
     return {**allowed, **cfg.options}
 
 
+def _opt_path(opt: dict, key: str) -> Path | None:
+    """Option ``key`` as a path (None if unset); a non-string is a ConfigError naming the key."""
+    v = opt[key]
+    if v is None:
+        return None
+    if not isinstance(v, str):
+        raise ConfigError(f"config key 'dataset.options.{key}': must be a path (string), got {v!r}")
+    return Path(v)
+
+
+def _opt_number(opt: dict, key: str, kind: type = float, positive: bool = False):
+    """Option ``key`` as a finite float (or int); wrong types and, with ``positive``, values <= 0 are ConfigErrors."""
+    v = opt[key]
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+    if kind is int:
+        ok = ok and float(v).is_integer()
+    if not ok or (positive and v <= 0):
+        what = "an integer" if kind is int else "a finite number"
+        raise ConfigError(f"config key 'dataset.options.{key}': must be {what}{' > 0' if positive else ''}, "
+                          f"got {v!r}")
+    return kind(v)
+
+
+def _opt_vector(opt: dict, key: str, n: int = 3) -> np.ndarray | None:
+    """Option ``key`` as ``n`` finite numbers (None if unset)."""
+    v = opt[key]
+    if v is None:
+        return None
+    ok = isinstance(v, (list, tuple)) and len(v) == n and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)
+    if not ok:
+        raise ConfigError(f"config key 'dataset.options.{key}': needs {n} numbers, got {v!r}")
+    return np.asarray(v, float)
+
+
 def _rates(imu, gnss) -> dict:
     t_i = imu[S.T].to_numpy()
     t_g = gnss[S.T].to_numpy()
@@ -40,7 +75,7 @@ def load_hguide(cfg: DatasetConfig) -> Dataset:
     if opt["drive"] not in hguide.DRIVES:
         raise ConfigError(f"config key 'dataset.options.drive': unknown HGuide drive {opt['drive']!r}; "
                           f"choose one of {sorted(hguide.DRIVES)}")
-    d = hguide.read_hguide(opt["drive"], opt["root"])
+    d = hguide.read_hguide(opt["drive"], _opt_path(opt, "root"))
     meta = {
         "source": f"onavdata 0.2.5 (PyPI), HGuide n380 drive {hguide.DRIVES[opt['drive']]}",
         "licence": "not stated in the onavdata 0.2.5 distribution (Organic Navigation); read in place, never copied",
@@ -73,8 +108,9 @@ def load_rtklib_car(cfg: DatasetConfig) -> Dataset:
     from . import shared_dir  # noqa: PLC0415 (avoid an import cycle at module import)
 
     opt = _options(cfg, {"folder": None, "time_offset_s": rtklib_car.IMU_TIME_OFFSET_S})
-    folder = Path(opt["folder"]) if opt["folder"] else shared_dir() / "data" / "rtklib_car"
-    imu = rtklib_car.read_rtklib_car_imu(folder / rtklib_car.IMU_FILE, time_offset_s=float(opt["time_offset_s"]))
+    folder = _opt_path(opt, "folder") or shared_dir() / "data" / "rtklib_car"
+    imu = rtklib_car.read_rtklib_car_imu(folder / rtklib_car.IMU_FILE,
+                                         time_offset_s=_opt_number(opt, "time_offset_s"))
     gnss = rtklib_car.read_rtklib_car_gnss(folder / rtklib_car.GNSS_FILE)
     truth = gnss[[S.T, S.LAT, S.LON, S.H, *S.VEL]].copy()
     lever = rtklib_car.LEVER_ARM_ANTENNA_B_M.copy()
@@ -85,7 +121,7 @@ def load_rtklib_car(cfg: DatasetConfig) -> Dataset:
         "sensor": "TDK ICM-45686 MEMS IMU, u-blox X20 RTK receiver (roof)",
         "imu_frame": "sensor -> body FRD with R_b_sensor = euler_to_R([180, -6.79, 185.35] deg).T (README "
                      "orientation + misalignment, upstream's additive Euler convention); body = vehicle axes",
-        "imu_time_offset_s": float(opt["time_offset_s"]),
+        "imu_time_offset_s": _opt_number(opt, "time_offset_s"),
         "truth_source": "the RTK solution itself (Q=1 fix ~1 cm) at the antenna; no attitude truth",
         **_rates(imu, gnss),
     }
@@ -99,12 +135,11 @@ def load_kitti(cfg: DatasetConfig) -> Dataset:
     ([lat_deg, lon_deg, h_m] ASSUMED origin of the local GPS coordinates), ``sigma_m`` (GPS sigma)."""
     opt = _options(cfg, {"folder": None, "anchor_lla": list(kitti.ASSUMED_ANCHOR_LLA),
                          "sigma_m": kitti.DEFAULT_SIGMA_M})
-    folder = Path(opt["folder"]) if opt["folder"] else kitti.gtsam_data_dir()
-    anchor = tuple(float(v) for v in opt["anchor_lla"])
-    if len(anchor) != 3:
-        raise ConfigError("config key 'dataset.options.anchor_lla': needs [lat_deg, lon_deg, h_m]")
+    folder = _opt_path(opt, "folder") or kitti.gtsam_data_dir()
+    anchor = tuple(_opt_vector(opt, "anchor_lla"))
+    sigma_m = _opt_number(opt, "sigma_m", positive=True)
     imu = kitti.read_kitti_imu(folder / kitti.IMU_FILE)
-    gnss = kitti.read_kitti_gps(folder / kitti.GPS_FILE, anchor_lla=anchor, sigma_m=float(opt["sigma_m"]))
+    gnss = kitti.read_kitti_gps(folder / kitti.GPS_FILE, anchor_lla=anchor, sigma_m=sigma_m)
     calib = kitti.read_kitti_meta(folder / kitti.META_FILE)
     truth = gnss[[S.T, S.LAT, S.LON, S.H]].copy()
     meta = {
@@ -116,7 +151,7 @@ def load_kitti(cfg: DatasetConfig) -> Dataset:
         "time": "seconds of day of the recording (UTC, KITTI OXTS stamps); not GPS time",
         "truth_source": "the same GPS positions (OXTS output); not independent",
         "gtsam_calibration": calib,
-        "gnss_sigma_m": float(opt["sigma_m"]),
+        "gnss_sigma_m": sigma_m,
         **_rates(imu, gnss),
     }
     return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=np.zeros(3),
@@ -132,13 +167,13 @@ def load_kfgins(cfg: DatasetConfig) -> Dataset:
     for key in ("imu", "gnss", "week"):
         if opt[key] is None:
             raise ConfigError(f"config key 'dataset.options.{key}': required for dataset kind 'kfgins'")
-    week = int(opt["week"])
-    imu = kfgins.read_kfgins_imu(opt["imu"], week, rate_hz=opt["rate_hz"])
-    gnss = kfgins.read_kfgins_gnss(opt["gnss"], week)
-    truth = kfgins.read_kfgins_nav(opt["truth"]) if opt["truth"] else None
-    lever = None if opt["lever_arm_b_m"] is None else np.asarray(opt["lever_arm_b_m"], float)
-    if lever is not None and lever.shape != (3,):
-        raise ConfigError("config key 'dataset.options.lever_arm_b_m': needs 3 values")
+    week = _opt_number(opt, "week", int)
+    rate_hz = None if opt["rate_hz"] is None else _opt_number(opt, "rate_hz", positive=True)
+    lever = _opt_vector(opt, "lever_arm_b_m")
+    paths = {key: _opt_path(opt, key) for key in ("imu", "gnss", "truth")}
+    imu = kfgins.read_kfgins_imu(paths["imu"], week, rate_hz=rate_hz)
+    gnss = kfgins.read_kfgins_gnss(paths["gnss"], week)
+    truth = kfgins.read_kfgins_nav(paths["truth"]) if paths["truth"] else None
     meta = {"source": f"KF-GINS text files {opt['imu']}, {opt['gnss']}", "licence": "see the data set",
             "truth_source": opt["truth"] or "none", "gps_week": week, **_rates(imu, gnss)}
     return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=lever, meta=meta,
