@@ -16,6 +16,10 @@ Phone sensor time stamps jitter by milliseconds around a nominal interval and sa
 The IMU–GNSS clock offset is estimated by cross-correlating a GNSS-derived signal with the same quantity from
 the IMU (:func:`estimate_clock_offset`): the turn rate (course rate of the GNSS velocity vs the gyro rate about
 the mean gravity direction) or the horizontal acceleration magnitude; both need no mounting knowledge.
+Caveat of ``turn_rate``: the course of a point ahead of the rear axle leads the heading (sideslip β ≈ L ψ̇ / v, so
+the course rate ≈ ψ̇(t + L/v)); the estimate is then biased by about -L/v. Measured on ``hguide-motox`` against the
+EXACT truth trajectory (true offset 0): turn_rate -0.36 s (100 Hz truth), -0.51 s (1 Hz); acc_h -0.01 s.
+Use ``acc_h`` for a car unless the IMU sits at the rear axle.
 """
 
 from __future__ import annotations
