@@ -67,6 +67,18 @@ def test_imu_rate_output_follows_the_truth(noise_free):
     assert np.max(np.abs(e[["pos_n", "pos_e", "pos_d"]].to_numpy())) < ATOL_POS_NOISE_FREE_M
 
 
+def test_keyframes_are_inserted_where_epochs_are_sparse():
+    """Inside a GNSS outage with NHC off there are no epochs for 20 s: keyframes still come at keyframe_rate_hz."""
+    outage = (1060.0, 1080.0)
+    data = simulate_drive(duration_s=100.0, seed=9, outages=[outage])
+    cfg = _with_constraints(_cfg(keyframe_rate_hz=2.0, smoothed_output=False), nhc=False, zupt=False)
+    sol = run_isam2(data, cfg, progress=False)
+    t = sol.traj[S.T].to_numpy()
+    assert np.max(np.diff(t)) <= 0.5 + 1e-6
+    inside = (t > outage[0]) & (t < outage[1])
+    assert inside.sum() >= 38
+
+
 def test_earth_rate_is_worth_metres_in_a_60_s_outage():
     """60 s without GNSS, error-free IMU, 49° N, true initial state: with Earth rate and Coriolis in the
     preintegration the drift is cm, without it metres.
