@@ -37,13 +37,20 @@ def evaluate_files(solution_path: str | Path, reference_path: str | Path, out_di
 
     The reference is a solution CSV or a truth CSV in fgnav's schema, at the same point as the solution (no lever
     arm is applied); sections other than ``all``/``converged`` are not known here. With ``out_dir`` the folder
-    receives ``metrics.json`` and ``table.md`` (atomically). Bad files raise :class:`fgnav.schema.InputError`.
+    receives ``metrics.json`` and ``table.md`` (atomically). Bad files, and a solution with no epoch inside the
+    reference's time span, raise :class:`fgnav.schema.InputError`.
     """
     from ..io.solution import read_reference_file, solution_from_csv
     from ..util import atomic_write_text, write_json
 
     solution = solution_from_csv(solution_path)
     truth = read_reference_file(reference_path)
+    t_sol = solution.traj[S.T].to_numpy(float)
+    t_ref = truth[S.T].to_numpy(float)
+    if not ((t_sol >= t_ref[0]) & (t_sol <= t_ref[-1])).any():
+        raise S.InputError(f"no epoch ({t_sol[0]:.3f} .. {t_sol[-1]:.3f} s) inside the reference's time span "
+                         f"({t_ref[0]:.3f} .. {t_ref[-1]:.3f} s, {reference_path}): different clocks or files?",
+                         str(solution_path), S.T)
     empty_imu = pd.DataFrame({c: pd.Series(dtype=float) for c in S.IMU_REQUIRED})
     empty_gnss = pd.DataFrame({c: pd.Series(dtype=float) for c in S.GNSS_REQUIRED})
     data = Dataset(name=Path(reference_path).stem, imu=empty_imu, gnss=empty_gnss, truth=truth,
