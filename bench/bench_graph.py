@@ -180,7 +180,8 @@ def _dataset_row(name: str, overrides: dict) -> list[str]:
             o = m.get("outages")
             out = (f"{o['mean_max_horizontal_m']:.2f} / {o['worst_max_horizontal_m']:.2f}" if o and
                    o.get("mean_max_horizontal_m") is not None else "-")
-            rows.append(f"| {name} | {label} | {h['rms']:.2f} | {h['p95']:.2f} | {c['up_m']['rms']:.2f} | "
+            vel = max(c[k]["rms"] for k in ("vel_north_mps", "vel_east_mps", "vel_up_mps"))
+            rows.append(f"| {name} | {label} | {h['rms']:.2f} | {h['p95']:.2f} | {c['up_m']['rms']:.2f} | {vel:.3f} | "
                         f"{c['roll_deg']['rms']:.3f} | {c['pitch_deg']['rms']:.3f} | {c['heading_deg']['rms']:.3f} | "
                         f"{out} | {wall:.1f} |")
     return rows
@@ -191,9 +192,9 @@ def bench_datasets(names: list[str], overrides: dict) -> None:
         print(f"config overrides: {overrides}")
     print("## filter vs smoother (section: converged = alignment + 60 s to the end; outages: mean / worst of the "
           "per-outage maximum horizontal error)")
-    print("| dataset | solution | horiz RMS m | horiz p95 m | up RMS m | roll ° | pitch ° | heading ° | outage max "
-          "mean / worst m | wall s |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| dataset | solution | horiz RMS m | horiz p95 m | up RMS m | vel RMS m/s (worst axis) | roll ° | pitch ° | "
+          "heading ° | outage max mean / worst m | wall s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name in names:
         try:
             for row in _dataset_row(name, overrides):
