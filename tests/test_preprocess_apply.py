@@ -144,8 +144,9 @@ def _white_only(sim, seed=11):
     rng = np.random.default_rng(seed)
     noisy = perfect.copy()
     dt = 1.0 / MOTOX.rate_hz
-    noisy[S.GYRO] = perfect[S.GYRO].to_numpy() + rng.standard_normal((len(perfect), 3)) * MOTOX.gyro_wn_radps_rthz / np.sqrt(dt)
-    noisy[S.ACC] = perfect[S.ACC].to_numpy() + rng.standard_normal((len(perfect), 3)) * MOTOX.acc_wn_mps2_rthz / np.sqrt(dt)
+    n = len(perfect)
+    noisy[S.GYRO] = perfect[S.GYRO].to_numpy() + rng.standard_normal((n, 3)) * MOTOX.gyro_wn_radps_rthz / np.sqrt(dt)
+    noisy[S.ACC] = perfect[S.ACC].to_numpy() + rng.standard_normal((n, 3)) * MOTOX.acc_wn_mps2_rthz / np.sqrt(dt)
     return replace(sim, imu=noisy), perfect
 
 

@@ -7,8 +7,8 @@
 2. ``phone_gnss`` — velocity for phone fixes that carry only speed and course
    (:func:`fgnav.preprocess.phone_gnss.phone_fixes_to_gnss`, thesis §6.2.1);
 3. ``clock``      — IMU–GNSS clock offset by cross-correlation (:func:`fgnav.preprocess.timebase.
-   estimate_clock_offset`); with ``mode = "correct"`` the IMU stamps are moved onto the GNSS clock,
-   ``t_imu ← t_imu + offset``;
+   estimate_clock_offset`); with ``mode = "correct"`` the IMU stamps are moved onto the GNSS clock
+   (``t_imu ← t_imu + offset``);
 4. ``static``     — first static period (:func:`fgnav.preprocess.static_calibration.detect_static`), turn-on biases
    by thesis eqs. 4.16-4.17 with the coarse levelling (gyro: the static mean minus the Earth rate about the measured
    down axis, ``b_g = ω̄ − (−Ω sin φ) d_b``; the north Earth-rate part Ω cos φ stays in it, since the heading is
