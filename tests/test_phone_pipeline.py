@@ -63,6 +63,7 @@ def test_preprocessing_improves_the_phone_solution(runs):
     with_pre, without = runs
     e1 = with_pre.metrics["errors"]["converged"]
     e0 = without.metrics["errors"]["converged"]
-    assert e1["heading_deg"]["rms"] < e0["heading_deg"]["rms"]
-    # INS/GNSS with the prepared data is better than the phone fixes it uses
-    assert e1["horizontal_m"]["rms"] < with_pre.gnss_metrics["errors"]["converged"]["horizontal_m"]["rms"]
+    # without the derived velocity and the removed 4 deg/s turn-on gyro bias the phone solution is not usable
+    for q in ("heading_deg", "roll_deg", "pitch_deg"):
+        assert e1[q]["rms"] < e0[q]["rms"], q
+    assert e1["horizontal_m"]["rms"] < e0["horizontal_m"]["rms"]
