@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pickle
 import resource
 import subprocess
@@ -71,6 +72,7 @@ def _child(backend: str, data_path: str, nhc_factor: str, smoother: str) -> None
     rss0 = _maxrss_mb()
     cfg = _speed_config(nhc_factor, smoother)
     tic = time.perf_counter()
+    cpu0 = time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sol = (run_isam2 if backend == "isam2" else run_batch)(data, cfg, progress=False)
@@ -78,6 +80,8 @@ def _child(backend: str, data_path: str, nhc_factor: str, smoother: str) -> None
     info = sol.info
     out = {"backend": backend, "wall_s": wall, "duration_s": data.duration_s,
            "causal_s": info.get("causal_wall_time_s"), "smoothing_s": info.get("smoothing_wall_time_s"),
+           "causal_cpu_s": info.get("causal_cpu_time_s"), "smoothing_cpu_s": info.get("smoothing_cpu_time_s"),
+           "batch_cpu_s": info.get("batch_cpu_time_s"), "wall_cpu_s": time.process_time() - cpu0,
            "batch_lm_s": info.get("batch_wall_time_s"), "n_keyframes": info["n_keyframes"],
            "n_factors": info["n_factors"], "latency_solver_ms": info.get("latency_solver_ms"),
            "latency_epoch_ms": info.get("latency_epoch_ms"), "latency_cpu_ms": info.get("latency_solver_cpu_ms"), "blocks": info.get("latency_blocks"),
@@ -105,8 +109,10 @@ def bench_speed(hours: float) -> None:
         r = _run_child("isam2", path)
         lat, ep = r["latency_solver_ms"], r["latency_epoch_ms"]
         rt = r["duration_s"] / r["causal_s"]
-        print(f"isam2 causal pass: {r['causal_s']:.1f} s for {r['duration_s']:.0f} s of data = {rt:.0f}x real time "
-              f"(target >= 100x); keyframes {r['n_keyframes']}, factors {r['n_factors']}")
+        print(f"isam2 causal pass: {r['causal_s']:.1f} s wall for {r['duration_s']:.0f} s of data = {rt:.0f}x real time "
+              f"(target >= 100x); CPU {r['causal_cpu_s']:.1f} s = {r['duration_s'] / r['causal_cpu_s']:.0f}x; "
+              f"keyframes {r['n_keyframes']}, factors {r['n_factors']}")
+        print(f"  load average while running: {os.getloadavg()[0]:.1f} (2 cores shared with other sessions)")
         print(f"  solver latency per keyframe: p50 {lat['p50']:.2f} ms, p95 {lat['p95']:.2f} ms, max {lat['max']:.2f} ms "
               f"(targets p95 <= 5 ms, max <= 50 ms)")
         print(f"  whole keyframe (preintegration + factors + solver + output): p50 {ep['p50']:.2f} ms, "
@@ -118,12 +124,14 @@ def bench_speed(hours: float) -> None:
         for b in r["blocks"]:
             print(f"    {b['block']:2d} | {b['n']:5d} | {b['p50_ms']:.2f} / {b['p95_ms']:.2f} / {b['max_ms']:.2f} | "
                   f"{b['cpu_p50_ms']:.2f} / {b['cpu_p95_ms']:.2f} / {b['cpu_max_ms']:.2f}")
-        print(f"  final smoothing of the whole graph: {r['smoothing_s']:.1f} s; isam2 total wall {r['wall_s']:.1f} s")
+        print(f"  final smoothing of the whole graph: {r['smoothing_s']:.1f} s wall, {r['smoothing_cpu_s']:.1f} s CPU; "
+              f"isam2 total wall {r['wall_s']:.1f} s")
         print(f"  peak memory (process, incl. data): {r['maxrss_mb']:.0f} MB (after loading data "
               f"{r['maxrss_before_mb']:.0f} MB) (target <= 1024 MB)")
         b = _run_child("batch", path)
-        print(f"batch: total {b['wall_s']:.1f} s (causal initialisation {b['causal_s']:.1f} s + LM and marginals "
-              f"{b['batch_lm_s']:.1f} s) (target <= 120 s); peak memory {b['maxrss_mb']:.0f} MB")
+        print(f"batch: total {b['wall_s']:.1f} s wall / {b['wall_cpu_s']:.1f} s CPU (causal initialisation "
+              f"{b['causal_s']:.1f} s + LM and marginals {b['batch_lm_s']:.1f} s wall, {b['batch_cpu_s']:.1f} s CPU) "
+              f"(target <= 120 s); peak memory {b['maxrss_mb']:.0f} MB")
 
 
 def bench_nhc() -> None:

@@ -1122,15 +1122,19 @@ def _base_info(nav: GraphNavigator, res: _Causal) -> dict:
 def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: InitialState | None = None) -> Solution:
     """The ``isam2`` backend: filtered output per keyframe (``traj``) and, at the end, the smoothed trajectory."""
     tic = time.perf_counter()
+    cpu0 = time.process_time()
     nav = GraphNavigator(dataset, cfg, initial)
     res = nav.run(progress)
     t_causal = time.perf_counter() - tic
     info = _base_info(nav, res)
     info["causal_wall_time_s"] = t_causal
+    info["causal_cpu_time_s"] = time.process_time() - cpu0
     traj = _filtered_solution(nav, res, "isam2")
     smoothed = None
     if cfg.graph.smoothed_output:
+        cpu1 = time.process_time()
         est, Pp, Pv = _smooth(nav, res, info, "isam2")
+        info["smoothing_cpu_time_s"] = time.process_time() - cpu1
         smoothed = Solution("isam2-smoothed", _values_to_frame(nav, est, Pp, Pv), alignment_time_s=nav.init.t_s,
                             wall_time_s=info["smoothing_wall_time_s"], info={"source": "final iSAM2 over all factors"})
         if res.lever_key is not None:
@@ -1142,11 +1146,15 @@ def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
 def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: InitialState | None = None) -> Solution:
     """The ``batch`` backend: Levenberg–Marquardt over the whole graph, initialised from the causal iSAM2 run."""
     tic = time.perf_counter()
+    cpu0 = time.process_time()
     nav = GraphNavigator(dataset, cfg, initial)
     res = nav.run(progress)
     info = _base_info(nav, res)
     info["causal_wall_time_s"] = time.perf_counter() - tic
+    info["causal_cpu_time_s"] = time.process_time() - cpu0
+    cpu1 = time.process_time()
     est, Pp, Pv = _smooth(nav, res, info, "lm")
+    info["batch_cpu_time_s"] = time.process_time() - cpu1
     if res.lever_key is not None:
         info["lever_arm_smoothed_b_m"] = np.asarray(est.atPoint3(res.lever_key)).tolist()
     return Solution("batch", _values_to_frame(nav, est, Pp, Pv), alignment_time_s=nav.init.t_s,
