@@ -136,3 +136,23 @@ def test_epoch_stream_contents_and_exact_segments():
     speeds = np.linalg.norm(traj.vel_ecef(np.array([e.t_s for e in zupt])), axis=1)
     assert zupt and speeds.max() < cfg.aiding.constraints.zupt_gnss_speed_mps
     assert info["measurement_counts"]["gnss_pos"] == sum(e.gnss for e in epochs)
+
+
+def test_static_tilt_error_is_horizontal_acc_bias_over_g():
+    """The relation the EKF's correlated initial covariance uses: δθ_N = δb_E^n / g, δθ_E = −δb_N^n / g."""
+    from fgnav.rotations import log_so3
+    traj = short_drive()
+    b_acc = (2e-3 * 9.81, -1e-3 * 9.81, 0.5e-3 * 9.81)
+    ds, _ = make_dataset(traj, simi.PERFECT.replace(acc_turn_on_mean_mps2=b_acc), simg.PERFECT, seed=8)
+    init = align(ds, Config())
+    tb = init.info["tilt_bias_correlated"]
+    a, b = init.info["static_period_s"]
+    t_mid = np.array([0.5 * (a + b)])
+    R_true = traj.R_ned_b(t_mid)[0]
+    R_s = np.asarray(tb["R_ned_b_static"])
+    d_theta = log_so3(R_true @ R_s.T)                    # R_true = Exp(δθ) R̂
+    d_b_n = R_s @ (np.asarray(b_acc) - init.acc_bias_mps2)
+    g = tb["gravity_mps2"]
+    np.testing.assert_allclose(d_theta[:2], [d_b_n[1] / g, -d_b_n[0] / g], atol=2e-3 * DEG)
+    assert abs(d_theta[0]) > 0.05 * DEG      # the bias is visible as tilt
+    assert init.sigma_att_rad[0] < Config().alignment.sigma_roll_pitch_deg * DEG

@@ -10,7 +10,9 @@
    - Coarse roll/pitch from its mean specific force: pitch = atan2(f_x, √(f_y²+f_z²)), roll = atan2(−f_y, −f_z)
      (body FRD; thesis: f_y = g sin pitch, f_x = −g sin roll in its right-forward-up frame).
    - Turn-on biases (thesis): b_g = mean(ω̃) − R_b_n ω_ie^n, b_a = mean(f̃) − R_b_n (0, 0, −g) (only the component
-     along gravity is observable; the horizontal part is absorbed by the tilt).
+     along gravity is observable; the horizontal part is absorbed by the tilt, whose error is then the horizontal
+     bias / g: ``info["tilt_bias_correlated"]`` lets a backend build that correlation into its initial covariance,
+     and the tilt sigma is that of the bias / g plus the noise of the mean instead of ``sigma_roll_pitch_deg``).
    - The attitude is carried from the end of the static period to the alignment epoch by integrating the
      bias-corrected gyros (Earth rate removed); the heading at the static period follows from the one at the
      alignment epoch, and the Earth-rate part of the gyro bias is recomputed with it (two passes).
@@ -43,6 +45,8 @@ from .noise import to_si
 MAX_BRIDGE_S = 120.0
 #: window before the alignment epoch for the yaw-rate check and the quasi-static tilt [s]
 YAW_WINDOW_S = 1.0
+#: smallest tilt sigma beyond the accelerometer-bias part after a static alignment [rad] (0.005 deg)
+TILT_NOISE_FLOOR_RAD = 0.005 * DEG
 
 
 def _omega_ie_ned(lat_rad: float) -> np.ndarray:
@@ -230,6 +234,11 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
             info["gyro_bias_source"] = "zero (estimate_gyro_bias_from_static = false)"
         ba = f_mean - R_s.T @ np.array([0.0, 0.0, -grav])
         info["acc_bias_source"] = "static mean minus gravity (component along gravity only)"
+        # the static tilt absorbs the horizontal accelerometer bias: tilt error = bias / g (perfectly correlated),
+        # plus the noise of the mean; a backend can build the correlated initial covariance from these
+        tilt_noise = float(np.max(acc[a:b + 1].std(axis=0)) / np.sqrt(n_s) / grav)
+        info["tilt_bias_correlated"] = {"R_ned_b_static": R_s.tolist(), "gravity_mps2": grav,
+                                        "tilt_noise_sigma_rad": max(3.0 * tilt_noise, TILT_NOISE_FLOOR_RAD)}
         roll_a, pitch_a = R_to_euler(R_a)[:2]
         info["heading_at_static_deg"] = heading_static / DEG
     else:
@@ -268,7 +277,16 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     info["acc_bias_mg"] = (ba / 9.80665e-3).tolist()
 
     sig_pos = np.maximum(ac.sigma_pos_m, g.sigma_ned_m[k_fix])
-    sig_att = np.array([ac.sigma_roll_pitch_deg * DEG, ac.sigma_roll_pitch_deg * DEG, sig_heading])
+    sig_tilt = ac.sigma_roll_pitch_deg * DEG
+    tb = info.get("tilt_bias_correlated")
+    if tb is not None and ac.roll_deg is None and ac.pitch_deg is None:
+        # marginal of the static tilt: horizontal accelerometer bias / g and the noise of the mean
+        sig_tilt = float(np.hypot(np.max(sig_ba[:2]) / tb["gravity_mps2"], tb["tilt_noise_sigma_rad"]))
+        info["tilt_sigma_source"] = "static: accelerometer turn-on sigma / g and the noise of the mean"
+    else:
+        info.pop("tilt_bias_correlated", None)
+        info["tilt_sigma_source"] = "config sigma_roll_pitch_deg"
+    sig_att = np.array([sig_tilt, sig_tilt, sig_heading])
     info["sigma_heading_deg"] = float(sig_heading / DEG)
     return InitialState(t_s=t_state, lat_rad=float(lat), lon_rad=float(lon), h_m=float(h), vel_ned_mps=v_imu,
                         R_ned_b=R_n_b, gyro_bias_radps=bg, acc_bias_mps2=ba, sigma_pos_ned_m=sig_pos,
