@@ -123,9 +123,10 @@ def _cut_last_line(path: str | Path, whitespace: bool) -> int | None:
     """0-based index of the file's last line if it was cut while being written, else None.
 
     Evidence of a cut: the last line has no line end AND has fewer fields than the line before, or its last field
-    has fewer decimals than that field on each of the five lines before (a cut inside an earlier field leaves
-    fewer fields; only a cut inside the last field can still read as a valid number). A complete last line
-    without a line end (the onavdata files end so) is kept.
+    is empty or has fewer decimals than that field on any of the five lines before (a cut inside an earlier field
+    leaves fewer fields; only a cut inside the last field can still read as a valid number). A complete last line
+    without a line end (the onavdata files end so) is kept, except in shortest-repr formats where a short last value
+    is indistinguishable from a cut one: it is dropped too (with the warning) rather than risk a cut number.
     """
     path = Path(path)
     if path.suffix == ".zip":
@@ -146,9 +147,9 @@ def _cut_last_line(path: str | Path, whitespace: bool) -> int | None:
     prev = [split(s) for s in before if s.strip()]
     if not prev or not last:
         return None
-    if len(last) < len(prev[-1]):
+    if len(last) < len(prev[-1]) or (not last[-1] and all(p[-1] for p in prev)):
         return data.count(b"\n")
-    if all(len(p) == len(last) for p in prev) and _decimals(last[-1]) < min(_decimals(p[-1]) for p in prev):
+    if all(len(p) == len(last) for p in prev) and _decimals(last[-1]) < max(_decimals(p[-1]) for p in prev):
         return data.count(b"\n")
     return None
 
