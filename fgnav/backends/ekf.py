@@ -205,9 +205,6 @@ def _initial(init: InitialState, calib: Calib, cfg: Config, layout: Layout, nois
     if layout.n_core >= 21:
         P[Err.SA, Err.SA] = np.eye(3) * noise.acc_sf_sigma**2
         P[Err.SG, Err.SG] = np.eye(3) * noise.gyro_sf_sigma**2
-    tb = init.info.get("tilt_bias_correlated")
-    if tb is not None:
-        _correlate_tilt_and_bias(P, tb, init, R_e_n, layout)
     cc = cfg.aiding.constraints
     if layout.lever is not None:
         P[layout.lever, layout.lever] = np.eye(3) * cfg.aiding.gnss.lever_arm_sigma_m**2
@@ -216,27 +213,6 @@ def _initial(init: InitialState, calib: Calib, cfg: Config, layout: Layout, nois
     if layout.nhc_point is not None:
         P[layout.nhc_point, layout.nhc_point] = np.eye(3) * cc.nhc_point_sigma_m**2
     return nom, P
-
-
-def _correlate_tilt_and_bias(P: np.ndarray, tb: dict, init: InitialState, R_e_n: np.ndarray, layout: Layout) -> None:
-    """Initial covariance of a static alignment, where the tilt absorbed the horizontal accelerometer bias.
-
-    At the static period −[f^n ×] δθ = R_n_b δb (no apparent acceleration), i.e. δθ_N = δb_E / g,
-    δθ_E = −δb_N / g with δb^n = R_n_b,static δb; plus the independent noise of the mean and the heading sigma.
-    The NED misalignment is carried unchanged to the alignment epoch by the gyro integration.
-    """
-    R_s = np.asarray(tb["R_ned_b_static"], float)
-    M = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]) @ R_s / tb["gravity_mps2"]
-    blocks = [Err.BA] + ([Err.BA0] if layout.n_core == 27 else [])
-    sig_eps = tb["tilt_noise_sigma_rad"]
-    P_att_n = np.diag([sig_eps**2, sig_eps**2, float(init.sigma_att_rad[2]) ** 2])
-    for blk in blocks:
-        Sb = P[blk, blk]
-        P_att_n = P_att_n + M @ Sb @ M.T
-        C = R_e_n @ M @ Sb
-        P[Err.ATT, blk] = C
-        P[blk, Err.ATT] = C.T
-    P[Err.ATT, Err.ATT] = R_e_n @ P_att_n @ R_e_n.T
 
 
 def _H_of(lin, layout: Layout) -> np.ndarray:

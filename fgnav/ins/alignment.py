@@ -11,8 +11,11 @@
      (body FRD; thesis: f_y = g sin pitch, f_x = −g sin roll in its right-forward-up frame).
    - Turn-on biases (thesis): b_g = mean(ω̃) − R_b_n ω_ie^n, b_a = mean(f̃) − R_b_n (0, 0, −g) (only the component
      along gravity is observable; the horizontal part is absorbed by the tilt, whose error is then the horizontal
-     bias / g: ``info["tilt_bias_correlated"]`` lets a backend build that correlation into its initial covariance,
-     and the tilt sigma is that of the bias / g plus the noise of the mean instead of ``sigma_roll_pitch_deg``).
+     bias / g: ``info["tilt_bias_correlated"]`` holds what a backend needs to build that correlation into its
+     initial covariance, and the tilt sigma is that of the bias / g plus the noise of the mean instead of
+     ``sigma_roll_pitch_deg``). The ekf backend does not use the correlation: on the HGuide drive and on simulated
+     drives it changed nothing measurable or made the first minutes worse, and it would set ekf apart from the
+     graph backends, which start from the same marginal sigmas.
    - The attitude is carried from the end of the static period to the alignment epoch by integrating the
      bias-corrected gyros (Earth rate removed); the heading at the static period follows from the one at the
      alignment epoch, and the Earth-rate part of the gyro bias is recomputed with it (two passes).
