@@ -62,11 +62,17 @@ def _metres(a, b):
     return np.column_stack([dn, de, a[S.H].to_numpy() - b[S.H].to_numpy()])
 
 
-@pytest.mark.parametrize("smoother", ["fixed_lag", "full"])
-def test_batch_agrees_with_the_final_isam2_estimate(smoother):
-    """Same factors, two solvers (converged iSAM2 and Levenberg–Marquardt): the same optimum to 1e-6."""
+@pytest.mark.parametrize("smoother,calibrate", [("fixed_lag", False), ("full", False), ("fixed_lag", True)])
+def test_batch_agrees_with_the_final_isam2_estimate(smoother, calibrate):
+    """Same factors, two solvers (converged iSAM2 and Levenberg–Marquardt): the same optimum to 1e-6 (also with
+    the lever arm, mounting and NHC point estimated: both alternate solve and refit the same way)."""
     data = _drive(11)
     cfg = _cfg(smoother=smoother)
+    if calibrate:
+        a = cfg.aiding
+        cfg = replace(cfg, aiding=replace(a, gnss=replace(a.gnss, estimate_lever_arm=True),
+                                          constraints=replace(a.constraints, policy="always", estimate_mounting=True,
+                                                              estimate_nhc_point=True)))
     inc = run_isam2(data, cfg, progress=False).smoothed.traj
     bat = run_batch(data, cfg, progress=False).traj
     assert len(inc) == len(bat)
