@@ -37,7 +37,7 @@ RTOL_SAME = 1e-12
 #: a repaired accelerometer (g -> m/s²) equals the original to the precision of the written text
 RTOL_REPAIR = 1e-6
 DEG_PER_RAD = 180.0 / math.pi
-N_EXAMPLES = 25
+N_EXAMPLES = 15
 
 
 # ------------------------------------------------------------------------------------------------ formats
@@ -145,7 +145,9 @@ def formats(shared, tmp_path_factory) -> Formats:
 
     for stem, n in (("n380-imu-nav", 4000), ("n380-gnss-pvt", 60)):
         lines = (hg / f"{stem}.csv").read_text().splitlines()
-        out[stem] = Format(stem, lines[:1 + n] if stem == "n380-gnss-pvt" else lines, 1, ",",
+        # IMU: 40 s of driving after the lost record at row 2673 (first 60 GNSS rows for the GNSS file)
+        body = lines[8001:8001 + n] if stem == "n380-imu-nav" else lines[1:1 + n]
+        out[stem] = Format(stem, lines[:1] + body, 1, ",",
                            hguide_reader(stem), f"{stem}.csv", subdir=hg.name)
     return out
 

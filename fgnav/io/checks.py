@@ -10,8 +10,8 @@ cross-checks the two streams of one dataset. Each check either passes, repairs w
 IMU (mean rates, body frame; needs :data:`MIN_ROWS_STATS` rows for the statistics)
     * Specific force: on or near the Earth's surface a vehicle's specific force magnitude has a median within a
       few per cent of g (accelerations are brief and small against 9.8 m/s²; the drives here give 9.83-9.98).
-      Median ``|f|`` in [:data:`ACC_MEDIAN_G_MIN`, :data:`ACC_MEDIAN_G_MAX`] (≈ 1) with a tight spread (10th
-      percentile above :data:`ACC_G_P10_MIN_FRACTION` × the median) means the file holds g: REPAIRED
+      Median ``|f|`` in [:data:`ACC_MEDIAN_G_MIN`, :data:`ACC_MEDIAN_G_MAX`] (≈ 1) with gravity's signature (the
+      mean vector's norm at least :data:`ACC_GRAVITY_MEAN_FRACTION_MIN` × the median) means the file holds g: REPAIRED
       by × 9.80665 m/s²/g (the definition of the unit) with a warning. Median outside
       [:data:`ACC_MEDIAN_MIN_MPS2`, :data:`ACC_MEDIAN_MAX_MPS2`] otherwise is an error (zeros: gravity removed or no
       sensor; ≈ 980/1000: cm/s² or mg; ≈ 32: ft/s²; any other: a wrong column).
@@ -59,9 +59,10 @@ ACC_MEDIAN_MAX_MPS2 = 12.5
 #: median specific-force magnitude of data in g [g]
 ACC_MEDIAN_G_MIN = 0.8
 ACC_MEDIAN_G_MAX = 1.25
-#: data in g are tight around 1: their 10th percentile is above this fraction of the median (0.86-0.93 on the
-#: drives here); gravity-free (linear) accelerations with a median near 1 m/s² spread down to 0 and are not g
-ACC_G_P10_MIN_FRACTION = 0.7
+#: gravity dominates a specific force: the norm of its mean vector is this fraction of the median magnitude or more
+#: (0.98-1.00 on the drives here, also over any 40 s); gravity-free (linear) accelerations, whose median can be
+#: near 1 m/s², average out to a small mean vector and are never taken for g
+ACC_GRAVITY_MEAN_FRACTION_MIN = 0.9
 #: median and 99th-percentile angular-rate magnitude above which rad/s is implausible [rad/s]
 GYRO_MEDIAN_MAX_RADPS = 1.0
 GYRO_P99_MAX_RADPS = 8.0
@@ -130,8 +131,8 @@ def check_imu_units(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> 
                          f"corrupt row?", source, col, k + row_offset)
     if len(df) >= MIN_ROWS_STATS:
         f_med = float(np.median(f))
-        f_p10 = float(np.percentile(f, 10.0))
-        if ACC_MEDIAN_G_MIN <= f_med <= ACC_MEDIAN_G_MAX and f_p10 > ACC_G_P10_MIN_FRACTION * f_med:
+        gravity_like = float(np.linalg.norm(acc.mean(axis=0))) >= ACC_GRAVITY_MEAN_FRACTION_MIN * f_med
+        if ACC_MEDIAN_G_MIN <= f_med <= ACC_MEDIAN_G_MAX and gravity_like:
             df = df.copy()
             for c in S.ACC:
                 df[c] = df[c].to_numpy(float) * STANDARD_GRAVITY_MPS2
