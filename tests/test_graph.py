@@ -12,7 +12,6 @@ from fgnav import schema as S
 from fgnav.backends.graph import (GraphNavigator, GraphSolverError, _with_recovery, gnss_velocity_lever_factor,
                                   nhc_installation_factor, nhc_sqrt_information, run_batch, run_isam2)
 from fgnav.config import Config, ConfigError, config_from_dict
-from fgnav.config.sensors import AidingConfig, ConstraintConfig, GnssAidingConfig
 from fgnav.rotations import euler_to_R
 from test_graph_sim import TACTICAL, simulate_drive, truth_errors, truth_initial_state
 
