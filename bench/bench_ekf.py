@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -178,7 +179,7 @@ def bench_outage() -> None:
 
 # --- speed -------------------------------------------------------------------------------------------------------
 
-def _speed_child(hours: float, backend: str, output: str, n_states: int, repeats: int) -> dict:
+def _speed_child(hours: float, backend: str, output: str, n_states: int, repeats: int, cov_dt: float) -> dict:
     warnings.simplefilter("ignore")
     t0 = time.perf_counter()
     dcfg = DatasetConfig(name="sim-speed", kind="sim",
@@ -187,15 +188,16 @@ def _speed_child(hours: float, backend: str, output: str, n_states: int, repeats
     ds = load_dataset(dcfg)
     t_gen = time.perf_counter() - t0
     cfg = Config()
-    cfg = _with(cfg, "ekf", output=output, n_states=n_states)
+    cfg = _with(cfg, "ekf", output=output, n_states=n_states, cov_interval_s=cov_dt)
     cfg = replace(cfg, imu=replace(cfg.imu, gyro_arw_deg_rthr=0.04, acc_vrw_mps_rthr=0.03))
     fn = run if backend == "ekf" else run_rts
     fn(ds, cfg, progress=False)  # warm-up (numba cache)
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         sol = fn(ds, cfg, progress=False)
         times.append(time.perf_counter() - t1)
+        cpu.append(time.process_time() - c1)
     rss_after = _maxrss_mb()
     import tracemalloc  # noqa: PLC0415
     tracemalloc.start()
@@ -203,21 +205,25 @@ def _speed_child(hours: float, backend: str, output: str, n_states: int, repeats
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     return {"data_s": ds.duration_s, "imu_rate_hz": ds.imu_rate_hz, "gen_s": t_gen, "times_s": times,
-            "median_s": float(np.median(times)), "peak_mb": rss_after, "backend_peak_mb": peak / 2**20,
+            "median_s": float(np.median(times)), "cpu_median_s": float(np.median(cpu)), "peak_mb": rss_after,
+            "load_avg_1min": os.getloadavg()[0], "backend_peak_mb": peak / 2**20,
             "n_out": len(sol.traj)}
 
 
 def bench_speed(hours: float, repeats: int) -> None:
     print(f"## speed: {hours:.2f} h simulated drive, 200 Hz IMU (HG4930), 1 Hz GNSS; median of {repeats} runs after "
           f"a warm-up; each case in its own process (peak RSS includes data generation)")
-    for backend, output, n in (("ekf", "gnss", 15), ("ekf", "gnss", 21), ("ekf", "gnss", 27), ("ekf", "imu", 15),
-                               ("ekf-rts", "gnss", 15), ("ekf-rts", "gnss", 27)):
+    for backend, output, n, cov_dt in (("ekf", "gnss", 15, 0.0), ("ekf", "gnss", 21, 0.0), ("ekf", "gnss", 27, 0.0),
+                                       ("ekf", "gnss", 27, 0.02), ("ekf", "imu", 15, 0.0),
+                                       ("ekf-rts", "gnss", 15, 0.0), ("ekf-rts", "gnss", 27, 0.0)):
         cmd = [sys.executable, __file__, "_speed_child", "--hours", str(hours), "--backend", backend, "--output",
-               output, "--n-states", str(n), "--repeats", str(repeats)]
+               output, "--n-states", str(n), "--repeats", str(repeats), "--cov-interval", str(cov_dt)]
         out = subprocess.run(cmd, capture_output=True, text=True, check=True)
         r = json.loads(out.stdout.strip().splitlines()[-1])
-        print(f"{backend} n_states={n} output={output}: median {r['median_s']:.1f} s for {r['data_s']:.0f} s "
-              f"of data = {r['data_s'] / r['median_s']:.0f}x real time (runs {np.round(r['times_s'], 1).tolist()}), "
+        print(f"{backend} n_states={n} output={output} cov_interval_s={cov_dt}: median {r['median_s']:.1f} s for {r['data_s']:.0f} s "
+              f"of data = {r['data_s'] / r['median_s']:.0f}x real time (runs {np.round(r['times_s'], 1).tolist()}; "
+              f"CPU {r['cpu_median_s']:.1f} s = {r['data_s'] / r['cpu_median_s']:.0f}x; load avg "
+              f"{r['load_avg_1min']:.1f}), "
               f"peak RSS {r['peak_mb']:.0f} MB (process, incl. simulating the data), backend's own peak "
               f"allocation {r['backend_peak_mb']:.0f} MB (tracemalloc), {r['n_out']} output rows")
     print("target: >= 120x real time (<= 30 s per hour), peak memory <= 1 GB")
@@ -233,9 +239,10 @@ def main(argv=None) -> None:
     ap.add_argument("--backend", default="ekf")
     ap.add_argument("--output", default="gnss")
     ap.add_argument("--n-states", type=int, default=15)
+    ap.add_argument("--cov-interval", type=float, default=0.0)
     a = ap.parse_args(argv)
     if a.what == "_speed_child":
-        print(json.dumps(_speed_child(a.hours, a.backend, a.output, a.n_states, a.repeats)))
+        print(json.dumps(_speed_child(a.hours, a.backend, a.output, a.n_states, a.repeats, a.cov_interval)))
         return
     if a.what in ("exact", "all"):
         bench_exact()

@@ -273,3 +273,16 @@ def test_stop_request_gives_partial_solution_and_info_is_json():
     finally:
         runctl.clear_stop()
     assert part.info["partial"] is True and len(part.traj) < len(full.traj)
+
+
+def test_grouped_covariance_steps_match_per_sample_propagation():
+    """ekf.cov_interval_s > 0 (mean F, second-order Φ over ~20 ms) gives the same sigmas and states within 2 %."""
+    traj = short_drive(150.0)
+    ds, _ = make_dataset(traj, MATCHED_IMU, WHITE_GNSS, seed=53)
+    a = run(ds, _cfg(MATCHED_IMU.to_noise_config()), progress=False)
+    b = run(ds, _cfg(MATCHED_IMU.to_noise_config(), ekf=dict(cov_interval_s=0.02)), progress=False)
+    cols = S.POS_SIGMA + S.VEL_SIGMA + S.ATT_SIGMA
+    np.testing.assert_allclose(b.traj[cols].to_numpy(), a.traj[cols].to_numpy(), rtol=0.02)
+    _, ea, *_ = _errors(a, traj, a.alignment_time_s + 30.0)
+    _, eb, *_ = _errors(b, traj, b.alignment_time_s + 30.0)
+    np.testing.assert_allclose(eb, ea, atol=0.02)   # [m]
