@@ -100,7 +100,8 @@ def _start(folder: Path, backend: str, out: Path, *extra: str, poll: bool = True
     marker.unlink(missing_ok=True)
     cmd = [sys.executable, str(folder / "fgnav_slow.py"), "run", str(folder / f"{backend}.toml"), "--out", str(out),
            "--quiet", *extra]
-    return subprocess.Popen(cmd, env=_env(marker, poll), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), marker
+    proc = subprocess.Popen(cmd, env=_env(marker, poll), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return proc, marker
 
 
 def _wait_for(marker: Path, proc: subprocess.Popen) -> None:

@@ -143,8 +143,8 @@ def check_imu_units(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> 
         elif not ACC_MEDIAN_MIN_MPS2 <= f_med <= ACC_MEDIAN_MAX_MPS2:
             col = S.ACC[int(np.argmax(np.median(np.abs(acc), axis=0)))]
             raise InputError(f"median specific-force magnitude {f_med:.4g} m/s² is implausible (≈ 9.8 m/s² at any "
-                             f"speed on Earth; ≈ 1 would be g, ≈ 0 gravity removed, ≈ 980/1000 cm/s² or mg, ≈ 32 "
-                             f"ft/s², anything else a wrong column)", source, col)
+                             f"speed on Earth; ≈ 1 would be g, ≈ 0 gravity removed, ≈ 980/1000 cm/s² or mg, "
+                             f"≈ 32 ft/s², anything else a wrong column)", source, col)
         w_med, w_99 = float(np.median(w)), float(np.percentile(w, 99.0))
         if w_med > GYRO_MEDIAN_MAX_RADPS or w_99 > GYRO_P99_MAX_RADPS:
             col = S.GYRO[int(np.argmax(np.percentile(np.abs(gyro), 99.0, axis=0)))]
