@@ -689,3 +689,15 @@ def test_corrupted_solution_csv_names_file_column_row(formats, tmp_path, kind, k
         if kind != "extra_field":
             assert f"row {row}" in msg, msg
     _count("solution_csv", "error")
+
+
+@pytest.mark.parametrize("text", ["[Rsensor2body\n", "x = 1\n",
+                                  "[Rsensor2body]\nAngleRate = [[1, 0], [0, 1]]\nAccel = [[1, 0], [0, 1]]\n",
+                                  "[Rsensor2body]\nAngleRate = 'abc'\nAccel = 'x'\n"],
+                         ids=["bad_toml", "no_table", "2x2", "text"])
+def test_hguide_bad_meta_names_the_meta_file(tmp_path, text):
+    folder = _hguide_folder(tmp_path)
+    (tmp_path / "n380-meta.toml").write_text(text)
+    with pytest.raises(S.InputError, match=rf"file {tmp_path / 'n380-meta.toml'}"):
+        hguide.read_hguide(folder.name, root=tmp_path)
+    _count("n380-meta.toml", "error")

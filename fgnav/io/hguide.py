@@ -79,7 +79,10 @@ def read_meta(folder: Path) -> dict:
     for cand in (folder / "n380-meta.toml", folder.parent / "n380-meta.toml"):
         if cand.is_file():
             with open(cand, "rb") as fh:
-                meta = tomllib.load(fh)
+                try:
+                    meta = tomllib.load(fh)
+                except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+                    raise S.InputError(f"not valid TOML: {err}", str(cand)) from None
             meta["_path"] = str(cand)
             return meta
     raise FileNotFoundError(f"n380-meta.toml not found beside {folder}")
@@ -87,8 +90,18 @@ def read_meta(folder: Path) -> dict:
 
 def R_body_sensor(meta: dict) -> tuple[np.ndarray, np.ndarray]:
     """``(R_b_sensor_gyro, R_b_sensor_acc)`` (3, 3) from the meta's ``[Rsensor2body]`` (``x_b = R @ x_sensor``)."""
-    r = meta["Rsensor2body"]
-    return np.array(r["AngleRate"], float), np.array(r["Accel"], float)
+    out = []
+    for key in ("AngleRate", "Accel"):
+        try:
+            R = np.array(meta["Rsensor2body"][key], float)
+        except (KeyError, TypeError, ValueError) as err:
+            raise S.InputError(f"[Rsensor2body] {key}: missing or not a 3x3 matrix of numbers ({err!r})",
+                               meta.get("_path", "n380-meta.toml"), f"Rsensor2body.{key}") from None
+        if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+            raise S.InputError(f"[Rsensor2body] {key}: needs a 3x3 matrix, got shape {R.shape}",
+                               meta.get("_path", "n380-meta.toml"), f"Rsensor2body.{key}")
+        out.append(R)
+    return out[0], out[1]
 
 
 @dataclass(frozen=True)
