@@ -115,6 +115,38 @@ def test_nhc_bridges_an_outage():
     assert out[True] < out[False]
 
 
+def test_height_constraint_holds_the_height_in_an_outage():
+    """Thesis height constraint (inside outages, value and sigma of the last GNSS epoch) on a flat road: smaller
+    vertical drift. (On a slope the constraint is wrong by the height change, as the thesis's rule assumes.)"""
+    outage = (1100.0, 1160.0)
+    mems = replace(TACTICAL, acc_vrw_mps_rthr=0.1, acc_turn_on_sigma_mg=3.0, acc_bias_sigma_mg=0.5)
+    data = simulate_drive(duration_s=200.0, seed=12, noise=mems, outages=[outage], pitch_amp_rad=0.0)
+    base = replace(Config(backend="isam2", imu=mems), graph=replace(Config().graph, smoothed_output=False))
+    worst = {}
+    for height in (True, False):
+        sol = run_isam2(data, _with_constraints(base, height=height, policy="thesis"), progress=False)
+        e = truth_errors(sol.traj, data.truth)
+        t = sol.traj[S.T].to_numpy()
+        worst[height] = float(np.max(np.abs(e["pos_d"].to_numpy()[(t >= outage[0]) & (t < outage[1])])))
+        if height:
+            assert sol.info["factor_counts"].get("height", 0) >= 55
+    assert worst[True] < worst[False], worst
+
+
+def test_external_heading_is_used():
+    """Heading fixes (σ 0.05°) at every GNSS epoch: the filtered heading error stays within a few of their sigmas."""
+    data = simulate_drive(duration_s=120.0, seed=13)
+    rng = np.random.default_rng(13)
+    t_g = data.gnss[S.T].to_numpy()
+    hd = np.interp(t_g, data.truth[S.T].to_numpy(), np.unwrap(data.truth[S.ATT[2]].to_numpy() * DEG)) / DEG
+    data.gnss["heading_deg"] = np.mod(hd + rng.standard_normal(t_g.size) * 0.05, 360.0)
+    data.gnss["sigma_heading_deg"] = 0.05
+    sol = run_isam2(data, _with_constraints(_cfg(smoothed_output=False), heading=True), progress=False)
+    assert sol.info["factor_counts"].get("heading", 0) >= 90
+    e = truth_errors(sol.traj, data.truth)["heading"].to_numpy()[10:]
+    assert np.sqrt(np.mean(e**2)) < 0.1
+
+
 def test_nhc_between_factor_measures_lateral_velocity_of_the_nhc_point():
     """Constant-twist motion: the whitened NHC error is (u_y, u_z) / σ of the NHC point's velocity, vehicle axes."""
     R_v_b = euler_to_R(0.01, 0.02, -0.036)           # mounting

@@ -41,7 +41,7 @@ def _ramp(u):
     return 10 * u**3 - 15 * u**4 + 6 * u**5, 30 * u**2 - 60 * u**3 + 30 * u**4
 
 
-def _profile(tau, t_static_s, v_cruise_mps, turn_amp_rad):
+def _profile(tau, t_static_s, v_cruise_mps, turn_amp_rad, pitch_amp_rad=0.02):
     """Speed, heading, pitch, roll and their time derivatives at times ``tau`` since the start."""
     m, dm = _ramp((tau - t_static_s) / 12.0)
     dm = dm / 12.0
@@ -55,8 +55,8 @@ def _profile(tau, t_static_s, v_cruise_mps, turn_amp_rad):
     psi = 0.5 + mt * g
     dpsi = dmt * g + mt * dg
     wp, wr = 2 * np.pi / 45.0, 2 * np.pi / 31.0
-    th = 0.02 * np.sin(wp * tau) * m
-    dth = 0.02 * (wp * np.cos(wp * tau) * m + np.sin(wp * tau) * dm)
+    th = pitch_amp_rad * np.sin(wp * tau) * m
+    dth = pitch_amp_rad * (wp * np.cos(wp * tau) * m + np.sin(wp * tau) * dm)
     ph = 0.01 * np.sin(wr * tau) * m
     dph = 0.01 * (wr * np.cos(wr * tau) * m + np.sin(wr * tau) * dm)
     return s, ds, psi, dpsi, th, dth, ph, dph
@@ -73,19 +73,19 @@ def simulate_drive(duration_s: float = 120.0, seed: int = 0, imu_rate_hz: float 
                    sigma_vel_mps: float = 0.05, lever_arm_b_m=(0.5, 0.2, -1.0), t0_s: float = 1000.0,
                    t_static_s: float = 20.0, v_cruise_mps: float = 10.0, turn_amp_rad: float = 0.8,
                    imu_errors: bool = True, gnss_noise: bool = True, earth_rate: bool = True,
-                   outages: list | None = None, mount_rpy_deg=(0.0, 0.0, 0.0)) -> Dataset:
+                   outages: list | None = None, mount_rpy_deg=(0.0, 0.0, 0.0), pitch_amp_rad: float = 0.02) -> Dataset:
     """A simulated car drive: parked ``t_static_s``, then driving with turns, 1 Hz GNSS at the antenna.
 
     Returns a :class:`Dataset` with IMU (body FRD mean rates), GNSS fixes (antenna, NED sigmas, velocities) and truth
     at every IMU sample (IMU point). ``earth_rate=False`` simulates a non-rotating Earth (for the Earth-rate test).
-    ``mount_rpy_deg``: the IMU body is rotated from the vehicle axes by R_v_b = euler_to_R(roll, pitch, yaw) (the
+    ``pitch_amp_rad``: amplitude of the road slope (0: flat, constant height). ``mount_rpy_deg``: the IMU body is rotated from the vehicle axes by R_v_b = euler_to_R(roll, pitch, yaw) (the
     dataset does not tell the estimator: ``Dataset.R_v_b`` stays identity); the lever arm is in IMU axes.
     """
     rng = np.random.default_rng(seed)
     dt = 1.0 / imu_rate_hz
     n = int(round(duration_s * imu_rate_hz)) + 1
     tau_f = np.arange(2 * n - 1) * (dt / 2)                                  # fine grid: samples and mid-points
-    s, ds, psi, dpsi, th, dth, ph, dph = _profile(tau_f, t_static_s, v_cruise_mps, turn_amp_rad)
+    s, ds, psi, dpsi, th, dth, ph, dph = _profile(tau_f, t_static_s, v_cruise_mps, turn_amp_rad, pitch_amp_rad)
     u = np.stack([np.cos(th) * np.cos(psi), np.cos(th) * np.sin(psi), -np.sin(th)], axis=-1)
     du = np.stack([-np.sin(th) * dth * np.cos(psi) - np.cos(th) * np.sin(psi) * dpsi,
                    -np.sin(th) * dth * np.sin(psi) + np.cos(th) * np.cos(psi) * dpsi, -np.cos(th) * dth], axis=-1)
