@@ -33,6 +33,7 @@ RESULTS = BENCH / "results"
 #: how to run the benchmark scripts that do not declare RUN_ALL_ARGS (full run, --quick run)
 DEFAULT_ARGS: dict[str, dict[str, list[str]]] = {
     "bench_ekf.py": {"full": ["all"], "quick": ["exact"]},
+    "bench_faults.py": {"full": [], "quick": ["--blocks", "3", "--backends", "ekf,isam2"]},
     "bench_graph.py": {"full": ["all"], "quick": ["speed", "--hours", "0.1"]},
     "bench_phone.py": {"full": [], "quick": ["hguide-motox", "--backends", "ekf"]},
     "bench_preprocess.py": {"full": [], "quick": []},
