@@ -68,3 +68,22 @@ def test_default_config_is_hguide_hill():
     assert get_config(None, "gnss").backend == "gnss"
     with pytest.raises(ConfigError, match="unknown backend"):
         get_config(None, "particle")
+
+
+def test_extends_overrides_key_by_key(tmp_path):
+    (tmp_path / "base.toml").write_text('backend = "ekf"\n[imu]\ngyro_arw_deg_rthr = 0.5\nacc_vrw_mps_rthr = 0.2\n')
+    (tmp_path / "child.toml").write_text('extends = "base.toml"\n[imu]\nacc_vrw_mps_rthr = 0.3\n')
+    cfg = load_config(tmp_path / "child.toml")
+    assert cfg.imu.gyro_arw_deg_rthr == 0.5 and cfg.imu.acc_vrw_mps_rthr == 0.3 and cfg.backend == "ekf"
+    (tmp_path / "loop.toml").write_text('extends = "loop.toml"\n')
+    with pytest.raises(ConfigError, match="cycle"):
+        load_config(tmp_path / "loop.toml")
+    (tmp_path / "orphan.toml").write_text('extends = "nowhere.toml"\n')
+    with pytest.raises(ConfigError, match="nowhere.toml does not exist"):
+        load_config(tmp_path / "orphan.toml")
+
+
+def test_outage_variant_differs_from_the_default_only_in_dataset():
+    a, b = get_config("hguide-hill"), get_config("hguide-hill-outage")
+    assert b.dataset.outages.duration_s == 60.0 and b.dataset.name == "hguide-hill-outage"
+    assert (a.imu, a.aiding, a.alignment, a.ekf, a.graph) == (b.imu, b.aiding, b.alignment, b.ekf, b.graph)

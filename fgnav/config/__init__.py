@@ -45,16 +45,36 @@ def config_from_dict(data: dict, source: str = "") -> Config:
         raise ConfigError(f"{source}: {e}" if source else str(e)) from None
 
 
-def load_config(path: str | Path) -> Config:
-    """Read and validate a TOML config file."""
-    path = Path(path)
+def _deep_merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _read_toml(path: Path, chain: tuple = ()) -> dict:
+    """Parse ``path``; a top-level ``extends = "other.toml"`` (relative to this file) is loaded first and
+    overridden key by key, so that a variant config states only what differs."""
     if not path.is_file():
-        raise ConfigError(f"config file {path} does not exist")
+        raise ConfigError(f"config file {path} does not exist" + (f" (extended by {chain[-1]})" if chain else ""))
+    if path.resolve() in chain:
+        raise ConfigError(f"{path}: 'extends' forms a cycle")
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from None
-    return config_from_dict(data, str(path))
+    base = data.pop("extends", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ConfigError(f"{path}: config key 'extends' must be a file name")
+    return _deep_merge(_read_toml(path.parent / base, chain + (path.resolve(),)), data)
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a TOML config file (with ``extends`` resolved)."""
+    path = Path(path)
+    return config_from_dict(_read_toml(path), str(path))
 
 
 def resolved_toml(cfg: Config) -> str:
