@@ -286,3 +286,22 @@ def test_grouped_covariance_steps_match_per_sample_propagation():
     _, ea, *_ = _errors(a, traj, a.alignment_time_s + 30.0)
     _, eb, *_ = _errors(b, traj, b.alignment_time_s + 30.0)
     np.testing.assert_allclose(eb, ea, atol=0.02)   # [m]
+
+
+def test_recovers_after_a_run_of_rejected_fixes():
+    """A persistent 30 m jump of the fixes is rejected gate_reset_after times, then the filter resets onto it."""
+    traj = short_drive(200.0)
+    ds, _ = make_dataset(traj, MATCHED_IMU, WHITE_GNSS, seed=22)
+    g = ds.gnss.copy()
+    t_jump = float(g[S.T].iloc[100])
+    after = g[S.T].to_numpy() >= t_jump
+    lat = np.deg2rad(g.loc[after, S.LAT].to_numpy())
+    g.loc[after, S.LON] += np.rad2deg(30.0 / (6.378e6 * np.cos(lat)))
+    ds.gnss = g
+    cfg = _cfg(MATCHED_IMU.to_noise_config(), constraints=dict(policy="off"))
+    sol = run(ds, cfg, progress=False)
+    counts = sol.info["update_counts"]
+    n_reset = cfg.ekf.gate_reset_after
+    assert counts["gnss_pos_rejected"] >= n_reset and counts["gnss_pos_reset_after_gate_run"] >= 1
+    _, ep, *_ = _errors(sol, traj, t_jump + n_reset + 20.0)
+    np.testing.assert_allclose(ep[:, 1], 30.0, atol=1.0)     # east error = the jump: the filter follows the fixes

@@ -266,7 +266,7 @@ class _Filter:
         self.innov: list = []
         self.rec = _Record()
         self.last_h = None
-        self.gnss_rejected_run = 0
+        self.rejected_run: dict[str, int] = {}
 
     def count(self, key: str) -> None:
         self.counts[key] = self.counts.get(key, 0) + 1
@@ -323,17 +323,25 @@ class _Filter:
                 nis = np.inf
             key = m.kind if m.kind != "zupt" else f"zupt_{m.source}"
             accepted = True
+            cov = lin.cov
             if self.chi2 and nis > self.chi2[lin.dim]:
                 accepted = False
                 if m.kind.startswith("gnss"):
-                    self.gnss_rejected_run += 1
-                    if self.gnss_rejected_run > self.cfg.ekf.gate_reset_after * 2:  # pos and vel per fix
+                    run_k = self.rejected_run.get(m.kind, 0) + 1
+                    self.rejected_run[m.kind] = run_k
+                    if run_k > self.cfg.ekf.gate_reset_after:
+                        # recovery from divergence: inflate the covariance of the measured states by the squared
+                        # innovation, so that the update moves the state to the measurement
+                        blk = Err.POS if m.kind == "gnss_pos" else Err.VEL
+                        self.P[blk, blk] += np.diag(y**2)
+                        H = _H_of(lin, self.layout)
                         accepted = True
-                        self.count(f"{key}_accepted_after_gate_reset")
+                        self.count(f"{key}_reset_after_gate_run")
             if accepted:
+                self.rejected_run[m.kind] = 0
                 rows_H.append(H)
                 rows_y.append(y)
-                rows_R.append(lin.cov)
+                rows_R.append(cov)
                 self.count(f"{key}_accepted")
                 if m.kind == "zupt":
                     zupt_used = True
@@ -344,8 +352,6 @@ class _Filter:
             sig = np.sqrt(np.diag(S_))
             for i in range(lin.dim):
                 self.innov.append((t, m.kind, i, float(y[i]), float(sig[i]), float(y[i] / sig[i]), accepted, nis))
-        if gnss_pos_ok:
-            self.gnss_rejected_run = 0
         dx = np.zeros(self.layout.n)
         if rows_H:
             H = np.vstack(rows_H)

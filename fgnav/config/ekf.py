@@ -21,8 +21,9 @@ class EkfConfig:
     #: coning/sculling compensation of the increments (mechanization step 1)
     coning_sculling: bool = True
     #: innovation outliers: a measurement whose normalised innovation squared exceeds the chi-square quantile
-    #: of ``aiding.gnss.gate_probability`` is rejected; after this many consecutive rejected GNSS fixes the next
-    #: one is accepted with its covariance inflated to pass (recovery from a diverged state)
+    #: of ``aiding.gnss.gate_probability`` is rejected; after this many consecutive rejections of one GNSS kind
+    #: (position or velocity) the next one is accepted after the covariance of the measured states was inflated
+    #: by the squared innovation (recovery from a diverged state: the state moves to the measurement)
     gate_reset_after: int = 10
     #: process noise (random walk) on estimated calibration states [unit/√s] (0 = random constants)
     calib_random_walk: float = 0.0
