@@ -230,8 +230,8 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
             heading_static = float(wrap_pi(heading_static + heading - R_to_euler(R_a)[2]))
         if ac.estimate_gyro_bias_from_static:
             bg = bg_s
-            # per-sample spread -> sigma of the mean, never below the Gauss-Markov sigma
-            sig_bg = np.maximum(3.0 * gyro[a:b + 1].std(axis=0) / np.sqrt(n_s), noise.gyro_bias_sigma_radps)
+            # per-sample spread -> sigma of the mean (white-noise assumption), never below the Gauss-Markov sigma
+            sig_bg = np.maximum(1.0 * gyro[a:b + 1].std(axis=0) / np.sqrt(n_s), noise.gyro_bias_sigma_radps)
             info["gyro_bias_source"] = "static mean minus Earth rate"
         else:
             info["gyro_bias_source"] = "zero (estimate_gyro_bias_from_static = false)"
