@@ -41,7 +41,9 @@ Clock and latency
 Output
     :func:`replay` yields one dict per estimate (``type = "estimate"``: time, position, velocity, attitude, their
     sigmas, latency) and at the end one ``type = "summary"`` dict (latency p50/p95/max, counts of messages, late
-    and dropped fixes). ``fgnav replay`` writes them as JSON lines.
+    and dropped fixes). ``fgnav replay`` writes them as JSON lines. A stop request
+    (:func:`fgnav.runctl.stop_requested`, i.e. SIGINT/SIGTERM under ``fgnav replay``) ends the replay after the
+    current epoch with the summary marked ``partial``.
 Backends
     ``isam2`` (the fixed-lag filter of :mod:`fgnav.backends.graph`) and ``ekf`` (:mod:`fgnav.backends.ekf`).
     Until their run loops offer a per-epoch step API, :class:`RunLoopStepper` drives the unchanged ``run`` loop in a
@@ -64,6 +66,7 @@ import pandas as pd
 from . import schema as S
 from .config import Config
 from .models import stream as _stream
+from .runctl import stop_requested
 from .types import Dataset, InitialState
 
 log = logging.getLogger(__name__)
@@ -536,6 +539,7 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
     wall0 = time.perf_counter()
 
     latencies, computes, waits = [], [], []
+    partial = False
     n_rows = n_epochs = 0
     ready_prev = alignment_ready_time(stream, delivered, initial)
     epoch_t, epoch_gnss = float(initial.t_s), False
@@ -554,6 +558,9 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
             n_rows += len(rows)
             if ep is None:
                 break
+            if stop_requested():            # SIGINT/SIGTERM under fgnav.runctl: end with the estimates so far
+                partial = True
+                break
             ready = max(epoch_ready_time(stream, ep, slot_dt), ready_prev)
             waits.append(ready - float(ep.t_s))
             ready_prev = ready
@@ -567,7 +574,8 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
     wall = time.perf_counter() - wall0
     nav_s = float(stream.imu_t_s[-1] - initial.t_s)
     yield {
-        "type": "summary", "backend": backend, "dataset": data.name,
+        "type": "summary", "backend": backend, "dataset": data.name, "partial": partial,
+        "last_epoch_t_s": epoch_t,
         "speed": speed, "as_fast_as_possible": speed is None,
         "latency_model": asdict(lat),
         "n_estimates": n_rows, "n_epochs": n_epochs,

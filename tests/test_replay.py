@@ -349,3 +349,23 @@ def test_a_constraint_epoch_waits_until_no_fix_can_still_arrive_in_its_slot(driv
 
     assert has_grid_epoch(base) and not has_grid_epoch(with_fix)
     assert R.epoch_ready_time(st, ep, slot) >= s + lat.max_delay_s
+
+
+def test_a_stop_request_ends_the_replay_with_a_partial_summary(drive):
+    from fgnav import runctl
+
+    cfg, data = drive
+    runctl.clear_stop()
+    out = []
+    try:
+        for d in R.replay(cfg, "isam2", data=data):
+            out.append(d)
+            if len(out) == 10:
+                runctl.request_stop()
+    finally:
+        runctl.clear_stop()
+    est, summary = _estimates(out)
+    assert summary["partial"] is True
+    assert len(est) == summary["n_estimates"] and 10 <= len(est) < 20
+    assert summary["last_epoch_t_s"] == est["epoch_t_s"].iloc[-1]
+    assert not any(t.name == "fgnav-replay-backend" and t.is_alive() for t in threading.enumerate())
