@@ -30,7 +30,11 @@ def _cmd_run(args) -> int:
               overwrite=args.overwrite)
     rows = {"gnss (raw fixes)": res.gnss_metrics} if cfg.backend != "gnss" else {}
     rows[cfg.backend] = res.metrics
-    print(comparison_table_markdown(rows))
+    print(comparison_table_markdown(rows, "all"))
+    print()
+    print(comparison_table_markdown(rows, "converged"))
+    if res.gnss_metrics is not None:
+        print(f"\nraw GNSS evaluated at the antenna; lever arm: {res.gnss_metrics.get('lever_arm_source')}")
     print(f"\nresults in {res.out_dir}")
     if res.metrics.get("partial"):
         print(f"fgnav: interrupted: partial results (to t = {res.metrics.get('partial_t_end_s')} s) in "

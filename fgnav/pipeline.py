@@ -93,6 +93,29 @@ def prepare_out_dir(out_dir: Path, overwrite: bool = False) -> Path:
     return out_dir
 
 
+def evaluate_raw_gnss(data: Dataset, cfg: Config, solution: Solution | None = None) -> dict:
+    """Metrics of the raw GNSS fixes (the raw-GNSS row). The fixes are the antenna's: the reference is moved
+    to the antenna with the dataset's lever arm or, when the dataset does not know it, with the lever arm
+    the backend estimated (recorded in ``lever_arm_source``)."""
+    import warnings
+
+    import numpy as np
+
+    from .evaluation import evaluate
+
+    source = "dataset"
+    if data.lever_arm_b_m is None and solution is not None and "lever_arm_estimated_b_m" in solution.info:
+        data = replace(data, lever_arm_b_m=np.asarray(solution.info["lever_arm_estimated_b_m"], float))
+        source = f"estimated by {solution.backend}"
+    elif data.lever_arm_b_m is None:
+        source = "unknown (compared at the IMU point)"
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="antenna lever arm unknown")
+        m = evaluate(get_backend("gnss")(data, cfg, False), data, cfg.evaluation)
+    m["lever_arm_source"] = source
+    return m
+
+
 def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, figures: bool | None = None,
         overwrite: bool = False, data: Dataset | None = None) -> RunResult:
     """Run ``cfg.backend`` on ``cfg.dataset``, evaluate against the truth, write the results to ``out_dir``.
@@ -122,8 +145,7 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
             t = solution.traj[S.T].to_numpy(float)
             metrics["partial_t_end_s"] = float(t[-1]) if t.size else None
         metrics["preprocess"] = preprocess_info
-        gnss_metrics = metrics if cfg.backend == "gnss" else evaluate(get_backend("gnss")(data, cfg, False), data,
-                                                                      cfg.evaluation)
+        gnss_metrics = metrics if cfg.backend == "gnss" else evaluate_raw_gnss(data, cfg, solution)
         files: list[Path] = []
         if out_dir is not None:
             write_solution_csv(solution, out_dir / "solution.csv")
