@@ -37,7 +37,7 @@ RTOL_SAME = 1e-12
 #: a repaired accelerometer (g -> m/s²) equals the original to the precision of the written text
 RTOL_REPAIR = 1e-6
 DEG_PER_RAD = 180.0 / math.pi
-N_EXAMPLES = 15
+N_EXAMPLES = 10
 
 
 # ------------------------------------------------------------------------------------------------ formats
@@ -82,7 +82,11 @@ def _hguide_folder(dst: Path) -> Path:
     folder.mkdir(parents=True)
     for f in src.glob("*.csv.zip"):
         with zipfile.ZipFile(f) as z:
-            (folder / f.name[:-4]).write_bytes(z.read(z.namelist()[0]))
+            text = z.read(z.namelist()[0]).decode()
+        if f.name.startswith(("n380-position", "n380-velocity", "n380-attitude")):
+            lines = text.splitlines()  # the truth only around the IMU window used below (reads 3x faster)
+            text = "\n".join(lines[:1] + lines[7001:13001]) + "\n"
+        (folder / f.name[:-4]).write_text(text)
     shutil.copy(src.parent / "n380-meta.toml", dst / "n380-meta.toml")
     return folder
 

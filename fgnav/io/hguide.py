@@ -173,7 +173,7 @@ def read_gnss_pvt(folder: Path, clock: ClockFit | None = None) -> tuple[pd.DataF
     })
     for raw_col, col in (("InsGnssBIT.GpsMode", "gps_mode"), ("InsGnssBIT.InsMode", "ins_mode")):
         if raw_col in raw:
-            df[col] = raw.loc[keep, raw_col].to_numpy()
+            df[col] = numeric(raw.loc[keep], [raw_col], src, file_rows=rows)[:, 0].astype(int)
     df["t_gps_file_s"] = t_gps_file
     return validate_mapped(S.validate_gnss, df, src, rows), clock
 
@@ -201,7 +201,7 @@ def read_imu(folder: Path, clock: ClockFit, meta: dict) -> pd.DataFrame:
     for j, c in enumerate(S.ACC):
         df[c] = acc_b[:, j]
     if "InsGnssBIT.InsMode" in raw:
-        df["ins_mode"] = raw.loc[keep, "InsGnssBIT.InsMode"].to_numpy()
+        df["ins_mode"] = numeric(raw.loc[keep], ["InsGnssBIT.InsMode"], src, file_rows=rows)[:, 0].astype(int)
     return validate_mapped(partial(S.validate_imu, check_units=True), df, src, rows)
 
 
