@@ -2,8 +2,9 @@
 
 Same drive recipe, IMU grade (hg4930, 100 Hz) and GNSS model (white, σ_h 0.5 m) as ``tests/test_faults.py``, with
 more driving blocks (``--blocks``, default 30: about 30 min). Columns: outcome (``ok`` or the exception type),
-warnings (count; ``gap``/``diverg`` flags), rejected GNSS positions, re-initialisations, max horizontal error
-inside the fault window and from 30 s after it to the end, the no-fault run's max, wall time.
+warnings (count; ``g``: IMU gap, ``d``: divergence warning), rejected GNSS positions, re-initialisations, rows
+marked ``valid = False``, max horizontal error over the VALID rows inside the fault window and from 30 s after it
+to the end, the no-fault run's max, wall time.
 
 Run: ``python bench/bench_faults.py [--blocks 30] [--seed 5] [--backends ekf,ekf-rts,isam2,batch]``.
 """
@@ -69,11 +70,14 @@ def main() -> int:
             wall = time.perf_counter() - tic
             flags = "".join(f for f, p in (("g", r"gap"), ("d", r"diverg")) if run.warned(p))
             if run.exc is not None:
-                rows.append([name, b, type(run.exc).__name__, len(run.warnings), "-", "-", "-", "-",
+                rows.append([name, b, type(run.exc).__name__, len(run.warnings), "-", "-", "-", "-", "-",
                              f"{base_max.get(b, float('nan')):.2f}", f"{wall:.1f}"])
                 continue
             t, eh, _, _ = errors_h(drive.traj, run.sol.traj)
-            keep = t >= run.sol.alignment_time_s + 30.0
+            traj = run.sol.traj
+            valid = traj["valid"].to_numpy(bool) if "valid" in traj else np.ones(t.size, bool)
+            n_invalid = int((~valid).sum())
+            keep = (t >= run.sol.alignment_time_s + 30.0) & valid
             t, eh = t[keep], eh[keep]
             nan_rows = int(np.sum(~np.isfinite(eh)))
             inside = (t >= fault.t_start_s) & (t <= fault.t_end_s)
@@ -81,12 +85,13 @@ def main() -> int:
             if name == "none":
                 base_max[b] = float(np.nanmax(eh))
             rows.append([name, b, "ok" if nan_rows == 0 else f"{nan_rows} NaN rows", f"{len(run.warnings)}{flags}",
-                         gnss_pos_rejections(run.sol), reinit_count(run.sol),
+                         gnss_pos_rejections(run.sol), reinit_count(run.sol), n_invalid,
                          f"{np.nanmax(eh[inside]):.2f}" if inside.any() else "-",
                          f"{np.nanmax(eh[after]):.2f}" if after.any() else "-",
                          f"{base_max.get(b, float('nan')):.2f}", f"{wall:.1f}"])
         print(f"  {name}: done", file=sys.stderr)
-    print(md_table(["fault", "backend", "outcome", "warnings", "rejected pos", "reinit", "max err in [m]",
+    print(md_table(["fault", "backend", "outcome", "warnings", "rejected pos", "reinit", "invalid rows",
+                    "max err in [m]",
                     "max err after +30 s [m]", "no-fault max [m]", "wall [s]"], rows))
     return 0
 

@@ -122,17 +122,20 @@ def run_backend(backend: str, data: Dataset, cfg: Config) -> Run:
 
 
 def _check_output(run: Run) -> None:
-    """The outcome every run must have: a solution, no NaN row, increasing time, finite sigmas."""
+    """The outcome every run must have: a solution, no NaN outside rows marked ``valid = False``, increasing time,
+    finite sigmas."""
     if run.exc is not None:
         raise AssertionError(f"{run.backend} raised {type(run.exc).__name__}: {str(run.exc)[:300]}")
     sols = [run.sol] + ([run.sol.smoothed] if run.sol.smoothed is not None else [])
     for sol in sols:
         df = sol.traj
+        if "valid" in df:
+            df = df.loc[df["valid"].to_numpy(bool)]
         vals = df[[S.LAT, S.LON, S.H, *S.VEL, *S.ATT]].to_numpy()
         assert np.isfinite(vals).all(), f"{sol.backend}: NaN/inf in {int((~np.isfinite(vals)).any(1).sum())} rows"
         sig = df[S.POS_SIGMA + S.VEL_SIGMA].to_numpy()
         assert np.isfinite(sig).all(), f"{sol.backend}: non-finite sigmas"
-        assert np.all(np.diff(df[S.T].to_numpy()) > 0), f"{sol.backend}: time not strictly increasing"
+        assert np.all(np.diff(sol.traj[S.T].to_numpy()) > 0), f"{sol.backend}: time not strictly increasing"
 
 
 def errors_h(traj: simt.Trajectory, df) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -173,13 +176,35 @@ def gnss_pos_rejections(sol) -> int:
     return int(sol.info.get("factor_counts", {}).get("gnss_pos_gated", 0))
 
 
+#: a row still marked valid during a lockout has drifted free-inertially for at most ~11 fixes (the gate gives up
+#: after 2 × ekf.gate_reset_after = 20 rejected measurements, pos + vel per fix) [s]
+LOCKOUT_S = 11.0
+
+
+def assert_garbage_marked_invalid(drive: Drive, run: Run, backend: str) -> None:
+    """"Never a trajectory that looks fine but is not": every row whose horizontal error exceeds what a valid
+    state can have (free-inertial drift over a lockout from the GNSS level) is marked ``valid = False``."""
+    t, eh, _, _ = errors_h(drive.traj, run.sol.traj)
+    valid = run.sol.traj["valid"].to_numpy(bool) if "valid" in run.sol.traj else np.ones(t.size, bool)
+    after_align = t >= run.sol.alignment_time_s + SCORE_AFTER_ALIGN_S
+    limit = float(free_inertial_bound_m(LOCKOUT_S, GNSS_LEVEL_H_M))
+    bad = valid & after_align & (eh > limit)
+    assert not bad.any(), (f"{backend}: {int(bad.sum())} rows marked valid with errors up to {eh[bad].max():.1f} m "
+                           f"(> {limit:.1f} m), first at t = {t[bad][0]:.1f} s")
+
+
 def reinit_count(sol) -> int:
     """Re-initialisations after a detected divergence (contract: ``info["reinitialisations"]``, an int)."""
     return int(sol.info.get("reinitialisations", 0))
 
 
-def xfail(reason: str):
-    return pytest.mark.xfail(strict=True, reason=reason)
+def xfail(reason: str, strict: bool = True):
+    return pytest.mark.xfail(strict=strict, reason=reason)
+
+
+def backends_marked(known: dict, backends=BACKENDS) -> list:
+    """``backends`` as pytest params, those in ``known`` (backend -> mark) carrying their known-failure mark."""
+    return [pytest.param(b, marks=known[b]) if b in known else b for b in backends]
 
 
 # --- fixtures ------------------------------------------------------------------------------------------------
@@ -194,14 +219,15 @@ def drive() -> Drive:
 
 @pytest.fixture(scope="module")
 def long_drive() -> Drive:
-    """13.5 min: 30 s standstill, 160 s of driving, then the 10-minute outage and 50 s after it."""
-    d = make_drive(n_blocks=11, seed=4)
-    for b in BACKENDS:
-        d.baseline[b] = run_backend(b, d.data, d.cfg)
-    return d
+    """13.5 min: 30 s standstill, 160 s of driving, then the 10-minute outage and 50 s after it. No no-fault runs
+    (time): its no-fault level is taken as the GNSS level, which the short drive's reference test asserts."""
+    return make_drive(n_blocks=11, seed=4)
 
 
 def _nofault(drive: Drive, backend: str):
+    """(t, horizontal error, along-track error, σ_h) of the no-fault run (without one: the GNSS level)."""
+    if backend not in drive.baseline:
+        return np.zeros(1), np.full(1, GNSS_LEVEL_H_M), np.zeros(1), np.full(1, SIGMA_H_M)
     base = drive.baseline[backend]
     _check_output(base)
     return _scored(drive, base)
@@ -255,22 +281,21 @@ def test_gnss_outage(drive, backend, duration_s):
     _outage_checks(drive, run_backend(backend, data, drive.cfg), fault, backend)
 
 
-BATCH_MARGINALS = xfail("batch: LM (QR) converges but gtsam.Marginals (Cholesky, the only factorization the Python "
-                        "binding offers) raises 'indeterminant' near the last keyframes when NHC factors with "
-                        "1e-9 free rows reach the end of the graph; GraphSolverError names x230 (t = 1266 s), "
-                        "the weak-prior retry fails the same way")
+BATCH_MARGINALS = xfail("batch (graph.py at 6ba9fd2): LM (QR) converges but gtsam.Marginals (Cholesky) raises "
+                        "'indeterminant' near the last keyframes when NHC factors with 1e-9 free rows reach the end "
+                        "of the graph; it is built inside the weak-prior retry, so the QR-marginals fallback is "
+                        "never reached; GraphSolverError names x230 (t = 1266 s). Passes with E's uncommitted "
+                        "graph.py", strict=False)
 
 
-@pytest.mark.parametrize("backend", [b if b != "batch" else pytest.param(b, marks=BATCH_MARGINALS)
-                                     for b in BACKENDS])
+@pytest.mark.parametrize("backend", backends_marked({"batch": BATCH_MARGINALS}))
 def test_gnss_never_returns(drive, backend):
     data, fault = F.gnss_outage(drive.data, T0_S + 150.0, None)
     assert fault.params["never_returns"] and len(data.gnss) == 150 - 1
     _outage_checks(drive, run_backend(backend, data, drive.cfg), fault, backend)
 
 
-@pytest.mark.parametrize("backend", [b if b != "batch" else pytest.param(b, marks=BATCH_MARGINALS)
-                                     for b in BACKENDS])
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_gnss_outage_10_minutes(long_drive, backend):
     data, fault = F.gnss_outage(long_drive.data, T0_S + 190.0, 600.0)
     assert long_drive.traj.t_end_s > fault.t_end_s + 40.0
@@ -337,18 +362,18 @@ TIME_OFFSET_S = 0.2
 def test_gnss_time_offset_bounded_and_explained(drive, backend):
     """Fixes stamped 0.2 s late. A fix then shows where the antenna was 0.2 s before its stamp, so the solution
     lags along track by about speed × 0.2 s (≤ 14 m/s × 0.2 s = 2.8 m), and the Doppler velocity lags by
-    acceleration × 0.2 s (≤ 2 m/s² here → 0.4 m/s, i.e. ≤ 0.4 m over one fix interval).
+    acceleration × 0.2 s; integrated over a speed change Δv that velocity lag displaces the solution by at most
+    Δv δt ≤ v_max δt more (a gated filter may coast on it while it rejects the lagging fixes).
 
-    Asserted: the run completes; max horizontal error ≤ no-fault max + v_max δt + a_max δt T_fix; the lag is
-    explained: the regression of the along-track error on speed (moving epochs) has slope −δt within ±50 %.
+    Asserted: the run completes; max horizontal error ≤ no-fault max + 2 v_max δt; the lag is explained: the
+    regression of the along-track error on speed (moving epochs) has slope −δt within ±50 %.
     """
     data, fault = F.gnss_time_offset(drive.data, TIME_OFFSET_S)
     run = run_backend(backend, data, drive.cfg)
     _check_output(run)
     t, eh, ea, _ = _scored(drive, run)
     _, eh0, _, _ = _nofault(drive, backend)
-    a_max_mps2, t_fix_s = 2.0, 1.0
-    bound = eh0.max() + drive.max_speed_mps * TIME_OFFSET_S + a_max_mps2 * TIME_OFFSET_S * t_fix_s
+    bound = eh0.max() + 2.0 * drive.max_speed_mps * TIME_OFFSET_S
     assert eh.max() <= bound, f"{backend}: {eh.max():.2f} m > {bound:.2f} m"
     speed = np.linalg.norm(drive.traj.vel_ecef(t), axis=1)
     moving = speed > 3.0
@@ -422,7 +447,7 @@ LONG_GAP_LOCKOUT = ("the single row after the gap is held over the whole gap (te
 RECOVER_AFTER_IMU_GAP_S = 20.0
 
 
-@pytest.mark.parametrize("backend", [pytest.param(b, marks=LONG_GAP_NO_WARNING) for b in BACKENDS])
+@pytest.mark.parametrize("backend", backends_marked({b: LONG_GAP_NO_WARNING for b in BACKENDS}))
 @pytest.mark.parametrize("gap_s", [2.0, 10.0], ids=["2s", "10s"])
 def test_imu_long_dropout_warns_and_continues(drive, backend, gap_s):
     data, fault = F.imu_dropout(drive.data, DROPOUT_START_S, duration_s=gap_s)
@@ -434,6 +459,7 @@ def test_imu_long_dropout_warns_and_continues(drive, backend, gap_s):
     after = t >= fault.t_end_s + RECOVER_AFTER_IMU_GAP_S
     assert eh[after].max() <= eh0.max() + GNSS_LEVEL_H_M, \
         f"{backend}: {eh[after].max():.1f} m {RECOVER_AFTER_IMU_GAP_S:.0f} s after the IMU gap ({LONG_GAP_LOCKOUT})"
+    assert_garbage_marked_invalid(drive, run, backend)
 
 
 # --- divergence triggers -------------------------------------------------------------------------------------
@@ -453,7 +479,7 @@ def _divergence_case(name: str, data: Dataset):
     return F.imu_saturation(data, DIVERGENCE_T_S, 1.0)
 
 
-@pytest.mark.parametrize("backend", [pytest.param(b, marks=NO_DIVERGENCE_HANDLING) for b in BACKENDS])
+@pytest.mark.parametrize("backend", backends_marked({b: NO_DIVERGENCE_HANDLING for b in BACKENDS}))
 @pytest.mark.parametrize("trigger", ["spike_burst", "saturation"])
 def test_divergence_detected_warned_reinitialised(drive, backend, trigger):
     data, fault = _divergence_case(trigger, drive.data)
@@ -462,6 +488,7 @@ def test_divergence_detected_warned_reinitialised(drive, backend, trigger):
     _check_output(run)
     assert run.warned(r"diverg"), f"{backend}: no divergence warning"
     assert reinit_count(run.sol) >= 1, f"{backend}: no re-initialisation counted in info"
+    assert_garbage_marked_invalid(drive, run, backend)
     t, eh, _, _ = _scored(drive, run)
     _, eh0, _, _ = _nofault(drive, backend)
     after = t >= fault.t_end_s + RECOVER_AFTER_DIVERGENCE_S
@@ -473,7 +500,7 @@ CORRUPT_BARE = xfail("bare exception: EKF ValueError 'array must not contain inf
                      "GraphSolverError (raised outside _update)")
 
 
-@pytest.mark.parametrize("backend", [pytest.param(b, marks=CORRUPT_BARE) for b in BACKENDS])
+@pytest.mark.parametrize("backend", backends_marked({b: CORRUPT_BARE for b in BACKENDS}))
 def test_corrupted_imu_segment_clear_error_or_bridged(drive, backend):
     """A NaN segment (0.2 s): either a clear error naming the IMU column and row (``InputError``) or a warning
     with the segment bridged (then the no-NaN and recovery rules apply)."""
@@ -508,7 +535,7 @@ def test_zero_length_intervals(drive, backend, stream):
     assert d < ZERO_INTERVAL_TOL_M + (GNSS_LEVEL_H_M if stream == "gnss" else 0.0), f"{backend}: {d:.3f} m"
 
 
-@pytest.mark.parametrize("backend", [pytest.param(b, marks=[LONG_GAP_NO_WARNING]) for b in BACKENDS])
+@pytest.mark.parametrize("backend", backends_marked({b: LONG_GAP_NO_WARNING for b in BACKENDS}))
 def test_information_void(drive, backend):
     """30 s with neither IMU nor GNSS (the logger stopped): warned; then either a clear
     :class:`GraphSolverError` naming the variable and a time inside the void, or a solution that is back at
@@ -528,3 +555,4 @@ def test_information_void(drive, backend):
     _, eh0, _, _ = _nofault(drive, backend)
     after = t >= fault.t_end_s + 30.0
     assert eh[after].max() <= eh0.max() + GNSS_LEVEL_H_M, f"{backend}: {eh[after].max():.1f} m after the void"
+    assert_garbage_marked_invalid(drive, run, backend)
