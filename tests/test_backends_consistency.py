@@ -62,12 +62,17 @@ def _metres(a, b):
     return np.column_stack([dn, de, a[S.H].to_numpy() - b[S.H].to_numpy()])
 
 
-@pytest.mark.parametrize("smoother,calibrate", [("fixed_lag", False), ("full", False), ("fixed_lag", True)])
+@pytest.mark.parametrize("smoother,calibrate", [("fixed_lag", False), ("full", False), ("fixed_lag", True),
+                                               ("fixed_lag", "scale_factors")])
 def test_batch_agrees_with_the_final_isam2_estimate(smoother, calibrate):
     """Same factors, two solvers (converged iSAM2 and Levenberg–Marquardt): the same optimum to 1e-6 (also with
-    the lever arm, mounting and NHC point estimated: both alternate solve and refit the same way)."""
+    the lever arm, mounting and NHC point estimated: both alternate solve and refit the same way; and with the
+    scale-factor variables)."""
     data = _drive(11)
-    cfg = _cfg(smoother=smoother)
+    cfg = _cfg(smoother=smoother, scale_factors="on" if calibrate == "scale_factors" else "off")
+    if calibrate == "scale_factors":
+        calibrate = False
+        cfg = replace(cfg, imu=replace(cfg.imu, gyro_sf_sigma_ppm=10000.0, acc_sf_sigma_ppm=5000.0))
     if calibrate:
         a = cfg.aiding
         cfg = replace(cfg, aiding=replace(a, gnss=replace(a.gnss, estimate_lever_arm=True),

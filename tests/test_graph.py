@@ -349,3 +349,62 @@ def test_graph_config_errors_name_the_key():
         config_from_dict({"graph": {"nhc_factor": "python"}})
     with pytest.raises(ConfigError, match="graph.robust_kernel_nhc"):
         config_from_dict({"graph": {"robust_kernel_nhc": "tukey"}})
+    with pytest.raises(ConfigError, match="graph.scale_factors"):
+        config_from_dict({"graph": {"scale_factors": "yes"}})
+
+
+# --- scale factors ---------------------------------------------------------------------------------------------
+
+#: a MEMS-like error model: tactical noise and biases, 2 % gyro / 1 % accelerometer scale-factor priors
+SF_NOISE = replace(TACTICAL, gyro_sf_sigma_ppm=20000.0, acc_sf_sigma_ppm=10000.0, sf_tau_s=36000.0)
+SF_GYRO = (0.004, -0.006, 0.015)
+SF_ACC = (0.008, -0.005, 0.003)
+#: the z-gyro scale factor is observable through the heading changes of the turns (±1.2 rad swings, GNSS velocity
+#: 0.05 m/s at 10 m/s ≈ 0.3° per fix): 240 s must pin it to 2000 ppm (13 % of the simulated 1.5 %)
+ATOL_SF_GYRO_Z_PPM = 2000.0
+
+
+@pytest.fixture(scope="module")
+def sf_runs():
+    data = simulate_drive(duration_s=240.0, seed=11, noise=SF_NOISE, gyro_sf=SF_GYRO, acc_sf=SF_ACC,
+                          turn_amp_rad=1.2)
+    cfg = Config(backend="isam2", imu=SF_NOISE)
+    out = {}
+    for mode in ("off", "on"):
+        out[mode] = run_isam2(data, replace(cfg, graph=replace(cfg.graph, scale_factors=mode)), progress=False)
+    return data, out
+
+
+def _heading_rms_deg(traj, data, t_from_s):
+    e = truth_errors(traj, data.truth)
+    sel = traj[S.T].to_numpy() > t_from_s
+    return float(np.sqrt(np.mean(e["heading"].to_numpy()[sel] ** 2)))
+
+
+def test_scale_factors_are_recovered(sf_runs):
+    data, runs = sf_runs
+    sol = runs["on"]
+    assert sol.info["scale_factors"] is True and runs["off"].info["scale_factors"] is False
+    for key in ("final_gyro_sf_ppm", "smoothed_gyro_sf_ppm"):
+        assert abs(sol.info[key][2] - SF_GYRO[2] * 1e6) < ATOL_SF_GYRO_Z_PPM, key
+    # the per-keyframe columns carry the same estimate
+    assert sol.smoothed.traj["gyro_sf_z_ppm"].iloc[-1] == pytest.approx(sol.info["smoothed_gyro_sf_ppm"][2])
+
+
+def test_scale_factor_estimation_improves_heading(sf_runs):
+    """A 1.5 % z-gyro scale factor turns ±1.2 rad heading swings into ±1° errors that the GNSS velocity only
+    partly corrects; with the scale-factor variables the heading error must at least halve (filter and smoother)."""
+    data, runs = sf_runs
+    t_from = data.imu[S.T].iloc[0] + 60.0
+    for which in ("traj", "smoothed"):
+        trajs = {m: (r.traj if which == "traj" else r.smoothed.traj) for m, r in runs.items()}
+        rms = {m: _heading_rms_deg(tr, data, t_from) for m, tr in trajs.items()}
+        assert rms["on"] < 0.5 * rms["off"], (which, rms)
+
+
+def test_scale_factors_follow_the_ekf_state_count():
+    cfg = config_from_dict({"ekf": {"n_states": 21}})
+    data = simulate_drive(duration_s=30.0, seed=2)
+    assert GraphNavigator(data, cfg).sf_on
+    assert not GraphNavigator(data, config_from_dict({"ekf": {"n_states": 15}})).sf_on
+    assert not GraphNavigator(data, config_from_dict({"ekf": {"n_states": 21}, "graph": {"scale_factors": "off"}})).sf_on

@@ -73,11 +73,13 @@ def simulate_drive(duration_s: float = 120.0, seed: int = 0, imu_rate_hz: float 
                    sigma_vel_mps: float = 0.05, lever_arm_b_m=(0.5, 0.2, -1.0), t0_s: float = 1000.0,
                    t_static_s: float = 20.0, v_cruise_mps: float = 10.0, turn_amp_rad: float = 0.8,
                    imu_errors: bool = True, gnss_noise: bool = True, earth_rate: bool = True,
-                   outages: list | None = None, mount_rpy_deg=(0.0, 0.0, 0.0), pitch_amp_rad: float = 0.02) -> Dataset:
+                   outages: list | None = None, mount_rpy_deg=(0.0, 0.0, 0.0), pitch_amp_rad: float = 0.02,
+                   gyro_sf=(0.0, 0.0, 0.0), acc_sf=(0.0, 0.0, 0.0)) -> Dataset:
     """A simulated car drive: parked ``t_static_s``, then driving with turns, 1 Hz GNSS at the antenna.
 
     Returns a :class:`Dataset` with IMU (body FRD mean rates), GNSS fixes (antenna, NED sigmas, velocities) and truth
     at every IMU sample (IMU point). ``earth_rate=False`` simulates a non-rotating Earth (for the Earth-rate test).
+    ``gyro_sf``, ``acc_sf``: per-axis scale factors s [-] (rows ω̃ = b + (1 + s) ω + w, :mod:`fgnav.sim.imu`).
     ``pitch_amp_rad``: amplitude of the road slope (0: flat, constant height). ``mount_rpy_deg``: the IMU body is rotated from the vehicle axes by R_v_b = euler_to_R(roll, pitch, yaw) (the
     dataset does not tell the estimator: ``Dataset.R_v_b`` stays identity); the lever arm is in IMU axes.
     """
@@ -114,6 +116,8 @@ def simulate_drive(duration_s: float = 120.0, seed: int = 0, imu_rate_hz: float 
     w_eb_b = w_eb_b @ R_v_b
     gyro = np.vstack([w_rows[:1], w_rows])
     acc = np.vstack([f_rows[:1], f_rows])
+    gyro = gyro * (1.0 + np.asarray(gyro_sf, float))
+    acc = acc * (1.0 + np.asarray(acc_sf, float))
     if imu_errors:
         si = to_si(noise)
         phi = np.exp(-dt / si.bias_tau_s)
@@ -165,7 +169,8 @@ def simulate_drive(duration_s: float = 120.0, seed: int = 0, imu_rate_hz: float 
                    R_v_b=np.eye(3), outages=list(outages or []),
                    meta={"source": "tests/test_graph_sim.py", "grade": "tactical", "seed": seed,
                          "anchor_lla": ANCHOR_LLA, "earth_rate": earth_rate,
-                         "mount_rpy_deg": tuple(float(x) for x in mount_rpy_deg)})
+                         "mount_rpy_deg": tuple(float(x) for x in mount_rpy_deg),
+                         "gyro_sf": tuple(float(x) for x in gyro_sf), "acc_sf": tuple(float(x) for x in acc_sf)})
 
 
 # ----------------------------------------------------------------------------------------------------------------

@@ -81,7 +81,8 @@ import gtsam
 import numpy as np
 import pandas as pd
 from scipy.stats import chi2
-from gtsam.symbol_shorthand import B, L, M, V, X
+from gtsam.symbol_shorthand import B, E, L, M, V, X
+from gtsam.symbol_shorthand import S as SF
 
 from .. import schema as S
 from ..config import Config
@@ -90,8 +91,9 @@ from ..frames import R_ecef_ned, ecef_to_lla, gravity_ecef, lla_to_ecef
 from ..ins.alignment import align
 from ..ins.noise import to_si
 from ..models.installation import initial_calib
+from ..models.measurements import Calib, HeightMeas, NavPoint
 from ..models.stream import iter_epochs
-from ..models.world import World, local_ned
+from ..models.world import ECEF, World, local_ned
 from ..rotations import R_to_euler, exp_so3, skew
 from ..types import Dataset, InitialState, Solution
 
@@ -103,6 +105,12 @@ MIN_DT_S = 1e-9
 FREE_ROW_WEIGHT = 1e-9
 #: position change after which the gravity vector of the preintegration is recomputed [m]
 GRAVITY_UPDATE_M = 20.0
+#: smallest sigma of scale-factor priors and random walks (a configured 0 ppm means "known") [-]
+SF_SIGMA_MIN = 1e-9
+
+
+#: columns of ``Solution.innovations`` (as the EKF's, :mod:`fgnav.backends.ekf`)
+INNOVATION_COLUMNS = [S.T, "kind", "component", "innovation", "sigma", "normalized", "accepted", "nis"]
 
 
 class GraphSolverError(RuntimeError):
@@ -349,6 +357,7 @@ class _State:
     pose: gtsam.Pose3
     vel: np.ndarray
     bias: gtsam.imuBias.ConstantBias
+    sf: np.ndarray | None = None          # scale factors [acc, gyro] (6,) [-] when estimated
 
 
 @dataclass
@@ -362,6 +371,7 @@ class _Causal:
     filt_bias: list = field(default_factory=list)
     filt_P_pose: list = field(default_factory=list)
     filt_P_vel: list = field(default_factory=list)
+    filt_sf: list = field(default_factory=list)            # scale-factor estimates [acc, gyro] when estimated
     latency_s: list = field(default_factory=list)          # solver wall time per keyframe update
     latency_cpu_s: list = field(default_factory=list)      # solver CPU time (all threads) per keyframe update
     epoch_time_s: list = field(default_factory=list)       # wall time per keyframe (factors + solver + output)
@@ -375,6 +385,7 @@ class _Causal:
     lever_key: int | None = None
     install_key: int | None = None
     vel_meta: list = field(default_factory=list)           # (factor index, k, z_ant_t, ω_eb_b, model, cov) with a lever
+    innov: list = field(default_factory=list)              # pre-update innovations, rows as INNOVATION_COLUMNS
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -399,11 +410,15 @@ class GraphNavigator:
         self.calib, self.calib_info = initial_calib(dataset, cfg)
         self.frame = LocalFrame.at(self.init.lat_rad, self.init.lon_rad, self.init.h_m)
         self.res = _Causal()
+        #: per-axis scale-factor variables (``graph.scale_factors``; ``auto`` = ``ekf.n_states >= 21``)
+        self.sf_on = (self.gc.scale_factors == "on"
+                      or (self.gc.scale_factors == "auto" and cfg.ekf.n_states >= 21))
         self.info: dict = {"frame": "local-level NED fixed at the alignment position",
                            "anchor_lla_deg_m": [self.init.lat_rad / DEG, self.init.lon_rad / DEG, self.init.h_m],
                            "earth_rate": bool(self.gc.use_earth_rate), "nhc_factor": self.gc.nhc_factor,
                            "smoother": self.gc.smoother, "lag_s": self.gc.lag_s,
-                           "factorization": self.gc.factorization, **self.calib_info}
+                           "factorization": self.gc.factorization, "scale_factors": self.sf_on,
+                           **self.calib_info}
         cc = cfg.aiding.constraints
         self.nhc_calib = NhcCalibration(self.calib.R_v_b, self.calib.nhc_point_b_m, cc, cc.estimate_mounting,
                                         getattr(cc, "estimate_nhc_point", False))
@@ -419,6 +434,7 @@ class GraphNavigator:
         self._chi2 = {d: float(chi2.ppf(p_gate, d)) for d in (1, 2, 3)} if p_gate > 0 else {}
         self._gate_run: dict[str, int] = {}
         self._lever_hat = np.asarray(self.calib.lever_arm_b_m, float)
+        self._sf_d_prev = None
 
     # --- parameters ------------------------------------------------------------------------------------
     def _imu_params(self, pos_t: np.ndarray):
@@ -455,9 +471,10 @@ class GraphNavigator:
     def describe_key(self, key: int) -> str:
         sym = gtsam.Symbol(key)
         name = f"{chr(sym.chr())}{sym.index()}"
-        what = {"x": "pose", "v": "velocity", "b": "IMU bias", "l": "GNSS lever arm"}.get(chr(sym.chr()), "variable")
+        what = {"x": "pose", "v": "velocity", "b": "IMU bias", "l": "GNSS lever arm", "e": "effective IMU bias",
+                "s": "IMU scale factors"}.get(chr(sym.chr()), "variable")
         k = sym.index()
-        if chr(sym.chr()) in "xvb" and k < len(self.res.t_key):
+        if chr(sym.chr()) in "xvbes" and k < len(self.res.t_key):
             return f"{name} ({what} at t = {self.res.t_key[k]:.3f} s)"
         return f"{name} ({what})"
 
@@ -500,6 +517,14 @@ class GraphNavigator:
         values.insert(B(0), bias)
         for k in (X(0), V(0), B(0)):
             stamps[k] = ini.t_s
+        sf0 = None
+        if self.sf_on:
+            sf0 = np.zeros(6)
+            n = self.noise
+            sig = np.maximum(np.r_[np.full(3, n.acc_sf_sigma), np.full(3, n.gyro_sf_sigma)], SF_SIGMA_MIN)
+            graph.add(gtsam.PriorFactorVector(SF(0), sf0, gtsam.noiseModel.Diagonal.Sigmas(sig)))
+            values.insert(SF(0), sf0)
+            stamps[SF(0)] = ini.t_s
         if self.cfg.aiding.gnss.estimate_lever_arm:
             self.res.lever_key = L(0)
             graph.add(gtsam.PriorFactorPoint3(L(0), self.calib.lever_arm_b_m,
@@ -516,11 +541,12 @@ class GraphNavigator:
             graph.add(gtsam.PriorFactorPose3(M(0), T0, gtsam.noiseModel.Diagonal.Sigmas(sig)))
             values.insert(M(0), T0)
             stamps[M(0)] = ini.t_s
-        return _State(pose, v_t, bias)
+        return _State(pose, v_t, bias, sf0)
 
     # --- measurement factors ---------------------------------------------------------------------------
-    def _predicted_cov(self, pim, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Approximate predicted position and velocity covariances in ``t`` at the new keyframe (for gating).
+    def _predicted_cov(self, pim, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Approximate predicted position, velocity and attitude covariances in ``t`` at the new keyframe (for
+        gating and the innovations; attitude: world-frame left perturbation).
 
         Previous keyframe's marginals carried over Δt (cross-covariances ignored: a conservative gate) plus the
         preintegration noise (GTSAM order [rot, pos, vel, ...], frame of the previous keyframe).
@@ -533,7 +559,38 @@ class GraphNavigator:
         g_x = skew(np.asarray(self._params.n_gravity, float))
         P_pos = R @ Pp[3:, 3:] @ R.T + dt_s**2 * Pv + R @ C[3:6, 3:6] @ R.T
         P_vel = Pv + dt_s**2 * g_x @ P_att @ g_x.T + R @ C[6:9, 6:9] @ R.T
-        return P_pos, P_vel
+        P_att_new = P_att + R @ C[:3, :3] @ R.T
+        return P_pos, P_vel, P_att_new
+
+    def _record_innovation(self, t_s: float, m, nav_e: NavPoint, calib: Calib, P_e: dict | None) -> int:
+        """Append the pre-update innovation of ``m`` to ``res.innov`` (rows as the EKF's); returns the first row.
+
+        The shared model's residual ``z − h`` at the predicted state in ECEF (the EKF's world frame, so that the
+        components compare line by line) and ``S = Σ J P Jᵀ + R`` over the position, velocity and attitude blocks
+        of the predicted covariance (cross-covariances and the bias/installation uncertainty neglected).
+        """
+        first = len(self.res.innov)
+        if P_e is None:
+            return first
+        lin = m.linearize(nav_e, calib, ECEF)
+        S_cov = np.array(lin.cov, float)
+        for block in ("pos", "vel", "att"):
+            J = lin.jac.get(block)
+            if J is not None:
+                S_cov = S_cov + J @ P_e[block] @ J.T
+        y = lin.residual
+        try:
+            nis = float(y @ np.linalg.solve(S_cov, y))
+        except np.linalg.LinAlgError:
+            nis = float("inf")
+        sig = np.sqrt(np.diag(S_cov))
+        for i in range(y.size):
+            self.res.innov.append([t_s, m.kind, i, float(y[i]), float(sig[i]), float(y[i] / sig[i]), True, nis])
+        return first
+
+    def _mark_rejected(self, first: int) -> None:
+        for row in self.res.innov[first:]:
+            row[6] = False
 
     def _gate(self, kind: str, r: np.ndarray, S_cov: np.ndarray) -> bool:
         """True if the innovation ``r`` passes the chi-square gate (``aiding.gnss.gate_probability``)."""
@@ -561,12 +618,20 @@ class GraphNavigator:
         lever = self._lever_hat
         counts = self.res.counts
         zupt_here = False
-        P_pos_pred = P_vel_pred = None
+        P_pos_pred = P_vel_pred = P_e = nav_e = calib = None
         if pim is not None and self.res.filt_P_pose:
-            P_pos_pred, P_vel_pred = self._predicted_cov(pim, dt_prev_s)
+            P_pos_pred, P_vel_pred, P_att_pred = self._predicted_cov(pim, dt_prev_s)
+            R_e_t = fr.world.R_ecef_w
+            P_e = {"pos": R_e_t @ P_pos_pred @ R_e_t.T, "vel": R_e_t @ P_vel_pred @ R_e_t.T,
+                   "att": R_e_t @ P_att_pred @ R_e_t.T}
+            nav_e = NavPoint(fr.world.pos_to_ecef(pred.pose.translation()), R_e_t @ pred.vel, R_e_t @ R_hat,
+                             omega_eb_b)
+            calib = Calib(np.asarray(lever, float), self.nhc_calib.R_v_b, self.nhc_calib.c)
         for m in meas:
             kind = m.kind
             counts[kind] = counts.get(kind, 0) + 1
+            if kind in ("gnss_pos", "gnss_vel", "zupt", "heading") or (kind == "nhc" and k > 0):
+                first = self._record_innovation(t_s, m, nav_e, calib, P_e)
             if kind == "gnss_pos":
                 z_t = fr.world.pos_from_ecef(m.pos_ecef)
                 R_t_ned = fr.R_t_ned(m.lat_rad, m.lon_rad)
@@ -574,6 +639,7 @@ class GraphNavigator:
                 if P_pos_pred is not None:
                     r = z_t - (pred.pose.translation() + R_hat @ lever)
                     if not self._gate(kind, r, P_pos_pred + cov):
+                        self._mark_rejected(first)
                         continue
                 kern = gg.robust_kernel_gnss_pos if gg.robust_kernel_gnss_pos != "default" else gc.robust_kernel
                 model = _robust(kern, gc.robust_k, gtsam.noiseModel.Gaussian.Covariance(cov))
@@ -586,6 +652,7 @@ class GraphNavigator:
                 v_t = R_t_ned @ np.asarray(m.vel_ned_mps, float) - R_hat @ np.cross(omega_eb_b, lever)
                 cov = (R_t_ned * np.asarray(m.sigma_ned_mps, float) ** 2) @ R_t_ned.T
                 if P_vel_pred is not None and not self._gate(kind, v_t - pred.vel, P_vel_pred + cov):
+                    self._mark_rejected(first)
                     continue
                 kern = gg.robust_kernel_gnss_vel if gg.robust_kernel_gnss_vel != "default" else gc.robust_kernel
                 model = _robust(kern, gc.robust_k, gtsam.noiseModel.Gaussian.Covariance(cov))
@@ -601,6 +668,7 @@ class GraphNavigator:
                 # drive looks still to an IMU)
                 if m.source == "imu_still" and np.linalg.norm(pred.vel) > cc.zupt_imu_max_speed_mps:
                     counts["zupt_rejected_moving"] = counts.get("zupt_rejected_moving", 0) + 1
+                    del self.res.innov[first:]          # as the EKF: not a measurement at speed
                     continue
                 model = _robust(gg.robust_kernel_zupt, gg.robust_k_constraints,
                                 gtsam.noiseModel.Isotropic.Sigma(3, m.sigma_mps))
@@ -633,6 +701,8 @@ class GraphNavigator:
                     continue
                 _, h_ref, sig_ref = self._last_gnss_height
                 sig = max(sig_ref, gg.height_sigma_floor_m)
+                if P_e is not None:
+                    self._record_innovation(t_s, HeightMeas(m.t_s, h_ref, sig), nav_e, calib, P_e)
                 p_hat = pred.pose.translation()
                 lat, lon, h_hat = fr.world.lla(p_hat)
                 up_t = -fr.R_t_ned(lat, lon)[:, 2]
@@ -772,14 +842,25 @@ class GraphNavigator:
                 f = seg.acc_mps2[use]
                 dts = dts[use]
                 t_ends = s1[use]
+                if self.sf_on:
+                    # the current scale-factor estimate applied to the raw rows: ω' = ω̃ / (1 + ŝ_g), likewise f'
+                    sf_hat = state.sf
+                    w = w / (1.0 + sf_hat[3:])
+                    f = f / (1.0 + sf_hat[:3])
+                    e_vec = state.bias.vector() / (1.0 + sf_hat)
+                    bias_lin = gtsam.imuBias.ConstantBias(e_vec[:3], e_vec[3:])
+                else:
+                    bias_lin = state.bias
                 # rotation compensation of the specific force to the sample's mid-interval attitude (thesis step 4)
                 f_c = f + 0.5 * np.cross(w * dts[:, None], f)
-                pim = gtsam.PreintegratedCombinedMeasurements(self._imu_params(state.pose.translation()), state.bias)
+                params = self._imu_params(state.pose.translation())
+                pim = (gtsam.PreintegratedImuMeasurements(params, bias_lin) if self.sf_on
+                       else gtsam.PreintegratedCombinedMeasurements(params, bias_lin))
                 nav0 = gtsam.NavState(state.pose, state.vel)
                 for i in range(dts.size):
                     pim.integrateMeasurement(f_c[i], w[i], float(dts[i]))
                     if want_imu:
-                        nav = pim.predict(nav0, state.bias)
+                        nav = pim.predict(nav0, bias_lin)
                         res.imu_out["t"].append(float(t_ends[i]))
                         res.imu_out["R"].append(nav.attitude().matrix())
                         res.imu_out["p"].append(nav.position())
@@ -787,15 +868,19 @@ class GraphNavigator:
                 omega_last = w[-1]
                 k += 1
                 res.t_key.append(float(tb))
-                pred_nav = pim.predict(nav0, state.bias)
-                pred = _State(pred_nav.pose(), pred_nav.velocity(), state.bias)
+                pred_nav = pim.predict(nav0, bias_lin)
+                # pred.bias: the bias as seen by the (scale-factor corrected) rows, for the measurement models
+                pred = _State(pred_nav.pose(), pred_nav.velocity(), bias_lin)
                 graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
-                graph.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim))
                 values.insert(X(k), pred.pose)
                 values.insert(V(k), pred.vel)
                 values.insert(B(k), state.bias)
                 for key in (X(k), V(k), B(k)):
                     stamps[key] = float(tb)
+                if self.sf_on:
+                    self._imu_factors_sf(k, pim, w, f_c, dts, state, bias_lin, graph, values, stamps, float(tb))
+                else:
+                    graph.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim))
                 for static_key in (res.lever_key, res.install_key):
                     if static_key is not None:
                         stamps[static_key] = float(tb)     # never marginalize the static calibration variables
@@ -843,9 +928,69 @@ class GraphNavigator:
         self.res.latency_cpu_s.append(time.process_time() - cpu)
         self.res.graph.push_back(graph)
 
+    def _imu_factors_sf(self, k: int, pim, w_radps: np.ndarray, f_mps2: np.ndarray, dts: np.ndarray,
+                        state: _State, bias_lin, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+                        stamps: dict, t_s: float) -> None:
+        """IMU factors of the interval (k-1, k] with scale-factor variables (all C++).
+
+        The rows were divided by (1 + ŝ) (ŝ = the estimate of ``s_{k-1}``) before preintegration. With the error
+        model ω̃ = b + (1 + s) ω (per axis, :mod:`fgnav.sim.imu`) the corrected rows are exactly
+        ω' = ω + [b + ω (s − ŝ)] / (1 + ŝ): the preintegration sees the *effective bias*
+        e = [b + ω (s − ŝ)] / (1 + ŝ), which varies with the rate ω. Over the interval ω is replaced by its mean
+        ω̄ (bias-corrected rows), so that the scale-factor correction enters the preintegrated measurement through
+        the preintegration's own bias Jacobian:
+
+        - ``ImuFactor(x_{k-1}, v_{k-1}, x_k, v_k, e_k)``: the preintegrated measurement with the effective bias
+          ``e_k`` of the interval (first-order bias correction inside GTSAM);
+        - a linear factor (``LinearContainerFactor``) ``(1 + ŝ) e_k − b_{k-1} − ω̄ (s_{k-1} − ŝ) = 0`` with sigma
+          √(q Δt / 3) (the interval mean of the bias random walk relative to its start) — the same for the
+          specific force (accelerometer);
+        - ``BetweenFactorConstantBias(b_{k-1}, b_k)``: bias random walk q Δt (q = 2σ²/τ, as without scale factors);
+        - ``BetweenFactorVector(s_{k-1}, s_k)``: scale-factor random walk of density 2σ_sf²/τ_sf (``imu.sf_tau_s``;
+          the Gauss-Markov process approximated like the biases).
+        """
+        n = self.noise
+        dt = float(dts.sum())
+        sf_hat = state.sf
+        e_hat = bias_lin.vector()
+        # mean bias-corrected specific force and rate over the interval [acc, gyro] (6,)
+        d_here = np.r_[(f_mps2 * dts[:, None]).sum(0) / dt - e_hat[:3],
+                       (w_radps * dts[:, None]).sum(0) / dt - e_hat[3:]]
+        # the regressor of the scale factor must not contain this interval's noise (errors in variables: with
+        # its own noisy mean the fit explains noise by scale factor, biased towards +1 on axes with little
+        # motion); the previous interval's mean is independent of it (lag error: rate change over one interval)
+        d = d_here if self._sf_d_prev is None or self.gc.sf_regressor == "interval" else self._sf_d_prev
+        self._sf_d_prev = d_here
+        # axes whose mean is within graph.sf_regressor_min_sigma noise sigmas of zero carry no scale-factor
+        # information, only the noise (and the attitude errors it caused, which the aiding pulls back: also a
+        # bias towards +1): their regressor is zeroed. Noise sigma of an interval mean: N / √Δt
+        kappa = self.gc.sf_regressor_min_sigma
+        if kappa > 0:
+            sig_mean = np.r_[np.full(3, n.acc_wn_mps2_rthz), np.full(3, n.gyro_wn_radps_rthz)] / np.sqrt(dt)
+            d = np.where(np.abs(d) > kappa * sig_mean, d, 0.0)
+        q_b = np.r_[np.full(3, n.acc_bias_q), np.full(3, n.gyro_bias_q)]
+        q_s = np.r_[np.full(3, n.acc_sf_q), np.full(3, n.gyro_sf_q)]
+        graph.add(gtsam.ImuFactor(X(k - 1), V(k - 1), X(k), V(k), E(k), pim))
+        link = gtsam.JacobianFactor(E(k), np.diag(1.0 + sf_hat), B(k - 1), -np.eye(6), SF(k - 1), -np.diag(d),
+                                    -d * sf_hat, gtsam.noiseModel.Diagonal.Sigmas(np.sqrt(q_b * dt / 3.0)))
+        lin = gtsam.Values()
+        lin.insert(E(k), gtsam.imuBias.ConstantBias())
+        lin.insert(B(k - 1), gtsam.imuBias.ConstantBias())
+        lin.insert(SF(k - 1), np.zeros(6))
+        graph.add(gtsam.LinearContainerFactor(link, lin))
+        graph.add(gtsam.BetweenFactorConstantBias(B(k - 1), B(k), gtsam.imuBias.ConstantBias(),
+                                                  gtsam.noiseModel.Diagonal.Sigmas(np.sqrt(q_b * dt))))
+        graph.add(gtsam.BetweenFactorVector(SF(k - 1), SF(k), np.zeros(6), gtsam.noiseModel.Diagonal.Sigmas(
+            np.maximum(np.sqrt(q_s * dt), SF_SIGMA_MIN))))
+        values.insert(E(k), bias_lin)
+        values.insert(SF(k), np.asarray(sf_hat, float))
+        stamps[E(k)] = t_s
+        stamps[SF(k)] = t_s
+
     def _estimate(self, solver, k: int) -> _State:
+        sf = solver.calculateEstimateVector(SF(k)) if self.sf_on else None
         return _State(solver.calculateEstimatePose3(X(k)), solver.calculateEstimateVector(V(k)),
-                      solver.calculateEstimateConstantBias(B(k)))
+                      solver.calculateEstimateConstantBias(B(k)), sf)
 
     def _store_output(self, k: int, solver) -> None:
         res = self.res
@@ -857,6 +1002,8 @@ class GraphNavigator:
         res.filt_bias.append(st.bias.vector())
         res.filt_P_pose.append(solver.marginalCovariance(X(k)))
         res.filt_P_vel.append(solver.marginalCovariance(V(k)))
+        if st.sf is not None:
+            res.filt_sf.append(np.asarray(st.sf, float))
 
     def _save_one(self, solver, k: int) -> None:
         d = self.res.departed
@@ -866,6 +1013,10 @@ class GraphNavigator:
         d.insert(X(k), st.pose)
         d.insert(V(k), st.vel)
         d.insert(B(k), st.bias)
+        if st.sf is not None:
+            d.insert(SF(k), st.sf)
+            if k > 0:
+                d.insert(E(k), solver.calculateEstimateConstantBias(E(k)))
 
     def _save_departing(self, solver, window: list, cutoff_s: float) -> None:
         t_key = self.res.t_key
@@ -883,8 +1034,10 @@ def _weak_prior(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, key: in
         graph.add(gtsam.PriorFactorPose3(key, values.atPose3(key), gtsam.noiseModel.Isotropic.Sigma(6, 1e3)))
     elif sym == "v":
         graph.add(gtsam.PriorFactorVector(key, values.atVector(key), gtsam.noiseModel.Isotropic.Sigma(3, 1e3)))
-    elif sym == "b":
+    elif sym in "be":
         graph.add(gtsam.PriorFactorConstantBias(key, values.atConstantBias(key), gtsam.noiseModel.Isotropic.Sigma(6, 1.0)))
+    elif sym == "s":
+        graph.add(gtsam.PriorFactorVector(key, values.atVector(key), gtsam.noiseModel.Isotropic.Sigma(6, 1.0)))
     elif sym == "l":
         graph.add(gtsam.PriorFactorPoint3(key, values.atPoint3(key), gtsam.noiseModel.Isotropic.Sigma(3, 1e2)))
 
@@ -946,7 +1099,13 @@ def _solve_lm(nav: GraphNavigator, graph, init, info: dict):
         out = opt.optimize()
         info["batch_iterations"] = int(opt.iterations())
         info["batch_final_error"] = float(g.error(out))
-        return out, gtsam.Marginals(g, out)
+        try:
+            return out, gtsam.Marginals(g, out)
+        except RuntimeError as e:
+            # Cholesky marginals fail on badly scaled graphs (bias random walks of good IMUs, scale factors):
+            # the caller computes them by QR elimination at the optimum instead
+            info["batch_marginals_error"] = str(nav.solver_error(e, "Cholesky marginals"))
+            return out, None
 
     return _with_recovery(nav, graph, init, solve, "batch Levenberg-Marquardt", info)
 
@@ -978,6 +1137,8 @@ def _smooth(nav: GraphNavigator, res: _Causal, info: dict, method: str):
         else:
             est, solver = _solve_lm(nav, graph, init, info)
     try:
+        if solver is None:
+            raise RuntimeError(info.get("batch_marginals_error", "no marginals"))
         Pp = [solver.marginalCovariance(X(k)) for k in range(n)]
         Pv = [solver.marginalCovariance(V(k)) for k in range(n)]
         info["marginals" if method == "isam2" else "batch_marginals"] = (
@@ -1022,11 +1183,12 @@ def _euler_sigma(R_ned_b: np.ndarray, P_att_ned: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(np.diagonal(P, axis1=1, axis2=2), 0.0))
 
 
-def trajectory_frame(frame: LocalFrame, t_s, R_t_b, p_t, v_t, P_pose=None, P_vel=None, bias=None) -> pd.DataFrame:
+def trajectory_frame(frame: LocalFrame, t_s, R_t_b, p_t, v_t, P_pose=None, P_vel=None, bias=None,
+                     sf=None) -> pd.DataFrame:
     """Solution DataFrame (:data:`fgnav.schema.SOLUTION_COLUMNS`) from graph states in ``t``.
 
     R_t_b (n, 3, 3); p_t, v_t (n, 3); P_pose (n, 6, 6) Pose3 covariances [rot_b, trans_b]; P_vel (n, 3, 3) in ``t``;
-    bias (n, 6) [accel, gyro].
+    bias (n, 6) [accel, gyro]; sf (n, 6) scale factors [accel, gyro] [-] (columns ``acc_sf_x_ppm`` ...).
     """
     R_t_b, p_t, v_t = np.asarray(R_t_b), np.asarray(p_t), np.asarray(v_t)
     pos_e = frame.world.pos_to_ecef(p_t)
@@ -1058,6 +1220,11 @@ def trajectory_frame(frame: LocalFrame, t_s, R_t_b, p_t, v_t, P_pose=None, P_vel
         for i, ax in enumerate("xyz"):
             out[f"acc_bias_{ax}_mps2"] = bias[:, i]
             out[f"gyro_bias_{ax}_radps"] = bias[:, 3 + i]
+    if sf is not None and len(sf):
+        sf = np.asarray(sf)
+        for i, ax in enumerate("xyz"):
+            out[f"acc_sf_{ax}_ppm"] = sf[:, i] * 1e6
+            out[f"gyro_sf_{ax}_ppm"] = sf[:, 3 + i] * 1e6
     return pd.DataFrame(out)
 
 
@@ -1067,13 +1234,16 @@ def _values_to_frame(nav: GraphNavigator, vals: gtsam.Values, Pp, Pv) -> pd.Data
     p = np.empty((n, 3))
     v = np.empty((n, 3))
     b = np.empty((n, 6))
+    sf = np.empty((n, 6)) if nav.sf_on else None
     for k in range(n):
         pose = vals.atPose3(X(k))
         R[k] = pose.rotation().matrix()
         p[k] = pose.translation()
         v[k] = vals.atVector(V(k))
         b[k] = vals.atConstantBias(B(k)).vector()
-    return trajectory_frame(nav.frame, nav.res.t_key, R, p, v, Pp, Pv, b)
+        if sf is not None:
+            sf[k] = vals.atVector(SF(k))
+    return trajectory_frame(nav.frame, nav.res.t_key, R, p, v, Pp, Pv, b, sf)
 
 
 def _latency_info(res: _Causal, t_key: np.ndarray, block_s: float = 600.0) -> dict:
@@ -1107,7 +1277,11 @@ def _filtered_solution(nav: GraphNavigator, res: _Causal, backend: str) -> pd.Da
         io = res.imu_out
         return trajectory_frame(nav.frame, io["t"], io["R"], io["p"], io["v"])
     return trajectory_frame(nav.frame, t_key, res.filt_R, res.filt_p, res.filt_v, res.filt_P_pose, res.filt_P_vel,
-                            res.filt_bias)
+                            res.filt_bias, res.filt_sf if nav.sf_on else None)
+
+
+def _innovations(res: _Causal) -> pd.DataFrame:
+    return pd.DataFrame(res.innov, columns=INNOVATION_COLUMNS)
 
 
 def _base_info(nav: GraphNavigator, res: _Causal) -> dict:
@@ -1119,7 +1293,16 @@ def _base_info(nav: GraphNavigator, res: _Causal) -> dict:
     info.update(_latency_info(res, np.asarray(res.t_key)))
     if res.lever_key is not None:
         info["lever_arm_estimated_b_m"] = np.asarray(res.departed.atPoint3(res.lever_key)).tolist()
+    if res.filt_sf:
+        info["final_acc_sf_ppm"] = (res.filt_sf[-1][:3] * 1e6).tolist()
+        info["final_gyro_sf_ppm"] = (res.filt_sf[-1][3:] * 1e6).tolist()
     return info
+
+
+def _sf_info(info: dict, est: gtsam.Values, n: int, what: str) -> None:
+    sf = np.asarray(est.atVector(SF(n - 1)), float)
+    info[f"{what}_acc_sf_ppm"] = (sf[:3] * 1e6).tolist()
+    info[f"{what}_gyro_sf_ppm"] = (sf[3:] * 1e6).tolist()
 
 
 def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: InitialState | None = None) -> Solution:
@@ -1139,10 +1322,12 @@ def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
         est, Pp, Pv = _smooth(nav, res, info, "isam2")
         info["smoothing_cpu_time_s"] = time.process_time() - cpu1
         smoothed = Solution("isam2-smoothed", _values_to_frame(nav, est, Pp, Pv), alignment_time_s=nav.init.t_s,
-                            wall_time_s=info["smoothing_wall_time_s"], info={"source": "final iSAM2 over all factors"})
+                            innovations=_innovations(res), wall_time_s=info["smoothing_wall_time_s"], info={"source": "final iSAM2 over all factors"})
         if res.lever_key is not None:
             info["lever_arm_smoothed_b_m"] = np.asarray(est.atPoint3(res.lever_key)).tolist()
-    return Solution("isam2", traj, alignment_time_s=nav.init.t_s, wall_time_s=time.perf_counter() - tic, info=info,
+        if nav.sf_on:
+            _sf_info(info, est, len(res.t_key), "smoothed")
+    return Solution("isam2", traj, alignment_time_s=nav.init.t_s, innovations=_innovations(res), wall_time_s=time.perf_counter() - tic, info=info,
                     smoothed=smoothed)
 
 
@@ -1160,8 +1345,10 @@ def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
     info["batch_cpu_time_s"] = time.process_time() - cpu1
     if res.lever_key is not None:
         info["lever_arm_smoothed_b_m"] = np.asarray(est.atPoint3(res.lever_key)).tolist()
+    if nav.sf_on:
+        _sf_info(info, est, len(res.t_key), "smoothed")
     return Solution("batch", _values_to_frame(nav, est, Pp, Pv), alignment_time_s=nav.init.t_s,
-                    wall_time_s=time.perf_counter() - tic, info=info)
+                    innovations=_innovations(res), wall_time_s=time.perf_counter() - tic, info=info)
 
 
 __all__ = ["run_isam2", "run_batch", "GraphNavigator", "GraphSolverError", "LocalFrame", "nhc_sqrt_information",

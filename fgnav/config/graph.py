@@ -51,6 +51,17 @@ class GraphConfig:
     height_sigma_floor_m: float = 0.1
     #: filtered output at keyframes (``keyframe``) or at every IMU sample by integrating from the last keyframe
     output: Literal["keyframe", "imu"] = "keyframe"
+    #: per-axis gyro and accelerometer scale factors as graph variables (prior ``imu.gyro_sf_sigma_ppm`` /
+    #: ``imu.acc_sf_sigma_ppm``, random walk of density 2σ²/``imu.sf_tau_s``): ``auto`` = when the EKF would
+    #: carry them (``ekf.n_states >= 21``: one state-model setting serves both backends), ``on``, ``off``
+    scale_factors: Literal["auto", "on", "off"] = "auto"
+    #: the rate / specific force that maps the scale factors into an interval's effective bias: the mean over the
+    #: ``previous`` keyframe interval (independent of this interval's noise) or over the ``interval`` itself
+    #: (errors in variables: biased towards +1 on axes with little motion; for comparison)
+    sf_regressor: Literal["previous", "interval"] = "interval"
+    #: regressor components within this many noise sigmas of the interval mean (N / √Δt) are zeroed (0 = off):
+    #: on axes with little motion the mean is mostly noise, and fitting a scale factor to it is biased
+    sf_regressor_min_sigma: float = 3.0
     #: compute the smoothed trajectory at the end of an isam2 run
     smoothed_output: bool = True
     #: installation estimation (``aiding.constraints.estimate_mounting`` / ``estimate_nhc_point``): solve/refit
@@ -68,6 +79,7 @@ class GraphConfig:
         for name in ("robust_k_constraints", "zaru_sigma_radps", "integration_sigma", "height_sigma_floor_m",
                      "relative_error_tol"):
             check(getattr(self, name) > 0, f"graph.{name}", f"must be > 0, got {getattr(self, name)!r}")
+        check(self.sf_regressor_min_sigma >= 0, "graph.sf_regressor_min_sigma", "must be >= 0")
         check(self.installation_iterations >= 0, "graph.installation_iterations", "must be >= 0")
         check(self.gate_reset_count >= 0, "graph.gate_reset_count", "must be >= 0")
         check(self.max_iterations >= 1, "graph.max_iterations", "must be >= 1")
