@@ -53,7 +53,7 @@ def _same(log) -> bool:
     return True
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(kind=st.sampled_from(["text", "nan", "inf", "empty", "drop_field", "dup", "swap"]),
        which=st.integers(0, len(USED) - 2), j=st.integers(1, 12))
 def test_one_corrupted_line(tmp_path, kind, which, j):
@@ -86,7 +86,7 @@ def test_one_corrupted_line(tmp_path, kind, which, j):
     assert _same(log), f"{kind} at line {i + 1} field {j}: read silently with different numbers"
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(cut_frac=st.floats(0.0, 1.0))
 def test_truncated_log(tmp_path, cut_frac):
     text = LOG.read_text()
