@@ -118,14 +118,19 @@ def test_normalised_error_rms_is_between_half_and_two(runs, which):
     assert not bad, f"{which}: rms(error/sigma) outside [0.5, 2]: {bad}"
 
 
+@pytest.fixture(scope="module")
+def ekf_runs(runs):
+    ekf = get_backend("ekf")
+    return [ekf(data, _cfg("ekf"), False) for data, _ in runs[:3]]
+
+
 @pytest.mark.skipif(not HAS_EKF, reason="fgnav.backends.ekf (issue 4) not available yet")
-def test_ekf_and_isam2_filtered_estimates_agree_within_combined_sigmas(runs):
+def test_ekf_and_isam2_filtered_estimates_agree_within_combined_sigmas(runs, ekf_runs):
     """At ≥ 99 % of common epochs every position, velocity and attitude component differs by less than
     sqrt(σ_ekf² + σ_isam2²)."""
-    ekf = get_backend("ekf")
     frac = []
-    for data, sol in runs[:3]:
-        e = ekf(data, _cfg("ekf"), False).traj
+    for (data, sol), esol in zip(runs[:3], ekf_runs):
+        e = esol.traj
         g = sol.traj
         te = np.round(e[S.T].to_numpy(), 6)
         tg = np.round(g[S.T].to_numpy(), 6)
@@ -143,3 +148,32 @@ def test_ekf_and_isam2_filtered_estimates_agree_within_combined_sigmas(runs):
         ok = np.all(d_pos <= s_pos, axis=1) & np.all(d_vel <= s_vel, axis=1) & np.all(d_att <= s_att, axis=1)
         frac.append(ok.mean())
     assert min(frac) >= 0.99, f"fraction of epochs within combined sigmas per seed: {frac}"
+
+
+#: innovation sigmas of the two filters (predicted covariance + measurement noise) agree to this ratio (median)
+RTOL_INNOV_SIGMA = 0.1
+
+
+@pytest.mark.skipif(not HAS_EKF, reason="fgnav.backends.ekf (issue 4) not available yet")
+def test_innovations_are_the_ekfs(runs, ekf_runs):
+    """One result type: the graph's pre-update innovations have the EKF's columns and rows (time, kind,
+    component, ECEF components), their differences lie within the combined innovation sigmas at ≥ 99 % of rows,
+    the sigmas agree (median ratio within 10 %) and the normalised innovations have RMS in [0.5, 2]."""
+    for (data, sol), esol in zip(runs[:3], ekf_runs):
+        g, e = sol.innovations, esol.innovations
+        assert list(g.columns) == list(e.columns)
+        assert g["accepted"].dtype == bool
+        key = [S.T, "kind", "component"]
+        g = g.assign(**{S.T: g[S.T].round(6)})
+        e = e.assign(**{S.T: e[S.T].round(6)})
+        m = g.merge(e, on=key, suffixes=("_g", "_e"))
+        m = m[m[S.T] >= sol.alignment_time_s + SCORE_AFTER_ALIGN_S]
+        assert set(m["kind"]) >= {"gnss_pos", "gnss_vel"}
+        assert len(m) >= 0.95 * len(g[g[S.T] >= sol.alignment_time_s + SCORE_AFTER_ALIGN_S])
+        d = np.abs(m["innovation_g"] - m["innovation_e"])
+        assert (d <= np.hypot(m["sigma_g"], m["sigma_e"])).mean() >= 0.99
+        assert abs(np.median(m["sigma_g"] / m["sigma_e"]) - 1.0) < RTOL_INNOV_SIGMA
+        for kind in ("gnss_pos", "gnss_vel"):
+            z = m.loc[m["kind"] == kind, "normalized_g"].to_numpy()
+            assert 0.5 < np.sqrt(np.mean(z**2)) < 2.0, kind
+        assert sol.smoothed.innovations is sol.innovations or sol.smoothed.innovations.equals(sol.innovations)

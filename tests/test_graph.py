@@ -7,6 +7,7 @@ from dataclasses import replace
 import gtsam
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
 from fgnav import schema as S
 from fgnav.backends.graph import (GraphNavigator, GraphSolverError, _with_recovery, gnss_velocity_lever_factor,
@@ -262,6 +263,13 @@ def test_chi_square_gate_rejects_a_gnss_outlier(outlier_drive):
     e = truth_errors(sol.traj, outlier_drive.truth)
     j = int(np.flatnonzero(np.isclose(sol.traj[S.T].to_numpy(), 1080.0))[0])
     assert np.hypot(e["pos_n"][j], e["pos_e"][j]) < 0.5
+    # the innovations record it: the 30 m north residual, rejected, with a NIS past the gate
+    inn = sol.innovations
+    rows = inn[np.isclose(inn[S.T], 1080.0) & (inn["kind"] == "gnss_pos")]
+    assert len(rows) == 3 and not rows["accepted"].any()
+    assert rows["nis"].iloc[0] > chi2.ppf(cfg.aiding.gnss.gate_probability, 3)
+    assert np.linalg.norm(rows["innovation"].to_numpy()) == pytest.approx(30.0, abs=2.0)
+    assert inn.loc[~np.isclose(inn[S.T], 1080.0), "accepted"].sum() > 0.95 * len(inn) - 3
 
 
 def test_lever_arm_is_estimated():
