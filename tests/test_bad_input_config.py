@@ -96,15 +96,11 @@ def test_nan_sigma_is_an_error_naming_the_key(key):
     assert err is not None and key in str(err)
 
 
-@pytest.mark.xfail(strict=True, reason="bug (fgnav/config, lead): an infinite sigma passes the '> 0' checks; "
-                                       "an infinite noise density or initial sigma makes every filter/graph NaN")
 def test_infinite_sigmas_are_errors():
     accepted = [k for k in SIGMAS if _rejects(k, math.inf) is None]
     assert not accepted, f"inf accepted for {accepted}"
 
 
-@pytest.mark.xfail(strict=True, reason="bug (fgnav/config, lead): no range check on these keys; NaN silently disables "
-                                       "the injected outages (comparisons with NaN are false)")
 @pytest.mark.parametrize("key, value", [("alignment.max_yaw_rate_radps", -1.0), ("alignment.max_yaw_rate_radps", 0.0),
                                         ("alignment.static_min_s", -1.0),
                                         ("dataset.outages.start_after_first_fix_s", math.nan)])
@@ -163,8 +159,6 @@ def test_empty_file_is_the_default_configuration(tmp_path):
     assert load_config(p) == Config()
 
 
-@pytest.mark.xfail(strict=True, reason="bug (fgnav/config/__init__.py load_config, lead): a binary file raises "
-                                       "UnicodeDecodeError, whose message does not name the file")
 def test_binary_file_is_a_config_error_naming_the_file(tmp_path):
     p = tmp_path / "bin.toml"
     p.write_bytes(bytes(range(256)))

@@ -34,14 +34,14 @@ def test_any_table_gives_config_or_config_error(data):
 
 @settings(max_examples=200, deadline=None)
 @given(st.floats(allow_nan=True, allow_infinity=True))
-def test_any_noise_value_is_accepted_only_if_positive(value):
+def test_any_noise_value_is_accepted_only_if_positive_and_finite(value):
     try:
         cfg = config_from_dict({"imu": {"gyro_arw_deg_rthr": value}})
     except ConfigError as e:
         assert "imu.gyro_arw_deg_rthr" in str(e)
-        assert not value > 0
+        assert not (0 < value < float("inf"))
         return
-    assert cfg.imu.gyro_arw_deg_rthr > 0
+    assert 0 < cfg.imu.gyro_arw_deg_rthr < float("inf")
 
 
 def _imu_frame(n):

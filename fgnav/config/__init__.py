@@ -60,9 +60,11 @@ def _read_toml(path: Path, chain: tuple = ()) -> dict:
     if path.resolve() in chain:
         raise ConfigError(f"{path}: 'extends' forms a cycle")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not a UTF-8 text file (TOML expected): {e.reason} at byte {e.start}") from None
     base = data.pop("extends", None)
     if base is None:
         return data

@@ -8,6 +8,7 @@ A dataclass can check ranges in ``__post_init__`` by calling :func:`check`.
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from typing import Any, Literal, get_args, get_origin
@@ -62,6 +63,7 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
         return from_dict(tp, value, key)
     if tp is float:
         check(isinstance(value, (int, float)) and not isinstance(value, bool), key, f"must be a number, got {value!r}")
+        check(math.isfinite(value), key, f"must be a finite number, got {value!r}")
         return float(value)
     if tp is int:
         check(isinstance(value, int) and not isinstance(value, bool), key, f"must be an integer, got {value!r}")

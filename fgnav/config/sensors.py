@@ -165,6 +165,8 @@ class AlignmentConfig:
 
     def __post_init__(self):
         check(self.min_speed_mps > 0, "alignment.min_speed_mps", "must be > 0")
+        check(self.max_yaw_rate_radps > 0, "alignment.max_yaw_rate_radps", "must be > 0")
+        check(self.static_min_s >= 0, "alignment.static_min_s", "must be >= 0")
         check(len(self.gyro_bias_radps) in (0, 3), "alignment.gyro_bias_radps", "3 elements or empty")
         check(len(self.acc_bias_mps2) in (0, 3), "alignment.acc_bias_mps2", "3 elements or empty")
         for name in ("sigma_pos_m", "sigma_vel_mps", "sigma_roll_pitch_deg", "sigma_heading_deg"):
