@@ -144,3 +144,27 @@ def test_radians_rejected_and_0_360_longitudes_wrapped_for_gnss_and_truth():
     np.testing.assert_allclose(out[S.LON], -114.13, atol=1e-12)
     # a track just outside the ±π box is not taken for radians
     S.validate_gnss(_gnss(lat=1.0, lon=3.2), "fix.pos")
+
+
+def test_dataset_loading_rejects_a_gyro_in_deg_per_s(monkeypatch):
+    """load_dataset cross-checks the gyro against the GNSS course: deg/s data (ratio ≈ 57) is an InputError."""
+    import numpy as np
+
+    from fgnav import datasets
+    from fgnav.config import DatasetConfig
+    from fgnav.schema import GYRO, InputError
+
+    real = datasets.load_dataset(DatasetConfig(name="rtklib-car", kind="rtklib-car"))
+    assert 0.9 < real.meta["gyro_course_ratio"] < 1.1
+
+    import fgnav.datasets.real as real_mod
+    original = real_mod.load_rtklib_car
+
+    def in_deg_per_s(cfg):
+        d = original(cfg)
+        d.imu[GYRO] = np.degrees(d.imu[GYRO].to_numpy())
+        return d
+
+    monkeypatch.setattr(real_mod, "load_rtklib_car", in_deg_per_s)
+    with pytest.raises(InputError, match="deg/s"):
+        datasets.load_dataset(DatasetConfig(name="rtklib-car", kind="rtklib-car"))

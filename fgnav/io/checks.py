@@ -302,10 +302,13 @@ def gyro_course_ratio(imu: pd.DataFrame, gnss: pd.DataFrame) -> CourseCheck | No
 
 
 def check_imu_gnss(imu: pd.DataFrame, gnss: pd.DataFrame, imu_source: str = "", gnss_source: str = "",
-                   ) -> CourseCheck | None:
+                   strict: bool = True) -> CourseCheck | None:
     """Cross-check the IMU and GNSS streams of one dataset (time overlap, gyro scale against the GNSS course).
 
     Returns the course check (None when the drive turns too little to judge). Raises :class:`InputError`.
+    With ``strict=False`` only the unmistakable cases (opposite sign, a ratio of about 57: deg/s) raise; any
+    other mismatch — e.g. a phone gyro whose turn-on bias of several deg/s dominates the integral — is an
+    :class:`InputWarning`.
     """
     t_i = imu[S.T].to_numpy(float)
     t_g = gnss[S.T].to_numpy(float)
@@ -324,6 +327,11 @@ def check_imu_gnss(imu: pd.DataFrame, gnss: pd.DataFrame, imu_source: str = "", 
             why = f"≈ {_DEG_PER_RAD:.1f}: the gyro is in deg/s, not rad/s"
         else:
             why = "wrong units or a wrong column?"
+            if not strict:
+                warnings.warn(f"{imu_source}: gyro rotation about the vertical is {res.ratio:.3g} × the GNSS course "
+                              f"change over {np.degrees(res.total_turn_rad):.0f} deg of turning (a large gyro bias or "
+                              f"scale factor, or {why})", InputWarning, stacklevel=2)
+                return res
         raise InputError(f"gyro rotation about the vertical is {res.ratio:.3g} × the GNSS course change over "
                          f"{np.degrees(res.total_turn_rad):.0f} deg of turning ({why}); GNSS file "
                          f"{gnss_source or '?'}", imu_source, S.GYRO[2])
