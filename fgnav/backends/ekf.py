@@ -6,7 +6,9 @@ Per epoch of :func:`fgnav.models.stream.iter_epochs`:
    covariance with Φ and Q_k of :mod:`fgnav.ins.error_model` (one numba loop per segment);
 2. update: each measurement of the epoch is linearised with the shared models (:mod:`fgnav.models.measurements`,
    world = ECEF), gated on its own normalised innovation squared against the chi-square quantile of
-   ``aiding.gnss.gate_probability``, and the accepted rows are applied in one Joseph-form update
+   ``aiding.gnss.gate_probability`` (rejections are counted per kind in ``info["rejected_counts"]``; after
+   ``ekf.gate_reset_after`` consecutive rejections of a GNSS kind the measured states' covariance is inflated by
+   the squared innovation and the fix is used), and the accepted rows are applied in one Joseph-form update
    (P = (I−KH) P (I−KH)ᵀ + K R Kᵀ, symmetrised);
 3. feedback: the error estimate is added to the nominal state (attitude: R ← Exp(δθ) R) and reset to zero.
 
@@ -18,7 +20,13 @@ sigma (thesis).
 Installation parameters: ``aiding.gnss.estimate_lever_arm`` adds lever-arm states;
 ``aiding.constraints.estimate_mounting`` / ``estimate_nhc_point`` add mounting-angle / NHC-point states and, since
 these are observable only through the NHC, apply the NHC at every constraint slot (``info["nhc_forced_for_
-calibration"]``) whatever the policy.
+calibration"]``) whatever the policy; with ``ekf.installation_calibration = "pass"`` a first pass does that over the
+whole drive and the second pass keeps the configured policy with the calibrated values fixed
+(``info["installation_calibration_pass"]``). What was estimated is listed in ``info["estimated_installation"]``.
+
+Output: one row per epoch (the GNSS fixes, and the constraint grid where there is no fix, e.g. in outages) or,
+with ``ekf.output = "imu"``, one per IMU sample; sigmas from P (attitude sigmas through the Euler-angle Jacobian);
+``Solution.innovations`` holds every linearised measurement (innovation, its sigma, normalised value, NIS, accepted).
 
 ``run_rts`` runs the filter storing, per epoch, the predicted and updated covariances, the segment transition
 matrix Φ_seg and the applied correction, then a Rauch–Tung–Striebel backward pass in error-state form:
