@@ -3,6 +3,7 @@
     python bench/bench_graph.py speed [--hours 1.0]     one hour of 200 Hz IMU + 1 Hz GNSS (simulated, tactical IMU)
     python bench/bench_graph.py nhc                      NHC as C++ between-factor vs Python CustomFactor
     python bench/bench_graph.py datasets [NAME ...]      filter vs smoother on the shared datasets
+    python bench/bench_graph.py urban [NAME ...]         every backend via the pipeline on the urban sets
     python bench/bench_graph.py all
 
 Targets (issue 5): isam2 ≥ 100× real time, per-epoch latency p95 ≤ 5 ms and max ≤ 50 ms, flat over the hour
@@ -194,6 +195,37 @@ def _dataset_row(name: str, overrides: dict) -> list[str]:
     return rows
 
 
+def bench_urban(names: list[str], overrides: dict) -> None:
+    """Filter and smoother of every backend through ``fgnav.pipeline.run`` (pre-processing as in ``fgnav run``)."""
+    from fgnav.datasets import load_dataset
+    from fgnav.evaluation import evaluate
+    from fgnav.pipeline import get_config, run
+    if overrides:
+        print(f"config overrides: {overrides}")
+    print("## urban sets: every backend via fgnav.pipeline.run (section converged; issue 5 targets nagoya-ln200: "
+          "filter RMS <= 1.8 / p95 <= 2.5 m, smoother <= 1.5 / 2.0 m; nagoya-motox: filter <= 2.0, smoother <= 1.6 m)")
+    print("| dataset | solution | horiz RMS m | horiz p95 m | heading ° | wall s |")
+    print("|---|---|---|---|---|---|")
+    for name in names:
+        raw = load_dataset(get_config(name).dataset)
+        for be in ("ekf", "ekf-rts", "isam2", "batch"):
+            cfg = get_config(name, be)
+            for k, v in overrides.items():
+                cfg = _override(cfg, k, v)
+            tic = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = run(cfg, out_dir=None, progress=False, data=raw)
+            wall = time.perf_counter() - tic
+            sols = [(be if be != "isam2" else "isam2 filter", res.metrics)]
+            if be == "isam2" and res.solution.smoothed is not None:
+                sols.append(("isam2 smoothed", evaluate(res.solution.smoothed, res.dataset, res.config.evaluation)))
+            for label, m in sols:
+                c = m["errors"]["converged"]
+                print(f"| {name} | {label} | {c['horizontal_m']['rms']:.2f} | {c['horizontal_m']['p95']:.2f} | "
+                      f"{c['heading_deg']['rms']:.3f} | {wall:.1f} |", flush=True)
+
+
 def bench_datasets(names: list[str], overrides: dict) -> None:
     if overrides:
         print(f"config overrides: {overrides}")
@@ -214,7 +246,7 @@ def bench_datasets(names: list[str], overrides: dict) -> None:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=["speed", "nhc", "datasets", "all", "_child"])
+    ap.add_argument("what", choices=["speed", "nhc", "datasets", "urban", "all", "_child"])
     ap.add_argument("rest", nargs="*")
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -230,10 +262,12 @@ def main(argv=None) -> None:
         bench_speed(a.hours)
     if a.what in ("nhc", "all"):
         bench_nhc()
+    import ast
+    overrides = {k: ast.literal_eval(v) for k, v in (kv.split("=", 1) for kv in a.set)}
     if a.what in ("datasets", "all"):
-        import ast
-        overrides = {k: ast.literal_eval(v) for k, v in (kv.split("=", 1) for kv in a.set)}
         bench_datasets(a.rest or DATASETS, overrides)
+    if a.what in ("urban", "all"):
+        bench_urban(a.rest or ["nagoya-ln200", "nagoya-motox"], overrides)
 
 
 if __name__ == "__main__":

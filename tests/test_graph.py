@@ -416,3 +416,60 @@ def test_scale_factors_follow_the_ekf_state_count():
     assert GraphNavigator(data, cfg).sf_on
     assert not GraphNavigator(data, config_from_dict({"ekf": {"n_states": 15}})).sf_on
     assert not GraphNavigator(data, config_from_dict({"ekf": {"n_states": 21}, "graph": {"scale_factors": "off"}})).sf_on
+
+
+# --- full GNSS covariance ----------------------------------------------------------------------------------------
+
+def _with_correlated_fixes(data, sig_neu_m, rho_ne, rho_eu, rho_un, seed):
+    """Replace the fixes' noise by noise of the RTKLIB-style full NEU covariance; add the sdne/sdeu/sdun columns
+    (signed square roots of the covariances, :func:`fgnav.io.rtklib.covariance_neu`)."""
+    from fgnav.frames import R_ecef_ned, ecef_to_lla, lla_to_ecef
+    rng = np.random.default_rng(seed)
+    g = data.gnss.copy()
+    s = np.asarray(sig_neu_m, float)
+    c_ne, c_eu, c_un = rho_ne * s[0] * s[1], rho_eu * s[1] * s[2], rho_un * s[2] * s[0]
+    P = np.array([[s[0]**2, c_ne, c_un], [c_ne, s[1]**2, c_eu], [c_un, c_eu, s[2]**2]])
+    d_neu = rng.standard_normal((len(g), 3)) @ np.linalg.cholesky(P).T
+    lat, lon, h = g[S.LAT].to_numpy() * DEG, g[S.LON].to_numpy() * DEG, g[S.H].to_numpy()
+    d_ned = d_neu * np.array([1.0, 1.0, -1.0])
+    pos = lla_to_ecef(lat, lon, h) + np.einsum("nij,nj->ni", R_ecef_ned(lat, lon), d_ned)
+    lat2, lon2, h2 = ecef_to_lla(pos)
+    g[S.LAT], g[S.LON], g[S.H] = lat2 / DEG, lon2 / DEG, h2
+    for c, v in zip(S.POS_SIGMA, s):
+        g[c] = v
+    for c, v in (("sdne_m", c_ne), ("sdeu_m", c_eu), ("sdun_m", c_un)):
+        g[c] = np.sign(v) * np.sqrt(abs(v))
+    return replace(data, gnss=g), P
+
+
+def test_full_gnss_covariance_is_built_from_the_rtklib_columns():
+    from fgnav.backends.graph import full_gnss_covariances
+    data, P_neu = _with_correlated_fixes(simulate_drive(duration_s=30.0, seed=3, gnss_noise=False),
+                                         (2.0, 3.0, 6.0), 0.6, -0.3, 0.2, seed=1)
+    cfg = _with_gnss(Config(imu=TACTICAL), pos_sigma_floor_m=2.5)
+    out = full_gnss_covariances(data, cfg)
+    F = np.diag([1.0, 1.0, -1.0])
+    expected = F @ P_neu @ F
+    # the north sigma is floored at 2.5 m (as the shared stream does) with RTKLIB's correlations kept
+    expected[0, :] *= 2.5 / 2.0
+    expected[:, 0] *= 2.5 / 2.0
+    np.testing.assert_allclose(out["pos"][0], expected, rtol=1e-12)
+    assert out["vel"] is None                            # no velocity correlation columns in this set
+    assert full_gnss_covariances(simulate_drive(duration_s=30.0, seed=3), cfg) is None
+
+
+def test_full_gnss_covariance_improves_position_with_correlated_fixes():
+    """Fixes with strongly correlated north/east errors (ρ = 0.9, σ = 3 m): the error along the north-east
+    anti-diagonal has σ √(1 − ρ) ≈ 0.95 m, which only the full covariance exploits."""
+    data, _ = _with_correlated_fixes(simulate_drive(duration_s=180.0, seed=4, gnss_noise=False),
+                                     (3.0, 3.0, 5.0), 0.9, 0.0, 0.0, seed=2)
+    cfg = _with_gnss(_cfg(smoothed_output=False), use_velocity=False)
+    rms = {}
+    for mode in ("diagonal", "full"):
+        c = replace(cfg, graph=replace(cfg.graph, gnss_covariance=mode))
+        sol = run_isam2(data, c, progress=False)
+        assert sol.info["gnss_covariance"] == mode
+        e = truth_errors(sol.traj, data.truth)
+        sel = sol.traj[S.T].to_numpy() > sol.alignment_time_s + 30.0
+        rms[mode] = float(np.sqrt(np.mean(e["pos_n"][sel] ** 2 + e["pos_e"][sel] ** 2)))
+    assert rms["full"] < 0.8 * rms["diagonal"], rms

@@ -348,6 +348,45 @@ def _partial_sqrt_info(rows: np.ndarray, dim: int = 6) -> np.ndarray:
     return R
 
 
+def _cov_with_sigmas(P: np.ndarray, sig: np.ndarray) -> np.ndarray:
+    """Covariances (n, 3, 3) with the correlations of ``P`` and the standard deviations ``sig`` (n, 3); non-finite
+    or non-positive-definite correlations fall back to zero (diagonal)."""
+    d = np.sqrt(np.maximum(np.einsum("nii->ni", P), 1e-300))
+    C = P / (d[:, :, None] * d[:, None, :])
+    bad = ~np.all(np.isfinite(C), axis=(1, 2))
+    C[bad] = np.eye(3)
+    C = np.clip(C, -1.0, 1.0)
+    C[:, np.arange(3), np.arange(3)] = 1.0
+    ok = np.linalg.eigvalsh(C)[:, 0] > 1e-6
+    C[~ok] = np.eye(3)
+    return C * sig[:, :, None] * sig[:, None, :]
+
+
+def full_gnss_covariances(dataset: Dataset, cfg: Config) -> dict | None:
+    """Full NED position (and velocity) covariances of the available fixes from the RTKLIB correlation columns.
+
+    Returns ``{"t_s": (n,), "pos": (n, 3, 3) [m²], "vel": (n, 3, 3) [(m/s)²] or None}`` in NED, or None when the
+    fixes carry no ``sdne_m``/``sdeu_m``/``sdun_m``. The standard deviations are the ones the shared stream uses
+    (:func:`fgnav.models.stream.gnss_table`: reported × ``pos_sigma_scale``, floored at ``pos_sigma_floor_m``; the
+    same for velocity), the correlations are RTKLIB's (:func:`fgnav.io.rtklib.covariance_neu`; up → down flips the
+    sign of the north-up and east-up terms).
+    """
+    from ..io.rtklib import covariance_neu
+    from ..models.stream import gnss_table
+    g = dataset.gnss_available()
+    if not all(c in g.columns for c in ("sdne_m", "sdeu_m", "sdun_m")):
+        return None
+    tab = gnss_table(dataset, cfg)
+    F = np.diag([1.0, 1.0, -1.0])                       # NEU -> NED
+    out = {"t_s": tab.t_s, "pos": _cov_with_sigmas(F @ covariance_neu(g) @ F, tab.sigma_ned_m), "vel": None}
+    if all(c in g.columns for c in ("sdvne_mps", "sdveu_mps", "sdvun_mps", *S.VEL_SIGMA)):
+        Pv = F @ covariance_neu(g, velocity=True) @ F
+        sv = tab.sigma_vel_ned_mps
+        if np.all(np.isfinite(sv)):
+            out["vel"] = _cov_with_sigmas(Pv, sv)
+    return out
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # results of the causal pass
 
@@ -435,6 +474,8 @@ class GraphNavigator:
         self._gate_run: dict[str, int] = {}
         self._lever_hat = np.asarray(self.calib.lever_arm_b_m, float)
         self._sf_d_prev = None
+        self._gnss_cov = full_gnss_covariances(dataset, cfg) if self.gc.gnss_covariance == "full" else None
+        self.info["gnss_covariance"] = ("full" if self._gnss_cov is not None else "diagonal")
 
     # --- parameters ------------------------------------------------------------------------------------
     def _imu_params(self, pos_t: np.ndarray):
@@ -562,7 +603,8 @@ class GraphNavigator:
         P_att_new = P_att + R @ C[:3, :3] @ R.T
         return P_pos, P_vel, P_att_new
 
-    def _record_innovation(self, t_s: float, m, nav_e: NavPoint, calib: Calib, P_e: dict | None) -> int:
+    def _record_innovation(self, t_s: float, m, nav_e: NavPoint, calib: Calib, P_e: dict | None,
+                           cov_t: np.ndarray | None = None) -> int:
         """Append the pre-update innovation of ``m`` to ``res.innov`` (rows as the EKF's); returns the first row.
 
         The shared model's residual ``z − h`` at the predicted state in ECEF (the EKF's world frame, so that the
@@ -573,7 +615,11 @@ class GraphNavigator:
         if P_e is None:
             return first
         lin = m.linearize(nav_e, calib, ECEF)
-        S_cov = np.array(lin.cov, float)
+        if cov_t is not None:                     # the full GNSS covariance (graph.gnss_covariance), t -> ECEF
+            R_e_t = self.frame.world.R_ecef_w
+            S_cov = R_e_t @ cov_t @ R_e_t.T
+        else:
+            S_cov = np.array(lin.cov, float)
         for block in ("pos", "vel", "att"):
             J = lin.jac.get(block)
             if J is not None:
@@ -587,6 +633,19 @@ class GraphNavigator:
         for i in range(y.size):
             self.res.innov.append([t_s, m.kind, i, float(y[i]), float(sig[i]), float(y[i] / sig[i]), True, nis])
         return first
+
+    def _full_cov_t(self, kind: str, t_s: float, R_t_ned: np.ndarray) -> np.ndarray | None:
+        """The full GNSS covariance (``graph.gnss_covariance = "full"``) of the fix at ``t_s`` in ``t``, or None."""
+        gcv = self._gnss_cov
+        if gcv is None:
+            return None
+        P = gcv["pos" if kind == "gnss_pos" else "vel"]
+        if P is None:
+            return None
+        i = int(np.searchsorted(gcv["t_s"], t_s - 1e-6))
+        if i >= gcv["t_s"].size or abs(gcv["t_s"][i] - t_s) > 1e-6:
+            return None
+        return R_t_ned @ P[i] @ R_t_ned.T
 
     def _mark_rejected(self, first: int) -> None:
         for row in self.res.innov[first:]:
@@ -630,12 +689,14 @@ class GraphNavigator:
         for m in meas:
             kind = m.kind
             counts[kind] = counts.get(kind, 0) + 1
+            cov_full = (self._full_cov_t(kind, m.t_s, fr.R_t_ned(m.lat_rad, m.lon_rad))
+                        if kind in ("gnss_pos", "gnss_vel") else None)
             if kind in ("gnss_pos", "gnss_vel", "zupt", "heading") or (kind == "nhc" and k > 0):
-                first = self._record_innovation(t_s, m, nav_e, calib, P_e)
+                first = self._record_innovation(t_s, m, nav_e, calib, P_e, cov_full)
             if kind == "gnss_pos":
                 z_t = fr.world.pos_from_ecef(m.pos_ecef)
                 R_t_ned = fr.R_t_ned(m.lat_rad, m.lon_rad)
-                cov = (R_t_ned * np.asarray(m.sigma_ned_m, float) ** 2) @ R_t_ned.T
+                cov = (R_t_ned * np.asarray(m.sigma_ned_m, float) ** 2) @ R_t_ned.T if cov_full is None else cov_full
                 if P_pos_pred is not None:
                     r = z_t - (pred.pose.translation() + R_hat @ lever)
                     if not self._gate(kind, r, P_pos_pred + cov):
@@ -650,7 +711,7 @@ class GraphNavigator:
             elif kind == "gnss_vel":
                 R_t_ned = fr.R_t_ned(m.lat_rad, m.lon_rad)
                 v_t = R_t_ned @ np.asarray(m.vel_ned_mps, float) - R_hat @ np.cross(omega_eb_b, lever)
-                cov = (R_t_ned * np.asarray(m.sigma_ned_mps, float) ** 2) @ R_t_ned.T
+                cov = (R_t_ned * np.asarray(m.sigma_ned_mps, float) ** 2) @ R_t_ned.T if cov_full is None else cov_full
                 if P_vel_pred is not None and not self._gate(kind, v_t - pred.vel, P_vel_pred + cov):
                     self._mark_rejected(first)
                     continue
