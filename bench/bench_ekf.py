@@ -126,18 +126,17 @@ def bench_consistency(n_seeds: int, duration_s: float) -> None:
 # --- hguide ------------------------------------------------------------------------------------------------------
 
 def _hguide_cfg(name: str, nhc_point: bool = True) -> Config:
+    """The shipped config; ``nhc_point=False``: with the NHC point fixed at the IMU (not estimated)."""
     cfg = load_config(CONFIGS / f"{name}.toml")
-    if nhc_point:
-        cfg = _with(cfg, "aiding.constraints", estimate_nhc_point=True)
-    return cfg
+    return _with(cfg, "aiding.constraints", estimate_nhc_point=bool(nhc_point))
 
 
 def bench_hguide() -> None:
     warnings.simplefilter("ignore")
     print("## hguide-hill (alignment + 60 s to the end, 1 Hz; reference = the n380's own causal solution)")
-    for label, cfg in (("config as shipped (estimate_mounting, NHC point fixed at the IMU)",
-                        _hguide_cfg("hguide-hill", nhc_point=False)),
-                       ("+ estimate_nhc_point", _hguide_cfg("hguide-hill"))):
+    for label, cfg in (("configs/hguide-hill.toml (lever arm, mounting and NHC point estimated)",
+                        _hguide_cfg("hguide-hill")),
+                       ("same with the NHC point fixed at the IMU", _hguide_cfg("hguide-hill", nhc_point=False))):
         ds = load_dataset(cfg.dataset)
         for backend, fn in (("ekf", run), ("ekf-rts", run_rts)):
             sol = fn(ds, cfg, progress=False)
@@ -166,7 +165,7 @@ def bench_outage() -> None:
                                              installation_calibration="pass")),
                        ("NHC, policy always, installation from a calibration pass",
                         _with(base, "ekf", installation_calibration="pass")),
-                       ("config as shipped (NHC point not estimated)", _hguide_cfg("hguide-hill-outage", False))):
+                       ("NHC with the NHC point fixed at the IMU", _hguide_cfg("hguide-hill-outage", False))):
         for backend, fn in (("ekf", run), ("ekf-rts", run_rts)):
             sol = fn(ds, cfg, progress=False)
             m = evaluate(sol, ds, cfg.evaluation)
