@@ -28,6 +28,10 @@ Late GNSS: the estimator waits (no reprocessing)
     The first estimate (the alignment, :func:`fgnav.ins.alignment.align`) is emitted when the alignment fix, the
     fix after it (the alignment looks one fix ahead: "a moving fix needs the next fix to agree", and differenced
     velocities) and the IMU row at the state time have arrived.
+Pre-processing
+    ``[preprocess]`` steps run on the whole log before the replay, as in ``fgnav run`` (so the outputs agree); the
+    ones that look ahead are listed in the summary (``preprocess.look_ahead``, :func:`preprocess_lookahead`) and
+    warned about. Fix velocities derived by central differences (``phone_gnss``) are waited for.
 Known look-ahead left in the shared stream (not changed here)
     :func:`fgnav.models.stream.iter_epochs` sets the outage gap to 1.5 × the median interval of *all* available
     fixes of the log. With a constant GNSS rate this equals the receiver's nominal interval; with a rate that
@@ -57,6 +61,7 @@ import queue
 import threading
 import time
 import types
+import warnings
 from dataclasses import asdict, dataclass, field, replace
 from typing import Callable, Iterator
 
@@ -232,12 +237,19 @@ def alignment_ready_time(stream: MessageStream, dataset: Dataset, initial: Initi
     return ready
 
 
-def epoch_ready_time(stream: MessageStream, epoch, slot_dt_s: float) -> float:
-    """Data-clock time at which everything ``epoch`` depends on is known (not counting earlier epochs)."""
+def epoch_ready_time(stream: MessageStream, epoch, slot_dt_s: float, next_fix: bool = False) -> float:
+    """Data-clock time at which everything ``epoch`` depends on is known (not counting earlier epochs).
+
+    ``next_fix``: a GNSS epoch also needs the next delivered fix (fix velocities from central differences).
+    """
     t = float(epoch.t_s)
     ready = stream.imu_arrival(t)
     if epoch.gnss:
         ready = max(ready, stream.fix_arrival(t), stream.fixes_known_before(t))
+        if next_fix:
+            later = stream.gnss_t_s[(stream.gnss_t_s > t + _stream.T_EPS_S) & ~stream.gnss_dropped]
+            if later.size:
+                ready = max(ready, stream.fix_arrival(float(later[0])))
     elif t >= stream.imu_t_s[-1] - _stream.T_EPS_S:
         ready = stream.end_of_stream_s          # the epoch at the end of the IMU data: known when the log ends
     else:
@@ -446,6 +458,34 @@ def online_config(cfg: Config, backend: str) -> Config:
     return cfg
 
 
+def preprocess_lookahead(cfg: Config) -> dict[str, str]:
+    """The enabled ``[preprocess]`` steps that use data from after the sample they change, and how.
+
+    :func:`replay` applies :func:`fgnav.preprocess.apply.prepare` to the whole log first (as ``fgnav run`` does), so
+    its output equals the batch output; these steps are therefore not causal in a replay (the velocity of the
+    ``phone_gnss`` step is waited for: its GNSS epochs wait for the next fix).
+    """
+    pc = getattr(cfg, "preprocess", None)
+    out: dict[str, str] = {}
+    if pc is None:
+        return out
+    if pc.timebase.method != "off":
+        out["timebase"] = "time base fitted over the whole IMU record"
+    if pc.phone_gnss.derive_velocity:
+        out["phone_gnss"] = "central differences: a fix's velocity uses the next fix (waited for)"
+    if pc.clock.mode != "off":
+        out["clock"] = "clock offset by cross-correlation over the whole record"
+    if pc.static.seed_biases:
+        out["static"] = "detector thresholds from the 5th percentile of the moving std over the whole record"
+    if pc.denoise.enabled:
+        out["denoise"] = ("zero-phase wavelet approximation (uses later samples)" if pc.denoise.variant == "offline"
+                          else "causal FIR re-stamped earlier by its delay (a sample uses data up to that delay "
+                               "later); levels chosen on the leading part of the record")
+    if pc.magnetometer.heading:
+        out["magnetometer"] = "calibration fitted over the whole record"
+    return out
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # the driver
 
@@ -500,6 +540,15 @@ def _estimate_dicts(rows: pd.DataFrame, emitted_s: float, epoch_t_s: float, comp
         yield d
 
 
+def _prepare(data: Dataset, cfg: Config) -> tuple[Dataset, dict]:
+    """``[preprocess]`` as in ``fgnav run`` (:func:`fgnav.preprocess.apply.prepare`), where that step exists."""
+    try:
+        from .preprocess.apply import prepare  # noqa: PLC0415
+    except ImportError:
+        return data, {}
+    return prepare(data, cfg)
+
+
 def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, latency: LatencyModel | None = None,
            speed: float | None = None, stepper_factory: Callable | None = None) -> Iterator[dict]:
     """Replay ``cfg``'s drive through ``backend`` as a live stream; yield each estimate when it exists.
@@ -528,8 +577,13 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
     lat = latency if latency is not None else LatencyModel()
     if data is None:
         data = load_dataset(cfg.dataset)
+    lookahead = preprocess_lookahead(cfg)
+    data, pre_info = _prepare(data, cfg)          # on the whole log, as fgnav run (see the module docstring)
     stream = message_stream(data, lat)
     delivered = stream.delivered(data)
+    if lookahead:
+        warnings.warn("replay: pre-processing steps that look ahead in the log are applied to the whole log first: "
+                      + "; ".join(f"{k}: {v}" for k, v in lookahead.items()), stacklevel=2)
     initial = align(delivered, cfg)
     factory = stepper_factory if stepper_factory is not None else _STEPPERS[backend]
     stepper = factory(delivered, cfg, initial)
@@ -561,7 +615,7 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
             if stop_requested():            # SIGINT/SIGTERM under fgnav.runctl: end with the estimates so far
                 partial = True
                 break
-            ready = max(epoch_ready_time(stream, ep, slot_dt), ready_prev)
+            ready = max(epoch_ready_time(stream, ep, slot_dt, next_fix="phone_gnss" in lookahead), ready_prev)
             waits.append(ready - float(ep.t_s))
             ready_prev = ready
             clock.start_epoch(ready)
@@ -588,8 +642,10 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
         "alignment_t_s": float(initial.t_s),
         "wall_time_s": wall, "x_real_time": nav_s / wall if wall > 0 else None,
         "stream": dict(stepper.stream_info),
+        "preprocess": {"info": pre_info, "look_ahead": lookahead},
     }
 
 
 __all__ = ["LatencyModel", "MessageStream", "message_stream", "alignment_ready_time", "epoch_ready_time",
+           "preprocess_lookahead",
            "RunLoopStepper", "ReplayError", "online_config", "replay", "ONLINE_BACKENDS"]

@@ -302,6 +302,34 @@ def test_bad_replay_arguments_are_rejected(drive, kwargs, match):
         next(R.replay(cfg, data=data, **{"backend": "isam2", **kwargs}))
 
 
+def test_preprocessing_is_applied_as_in_batch_and_its_look_ahead_reported(drive):
+    from fgnav.backends.graph import run_isam2
+    from fgnav.preprocess.apply import prepare
+
+    cfg, data = drive
+    pc = cfg.preprocess
+    cfg = replace(cfg, preprocess=replace(pc, denoise=replace(pc.denoise, enabled=True, variant="causal", level=2)))
+    assert set(R.preprocess_lookahead(cfg)) == {"denoise"}
+    with pytest.warns(UserWarning, match="denoise"):
+        est, summary = _estimates(list(R.replay(cfg, "isam2", data=data)))
+    assert "denoise" in summary["preprocess"]["look_ahead"] and "denoise" in summary["preprocess"]["info"]
+    prepared, _ = prepare(data, cfg)
+    assert_same_trajectory(est, run_isam2(prepared, cfg, False).traj)
+
+
+def test_fix_velocities_from_central_differences_wait_for_the_next_fix(drive):
+    cfg, data = drive
+    pc = cfg.preprocess
+    assert "phone_gnss" in R.preprocess_lookahead(
+        replace(cfg, preprocess=replace(pc, phone_gnss=replace(pc.phone_gnss, derive_velocity=True))))
+    st = R.message_stream(data, R.LatencyModel(gnss_delay_s=0.2))
+    slot = 1.0 / cfg.aiding.constraints.rate_hz
+    fixes = [ep for ep in iter_epochs(data, cfg, align(data, cfg).t_s) if ep.gnss][:20]
+    for ep, nxt in zip(fixes[:-1], fixes[1:]):
+        assert R.epoch_ready_time(st, ep, slot) == pytest.approx(ep.t_s + 0.2, abs=1e-9)
+        assert R.epoch_ready_time(st, ep, slot, next_fix=True) == pytest.approx(nxt.t_s + 0.2, abs=1e-9)
+
+
 # --- command line ------------------------------------------------------------------------------------------------
 
 def test_cli_replay_writes_json_lines_and_a_summary(tmp_path, capsys):
