@@ -415,7 +415,8 @@ def test_scale_factors_follow_the_ekf_state_count():
     data = simulate_drive(duration_s=30.0, seed=2)
     assert GraphNavigator(data, cfg).sf_on
     assert not GraphNavigator(data, config_from_dict({"ekf": {"n_states": 15}})).sf_on
-    assert not GraphNavigator(data, config_from_dict({"ekf": {"n_states": 21}, "graph": {"scale_factors": "off"}})).sf_on
+    off = config_from_dict({"ekf": {"n_states": 21}, "graph": {"scale_factors": "off"}})
+    assert not GraphNavigator(data, off).sf_on
 
 
 # --- full GNSS covariance ----------------------------------------------------------------------------------------

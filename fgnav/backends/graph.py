@@ -13,7 +13,8 @@ Keyframes
     One per epoch of the shared stream (:func:`fgnav.models.stream.iter_epochs`: GNSS fixes and constraint slots);
     where epochs are sparser than ``graph.keyframe_rate_hz`` extra keyframes (no measurements) are inserted.
     Variables per keyframe k: ``x_k`` Pose3 (R_t_b, p_t of the IMU), ``v_k`` velocity in ``t``, ``b_k`` IMU bias
-    (accel, gyro). Optional ``l0``: the GNSS lever arm (``aiding.gnss.estimate_lever_arm``).
+    (accel, gyro); with scale factors also ``s_k`` and ``e_k`` (below). Optional ``l0``: the GNSS lever arm
+    (``aiding.gnss.estimate_lever_arm``).
 Factors
     - ``CombinedImuFactor`` (bias random walk with density 2σ²/τ of the configured Gauss-Markov bias). IMU rows are
       mean rates over their interval (fgnav convention); the specific force is rotation-compensated to the interval
@@ -41,6 +42,21 @@ Non-holonomic constraint without Python callbacks
     ``S Ad(T⁻¹) / (σ Δt)`` (S picks ρ_y, ρ_z): rotation and forward displacement stay free. Everything is C++; the
     cost per factor does not depend on the size of the graph (the Python ``CustomFactor`` alternative,
     ``graph.nhc_factor = "custom"``, receives a copy of the solver's whole Values on every call).
+Scale factors (``graph.scale_factors``; ``auto`` = on when ``ekf.n_states >= 21``, the EKF's 21-state model)
+    Per keyframe a variable ``s_k`` (accelerometer, gyro per-axis scale factors, error model ω̃ = b + (1 + s) ω as
+    :mod:`fgnav.sim.imu`) with the prior ``imu.*_sf_sigma_ppm`` and a random walk of density 2σ²/``imu.sf_tau_s``,
+    and per interval an *effective bias* ``e_k``: the rows are divided by (1 + ŝ) before preintegration, and the
+    remaining scale-factor error acts as a rate-proportional bias, mapped into the preintegrated measurement through
+    its bias Jacobian (``ImuFactor`` on ``e_k`` plus a linear factor tying ``e_k`` to ``b_{k-1}`` and ``s_{k-1}``;
+    see :meth:`GraphNavigator._imu_factors_sf`). All C++; about 2-3x the cost per keyframe, flat with length.
+Innovations
+    ``Solution.innovations`` holds the causal pass's pre-update innovations with the EKF's columns: the shared
+    model's ``z − h`` at the predicted state, in ECEF, with the predicted covariance (previous marginals carried
+    over the interval plus the preintegration noise) and the measurement noise; ``accepted`` is False for gated
+    fixes.
+GNSS covariance (``graph.gnss_covariance = "full"``)
+    Position/velocity factors use RTKLIB's north-east-up correlations with the shared sigmas
+    (:func:`full_gnss_covariances`) where the fixes carry them.
 Installation and lever arm (``estimate_mounting``, ``estimate_nhc_point``, ``estimate_lever_arm``)
     In the causal pass they are graph variables (``m0`` = T_b_v, ``l0``), jointly estimated like the EKF's extra
     states: the NHC factors of :func:`nhc_installation_factor` and the GNSS velocity factors of
@@ -1003,7 +1019,7 @@ class GraphNavigator:
 
         - ``ImuFactor(x_{k-1}, v_{k-1}, x_k, v_k, e_k)``: the preintegrated measurement with the effective bias
           ``e_k`` of the interval (first-order bias correction inside GTSAM);
-        - a linear factor (``LinearContainerFactor``) ``(1 + ŝ) e_k − b_{k-1} − ω̄ (s_{k-1} − ŝ) = 0`` with sigma
+        - a linear factor (``LinearContainerFactor``) ``(1 + ŝ) e_k − b_{k-1} − ω̄ (s_{k-1} − ŝ) = 0``, sigma
           √(q Δt / 3) (the interval mean of the bias random walk relative to its start) — the same for the
           specific force (accelerometer);
         - ``BetweenFactorConstantBias(b_{k-1}, b_k)``: bias random walk q Δt (q = 2σ²/τ, as without scale factors);
@@ -1383,13 +1399,14 @@ def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
         est, Pp, Pv = _smooth(nav, res, info, "isam2")
         info["smoothing_cpu_time_s"] = time.process_time() - cpu1
         smoothed = Solution("isam2-smoothed", _values_to_frame(nav, est, Pp, Pv), alignment_time_s=nav.init.t_s,
-                            innovations=_innovations(res), wall_time_s=info["smoothing_wall_time_s"], info={"source": "final iSAM2 over all factors"})
+                            innovations=_innovations(res), wall_time_s=info["smoothing_wall_time_s"],
+                            info={"source": "final iSAM2 over all factors"})
         if res.lever_key is not None:
             info["lever_arm_smoothed_b_m"] = np.asarray(est.atPoint3(res.lever_key)).tolist()
         if nav.sf_on:
             _sf_info(info, est, len(res.t_key), "smoothed")
-    return Solution("isam2", traj, alignment_time_s=nav.init.t_s, innovations=_innovations(res), wall_time_s=time.perf_counter() - tic, info=info,
-                    smoothed=smoothed)
+    return Solution("isam2", traj, alignment_time_s=nav.init.t_s, innovations=_innovations(res),
+                    wall_time_s=time.perf_counter() - tic, info=info, smoothed=smoothed)
 
 
 def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: InitialState | None = None) -> Solution:
@@ -1413,4 +1430,4 @@ def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
 
 
 __all__ = ["run_isam2", "run_batch", "GraphNavigator", "GraphSolverError", "LocalFrame", "nhc_sqrt_information",
-           "trajectory_frame"]
+           "trajectory_frame", "full_gnss_covariances", "INNOVATION_COLUMNS"]
