@@ -17,6 +17,7 @@ from .errors import ERROR_COLUMNS, EvaluationWarning, compute_errors, interpolat
 from .metrics import evaluate, evaluate_with_errors, solution_errors
 from .tables import (
     comparison_table_markdown,
+    consistency_comparison_markdown,
     consistency_table_markdown,
     error_table_markdown,
     outage_table_markdown,
@@ -69,5 +70,6 @@ def evaluate_files(solution_path: str | Path, reference_path: str | Path, out_di
 __all__ = [
     "ERROR_COLUMNS", "EvaluationWarning", "compute_errors", "interpolate_truth", "resample_indices", "evaluate",
     "evaluate_with_errors", "solution_errors", "make_figures", "evaluate_files", "comparison_table_markdown",
+    "consistency_comparison_markdown",
     "consistency_table_markdown", "error_table_markdown", "outage_table_markdown", "section_table_markdown",
 ]

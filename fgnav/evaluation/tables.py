@@ -73,7 +73,8 @@ def section_table_markdown(metrics: Mapping) -> str:
     for name in metrics.get("errors", {}):
         parts += [f"## {_section_title(metrics, name)}", error_table_markdown(metrics, name)]
     if metrics.get("outages"):
-        parts += ["## GNSS outages", outage_table_markdown({metrics.get("backend", "?"): metrics})]
+        parts += ["## GNSS outages", "Maximum horizontal error [m] inside each outage (every solution epoch).",
+                  outage_table_markdown({metrics.get("backend", "?"): metrics})]
     cons = (metrics.get("consistency") or {}).get("all")
     if cons and any(v is not None for v in cons.get("nees_per_dof", {}).values()):
         parts += ["## Consistency", consistency_table_markdown(metrics)]
@@ -102,10 +103,12 @@ def _vel_rms(sec: Mapping):
     return math.sqrt(sum(v * v for v in vals))
 
 
-def comparison_table_markdown(rows: Mapping[str, Mapping] | Sequence[Mapping], section: str = "all") -> str:
+def comparison_table_markdown(rows: Mapping[str, Mapping] | Sequence[Mapping], section: str = "all",
+                              title: bool = True) -> str:
     """One row per backend: horizontal RMS / p95, up RMS, 3-D velocity RMS, roll / pitch / heading RMS.
 
-    ``rows`` maps a row label to a ``metrics.json`` dict (or is a list of them, labelled by backend).
+    ``rows`` maps a row label to a ``metrics.json`` dict (or is a list of them, labelled by backend); with
+    ``title`` the table is preceded by a line naming the dataset and the section.
     """
     if not isinstance(rows, Mapping):
         rows = {m.get("backend", f"#{i}"): m for i, m in enumerate(rows)}
@@ -119,22 +122,39 @@ def comparison_table_markdown(rows: Mapping[str, Mapping] | Sequence[Mapping], s
                      _fmt(_vel_rms(sec)), *[_fmt((sec.get(q) or {}).get("rms")) for q in
                                             ("roll_deg", "pitch_deg", "heading_deg")],
                      str(sec.get("n_epochs", 0))])
+    if not title:
+        return markdown_table(header, body)
     first = next(iter(rows.values()), {})
-    title = f"{first.get('dataset', '?')}, section '{section}'"
-    return title + "\n\n" + markdown_table(header, body)
+    return f"{first.get('dataset', '?')}, section '{section}'" + "\n\n" + markdown_table(header, body)
+
+
+def consistency_comparison_markdown(rows: Mapping[str, Mapping], section: str = "converged") -> str:
+    """One row per backend: rms(error/σ) of every quantity and NEES per degree of freedom of position,
+    velocity and attitude over ``section`` (≈ 1 when the sigmas are consistent; rows without sigmas show n/a)."""
+    short = ["N", "E", "U", "vN", "vE", "vU", "roll", "pitch", "heading"]
+    header = ["backend", *[f"{s}" for s in short], "NEES pos", "NEES vel", "NEES att"]
+    body = []
+    for label, m in rows.items():
+        c = (m.get("consistency") or {}).get(section) or {}
+        rn, nees = c.get("rms_normalized") or {}, c.get("nees_per_dof") or {}
+        body.append([label, *[_fmt(rn.get(q), 2) for q in ERROR_COLUMNS],
+                     *[_fmt(nees.get(g), 2) for g in ("position", "velocity", "attitude")]])
+    return markdown_table(header, body)
 
 
 def outage_table_markdown(rows: Mapping[str, Mapping] | Sequence[Mapping]) -> str:
-    """Maximum horizontal error [m] inside each GNSS outage, one column per backend, then mean / RMS / worst."""
+    """Maximum horizontal error [m] inside each GNSS outage, one column per row label, then mean / RMS / worst
+    over the outages; labels without an evaluated epoch inside an outage (the raw GNSS fixes) are left out."""
     if not isinstance(rows, Mapping):
         rows = {m.get("backend", f"#{i}"): m for i, m in enumerate(rows)}
-    labels = [k for k, m in rows.items() if m.get("outages")]
+    labels = [k for k, m in rows.items() if (m.get("outages") or {}).get("n_evaluated")]
     if not labels:
-        return "(no GNSS outages)"
+        return ("(no evaluated epoch inside the GNSS outages)" if any(m.get("outages") for m in rows.values())
+                else "(no GNSS outages)")
     ref = rows[labels[0]]
     t0 = ref.get("t_display0_s") or 0.0
     per_ref = ref["outages"]["per_outage"]
-    header = ["outage", "start s", "duration s", *[f"{k} max horiz m" for k in labels]]
+    header = ["outage", "start s", "duration s", *labels]
     body = []
     for i, o in enumerate(per_ref):
         cells = [str(i + 1), f"{o['t_start_s'] - t0:.1f}", f"{o['duration_s']:.1f}"]
@@ -149,4 +169,5 @@ def outage_table_markdown(rows: Mapping[str, Mapping] | Sequence[Mapping]) -> st
 
 
 __all__ = ["ROW_LABELS", "markdown_table", "error_table_markdown", "section_table_markdown",
-           "consistency_table_markdown", "comparison_table_markdown", "outage_table_markdown"]
+           "consistency_table_markdown", "comparison_table_markdown", "consistency_comparison_markdown",
+           "outage_table_markdown"]
