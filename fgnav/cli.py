@@ -44,20 +44,31 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_compare(args) -> int:
-    from .compare import compare
+    from .compare import compare, row_label, timing_table_markdown
     from .evaluation import comparison_table_markdown
     from .pipeline import get_config
 
     cfg = get_config(args.config)
     backends = [b.strip() for b in args.backends.split(",") if b.strip()]
     bad = [b for b in backends if b not in BACKENDS]
-    if bad:
+    if bad or not backends:
         raise ConfigError(f"--backends: unknown backend(s) {bad}; choose from {list(BACKENDS)}")
     out = Path(args.out) if args.out else Path("runs") / f"{cfg.dataset.name}-compare"
     res = compare(cfg, backends, out, progress=not args.quiet, overwrite=args.overwrite)
-    print(comparison_table_markdown(res.metrics, "converged"))
+    rows = {row_label(k): m for k, m in res.metrics.items()}
+    print(comparison_table_markdown(rows, "converged"))
+    print()
+    print(timing_table_markdown(res.timing))
+    g = res.metrics.get("gnss")
+    if g is not None:
+        print(f"\nraw GNSS evaluated at the antenna; lever arm: {g.get('lever_arm_source')}")
     print(f"\nreport: {res.out_dir / 'report.html'}")
-    return 0
+    for name, msg in res.failed.items():
+        print(f"fgnav: error: backend {name} failed: {msg}", file=sys.stderr)
+    if res.partial:
+        print(f"fgnav: interrupted: partial comparison in {res.out_dir}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 1 if res.failed else 0
 
 
 def _cmd_datasets(args) -> int:
