@@ -12,7 +12,7 @@ from scipy.stats import chi2
 from fgnav import schema as S
 from fgnav.backends.graph import (GraphNavigator, GraphSolverError, _with_recovery, gnss_velocity_lever_factor,
                                   nhc_installation_factor, nhc_sqrt_information, run_batch, run_isam2)
-from fgnav.config import Config, ConfigError, config_from_dict
+from fgnav.config import Config, ConfigError, ImuNoiseConfig, config_from_dict
 from fgnav.rotations import euler_to_R
 from test_graph_sim import TACTICAL, simulate_drive, truth_errors, truth_initial_state
 
@@ -474,3 +474,34 @@ def test_full_gnss_covariance_improves_position_with_correlated_fixes():
         sel = sol.traj[S.T].to_numpy() > sol.alignment_time_s + 30.0
         rms[mode] = float(np.sqrt(np.mean(e["pos_n"][sel] ** 2 + e["pos_e"][sel] ** 2)))
     assert rms["full"] < 0.8 * rms["diagonal"], rms
+
+
+#: a phone-grade IMU (hguide-motox [imu] noise, thesis Table 6-2) with small turn-on biases (the phone pipeline
+#: removes the turn-on biases before the backends run)
+PHONE_NOISE = ImuNoiseConfig(gyro_arw_deg_rthr=34.377, acc_vrw_mps_rthr=0.6, gyro_bias_sigma_deg_per_h=175.02,
+                             acc_bias_sigma_mg=0.086526, bias_tau_s=14400.0, gyro_turn_on_sigma_deg_per_h=50.0,
+                             acc_turn_on_sigma_mg=2.0, gyro_sf_sigma_ppm=30000.0, acc_sf_sigma_ppm=10000.0)
+#: roll and pitch rates of the simulated car are within the noise of a 1-s mean (0.01 rad/s): their scale factors
+#: carry no information and must stay near the prior's zero instead of being fitted to the noise
+ATOL_SF_UNOBSERVABLE_PPM = 10000.0
+#: the z-gyro scale factor through the turns, phone noise, 3 m / 0.3 m/s GNSS and NHC, 300 s
+ATOL_SF_GYRO_Z_PHONE_PPM = 5000.0
+
+
+def test_scale_factors_are_not_fitted_to_phone_noise():
+    data = simulate_drive(duration_s=300.0, seed=11, noise=PHONE_NOISE, imu_rate_hz=25.0, gyro_sf=(0.02, -0.03, 0.025),
+                          turn_amp_rad=1.2, sigma_pos_h_m=3.0, sigma_pos_v_m=5.0, sigma_vel_mps=0.3)
+    init = truth_initial_state(data, data.imu[S.T].iloc[0] + 20.0, PHONE_NOISE)
+    # NHC at every epoch (as the phone configs): with 0.3 m/s GNSS velocity alone the heading is too weak a
+    # reference for the z-gyro scale factor
+    cfg = _with_constraints(Config(backend="isam2", imu=PHONE_NOISE), policy="always")
+    est = {}
+    for kappa in (0.0, 3.0):
+        c = replace(cfg, graph=replace(cfg.graph, scale_factors="on", sf_regressor_min_sigma=kappa,
+                                       smoothed_output=False))
+        est[kappa] = np.asarray(run_isam2(data, c, progress=False, initial=init).info["final_gyro_sf_ppm"])
+    # with the noise threshold (default) the x/y scale factors stay at the prior; z is recovered
+    assert np.all(np.abs(est[3.0][:2]) < ATOL_SF_UNOBSERVABLE_PPM), est[3.0]
+    assert abs(est[3.0][2] - 25000.0) < ATOL_SF_GYRO_Z_PHONE_PPM, est[3.0]
+    # without it the fit explains noise by scale factor: both x and y pushed far positive (true +2 % / -3 %)
+    assert np.all(est[0.0][:2] - np.array([20000.0, -30000.0]) > ATOL_SF_UNOBSERVABLE_PPM), est[0.0]

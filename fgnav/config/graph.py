@@ -56,9 +56,10 @@ class GraphConfig:
     #: carry them (``ekf.n_states >= 21``: one state-model setting serves both backends), ``on``, ``off``
     scale_factors: Literal["auto", "on", "off"] = "auto"
     #: the rate / specific force that maps the scale factors into an interval's effective bias: the mean over the
-    #: ``previous`` keyframe interval (independent of this interval's noise) or over the ``interval`` itself
-    #: (errors in variables: biased towards +1 on axes with little motion; for comparison)
-    sf_regressor: Literal["previous", "interval"] = "interval"
+    #: ``previous`` keyframe interval (independent of this interval's noise; lags by one interval) or over the
+    #: ``interval`` itself (errors in variables: the fit explains noise by scale factor). Measured (bench_phone,
+    #: isam2 smoothed heading): hguide-motox 2.82° previous / 3.43° interval, nagoya-motox 1.00° / 0.99°
+    sf_regressor: Literal["previous", "interval"] = "previous"
     #: regressor components within this many noise sigmas of the interval mean (N / √Δt) are zeroed (0 = off):
     #: on axes with little motion the mean is mostly noise, and fitting a scale factor to it is biased
     sf_regressor_min_sigma: float = 3.0
