@@ -17,6 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from fgnav import schema as S
+from fgnav.constants import STANDARD_GRAVITY_MPS2
 from fgnav.io import android as A
 
 LOG = Path(__file__).parent / "data" / "android" / "gnss_log_small.txt"
@@ -121,3 +122,60 @@ def test_empty_comment_only_binary_and_fix_only_logs(tmp_path, content):
 def test_missing_log_names_the_path(tmp_path):
     with pytest.raises((S.InputError, OSError), match="none.txt"):
         A.read_gnsslogger(tmp_path / "none.txt")
+
+
+# --- IMU units (the reader validates with check_units=True) ----------------------------------------------------
+
+#: synthesized sensor rows: enough for the unit statistics of fgnav.io.checks (MIN_ROWS_STATS = 100)
+N_SENSOR_ROWS = 150
+SENSOR_DT_NS = 10_000_000                               # 100 Hz
+ATOL_ACC_MPS2 = 1e-6
+SENSOR_KINDS = ("UncalAccel", "UncalGyro", "UncalMag", "Accel", "Gyro", "Mag")
+
+
+def _log_with_imu(tmp_path, acc_scale: float = 1.0, gyro_scale: float = 1.0, seed: int = 5) -> tuple[Path, np.ndarray]:
+    """The sample log with its sensor lines replaced by ``N_SENSOR_ROWS`` UncalGyro/UncalAccel pairs of a phone
+    lying flat (gravity on +z, 0.1 rad/s yaw rate, small noise); accelerometer values × ``acc_scale`` and gyro
+    values × ``gyro_scale`` (a wrong unit). Returns the path and the written specific force in m/s² (n, 3)."""
+    rng = np.random.default_rng(seed)
+    first = next(s.split(",") for s in LINES if s.startswith("UncalGyro,"))
+    utc0_ms, e0_ns = int(first[1]), int(first[2])
+    kept = [s for s in LINES if s.split(",")[0] not in SENSOR_KINDS]
+    acc = np.array([0.05, -0.02, 9.81]) + 0.01 * rng.standard_normal((N_SENSOR_ROWS, 3))
+    gyro = np.array([0.0, 0.0, 0.1]) + 0.002 * rng.standard_normal((N_SENSOR_ROWS, 3))
+    rows = []
+    for k in range(N_SENSOR_ROWS):
+        e_ns = e0_ns + k * SENSOR_DT_NS
+        g, a = gyro[k] * gyro_scale, acc[k] * acc_scale
+        rows.append(f"UncalGyro,{utc0_ms + k * 10},{e_ns},{g[0]:.6f},{g[1]:.6f},{g[2]:.6f},0.0,0.0,0.0")
+        rows.append(f"UncalAccel,{utc0_ms + k * 10 + 5},{e_ns + 5_000_000},{a[0]:.6f},{a[1]:.6f},{a[2]:.6f},"
+                    f"0.0,0.0,0.0")
+    p = tmp_path / "log.txt"
+    p.write_text("\n".join(kept[:1] + rows + kept[1:]) + "\n")
+    return p, acc
+
+
+def test_imu_in_si_units_reads_without_a_unit_warning(tmp_path):
+    p, acc = _log_with_imu(tmp_path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", S.InputWarning)
+        log = A.read_gnsslogger(p)
+    f = np.linalg.norm(log.imu[S.ACC].to_numpy(float), axis=1)
+    # a rotation of the axes keeps the magnitude; interval means of two rows stay within the noise
+    np.testing.assert_allclose(np.median(f), np.median(np.linalg.norm(acc, axis=1)), atol=0.01)
+
+
+def test_accelerometer_in_g_is_converted_with_a_warning(tmp_path):
+    p, acc = _log_with_imu(tmp_path, acc_scale=1.0 / STANDARD_GRAVITY_MPS2)
+    with pytest.warns(S.InputWarning, match="accelerometer is in g"):
+        log = A.read_gnsslogger(p)
+    f = np.linalg.norm(log.imu[S.ACC].to_numpy(float), axis=1)
+    np.testing.assert_allclose(np.median(f), np.median(np.linalg.norm(acc, axis=1)), atol=0.01)
+
+
+def test_gyro_in_deg_per_s_is_an_error_naming_the_file_and_a_gyro_column(tmp_path):
+    p, _ = _log_with_imu(tmp_path, gyro_scale=180.0 / np.pi)
+    with pytest.raises(S.InputError, match="deg/s given as rad/s") as info:
+        A.read_gnsslogger(p)
+    assert str(p) in str(info.value)
+    assert any(c in str(info.value) for c in S.GYRO)

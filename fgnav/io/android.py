@@ -355,7 +355,7 @@ def build_imu(gyro_e_ns, gyro, acc_e_ns, acc, mag_e_ns=None, mag=None, clock: Cl
     data.update({c: a[:, j] for j, c in enumerate(S.ACC)})
     if m is not None:
         data.update({c: m[:, j] for j, c in enumerate(S.MAG)})
-    return S.validate_imu(pd.DataFrame(data), source)
+    return S.validate_imu(pd.DataFrame(data), source, check_units=True)
 
 
 def _fixes_frame(fix: pd.DataFrame, providers, src: str) -> pd.DataFrame:
