@@ -456,6 +456,9 @@ def test_full_gnss_covariance_is_built_from_the_rtklib_columns():
     expected[:, 0] *= 2.5 / 2.0
     np.testing.assert_allclose(out["pos"][0], expected, rtol=1e-12)
     assert out["vel"] is None                            # no velocity correlation columns in this set
+    hz = full_gnss_covariances(data, cfg, horizontal_only=True)["pos"][0]
+    np.testing.assert_allclose(hz[:2, :2], expected[:2, :2], rtol=1e-12)
+    assert hz[0, 2] == hz[1, 2] == hz[2, 0] == hz[2, 1] == 0.0 and hz[2, 2] == pytest.approx(expected[2, 2])
     assert full_gnss_covariances(simulate_drive(duration_s=30.0, seed=3), cfg) is None
 
 

@@ -378,14 +378,14 @@ def _cov_with_sigmas(P: np.ndarray, sig: np.ndarray) -> np.ndarray:
     return C * sig[:, :, None] * sig[:, None, :]
 
 
-def full_gnss_covariances(dataset: Dataset, cfg: Config) -> dict | None:
+def full_gnss_covariances(dataset: Dataset, cfg: Config, horizontal_only: bool = False) -> dict | None:
     """Full NED position (and velocity) covariances of the available fixes from the RTKLIB correlation columns.
 
     Returns ``{"t_s": (n,), "pos": (n, 3, 3) [m²], "vel": (n, 3, 3) [(m/s)²] or None}`` in NED, or None when the
     fixes carry no ``sdne_m``/``sdeu_m``/``sdun_m``. The standard deviations are the ones the shared stream uses
     (:func:`fgnav.models.stream.gnss_table`: reported × ``pos_sigma_scale``, floored at ``pos_sigma_floor_m``; the
     same for velocity), the correlations are RTKLIB's (:func:`fgnav.io.rtklib.covariance_neu`; up → down flips the
-    sign of the north-up and east-up terms).
+    sign of the north-up and east-up terms). ``horizontal_only``: keep only the north-east correlation.
     """
     from ..io.rtklib import covariance_neu
     from ..models.stream import gnss_table
@@ -394,9 +394,10 @@ def full_gnss_covariances(dataset: Dataset, cfg: Config) -> dict | None:
         return None
     tab = gnss_table(dataset, cfg)
     F = np.diag([1.0, 1.0, -1.0])                       # NEU -> NED
-    out = {"t_s": tab.t_s, "pos": _cov_with_sigmas(F @ covariance_neu(g) @ F, tab.sigma_ned_m), "vel": None}
+    keep = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) if horizontal_only else np.ones((3, 3))
+    out = {"t_s": tab.t_s, "pos": _cov_with_sigmas(F @ covariance_neu(g) @ F * keep, tab.sigma_ned_m), "vel": None}
     if all(c in g.columns for c in ("sdvne_mps", "sdveu_mps", "sdvun_mps", *S.VEL_SIGMA)):
-        Pv = F @ covariance_neu(g, velocity=True) @ F
+        Pv = F @ covariance_neu(g, velocity=True) @ F * keep
         sv = tab.sigma_vel_ned_mps
         if np.all(np.isfinite(sv)):
             out["vel"] = _cov_with_sigmas(Pv, sv)
@@ -490,8 +491,9 @@ class GraphNavigator:
         self._gate_run: dict[str, int] = {}
         self._lever_hat = np.asarray(self.calib.lever_arm_b_m, float)
         self._sf_d_prev = None
-        self._gnss_cov = full_gnss_covariances(dataset, cfg) if self.gc.gnss_covariance == "full" else None
-        self.info["gnss_covariance"] = ("full" if self._gnss_cov is not None else "diagonal")
+        self._gnss_cov = (full_gnss_covariances(dataset, cfg, self.gc.gnss_covariance == "horizontal")
+                          if self.gc.gnss_covariance != "diagonal" else None)
+        self.info["gnss_covariance"] = self.gc.gnss_covariance if self._gnss_cov is not None else "diagonal"
 
     # --- parameters ------------------------------------------------------------------------------------
     def _imu_params(self, pos_t: np.ndarray):

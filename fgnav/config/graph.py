@@ -65,8 +65,9 @@ class GraphConfig:
     sf_regressor_min_sigma: float = 3.0
     #: GNSS position/velocity noise: ``diagonal`` (the shared measurement's NED sigmas) or ``full`` (the same
     #: sigmas with RTKLIB's north-east-up correlations ``sdne/sdeu/sdun``, ``sdvne/...``, where the fixes carry
-    #: them; a graph-only stand-in until the shared GNSS measurement carries a full covariance)
-    gnss_covariance: Literal["diagonal", "full"] = "diagonal"
+    #: them; a graph-only stand-in until the shared GNSS measurement carries a full covariance) or ``horizontal``
+    #: (only the north-east correlation)
+    gnss_covariance: Literal["diagonal", "full", "horizontal"] = "diagonal"
     #: compute the smoothed trajectory at the end of an isam2 run
     smoothed_output: bool = True
     #: installation estimation (``aiding.constraints.estimate_mounting`` / ``estimate_nhc_point``): solve/refit
