@@ -437,17 +437,18 @@ def test_imu_short_dropout_is_bridged(drive, backend):
     assert d < SHORT_DROPOUT_TOL_M, f"{backend}: {d:.3f} m from the no-fault run"
 
 
-LONG_GAP_NO_WARNING = xfail("no backend warns about an IMU gap (the Dataset is not re-validated; "
-                            "schema.validate_imu's InputWarning is only raised by readers)")
-LONG_GAP_LOCKOUT = ("the single row after the gap is held over the whole gap (tens of metres off at 12 m/s), "
-                    "P does not grow with the gap, and the chi-square gate then rejects the GNSS fixes: a gate "
-                    "reset accepts one fix with the normal covariance, which does not pull the state back, and "
-                    "rejections continue to the end")
+GRAPH = ("isam2", "batch")
+LONG_GAP_NO_WARNING = xfail("graph: no warning about an IMU gap (the Dataset is not re-validated; "
+                            "schema.validate_imu's InputWarning is only raised by readers); the gap is bridged "
+                            "by the held row inside the preintegration with its noise-only covariance, the gate "
+                            "then rejects the fixes, and a gate reset does not pull a wrong attitude back")
+LONG_GAP_LOCKOUT = ("the single row after the gap is held over the whole gap (tens of metres off at 12 m/s); "
+                    "the backend must widen its uncertainty or re-initialise")
 #: after a long IMU gap the backend must be back at GNSS level this long after the gap (GNSS never stopped)
 RECOVER_AFTER_IMU_GAP_S = 20.0
 
 
-@pytest.mark.parametrize("backend", backends_marked({b: LONG_GAP_NO_WARNING for b in BACKENDS}))
+@pytest.mark.parametrize("backend", backends_marked({b: LONG_GAP_NO_WARNING for b in GRAPH}))
 @pytest.mark.parametrize("gap_s", [2.0, 10.0], ids=["2s", "10s"])
 def test_imu_long_dropout_warns_and_continues(drive, backend, gap_s):
     data, fault = F.imu_dropout(drive.data, DROPOUT_START_S, duration_s=gap_s)
@@ -468,9 +469,10 @@ DIVERGENCE_T_S = T0_S + 110.0
 #: after a detected divergence the backend re-aligns from the next GNSS fixes (moving at 12 m/s: kinematic
 #: heading available at once) and is back at GNSS level within this time of the fault's end
 RECOVER_AFTER_DIVERGENCE_S = 30.0
-NO_DIVERGENCE_HANDLING = xfail("no divergence detection: a 0.5 s rail-to-rail burst / 1 s latched full scale sends "
-                               "the attitude and velocity off (hundreds of m to km of error), no warning, no "
-                               "re-initialisation; the gate rejects the GNSS fixes to the end of the drive")
+NO_DIVERGENCE_HANDLING = xfail("graph: no divergence detection: a 0.5 s rail-to-rail burst / 1 s latched full scale "
+                               "sends the attitude and velocity off (hundreds of m to km), no warning, no "
+                               "re-initialisation; gate resets (graph.gate_reset_count) accept single fixes that do "
+                               "not pull a wrong attitude back, and the fixes stay gated to the end of the drive")
 
 
 def _divergence_case(name: str, data: Dataset):
@@ -479,7 +481,7 @@ def _divergence_case(name: str, data: Dataset):
     return F.imu_saturation(data, DIVERGENCE_T_S, 1.0)
 
 
-@pytest.mark.parametrize("backend", backends_marked({b: NO_DIVERGENCE_HANDLING for b in BACKENDS}))
+@pytest.mark.parametrize("backend", backends_marked({b: NO_DIVERGENCE_HANDLING for b in GRAPH}))
 @pytest.mark.parametrize("trigger", ["spike_burst", "saturation"])
 def test_divergence_detected_warned_reinitialised(drive, backend, trigger):
     data, fault = _divergence_case(trigger, drive.data)
@@ -495,12 +497,12 @@ def test_divergence_detected_warned_reinitialised(drive, backend, trigger):
     assert eh[after].max() <= eh0.max() + GNSS_LEVEL_H_M, f"{backend}: {eh[after].max():.1f} m after the fault"
 
 
-CORRUPT_BARE = xfail("bare exception: EKF ValueError 'array must not contain infs or NaNs' (scipy cho_factor), "
-                     "graph RuntimeError from GTSAM ('Indeterminate linear system ... x69') not turned into "
-                     "GraphSolverError (raised outside _update)")
+CORRUPT_BARE = xfail("graph: bare RuntimeError from GTSAM ('Indeterminate linear system ... x69') instead of an "
+                     "InputError naming the IMU row, not turned into GraphSolverError either (raised outside "
+                     "_update)")
 
 
-@pytest.mark.parametrize("backend", backends_marked({b: CORRUPT_BARE for b in BACKENDS}))
+@pytest.mark.parametrize("backend", backends_marked({b: CORRUPT_BARE for b in GRAPH}))
 def test_corrupted_imu_segment_clear_error_or_bridged(drive, backend):
     """A NaN segment (0.2 s): either a clear error naming the IMU column and row (``InputError``) or a warning
     with the segment bridged (then the no-NaN and recovery rules apply)."""
@@ -535,7 +537,7 @@ def test_zero_length_intervals(drive, backend, stream):
     assert d < ZERO_INTERVAL_TOL_M + (GNSS_LEVEL_H_M if stream == "gnss" else 0.0), f"{backend}: {d:.3f} m"
 
 
-@pytest.mark.parametrize("backend", backends_marked({b: LONG_GAP_NO_WARNING for b in BACKENDS}))
+@pytest.mark.parametrize("backend", backends_marked({b: LONG_GAP_NO_WARNING for b in GRAPH}))
 def test_information_void(drive, backend):
     """30 s with neither IMU nor GNSS (the logger stopped): warned; then either a clear
     :class:`GraphSolverError` naming the variable and a time inside the void, or a solution that is back at

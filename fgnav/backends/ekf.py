@@ -28,6 +28,21 @@ Output: one row per epoch (the GNSS fixes, and the constraint grid where there i
 with ``ekf.output = "imu"``, one per IMU sample; sigmas from P (attitude sigmas through the Euler-angle Jacobian);
 ``Solution.innovations`` holds every linearised measurement (innovation, its sigma, normalised value, NIS, accepted).
 
+Faults while running (issue 8). IMU values are checked first (:func:`fgnav.schema.check_imu_for_run`: non-finite
+values are an :class:`InputError` naming the column and row, gaps longer than ``schema.IMU_BRIDGE_MAX_S`` an
+:class:`InputWarning`). Such a gap is bridged with the next row's mean rate and the covariance grows by the bridge's
+error bound (``BRIDGE_ACC_MPS2``, ``BRIDGE_RATE_RADPS``); a bridged step longer than ``REINIT_GAP_S`` is handled
+as a divergence. Divergence = NaN/inf in the state or covariance, a covariance blow-up (position σ >
+``DIVERGED_POS_SIGMA_M`` or velocity σ > ``DIVERGED_VEL_SIGMA_MPS``), or a second gate-run reset (above) within
+``DIVERGENCE_WINDOW_S`` of the first (the reset onto the fixes did not hold: the attitude is wrong too). On a
+divergence the filter warns (:class:`DivergenceWarning`), counts it (``info["reinitialisations"]``, details in
+``info["divergences"]``) and re-aligns with :func:`fgnav.ins.alignment.align` on the data after the detection only
+(the corrupted IMU data never enter the new alignment); epochs before the new alignment time produce no output. If
+the filter's own attitude, propagated to that time, agrees with the new alignment within ``REALIGN_KEEP_ATT_DEG``,
+only position and velocity are re-initialised. The RTS pass does not smooth across a re-initialisation or a
+gate-run reset (Φ = 0 at the boundary). Output rows from the last GNSS fix that passed the gate before a gate-run reset or a divergence up
+to that event are marked ``valid = False`` (the state was wrong there and its sigmas did not know it).
+
 ``run_rts`` runs the filter storing, per epoch, the predicted and updated covariances, the segment transition
 matrix Φ_seg and the applied correction, then a Rauch–Tung–Striebel backward pass in error-state form:
 e_k = A_k (c_{k+1} + e_{k+1}), A_k = P⁺_k Φ_segᵀ (P⁻_{k+1})⁻¹, P^s_k = P⁺_k + A_k (P^s_{k+1} − P⁻_{k+1}) A_kᵀ,
@@ -37,6 +52,7 @@ smoothed state = filtered nominal ⊕ e_k. Smoothed output is at the epochs.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from dataclasses import replace as replace_dc
 
@@ -48,7 +64,7 @@ from scipy.stats import chi2
 
 from .. import runctl
 from .. import schema as S
-from ..config import Config
+from ..config import Config, ConfigError
 from ..constants import DEG, OMEGA_IE_RADPS
 from ..frames import R_ecef_ned, R_ned_ecef, ecef_to_lla, lla_to_ecef
 from ..ins.alignment import align
@@ -58,12 +74,30 @@ from ..ins.noise import DEG_PER_H, MG, to_si
 from ..models.installation import initial_calib
 from ..models.measurements import Calib, HeightMeas, NavPoint, NhcMeas, ZuptMeas
 from ..models.stillness import detect_stillness
-from ..models.stream import iter_epochs
+from ..models.stream import T_EPS_S, imu_arrays, imu_segment, iter_epochs
 from ..models.world import ECEF
 from ..rotations import R_to_euler, R_to_quat, exp_so3, quat_from_rotvec, quat_mul, quat_to_R
 from ..types import Dataset, InitialState, Solution
 
 OMEGA_IE_E = np.array([0.0, 0.0, OMEGA_IE_RADPS])
+#: a position / velocity standard deviation above this means the covariance has blown up [m], [m/s]
+DIVERGED_POS_SIGMA_M = 1e4
+DIVERGED_VEL_SIGMA_MPS = 1e3
+#: a second gate-run reset this soon after the first is a divergence [s]
+DIVERGENCE_WINDOW_S = 60.0
+#: the error of bridging an IMU gap with a held sample is bounded by the change of the vehicle's acceleration and
+#: turn rate over the gap (car: about 2 m/s² and 0.2 rad/s, a 90 deg turn in 8 s): P grows by (a g)² in velocity,
+#: (½ a g²)² in position and (ω g)² in attitude
+BRIDGE_ACC_MPS2 = 2.0
+BRIDGE_RATE_RADPS = 0.2
+#: a bridged step longer than this (attitude σ growth 0.1 rad: the error state stops being small) re-initialises [s]
+REINIT_GAP_S = 0.5
+#: at a re-initialisation the filter keeps its own attitude if it is within this of the new alignment's [deg]
+REALIGN_KEEP_ATT_DEG = 3.0
+
+
+class DivergenceWarning(UserWarning):
+    """The filter diverged (NaN, covariance blow-up, repeated gate-run resets, IMU gap) and was re-initialised."""
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -275,6 +309,10 @@ class _Filter:
         self.rec = _Record()
         self.last_h = None
         self.rejected_run: dict[str, int] = {}
+        self.t_gnss_ok = init.t_s          # last GNSS measurement that passed the gate
+        self.reset_times: list = []        # epochs with a gate-run reset
+        self.invalid: list = []            # (t_from, t_to] intervals of output known to be wrong
+        self.lockout = False
 
     def count(self, key: str) -> None:
         self.counts[key] = self.counts.get(key, 0) + 1
@@ -345,7 +383,10 @@ class _Filter:
                         H = _H_of(lin, self.layout)
                         accepted = True
                         self.count(f"{key}_reset_after_gate_run")
+                        self._gate_run_reset(t)
             if accepted:
+                if self.rejected_run.get(m.kind, 0) == 0 and m.kind.startswith("gnss"):
+                    self.t_gnss_ok = t
                 self.rejected_run[m.kind] = 0
                 rows_H.append(H)
                 rows_y.append(y)
@@ -385,6 +426,68 @@ class _Filter:
             up = -R_ecef_ned(lat, lon)[:, 2]
             self.last_h = (float(h), float(np.sqrt(up @ self.P[Err.POS, Err.POS] @ up)))
         return dx
+
+    def _gate_run_reset(self, t: float) -> None:
+        """Book a gate-run reset at ``t``: the output since the last gated fix was wrong; a second reset within
+        DIVERGENCE_WINDOW_S (at an earlier epoch) means the reset did not hold (lockout)."""
+        if self.reset_times and self.reset_times[-1] == t:
+            return                                          # pos and vel reset at the same epoch
+        if any(t - DIVERGENCE_WINDOW_S <= r < t for r in self.reset_times):
+            self.lockout = True
+        self.reset_times.append(t)
+        self.invalid.append((self.t_gnss_ok, t))
+
+    def inflate_for_gap(self, gap_s: float) -> None:
+        """Covariance growth for an IMU gap of ``gap_s`` bridged by a held sample (see BRIDGE_ACC_MPS2)."""
+        eye = np.eye(3)
+        self.P[Err.POS, Err.POS] += eye * (0.5 * BRIDGE_ACC_MPS2 * gap_s**2) ** 2
+        self.P[Err.VEL, Err.VEL] += eye * (BRIDGE_ACC_MPS2 * gap_s) ** 2
+        self.P[Err.ATT, Err.ATT] += eye * (BRIDGE_RATE_RADPS * gap_s) ** 2
+        self.count("imu_gap_bridged")
+
+    def divergence(self) -> str | None:
+        """Why the filter must be re-initialised (module docstring), or None."""
+        nom, P = self.nom, self.P
+        if not all(np.all(np.isfinite(x)) for x in (nom.r, nom.v, nom.q, P)):
+            return "NaN/inf in the state or its covariance"
+        d = np.diag(P)
+        if np.any(d < 0):
+            return "negative variance in the covariance"
+        if d[Err.POS].max() > DIVERGED_POS_SIGMA_M**2 or d[Err.VEL].max() > DIVERGED_VEL_SIGMA_MPS**2:
+            return (f"covariance blow-up (position sigma {np.sqrt(d[Err.POS].max()):.3g} m, velocity sigma "
+                    f"{np.sqrt(d[Err.VEL].max()):.3g} m/s)")
+        if self.lockout:
+            return f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s: the reset onto the fixes did not hold"
+        return None
+
+    def restart(self, init: InitialState, after_gap: bool = False) -> bool:
+        """Re-initialise from a new alignment at the filter's current time (calibration states kept).
+
+        If the filter's attitude agrees with the new alignment within ``REALIGN_KEEP_ATT_DEG`` the attitude, the
+        IMU error states and their covariance are kept (a converged attitude is better than a kinematic one);
+        after an IMU gap (``after_gap``: the attitude was bridged) its variance grows by the squared disagreement.
+        Returns True if the attitude was kept.
+        """
+        nom, P = _initial(init, self.nom.calib, self.cfg, self.layout, self.noise)
+        d_att = R_to_quat(nom.R_e_b.T @ self.nom.R_e_b)
+        angle = 2.0 * np.arccos(np.clip(abs(d_att[0]), 0.0, 1.0)) if np.all(np.isfinite(d_att)) else np.inf
+        keep = bool(angle < REALIGN_KEEP_ATT_DEG * DEG and np.all(np.isfinite(self.P)))
+        if keep:
+            nom = replace_dc(self.nom.copy(), r=nom.r, v=nom.v)
+            rest = slice(Err.ATT.start, self.layout.n)
+            P[rest, rest] = self.P[rest, rest]
+            if after_gap:
+                P[Err.ATT, Err.ATT] += np.eye(3) * angle**2    # the two estimates disagree by this much
+        self.nom, self.P = nom, P
+        self.prev_dth = np.zeros(3)
+        self.prev_dv = np.zeros(3)
+        self.w_ib_b = np.zeros(3)
+        self.last_h = None
+        self.rejected_run = {}
+        self.reset_times = []
+        self.lockout = False
+        self.t_gnss_ok = init.t_s
+        return keep
 
     def record(self, t: float, P_pred=None, Phi=None, dx=None) -> None:
         rec = self.rec
@@ -477,9 +580,21 @@ def _calibration_pass(dataset: Dataset, cfg: Config, init: InitialState) -> tupl
     return replace_dc(cfg, aiding=replace_dc(cfg.aiding, constraints=new_cc)), found
 
 
+def _realign(dataset: Dataset, cfg: Config, t_s: float) -> InitialState:
+    """A new alignment from the data after ``t_s`` only (automatic mode: a configured start time or attitude
+    belongs to the start of the drive)."""
+    t_i = dataset.imu[S.T].to_numpy()
+    t_g = dataset.gnss[S.T].to_numpy()
+    sub = replace_dc(dataset, imu=dataset.imu.loc[t_i > t_s - T_EPS_S].reset_index(drop=True),
+                     gnss=dataset.gnss.loc[t_g > t_s + T_EPS_S].reset_index(drop=True))
+    ac = replace_dc(cfg.alignment, mode="auto", t_start_s=None, roll_deg=None, pitch_deg=None, heading_deg=None)
+    return align(sub, replace_dc(cfg, alignment=ac))
+
+
 def _forward(dataset: Dataset, cfg: Config, progress: bool, rts: bool, init: InitialState | None = None,
              allow_pass: bool = True):
     t_wall = time.perf_counter()
+    S.check_imu_for_run(dataset.imu, source=f"{dataset.name}: IMU")
     if init is None:
         init = align(dataset, cfg)
     cc = cfg.aiding.constraints
@@ -502,22 +617,74 @@ def _forward(dataset: Dataset, cfg: Config, progress: bool, rts: bool, init: Ini
              np.zeros(f.layout.n) if rts else None)
     bar = runctl.progress(float(dataset.imu[S.T].iloc[-1] - init.t_s), "ekf", enabled=progress)
     partial = False
+    divergences: list[dict] = []
+    pending: InitialState | None = None
+
+    def diverged(reason: str, t_detected: float, t_from: float) -> bool:
+        """Record, warn, and schedule a re-alignment from the data after ``t_from``; True if impossible."""
+        nonlocal pending
+        t_bad = min([f.t_gnss_ok] + [a for a, b in f.invalid if b > t_detected - DIVERGENCE_WINDOW_S])
+        f.invalid.append((t_bad, t_detected))
+        event = {"t_detected_s": t_detected, "reason": reason, "invalid_from_s": t_bad}
+        divergences.append(event)
+        try:
+            pending = _realign(dataset, cfg, t_from)
+        except (ValueError, ConfigError) as e:
+            event["realigned"] = f"impossible ({e}); output ends here"
+            warnings.warn(f"ekf: filter diverged at t = {t_detected:.3f} s ({reason}); re-alignment impossible "
+                          f"({e}): the solution ends there", DivergenceWarning, stacklevel=4)
+            return True
+        event["t_realigned_s"] = pending.t_s
+        warnings.warn(f"ekf: filter diverged at t = {t_detected:.3f} s ({reason}); re-initialised from the GNSS "
+                      f"fixes at t = {pending.t_s:.3f} s", DivergenceWarning, stacklevel=4)
+        return False
+
     for i_ep, ep in enumerate(iter_epochs(dataset, cfg, init.t_s, still=still, force_nhc=force_nhc,
                                           info=stream_info)):
         if i_ep % 200 == 0 and runctl.stop_requested():
             partial = True
             break
-        Phi = f.propagate(ep.segment, imu_out)
+        seg = ep.segment
+        boundary = False
+        if pending is not None:
+            if ep.t_s < pending.t_s - T_EPS_S:      # waiting for the new alignment: propagate only, no output
+                f.propagate(seg)
+                continue
+            arrays = imu_arrays(dataset)
+            f.propagate(imu_segment(*arrays, seg.t_start_s, pending.t_s))
+            divergences[-1]["attitude_kept"] = f.restart(pending, divergences[-1]["reason"].startswith("IMU gap"))
+            seg = imu_segment(*arrays, pending.t_s, ep.t_s)
+            pending = None
+            boundary = True
+        Phi = f.propagate(seg, imu_out)
+        gap = float(seg.dt_s.max()) if seg.n else 0.0
+        if gap > REINIT_GAP_S:
+            t_gap_end = float(dataset.imu[S.T].iat[int(seg.rows[int(np.argmax(seg.dt_s))])])
+            if diverged(f"IMU gap of {gap:.2f} s: too long to bridge", ep.t_s, max(t_gap_end, ep.t_s)):
+                break
+            continue
+        if gap > S.IMU_BRIDGE_MAX_S:
+            f.inflate_for_gap(gap)
+        if boundary and rts:
+            Phi = np.zeros((f.layout.n, f.layout.n))   # no smoothing across a re-initialisation
         P_pred = f.P.copy() if rts else None
         dx = f.update(ep.t_s, ep.measurements)
-        if imu_out is not None and ep.segment.n:
-            j = ep.segment.rows[-1]
+        if rts and f.reset_times and f.reset_times[-1] == ep.t_s:
+            Phi = np.zeros((f.layout.n, f.layout.n))   # gate-run reset: no smoothing back into the wrong state
+        if imu_out is not None and seg.n:
+            j = seg.rows[-1]
             imu_out[1][j], imu_out[2][j], imu_out[3][j] = f.nom.r, f.nom.v, f.nom.q
             imu_out[4][j] = _blocks(f.P[None, :9, :9])[0]
         f.record(ep.t_s, P_pred, Phi if Phi is not None else (np.eye(f.layout.n) if rts else None), dx)
         bar.update(float(ep.segment.dt_s.sum()))
+        reason = f.divergence()
+        if reason is not None and diverged(reason, ep.t_s, ep.t_s):
+            break
     bar.close()
     info = _info(f, init, stream_info)
+    info["reinitialisations"] = sum("t_realigned_s" in d for d in divergences)
+    info["divergences"] = divergences
+    info["invalid_intervals_s"] = [tuple(iv) for iv in f.invalid]
     if calib_pass is not None:
         info["installation_calibration_pass"] = calib_pass
         info["estimated_installation"] = info["estimated_installation"] + [
@@ -526,6 +693,17 @@ def _forward(dataset: Dataset, cfg: Config, progress: bool, rts: bool, init: Ini
     if partial:
         info["partial"] = True
     return f, init, info, imu_out, time.perf_counter() - t_wall
+
+
+def _mark_invalid(traj: pd.DataFrame, info: dict) -> pd.DataFrame:
+    """Column ``valid``: False inside ``info["invalid_intervals_s"]`` (module docstring)."""
+    t = traj[S.T].to_numpy()
+    valid = np.ones(t.size, bool)
+    for a, b in info.get("invalid_intervals_s", []):
+        valid &= ~((t > a + T_EPS_S) & (t <= b + T_EPS_S))
+    traj["valid"] = valid
+    info["invalid_rows"] = int((~valid).sum())
+    return traj
 
 
 def _info(f: _Filter, init: InitialState, stream_info: dict) -> dict:
@@ -572,6 +750,7 @@ def run(dataset: Dataset, cfg: Config, progress: bool = True, init: InitialState
     else:
         traj = _traj(np.array(rec.t), np.array(rec.r), np.array(rec.v), np.array(rec.q), _blocks(np.array(rec.Pb)))
         info["output"] = "epochs"
+    _mark_invalid(traj, info)
     return Solution("ekf", traj, alignment_time_s=init.t_s, innovations=_innovations(f), wall_time_s=wall,
                     info=info)
 
@@ -617,6 +796,8 @@ def filter_and_smoother(dataset: Dataset, cfg: Config, progress: bool = True,
                    innovations=innovations, wall_time_s=wall_f, info={**info, "output": "epochs"})
     traj = _traj(np.array(rec.t), np.array([n.r for n in noms]), np.array([n.v for n in noms]),
                  np.array([n.q for n in noms]), _blocks(Pbs))
+    _mark_invalid(fwd.traj, fwd.info)
+    _mark_invalid(traj, info)
     sm_info = {**info, "output": "epochs", "smoother": "rts (error-state, at the epochs)",
                "forward_wall_time_s": wall_f}
     return fwd, Solution("ekf-rts", traj, alignment_time_s=init.t_s, innovations=innovations, wall_time_s=wall,
