@@ -430,10 +430,10 @@ def _report_markdown(res: CompareResult, figures, backends: list[str]) -> str:
     if g is not None:
         lever = g.get("lever_arm_b_m")
         la = "" if lever is None else " [" + ", ".join(f"{x:.3f}" for x in lever) + "] m (body FRD)"
-        span = (f" and over the navigation span (from {g['t_start_s'] - t0:.1f} s, {g['span_from']}'s first "
+        span = (f", over the navigation span (from {g['t_start_s'] - t0:.1f} s, {g['span_from']}'s first "
                 f"epoch)" if g.get("t_start_s") is not None else "")
         parts.append(f"Raw GNSS row: the fixes the backends used, evaluated at the antenna with the lever arm"
-                     f"{la} — {g.get('lever_arm_source')}{span}.")
+                     f"{la} (source: {g.get('lever_arm_source')}){span}.")
     if res.partial:
         parts.append("**Partial comparison**: stopped by a signal before every backend finished.")
     for name, msg in res.failed.items():

@@ -47,7 +47,7 @@ WIDTH_IN = 7.0
 RC = {"font.size": 8.5, "axes.labelsize": 8.5, "axes.titlesize": 9.0, "legend.fontsize": 7.5,
       "xtick.labelsize": 8.0, "ytick.labelsize": 8.0, "axes.spines.top": False, "axes.spines.right": False,
       "axes.grid": True, "grid.linewidth": 0.4, "grid.alpha": 0.5, "lines.linewidth": 1.0,
-      "legend.frameon": False, "pdf.fonttype": 42, "savefig.bbox": "tight", "savefig.pad_inches": 0.03}
+      "legend.frameon": False}
 #: Okabe–Ito colours; filter solid, its smoother the neighbouring hue dashed
 STYLES = {
     "gnss": {"color": "0.6", "ls": "-", "lw": 0.6},
@@ -176,8 +176,10 @@ def _time_figure(errors, labels, dataset, converged_s, panels, title) -> Figure 
                 ax.set_ylim(bottom=0.5 * float(np.percentile(pos, 1.0)))
         else:
             # the y range fits the converged part: the first minutes' transients would flatten the rest
+            # and to the navigation rows: the raw fixes (hundreds of metres in a city) are context, not scale
+            nav = [k != "gnss" for k in errors] if any(k != "gnss" for k in errors) else [True] * len(errors)
             bulk = [v[e[S.T].to_numpy(float) >= converged_s] if converged_s is not None else v
-                    for v, e in zip(vs, errors.values())]
+                    for v, e, keep_row in zip(vs, errors.values(), nav) if keep_row]
             lim = _robust_limit([v for v in bulk if np.isfinite(v).any()] or
                                 [v for v in vs if np.isfinite(v).any()], q=100.0)
             ax.set_ylim(-lim, lim)
@@ -193,7 +195,7 @@ def _time_figure(errors, labels, dataset, converged_s, panels, title) -> Figure 
     return fig
 
 
-def _cdf_figure(errors, labels, converged_s) -> Figure | None:
+def _cdf_figure(errors, labels, converged_s, name: str) -> Figure | None:
     fig, axes = _new(1, 3.0, sharex=False, width_in=WIDTH_IN * 0.62)
     ax = axes[0, 0]
     drawn = False
@@ -215,6 +217,7 @@ def _cdf_figure(errors, labels, converged_s) -> Figure | None:
     ax.set_ylim(0.0, 100.0)
     ax.set_xlabel("horizontal error [m]")
     ax.set_ylabel("epochs with a smaller error [%]")
+    ax.set_title(f"{name}: horizontal error{', converged' if converged_s is not None else ''}", loc="left")
     ax.grid(True, which="minor", lw=0.25, alpha=0.35)
     ax.legend(loc="lower right")
     return fig
@@ -316,6 +319,7 @@ def _trajectory_figure(dataset: Dataset) -> Figure | None:
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
+    ax.set_title(f"{dataset.name}: reference trajectory", loc="left")
     ax.legend(loc="best")
     return fig
 
@@ -356,7 +360,7 @@ def overlay_figures(errors: Mapping[str, pd.DataFrame], dataset: Dataset, out_di
                               [(hyp("north_m", "east_m"), "horizontal error [m]", True),
                                (col("up_m"), "up error [m]", False)], f"{name}: position error"),
                  "position_error", "Position error against time: horizontal (log scale) and up (y range fitted "
-                                   "to the converged section). Grey bands: GNSS outages; dotted line: start of the "
+                                   "to the navigation rows over the converged section). Grey bands: GNSS outages; dotted line: start of the "
                                    "converged section.")
             keep(_time_figure(errors, labels, dataset, converged_s,
                               [(hyp("vel_north_mps", "vel_east_mps"), "horiz. velocity error [m/s]", True),
@@ -369,7 +373,7 @@ def overlay_figures(errors: Mapping[str, pd.DataFrame], dataset: Dataset, out_di
                                     False) for c in ATT_ERR], f"{name}: attitude error"),
                      "attitude_error", "Attitude error against time (Euler-angle differences wrapped to ±180°). "
                                        "The y ranges fit the converged section: earlier transients may leave them.")
-            keep(_cdf_figure(errors, labels, converged_s), "horizontal_error_cdf",
+            keep(_cdf_figure(errors, labels, converged_s, name), "horizontal_error_cdf",
                  "Cumulative distribution of the horizontal error over the converged section (dotted: 50 % and "
                  "95 %).")
         if metrics:
