@@ -32,10 +32,11 @@ Pre-processing
     ``[preprocess]`` steps run on the whole log before the replay, as in ``fgnav run`` (so the outputs agree); the
     ones that look ahead are listed in the summary (``preprocess.look_ahead``, :func:`preprocess_lookahead`) and
     warned about. Fix velocities derived by central differences (``phone_gnss``) are waited for.
-Known look-ahead left in the shared stream (not changed here)
+Known look-ahead left in the shared code (not changed here; listed in the summary where it applies)
     :func:`fgnav.models.stream.iter_epochs` sets the outage gap to 1.5 × the median interval of *all* available
     fixes of the log. With a constant GNSS rate this equals the receiver's nominal interval; with a rate that
-    changes during the drive, a live system could not know it in advance.
+    changes during the drive, a live system could not know it in advance. The ``ekf`` backend's installation
+    calibration pass and divergence re-alignment: :func:`backend_lookahead`.
 Clock and latency
     ``latency_s`` of an estimate = the data-clock time at which it is emitted minus its time ``t_s``. With
     ``speed=None`` (as fast as possible) the data clock is simulated: an epoch starts at ``max(its ready time,
@@ -486,6 +487,24 @@ def preprocess_lookahead(cfg: Config) -> dict[str, str]:
     return out
 
 
+def backend_lookahead(cfg: Config, backend: str) -> dict[str, str]:
+    """Steps of ``backend`` under ``cfg`` that use later data than the epoch they serve (not gated by the replay).
+
+    ``ekf`` with ``ekf.installation_calibration = "pass"`` (and NHC with estimated mounting or NHC point) first runs
+    the filter over the whole log to fix the installation parameters; its divergence recovery re-aligns from the
+    data after the detection (up to the next alignment fix and the one after it) at the moment it detects.
+    """
+    out: dict[str, str] = {}
+    if backend == "ekf":
+        ec, cc = cfg.ekf, cfg.aiding.constraints
+        if (getattr(ec, "installation_calibration", "states") == "pass" and cc.nhc
+                and (cc.estimate_mounting or cc.estimate_nhc_point)):
+            out["ekf_installation_pass"] = "mounting/NHC point from a filter pass over the whole log"
+        out["ekf_divergence_realignment"] = ("after a detected divergence the new alignment is computed at once "
+                                             "from later data (only if a divergence occurs)")
+    return out
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # the driver
 
@@ -643,9 +662,10 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
         "wall_time_s": wall, "x_real_time": nav_s / wall if wall > 0 else None,
         "stream": dict(stepper.stream_info),
         "preprocess": {"info": pre_info, "look_ahead": lookahead},
+        "backend_look_ahead": backend_lookahead(cfg, backend),
     }
 
 
 __all__ = ["LatencyModel", "MessageStream", "message_stream", "alignment_ready_time", "epoch_ready_time",
-           "preprocess_lookahead",
+           "preprocess_lookahead", "backend_lookahead",
            "RunLoopStepper", "ReplayError", "online_config", "replay", "ONLINE_BACKENDS"]

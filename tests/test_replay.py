@@ -236,6 +236,11 @@ def test_replayed_ekf_equals_the_batch_filtered_output(drive, output):
     est, summary = _estimates(list(R.replay(cfg, "ekf", data=data, latency=lat)))
     assert summary["messages"]["gnss_dropped"] == 0
     assert_same_trajectory(est, run_ekf(data, cfg, False).traj)
+    assert "ekf_installation_pass" not in summary["backend_look_ahead"]
+    cc = cfg.aiding.constraints
+    passing = replace(cfg, ekf=replace(cfg.ekf, installation_calibration="pass"),
+                      aiding=replace(cfg.aiding, constraints=replace(cc, nhc=True, estimate_mounting=True)))
+    assert "ekf_installation_pass" in R.backend_lookahead(passing, "ekf")
     assert np.all(np.diff(est["emitted_s"].to_numpy()) >= 0)
     assert (est.loc[est["gnss"], "latency_s"] >= lat.gnss_delay_s).all()
 
