@@ -47,8 +47,10 @@ Output
     :func:`replay` yields one dict per estimate (``type = "estimate"``: time, position, velocity, attitude, their
     sigmas, latency) and at the end one ``type = "summary"`` dict (latency p50/p95/max, counts of messages, late
     and dropped fixes). ``fgnav replay`` writes them as JSON lines. A stop request
-    (:func:`fgnav.runctl.stop_requested`, i.e. SIGINT/SIGTERM under ``fgnav replay``) ends the replay after the
-    current epoch with the summary marked ``partial``.
+    (:func:`fgnav.runctl.stop_requested`: SIGINT/SIGTERM where :func:`fgnav.runctl.install_stop_handlers` is
+    active, or :func:`fgnav.runctl.request_stop`) ends the replay after the current epoch with the summary marked
+    ``partial``; ``fgnav replay`` does not install the handlers yet (Ctrl-C ends it with exit status 130, the
+    JSON lines so far written, no summary).
 Backends
     ``isam2`` (the fixed-lag filter of :mod:`fgnav.backends.graph`) and ``ekf`` (:mod:`fgnav.backends.ekf`).
     Until their run loops offer a per-epoch step API, :class:`RunLoopStepper` drives the unchanged ``run`` loop in a
