@@ -444,35 +444,39 @@ def _with_correlated_fixes(data, sig_neu_m, rho_ne, rho_eu, rho_un, seed):
 
 
 def test_full_gnss_covariance_is_built_from_the_rtklib_columns():
-    from fgnav.backends.graph import full_gnss_covariances
+    """The shared stream (aiding.gnss.full_covariance) carries the receiver's correlations with its own sigmas."""
+    from fgnav.models.stream import gnss_table, iter_epochs
     data, P_neu = _with_correlated_fixes(simulate_drive(duration_s=30.0, seed=3, gnss_noise=False),
                                          (2.0, 3.0, 6.0), 0.6, -0.3, 0.2, seed=1)
-    cfg = _with_gnss(Config(imu=TACTICAL), pos_sigma_floor_m=2.5)
-    out = full_gnss_covariances(data, cfg)
+    cfg = _with_gnss(Config(imu=TACTICAL), pos_sigma_floor_m=2.5, full_covariance=True)
+    tab = gnss_table(data, cfg)
     F = np.diag([1.0, 1.0, -1.0])
     expected = F @ P_neu @ F
-    # the north sigma is floored at 2.5 m (as the shared stream does) with RTKLIB's correlations kept
+    # the north sigma is floored at 2.5 m (as without correlations) with RTKLIB's correlations kept
     expected[0, :] *= 2.5 / 2.0
     expected[:, 0] *= 2.5 / 2.0
-    np.testing.assert_allclose(out["pos"][0], expected, rtol=1e-12)
-    assert out["vel"] is None                            # no velocity correlation columns in this set
-    hz = full_gnss_covariances(data, cfg, horizontal_only=True)["pos"][0]
-    np.testing.assert_allclose(hz[:2, :2], expected[:2, :2], rtol=1e-12)
-    assert hz[0, 2] == hz[1, 2] == hz[2, 0] == hz[2, 1] == 0.0 and hz[2, 2] == pytest.approx(expected[2, 2])
-    assert full_gnss_covariances(simulate_drive(duration_s=30.0, seed=3), cfg) is None
+    np.testing.assert_allclose(tab.cov_ned_m2[0], expected, rtol=1e-12)
+    assert tab.cov_vel_ned_mps2 is None                  # no velocity correlation columns in this set
+    meas = [m for ep in iter_epochs(data, cfg) for m in ep.measurements if m.kind == "gnss_pos"]
+    np.testing.assert_allclose(meas[0].cov_ned_m2, expected, rtol=1e-12)
+    assert gnss_table(data, _with_gnss(cfg, full_covariance=False)).cov_ned_m2 is None
+    assert gnss_table(simulate_drive(duration_s=30.0, seed=3), cfg).cov_ned_m2 is None   # no RTKLIB columns
 
 
-def test_full_gnss_covariance_improves_position_with_correlated_fixes():
+@pytest.mark.parametrize("backend", ["isam2", "ekf"])
+def test_full_gnss_covariance_improves_position_with_correlated_fixes(backend):
     """Fixes with strongly correlated north/east errors (ρ = 0.9, σ = 3 m): the error along the north-east
-    anti-diagonal has σ √(1 − ρ) ≈ 0.95 m, which only the full covariance exploits."""
+    anti-diagonal has σ √(1 − ρ) ≈ 0.95 m, which only the full covariance exploits — in both backends, through
+    the shared measurement (aiding.gnss.full_covariance)."""
+    from fgnav.backends import get_backend
     data, _ = _with_correlated_fixes(simulate_drive(duration_s=180.0, seed=4, gnss_noise=False),
                                      (3.0, 3.0, 5.0), 0.9, 0.0, 0.0, seed=2)
-    cfg = _with_gnss(_cfg(smoothed_output=False), use_velocity=False)
+    cfg = _with_gnss(replace(_cfg(smoothed_output=False), backend=backend), use_velocity=False)
     rms = {}
     for mode in ("diagonal", "full"):
-        c = replace(cfg, graph=replace(cfg.graph, gnss_covariance=mode))
-        sol = run_isam2(data, c, progress=False)
-        assert sol.info["gnss_covariance"] == mode
+        sol = get_backend(backend)(data, _with_gnss(cfg, full_covariance=mode == "full"), False)
+        if backend == "isam2":
+            assert sol.info["gnss_covariance"] == mode
         e = truth_errors(sol.traj, data.truth)
         sel = sol.traj[S.T].to_numpy() > sol.alignment_time_s + 30.0
         rms[mode] = float(np.sqrt(np.mean(e["pos_n"][sel] ** 2 + e["pos_e"][sel] ** 2)))
@@ -500,7 +504,7 @@ def test_scale_factors_are_not_fitted_to_phone_noise():
     cfg = _with_constraints(Config(backend="isam2", imu=PHONE_NOISE), policy="always")
     est = {}
     for kappa in (0.0, 3.0):
-        c = replace(cfg, graph=replace(cfg.graph, scale_factors="on", sf_regressor_min_sigma=kappa,
+        c = replace(cfg, graph=replace(cfg.graph, scale_factors="on", sf_regressor_min_snr=kappa,
                                        smoothed_output=False))
         est[kappa] = np.asarray(run_isam2(data, c, progress=False, initial=init).info["final_gyro_sf_ppm"])
     # with the noise threshold (default) the x/y scale factors stay at the prior; z is recovered

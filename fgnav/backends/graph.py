@@ -54,9 +54,9 @@ Innovations
     model's ``z − h`` at the predicted state, in ECEF, with the predicted covariance (previous marginals carried
     over the interval plus the preintegration noise) and the measurement noise; ``accepted`` is False for gated
     fixes.
-GNSS covariance (``graph.gnss_covariance = "full"``)
-    Position/velocity factors use RTKLIB's north-east-up correlations with the shared sigmas
-    (:func:`full_gnss_covariances`) where the fixes carry them.
+GNSS covariance
+    Position/velocity factors use the shared measurement's covariance: its NED sigmas, or with
+    ``aiding.gnss.full_covariance`` the receiver's full covariance (:func:`fgnav.models.stream.full_covariances_ned`).
 Installation and lever arm (``estimate_mounting``, ``estimate_nhc_point``, ``estimate_lever_arm``)
     In the causal pass they are graph variables (``m0`` = T_b_v, ``l0``), jointly estimated like the EKF's extra
     states: the NHC factors of :func:`nhc_installation_factor` and the GNSS velocity factors of
@@ -354,6 +354,14 @@ def _nhc_custom_factor(kx: int, kv: int, R_v_b: np.ndarray, c_b: np.ndarray, ome
     return gtsam.CustomFactor(model, [kx, kv], error)
 
 
+def _ned_cov_t(R_t_ned: np.ndarray, sigma_ned: np.ndarray, cov_ned: np.ndarray | None) -> np.ndarray:
+    """(3, 3) covariance in ``t`` of a GNSS measurement: its full NED covariance (``aiding.gnss.full_covariance``)
+    or its NED sigmas."""
+    if cov_ned is None:
+        return (R_t_ned * np.asarray(sigma_ned, float) ** 2) @ R_t_ned.T
+    return R_t_ned @ np.asarray(cov_ned, float) @ R_t_ned.T
+
+
 def _partial_sqrt_info(rows: np.ndarray, dim: int = 6) -> np.ndarray:
     """A (dim, dim) square-root information with the given leading rows and negligible weight elsewhere."""
     R = np.eye(dim) * FREE_ROW_WEIGHT
@@ -362,46 +370,6 @@ def _partial_sqrt_info(rows: np.ndarray, dim: int = 6) -> np.ndarray:
     q, _ = np.linalg.qr(np.vstack([rows, np.eye(dim)]).T)
     R[rows.shape[0]:] = q[:, rows.shape[0]:dim].T * FREE_ROW_WEIGHT
     return R
-
-
-def _cov_with_sigmas(P: np.ndarray, sig: np.ndarray) -> np.ndarray:
-    """Covariances (n, 3, 3) with the correlations of ``P`` and the standard deviations ``sig`` (n, 3); non-finite
-    or non-positive-definite correlations fall back to zero (diagonal)."""
-    d = np.sqrt(np.maximum(np.einsum("nii->ni", P), 1e-300))
-    C = P / (d[:, :, None] * d[:, None, :])
-    bad = ~np.all(np.isfinite(C), axis=(1, 2))
-    C[bad] = np.eye(3)
-    C = np.clip(C, -1.0, 1.0)
-    C[:, np.arange(3), np.arange(3)] = 1.0
-    ok = np.linalg.eigvalsh(C)[:, 0] > 1e-6
-    C[~ok] = np.eye(3)
-    return C * sig[:, :, None] * sig[:, None, :]
-
-
-def full_gnss_covariances(dataset: Dataset, cfg: Config, horizontal_only: bool = False) -> dict | None:
-    """Full NED position (and velocity) covariances of the available fixes from the RTKLIB correlation columns.
-
-    Returns ``{"t_s": (n,), "pos": (n, 3, 3) [m²], "vel": (n, 3, 3) [(m/s)²] or None}`` in NED, or None when the
-    fixes carry no ``sdne_m``/``sdeu_m``/``sdun_m``. The standard deviations are the ones the shared stream uses
-    (:func:`fgnav.models.stream.gnss_table`: reported × ``pos_sigma_scale``, floored at ``pos_sigma_floor_m``; the
-    same for velocity), the correlations are RTKLIB's (:func:`fgnav.io.rtklib.covariance_neu`; up → down flips the
-    sign of the north-up and east-up terms). ``horizontal_only``: keep only the north-east correlation.
-    """
-    from ..io.rtklib import covariance_neu
-    from ..models.stream import gnss_table
-    g = dataset.gnss_available()
-    if not all(c in g.columns for c in ("sdne_m", "sdeu_m", "sdun_m")):
-        return None
-    tab = gnss_table(dataset, cfg)
-    F = np.diag([1.0, 1.0, -1.0])                       # NEU -> NED
-    keep = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) if horizontal_only else np.ones((3, 3))
-    out = {"t_s": tab.t_s, "pos": _cov_with_sigmas(F @ covariance_neu(g) @ F * keep, tab.sigma_ned_m), "vel": None}
-    if all(c in g.columns for c in ("sdvne_mps", "sdveu_mps", "sdvun_mps", *S.VEL_SIGMA)):
-        Pv = F @ covariance_neu(g, velocity=True) @ F * keep
-        sv = tab.sigma_vel_ned_mps
-        if np.all(np.isfinite(sv)):
-            out["vel"] = _cov_with_sigmas(Pv, sv)
-    return out
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -491,9 +459,7 @@ class GraphNavigator:
         self._gate_run: dict[str, int] = {}
         self._lever_hat = np.asarray(self.calib.lever_arm_b_m, float)
         self._sf_d_prev = None
-        self._gnss_cov = (full_gnss_covariances(dataset, cfg, self.gc.gnss_covariance == "horizontal")
-                          if self.gc.gnss_covariance != "diagonal" else None)
-        self.info["gnss_covariance"] = self.gc.gnss_covariance if self._gnss_cov is not None else "diagonal"
+        self.info["gnss_covariance"] = "full" if cfg.aiding.gnss.full_covariance else "diagonal"
 
     # --- parameters ------------------------------------------------------------------------------------
     def _imu_params(self, pos_t: np.ndarray):
@@ -621,8 +587,7 @@ class GraphNavigator:
         P_att_new = P_att + R @ C[:3, :3] @ R.T
         return P_pos, P_vel, P_att_new
 
-    def _record_innovation(self, t_s: float, m, nav_e: NavPoint, calib: Calib, P_e: dict | None,
-                           cov_t: np.ndarray | None = None) -> int:
+    def _record_innovation(self, t_s: float, m, nav_e: NavPoint, calib: Calib, P_e: dict | None) -> int:
         """Append the pre-update innovation of ``m`` to ``res.innov`` (rows as the EKF's); returns the first row.
 
         The shared model's residual ``z − h`` at the predicted state in ECEF (the EKF's world frame, so that the
@@ -633,11 +598,7 @@ class GraphNavigator:
         if P_e is None:
             return first
         lin = m.linearize(nav_e, calib, ECEF)
-        if cov_t is not None:                     # the full GNSS covariance (graph.gnss_covariance), t -> ECEF
-            R_e_t = self.frame.world.R_ecef_w
-            S_cov = R_e_t @ cov_t @ R_e_t.T
-        else:
-            S_cov = np.array(lin.cov, float)
+        S_cov = np.array(lin.cov, float)
         for block in ("pos", "vel", "att"):
             J = lin.jac.get(block)
             if J is not None:
@@ -651,19 +612,6 @@ class GraphNavigator:
         for i in range(y.size):
             self.res.innov.append([t_s, m.kind, i, float(y[i]), float(sig[i]), float(y[i] / sig[i]), True, nis])
         return first
-
-    def _full_cov_t(self, kind: str, t_s: float, R_t_ned: np.ndarray) -> np.ndarray | None:
-        """The full GNSS covariance (``graph.gnss_covariance = "full"``) of the fix at ``t_s`` in ``t``, or None."""
-        gcv = self._gnss_cov
-        if gcv is None:
-            return None
-        P = gcv["pos" if kind == "gnss_pos" else "vel"]
-        if P is None:
-            return None
-        i = int(np.searchsorted(gcv["t_s"], t_s - 1e-6))
-        if i >= gcv["t_s"].size or abs(gcv["t_s"][i] - t_s) > 1e-6:
-            return None
-        return R_t_ned @ P[i] @ R_t_ned.T
 
     def _mark_rejected(self, first: int) -> None:
         for row in self.res.innov[first:]:
@@ -707,14 +655,12 @@ class GraphNavigator:
         for m in meas:
             kind = m.kind
             counts[kind] = counts.get(kind, 0) + 1
-            cov_full = (self._full_cov_t(kind, m.t_s, fr.R_t_ned(m.lat_rad, m.lon_rad))
-                        if kind in ("gnss_pos", "gnss_vel") else None)
             if kind in ("gnss_pos", "gnss_vel", "zupt", "heading") or (kind == "nhc" and k > 0):
-                first = self._record_innovation(t_s, m, nav_e, calib, P_e, cov_full)
+                first = self._record_innovation(t_s, m, nav_e, calib, P_e)
             if kind == "gnss_pos":
                 z_t = fr.world.pos_from_ecef(m.pos_ecef)
                 R_t_ned = fr.R_t_ned(m.lat_rad, m.lon_rad)
-                cov = (R_t_ned * np.asarray(m.sigma_ned_m, float) ** 2) @ R_t_ned.T if cov_full is None else cov_full
+                cov = _ned_cov_t(R_t_ned, m.sigma_ned_m, m.cov_ned_m2)
                 if P_pos_pred is not None:
                     r = z_t - (pred.pose.translation() + R_hat @ lever)
                     if not self._gate(kind, r, P_pos_pred + cov):
@@ -729,7 +675,7 @@ class GraphNavigator:
             elif kind == "gnss_vel":
                 R_t_ned = fr.R_t_ned(m.lat_rad, m.lon_rad)
                 v_t = R_t_ned @ np.asarray(m.vel_ned_mps, float) - R_hat @ np.cross(omega_eb_b, lever)
-                cov = (R_t_ned * np.asarray(m.sigma_ned_mps, float) ** 2) @ R_t_ned.T if cov_full is None else cov_full
+                cov = _ned_cov_t(R_t_ned, m.sigma_ned_mps, m.cov_ned_mps2)
                 if P_vel_pred is not None and not self._gate(kind, v_t - pred.vel, P_vel_pred + cov):
                     self._mark_rejected(first)
                     continue
@@ -1040,10 +986,10 @@ class GraphNavigator:
         # motion); the previous interval's mean is independent of it (lag error: rate change over one interval)
         d = d_here if self._sf_d_prev is None or self.gc.sf_regressor == "interval" else self._sf_d_prev
         self._sf_d_prev = d_here
-        # axes whose mean is within graph.sf_regressor_min_sigma noise sigmas of zero carry no scale-factor
+        # axes whose mean is within graph.sf_regressor_min_snr noise sigmas of zero carry no scale-factor
         # information, only the noise (and the attitude errors it caused, which the aiding pulls back: also a
         # bias towards +1): their regressor is zeroed. Noise sigma of an interval mean: N / √Δt
-        kappa = self.gc.sf_regressor_min_sigma
+        kappa = self.gc.sf_regressor_min_snr
         if kappa > 0:
             sig_mean = np.r_[np.full(3, n.acc_wn_mps2_rthz), np.full(3, n.gyro_wn_radps_rthz)] / np.sqrt(dt)
             d = np.where(np.abs(d) > kappa * sig_mean, d, 0.0)
@@ -1432,4 +1378,4 @@ def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
 
 
 __all__ = ["run_isam2", "run_batch", "GraphNavigator", "GraphSolverError", "LocalFrame", "nhc_sqrt_information",
-           "trajectory_frame", "full_gnss_covariances", "INNOVATION_COLUMNS"]
+           "trajectory_frame", "INNOVATION_COLUMNS"]

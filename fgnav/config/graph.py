@@ -62,12 +62,7 @@ class GraphConfig:
     sf_regressor: Literal["previous", "interval"] = "previous"
     #: regressor components within this many noise sigmas of the interval mean (N / √Δt) are zeroed (0 = off):
     #: on axes with little motion the mean is mostly noise, and fitting a scale factor to it is biased
-    sf_regressor_min_sigma: float = 3.0
-    #: GNSS position/velocity noise: ``diagonal`` (the shared measurement's NED sigmas) or ``full`` (the same
-    #: sigmas with RTKLIB's north-east-up correlations ``sdne/sdeu/sdun``, ``sdvne/...``, where the fixes carry
-    #: them; a graph-only stand-in until the shared GNSS measurement carries a full covariance) or ``horizontal``
-    #: (only the north-east correlation)
-    gnss_covariance: Literal["diagonal", "full", "horizontal"] = "diagonal"
+    sf_regressor_min_snr: float = 3.0
     #: compute the smoothed trajectory at the end of an isam2 run
     smoothed_output: bool = True
     #: installation estimation (``aiding.constraints.estimate_mounting`` / ``estimate_nhc_point``): solve/refit
@@ -85,7 +80,7 @@ class GraphConfig:
         for name in ("robust_k_constraints", "zaru_sigma_radps", "integration_sigma", "height_sigma_floor_m",
                      "relative_error_tol"):
             check(getattr(self, name) > 0, f"graph.{name}", f"must be > 0, got {getattr(self, name)!r}")
-        check(self.sf_regressor_min_sigma >= 0, "graph.sf_regressor_min_sigma", "must be >= 0")
+        check(self.sf_regressor_min_snr >= 0, "graph.sf_regressor_min_snr", "must be >= 0")
         check(self.installation_iterations >= 0, "graph.installation_iterations", "must be >= 0")
         check(self.gate_reset_count >= 0, "graph.gate_reset_count", "must be >= 0")
         check(self.max_iterations >= 1, "graph.max_iterations", "must be >= 1")

@@ -67,6 +67,9 @@ class GnssAidingConfig:
     #: robust kernel for graph factors
     robust_kernel: Literal["none", "huber", "cauchy"] = "none"
     robust_k: float = 1.345
+    #: GNSS position/velocity noise with the receiver's correlations (RTKLIB ``sdne/sdeu/sdun``, ``sdvne/...``)
+    #: and the standard deviations above (floors/scales applied); fixes without those columns stay diagonal
+    full_covariance: bool = False
 
     def __post_init__(self):
         check(len(self.lever_arm_b_m) in (0, 3), "aiding.gnss.lever_arm_b_m", "must have 3 elements or be empty")

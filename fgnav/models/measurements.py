@@ -95,6 +95,13 @@ class Linearized:
         return int(self.residual.size)
 
 
+def _ned_cov_in_world(R_w_ned: np.ndarray, sigma_ned: np.ndarray, cov_ned: np.ndarray | None) -> np.ndarray:
+    """(3, 3) world-frame covariance from NED sigmas (diagonal) or a full NED covariance when given."""
+    if cov_ned is None:
+        return (R_w_ned * np.asarray(sigma_ned, float) ** 2) @ R_w_ned.T
+    return R_w_ned @ np.asarray(cov_ned, float) @ R_w_ned.T
+
+
 def att_jacobian_body(J_att_w: np.ndarray, R_w_b: np.ndarray) -> np.ndarray:
     """Jacobian w.r.t. a body-frame right perturbation ``R̂ Exp(δθ_b)`` from the world-frame one (δθ_w = R δθ_b)."""
     return J_att_w @ R_w_b
@@ -109,6 +116,8 @@ class GnssPosMeas:
     t_s : fix time
     lat_rad, lon_rad, h_m : antenna position
     sigma_ned_m : (3,) standard deviations north, east, down [m] (floors/scales already applied)
+    cov_ned_m2 : optional (3, 3) full NED covariance [m²] (``aiding.gnss.full_covariance``: the receiver's
+        correlations with the standard deviations ``sigma_ned_m``); replaces diag(sigma_ned_m²) when given
     """
 
     t_s: float
@@ -117,6 +126,7 @@ class GnssPosMeas:
     h_m: float
     sigma_ned_m: np.ndarray
     kind: str = "gnss_pos"
+    cov_ned_m2: np.ndarray | None = None
 
     @property
     def pos_ecef(self) -> np.ndarray:
@@ -127,7 +137,7 @@ class GnssPosMeas:
         z_w = world.pos_from_ecef(self.pos_ecef)
         l_w = nav.R_w_b @ calib.lever_arm_b_m
         h = nav.pos_w + l_w
-        cov = (R_w_ned * self.sigma_ned_m**2) @ R_w_ned.T
+        cov = _ned_cov_in_world(R_w_ned, self.sigma_ned_m, self.cov_ned_m2)
         jac = {"pos": np.eye(3), "att": -_skew(l_w), "lever": nav.R_w_b.copy()}
         return Linearized(self.kind, self.t_s, z_w - h, jac, cov)
 
@@ -142,6 +152,7 @@ class GnssVelMeas:
     lat_rad, lon_rad : where the NED axes of the measurement are defined
     vel_ned_mps : (3,) antenna velocity north, east, down [m/s]
     sigma_ned_mps : (3,) standard deviations [m/s]
+    cov_ned_mps2 : optional (3, 3) full NED covariance [(m/s)²]; replaces diag(sigma_ned_mps²) when given
     """
 
     t_s: float
@@ -150,6 +161,7 @@ class GnssVelMeas:
     vel_ned_mps: np.ndarray
     sigma_ned_mps: np.ndarray
     kind: str = "gnss_vel"
+    cov_ned_mps2: np.ndarray | None = None
 
     def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
         R_w_ned = world.R_w_ned(self.lat_rad, self.lon_rad)
@@ -157,7 +169,7 @@ class GnssVelMeas:
         l = calib.lever_arm_b_m
         u_w = nav.R_w_b @ np.cross(nav.omega_eb_b, l)
         h = nav.vel_w + u_w
-        cov = (R_w_ned * self.sigma_ned_mps**2) @ R_w_ned.T
+        cov = _ned_cov_in_world(R_w_ned, self.sigma_ned_mps, self.cov_ned_mps2)
         jac = {"vel": np.eye(3), "att": -_skew(u_w), "bg": nav.R_w_b @ _skew(l),
                "lever": nav.R_w_b @ _skew(nav.omega_eb_b)}
         return Linearized(self.kind, self.t_s, z_w - h, jac, cov)

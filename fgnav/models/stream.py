@@ -10,7 +10,8 @@ Epoch times
     - the end of the IMU data (so that every IMU sample belongs to a segment).
 Measurements at an epoch
     - GNSS fix: :class:`GnssPosMeas` (``use_position``) and :class:`GnssVelMeas` (``use_velocity`` and the fix has
-      velocity). Sigmas: ``max(reported × scale, floor)``.
+      velocity). Sigmas: ``max(reported × scale, floor)``; with ``aiding.gnss.full_covariance`` also the full NED
+      covariance (:func:`full_covariances_ned`: these sigmas with the receiver's correlations).
     - ZUPT (:class:`ZuptMeas`) if ``zupt``: at a GNSS fix whose horizontal speed is below ``zupt_gnss_speed_mps``
       (the thesis's rule; the ZUPT then replaces that fix's velocity update; with ``zupt_gnss_requires_imu_still``
       the IMU stillness detector must agree), or, if ``zupt_imu``, at the first epoch of
@@ -114,6 +115,9 @@ class GnssTable:
     speed_mps: np.ndarray
     heading_rad: np.ndarray | None = None
     sigma_heading_rad: np.ndarray | None = None
+    #: (n, 3, 3) full NED position / velocity covariances (``aiding.gnss.full_covariance``), else None
+    cov_ned_m2: np.ndarray | None = None
+    cov_vel_ned_mps2: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -152,8 +156,48 @@ def gnss_table(dataset: Dataset, cfg: Config) -> GnssTable:
     if "heading_deg" in g.columns and "sigma_heading_deg" in g.columns:
         hd = g["heading_deg"].to_numpy(float) * DEG
         shd = g["sigma_heading_deg"].to_numpy(float) * DEG
+    cov_p = cov_v = None
+    if gc.full_covariance:
+        cov_p, cov_v = full_covariances_ned(g, sig, sv)
     return GnssTable(t, g[S.LAT].to_numpy(float) * DEG, g[S.LON].to_numpy(float) * DEG, g[S.H].to_numpy(float),
-                     sig, v, sv, speed, hd, shd)
+                     sig, v, sv, speed, hd, shd, cov_p, cov_v)
+
+
+#: correlation matrices whose smallest eigenvalue is below this fall back to the identity (diagonal) [-]
+MIN_CORRELATION_EIGENVALUE = 1e-6
+
+
+def with_sigmas(P: np.ndarray, sig: np.ndarray) -> np.ndarray:
+    """Covariances (n, 3, 3) with the correlations of ``P`` (n, 3, 3) and the standard deviations ``sig`` (n, 3).
+
+    Rows whose correlations are not finite or not positive definite fall back to diagonal.
+    """
+    d = np.sqrt(np.maximum(np.einsum("nii->ni", P), 1e-300))
+    C = P / (d[:, :, None] * d[:, None, :])
+    C[~np.all(np.isfinite(C), axis=(1, 2))] = np.eye(3)
+    C = np.clip(C, -1.0, 1.0)
+    C[:, np.arange(3), np.arange(3)] = 1.0
+    C[np.linalg.eigvalsh(C)[:, 0] <= MIN_CORRELATION_EIGENVALUE] = np.eye(3)
+    return C * sig[:, :, None] * sig[:, None, :]
+
+
+def full_covariances_ned(g, sig_ned_m: np.ndarray, sig_vel_ned_mps: np.ndarray):
+    """Full NED covariances of the fixes ``g`` from the RTKLIB correlation columns (:func:`fgnav.io.rtklib.
+    covariance_neu`; NEU -> NED flips the sign of the north-up and east-up terms), with the standard deviations
+    ``sig_ned_m``, ``sig_vel_ned_mps`` (n, 3) (floors and scales applied).
+
+    Returns (position (n, 3, 3) [m²] or None, velocity (n, 3, 3) [(m/s)²] or None): None where the fixes have no
+    correlation columns (or, for velocity, no finite sigmas).
+    """
+    from ..io.rtklib import covariance_neu
+    F = np.diag([1.0, 1.0, -1.0])
+    cov_p = cov_v = None
+    if all(c in g.columns for c in ("sdne_m", "sdeu_m", "sdun_m")):
+        cov_p = with_sigmas(F @ covariance_neu(g) @ F, sig_ned_m)
+    if (all(c in g.columns for c in ("sdvne_mps", "sdveu_mps", "sdvun_mps", *S.VEL_SIGMA))
+            and np.all(np.isfinite(sig_vel_ned_mps))):
+        cov_v = with_sigmas(F @ covariance_neu(g, velocity=True) @ F, sig_vel_ned_mps)
+    return cov_p, cov_v
 
 
 def imu_arrays(dataset: Dataset):
@@ -246,13 +290,15 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
                         and (is_still or not cc.zupt_gnss_requires_imu_still))
             if gc.use_position:
                 meas.append(GnssPosMeas(te, float(g.lat_rad[row]), float(g.lon_rad[row]), float(g.h_m[row]),
-                                        g.sigma_ned_m[row].copy()))
+                                        g.sigma_ned_m[row].copy(),
+                                        cov_ned_m2=None if g.cov_ned_m2 is None else g.cov_ned_m2[row].copy()))
             if cc.zupt and slow:
                 meas.append(ZuptMeas(te, cc.zupt_sigma_mps, "gnss_speed"))
                 zupt = True
             elif gc.use_velocity and g.has_velocity[row]:
                 meas.append(GnssVelMeas(te, float(g.lat_rad[row]), float(g.lon_rad[row]), g.vel_ned_mps[row].copy(),
-                                        g.sigma_vel_ned_mps[row].copy()))
+                                        g.sigma_vel_ned_mps[row].copy(), cov_ned_mps2=None if g.cov_vel_ned_mps2
+                                        is None else g.cov_vel_ned_mps2[row].copy()))
             if cc.heading and has_heading and np.isfinite(g.heading_rad[row]):
                 meas.append(HeadingMeas(te, float(g.heading_rad[row]), float(g.sigma_heading_rad[row])))
         slot = int(np.floor((te - t0) / slot_dt + 1e-9))
