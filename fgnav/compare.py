@@ -254,8 +254,8 @@ def _demote(md: str, levels: int) -> str:
 
 def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
     """Refuse a folder holding an earlier comparison (``comparison.json`` or any ``<row>/metrics.json``) unless
-    ``overwrite``; with ``overwrite`` the completion marker goes first (a re-run that dies midway must not leave
-    the old ``comparison.json`` vouching for new files)."""
+    ``overwrite``; with ``overwrite`` the completion markers go first (a re-run that dies midway must not leave
+    the old ``comparison.json`` vouching for new files), and so do the old figures."""
     if not out_dir.is_dir():
         return
     earlier = [p for p in [out_dir / "comparison.json", *sorted(out_dir.glob("*/metrics.json"))] if p.exists()]
@@ -264,6 +264,9 @@ def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
                               f"another --out or pass --overwrite")
     for p in earlier:
         p.unlink()
+    if earlier:  # figures of the earlier comparison that this one may not draw (e.g. no outages now)
+        for p in [*(out_dir / "figures").glob("*.png"), *(out_dir / "figures").glob("*.pdf")]:
+            p.unlink()
 
 
 def _lever_arm(data: Dataset, solutions: dict[str, Solution]) -> tuple[np.ndarray | None, str]:

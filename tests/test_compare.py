@@ -16,6 +16,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import asdict, replace
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from fgnav import compare as C
@@ -242,8 +243,13 @@ def test_a_second_compare_into_the_folder_refuses_without_overwrite(result, sim,
     assert (out / "comparison.json").read_bytes() == before
 
 
+def _no_figures(cfg):
+    return replace(cfg, evaluation=replace(cfg.evaluation, figures=False))
+
+
 def test_overwrite_replaces_the_comparison(sim, tmp_path):
     cfg, data = sim
+    cfg = _no_figures(cfg)
     out = tmp_path / "again"
     C.compare(cfg, ("gnss",), out, progress=False, data=data)
     with pytest.raises(FileExistsError):
@@ -257,6 +263,7 @@ def test_overwrite_replaces_the_comparison(sim, tmp_path):
 
 def test_a_failing_backend_is_reported_and_the_others_still_run(sim, tmp_path, monkeypatch):
     cfg, data = sim
+    cfg = _no_figures(cfg)
     real = C.get_backend
 
     def broken(name):
@@ -286,8 +293,6 @@ def test_bad_backend_lists_are_config_errors(sim, backends, match):
 
 def _solution(backend: str, n: int, wall_s: float, **info) -> Solution:
     traj = {S.T: np.arange(n, dtype=float), S.LAT: np.zeros(n), S.LON: np.zeros(n), S.H: np.zeros(n)}
-    import pandas as pd
-
     return Solution(backend, pd.DataFrame(traj), wall_time_s=wall_s, info=info)
 
 

@@ -360,8 +360,8 @@ def overlay_figures(errors: Mapping[str, pd.DataFrame], dataset: Dataset, out_di
                               [(hyp("north_m", "east_m"), "horizontal error [m]", True),
                                (col("up_m"), "up error [m]", False)], f"{name}: position error"),
                  "position_error", "Position error against time: horizontal (log scale) and up (y range fitted "
-                                   "to the navigation rows over the converged section). Grey bands: GNSS outages; dotted line: start of the "
-                                   "converged section.")
+                                   "to the navigation rows over the converged section). Grey bands: GNSS outages; "
+                                   "dotted line: start of the converged section.")
             keep(_time_figure(errors, labels, dataset, converged_s,
                               [(hyp("vel_north_mps", "vel_east_mps"), "horiz. velocity error [m/s]", True),
                                (col("vel_up_mps"), "up velocity error [m/s]", False)], f"{name}: velocity error"),
