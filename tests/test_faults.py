@@ -10,8 +10,10 @@ Every bound is stated where it is used with its reasoning; the reference "no-fau
 same drive without the fault. Outcomes every run must satisfy (``_check_output``): no exception other than the
 documented ones, no NaN in any output row, strictly increasing time, finite sigmas.
 
-Known failures (bugs in the backends found by this matrix) are marked ``xfail(strict=True)`` with the observed
-behaviour, so the suite passes today and a fix turns them into failures that ask for the marker to go.
+Known failures (bugs in the backends found by this matrix and not fixed yet) are marked ``xfail(strict=True)``
+with the observed behaviour, so the suite passes today and a fix turns them into failures that ask for the marker
+to go. Fixed during this work (see the git log): EKF IMU checks, gap handling, divergence re-initialisation and
+valid-row marking; graph IMU checks; batch marginals (E).
 """
 
 from __future__ import annotations
@@ -281,14 +283,7 @@ def test_gnss_outage(drive, backend, duration_s):
     _outage_checks(drive, run_backend(backend, data, drive.cfg), fault, backend)
 
 
-BATCH_MARGINALS = xfail("batch (graph.py at 6ba9fd2): LM (QR) converges but gtsam.Marginals (Cholesky) raises "
-                        "'indeterminant' near the last keyframes when NHC factors with 1e-9 free rows reach the end "
-                        "of the graph; it is built inside the weak-prior retry, so the QR-marginals fallback is "
-                        "never reached; GraphSolverError names x230 (t = 1266 s). Passes with E's uncommitted "
-                        "graph.py", strict=False)
-
-
-@pytest.mark.parametrize("backend", backends_marked({"batch": BATCH_MARGINALS}))
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_gnss_never_returns(drive, backend):
     data, fault = F.gnss_outage(drive.data, T0_S + 150.0, None)
     assert fault.params["never_returns"] and len(data.gnss) == 150 - 1
@@ -438,18 +433,20 @@ def test_imu_short_dropout_is_bridged(drive, backend):
 
 
 GRAPH = ("isam2", "batch")
-LONG_GAP_NO_WARNING = xfail("graph: no warning about an IMU gap (the Dataset is not re-validated; "
-                            "schema.validate_imu's InputWarning is only raised by readers); the gap is bridged "
-                            "by the held row inside the preintegration with its noise-only covariance, the gate "
-                            "then rejects the fixes, and a gate reset does not pull a wrong attitude back")
+GRAPH_GAP_NO_RECOVERY = xfail("graph: warned (schema.check_imu_for_run), but the gap is bridged by the held row "
+                              "inside the preintegration with its noise-only covariance: the gate then rejects "
+                              "the fixes and gate resets (graph.gate_reset_count) do not pull the wrong attitude "
+                              "back; no re-initialisation, tens to hundreds of metres to the end of the drive")
 LONG_GAP_LOCKOUT = ("the single row after the gap is held over the whole gap (tens of metres off at 12 m/s); "
                     "the backend must widen its uncertainty or re-initialise")
 #: after a long IMU gap the backend must be back at GNSS level this long after the gap (GNSS never stopped)
 RECOVER_AFTER_IMU_GAP_S = 20.0
 
 
-@pytest.mark.parametrize("backend", backends_marked({b: LONG_GAP_NO_WARNING for b in GRAPH}))
-@pytest.mark.parametrize("gap_s", [2.0, 10.0], ids=["2s", "10s"])
+@pytest.mark.parametrize("gap_s, backend", [
+    pytest.param(g, b, id=f"{g:.0f}s-{b}",
+                 marks=GRAPH_GAP_NO_RECOVERY if (b == "isam2" or (b == "batch" and g > 2.0)) else ())
+    for g in (2.0, 10.0) for b in BACKENDS])
 def test_imu_long_dropout_warns_and_continues(drive, backend, gap_s):
     data, fault = F.imu_dropout(drive.data, DROPOUT_START_S, duration_s=gap_s)
     run = run_backend(backend, data, drive.cfg)
@@ -497,12 +494,7 @@ def test_divergence_detected_warned_reinitialised(drive, backend, trigger):
     assert eh[after].max() <= eh0.max() + GNSS_LEVEL_H_M, f"{backend}: {eh[after].max():.1f} m after the fault"
 
 
-CORRUPT_BARE = xfail("graph: bare RuntimeError from GTSAM ('Indeterminate linear system ... x69') instead of an "
-                     "InputError naming the IMU row, not turned into GraphSolverError either (raised outside "
-                     "_update)")
-
-
-@pytest.mark.parametrize("backend", backends_marked({b: CORRUPT_BARE for b in GRAPH}))
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_corrupted_imu_segment_clear_error_or_bridged(drive, backend):
     """A NaN segment (0.2 s): either a clear error naming the IMU column and row (``InputError``) or a warning
     with the segment bridged (then the no-NaN and recovery rules apply)."""
@@ -537,7 +529,7 @@ def test_zero_length_intervals(drive, backend, stream):
     assert d < ZERO_INTERVAL_TOL_M + (GNSS_LEVEL_H_M if stream == "gnss" else 0.0), f"{backend}: {d:.3f} m"
 
 
-@pytest.mark.parametrize("backend", backends_marked({b: LONG_GAP_NO_WARNING for b in GRAPH}))
+@pytest.mark.parametrize("backend", backends_marked({b: GRAPH_GAP_NO_RECOVERY for b in GRAPH}))
 def test_information_void(drive, backend):
     """30 s with neither IMU nor GNSS (the logger stopped): warned; then either a clear
     :class:`GraphSolverError` naming the variable and a time inside the void, or a solution that is back at

@@ -80,6 +80,9 @@ isam2 (smoothed output)
 batch
     Levenberg–Marquardt over the whole graph, initialised from the causal (fixed-lag) run, ``Marginals``.
 Failures
+    IMU values are checked first (:func:`fgnav.schema.check_imu_for_run`: non-finite values are an
+    :class:`fgnav.schema.InputError` naming the column and row; gaps longer than ``schema.IMU_BRIDGE_MAX_S`` an
+    :class:`fgnav.schema.InputWarning`; they are bridged by the next row's mean rate inside the preintegration).
     GTSAM's "indeterminant linear system" errors become :class:`GraphSolverError` naming the variable (``x12``) and
     its time. In the final smoothing and batch solve a failure near a variable is recovered once by adding a weak
     prior on it (reported in ``info["recovered"]``).
@@ -426,6 +429,8 @@ class GraphNavigator:
     """
 
     def __init__(self, dataset: Dataset, cfg: Config, initial: InitialState | None = None):
+        # non-finite IMU values: InputError naming column and row; gaps over schema.IMU_BRIDGE_MAX_S: InputWarning
+        S.check_imu_for_run(dataset.imu, source=f"{dataset.name}: IMU")
         self.data = dataset
         self.cfg = cfg
         self.gc = cfg.graph
