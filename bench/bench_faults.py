@@ -6,7 +6,7 @@ warnings (count; ``g``: IMU gap, ``d``: divergence warning), rejected GNSS posit
 marked ``valid = False``, max horizontal error over the VALID rows inside the fault window and from 30 s after it
 to the end, the no-fault run's max, wall time.
 
-Run: ``python bench/bench_faults.py [--blocks 30] [--seed 5] [--backends ekf,ekf-rts,isam2,batch]``.
+Run: ``python bench/bench_faults.py [--blocks 30] [--seed 5] [--backends ekf,ekf-rts,isam2,batch] [--only NaN]``.
 """
 
 from __future__ import annotations
@@ -54,6 +54,7 @@ def main() -> int:
     ap.add_argument("--blocks", type=int, default=30)
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--backends", default="ekf,ekf-rts,isam2,batch")
+    ap.add_argument("--only", default="", help="run only the faults whose name contains this text (and 'none')")
     args = ap.parse_args()
     drive = make_drive(args.blocks, args.seed)
     t_end = drive.traj.t_end_s
@@ -63,6 +64,8 @@ def main() -> int:
     base_max = {}
     rows = []
     for name, make in cases(t_end).items():
+        if args.only and name != "none" and args.only.lower() not in name.lower():
+            continue
         data, fault = make(drive.data)
         for b in backends:
             tic = time.perf_counter()
