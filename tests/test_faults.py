@@ -508,6 +508,18 @@ def test_corrupted_imu_segment_clear_error_or_bridged(drive, backend):
     _check_output(run)
 
 
+def test_ekf_imu_rate_output_marks_the_diverged_samples(drive):
+    """With ``ekf.output = 'imu'`` (a row per IMU sample) the same rules hold: divergence re-initialised, no NaN,
+    the samples between the fault and the detection marked invalid."""
+    data, fault = _divergence_case("spike_burst", drive.data)
+    cfg = replace(drive.cfg, ekf=replace(drive.cfg.ekf, output="imu"))
+    run = run_backend("ekf", data, cfg)
+    _check_output(run)
+    assert run.warned(r"diverg") and reinit_count(run.sol) >= 1
+    assert len(run.sol.traj) > 100 * 200                     # IMU rate (100 Hz) over most of the drive
+    assert_garbage_marked_invalid(drive, run, "ekf output=imu")
+
+
 # --- solver-failure triggers (degenerate segments) -----------------------------------------------------------
 
 #: near-duplicate stamps add no information and must change nothing beyond the integration of a 1 ns step

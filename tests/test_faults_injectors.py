@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -116,3 +118,18 @@ def test_information_void_removes_both_streams(ds):
     ti, tg = out.imu[S.T].to_numpy(), out.gnss[S.T].to_numpy()
     assert not np.any((ti >= 2020.0) & (ti < 2030.0)) and not np.any((tg >= 2020.0) & (tg < 2030.0))
     assert f.params["gap_s"] > 10.0 and [x["kind"] for x in out.meta["faults"]] == ["information_void"]
+
+
+def test_check_imu_for_run_names_the_bad_row_and_warns_only_for_long_gaps(ds):
+    bad, f = F.imu_corrupt_segment(ds, 2015.0, 0.05)
+    with pytest.raises(S.InputError, match=r"column 'gyro_x_radps', row \d+: NaN value") as e:
+        S.check_imu_for_run(bad.imu, source="x")
+    assert e.value.row == int(f.rows[0])
+    short, _ = F.imu_dropout(ds, 2012.0, n_samples=3)            # 40 ms: bridged silently
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert S.check_imu_for_run(short.imu) == []
+    long_, fl = F.imu_dropout(ds, 2012.0, duration_s=2.0)
+    with pytest.warns(S.InputWarning, match=r"1 IMU gap\(s\) longer than 0.1 s, longest 2.0\d\d s"):
+        gaps = S.check_imu_for_run(long_.imu)
+    assert len(gaps) == 1 and gaps[0].length_s == pytest.approx(fl.params["gap_s"])
