@@ -296,6 +296,11 @@ def test_mounting_angles_are_estimated():
     err = [np.sqrt(np.mean(truth_errors(s.smoothed.traj, data.truth)["heading"].to_numpy()[30:] ** 2))
            for s in (sol, plain)]
     assert err[0] < err[1]
+    # the NHC innovations show it: centred with the estimated installation, offset by the mounting error
+    # (≈ 2.5° × 10 m/s lateral) without it
+    ATOL_NHC_MEAN_MPS = 0.02
+    mean = [abs(s.innovations.loc[s.innovations["kind"] == "nhc", "innovation"].mean()) for s in (sol, plain)]
+    assert mean[0] < ATOL_NHC_MEAN_MPS and mean[1] > 5 * ATOL_NHC_MEAN_MPS, mean
 
 
 def test_batch_has_marginal_covariances(noise_free):

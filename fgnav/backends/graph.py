@@ -464,6 +464,7 @@ class GraphNavigator:
         self._gate_run: dict[str, int] = {}
         self._lever_hat = np.asarray(self.calib.lever_arm_b_m, float)
         self._sf_d_prev = None
+        self._install_hat = None          # causal estimate of (R_v_b, c_b) when the installation is a variable
         self.info["gnss_covariance"] = "full" if cfg.aiding.gnss.full_covariance else "diagonal"
 
     # --- parameters ------------------------------------------------------------------------------------
@@ -656,7 +657,8 @@ class GraphNavigator:
                    "att": R_e_t @ P_att_pred @ R_e_t.T}
             nav_e = NavPoint(fr.world.pos_to_ecef(pred.pose.translation()), R_e_t @ pred.vel, R_e_t @ R_hat,
                              omega_eb_b)
-            calib = Calib(np.asarray(lever, float), self.nhc_calib.R_v_b, self.nhc_calib.c)
+            R_v_b_hat, c_hat = self._install_hat or (self.nhc_calib.R_v_b, self.nhc_calib.c)
+            calib = Calib(np.asarray(lever, float), R_v_b_hat, c_hat)
         for m in meas:
             kind = m.kind
             counts[kind] = counts.get(kind, 0) + 1
@@ -924,6 +926,9 @@ class GraphNavigator:
                 state = self._estimate(solver, k)
                 if res.lever_key is not None and last and ep.gnss:
                     self._lever_hat = np.asarray(solver.calculateEstimatePoint3(res.lever_key), float)
+                if res.install_key is not None and last:
+                    T = solver.calculateEstimatePose3(res.install_key)
+                    self._install_hat = (T.rotation().matrix().T, np.asarray(T.translation(), float))
                 if last and ep.gnss:
                     self._last_gnss_height = (float(tb), self.frame.world.lla(res.filt_p[-1])[2],
                                               float(np.sqrt(res.filt_P_pose[-1][5, 5])))
