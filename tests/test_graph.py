@@ -517,3 +517,18 @@ def test_scale_factors_are_not_fitted_to_phone_noise():
     assert abs(est[3.0][2] - 25000.0) < ATOL_SF_GYRO_Z_PHONE_PPM, est[3.0]
     # without it the fit explains noise by scale factor: both x and y pushed far positive (true +2 % / -3 %)
     assert np.all(est[0.0][:2] - np.array([20000.0, -30000.0]) > ATOL_SF_UNOBSERVABLE_PPM), est[0.0]
+
+
+def test_shared_gnss_measurement_uses_its_full_covariance():
+    from fgnav.frames import R_ecef_ned
+    from fgnav.models.measurements import Calib, GnssPosMeas, GnssVelMeas, NavPoint
+    from fgnav.models.world import ECEF
+    lat, lon = 0.61, 2.39
+    P = np.array([[4.0, 1.5, -0.8], [1.5, 9.0, 0.6], [-0.8, 0.6, 36.0]])
+    nav = NavPoint(np.array([-3.7e6, 3.6e6, 3.6e6]), np.zeros(3), np.eye(3))
+    R = R_ecef_ned(lat, lon)
+    for m in (GnssPosMeas(1.0, lat, lon, 10.0, np.sqrt(np.diag(P)), cov_ned_m2=P),
+              GnssVelMeas(1.0, lat, lon, np.zeros(3), np.sqrt(np.diag(P)), cov_ned_mps2=P)):
+        np.testing.assert_allclose(m.linearize(nav, Calib(), ECEF).cov, R @ P @ R.T, rtol=1e-12)
+    diag = GnssPosMeas(1.0, lat, lon, 10.0, np.sqrt(np.diag(P))).linearize(nav, Calib(), ECEF).cov
+    np.testing.assert_allclose(diag, R @ np.diag(np.diag(P)) @ R.T, rtol=1e-12)
