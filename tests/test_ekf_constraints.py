@@ -1,6 +1,9 @@
-"""ekf: mounting-angle estimation through the NHC, height constraint and external heading on simulated drives."""
+"""ekf: mounting-angle estimation through the NHC, height constraint, external heading and the zero angular-rate
+update on simulated drives."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -10,7 +13,7 @@ from fgnav.constants import DEG
 from fgnav.rotations import R_to_euler, euler_to_R, wrap_pi
 
 from test_ekf import MATCHED_IMU, WHITE_GNSS, _cfg, _errors
-from test_ekf_support import make_dataset, short_drive
+from test_ekf_support import ANCHOR, make_dataset, short_drive
 
 ATOL_MOUNT_DEG = 0.15       # yaw/pitch mounting recovered through the NHC over a 300 s drive
 
@@ -93,3 +96,36 @@ def test_calibration_pass_keeps_the_thesis_policy():
     assert sol.info["nhc_forced_for_calibration"] is False
     # thesis policy in the second pass: NHC only inside the 30 s outage (1 Hz)
     assert 0 < sol.info["update_counts"]["nhc_accepted"] <= 32
+
+
+GYRO_Z_BIAS_RADPS = 0.002   # added to the simulated gyro z: 413 deg/h, a consumer MEMS turn-on bias
+
+
+def test_zaru_estimates_the_gyro_bias_and_holds_the_heading_at_a_stop():
+    """At a 60 s stop the ZARU observes the gyro biases (ω̄ − b = ω_ie): the z bias error afterwards is within
+    4 σ of the ZARU's information (σ_zaru / √n for n updates), and the heading changes over the stop by no more
+    than that bias error times the stop plus 4 σ of the gyro's angle random walk."""
+    import fgnav.sim.trajectory as simt  # noqa: PLC0415
+    traj = simt.from_segments([simt.Stop(20.0), simt.Straight(15.0, 10.0), simt.Turn(90.0, 10.0),
+                               simt.Straight(10.0, 0.0), simt.Stop(60.0)], ANCHOR, t_start_s=1000.0,
+                              heading0_deg=30.0)
+    ds, info = make_dataset(traj, MATCHED_IMU, WHITE_GNSS, seed=7)
+    ds.imu[S.GYRO[2]] += GYRO_Z_BIAS_RADPS
+    noise = replace(MATCHED_IMU.to_noise_config(), gyro_turn_on_sigma_deg_per_h=1000.0)
+    true_bz_deg_h = (GYRO_Z_BIAS_RADPS + info["gyro_turn_on"][2]) / DEG * 3600.0
+    stop_s = 58.0
+    out = {}
+    for zaru in (False, True):
+        cfg = _cfg(noise, alignment=dict(estimate_gyro_bias_from_static=False), constraints=dict(zaru=zaru))
+        sol = run(ds, cfg, progress=False)
+        t, _, _, e_att, *_ = _errors(sol, traj, t_from=traj.t_end_s - stop_s)
+        out[zaru] = (e_att[-1, 2] - e_att[0, 2], sol.info["final_gyro_bias_deg_per_h"][2] - true_bz_deg_h,
+                     sol.info["update_counts"].get("zaru_accepted", 0))
+    assert out[False][2] == 0
+    drift_deg, bias_err_deg_h, n = out[True]
+    assert n >= stop_s - 2
+    zaru_sigma_deg_h = cfg.aiding.constraints.zaru_sigma_radps / DEG * 3600.0
+    assert abs(bias_err_deg_h) < 4.0 * zaru_sigma_deg_h / np.sqrt(n)
+    arw_deg = noise.gyro_arw_deg_rthr * np.sqrt(stop_s / 3600.0)
+    assert abs(drift_deg) < abs(bias_err_deg_h) * stop_s / 3600.0 + 4.0 * arw_deg
+    assert abs(drift_deg) < abs(out[False][0])

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from fgnav.constants import DEG
+from fgnav.constants import DEG, OMEGA_IE_ECEF
 from fgnav.frames import R_ecef_ned, lla_to_ecef
 from fgnav.models.measurements import (Calib, GnssPosMeas, GnssVelMeas, HeadingMeas, HeightMeas, NavPoint, NhcMeas,
-                                       ZuptMeas, att_jacobian_body)
+                                       ZaruMeas, ZuptMeas, att_jacobian_body)
 from fgnav.models.world import ECEF, local_ned
 from fgnav.rotations import euler_to_R, exp_so3
 
@@ -112,3 +112,31 @@ def test_body_attitude_jacobian_conversion():
     rp = m.linearize(NavPoint(nav.pos_w, nav.vel_w, nav.R_w_b @ exp_so3(d), nav.omega_eb_b), calib, ECEF).residual
     rm = m.linearize(NavPoint(nav.pos_w, nav.vel_w, nav.R_w_b @ exp_so3(-d), nav.omega_eb_b), calib, ECEF).residual
     np.testing.assert_allclose(-(rp - rm) / 2, Jb @ d, atol=1e-8)
+
+
+@pytest.mark.parametrize("world_name", ["ecef", "ned0"])
+def test_zaru_jacobians_and_residual(world_name):
+    """ZARU: residual zero when the corrected gyro rate is the Earth rate in body; ∂h/∂δθ and ∂h/∂δb_g by central
+    differences (a bias error δb_g lowers the true rate: the measurement is rebuilt from ω̄ − δb_g)."""
+    rng = np.random.default_rng(5)
+    world = ECEF if world_name == "ecef" else local_ned(0.6, 2.1 + 1e-4, 200.0)
+    nav, calib = _state(world, rng)
+    omega_ie_b = nav.R_w_b.T @ world.R_w_ecef @ OMEGA_IE_ECEF
+    np.testing.assert_allclose(ZaruMeas(1.0, omega_ie_b, 1e-4).linearize(nav, calib, world).residual, 0.0,
+                               atol=1e-15)
+    w = omega_ie_b + rng.normal(0.0, 1e-3, 3)
+    lin = ZaruMeas(1.0, w, 1e-4).linearize(nav, calib, world)
+    np.testing.assert_allclose(lin.cov, np.eye(3) * 1e-8)
+    for block in ("att", "bg"):
+        num = np.empty((3, 3))
+        for i in range(3):
+            d = np.zeros(3)
+            d[i] = EPS
+            if block == "att":
+                rp = ZaruMeas(1.0, w, 1e-4).linearize(*_perturbed(nav, calib, "att", i, EPS), world).residual
+                rm = ZaruMeas(1.0, w, 1e-4).linearize(*_perturbed(nav, calib, "att", i, -EPS), world).residual
+            else:
+                rp = ZaruMeas(1.0, w - d, 1e-4).linearize(nav, calib, world).residual
+                rm = ZaruMeas(1.0, w + d, 1e-4).linearize(nav, calib, world).residual
+            num[:, i] = -(rp - rm) / (2 * EPS)
+        np.testing.assert_allclose(lin.jac[block], num, rtol=RTOL_JAC, atol=1e-12, err_msg=block)

@@ -15,7 +15,9 @@ Per epoch of :func:`fgnav.models.stream.iter_epochs`:
 Rules for the constraint measurements: an ``imu_still`` ZUPT is used only while the filter speed is below
 ``aiding.constraints.zupt_imu_max_speed_mps``; when a ZUPT is applied, the NHC of the same epoch is dropped; the
 height constraint holds the IMU height of the last epoch with an accepted GNSS position, with that epoch's height
-sigma (thesis).
+sigma (thesis). With ``aiding.constraints.zaru`` every ZUPT at which the IMU stillness detector flags a standstill
+also gets a zero angular-rate update (:class:`fgnav.models.measurements.ZaruMeas` on the gyro mean over the
+detector's window, sigma² = ``zaru_sigma_radps``² + N_g²/T; :meth:`_Filter.zaru`), under the same speed rule.
 
 Installation parameters: ``aiding.gnss.estimate_lever_arm`` adds lever-arm states;
 ``aiding.constraints.estimate_mounting`` / ``estimate_nhc_point`` add mounting-angle / NHC-point states and, since
@@ -72,7 +74,7 @@ from ..ins.error_model import Err, Layout, fill_F, propagate_cov, qc_diagonal
 from ..ins.mechanization import correct_increments, mech_step, quat_to_R_nb
 from ..ins.noise import DEG_PER_H, MG, to_si
 from ..models.installation import initial_calib
-from ..models.measurements import Calib, HeightMeas, NavPoint, NhcMeas, ZuptMeas
+from ..models.measurements import Calib, HeightMeas, NavPoint, NhcMeas, ZaruMeas, ZuptMeas
 from ..models.stillness import detect_stillness
 from ..models.stream import T_EPS_S, imu_arrays, imu_segment, iter_epochs
 from ..models.world import ECEF
@@ -299,6 +301,7 @@ class _Filter:
             if sl is not None:
                 self.qc[sl] = ec.calib_random_walk**2
         self.rts = rts
+        self.imu_t, self.imu_w, _ = imu_arrays(dataset)     # for the ZARU's window-mean gyro rate
         self.prev_dth = np.zeros(3)
         self.prev_dv = np.zeros(3)
         self.w_ib_b = np.zeros(3)
@@ -347,9 +350,14 @@ class _Filter:
         gnss_pos_ok = False
         speed = float(np.linalg.norm(self.nom.v))
         ordered = sorted(measurements, key=lambda m: isinstance(m, NhcMeas))  # ZUPT decisions before NHC
+        if cc.zaru and any(self._imu_still_zupt(m) for m in ordered):
+            z = self.zaru(t)
+            if z is not None:
+                ordered.insert(next(i for i, m in enumerate(ordered) if self._imu_still_zupt(m)) + 1, z)
         for m in ordered:
-            if isinstance(m, ZuptMeas) and m.source == "imu_still" and speed > cc.zupt_imu_max_speed_mps:
-                self.count("zupt_imu_still_speed_gated")
+            if (isinstance(m, ZaruMeas) or isinstance(m, ZuptMeas) and m.source == "imu_still") \
+                    and speed > cc.zupt_imu_max_speed_mps:
+                self.count(f"{'zaru' if isinstance(m, ZaruMeas) else 'zupt_imu_still'}_speed_gated")
                 continue
             if isinstance(m, NhcMeas) and zupt_used:
                 self.count("nhc_dropped_at_zupt")
@@ -426,6 +434,33 @@ class _Filter:
             up = -R_ecef_ned(lat, lon)[:, 2]
             self.last_h = (float(h), float(np.sqrt(up @ self.P[Err.POS, Err.POS] @ up)))
         return dx
+
+    def _imu_still_zupt(self, m) -> bool:
+        """A ZUPT at which the IMU stillness detector flags a standstill (source ``imu_still``, or ``gnss_speed``
+        with ``zupt_gnss_requires_imu_still``)."""
+        cc = self.cfg.aiding.constraints
+        return isinstance(m, ZuptMeas) and (m.source == "imu_still"
+                                            or (m.source == "gnss_speed" and cc.zupt_gnss_requires_imu_still))
+
+    def zaru(self, t: float) -> ZaruMeas | None:
+        """Zero angular-rate update at ``t`` from the still window (t − zupt_window_s, t] the detector flagged.
+
+        Measurement: the window-mean gyro rate corrected by the current bias and scale-factor estimates
+        (mechanization step 1); sigma² = zaru_sigma² + N_g² / T (N_g the gyro white-noise density, T the window
+        length). It observes the gyro biases; the correlation of its noise with the attitude error the same gyro
+        noise caused is neglected (Groves 2013 §15.3.3), so it does not take back the turn integrated from gyro
+        noise during a stop (the graph's zero-rotation between-factor does).
+        """
+        cc, nom = self.cfg.aiding.constraints, self.nom
+        a = max(int(np.searchsorted(self.imu_t, t - cc.zupt_window_s + T_EPS_S, side="left")), 1)
+        b = int(np.searchsorted(self.imu_t, t + T_EPS_S, side="right"))
+        if b <= a:
+            return None
+        dt = self.imu_t[a:b] - self.imu_t[a - 1:b - 1]
+        T = float(dt.sum())
+        w = (self.imu_w[a:b] * dt[:, None]).sum(axis=0) / T
+        w = (w - (nom.bg + nom.bg0)) / (1.0 + nom.sg)
+        return ZaruMeas(t, w, float(np.sqrt(cc.zaru_sigma_radps**2 + self.noise.gyro_wn_radps_rthz**2 / T)))
 
     def _gate_run_reset(self, t: float) -> None:
         """Book a gate-run reset at ``t``: the output since the last gated fix was wrong; a second reset within

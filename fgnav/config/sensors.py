@@ -106,6 +106,12 @@ class ConstraintConfig:
     #: an IMU-stillness ZUPT is applied only while the backend's own speed is below this [m/s]
     #: (steady driving without vibration looks still to an IMU)
     zupt_imu_max_speed_mps: float = 1.0
+    #: zero angular-rate update at IMU-stillness ZUPT epochs (the Earth-relative turn rate is zero; Groves 2013
+    #: §15.3.3): EKF ``ZaruMeas`` on the window-mean gyro rate, graph rotation part of the standstill between-factor
+    zaru: bool = True
+    #: sigma of the true body turn rate at a standstill (rocking, vibration) [rad/s]; the EKF adds the gyro white
+    #: noise of the window mean
+    zaru_sigma_radps: float = 1e-4
     nhc: bool = True
     nhc_sigma_lateral_mps: float = 0.1
     nhc_sigma_vertical_mps: float = 0.1
@@ -129,7 +135,7 @@ class ConstraintConfig:
         for name in ("zupt_gnss_speed_mps", "zupt_window_s", "zupt_gyro_std_radps", "zupt_acc_std_mps2",
                      "zupt_sigma_mps", "zupt_imu_max_speed_mps", "nhc_sigma_lateral_mps", "nhc_sigma_vertical_mps",
                      "mounting_sigma_deg", "nhc_point_sigma_m", "zupt_gyro_change_radps", "zupt_acc_change_mps2",
-                     "zupt_acc_vibration_max_mps2"):
+                     "zupt_acc_vibration_max_mps2", "zaru_sigma_radps"):
             check(getattr(self, name) > 0, f"aiding.constraints.{name}", f"must be > 0, got {getattr(self, name)!r}")
 
 

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..constants import OMEGA_IE_ECEF
 from ..frames import lla_to_ecef
 from ..rotations import skew, wrap_pi
 from .world import World
@@ -190,6 +191,35 @@ class ZuptMeas:
     def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
         return Linearized(self.kind, self.t_s, -nav.vel_w.copy(), {"vel": np.eye(3)},
                           np.eye(3) * self.sigma_mps**2)
+
+
+@dataclass(frozen=True)
+class ZaruMeas:
+    """Zero angular-rate update at a standstill (Groves 2013 §15.3.3): the body does not turn relative to the
+    Earth, so the gyros measure the Earth rate only, ω_ib^b − b_g = R_b_w ω_ie^w.
+
+    h = ω̄_ib^b − δb_g − R_b_w ω_ie^w (the predicted Earth-relative turn rate), z = 0.
+
+    Attributes
+    ----------
+    t_s : epoch time
+    omega_ib_b_radps : (3,) gyro rate averaged over the still window, corrected by the backend's bias (and scale
+        factor) estimates [rad/s]
+    sigma_radps : standard deviation per axis [rad/s] (true turn rate at the stop plus the gyro noise of the mean)
+    """
+
+    t_s: float
+    omega_ib_b_radps: np.ndarray
+    sigma_radps: float
+    kind: str = "zaru"
+
+    def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
+        omega_ie_w = world.R_w_ecef @ OMEGA_IE_ECEF
+        R_b_w = nav.R_w_b.T
+        h = np.asarray(self.omega_ib_b_radps, float) - R_b_w @ omega_ie_w
+        # R_b_w,true ω = R̂ᵀ (I − [δθ×]) ω = R̂ᵀ ω + R̂ᵀ [ω×] δθ
+        jac = {"att": -R_b_w @ _skew(omega_ie_w), "bg": -np.eye(3)}
+        return Linearized(self.kind, self.t_s, -h, jac, np.eye(3) * self.sigma_radps**2)
 
 
 @dataclass(frozen=True)
