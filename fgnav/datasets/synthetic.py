@@ -41,12 +41,32 @@ def _options(cfg: DatasetConfig, allowed: dict) -> dict:
     return {**allowed, **cfg.options}
 
 
+def _int(opt: dict, key: str) -> int:
+    """Option ``key`` as an integer; anything else is a ConfigError naming the key."""
+    v = opt[key]
+    if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) or (isinstance(v, float) and v.is_integer())):
+        raise ConfigError(f"config key 'dataset.options.{key}': must be an integer, got {v!r}")
+    return int(v)
+
+
+def _float(opt: dict, key: str, positive: bool = False) -> float:
+    """Option ``key`` as a finite float (``positive``: > 0); anything else is a ConfigError naming the key."""
+    v = opt[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
+        raise ConfigError(f"config key 'dataset.options.{key}': must be a number, got {v!r}")
+    if positive and not v > 0:
+        raise ConfigError(f"config key 'dataset.options.{key}': must be > 0, got {v!r}")
+    return float(v)
+
+
 def _grade(name: str, rate_hz: float | None = None) -> simimu.ImuErrorModel:
     try:
         model = simimu.grade(name)
     except ValueError as e:
         raise ConfigError(f"config key 'dataset.options.imu_grade': {e}") from None
-    return model.replace(rate_hz=float(rate_hz)) if rate_hz else model
+    if rate_hz is None:
+        return model
+    return model.replace(rate_hz=_float({"imu_rate_hz": rate_hz}, "imu_rate_hz", positive=True))
 
 
 def _gnss_model(name: str) -> simgnss.GnssErrorModel:
@@ -110,18 +130,19 @@ def load_sim(cfg: DatasetConfig) -> Dataset:
                          "lever_arm_b_m": [0.5, 0.0, -1.2], "anchor_lla": list(SIM_ANCHOR_LLA),
                          "t_start_s": SIM_T0_S, "heading0_deg": 30.0, "truth_rate_hz": 10.0,
                          "first_fix_after_s": 1.0, "nagoya_folder": None})
-    seed = int(opt["seed"])
+    seed = _int(opt, "seed")
     anchor = _vec3(opt["anchor_lla"], "anchor_lla")
     lever = _vec3(opt["lever_arm_b_m"], "lever_arm_b_m")
-    t0 = float(opt["t_start_s"])
+    t0 = _float(opt, "t_start_s")
     traj = simtraj.car_drive((anchor[0] * DEG, anchor[1] * DEG, float(anchor[2])), t_start_s=t0,
-                             duration_s=float(opt["duration_s"]), heading0_deg=float(opt["heading0_deg"]))
+                             duration_s=_float(opt, "duration_s", positive=True),
+                             heading0_deg=_float(opt, "heading0_deg"))
     model = _grade(opt["imu_grade"], opt["imu_rate_hz"])
     imu, info = simimu.simulate_imu(traj, model, seed)
-    t_fix0 = t0 + float(opt["first_fix_after_s"])
+    t_fix0 = t0 + _float(opt, "first_fix_after_s")
     gm = _gnss_model(opt["gnss_model"])
     if opt["gnss_errors"] == "model":
-        t_fix = np.arange(t_fix0, traj.t_end_s + 1e-9, 1.0 / float(opt["gnss_rate_hz"]))
+        t_fix = np.arange(t_fix0, traj.t_end_s + 1e-9, 1.0 / _float(opt, "gnss_rate_hz", positive=True))
         gnss = simgnss.simulate_fixes(traj, t_fix, gm, seed + 1000, lever_arm_b_m=lever)
         gnss_source = f"synthesized, model {gm.name}: {gm.source}"
     elif opt["gnss_errors"] == "nagoya":
@@ -131,7 +152,7 @@ def load_sim(cfg: DatasetConfig) -> Dataset:
     else:
         raise ConfigError(f"config key 'dataset.options.gnss_errors': must be 'model' or 'nagoya', "
                           f"got {opt['gnss_errors']!r}")
-    t_truth = np.arange(traj.t_start_s, traj.t_end_s + 1e-9, 1.0 / float(opt["truth_rate_hz"]))
+    t_truth = np.arange(traj.t_start_s, traj.t_end_s + 1e-9, 1.0 / _float(opt, "truth_rate_hz", positive=True))
     truth = S.validate_truth(traj.truth(t_truth), source="simulated truth")
     meta = {
         "source": f"fgnav.sim segment car drive ({opt['duration_s']:.0f} s: standstill, figure-8, turns, hills, "
@@ -157,11 +178,11 @@ def load_nagoya(cfg: DatasetConfig) -> Dataset:
 
     opt = _options(cfg, {"imu_grade": "ln200", "imu_rate_hz": None, "seed": 1, "folder": None,
                          "knot_spacing_s": 0.2})
-    seed = int(opt["seed"])
+    seed = _int(opt, "seed")
     folder = _shared_folder(opt["folder"], "nagoya_urban")
     ref = read_nagoya_reference(folder / "reference.csv")
     fixes = read_nagoya_fixes(folder / "rover_1Hz_spp.pos")
-    traj = simtraj.from_reference(ref, knot_spacing_s=float(opt["knot_spacing_s"]))
+    traj = simtraj.from_reference(ref, knot_spacing_s=_float(opt, "knot_spacing_s", positive=True))
     model = _grade(opt["imu_grade"], opt["imu_rate_hz"])
     imu, info = simimu.simulate_imu(traj, model, seed)
     t_ref = ref[S.T].to_numpy(float)
@@ -197,10 +218,10 @@ def load_hguide_motox(cfg: DatasetConfig) -> Dataset:
 
     opt = _options(cfg, {"drive": "hill", "root": None, "imu_grade": "motox", "imu_rate_hz": None,
                          "gnss_model": "phone", "seed": 1, "knot_spacing_s": 0.2})
-    seed = int(opt["seed"])
+    seed = _int(opt, "seed")
     d = hguide.read_hguide(opt["drive"], opt["root"])
     ref = d.truth
-    traj = simtraj.from_reference(ref, knot_spacing_s=float(opt["knot_spacing_s"]))
+    traj = simtraj.from_reference(ref, knot_spacing_s=_float(opt, "knot_spacing_s", positive=True))
     model = _grade(opt["imu_grade"], opt["imu_rate_hz"])
     imu, info = simimu.simulate_imu(traj, model, seed)
     gm = _gnss_model(opt["gnss_model"])
@@ -251,7 +272,7 @@ def load_rtklib_car_spp(cfg: DatasetConfig) -> Dataset:
     from .real import load_rtklib_car  # noqa: PLC0415
 
     opt = _options(cfg, {"folder": None, "time_offset_s": None, "gnss_model": "spp", "seed": 1})
-    seed = int(opt["seed"])
+    seed = _int(opt, "seed")
     base_opts = {k: opt[k] for k in ("folder", "time_offset_s") if opt[k] is not None}
     base = load_rtklib_car(DatasetConfig(name=cfg.name, kind="rtklib-car", options=base_opts))
     gm = _gnss_model(opt["gnss_model"])
