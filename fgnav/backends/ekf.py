@@ -71,7 +71,7 @@ from ..constants import DEG, OMEGA_IE_RADPS
 from ..frames import R_ecef_ned, R_ned_ecef, ecef_to_lla, lla_to_ecef
 from ..ins.alignment import align
 from ..ins.error_model import Err, Layout, fill_F, propagate_cov, qc_diagonal
-from ..ins.mechanization import correct_increments, mech_step, quat_to_R_nb
+from ..ins.mechanization import correct_increments, mech_step, mech_workspace, quat_to_R_nb
 from ..ins.noise import DEG_PER_H, MG, to_si
 from ..models.installation import initial_calib
 from ..models.measurements import Calib, HeightMeas, NavPoint, NhcMeas, ZaruMeas, ZuptMeas
@@ -115,12 +115,7 @@ def _propagate(r, v, q, bg, ba, sg, sa, P, n_core, tau_b, tau_s, qc, dts, gyro, 
     sub-step is written to row ``rows[k]`` of the out arrays (and the pos/vel/att covariance blocks to ``out_P``).
     """
     n = P.shape[0]
-    R = np.empty((3, 3))
-    t4a = np.empty(4)
-    t4b = np.empty(4)
-    fe = np.empty(3)
-    dth = np.empty(3)
-    dv = np.empty(3)
+    R, t4a, t4b, fe, dth, dv = mech_workspace()
     F = np.zeros((n, n))
     Phi = np.empty((n, n))
     s_fe = np.zeros(3)

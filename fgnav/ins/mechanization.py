@@ -177,13 +177,15 @@ def correct_increments(gyro, acc, dt, bg, ba, sg, sa, prev_dth, prev_dv, coning,
 
 
 @njit(cache=True)
+def mech_workspace():
+    """Scratch arrays of :func:`correct_increments` + :func:`mech_step`: (R (3, 3), tmp4a (4,), tmp4b (4,),
+    fe (3,), dth (3,), dv (3,))."""
+    return np.empty((3, 3)), np.empty(4), np.empty(4), np.empty(3), np.empty(3), np.empty(3)
+
+
+@njit(cache=True)
 def _mechanize_loop(r, v, q, dts, gyro, acc, bg, ba, sg, sa, coning, out_r, out_v, out_q):
-    R = np.empty((3, 3))
-    t4a = np.empty(4)
-    t4b = np.empty(4)
-    fe = np.empty(3)
-    dth = np.empty(3)
-    dv = np.empty(3)
+    R, t4a, t4b, fe, dth, dv = mech_workspace()
     pth = np.zeros(3)
     pdv = np.zeros(3)
     for k in range(dts.size):
