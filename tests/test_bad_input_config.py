@@ -187,8 +187,6 @@ def test_dataset_option_of_wrong_type_or_value_is_named(kind, options, key):
         load_dataset(DatasetConfig(name="x", kind=kind, options=options))
 
 
-@pytest.mark.xfail(strict=True, reason="bug (fgnav/datasets/synthetic.py, not B's): int(options['seed']) raises a "
-                                       "bare ValueError/TypeError without the key")
 @pytest.mark.parametrize("kind, options", [("sim", {"seed": "x"}), ("rtklib-car-spp", {"seed": [1]})])
 def test_synthetic_dataset_option_errors_name_the_key(kind, options):
     with pytest.raises(ConfigError, match=r"config key 'dataset\.options\."):
