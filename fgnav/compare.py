@@ -279,9 +279,9 @@ def _lever_arm(data: Dataset, solutions: dict[str, Solution]) -> tuple[np.ndarra
     return None, "unknown (compared at the IMU point)"
 
 
-def _raw_gnss_row(gnss: Solution, data: Dataset, solutions: dict[str, Solution]) -> tuple[Solution, Dataset, dict]:
+def raw_gnss_row(gnss: Solution, data: Dataset, solutions: dict[str, Solution]) -> tuple[Solution, Dataset, dict]:
     """The raw-GNSS solution restricted to the navigation span, the dataset with the lever arm to evaluate it
-    with, and what was chosen."""
+    with, and what was chosen (used by ``fgnav run`` too, so both print the same raw-GNSS row)."""
     lever, source = _lever_arm(data, solutions)
     nav = next((s for k, s in solutions.items() if k != "gnss" and len(s.traj)), None)
     sol, note = gnss, {"lever_arm_source": source, "lever_arm_b_m": None if lever is None else lever.tolist()}
@@ -382,7 +382,7 @@ def _evaluate_rows(cfg: Config, data: Dataset, solutions: dict[str, Solution], p
     for key, sol in rows.items():
         eval_data, extra = data, {}
         if key == "gnss":
-            sol, eval_data, extra = _raw_gnss_row(sol, data, solutions)
+            sol, eval_data, extra = raw_gnss_row(sol, data, solutions)
         with warnings.catch_warnings():
             if key == "gnss":  # recorded in lever_arm_source instead
                 warnings.filterwarnings("ignore", message="antenna lever arm unknown")

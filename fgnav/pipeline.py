@@ -94,25 +94,20 @@ def prepare_out_dir(out_dir: Path, overwrite: bool = False) -> Path:
 
 
 def evaluate_raw_gnss(data: Dataset, cfg: Config, solution: Solution | None = None) -> dict:
-    """Metrics of the raw GNSS fixes (the raw-GNSS row). The fixes are the antenna's: the reference is moved
-    to the antenna with the dataset's lever arm or, when the dataset does not know it, with the lever arm
-    the backend estimated (recorded in ``lever_arm_source``)."""
+    """Metrics of the raw GNSS fixes (the raw-GNSS row), by the rule of ``fgnav compare``
+    (:func:`fgnav.compare.raw_gnss_row`): at the antenna, with the dataset's lever arm or the one the backend
+    estimated (``lever_arm_source``), over the backend's span and its ``converged`` window."""
     import warnings
 
-    import numpy as np
-
+    from .compare import raw_gnss_row
     from .evaluation import evaluate
 
-    source = "dataset"
-    if data.lever_arm_b_m is None and solution is not None and "lever_arm_estimated_b_m" in solution.info:
-        data = replace(data, lever_arm_b_m=np.asarray(solution.info["lever_arm_estimated_b_m"], float))
-        source = f"estimated by {solution.backend}"
-    elif data.lever_arm_b_m is None:
-        source = "unknown (compared at the IMU point)"
+    gnss = get_backend("gnss")(data, cfg, False)
+    sol, eval_data, note = raw_gnss_row(gnss, data, {} if solution is None else {solution.backend: solution})
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="antenna lever arm unknown")
-        m = evaluate(get_backend("gnss")(data, cfg, False), data, cfg.evaluation)
-    m["lever_arm_source"] = source
+        m = evaluate(sol, eval_data, cfg.evaluation)
+    m.update(note)
     return m
 
 
