@@ -532,3 +532,97 @@ def test_shared_gnss_measurement_uses_its_full_covariance():
         np.testing.assert_allclose(m.linearize(nav, Calib(), ECEF).cov, R @ P @ R.T, rtol=1e-12)
     diag = GnssPosMeas(1.0, lat, lon, 10.0, np.sqrt(np.diag(P))).linearize(nav, Calib(), ECEF).cov
     np.testing.assert_allclose(diag, R @ np.diag(np.diag(P)) @ R.T, rtol=1e-12)
+
+
+# --- graceful stop (fgnav.runctl) ------------------------------------------------------------------------------
+
+#: the stop is requested when this epoch is handed to the causal pass
+STOP_AT_EPOCH = 30
+#: stop-poll interval for the test (the 150 s drive has ~125 keyframes, fewer than the default 200)
+STOP_CHECK_KEYFRAMES_TEST = 20
+
+
+@pytest.fixture
+def stop_after_epochs(monkeypatch):
+    """Request a stop (as SIGINT under :func:`fgnav.runctl.install_stop_handlers` would) when epoch STOP_AT_EPOCH
+    is handed to the causal pass; yields a list that receives the time of that epoch [s]; clears the stop after."""
+    import fgnav.backends.graph as G
+    from fgnav import runctl
+
+    original_iter_epochs = G.iter_epochs
+    t_request = []
+
+    def iter_epochs_then_stop(*a, **kw):
+        for i, ep in enumerate(original_iter_epochs(*a, **kw)):
+            if i == STOP_AT_EPOCH:
+                t_request.append(float(ep.t_s))
+                runctl.request_stop()
+            yield ep
+
+    monkeypatch.setattr(G, "iter_epochs", iter_epochs_then_stop)
+    monkeypatch.setattr(G, "STOP_CHECK_KEYFRAMES", STOP_CHECK_KEYFRAMES_TEST)
+    runctl.clear_stop()
+    yield t_request
+    runctl.clear_stop()
+
+
+@pytest.mark.parametrize("backend", ["isam2", "batch"])
+def test_a_stopped_run_returns_the_filtered_solution_so_far(noise_free, stop_after_epochs, backend):
+    """A stop request ends the causal pass within one poll interval: the solution is marked partial, holds every
+    keyframe up to the stop and at most the poll interval beyond it, the final solve is skipped, and the rows are
+    the (correct) filtered estimates with their covariances."""
+    run = run_isam2 if backend == "isam2" else run_batch
+    sol = run(noise_free, _cfg(), progress=False, initial=truth_initial_state(noise_free, 1025.0))
+    assert sol.info["partial"] is True and "skipped" in sol.info["partial_output"]
+    assert sol.smoothed is None and "batch_iterations" not in sol.info
+    t = sol.traj[S.T].to_numpy()
+    (t_request,) = stop_after_epochs
+    n_before = int(np.sum(t < t_request))
+    assert n_before >= STOP_AT_EPOCH          # nothing before the request is lost
+    assert n_before < len(sol.traj) <= n_before + STOP_CHECK_KEYFRAMES_TEST
+    assert t[-1] < float(noise_free.imu[S.T].iloc[-1]) - 1.0
+    assert len(sol.traj) == sol.info["n_keyframes"] and np.all(np.diff(t) > 0)
+    e = truth_errors(sol.traj, noise_free.truth)
+    assert np.max(np.abs(e[["pos_n", "pos_e", "pos_d"]].to_numpy())) < ATOL_POS_NOISE_FREE_M
+    assert np.max(np.abs(e[["vel_n", "vel_e", "vel_u"]].to_numpy())) < ATOL_VEL_NOISE_FREE_MPS
+    sig = sol.traj[S.POS_SIGMA + S.VEL_SIGMA].to_numpy()
+    assert np.all(np.isfinite(sig)) and np.all(sig > 0)
+
+
+def _standstill_between_factors(zaru: bool):
+    """The identity BetweenFactorPose3 of consecutive standstill keyframes of a 40 s stop, ``aiding.constraints.zaru``."""
+    data = simulate_drive(duration_s=70.0, seed=2, t_static_s=50.0, imu_errors=False, gnss_noise=False)
+    cfg = _with_constraints(_cfg(smoothed_output=False), zaru=zaru)
+    nav = GraphNavigator(data, cfg, truth_initial_state(data, 1010.0))
+    res = nav.run()
+    g = res.graph
+    return [g.at(i) for i in range(g.size()) if isinstance(g.at(i), gtsam.BetweenFactorPose3)], res
+
+
+def test_the_standstill_rotation_factor_follows_the_shared_zaru_switch():
+    """``aiding.constraints.zaru`` (the key the EKF uses) switches the rotation part of the standstill
+    between-factor, sigma ``aiding.constraints.zaru_sigma_radps`` · Δt; the displacement part stays.
+    ``graph.zaru_sigma_radps`` is gone (one key, in ``[aiding.constraints]``)."""
+    ROT_RAD = 1e-3       # a relative rotation far outside the ZARU sigma (1e-4 rad/s · Δt)
+    SHIFT_M = 1e-3       # a relative displacement of 1 mm
+    cc = Config().aiding.constraints
+    for zaru in (True, False):
+        factors, res = _standstill_between_factors(zaru)
+        assert len(factors) >= 10, "the stop must give standstill between-factors"
+        f = factors[len(factors) // 2]
+        k_i, k_j = (gtsam.Symbol(key).index() for key in f.keys())
+        dt_s = res.t_key[k_j] - res.t_key[k_i]
+        vals = gtsam.Values()
+        vals.insert(f.keys()[0], gtsam.Pose3())
+        vals.insert(f.keys()[1], gtsam.Pose3(gtsam.Rot3.Rz(ROT_RAD), np.zeros(3)))
+        e_rot = f.error(vals)
+        vals.update(f.keys()[1], gtsam.Pose3(gtsam.Rot3(), np.array([SHIFT_M, 0.0, 0.0])))
+        e_shift = f.error(vals)
+        expected_rot = 0.5 * (ROT_RAD / (cc.zaru_sigma_radps * dt_s)) ** 2
+        if zaru:
+            assert e_rot == pytest.approx(expected_rot, rel=1e-3)
+        else:
+            assert e_rot < 1e-6 * expected_rot
+        assert e_shift == pytest.approx(0.5 * (SHIFT_M / (cc.zupt_sigma_mps * dt_s)) ** 2, rel=1e-3)
+    with pytest.raises(ConfigError, match="zaru_sigma_radps"):
+        config_from_dict({"graph": {"zaru_sigma_radps": 1e-4}})

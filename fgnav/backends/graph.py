@@ -24,7 +24,8 @@ Factors
       variable; GNSS velocity: a velocity prior at the IMU after removing the lever-arm velocity R (ω_eb × l)
       (computed at the predicted state).
     - ZUPT: zero-velocity prior; between two consecutive standstill keyframes also an identity ``BetweenFactorPose3``
-      (zero displacement, rotation sigma ``graph.zaru_sigma_radps`` · Δt).
+      (zero displacement; with ``aiding.constraints.zaru`` also zero rotation, sigma
+      ``aiding.constraints.zaru_sigma_radps`` · Δt).
     - NHC (see below), height (a translation prior whose information acts along the local up axis only), external
       heading (a rotation prior whose information acts about the local down axis only).
     - Priors on x_0, v_0, b_0 from :func:`fgnav.ins.alignment.align` (the same initial state as the EKF).
@@ -86,6 +87,12 @@ Failures
     GTSAM's "indeterminant linear system" errors become :class:`GraphSolverError` naming the variable (``x12``) and
     its time. In the final smoothing and batch solve a failure near a variable is recovered once by adding a weak
     prior on it (reported in ``info["recovered"]``).
+Graceful stop
+    The causal pass polls :func:`fgnav.runctl.stop_requested` every :data:`STOP_CHECK_KEYFRAMES` keyframes. A
+    stopped run returns what exists with ``info["partial"] = True``: the filtered trajectory up to the last
+    processed keyframe. The whole-graph solve is skipped (it can take minutes on a long log, and a stop asks for
+    the results now): ``isam2`` has no ``smoothed`` solution, ``batch`` returns the causal filtered trajectory
+    (``info["partial_output"]`` says which).
 """
 
 from __future__ import annotations
@@ -103,6 +110,7 @@ from scipy.stats import chi2
 from gtsam.symbol_shorthand import B, E, L, M, V, X
 from gtsam.symbol_shorthand import S as SF
 
+from .. import runctl
 from .. import schema as S
 from ..config import Config
 from ..constants import DEG, OMEGA_IE_ECEF
@@ -126,6 +134,8 @@ FREE_ROW_WEIGHT = 1e-9
 GRAVITY_UPDATE_M = 20.0
 #: smallest sigma of scale-factor priors and random walks (a configured 0 ppm means "known") [-]
 SF_SIGMA_MIN = 1e-9
+#: the causal pass polls fgnav.runctl.stop_requested() every this many keyframes (as the EKF every 200 epochs)
+STOP_CHECK_KEYFRAMES = 200
 
 
 #: columns of ``Solution.innovations`` (as the EKF's, :mod:`fgnav.backends.ekf`)
@@ -413,6 +423,7 @@ class _Causal:
     install_key: int | None = None
     vel_meta: list = field(default_factory=list)           # (factor index, k, z_ant_t, ω_eb_b, model, cov) with a lever
     innov: list = field(default_factory=list)              # pre-update innovations, rows as INNOVATION_COLUMNS
+    stopped: bool = False                                  # ended early by fgnav.runctl.stop_requested()
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -706,10 +717,16 @@ class GraphNavigator:
                                 gtsam.noiseModel.Isotropic.Sigma(3, m.sigma_mps))
                 graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3), model))
                 if self._last_zupt_k == k - 1 and k > 0:
-                    sig = np.concatenate([np.full(3, gg.zaru_sigma_radps * dt_prev_s),
-                                          np.full(3, m.sigma_mps * dt_prev_s)])
+                    # zero displacement (velocity sigma · Δt) and, with aiding.constraints.zaru, zero rotation
+                    # (angular-rate sigma · Δt; Groves 2013 §15.3.3); Pose3 tangent order [rotation, translation]
+                    if cc.zaru:
+                        base = gtsam.noiseModel.Diagonal.Sigmas(np.concatenate(
+                            [np.full(3, cc.zaru_sigma_radps * dt_prev_s), np.full(3, m.sigma_mps * dt_prev_s)]))
+                    else:
+                        rows = np.hstack([np.zeros((3, 3)), np.eye(3) / (m.sigma_mps * dt_prev_s)])
+                        base = gtsam.noiseModel.Gaussian.SqrtInformation(_partial_sqrt_info(rows))
                     graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(), _robust(
-                        gg.robust_kernel_zupt, gg.robust_k_constraints, gtsam.noiseModel.Diagonal.Sigmas(sig))))
+                        gg.robust_kernel_zupt, gg.robust_k_constraints, base)))
                 zupt_here = True
             elif kind == "nhc":
                 if k == 0:
@@ -820,7 +837,11 @@ class GraphNavigator:
 
     # --- the causal pass -------------------------------------------------------------------------------
     def run(self, progress: bool = False) -> _Causal:
-        """Process every epoch; fill the filtered output and the full graph."""
+        """Process every epoch; fill the filtered output and the full graph.
+
+        Every :data:`STOP_CHECK_KEYFRAMES` keyframes :func:`fgnav.runctl.stop_requested` is polled; when set, the
+        pass ends before the next epoch with everything processed so far and ``res.stopped = True``.
+        """
         gg = self.gc
         res = self.res
         fixed_lag = gg.smoother == "fixed_lag"
@@ -846,8 +867,14 @@ class GraphNavigator:
             from tqdm import tqdm
             pbar = tqdm(total=self.data.duration_s, unit="s", desc=f"{self.cfg.backend}", leave=False)
         k = 0
+        k_stop_check = 0
         omega_last = np.zeros(3)
         for ep in epochs:
+            if k >= k_stop_check:
+                k_stop_check = k + STOP_CHECK_KEYFRAMES
+                if runctl.stop_requested():
+                    res.stopped = True
+                    break
             seg = ep.segment
             if seg.n == 0:
                 res.counts["empty_epochs"] = res.counts.get("empty_epochs", 0) + 1
@@ -1340,6 +1367,12 @@ def _sf_info(info: dict, est: gtsam.Values, n: int, what: str) -> None:
     info[f"{what}_gyro_sf_ppm"] = (sf[3:] * 1e6).tolist()
 
 
+def _mark_partial(info: dict, output: str) -> None:
+    """A run ended by :func:`fgnav.runctl.stop_requested` (module docstring, *Graceful stop*)."""
+    info["partial"] = True
+    info["partial_output"] = output
+
+
 def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: InitialState | None = None) -> Solution:
     """The ``isam2`` backend: filtered output per keyframe (``traj``) and, at the end, the smoothed trajectory."""
     tic = time.perf_counter()
@@ -1352,7 +1385,9 @@ def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
     info["causal_cpu_time_s"] = time.process_time() - cpu0
     traj = _filtered_solution(nav, res, "isam2")
     smoothed = None
-    if cfg.graph.smoothed_output:
+    if res.stopped:
+        _mark_partial(info, "filtered trajectory to the stop; final smoothing skipped")
+    elif cfg.graph.smoothed_output:
         cpu1 = time.process_time()
         est, Pp, Pv = _smooth(nav, res, info, "isam2")
         info["smoothing_cpu_time_s"] = time.process_time() - cpu1
@@ -1376,6 +1411,10 @@ def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
     info = _base_info(nav, res)
     info["causal_wall_time_s"] = time.perf_counter() - tic
     info["causal_cpu_time_s"] = time.process_time() - cpu0
+    if res.stopped:
+        _mark_partial(info, "causal filtered trajectory to the stop; batch solve skipped")
+        return Solution("batch", _filtered_solution(nav, res, "batch"), alignment_time_s=nav.init.t_s,
+                        innovations=_innovations(res), wall_time_s=time.perf_counter() - tic, info=info)
     cpu1 = time.process_time()
     est, Pp, Pv = _smooth(nav, res, info, "lm")
     info["batch_cpu_time_s"] = time.process_time() - cpu1

@@ -43,8 +43,6 @@ class GraphConfig:
     gate_reset_count: int = 5
     #: kernel width for the constraint kernels (in sigmas)
     robust_k_constraints: float = 1.345
-    #: zero relative rotation between consecutive standstill keyframes (angular-rate sigma) [rad/s]
-    zaru_sigma_radps: float = 1e-4
     #: preintegration integration-noise density [m²/s³] (GTSAM's integrationCovariance)
     integration_sigma: float = 1e-4
     #: floor on the height-constraint sigma [m]
@@ -77,7 +75,7 @@ class GraphConfig:
         check(self.lag_s > 0, "graph.lag_s", "must be > 0")
         check(self.relinearize_threshold > 0, "graph.relinearize_threshold", "must be > 0")
         check(self.relinearize_skip >= 1, "graph.relinearize_skip", "must be >= 1")
-        for name in ("robust_k_constraints", "zaru_sigma_radps", "integration_sigma", "height_sigma_floor_m",
+        for name in ("robust_k_constraints", "integration_sigma", "height_sigma_floor_m",
                      "relative_error_tol"):
             check(getattr(self, name) > 0, f"graph.{name}", f"must be > 0, got {getattr(self, name)!r}")
         check(self.sf_regressor_min_snr >= 0, "graph.sf_regressor_min_snr", "must be >= 0")
