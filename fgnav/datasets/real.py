@@ -15,15 +15,7 @@ from .. import schema as S
 from ..config import ConfigError, DatasetConfig
 from ..io import hguide, kfgins, kitti, rtklib_car
 from ..types import Dataset
-
-
-def _options(cfg: DatasetConfig, allowed: dict) -> dict:
-    """``cfg.options`` over the defaults ``allowed``; unknown keys are errors naming the key."""
-    unknown = sorted(set(cfg.options) - set(allowed))
-    if unknown:
-        raise ConfigError(f"config key 'dataset.options.{unknown[0]}': unknown option for dataset kind "
-                          f"{cfg.kind!r}; allowed: {sorted(allowed)}")
-    return {**allowed, **cfg.options}
+from .options import dataset_options as _options
 
 
 def _opt_path(opt: dict, key: str) -> Path | None:

@@ -25,20 +25,12 @@ from ..sim import gnss as simgnss
 from ..sim import imu as simimu
 from ..sim import trajectory as simtraj
 from ..types import Dataset
+from .options import dataset_options as _options
 
 #: default start of simulated drives: GPS week 2300, TOW 345600 s (2024-02-01 00:00 GPST)
 SIM_T0_S = 2300 * SECONDS_PER_WEEK + 345600.0
 #: default anchor of simulated drives: Calgary (the thesis's test area) [deg, deg, m]
 SIM_ANCHOR_LLA = (51.0789, -114.1339, 1110.0)
-
-
-def _options(cfg: DatasetConfig, allowed: dict) -> dict:
-    """``cfg.options`` over the defaults ``allowed``; unknown keys are errors naming the key."""
-    unknown = sorted(set(cfg.options) - set(allowed))
-    if unknown:
-        raise ConfigError(f"config key 'dataset.options.{unknown[0]}': unknown option for dataset kind "
-                          f"{cfg.kind!r}; allowed: {sorted(allowed)}")
-    return {**allowed, **cfg.options}
 
 
 def _int(opt: dict, key: str) -> int:
