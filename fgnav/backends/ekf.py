@@ -9,7 +9,15 @@ Per epoch of :func:`fgnav.models.stream.iter_epochs`:
    ``aiding.gnss.gate_probability`` (rejections are counted per kind in ``info["rejected_counts"]``; after
    ``ekf.gate_reset_after`` consecutive rejections of a GNSS kind the measured states' covariance is inflated by
    the squared innovation and the fix is used), and the accepted rows are applied in one Joseph-form update
-   (P = (I−KH) P (I−KH)ᵀ + K R Kᵀ, symmetrised);
+   (P = (I−KH) P (I−KH)ᵀ + K R Kᵀ, symmetrised). Robust GNSS handling inside the gate: with
+   ``aiding.gnss.robust_kernel`` = ``huber`` or ``cauchy`` (width ``aiding.gnss.robust_k``) a GNSS position or
+   velocity update that passed the gate has its noise inflated, R̃ = R / w(‖ν‖_S) with ‖ν‖_S = √(νᵀ S⁻¹ ν) and w
+   the kernel's weight (:func:`robust_weight`) — one iteratively-reweighted-least-squares step of the M-estimator
+   (Huber 1981 ch. 7; the innovation-weighted robust Kalman update of Karlgaard & Schaub 2007, J. Guid. Control
+   Dyn. 30(4), with the weight taken once at the predicted state), the same kernel and width as the graph's GNSS
+   factors. Down-weighted updates are counted as ``<kind>_downweighted`` in ``info["update_counts"]`` and in
+   ``info["downweighted_counts"]``; the innovations table keeps the unweighted S. The gate-run reset update is not
+   down-weighted;
 3. feedback: the error estimate is added to the nominal state (attitude: R ← Exp(δθ) R) and reset to zero.
 
 Rules for the constraint measurements: an ``imu_still`` ZUPT is used only while the filter speed is below
@@ -85,6 +93,8 @@ OMEGA_IE_E = np.array([0.0, 0.0, OMEGA_IE_RADPS])
 #: a position / velocity standard deviation above this means the covariance has blown up [m], [m/s]
 DIVERGED_POS_SIGMA_M = 1e4
 DIVERGED_VEL_SIGMA_MPS = 1e3
+#: floor of the robust weight (a singular S gives ‖ν‖_S = inf; R / w stays finite)
+MIN_ROBUST_WEIGHT = 1e-6
 #: a second gate-run reset this soon after the first is a divergence [s]
 DIVERGENCE_WINDOW_S = 60.0
 #: the error of bridging an IMU gap with a held sample is bounded by the change of the vehicle's acceleration and
@@ -266,6 +276,19 @@ def _H_of(lin, layout: Layout) -> np.ndarray:
 # the filter
 # --------------------------------------------------------------------------------------------------------------
 
+def robust_weight(kernel: str, r: float, k: float) -> float:
+    """M-estimator weight w(r) of the normalised innovation norm ``r`` = √(νᵀ S⁻¹ ν) (dimensionless).
+
+    Huber: w = 1 for r ≤ k, k / r above; Cauchy: w = 1 / (1 + (r / k)²) (Zhang 1997, "Parameter estimation
+    techniques", Table 1; the weights of GTSAM's ``mEstimator.Huber`` / ``Cauchy``); ``none``: w = 1.
+    """
+    if kernel == "huber":
+        return 1.0 if r <= k else k / r
+    if kernel == "cauchy":
+        return 1.0 / (1.0 + (r / k) ** 2)
+    return 1.0
+
+
 @dataclass
 class _Record:
     """What the forward pass keeps per epoch."""
@@ -302,6 +325,7 @@ class _Filter:
         self.w_ib_b = np.zeros(3)
         self.gate_p = gc.gate_probability
         self.chi2 = {m: float(chi2.ppf(self.gate_p, m)) for m in (1, 2, 3)} if self.gate_p > 0 else {}
+        self.robust, self.robust_k = gc.robust_kernel, gc.robust_k
         self.counts: dict = {}
         self.innov: list = []
         self.rec = _Record()
@@ -372,6 +396,7 @@ class _Filter:
                 nis = np.inf
             key = m.kind if m.kind != "zupt" else f"zupt_{m.source}"
             accepted = True
+            reset = False
             cov = lin.cov
             if self.chi2 and nis > self.chi2[lin.dim]:
                 accepted = False
@@ -384,9 +409,15 @@ class _Filter:
                         blk = Err.POS if m.kind == "gnss_pos" else Err.VEL
                         self.P[blk, blk] += np.diag(y**2)
                         H = _H_of(lin, self.layout)
-                        accepted = True
+                        accepted = reset = True
                         self.count(f"{key}_reset_after_gate_run")
                         self._gate_run_reset(t)
+            if accepted and not reset and self.robust != "none" and m.kind in ("gnss_pos", "gnss_vel"):
+                w = max(robust_weight(self.robust, float(np.sqrt(nis)), self.robust_k), MIN_ROBUST_WEIGHT)
+                if w < 1.0:
+                    # one IRLS step of the M-estimator: R̃ = R / w(‖ν‖_S) (module docstring)
+                    cov = cov / w
+                    self.count(f"{key}_downweighted")
             if accepted:
                 if self.rejected_run.get(m.kind, 0) == 0 and m.kind.startswith("gnss"):
                     self.t_gnss_ok = t
@@ -741,6 +772,8 @@ def _info(f: _Filter, init: InitialState, stream_info: dict) -> dict:
     info = {"n_states": lay.n, "n_core_states": lay.n_core, "alignment": init.info, **f.calib_info,
             "update_counts": dict(sorted(f.counts.items())), **stream_info}
     info["rejected_counts"] = {k[:-9]: v for k, v in f.counts.items() if k.endswith("_rejected")}
+    info["downweighted_counts"] = {k[:-13]: v for k, v in f.counts.items() if k.endswith("_downweighted")}
+    info["robust_kernel"] = {"kernel": f.robust, "k": f.robust_k}
     info["final_gyro_bias_deg_per_h"] = ((nom.bg + nom.bg0) / DEG_PER_H).tolist()
     info["final_acc_bias_mg"] = ((nom.ba + nom.ba0) / MG).tolist()
     if lay.n_core >= 21:
