@@ -432,11 +432,6 @@ def test_imu_short_dropout_is_bridged(drive, backend):
     assert d < SHORT_DROPOUT_TOL_M, f"{backend}: {d:.3f} m from the no-fault run"
 
 
-GRAPH = ("isam2", "batch")
-GRAPH_GAP_NO_RECOVERY = xfail("graph: warned (schema.check_imu_for_run), but the gap is bridged by the held row "
-                              "inside the preintegration with its noise-only covariance: the gate then rejects "
-                              "the fixes and gate resets (graph.gate_reset_count) do not pull the wrong attitude "
-                              "back; no re-initialisation, tens to hundreds of metres to the end of the drive")
 LONG_GAP_LOCKOUT = ("the single row after the gap is held over the whole gap (tens of metres off at 12 m/s); "
                     "the backend must widen its uncertainty or re-initialise")
 #: after a long IMU gap the backend must be back at GNSS level this long after the gap (GNSS never stopped)
@@ -444,8 +439,7 @@ RECOVER_AFTER_IMU_GAP_S = 20.0
 
 
 @pytest.mark.parametrize("gap_s, backend", [
-    pytest.param(g, b, id=f"{g:.0f}s-{b}",
-                 marks=GRAPH_GAP_NO_RECOVERY if (b == "isam2" or (b == "batch" and g > 2.0)) else ())
+    pytest.param(g, b, id=f"{g:.0f}s-{b}")
     for g in (2.0, 10.0) for b in BACKENDS])
 def test_imu_long_dropout_warns_and_continues(drive, backend, gap_s):
     data, fault = F.imu_dropout(drive.data, DROPOUT_START_S, duration_s=gap_s)
@@ -466,10 +460,6 @@ DIVERGENCE_T_S = T0_S + 110.0
 #: after a detected divergence the backend re-aligns from the next GNSS fixes (moving at 12 m/s: kinematic
 #: heading available at once) and is back at GNSS level within this time of the fault's end
 RECOVER_AFTER_DIVERGENCE_S = 30.0
-NO_DIVERGENCE_HANDLING = xfail("graph: no divergence detection: a 0.5 s rail-to-rail burst / 1 s latched full scale "
-                               "sends the attitude and velocity off (hundreds of m to km), no warning, no "
-                               "re-initialisation; gate resets (graph.gate_reset_count) accept single fixes that do "
-                               "not pull a wrong attitude back, and the fixes stay gated to the end of the drive")
 
 
 def _divergence_case(name: str, data: Dataset):
@@ -478,7 +468,7 @@ def _divergence_case(name: str, data: Dataset):
     return F.imu_saturation(data, DIVERGENCE_T_S, 1.0)
 
 
-@pytest.mark.parametrize("backend", backends_marked({b: NO_DIVERGENCE_HANDLING for b in GRAPH}))
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("trigger", ["spike_burst", "saturation"])
 def test_divergence_detected_warned_reinitialised(drive, backend, trigger):
     data, fault = _divergence_case(trigger, drive.data)
@@ -541,7 +531,7 @@ def test_zero_length_intervals(drive, backend, stream):
     assert d < ZERO_INTERVAL_TOL_M + (GNSS_LEVEL_H_M if stream == "gnss" else 0.0), f"{backend}: {d:.3f} m"
 
 
-@pytest.mark.parametrize("backend", backends_marked({b: GRAPH_GAP_NO_RECOVERY for b in GRAPH}))
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_information_void(drive, backend):
     """30 s with neither IMU nor GNSS (the logger stopped): warned; then either a clear
     :class:`GraphSolverError` naming the variable and a time inside the void, or a solution that is back at

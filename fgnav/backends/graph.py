@@ -87,6 +87,18 @@ Failures
     GTSAM's "indeterminant linear system" errors become :class:`GraphSolverError` naming the variable (``x12``) and
     its time. In the final smoothing and batch solve a failure near a variable is recovered once by adding a weak
     prior on it (reported in ``info["recovered"]``).
+Divergence and re-initialisation (the EKF's rules and constants, :mod:`fgnav.backends.ekf`)
+    Divergence = an IMU step longer than ``REINIT_GAP_S`` (too long to bridge), a non-finite or exploding marginal
+    covariance of the newest state (position σ > ``DIVERGED_POS_SIGMA_M``, velocity σ > ``DIVERGED_VEL_SIGMA_MPS``)
+    or a second gate-run reset within ``DIVERGENCE_WINDOW_S`` of the first. Then the backend warns
+    (:class:`fgnav.backends.ekf.DivergenceWarning`), re-aligns with :func:`fgnav.ins.alignment.align` on the data
+    after the event only, and starts a new chain: the next keyframe sits at the new alignment time with priors on
+    x, v, b (and s) from it and no IMU/NHC/ZUPT factor to the old chain (the installation and lever-arm variables
+    stay shared). Epochs before the new alignment produce no keyframe. The whole-graph solves treat the chains as
+    disconnected components, each with its own priors. Counted in ``info["reinitialisations"]`` (details in
+    ``info["divergences"]``); output rows from the last GNSS fix that passed the gate before a gate-run reset or a
+    divergence up to that event are marked ``valid = False`` (``info["invalid_intervals_s"]``), filtered and
+    smoothed alike.
 Graceful stop
     The causal pass polls :func:`fgnav.runctl.stop_requested` every :data:`STOP_CHECK_KEYFRAMES` keyframes. A
     stopped run returns what exists with ``info["partial"] = True``: the filtered trajectory up to the last
@@ -112,17 +124,18 @@ from gtsam.symbol_shorthand import S as SF
 
 from .. import runctl
 from .. import schema as S
-from ..config import Config
+from ..config import Config, ConfigError
 from ..constants import DEG, OMEGA_IE_ECEF
 from ..frames import R_ecef_ned, ecef_to_lla, gravity_ecef, lla_to_ecef
 from ..ins.alignment import align
 from ..ins.noise import to_si
 from ..models.installation import initial_calib
 from ..models.measurements import Calib, HeightMeas, NavPoint
-from ..models.stream import iter_epochs
+from ..models.stream import T_EPS_S, imu_arrays, imu_segment, iter_epochs
 from ..models.world import ECEF, World, local_ned
 from ..rotations import R_to_euler, exp_so3, skew
 from ..types import Dataset, InitialState, Solution
+from .ekf import DIVERGED_POS_SIGMA_M, DIVERGED_VEL_SIGMA_MPS, DIVERGENCE_WINDOW_S, REINIT_GAP_S, DivergenceWarning
 
 log = logging.getLogger(__name__)
 
@@ -430,6 +443,19 @@ class _Causal:
 # the graph builder and causal run
 
 
+def _realign(dataset: Dataset, cfg: Config, t_s: float) -> InitialState:
+    """A new alignment from the data after ``t_s`` only (automatic mode, as the EKF's re-alignment: a configured
+    start time or attitude belongs to the start of the drive)."""
+    from dataclasses import replace as replace_dc
+
+    t_i = dataset.imu[S.T].to_numpy()
+    t_g = dataset.gnss[S.T].to_numpy()
+    sub = replace_dc(dataset, imu=dataset.imu.loc[t_i > t_s - T_EPS_S].reset_index(drop=True),
+                     gnss=dataset.gnss.loc[t_g > t_s + T_EPS_S].reset_index(drop=True))
+    ac = replace_dc(cfg.alignment, mode="auto", t_start_s=None, roll_deg=None, pitch_deg=None, heading_deg=None)
+    return align(sub, replace_dc(cfg, alignment=ac))
+
+
 class GraphNavigator:
     """Builds the factor graph epoch by epoch and runs the incremental solver (the causal pass).
 
@@ -477,6 +503,15 @@ class GraphNavigator:
         self._sf_d_prev = None
         self._install_hat = None          # causal estimate of (R_v_b, c_b) when the installation is a variable
         self.info["gnss_covariance"] = "full" if cfg.aiding.gnss.full_covariance else "diagonal"
+        # divergence handling (module docstring)
+        self._t_now = self.init.t_s
+        self._t_gnss_ok = self.init.t_s       # last GNSS position that passed the gate (no reset)
+        self._reset_times: list[float] = []
+        self._lockout = False
+        self._pending: InitialState | None = None
+        self._chain_starts = {0}
+        self.invalid: list[tuple[float, float]] = []
+        self.divergences: list[dict] = []
 
     # --- parameters ------------------------------------------------------------------------------------
     def _imu_params(self, pos_t: np.ndarray):
@@ -537,8 +572,11 @@ class GraphNavigator:
         return int(m.group(1)) if m else None
 
     # --- initial factors -------------------------------------------------------------------------------
-    def _initial(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, stamps: dict) -> _State:
-        ini = self.init
+    def _initial(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, stamps: dict,
+                 ini: InitialState | None = None, k: int = 0) -> _State:
+        """Priors on x_k, v_k, b_k (and s_k) from the alignment ``ini`` (default: the initial one); at k = 0 also
+        the static lever-arm and installation variables."""
+        ini = self.init if ini is None else ini
         fr = self.frame
         R_t_ned = fr.R_t_ned(ini.lat_rad, ini.lon_rad)
         R_t_b = R_t_ned @ ini.R_ned_b
@@ -549,24 +587,26 @@ class GraphNavigator:
         cov_pos = R_t_ned @ np.diag(ini.sigma_pos_ned_m**2) @ R_t_ned.T
         P0 = _pose_cov_to_tangent(R_t_b, cov_att, cov_pos)
         bias = gtsam.imuBias.ConstantBias(np.asarray(ini.acc_bias_mps2, float), np.asarray(ini.gyro_bias_radps, float))
-        graph.add(gtsam.PriorFactorPose3(X(0), pose, gtsam.noiseModel.Gaussian.Covariance(P0)))
-        graph.add(gtsam.PriorFactorVector(V(0), v_t, gtsam.noiseModel.Gaussian.Covariance(
+        graph.add(gtsam.PriorFactorPose3(X(k), pose, gtsam.noiseModel.Gaussian.Covariance(P0)))
+        graph.add(gtsam.PriorFactorVector(V(k), v_t, gtsam.noiseModel.Gaussian.Covariance(
             R_t_ned @ np.diag(ini.sigma_vel_ned_mps**2) @ R_t_ned.T)))
-        graph.add(gtsam.PriorFactorConstantBias(B(0), bias, gtsam.noiseModel.Diagonal.Sigmas(
+        graph.add(gtsam.PriorFactorConstantBias(B(k), bias, gtsam.noiseModel.Diagonal.Sigmas(
             np.concatenate([ini.sigma_acc_bias_mps2, ini.sigma_gyro_bias_radps]))))
-        values.insert(X(0), pose)
-        values.insert(V(0), v_t)
-        values.insert(B(0), bias)
-        for k in (X(0), V(0), B(0)):
-            stamps[k] = ini.t_s
+        values.insert(X(k), pose)
+        values.insert(V(k), v_t)
+        values.insert(B(k), bias)
+        for key in (X(k), V(k), B(k)):
+            stamps[key] = ini.t_s
         sf0 = None
         if self.sf_on:
             sf0 = np.zeros(6)
             n = self.noise
             sig = np.maximum(np.r_[np.full(3, n.acc_sf_sigma), np.full(3, n.gyro_sf_sigma)], SF_SIGMA_MIN)
-            graph.add(gtsam.PriorFactorVector(SF(0), sf0, gtsam.noiseModel.Diagonal.Sigmas(sig)))
-            values.insert(SF(0), sf0)
-            stamps[SF(0)] = ini.t_s
+            graph.add(gtsam.PriorFactorVector(SF(k), sf0, gtsam.noiseModel.Diagonal.Sigmas(sig)))
+            values.insert(SF(k), sf0)
+            stamps[SF(k)] = ini.t_s
+        if k > 0:
+            return _State(pose, v_t, bias, sf0)
         if self.cfg.aiding.gnss.estimate_lever_arm:
             self.res.lever_key = L(0)
             graph.add(gtsam.PriorFactorPoint3(L(0), self.calib.lever_arm_b_m,
@@ -648,8 +688,85 @@ class GraphNavigator:
                 return False
             # a long run of rejections means the state, not the measurements, is wrong: accept again
             self.res.counts[f"{kind}_gate_reset"] = self.res.counts.get(f"{kind}_gate_reset", 0) + 1
+            self._gate_run_reset(self._t_now)
+        elif kind == "gnss_pos":
+            self._t_gnss_ok = self._t_now
         self._gate_run[kind] = 0
         return True
+
+    # --- divergence (module docstring) -----------------------------------------------------------------
+    def _gate_run_reset(self, t_s: float) -> None:
+        """Book a gate-run reset at ``t_s``: the output since the last gated fix was wrong; a second reset within
+        DIVERGENCE_WINDOW_S (at an earlier epoch) means the reset did not hold (as the EKF)."""
+        if self._reset_times and self._reset_times[-1] == t_s:
+            return                                          # pos and vel reset at the same epoch
+        if any(t_s - DIVERGENCE_WINDOW_S <= r < t_s for r in self._reset_times):
+            self._lockout = True
+        self._reset_times.append(t_s)
+        self.invalid.append((self._t_gnss_ok, t_s))
+
+    def divergence(self) -> str | None:
+        """Why the newest state must be re-initialised, or None (the EKF's tests on the marginals)."""
+        res = self.res
+        Pp, Pv = res.filt_P_pose[-1], res.filt_P_vel[-1]
+        if not all(np.all(np.isfinite(a)) for a in (Pp, Pv, res.filt_p[-1], res.filt_v[-1], res.filt_R[-1])):
+            return "NaN/inf in the state or its marginal covariance"
+        d_pos, d_vel = np.diag(Pp)[3:], np.diag(Pv)
+        if min(d_pos.min(), d_vel.min()) < 0:
+            return "negative variance in the marginal covariance"
+        if d_pos.max() > DIVERGED_POS_SIGMA_M**2 or d_vel.max() > DIVERGED_VEL_SIGMA_MPS**2:
+            return (f"covariance blow-up (position sigma {np.sqrt(d_pos.max()):.3g} m, velocity sigma "
+                    f"{np.sqrt(d_vel.max()):.3g} m/s)")
+        if self._lockout:
+            return (f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s: the reset onto the fixes did "
+                    "not hold")
+        return None
+
+    def diverged(self, reason: str, t_detected: float, t_from: float) -> bool:
+        """Record, warn, and schedule a re-alignment from the data after ``t_from``; True if impossible."""
+        t_bad = min([self._t_gnss_ok] + [a for a, b in self.invalid if b > t_detected - DIVERGENCE_WINDOW_S])
+        self.invalid.append((t_bad, t_detected))
+        event = {"t_detected_s": t_detected, "reason": reason, "invalid_from_s": t_bad}
+        self.divergences.append(event)
+        try:
+            self._pending = _realign(self.data, self.cfg, t_from)
+        except (ValueError, ConfigError) as e:
+            event["realigned"] = f"impossible ({e}); output ends here"
+            warnings.warn(f"{self.cfg.backend}: graph diverged at t = {t_detected:.3f} s ({reason}); re-alignment "
+                          f"impossible ({e}): the solution ends there", DivergenceWarning, stacklevel=4)
+            return True
+        event["t_realigned_s"] = self._pending.t_s
+        warnings.warn(f"{self.cfg.backend}: graph diverged at t = {t_detected:.3f} s ({reason}); re-initialised "
+                      f"from the GNSS fixes at t = {self._pending.t_s:.3f} s (new chain)", DivergenceWarning,
+                      stacklevel=4)
+        return False
+
+    def _new_chain(self, k: int, solver, window: list, fixed_lag: bool) -> _State:
+        """Keyframe ``k`` at the pending alignment's time with its priors and no link to keyframe k - 1."""
+        ini, self._pending = self._pending, None
+        res = self.res
+        res.t_key.append(float(ini.t_s))
+        graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
+        self._initial(graph, values, stamps, ini, k)
+        for static_key in (res.lever_key, res.install_key):
+            if static_key is not None:
+                stamps[static_key] = float(ini.t_s)
+        if fixed_lag:
+            self._save_departing(solver, window, float(ini.t_s) - self.gc.lag_s)
+        window.append(k)
+        self._chain_starts.add(k)
+        self._update(solver, graph, values, stamps, fixed_lag, k)
+        self._store_output(k, solver)
+        self._last_zupt_k = -10
+        self._last_gnss_height = None
+        self._sf_d_prev = None
+        self._gate_run = {}
+        self._reset_times = []
+        self._lockout = False
+        self._t_gnss_ok = float(ini.t_s)
+        self._t_now = float(ini.t_s)
+        res.counts["reinitialisations"] = res.counts.get("reinitialisations", 0) + 1
+        return self._estimate(solver, k)
 
     def _measurement_factors(self, k: int, t_s: float, meas: list, pred: _State, omega_ib_b: np.ndarray,
                              dt_prev_s: float, graph: gtsam.NonlinearFactorGraph, pim=None) -> None:
@@ -876,8 +993,21 @@ class GraphNavigator:
                     res.stopped = True
                     break
             seg = ep.segment
+            if self._pending is not None:
+                if ep.t_s < self._pending.t_s - T_EPS_S:
+                    continue                         # waiting for the new alignment: no keyframe
+                t_new = float(self._pending.t_s)
+                k += 1
+                state = self._new_chain(k, solver, window, fixed_lag)
+                seg = imu_segment(*imu_arrays(self.data), t_new, ep.t_s)
             if seg.n == 0:
                 res.counts["empty_epochs"] = res.counts.get("empty_epochs", 0) + 1
+                continue
+            gap = float(seg.dt_s.max())
+            if gap > REINIT_GAP_S:
+                t_gap_end = float(seg.t_s[int(np.argmax(seg.dt_s))])
+                if self.diverged(f"IMU gap of {gap:.2f} s: too long to bridge", ep.t_s, max(t_gap_end, ep.t_s)):
+                    break
                 continue
             # split a long segment into keyframes at most kf_dt apart (only the last carries measurements)
             bounds = [seg.t_start_s]
@@ -943,6 +1073,7 @@ class GraphNavigator:
                 for static_key in (res.lever_key, res.install_key):
                     if static_key is not None:
                         stamps[static_key] = float(tb)     # never marginalize the static calibration variables
+                self._t_now = float(tb)
                 if last and ep.measurements:
                     self._measurement_factors(k, float(tb), ep.measurements, pred, omega_last, tb - ta, graph, pim)
                 if fixed_lag:
@@ -960,6 +1091,14 @@ class GraphNavigator:
                     self._last_gnss_height = (float(tb), self.frame.world.lla(res.filt_p[-1])[2],
                                               float(np.sqrt(res.filt_P_pose[-1][5, 5])))
                 res.epoch_time_s.append(time.perf_counter() - tic)
+                reason = self.divergence()
+                if reason is not None:
+                    stop = self.diverged(reason, float(tb), float(tb))
+                    break
+            else:
+                stop = False
+            if stop:
+                break
             if pbar is not None:
                 pbar.update(seg.t_end_s - seg.t_start_s)
         if pbar is not None:
@@ -1077,7 +1216,7 @@ class GraphNavigator:
         d.insert(B(k), st.bias)
         if st.sf is not None:
             d.insert(SF(k), st.sf)
-            if k > 0:
+            if k not in self._chain_starts:
                 d.insert(E(k), solver.calculateEstimateConstantBias(E(k)))
 
     def _save_departing(self, solver, window: list, cutoff_s: float) -> None:
@@ -1172,6 +1311,58 @@ def _solve_lm(nav: GraphNavigator, graph, init, info: dict):
     return _with_recovery(nav, graph, init, solve, "batch Levenberg-Marquardt", info)
 
 
+def _cov_or_weak(P: np.ndarray, weak_sigma: float) -> np.ndarray:
+    """``P`` if it is a finite positive-definite covariance, else an isotropic one of ``weak_sigma``."""
+    P = np.asarray(P, float)
+    if np.all(np.isfinite(P)):
+        try:
+            np.linalg.cholesky(P)
+            return P
+        except np.linalg.LinAlgError:
+            pass
+    return np.eye(P.shape[0]) * weak_sigma**2
+
+
+def _cut_diverged(nav: GraphNavigator, graph: gtsam.NonlinearFactorGraph, vals: gtsam.Values):
+    """The whole graph without the diverged keyframes' factors (module docstring, *Divergence*).
+
+    Keyframes inside a divergence's invalid interval (from the last gated fix to the detection) were built from the
+    corrupted data; in a whole-graph solve their IMU factors and the fixes accepted by gate resets would pull the
+    good states before the fault off. Their factors are dropped and each gets priors at its causal estimate with
+    its filtered marginals (bias, scale factor: weak), so the smoothed rows there equal the filtered ones (marked
+    invalid) and the chain before them ends at the last good keyframe.
+    """
+    res = nav.res
+    t_key = np.asarray(res.t_key)
+    bad = np.zeros(t_key.size, bool)
+    for d in nav.divergences:
+        bad |= (t_key > d["invalid_from_s"] + T_EPS_S) & (t_key <= d["t_detected_s"] + T_EPS_S)
+    bad[sorted(nav._chain_starts)] = False
+    if not bad.any():
+        return graph
+    ks = np.flatnonzero(bad)
+    drop = {sym(int(k)) for k in ks for sym in (X, V, B, E, SF)}
+    g = gtsam.NonlinearFactorGraph()
+    for i in range(graph.size()):
+        f = graph.at(i)
+        if f is None or any(key in drop for key in f.keys()):
+            continue
+        g.add(f)
+    for k in ks:
+        k = int(k)
+        g.add(gtsam.PriorFactorPose3(X(k), vals.atPose3(X(k)), gtsam.noiseModel.Gaussian.Covariance(
+            _cov_or_weak(res.filt_P_pose[k], 1e3))))
+        g.add(gtsam.PriorFactorVector(V(k), vals.atVector(V(k)), gtsam.noiseModel.Gaussian.Covariance(
+            _cov_or_weak(res.filt_P_vel[k], 1e3))))
+        for key in (B(k), E(k)):
+            if vals.exists(key):
+                g.add(gtsam.PriorFactorConstantBias(key, vals.atConstantBias(key),
+                                                    gtsam.noiseModel.Isotropic.Sigma(6, 1.0)))
+        if vals.exists(SF(k)):
+            g.add(gtsam.PriorFactorVector(SF(k), vals.atVector(SF(k)), gtsam.noiseModel.Isotropic.Sigma(6, 1.0)))
+    return g
+
+
 def _smooth(nav: GraphNavigator, res: _Causal, info: dict, method: str):
     """Solve the whole graph (``isam2``: converged iSAM2, ``lm``: Levenberg–Marquardt); with installation
     estimation, alternate solve → refit mounting/NHC point → rebuild NHC factors (``graph.installation_iterations``).
@@ -1188,11 +1379,11 @@ def _smooth(nav: GraphNavigator, res: _Causal, info: dict, method: str):
     calibrating = (nav.nhc_calib.active and bool(res.nhc_meta)) or bool(res.vel_meta)
     rounds = 1 + (gg.installation_iterations if calibrating else 0)
     # all-C++ factors with the causal installation / lever-arm estimates (no Python callback over the whole graph)
-    graph = nav.graph_for_smoothing(init) if calibrating else res.graph
+    graph = _cut_diverged(nav, nav.graph_for_smoothing(init) if calibrating else res.graph, init)
     for r in range(rounds):
         if r > 0:
             nav.refit_installation(est)
-            graph = nav.graph_for_smoothing(est)
+            graph = _cut_diverged(nav, nav.graph_for_smoothing(est), est)
             init = est
         if method == "isam2":
             est, solver = _solve_isam2(nav, graph, init, info)
@@ -1367,6 +1558,22 @@ def _sf_info(info: dict, est: gtsam.Values, n: int, what: str) -> None:
     info[f"{what}_gyro_sf_ppm"] = (sf[3:] * 1e6).tolist()
 
 
+def _mark_invalid(traj: pd.DataFrame, nav: GraphNavigator, info: dict | None = None) -> pd.DataFrame:
+    """Column ``valid``: False inside the invalid intervals (t_from, t_to] of the causal pass (module docstring,
+    *Divergence*); with ``info`` also the divergence record."""
+    t = traj[S.T].to_numpy()
+    valid = np.ones(t.size, bool)
+    for a, b in nav.invalid:
+        valid &= ~((t > a + T_EPS_S) & (t <= b + T_EPS_S))
+    traj["valid"] = valid
+    if info is not None:
+        info["reinitialisations"] = sum("t_realigned_s" in d for d in nav.divergences)
+        info["divergences"] = list(nav.divergences)
+        info["invalid_intervals_s"] = [tuple(iv) for iv in nav.invalid]
+        info["invalid_rows"] = int((~valid).sum())
+    return traj
+
+
 def _mark_partial(info: dict, output: str) -> None:
     """A run ended by :func:`fgnav.runctl.stop_requested` (module docstring, *Graceful stop*)."""
     info["partial"] = True
@@ -1383,7 +1590,7 @@ def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
     info = _base_info(nav, res)
     info["causal_wall_time_s"] = t_causal
     info["causal_cpu_time_s"] = time.process_time() - cpu0
-    traj = _filtered_solution(nav, res, "isam2")
+    traj = _mark_invalid(_filtered_solution(nav, res, "isam2"), nav, info)
     smoothed = None
     if res.stopped:
         _mark_partial(info, "filtered trajectory to the stop; final smoothing skipped")
@@ -1391,7 +1598,8 @@ def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
         cpu1 = time.process_time()
         est, Pp, Pv = _smooth(nav, res, info, "isam2")
         info["smoothing_cpu_time_s"] = time.process_time() - cpu1
-        smoothed = Solution("isam2-smoothed", _values_to_frame(nav, est, Pp, Pv), alignment_time_s=nav.init.t_s,
+        smoothed = Solution("isam2-smoothed", _mark_invalid(_values_to_frame(nav, est, Pp, Pv), nav),
+                            alignment_time_s=nav.init.t_s,
                             innovations=_innovations(res), wall_time_s=info["smoothing_wall_time_s"],
                             info={"source": "final iSAM2 over all factors"})
         if res.lever_key is not None:
@@ -1413,7 +1621,8 @@ def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
     info["causal_cpu_time_s"] = time.process_time() - cpu0
     if res.stopped:
         _mark_partial(info, "causal filtered trajectory to the stop; batch solve skipped")
-        return Solution("batch", _filtered_solution(nav, res, "batch"), alignment_time_s=nav.init.t_s,
+        return Solution("batch", _mark_invalid(_filtered_solution(nav, res, "batch"), nav, info),
+                        alignment_time_s=nav.init.t_s,
                         innovations=_innovations(res), wall_time_s=time.perf_counter() - tic, info=info)
     cpu1 = time.process_time()
     est, Pp, Pv = _smooth(nav, res, info, "lm")
@@ -1422,7 +1631,7 @@ def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
         info["lever_arm_smoothed_b_m"] = np.asarray(est.atPoint3(res.lever_key)).tolist()
     if nav.sf_on:
         _sf_info(info, est, len(res.t_key), "smoothed")
-    return Solution("batch", _values_to_frame(nav, est, Pp, Pv), alignment_time_s=nav.init.t_s,
+    return Solution("batch", _mark_invalid(_values_to_frame(nav, est, Pp, Pv), nav, info), alignment_time_s=nav.init.t_s,
                     innovations=_innovations(res), wall_time_s=time.perf_counter() - tic, info=info)
 
 
