@@ -985,6 +985,7 @@ class GraphNavigator:
             pbar = tqdm(total=self.data.duration_s, unit="s", desc=f"{self.cfg.backend}", leave=False)
         k = 0
         k_stop_check = 0
+        t_imu = self.data.imu[S.T].to_numpy(float)
         omega_last = np.zeros(3)
         for ep in epochs:
             if k >= k_stop_check:
@@ -1003,9 +1004,11 @@ class GraphNavigator:
             if seg.n == 0:
                 res.counts["empty_epochs"] = res.counts.get("empty_epochs", 0) + 1
                 continue
-            gap = float(seg.dt_s.max())
+            # the longest IMU row interval touching this segment (a long row may be split over several epochs)
+            row_dt = t_imu[seg.rows] - t_imu[np.maximum(seg.rows - 1, 0)]
+            gap = float(row_dt.max())
             if gap > REINIT_GAP_S:
-                t_gap_end = float(seg.t_s[int(np.argmax(seg.dt_s))])
+                t_gap_end = float(t_imu[seg.rows[int(np.argmax(row_dt))]])
                 if self.diverged(f"IMU gap of {gap:.2f} s: too long to bridge", ep.t_s, max(t_gap_end, ep.t_s)):
                     break
                 continue
