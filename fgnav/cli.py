@@ -118,6 +118,7 @@ def _cmd_evaluate(args) -> int:
 def _cmd_replay(args) -> int:
     from .pipeline import get_config
     from .replay import LatencyModel, replay
+    from .runctl import install_stop_handlers
     from .util import dumps_json
 
     cfg = get_config(args.config)
@@ -127,11 +128,13 @@ def _cmd_replay(args) -> int:
     out = open(args.out, "w", encoding="utf-8") if args.out else sys.stdout
     summary = None
     try:
-        for d in replay(cfg, args.backend, latency=latency, speed=speed):
-            out.write(dumps_json(d, indent=None))
-            out.flush()                     # each estimate leaves the moment it exists
-            if d["type"] == "summary":
-                summary = d
+        # a first SIGINT/SIGTERM ends the replay cleanly with a summary marked partial; a second aborts
+        with install_stop_handlers():
+            for d in replay(cfg, args.backend, latency=latency, speed=speed):
+                out.write(dumps_json(d, indent=None))
+                out.flush()                     # each estimate leaves the moment it exists
+                if d["type"] == "summary":
+                    summary = d
     finally:
         if out is not sys.stdout:
             out.close()
