@@ -77,7 +77,7 @@ from .. import schema as S
 from ..config import Config, ConfigError
 from ..constants import DEG, OMEGA_IE_RADPS
 from ..frames import R_ecef_ned, R_ned_ecef, ecef_to_lla, lla_to_ecef
-from ..ins.alignment import align
+from ..ins.alignment import align, realign_after
 from ..ins.error_model import Err, Layout, fill_F, propagate_cov, qc_diagonal
 from ..ins.mechanization import correct_increments, mech_step, mech_workspace, quat_to_R_nb
 from ..ins.noise import DEG_PER_H, MG, to_si
@@ -110,6 +110,18 @@ REALIGN_KEEP_ATT_DEG = 3.0
 
 class DivergenceWarning(UserWarning):
     """The filter diverged (NaN, covariance blow-up, repeated gate-run resets, IMU gap) and was re-initialised."""
+
+
+def book_gate_reset(reset_times: list, invalid: list, t_gnss_ok_s: float, t_s: float) -> bool:
+    """Record a gate-run reset at ``t_s`` (shared by the EKF and the graph): the output since the last gated fix
+    ``t_gnss_ok_s`` was wrong (appended to ``invalid``). Returns True when a reset at an earlier epoch lies within
+    DIVERGENCE_WINDOW_S, i.e. the previous reset did not hold (lockout → re-initialisation)."""
+    if reset_times and reset_times[-1] == t_s:
+        return False                                        # pos and vel reset at the same epoch
+    lockout = any(t_s - DIVERGENCE_WINDOW_S <= r < t_s for r in reset_times)
+    reset_times.append(t_s)
+    invalid.append((t_gnss_ok_s, t_s))
+    return lockout
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -491,12 +503,7 @@ class _Filter:
     def _gate_run_reset(self, t: float) -> None:
         """Book a gate-run reset at ``t``: the output since the last gated fix was wrong; a second reset within
         DIVERGENCE_WINDOW_S (at an earlier epoch) means the reset did not hold (lockout)."""
-        if self.reset_times and self.reset_times[-1] == t:
-            return                                          # pos and vel reset at the same epoch
-        if any(t - DIVERGENCE_WINDOW_S <= r < t for r in self.reset_times):
-            self.lockout = True
-        self.reset_times.append(t)
-        self.invalid.append((self.t_gnss_ok, t))
+        self.lockout |= book_gate_reset(self.reset_times, self.invalid, self.t_gnss_ok, t)
 
     def inflate_for_gap(self, gap_s: float) -> None:
         """Covariance growth for an IMU gap of ``gap_s`` bridged by a held sample (see BRIDGE_ACC_MPS2)."""
@@ -641,17 +648,6 @@ def _calibration_pass(dataset: Dataset, cfg: Config, init: InitialState) -> tupl
     return replace_dc(cfg, aiding=replace_dc(cfg.aiding, constraints=new_cc)), found
 
 
-def _realign(dataset: Dataset, cfg: Config, t_s: float) -> InitialState:
-    """A new alignment from the data after ``t_s`` only (automatic mode: a configured start time or attitude
-    belongs to the start of the drive)."""
-    t_i = dataset.imu[S.T].to_numpy()
-    t_g = dataset.gnss[S.T].to_numpy()
-    sub = replace_dc(dataset, imu=dataset.imu.loc[t_i > t_s - T_EPS_S].reset_index(drop=True),
-                     gnss=dataset.gnss.loc[t_g > t_s + T_EPS_S].reset_index(drop=True))
-    ac = replace_dc(cfg.alignment, mode="auto", t_start_s=None, roll_deg=None, pitch_deg=None, heading_deg=None)
-    return align(sub, replace_dc(cfg, alignment=ac))
-
-
 def _forward(dataset: Dataset, cfg: Config, progress: bool, rts: bool, init: InitialState | None = None,
              allow_pass: bool = True):
     t_wall = time.perf_counter()
@@ -689,7 +685,7 @@ def _forward(dataset: Dataset, cfg: Config, progress: bool, rts: bool, init: Ini
         event = {"t_detected_s": t_detected, "reason": reason, "invalid_from_s": t_bad}
         divergences.append(event)
         try:
-            pending = _realign(dataset, cfg, t_from)
+            pending = realign_after(dataset, cfg, t_from)
         except (ValueError, ConfigError) as e:
             event["realigned"] = f"impossible ({e}); output ends here"
             warnings.warn(f"ekf: filter diverged at t = {t_detected:.3f} s ({reason}); re-alignment impossible "

@@ -127,7 +127,7 @@ from .. import schema as S
 from ..config import Config, ConfigError
 from ..constants import DEG, OMEGA_IE_ECEF
 from ..frames import R_ecef_ned, ecef_to_lla, gravity_ecef, lla_to_ecef
-from ..ins.alignment import align
+from ..ins.alignment import align, realign_after
 from ..ins.noise import to_si
 from ..models.installation import initial_calib
 from ..models.measurements import Calib, HeightMeas, NavPoint
@@ -135,7 +135,8 @@ from ..models.stream import T_EPS_S, imu_arrays, imu_segment, iter_epochs
 from ..models.world import ECEF, World, local_ned
 from ..rotations import R_to_euler, exp_so3, skew
 from ..types import Dataset, InitialState, Solution
-from .ekf import DIVERGED_POS_SIGMA_M, DIVERGED_VEL_SIGMA_MPS, DIVERGENCE_WINDOW_S, REINIT_GAP_S, DivergenceWarning
+from .ekf import (DIVERGED_POS_SIGMA_M, DIVERGED_VEL_SIGMA_MPS, DIVERGENCE_WINDOW_S, REINIT_GAP_S, DivergenceWarning,
+                  book_gate_reset)
 
 log = logging.getLogger(__name__)
 
@@ -443,19 +444,6 @@ class _Causal:
 # the graph builder and causal run
 
 
-def _realign(dataset: Dataset, cfg: Config, t_s: float) -> InitialState:
-    """A new alignment from the data after ``t_s`` only (automatic mode, as the EKF's re-alignment: a configured
-    start time or attitude belongs to the start of the drive)."""
-    from dataclasses import replace as replace_dc
-
-    t_i = dataset.imu[S.T].to_numpy()
-    t_g = dataset.gnss[S.T].to_numpy()
-    sub = replace_dc(dataset, imu=dataset.imu.loc[t_i > t_s - T_EPS_S].reset_index(drop=True),
-                     gnss=dataset.gnss.loc[t_g > t_s + T_EPS_S].reset_index(drop=True))
-    ac = replace_dc(cfg.alignment, mode="auto", t_start_s=None, roll_deg=None, pitch_deg=None, heading_deg=None)
-    return align(sub, replace_dc(cfg, alignment=ac))
-
-
 class GraphNavigator:
     """Builds the factor graph epoch by epoch and runs the incremental solver (the causal pass).
 
@@ -698,12 +686,7 @@ class GraphNavigator:
     def _gate_run_reset(self, t_s: float) -> None:
         """Book a gate-run reset at ``t_s``: the output since the last gated fix was wrong; a second reset within
         DIVERGENCE_WINDOW_S (at an earlier epoch) means the reset did not hold (as the EKF)."""
-        if self._reset_times and self._reset_times[-1] == t_s:
-            return                                          # pos and vel reset at the same epoch
-        if any(t_s - DIVERGENCE_WINDOW_S <= r < t_s for r in self._reset_times):
-            self._lockout = True
-        self._reset_times.append(t_s)
-        self.invalid.append((self._t_gnss_ok, t_s))
+        self._lockout |= book_gate_reset(self._reset_times, self.invalid, self._t_gnss_ok, t_s)
 
     def divergence(self) -> str | None:
         """Why the newest state must be re-initialised, or None (the EKF's tests on the marginals)."""
@@ -729,7 +712,7 @@ class GraphNavigator:
         event = {"t_detected_s": t_detected, "reason": reason, "invalid_from_s": t_bad}
         self.divergences.append(event)
         try:
-            self._pending = _realign(self.data, self.cfg, t_from)
+            self._pending = realign_after(self.data, self.cfg, t_from)
         except (ValueError, ConfigError) as e:
             event["realigned"] = f"impossible ({e}); output ends here"
             warnings.warn(f"{self.cfg.backend}: graph diverged at t = {t_detected:.3f} s ({reason}); re-alignment "

@@ -295,3 +295,19 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
                         R_ned_b=R_n_b, gyro_bias_radps=bg, acc_bias_mps2=ba, sigma_pos_ned_m=sig_pos,
                         sigma_vel_ned_mps=np.full(3, ac.sigma_vel_mps), sigma_att_rad=sig_att,
                         sigma_gyro_bias_radps=sig_bg, sigma_acc_bias_mps2=sig_ba, info=info)
+
+
+def realign_after(dataset: Dataset, cfg: Config, t_s: float) -> InitialState:
+    """A new alignment from the data after ``t_s`` only, for re-initialisation after a divergence (used by the EKF
+    and the graph). Automatic mode: a configured start time or attitude belongs to the start of the drive."""
+    from dataclasses import replace as replace_dc
+
+    from .. import schema as S
+    from ..models.stream import T_EPS_S
+
+    t_i = dataset.imu[S.T].to_numpy()
+    t_g = dataset.gnss[S.T].to_numpy()
+    sub = replace_dc(dataset, imu=dataset.imu.loc[t_i > t_s - T_EPS_S].reset_index(drop=True),
+                     gnss=dataset.gnss.loc[t_g > t_s + T_EPS_S].reset_index(drop=True))
+    ac = replace_dc(cfg.alignment, mode="auto", t_start_s=None, roll_deg=None, pitch_deg=None, heading_deg=None)
+    return align(sub, replace_dc(cfg, alignment=ac))
