@@ -133,7 +133,7 @@ from ..models.installation import initial_calib
 from ..models.measurements import Calib, HeightMeas, NavPoint
 from ..models.stream import T_EPS_S, imu_arrays, imu_segment, iter_epochs
 from ..models.world import ECEF, World, local_ned
-from ..rotations import R_to_euler, exp_so3, skew
+from ..rotations import R_to_euler, exp_so3, log_so3, skew
 from ..types import Dataset, InitialState, Solution
 from .ekf import (DIVERGED_POS_SIGMA_M, DIVERGED_VEL_SIGMA_MPS, DIVERGENCE_WINDOW_S, REINIT_GAP_S, DivergenceWarning,
                   book_gate_reset)
@@ -150,6 +150,9 @@ GRAVITY_UPDATE_M = 20.0
 SF_SIGMA_MIN = 1e-9
 #: the causal pass polls fgnav.runctl.stop_requested() every this many keyframes (as the EKF every 200 epochs)
 STOP_CHECK_KEYFRAMES = 200
+#: IMU-rate output: the covariance is propagated at sigma nodes this far apart (and at every keyframe) and the
+#: sigmas are interpolated linearly in between [s] (module docstring, *IMU-rate output*)
+SIGMA_NODE_S = 0.1
 
 
 #: columns of ``Solution.innovations`` (as the EKF's, :mod:`fgnav.backends.ekf`)
@@ -412,6 +415,23 @@ class _State:
 
 
 @dataclass
+class _ImuOut:
+    """IMU-rate output of the causal pass (``graph.output = "imu"``): rows strictly between keyframes and the
+    sigma nodes (keyframe joint marginals and propagated covariances, NavState tangent [rot_b, pos_b, vel_b])."""
+
+    t: list = field(default_factory=list)
+    R: list = field(default_factory=list)
+    p: list = field(default_factory=list)
+    v: list = field(default_factory=list)
+    node_t: list = field(default_factory=list)
+    node_R: list = field(default_factory=list)
+    node_p: list = field(default_factory=list)
+    node_P9: list = field(default_factory=list)
+    P_start: np.ndarray | None = None                    # (15, 15) joint marginal of the newest keyframe
+    intervals: list = field(default_factory=list)        # (k, params, f_c, w, dts, t_ends) to re-integrate
+
+
+@dataclass
 class _Causal:
     """Everything the causal pass produces."""
 
@@ -428,7 +448,7 @@ class _Causal:
     epoch_time_s: list = field(default_factory=list)       # wall time per keyframe (factors + solver + output)
     graph: gtsam.NonlinearFactorGraph = field(default_factory=gtsam.NonlinearFactorGraph)
     departed: gtsam.Values = field(default_factory=gtsam.Values)   # estimates when leaving the window
-    imu_out: dict | None = None
+    imu_out: _ImuOut | None = None
     counts: dict = field(default_factory=dict)
     nhc_meta: list = field(default_factory=list)           # (factor index, k, Δt, σ_lat, σ_vert) per NHC factor
     filt_pose: list = field(default_factory=list)
@@ -951,13 +971,15 @@ class GraphNavigator:
         graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
         state = self._initial(graph, values, stamps)
         res.t_key.append(self.init.t_s)
+        want_imu = gg.output == "imu"
+        if want_imu:
+            res.imu_out = _ImuOut()
         self._update(solver, graph, values, stamps, fixed_lag, 0)
         self._store_output(0, solver)
         state = self._estimate(solver, 0)
         window: list[int] = [0]
-        want_imu = gg.output == "imu"
-        if want_imu:
-            res.imu_out = {"t": [], "R": [], "p": [], "v": []}
+        t_imu_all = self.data.imu[S.T].to_numpy(float)
+        node_every = max(1, int(round(SIGMA_NODE_S / float(np.median(np.diff(t_imu_all)))))) if want_imu else 0
         stream_info: dict = {}
         epochs = iter_epochs(self.data, self.cfg, self.init.t_s, info=stream_info,
                              force_nhc=self.nhc_calib.active)
@@ -1032,14 +1054,11 @@ class GraphNavigator:
                 pim = (gtsam.PreintegratedImuMeasurements(params, bias_lin) if self.sf_on
                        else gtsam.PreintegratedCombinedMeasurements(params, bias_lin))
                 nav0 = gtsam.NavState(state.pose, state.vel)
-                for i in range(dts.size):
-                    pim.integrateMeasurement(f_c[i], w[i], float(dts[i]))
-                    if want_imu:
-                        nav = pim.predict(nav0, bias_lin)
-                        res.imu_out["t"].append(float(t_ends[i]))
-                        res.imu_out["R"].append(nav.attitude().matrix())
-                        res.imu_out["p"].append(nav.position())
-                        res.imu_out["v"].append(nav.velocity())
+                if want_imu:
+                    self._imu_rows(k, params, pim, nav0, bias_lin, f_c, w, dts, t_ends, node_every)
+                else:
+                    for i in range(dts.size):
+                        pim.integrateMeasurement(f_c[i], w[i], float(dts[i]))
                 omega_last = w[-1]
                 k += 1
                 res.t_key.append(float(tb))
@@ -1191,6 +1210,40 @@ class GraphNavigator:
         res.filt_P_vel.append(solver.marginalCovariance(V(k)))
         if st.sf is not None:
             res.filt_sf.append(np.asarray(st.sf, float))
+        if res.imu_out is not None:
+            self._imu_keyframe(k, solver, st)
+
+    # --- IMU-rate output (module docstring, *IMU-rate output*) ----------------------------------------------
+    def _imu_keyframe(self, k: int, solver, st: _State) -> None:
+        """Joint marginal of keyframe ``k`` (the start of the next interval's propagation) and its sigma node."""
+        io = self.res.imu_out
+        src = solver.getISAM2() if isinstance(solver, gtsam.IncrementalFixedLagSmoother) else solver
+        # the next interval's rows are divided by (1 + ŝ): its (effective) bias is b / (1 + ŝ)
+        P = joint_tangent_cov(src, k, st.pose.rotation().matrix(),
+                              bias_scale=None if st.sf is None else 1.0 / (1.0 + np.asarray(st.sf, float)))
+        io.P_start = P
+        io.node_t.append(self.res.t_key[k])
+        io.node_R.append(st.pose.rotation().matrix())
+        io.node_p.append(np.asarray(st.pose.translation(), float))
+        io.node_P9.append(P[:9, :9])
+
+    def _imu_rows(self, k: int, params, pim, nav0, bias_lin, f_c, w, dts, t_ends, node_every: int) -> None:
+        """Integrate the interval (k, k+1] into ``pim`` (from keyframe ``k``'s estimate ``nav0``) and record its
+        output rows and sigma nodes: keyframe k's joint marginal propagated (:func:`integrate_interval`)."""
+        io = self.res.imu_out
+        rows, nodes = integrate_interval(pim, nav0, bias_lin, f_c, w, dts, t_ends, node_every)
+        io.t.extend(rows[0])
+        io.R.extend(rows[1])
+        io.p.extend(rows[2])
+        io.v.extend(rows[3])
+        Phi, Q = nodes[4], nodes[5]
+        P9 = Phi @ io.P_start @ np.transpose(Phi, (0, 2, 1)) + Q[:, :9, :9]
+        io.node_t.extend(nodes[0])
+        io.node_R.extend(nodes[1])
+        io.node_p.extend(nodes[2])
+        io.node_P9.extend(P9)
+        if self.gc.smoothed_output or self.cfg.backend == "batch":
+            io.intervals.append((k, params, f_c, w, dts, t_ends))
 
     def _save_one(self, solver, k: int) -> None:
         d = self.res.departed
@@ -1353,7 +1406,8 @@ def _smooth(nav: GraphNavigator, res: _Causal, info: dict, method: str):
     """Solve the whole graph (``isam2``: converged iSAM2, ``lm``: Levenberg–Marquardt); with installation
     estimation, alternate solve → refit mounting/NHC point → rebuild NHC factors (``graph.installation_iterations``).
 
-    Returns (values, pose covariances, velocity covariances).
+    Returns (values, pose covariances, velocity covariances, the marginals' source: an object with
+    ``marginalCovariance`` / ``jointMarginalCovariance``).
     """
     gg = nav.gc
     n = len(res.t_key)
@@ -1380,6 +1434,7 @@ def _smooth(nav: GraphNavigator, res: _Causal, info: dict, method: str):
             raise RuntimeError(info.get("batch_marginals_error", "no marginals"))
         Pp = [solver.marginalCovariance(X(k)) for k in range(n)]
         Pv = [solver.marginalCovariance(V(k)) for k in range(n)]
+        marg = solver
         info["marginals" if method == "isam2" else "batch_marginals"] = (
             "iSAM2 Bayes tree" if method == "isam2" else "gtsam.Marginals (Cholesky)")
     except RuntimeError as e:
@@ -1389,6 +1444,7 @@ def _smooth(nav: GraphNavigator, res: _Causal, info: dict, method: str):
             qr.update(graph, est)
             Pp = [qr.marginalCovariance(X(k)) for k in range(n)]
             Pv = [qr.marginalCovariance(V(k)) for k in range(n)]
+            marg = qr
         except RuntimeError as e2:
             raise nav.solver_error(e2, "marginal covariances") from None
         info["marginals" if method == "isam2" else "batch_marginals"] = (
@@ -1396,7 +1452,7 @@ def _smooth(nav: GraphNavigator, res: _Causal, info: dict, method: str):
     info["smoothing_wall_time_s" if method == "isam2" else "batch_wall_time_s"] = time.perf_counter() - tic
     if nav.nhc_calib.active:
         info["installation_smoothed" if method == "isam2" else "installation_batch"] = nav.nhc_calib.info()
-    return est, Pp, Pv
+    return est, Pp, Pv, marg
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -1510,13 +1566,206 @@ def _latency_info(res: _Causal, t_key: np.ndarray, block_s: float = 600.0) -> di
             "latency_blocks": blocks}
 
 
+def joint_tangent_cov(src, k: int, R_t_b: np.ndarray, bias_key: int | None = None,
+                      bias_scale: np.ndarray | None = None) -> np.ndarray:
+    """(15, 15) joint marginal covariance of (x_k, v_k, bias) in the preintegration's coordinates.
+
+    ``src``: anything with ``jointMarginalCovariance`` (ISAM2, ``gtsam.Marginals``). Order: NavState tangent
+    [rot_b, pos_b, vel_b] (body-frame perturbations of keyframe k; the velocity variable lives in ``t``, its
+    covariance is rotated into the body with ``R_t_b`` (3, 3)), then the bias [acc, gyro] of ``bias_key``
+    (default b_k), scaled per component by ``bias_scale`` (6,) where the rows were divided by (1 + ŝ).
+    """
+    bias_key = B(k) if bias_key is None else bias_key
+    P = np.asarray(src.jointMarginalCovariance(gtsam.KeyVector([X(k), V(k), bias_key])).fullMatrix(), float)
+    T = np.eye(15)
+    T[6:9, 6:9] = np.asarray(R_t_b, float).T
+    if bias_scale is not None:
+        T[9:, 9:] = np.diag(bias_scale)
+    return T @ P @ T.T
+
+
+def integrate_interval(pim, nav0, bias, f_c: np.ndarray, w: np.ndarray, dts: np.ndarray, t_ends: np.ndarray,
+                       node_every: int):
+    """Integrate one keyframe interval's sub-steps into ``pim`` and predict the state at every sub-step.
+
+    Parameters
+    ----------
+    pim : the interval's (fresh) ``PreintegratedCombinedMeasurements`` / ``PreintegratedImuMeasurements``
+    nav0 : ``gtsam.NavState`` at the interval's start keyframe; bias : ``imuBias.ConstantBias`` of the interval
+    f_c, w : (m, 3) specific force (rotation-compensated) [m/s²] and angular rate [rad/s], body; dts (m,) [s];
+    t_ends (m,) sub-step end times [s] (the last one is the next keyframe's time)
+    node_every : a sigma node every this many sub-steps (and at the last one)
+
+    Returns
+    -------
+    rows : (t, R_t_b, p_t, v_t) lists for the sub-steps before the last one (the last is the keyframe's row)
+    nodes : (t, R_t_b, p_t, v_t, Phi (n, 9, 15), Q (n, 15, 15)) at the node sub-steps: the prediction's Jacobian
+        [∂nav/∂nav0, ∂nav/∂bias] (NavState tangent [rot_b, pos_b, vel_b]) and ``preintMeasCov`` (GTSAM's
+        covariance of the IMU factor's error, bias block zero without the combined bias random walk), so that
+        the state at a node has the covariance Phi P0 Phiᵀ + Q[:9, :9] for a joint covariance P0 (15, 15) of
+        (nav0, bias) in these coordinates (:func:`joint_tangent_cov`).
+    """
+    m = dts.size
+    rows: tuple = ([], [], [], [])
+    nodes: tuple = ([], [], [], [], [], [])
+    H1 = np.zeros((9, 9), order="F")
+    H2 = np.zeros((9, 6), order="F")
+    for i in range(m):
+        pim.integrateMeasurement(f_c[i], w[i], float(dts[i]))
+        is_node = i == m - 1 or (i + 1) % node_every == 0
+        nav = pim.predict(nav0, bias, H1, H2) if is_node else pim.predict(nav0, bias)
+        R, p, v = nav.attitude().matrix(), nav.position(), nav.velocity()
+        if i < m - 1:
+            for lst, x in zip(rows, (float(t_ends[i]), R, p, v)):
+                lst.append(x)
+        if is_node:
+            C = pim.preintMeasCov()
+            Q = np.zeros((15, 15))
+            Q[:C.shape[0], :C.shape[0]] = C
+            for lst, x in zip(nodes, (float(t_ends[i]), R, p, v, np.hstack([H1, H2]), Q)):
+                lst.append(x)
+    return rows, nodes[:4] + (np.asarray(nodes[4]).reshape(-1, 9, 15), np.asarray(nodes[5]).reshape(-1, 15, 15))
+
+
+#: sigma columns in the order of :func:`_node_sigmas`
+SIGMA_COLUMNS = S.POS_SIGMA + S.VEL_SIGMA + S.ATT_SIGMA
+
+
+def _node_sigmas(frame: LocalFrame, R_t_b, p_t, P9) -> np.ndarray:
+    """(n, 9) sigmas (:data:`SIGMA_COLUMNS`: NED position [m], NED velocity [m/s], roll/pitch/heading [deg]) of
+    states with NavState-tangent covariances P9 (n, 9, 9), converted exactly as the keyframe rows
+    (:func:`trajectory_frame`)."""
+    R_t_b, P9 = np.asarray(R_t_b, float).reshape(-1, 3, 3), np.asarray(P9, float).reshape(-1, 9, 9)
+    n = R_t_b.shape[0]
+    P_vel_t = R_t_b @ P9[:, 6:, 6:] @ np.transpose(R_t_b, (0, 2, 1))
+    df = trajectory_frame(frame, np.zeros(n), R_t_b, np.asarray(p_t, float).reshape(-1, 3), np.zeros((n, 3)),
+                          P9[:, :6, :6], P_vel_t)
+    return df[SIGMA_COLUMNS].to_numpy()
+
+
+def _interp_sigmas(t_rows: np.ndarray, t_nodes: np.ndarray, sig_nodes: np.ndarray) -> np.ndarray:
+    """Sigmas (n_rows, 9) linearly interpolated between the surrounding nodes.
+
+    Nodes are in time order; at a keyframe the interval's last node (before the keyframe's update) precedes the
+    keyframe's own node, so that a row strictly between two keyframes uses nodes of its own interval only.
+    """
+    t_nodes = np.asarray(t_nodes, float)
+    j = np.clip(np.searchsorted(t_nodes, t_rows, side="right") - 1, 0, t_nodes.size - 2)
+    dt = t_nodes[j + 1] - t_nodes[j]
+    a = np.where(dt > 0, (t_rows - t_nodes[j]) / np.where(dt > 0, dt, 1.0), 0.0)
+    a = np.clip(a, 0.0, 1.0)[:, None]
+    return (1.0 - a) * sig_nodes[j] + a * sig_nodes[j + 1]
+
+
+def _merge_rows(kf: pd.DataFrame, rows: pd.DataFrame) -> pd.DataFrame:
+    """Keyframe rows and the IMU rows between them in time order; the keyframe-only columns (bias, scale
+    factors) carried forward from the keyframe the rows were integrated from."""
+    out = pd.concat([kf, rows], ignore_index=True).sort_values(S.T, kind="mergesort").reset_index(drop=True)
+    extra = [c for c in kf.columns if c not in S.SOLUTION_COLUMNS]
+    if extra:
+        out[extra] = out[extra].ffill()
+    return out
+
+
 def _filtered_solution(nav: GraphNavigator, res: _Causal, backend: str) -> pd.DataFrame:
+    """Filtered rows: the keyframes with their marginals and, with ``graph.output = "imu"``, the IMU rows between
+    them with the propagated sigmas (module docstring, *IMU-rate output*)."""
     t_key = np.asarray(res.t_key)
-    if res.imu_out is not None and res.imu_out["t"]:
-        io = res.imu_out
-        return trajectory_frame(nav.frame, io["t"], io["R"], io["p"], io["v"])
-    return trajectory_frame(nav.frame, t_key, res.filt_R, res.filt_p, res.filt_v, res.filt_P_pose, res.filt_P_vel,
-                            res.filt_bias, res.filt_sf if nav.sf_on else None)
+    kf = trajectory_frame(nav.frame, t_key, res.filt_R, res.filt_p, res.filt_v, res.filt_P_pose, res.filt_P_vel,
+                          res.filt_bias, res.filt_sf if nav.sf_on else None)
+    io = res.imu_out
+    if io is None or not io.t:
+        return kf
+    rows = trajectory_frame(nav.frame, io.t, io.R, io.p, io.v)
+    sig = _node_sigmas(nav.frame, io.node_R, io.node_p, io.node_P9)
+    rows[SIGMA_COLUMNS] = _interp_sigmas(np.asarray(io.t, float), np.asarray(io.node_t, float), sig)
+    return _merge_rows(kf, rows)
+
+
+def _smoothed_frame(nav: GraphNavigator, est: gtsam.Values, Pp, Pv, marg) -> pd.DataFrame:
+    """Smoothed rows: the keyframes with their marginals and, with ``graph.output = "imu"``, the IMU rows between
+    them (:func:`_imu_rate_smoothed`)."""
+    kf = _values_to_frame(nav, est, Pp, Pv)
+    rows = _imu_rate_smoothed(nav, est, marg)
+    return kf if rows is None else _merge_rows(kf, rows)
+
+
+def _imu_rate_smoothed(nav: GraphNavigator, est: gtsam.Values, marg) -> pd.DataFrame | None:
+    """IMU rows between smoothed keyframes k and j = k + 1, with sigmas (module docstring, *IMU-rate output*).
+
+    State: the IMU integrated from the smoothed x_k, v_k with the interval's smoothed bias (b_k; with scale
+    factors e_j), plus the share (t − t_k)/(t_j − t_k) of the prediction's mismatch with the smoothed x_j, v_j
+    (world-frame rotation, position and velocity), so that the rows end on the smoothed keyframe.
+    Covariance at a sigma node t: the smaller (per sigma) of the forward propagation of k's smoothed joint
+    marginal, P_f = Φ(t) P_k Φ(t)ᵀ + Q(t), and the backward propagation of j's, P_b = Φ(t) M Φ(t)ᵀ − Q(t) with
+    M = Φ_j⁻¹ (P_j + Q_j) Φ_j⁻ᵀ (linear model z_j = Φ_{j,t} z(t) + w(t, j), Φ_{j,t} = Φ_j Φ(t)⁻¹,
+    Cov w(t, j) = Q_j − Φ_{j,t} Q(t) Φ_{j,t}ᵀ; Φ, Q the 15-dimensional [nav, bias] transition and
+    preintegration covariance of :func:`integrate_interval`, the bias constant over the interval). Each one-sided propagation ignores what the other keyframe knows about the
+    interval's IMU noise, so each over-states the smoothed covariance; the smaller is the tighter bound. At the
+    keyframes the sigmas are exactly their smoothed marginals (the forward propagation starts from P_k, the
+    backward one ends on P_j).
+    """
+    res = nav.res
+    io = res.imu_out
+    if io is None or not io.intervals:
+        return None
+    t_key = res.t_key
+    node_every = max(1, int(round(SIGMA_NODE_S / float(np.median(np.diff(nav.data.imu[S.T].to_numpy(float)))))))
+    t_r, R_r, p_r, v_r = [], [], [], []
+    n_t, n_sig = [], []
+    eye6 = np.eye(6)
+    for k, params, f_c, w, dts, t_ends in io.intervals:
+        j = k + 1
+        if not (est.exists(X(k)) and est.exists(X(j))):
+            continue
+        bkey = E(j) if nav.sf_on else B(k)
+        bias = est.atConstantBias(bkey)
+        pose_k, pose_j = est.atPose3(X(k)), est.atPose3(X(j))
+        pim = (gtsam.PreintegratedImuMeasurements(params, bias) if nav.sf_on
+               else gtsam.PreintegratedCombinedMeasurements(params, bias))
+        rows, nodes = integrate_interval(pim, gtsam.NavState(pose_k, est.atVector(V(k))), bias, f_c, w, dts,
+                                         t_ends, node_every)
+        tk, tj = t_key[k], t_key[j]
+        # the forward prediction's mismatch at t_j, shared linearly over the interval (world frame)
+        R_fj, p_fj, v_fj = nodes[1][-1], nodes[2][-1], nodes[3][-1]
+        d_th = log_so3(pose_j.rotation().matrix() @ R_fj.T)
+        d_p = np.asarray(pose_j.translation(), float) - p_fj
+        d_v = np.asarray(est.atVector(V(j)), float) - v_fj
+        if rows[0]:
+            t_rows = np.asarray(rows[0], float)
+            a = ((t_rows - tk) / (tj - tk))[:, None]
+            t_r.append(t_rows)
+            R_r.append(exp_so3(a * d_th) @ np.asarray(rows[1]))
+            p_r.append(np.asarray(rows[2]) + a * d_p)
+            v_r.append(np.asarray(rows[3]) + a * d_v)
+        # sigma nodes: k's marginal, the smaller of forward/backward inside, j's marginal at the end
+        R_k, R_j = pose_k.rotation().matrix(), pose_j.rotation().matrix()
+        P_k = joint_tangent_cov(marg, k, R_k, bias_key=bkey)
+        P_j = joint_tangent_cov(marg, j, R_j, bias_key=bkey)
+        Phi, Q = nodes[4], nodes[5]
+        Phi_z = np.zeros((Phi.shape[0], 15, 15))
+        Phi_z[:, :9] = Phi
+        Phi_z[:, 9:, 9:] = eye6
+        Phi_j_inv = np.linalg.inv(Phi_z[-1])
+        M = Phi_j_inv @ (P_j + Q[-1]) @ Phi_j_inv.T
+        P_f = Phi @ P_k @ np.transpose(Phi, (0, 2, 1)) + Q[:, :9, :9]
+        P_b = (Phi_z @ M @ np.transpose(Phi_z, (0, 2, 1)) - Q)[:, :9, :9]
+        R_n = np.asarray(nodes[1])
+        p_n = np.asarray(nodes[2])
+        s_f = _node_sigmas(nav.frame, R_n, p_n, P_f)
+        s_b = _node_sigmas(nav.frame, R_n, p_n, P_b)
+        ok = np.isfinite(s_b) & (s_b > 0)
+        s_n = np.where(ok, np.minimum(s_f, s_b), s_f)
+        s_n[-1] = _node_sigmas(nav.frame, R_j[None], np.asarray(pose_j.translation(), float)[None], P_j[None, :9, :9])[0]
+        s_0 = _node_sigmas(nav.frame, R_k[None], np.asarray(pose_k.translation(), float)[None], P_k[None, :9, :9])
+        n_t.append(np.r_[tk, np.asarray(nodes[0], float)])
+        n_sig.append(np.vstack([s_0, s_n]))
+    if not t_r:
+        return None
+    t_all = np.concatenate(t_r)
+    out = trajectory_frame(nav.frame, t_all, np.concatenate(R_r), np.concatenate(p_r), np.concatenate(v_r))
+    out[SIGMA_COLUMNS] = _interp_sigmas(t_all, np.concatenate(n_t), np.vstack(n_sig))
+    return out
 
 
 def _innovations(res: _Causal) -> pd.DataFrame:
@@ -1582,9 +1831,9 @@ def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
         _mark_partial(info, "filtered trajectory to the stop; final smoothing skipped")
     elif cfg.graph.smoothed_output:
         cpu1 = time.process_time()
-        est, Pp, Pv = _smooth(nav, res, info, "isam2")
+        est, Pp, Pv, marg = _smooth(nav, res, info, "isam2")
         info["smoothing_cpu_time_s"] = time.process_time() - cpu1
-        smoothed = Solution("isam2-smoothed", _mark_invalid(_values_to_frame(nav, est, Pp, Pv), nav),
+        smoothed = Solution("isam2-smoothed", _mark_invalid(_smoothed_frame(nav, est, Pp, Pv, marg), nav),
                             alignment_time_s=nav.init.t_s,
                             innovations=_innovations(res), wall_time_s=info["smoothing_wall_time_s"],
                             info={"source": "final iSAM2 over all factors"})
@@ -1611,13 +1860,13 @@ def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
                         alignment_time_s=nav.init.t_s,
                         innovations=_innovations(res), wall_time_s=time.perf_counter() - tic, info=info)
     cpu1 = time.process_time()
-    est, Pp, Pv = _smooth(nav, res, info, "lm")
+    est, Pp, Pv, marg = _smooth(nav, res, info, "lm")
     info["batch_cpu_time_s"] = time.process_time() - cpu1
     if res.lever_key is not None:
         info["lever_arm_smoothed_b_m"] = np.asarray(est.atPoint3(res.lever_key)).tolist()
     if nav.sf_on:
         _sf_info(info, est, len(res.t_key), "smoothed")
-    return Solution("batch", _mark_invalid(_values_to_frame(nav, est, Pp, Pv), nav, info), alignment_time_s=nav.init.t_s,
+    return Solution("batch", _mark_invalid(_smoothed_frame(nav, est, Pp, Pv, marg), nav, info), alignment_time_s=nav.init.t_s,
                     innovations=_innovations(res), wall_time_s=time.perf_counter() - tic, info=info)
 
 
