@@ -80,6 +80,19 @@ isam2 (smoothed output)
     over an hour). With ``smoother = "full"`` the same convergence step runs on the incremental iSAM2 itself.
 batch
     Levenberg–Marquardt over the whole graph, initialised from the causal (fixed-lag) run, ``Marginals``.
+IMU-rate output (``graph.output = "imu"``; filtered, smoothed and batch alike)
+    The rows are the keyframes, exactly as with ``output = "keyframe"`` (estimate and marginals; column
+    ``keyframe`` True), and every IMU sample between them, integrated with GTSAM's preintegration from the preceding keyframe
+    (:func:`integrate_interval`; bias and scale-factor columns carried forward from that keyframe). Sigmas of the
+    rows between keyframes come from the covariance of the prediction: the keyframe's joint marginal P of
+    (x, v, b) (:func:`joint_tangent_cov`, one ``jointMarginalCovariance`` per keyframe) through the prediction's
+    Jacobians Φ = [∂nav/∂nav_k, ∂nav/∂b] plus ``preintMeasCov`` Q — the covariance the IMU factor itself assigns,
+    so that the row just before a measurement-free keyframe carries that keyframe's marginal. It is evaluated
+    at sigma nodes every :data:`SIGMA_NODE_S` (and at the interval's end) in the loop that integrates the IMU,
+    and the sigmas are interpolated linearly between nodes. Filtered rows use the causal marginal (a causal
+    prediction; the row just before a keyframe is its pre-update prediction). Smoothed and batch rows integrate
+    from the smoothed keyframe and end on the next one (:func:`_imu_rate_smoothed`); their sigmas are the
+    smaller of the forward-propagated and the backward-propagated smoothed keyframe marginals.
 Failures
     IMU values are checked first (:func:`fgnav.schema.check_imu_for_run`: non-finite values are an
     :class:`fgnav.schema.InputError` naming the column and row; gaps longer than ``schema.IMU_BRIDGE_MAX_S`` an
@@ -1658,10 +1671,13 @@ def _interp_sigmas(t_rows: np.ndarray, t_nodes: np.ndarray, sig_nodes: np.ndarra
 
 
 def _merge_rows(kf: pd.DataFrame, rows: pd.DataFrame) -> pd.DataFrame:
-    """Keyframe rows and the IMU rows between them in time order; the keyframe-only columns (bias, scale
-    factors) carried forward from the keyframe the rows were integrated from."""
-    out = pd.concat([kf, rows], ignore_index=True).sort_values(S.T, kind="mergesort").reset_index(drop=True)
+    """Keyframe rows and the IMU rows between them in time order, column ``keyframe`` (True on keyframe rows);
+    the keyframe-only columns (bias, scale factors) carried forward from the keyframe the rows were integrated
+    from."""
     extra = [c for c in kf.columns if c not in S.SOLUTION_COLUMNS]
+    kf = kf.assign(keyframe=True)
+    rows = rows.assign(keyframe=False)
+    out = pd.concat([kf, rows], ignore_index=True).sort_values(S.T, kind="mergesort").reset_index(drop=True)
     if extra:
         out[extra] = out[extra].ffill()
     return out
