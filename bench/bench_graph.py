@@ -44,12 +44,12 @@ def _maxrss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _speed_config(nhc_factor: str = "between", smoother: str = "fixed_lag") -> Config:
+def _speed_config(nhc_factor: str = "between", smoother: str = "fixed_lag", output: str = "keyframe") -> Config:
     from test_graph_sim import TACTICAL
     cfg = Config(backend="isam2", imu=replace(TACTICAL, rate_hz=200.0))
     cons = replace(cfg.aiding.constraints, policy="always", zupt_gnss_speed_mps=0.2)
     return replace(cfg, aiding=replace(cfg.aiding, constraints=cons),
-                   graph=replace(cfg.graph, nhc_factor=nhc_factor, smoother=smoother))
+                   graph=replace(cfg.graph, nhc_factor=nhc_factor, smoother=smoother, output=output))
 
 
 def _make_drive_child(duration_s: float, path: Path) -> None:
@@ -64,13 +64,13 @@ def _make_drive(duration_s: float, path: Path, seed: int = 7) -> None:
         pickle.dump(data, f)
 
 
-def _child(backend: str, data_path: str, nhc_factor: str, smoother: str) -> None:
+def _child(backend: str, data_path: str, nhc_factor: str, smoother: str, output: str = "keyframe") -> None:
     """Run one backend on a pickled drive; print one JSON line with the figures."""
     from fgnav.backends.graph import run_batch, run_isam2
     with open(data_path, "rb") as f:
         data = pickle.load(f)
     rss0 = _maxrss_mb()
-    cfg = _speed_config(nhc_factor, smoother)
+    cfg = _speed_config(nhc_factor, smoother, output)
     tic = time.perf_counter()
     cpu0 = time.process_time()
     with warnings.catch_warnings():
@@ -85,12 +85,14 @@ def _child(backend: str, data_path: str, nhc_factor: str, smoother: str) -> None
            "batch_lm_s": info.get("batch_wall_time_s"), "n_keyframes": info["n_keyframes"],
            "n_factors": info["n_factors"], "latency_solver_ms": info.get("latency_solver_ms"),
            "latency_epoch_ms": info.get("latency_epoch_ms"), "latency_cpu_ms": info.get("latency_solver_cpu_ms"), "blocks": info.get("latency_blocks"),
-           "maxrss_before_mb": rss0, "maxrss_mb": _maxrss_mb(), "factor_counts": info.get("factor_counts")}
+           "maxrss_before_mb": rss0, "maxrss_mb": _maxrss_mb(), "factor_counts": info.get("factor_counts"),
+           "n_rows": len(sol.traj), "n_rows_smoothed": len(sol.smoothed.traj) if sol.smoothed is not None else 0}
     print("RESULT " + json.dumps(out))
 
 
-def _run_child(backend: str, data_path: Path, nhc_factor: str = "between", smoother: str = "fixed_lag") -> dict:
-    cmd = [sys.executable, __file__, "_child", backend, str(data_path), nhc_factor, smoother]
+def _run_child(backend: str, data_path: Path, nhc_factor: str = "between", smoother: str = "fixed_lag",
+               output: str = "keyframe") -> dict:
+    cmd = [sys.executable, __file__, "_child", backend, str(data_path), nhc_factor, smoother, output]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     for line in proc.stdout.splitlines():
         if line.startswith("RESULT "):
@@ -128,6 +130,10 @@ def bench_speed(hours: float) -> None:
               f"isam2 total wall {r['wall_s']:.1f} s")
         print(f"  peak memory (process, incl. data): {r['maxrss_mb']:.0f} MB (after loading data "
               f"{r['maxrss_before_mb']:.0f} MB) (target <= 1024 MB)")
+        ri = _run_child("isam2", path, output="imu")
+        print(f"isam2 with graph.output = imu (every IMU row with sigmas, filtered {ri['n_rows']} and smoothed "
+              f"{ri['n_rows_smoothed']} rows): total {ri['wall_s']:.1f} s wall / {ri['wall_cpu_s']:.1f} s CPU "
+              f"(causal {ri['causal_s']:.1f} s) vs keyframe output {r['wall_s']:.1f} s / {r['wall_cpu_s']:.1f} s CPU")
         b = _run_child("batch", path)
         print(f"batch: total {b['wall_s']:.1f} s wall / {b['wall_cpu_s']:.1f} s CPU (causal initialisation "
               f"{b['causal_s']:.1f} s + LM and marginals {b['batch_lm_s']:.1f} s wall, {b['batch_cpu_s']:.1f} s CPU) "

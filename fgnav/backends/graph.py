@@ -1619,24 +1619,27 @@ def integrate_interval(pim, nav0, bias, f_c: np.ndarray, w: np.ndarray, dts: np.
         (nav0, bias) in these coordinates (:func:`joint_tangent_cov`).
     """
     m = dts.size
-    rows: tuple = ([], [], [], [])
+    R_r, p_r, v_r = [], [], []
     nodes: tuple = ([], [], [], [], [], [])
     H1 = np.zeros((9, 9), order="F")
     H2 = np.zeros((9, 6), order="F")
+    integrate, predict = pim.integrateMeasurement, pim.predict
     for i in range(m):
-        pim.integrateMeasurement(f_c[i], w[i], float(dts[i]))
+        integrate(f_c[i], w[i], float(dts[i]))
         is_node = i == m - 1 or (i + 1) % node_every == 0
-        nav = pim.predict(nav0, bias, H1, H2) if is_node else pim.predict(nav0, bias)
+        nav = predict(nav0, bias, H1, H2) if is_node else predict(nav0, bias)
         R, p, v = nav.attitude().matrix(), nav.position(), nav.velocity()
         if i < m - 1:
-            for lst, x in zip(rows, (float(t_ends[i]), R, p, v)):
-                lst.append(x)
+            R_r.append(R)
+            p_r.append(p)
+            v_r.append(v)
         if is_node:
             C = pim.preintMeasCov()
             Q = np.zeros((15, 15))
             Q[:C.shape[0], :C.shape[0]] = C
             for lst, x in zip(nodes, (float(t_ends[i]), R, p, v, np.hstack([H1, H2]), Q)):
                 lst.append(x)
+    rows = (np.asarray(t_ends[:-1], float).tolist(), R_r, p_r, v_r)
     return rows, nodes[:4] + (np.asarray(nodes[4]).reshape(-1, 9, 15), np.asarray(nodes[5]).reshape(-1, 15, 15))
 
 
@@ -1728,7 +1731,9 @@ def _imu_rate_smoothed(nav: GraphNavigator, est: gtsam.Values, marg) -> pd.DataF
     t_key = res.t_key
     node_every = max(1, int(round(SIGMA_NODE_S / float(np.median(np.diff(nav.data.imu[S.T].to_numpy(float)))))))
     t_r, R_r, p_r, v_r = [], [], [], []
-    n_t, n_sig = [], []
+    # sigma nodes of every interval: time, state, forward and backward covariance; ``exact`` = a keyframe's own
+    # marginal (P_f = P_b), converted to sigmas together at the end
+    n_t, n_R, n_p, n_Pf, n_Pb, n_exact = [], [], [], [], [], []
     eye6 = np.eye(6)
     for k, params, f_c, w, dts, t_ends in io.intervals:
         j = k + 1
@@ -1754,33 +1759,35 @@ def _imu_rate_smoothed(nav: GraphNavigator, est: gtsam.Values, marg) -> pd.DataF
             R_r.append(exp_so3(a * d_th) @ np.asarray(rows[1]))
             p_r.append(np.asarray(rows[2]) + a * d_p)
             v_r.append(np.asarray(rows[3]) + a * d_v)
-        # sigma nodes: k's marginal, the smaller of forward/backward inside, j's marginal at the end
+        # sigma nodes: k's marginal, forward/backward inside, j's marginal at the end
         R_k, R_j = pose_k.rotation().matrix(), pose_j.rotation().matrix()
         P_k = joint_tangent_cov(marg, k, R_k, bias_key=bkey)
         P_j = joint_tangent_cov(marg, j, R_j, bias_key=bkey)
-        Phi, Q = nodes[4], nodes[5]
+        Phi, Q = nodes[4][:-1], nodes[5][:-1]
         Phi_z = np.zeros((Phi.shape[0], 15, 15))
         Phi_z[:, :9] = Phi
         Phi_z[:, 9:, 9:] = eye6
-        Phi_j_inv = np.linalg.inv(Phi_z[-1])
-        M = Phi_j_inv @ (P_j + Q[-1]) @ Phi_j_inv.T
-        P_f = Phi @ P_k @ np.transpose(Phi, (0, 2, 1)) + Q[:, :9, :9]
-        P_b = (Phi_z @ M @ np.transpose(Phi_z, (0, 2, 1)) - Q)[:, :9, :9]
-        R_n = np.asarray(nodes[1])
-        p_n = np.asarray(nodes[2])
-        s_f = _node_sigmas(nav.frame, R_n, p_n, P_f)
-        s_b = _node_sigmas(nav.frame, R_n, p_n, P_b)
-        ok = np.isfinite(s_b) & (s_b > 0)
-        s_n = np.where(ok, np.minimum(s_f, s_b), s_f)
-        s_n[-1] = _node_sigmas(nav.frame, R_j[None], np.asarray(pose_j.translation(), float)[None], P_j[None, :9, :9])[0]
-        s_0 = _node_sigmas(nav.frame, R_k[None], np.asarray(pose_k.translation(), float)[None], P_k[None, :9, :9])
+        Phi_j = np.vstack([nodes[4][-1], np.hstack([np.zeros((6, 9)), eye6])])
+        Phi_j_inv = np.linalg.inv(Phi_j)
+        M = Phi_j_inv @ (nodes[5][-1] + P_j) @ Phi_j_inv.T
         n_t.append(np.r_[tk, np.asarray(nodes[0], float)])
-        n_sig.append(np.vstack([s_0, s_n]))
+        n_R.append(np.concatenate([R_k[None], np.asarray(nodes[1][:-1]).reshape(-1, 3, 3), R_j[None]]))
+        n_p.append(np.vstack([np.asarray(pose_k.translation(), float), np.asarray(nodes[2][:-1]).reshape(-1, 3),
+                              np.asarray(pose_j.translation(), float)]))
+        n_Pf.append(np.concatenate([P_k[None, :9, :9], Phi @ P_k @ np.transpose(Phi, (0, 2, 1)) + Q[:, :9, :9],
+                                    P_j[None, :9, :9]]))
+        n_Pb.append(np.concatenate([P_k[None, :9, :9], (Phi_z @ M @ np.transpose(Phi_z, (0, 2, 1)) - Q)[:, :9, :9],
+                                    P_j[None, :9, :9]]))
+        n_exact.append(np.r_[True, np.zeros(Phi.shape[0], bool), True])
     if not t_r:
         return None
     t_all = np.concatenate(t_r)
     out = trajectory_frame(nav.frame, t_all, np.concatenate(R_r), np.concatenate(p_r), np.concatenate(v_r))
-    out[SIGMA_COLUMNS] = _interp_sigmas(t_all, np.concatenate(n_t), np.vstack(n_sig))
+    R_n, p_n = np.concatenate(n_R), np.concatenate(n_p)
+    s_f = _node_sigmas(nav.frame, R_n, p_n, np.concatenate(n_Pf))
+    s_b = _node_sigmas(nav.frame, R_n, p_n, np.concatenate(n_Pb))
+    ok = np.isfinite(s_b) & (s_b > 0) & ~np.concatenate(n_exact)[:, None]
+    out[SIGMA_COLUMNS] = _interp_sigmas(t_all, np.concatenate(n_t), np.where(ok, np.minimum(s_f, s_b), s_f))
     return out
 
 
