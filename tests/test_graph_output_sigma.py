@@ -32,10 +32,10 @@ COMPONENTS = ["pos_n", "pos_e", "pos_d", "vel_n", "vel_e", "vel_u", "roll", "pit
 RTOL_SAME = 1e-12
 #: a sigma may fall by this much from one row to the next inside an outage interval (round-off only) [m]
 ATOL_MONOTONE_M = 1e-9
-#: graph vs EKF position/velocity sigma in the outage. Both start from marginals of the same data and propagate the
+#: graph vs EKF position/velocity/attitude sigma in the outage. Both start from marginals of the same data and propagate the
 #: same IMU noise densities, but the EKF models the bias as Gauss-Markov and discretises F at ekf.cov_interval_s,
 #: the graph uses a bias random walk of the same driving density and GTSAM's preintegration covariance; over 30 s
-#: (τ_bias ≫ 30 s) these differ by a few per cent (measured: ratio 0.995-1.030 at the rows, within-interval
+#: (τ_bias ≫ 30 s) these differ by a few per cent (measured: ratio 0.995-1.031 at the rows, within-interval
 #: growth 1.012 on seed 0), the tolerance leaves room for that
 RTOL_EKF_SIGMA = 0.10
 #: the row one IMU step before a measurement-free keyframe vs that keyframe's marginal: the remaining 10 ms of
@@ -138,15 +138,16 @@ def ekf_run(runs):
 
 
 def test_sigma_growth_matches_the_ekf_in_the_outage(runs, ekf_run):
-    """At every IMU row of the outage the filtered position and velocity sigmas equal the EKF's (same noise
-    configuration, same data) within RTOL_EKF_SIGMA, and so does the growth within the keyframe intervals."""
+    """At every IMU row of the outage the filtered position, velocity and attitude sigmas equal the EKF's (same
+    noise configuration, same data) within RTOL_EKF_SIGMA, and so does the position sigma's growth within the
+    keyframe intervals."""
     data, sol, _ = runs[0]
     g, e = sol.traj, ekf_run.traj
     common, ig, ie = np.intersect1d(np.round(g[S.T].to_numpy(), 6), np.round(e[S.T].to_numpy(), 6),
                                     return_indices=True)
     sel = (common > OUTAGE[0]) & (common < OUTAGE[1])
     assert sel.sum() > 0.9 * (OUTAGE[1] - OUTAGE[0]) / IMU_DT_S
-    for cols in (S.POS_SIGMA, S.VEL_SIGMA):
+    for cols in (S.POS_SIGMA, S.VEL_SIGMA, S.ATT_SIGMA):           # same columns, frames and Euler convention
         sg, se = g[cols].to_numpy()[ig][sel], e[cols].to_numpy()[ie][sel]
         ratio = sg / se
         assert np.all(np.abs(ratio - 1.0) <= RTOL_EKF_SIGMA), f"{cols}: graph/EKF sigma {ratio.min():.3f}..{ratio.max():.3f}"

@@ -429,8 +429,10 @@ class _State:
 
 @dataclass
 class _ImuOut:
-    """IMU-rate output of the causal pass (``graph.output = "imu"``): rows strictly between keyframes and the
-    sigma nodes (keyframe joint marginals and propagated covariances, NavState tangent [rot_b, pos_b, vel_b])."""
+    """IMU-rate output of the causal pass (``graph.output = "imu"``): the predicted state at every IMU sub-step
+    (``at_key`` = row indices of the predictions at keyframe times, which the output replaces by the keyframes)
+    and the sigma nodes (keyframe joint marginals and propagated covariances, NavState tangent [rot_b, pos_b,
+    vel_b]). ``io["t"]`` etc. read the rows as the former dict did (:mod:`fgnav.replay`)."""
 
     t: list = field(default_factory=list)
     R: list = field(default_factory=list)
@@ -442,6 +444,10 @@ class _ImuOut:
     node_P9: list = field(default_factory=list)
     P_start: np.ndarray | None = None                    # (15, 15) joint marginal of the newest keyframe
     intervals: list = field(default_factory=list)        # (k, params, f_c, w, dts, t_ends) to re-integrate
+    at_key: list = field(default_factory=list)
+
+    def __getitem__(self, key: str) -> list:
+        return getattr(self, key)
 
 
 @dataclass
@@ -1245,6 +1251,7 @@ class GraphNavigator:
         output rows and sigma nodes: keyframe k's joint marginal propagated (:func:`integrate_interval`)."""
         io = self.res.imu_out
         rows, nodes = integrate_interval(pim, nav0, bias_lin, f_c, w, dts, t_ends, node_every)
+        io.at_key.append(len(io.t) + len(rows[0]) - 1)
         io.t.extend(rows[0])
         io.R.extend(rows[1])
         io.p.extend(rows[2])
@@ -1590,6 +1597,11 @@ def joint_tangent_cov(src, k: int, R_t_b: np.ndarray, bias_key: int | None = Non
     """
     bias_key = B(k) if bias_key is None else bias_key
     P = np.asarray(src.jointMarginalCovariance(gtsam.KeyVector([X(k), V(k), bias_key])).fullMatrix(), float)
+    return _to_tangent(P, R_t_b, bias_scale)
+
+
+def _to_tangent(P: np.ndarray, R_t_b: np.ndarray, bias_scale: np.ndarray | None = None) -> np.ndarray:
+    """(15, 15) covariance of (x, v in ``t``, bias) -> (NavState tangent [rot_b, pos_b, vel_b], scaled bias)."""
     T = np.eye(15)
     T[6:9, 6:9] = np.asarray(R_t_b, float).T
     if bias_scale is not None:
@@ -1611,7 +1623,7 @@ def integrate_interval(pim, nav0, bias, f_c: np.ndarray, w: np.ndarray, dts: np.
 
     Returns
     -------
-    rows : (t, R_t_b, p_t, v_t) lists for the sub-steps before the last one (the last is the keyframe's row)
+    rows : (t, R_t_b, p_t, v_t) lists, one per sub-step (the last one at the next keyframe's time)
     nodes : (t, R_t_b, p_t, v_t, Phi (n, 9, 15), Q (n, 15, 15)) at the node sub-steps: the prediction's Jacobian
         [∂nav/∂nav0, ∂nav/∂bias] (NavState tangent [rot_b, pos_b, vel_b]) and ``preintMeasCov`` (GTSAM's
         covariance of the IMU factor's error, bias block zero without the combined bias random walk), so that
@@ -1628,18 +1640,18 @@ def integrate_interval(pim, nav0, bias, f_c: np.ndarray, w: np.ndarray, dts: np.
         integrate(f_c[i], w[i], float(dts[i]))
         is_node = i == m - 1 or (i + 1) % node_every == 0
         nav = predict(nav0, bias, H1, H2) if is_node else predict(nav0, bias)
-        R, p, v = nav.attitude().matrix(), nav.position(), nav.velocity()
-        if i < m - 1:
-            R_r.append(R)
-            p_r.append(p)
-            v_r.append(v)
+        Mx = nav.matrix()                      # [[R, p, v], [0, 1, 0], [0, 0, 1]]: one call instead of three
+        R, p, v = Mx[:3, :3], Mx[:3, 3], Mx[:3, 4]
+        R_r.append(R)
+        p_r.append(p)
+        v_r.append(v)
         if is_node:
             C = pim.preintMeasCov()
             Q = np.zeros((15, 15))
             Q[:C.shape[0], :C.shape[0]] = C
             for lst, x in zip(nodes, (float(t_ends[i]), R, p, v, np.hstack([H1, H2]), Q)):
                 lst.append(x)
-    rows = (np.asarray(t_ends[:-1], float).tolist(), R_r, p_r, v_r)
+    rows = (np.asarray(t_ends, float).tolist(), R_r, p_r, v_r)
     return rows, nodes[:4] + (np.asarray(nodes[4]).reshape(-1, 9, 15), np.asarray(nodes[5]).reshape(-1, 15, 15))
 
 
@@ -1695,9 +1707,15 @@ def _filtered_solution(nav: GraphNavigator, res: _Causal, backend: str) -> pd.Da
     io = res.imu_out
     if io is None or not io.t:
         return kf
-    rows = trajectory_frame(nav.frame, io.t, io.R, io.p, io.v)
+    keep = np.ones(len(io.t), bool)
+    keep[io.at_key] = False                      # the predictions at keyframe times: the keyframe rows instead
+    if not keep.any():
+        return kf
+    idx = np.flatnonzero(keep)
+    t = np.asarray(io.t, float)[idx]
+    rows = trajectory_frame(nav.frame, t, np.asarray(io.R)[idx], np.asarray(io.p)[idx], np.asarray(io.v)[idx])
     sig = _node_sigmas(nav.frame, io.node_R, io.node_p, io.node_P9)
-    rows[SIGMA_COLUMNS] = _interp_sigmas(np.asarray(io.t, float), np.asarray(io.node_t, float), sig)
+    rows[SIGMA_COLUMNS] = _interp_sigmas(t, np.asarray(io.node_t, float), sig)
     return _merge_rows(kf, rows)
 
 
@@ -1752,17 +1770,21 @@ def _imu_rate_smoothed(nav: GraphNavigator, est: gtsam.Values, marg) -> pd.DataF
         d_th = log_so3(pose_j.rotation().matrix() @ R_fj.T)
         d_p = np.asarray(pose_j.translation(), float) - p_fj
         d_v = np.asarray(est.atVector(V(j)), float) - v_fj
-        if rows[0]:
-            t_rows = np.asarray(rows[0], float)
+        if len(rows[0]) > 1:                       # all but the last (the keyframe j's row)
+            t_rows = np.asarray(rows[0][:-1], float)
             a = ((t_rows - tk) / (tj - tk))[:, None]
             t_r.append(t_rows)
-            R_r.append(exp_so3(a * d_th) @ np.asarray(rows[1]))
-            p_r.append(np.asarray(rows[2]) + a * d_p)
-            v_r.append(np.asarray(rows[3]) + a * d_v)
+            R_r.append(exp_so3(a * d_th) @ np.asarray(rows[1][:-1]))
+            p_r.append(np.asarray(rows[2][:-1]) + a * d_p)
+            v_r.append(np.asarray(rows[3][:-1]) + a * d_v)
         # sigma nodes: k's marginal, forward/backward inside, j's marginal at the end
         R_k, R_j = pose_k.rotation().matrix(), pose_j.rotation().matrix()
-        P_k = joint_tangent_cov(marg, k, R_k, bias_key=bkey)
-        P_j = joint_tangent_cov(marg, j, R_j, bias_key=bkey)
+        # one joint marginal of (x_k, v_k, bias, x_j, v_j) for both ends
+        P_kj = np.asarray(marg.jointMarginalCovariance(gtsam.KeyVector([X(k), V(k), bkey, X(j), V(j)]))
+                          .fullMatrix(), float)
+        i_j = np.r_[15:24, 9:15]
+        P_k = _to_tangent(P_kj[:15, :15], R_k)
+        P_j = _to_tangent(P_kj[np.ix_(i_j, i_j)], R_j)
         Phi, Q = nodes[4][:-1], nodes[5][:-1]
         Phi_z = np.zeros((Phi.shape[0], 15, 15))
         Phi_z[:, :9] = Phi
