@@ -197,3 +197,34 @@ def test_normalised_error_rms_of_the_imu_rows_is_between_half_and_two(runs, whic
     rms = np.sqrt(np.mean(np.vstack(z) ** 2, axis=0))
     bad = {c: round(float(r), 2) for c, r in zip(COMPONENTS, rms) if not 0.5 <= r <= 2.0}
     assert not bad, f"{which}: rms(error/sigma) of the IMU rows outside [0.5, 2]: {bad}"
+
+
+#: the Brownian-bridge variance is reproduced to round-off [-]
+RTOL_BRIDGE = 1e-9
+
+
+def test_smoothed_interval_covariance_is_the_brownian_bridge_for_a_random_walk():
+    """bridge_cov on a pure random walk (A = I, no bias coupling, Q(t) = q t I) with both keyframes known exactly
+    gives the Brownian-bridge variance q t (T − t) / T; with independent uncertain keyframes (P_k, P_j) it adds
+    P_k (1 − t/T)² + P_j (t/T)²."""
+    from fgnav.backends.graph import bridge_cov
+    T_s, q = 1.0, 0.04
+    t = np.linspace(0.1, 1.0, 10)                       # nodes, the last at the end keyframe
+    Phi = np.zeros((t.size, 9, 15))
+    Phi[:, :, :9] = np.eye(9)
+    Q = np.zeros((t.size, 15, 15))
+    Q[:, :9, :9] = q * t[:, None, None] * np.eye(9)
+    P = bridge_cov(Phi, Q, np.zeros((24, 24)))
+    ti = t[:-1]
+    np.testing.assert_allclose(np.diagonal(P, axis1=1, axis2=2), np.repeat((q * ti * (T_s - ti) / T_s)[:, None], 9, 1),
+                               rtol=RTOL_BRIDGE)
+    # independent keyframe uncertainties P_k = a I, P_j = c I and the same random walk: the conditional mean
+    # weights them by (1 − t/T) and t/T, plus the bridge variance
+    a, c = 0.3, 0.7
+    P_kj = np.zeros((24, 24))
+    P_kj[:9, :9] = a * np.eye(9)
+    P_kj[15:, 15:] = c * np.eye(9)
+    P = bridge_cov(Phi, Q, P_kj)
+    u = ti / T_s
+    want = (1 - u) ** 2 * a + u**2 * c + q * ti * (T_s - ti) / T_s
+    np.testing.assert_allclose(np.diagonal(P, axis1=1, axis2=2), np.repeat(want[:, None], 9, 1), rtol=RTOL_BRIDGE)

@@ -92,7 +92,9 @@ IMU-rate output (``graph.output = "imu"``; filtered, smoothed and batch alike)
     and the sigmas are interpolated linearly between nodes. Filtered rows use the causal marginal (a causal
     prediction; the row just before a keyframe is its pre-update prediction). Smoothed and batch rows integrate
     from the smoothed keyframe and end on the next one (:func:`_imu_rate_smoothed`); their sigmas are the
-    smaller of the forward-propagated and the backward-propagated smoothed keyframe marginals.
+    fixed-interval combination of the two neighbouring smoothed keyframes: the conditional of the state between
+    two keyframes given both (no measurement acts in between) averaged over their joint smoothed marginal
+    (:func:`bridge_cov`).
 Failures
     IMU values are checked first (:func:`fgnav.schema.check_imu_for_run`: non-finite values are an
     :class:`fgnav.schema.InputError` naming the column and row; gaps longer than ``schema.IMU_BRIDGE_MAX_S`` an
@@ -1727,20 +1729,38 @@ def _smoothed_frame(nav: GraphNavigator, est: gtsam.Values, Pp, Pv, marg) -> pd.
     return kf if rows is None else _merge_rows(kf, rows)
 
 
+def bridge_cov(Phi: np.ndarray, Q: np.ndarray, P_kj: np.ndarray) -> np.ndarray:
+    """Smoothed covariances (n - 1, 9, 9) at the nodes inside a measurement-free keyframe interval k → j.
+
+    Linearised model (NavState tangent, bias b constant over the interval): nav(t) = A_t nav_k + G_t b + u_t,
+    nav_j = A_j nav_k + G_j b + u_j with u_j = A_{j,t} u_t + r_t, A_{j,t} = A_j A_t⁻¹, Cov u_t = Q_t, r_t ⟂ u_t.
+    No measurement acts between the keyframes, so given (nav_k, b, nav_j) the state at t is independent of all
+    data: the fixed-interval (Brownian-bridge) conditional E = A_t nav_k + G_t b + K (nav_j − A_j nav_k − G_j b),
+    K = Q_t A_{j,t}ᵀ Q_j⁻¹, covariance Q_t − K A_{j,t} Q_t; averaged over the smoothed joint marginal P_kj of
+    (nav_k, b, nav_j): P(t) = L P_kj Lᵀ + Q_t − K A_{j,t} Q_t with L = [A_t − K A_j, G_t − K G_j, K]. It equals
+    P_k at t_k and P_j at t_j.
+
+    Phi (n, 9, 15), Q (n, 15, 15): :func:`integrate_interval`'s nodes (the last at t_j); P_kj (24, 24) in the
+    order [nav_k, b, nav_j].
+    """
+    A, G, Qn = Phi[:-1, :, :9], Phi[:-1, :, 9:], Q[:-1, :9, :9]
+    A_j, G_j, Q_j = Phi[-1, :, :9], Phi[-1, :, 9:], Q[-1, :9, :9]
+    A_jt = A_j @ np.linalg.inv(A)
+    K = np.transpose(np.linalg.solve(Q_j, A_jt @ Qn), (0, 2, 1))          # Q_t A_jtᵀ Q_j⁻¹ (Q symmetric)
+    L = np.concatenate([A - K @ A_j, G - K @ G_j, K], axis=2)
+    P = L @ P_kj @ np.transpose(L, (0, 2, 1)) + Qn - K @ A_jt @ Qn
+    return 0.5 * (P + np.transpose(P, (0, 2, 1)))
+
+
 def _imu_rate_smoothed(nav: GraphNavigator, est: gtsam.Values, marg) -> pd.DataFrame | None:
     """IMU rows between smoothed keyframes k and j = k + 1, with sigmas (module docstring, *IMU-rate output*).
 
     State: the IMU integrated from the smoothed x_k, v_k with the interval's smoothed bias (b_k; with scale
     factors e_j), plus the share (t − t_k)/(t_j − t_k) of the prediction's mismatch with the smoothed x_j, v_j
     (world-frame rotation, position and velocity), so that the rows end on the smoothed keyframe.
-    Covariance at a sigma node t: the smaller (per sigma) of the forward propagation of k's smoothed joint
-    marginal, P_f = Φ(t) P_k Φ(t)ᵀ + Q(t), and the backward propagation of j's, P_b = Φ(t) M Φ(t)ᵀ − Q(t) with
-    M = Φ_j⁻¹ (P_j + Q_j) Φ_j⁻ᵀ (linear model z_j = Φ_{j,t} z(t) + w(t, j), Φ_{j,t} = Φ_j Φ(t)⁻¹,
-    Cov w(t, j) = Q_j − Φ_{j,t} Q(t) Φ_{j,t}ᵀ; Φ, Q the 15-dimensional [nav, bias] transition and
-    preintegration covariance of :func:`integrate_interval`, the bias constant over the interval). Each one-sided propagation ignores what the other keyframe knows about the
-    interval's IMU noise, so each over-states the smoothed covariance; the smaller is the tighter bound. At the
-    keyframes the sigmas are exactly their smoothed marginals (the forward propagation starts from P_k, the
-    backward one ends on P_j).
+    Covariance at a sigma node: the fixed-interval combination of the two smoothed keyframes (:func:`bridge_cov`,
+    from one joint marginal of (x_k, v_k, bias, x_j, v_j) per interval); at the keyframes exactly their smoothed
+    marginals.
     """
     res = nav.res
     io = res.imu_out
@@ -1749,10 +1769,8 @@ def _imu_rate_smoothed(nav: GraphNavigator, est: gtsam.Values, marg) -> pd.DataF
     t_key = res.t_key
     node_every = max(1, int(round(SIGMA_NODE_S / float(np.median(np.diff(nav.data.imu[S.T].to_numpy(float)))))))
     t_r, R_r, p_r, v_r = [], [], [], []
-    # sigma nodes of every interval: time, state, forward and backward covariance; ``exact`` = a keyframe's own
-    # marginal (P_f = P_b), converted to sigmas together at the end
-    n_t, n_R, n_p, n_Pf, n_Pb, n_exact = [], [], [], [], [], []
-    eye6 = np.eye(6)
+    # sigma nodes of every interval (time, state, covariance), converted to sigmas together at the end
+    n_t, n_R, n_p, n_P = [], [], [], []
     for k, params, f_c, w, dts, t_ends in io.intervals:
         j = k + 1
         if not (est.exists(X(k)) and est.exists(X(j))):
@@ -1777,39 +1795,26 @@ def _imu_rate_smoothed(nav: GraphNavigator, est: gtsam.Values, marg) -> pd.DataF
             R_r.append(exp_so3(a * d_th) @ np.asarray(rows[1][:-1]))
             p_r.append(np.asarray(rows[2][:-1]) + a * d_p)
             v_r.append(np.asarray(rows[3][:-1]) + a * d_v)
-        # sigma nodes: k's marginal, forward/backward inside, j's marginal at the end
+        # one joint marginal of (x_k, v_k, bias, x_j, v_j) for both ends and the bridge between them
         R_k, R_j = pose_k.rotation().matrix(), pose_j.rotation().matrix()
-        # one joint marginal of (x_k, v_k, bias, x_j, v_j) for both ends
         P_kj = np.asarray(marg.jointMarginalCovariance(gtsam.KeyVector([X(k), V(k), bkey, X(j), V(j)]))
                           .fullMatrix(), float)
-        i_j = np.r_[15:24, 9:15]
-        P_k = _to_tangent(P_kj[:15, :15], R_k)
-        P_j = _to_tangent(P_kj[np.ix_(i_j, i_j)], R_j)
-        Phi, Q = nodes[4][:-1], nodes[5][:-1]
-        Phi_z = np.zeros((Phi.shape[0], 15, 15))
-        Phi_z[:, :9] = Phi
-        Phi_z[:, 9:, 9:] = eye6
-        Phi_j = np.vstack([nodes[4][-1], np.hstack([np.zeros((6, 9)), eye6])])
-        Phi_j_inv = np.linalg.inv(Phi_j)
-        M = Phi_j_inv @ (nodes[5][-1] + P_j) @ Phi_j_inv.T
+        T = np.eye(24)
+        T[6:9, 6:9] = R_k.T
+        T[21:24, 21:24] = R_j.T
+        P_kj = T @ P_kj @ T.T                     # NavState tangents of both ends, [nav_k, b, nav_j]
         n_t.append(np.r_[tk, np.asarray(nodes[0], float)])
         n_R.append(np.concatenate([R_k[None], np.asarray(nodes[1][:-1]).reshape(-1, 3, 3), R_j[None]]))
         n_p.append(np.vstack([np.asarray(pose_k.translation(), float), np.asarray(nodes[2][:-1]).reshape(-1, 3),
                               np.asarray(pose_j.translation(), float)]))
-        n_Pf.append(np.concatenate([P_k[None, :9, :9], Phi @ P_k @ np.transpose(Phi, (0, 2, 1)) + Q[:, :9, :9],
-                                    P_j[None, :9, :9]]))
-        n_Pb.append(np.concatenate([P_k[None, :9, :9], (Phi_z @ M @ np.transpose(Phi_z, (0, 2, 1)) - Q)[:, :9, :9],
-                                    P_j[None, :9, :9]]))
-        n_exact.append(np.r_[True, np.zeros(Phi.shape[0], bool), True])
+        n_P.append(np.concatenate([P_kj[None, :9, :9], bridge_cov(nodes[4], nodes[5], P_kj),
+                                   P_kj[None, 15:, 15:]]))
     if not t_r:
         return None
     t_all = np.concatenate(t_r)
     out = trajectory_frame(nav.frame, t_all, np.concatenate(R_r), np.concatenate(p_r), np.concatenate(v_r))
-    R_n, p_n = np.concatenate(n_R), np.concatenate(n_p)
-    s_f = _node_sigmas(nav.frame, R_n, p_n, np.concatenate(n_Pf))
-    s_b = _node_sigmas(nav.frame, R_n, p_n, np.concatenate(n_Pb))
-    ok = np.isfinite(s_b) & (s_b > 0) & ~np.concatenate(n_exact)[:, None]
-    out[SIGMA_COLUMNS] = _interp_sigmas(t_all, np.concatenate(n_t), np.where(ok, np.minimum(s_f, s_b), s_f))
+    sig = _node_sigmas(nav.frame, np.concatenate(n_R), np.concatenate(n_p), np.concatenate(n_P))
+    out[SIGMA_COLUMNS] = _interp_sigmas(t_all, np.concatenate(n_t), sig)
     return out
 
 
