@@ -429,27 +429,46 @@ class _State:
     sf: np.ndarray | None = None          # scale factors [acc, gyro] (6,) [-] when estimated
 
 
-@dataclass
 class _ImuOut:
     """IMU-rate output of the causal pass (``graph.output = "imu"``): the predicted state at every IMU sub-step
     (``at_key`` = row indices of the predictions at keyframe times, which the output replaces by the keyframes)
     and the sigma nodes (keyframe joint marginals and propagated covariances, NavState tangent [rot_b, pos_b,
-    vel_b]). ``io["t"]`` etc. read the rows as the former dict did (:mod:`fgnav.replay`)."""
+    vel_b]).
 
-    t: list = field(default_factory=list)
-    R: list = field(default_factory=list)
-    p: list = field(default_factory=list)
-    v: list = field(default_factory=list)
-    node_t: list = field(default_factory=list)
-    node_R: list = field(default_factory=list)
-    node_p: list = field(default_factory=list)
-    node_P9: list = field(default_factory=list)
-    P_start: np.ndarray | None = None                    # (15, 15) joint marginal of the newest keyframe
-    intervals: list = field(default_factory=list)        # (k, params, f_c, w, dts, t_ends) to re-integrate
-    at_key: list = field(default_factory=list)
+    The rows live in growing arrays (about 130 bytes per row); ``t``, ``R``, ``p``, ``v`` are views of the filled
+    part, ``io["t"]`` etc. read them as the former dict of lists did (:mod:`fgnav.replay`).
+    """
 
-    def __getitem__(self, key: str) -> list:
-        return getattr(self, key)
+    def __init__(self) -> None:
+        self.n = 0
+        self._buf = {"t": np.empty(0), "R": np.empty((0, 3, 3)), "p": np.empty((0, 3)), "v": np.empty((0, 3))}
+        self.node_t: list = []
+        self.node_R: list = []
+        self.node_p: list = []
+        self.node_P9: list = []
+        self.P_start: np.ndarray | None = None          # (15, 15) joint marginal of the newest keyframe
+        self.intervals: list = []                       # (k, params, f_c, w, dts, t_ends) to re-integrate
+        self.at_key: list = []
+
+    def extend(self, t, R, p, v) -> None:
+        m = len(t)
+        if self.n + m > self._buf["t"].shape[0]:
+            cap = max(2 * self._buf["t"].shape[0], self.n + m, 1024)
+            for key, arr in self._buf.items():
+                grown = np.empty((cap,) + arr.shape[1:])
+                grown[:self.n] = arr[:self.n]
+                self._buf[key] = grown
+        for key, x in zip(("t", "R", "p", "v"), (t, R, p, v)):
+            self._buf[key][self.n:self.n + m] = x
+        self.n += m
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self._buf[key][:self.n]
+
+    t = property(lambda self: self["t"])
+    R = property(lambda self: self["R"])
+    p = property(lambda self: self["p"])
+    v = property(lambda self: self["v"])
 
 
 @dataclass
@@ -1253,11 +1272,8 @@ class GraphNavigator:
         output rows and sigma nodes: keyframe k's joint marginal propagated (:func:`integrate_interval`)."""
         io = self.res.imu_out
         rows, nodes = integrate_interval(pim, nav0, bias_lin, f_c, w, dts, t_ends, node_every)
-        io.at_key.append(len(io.t) + len(rows[0]) - 1)
-        io.t.extend(rows[0])
-        io.R.extend(rows[1])
-        io.p.extend(rows[2])
-        io.v.extend(rows[3])
+        io.at_key.append(io.n + len(rows[0]) - 1)
+        io.extend(*rows)
         Phi, Q = nodes[4], nodes[5]
         P9 = Phi @ io.P_start @ np.transpose(Phi, (0, 2, 1)) + Q[:, :9, :9]
         io.node_t.extend(nodes[0])
@@ -1687,6 +1703,17 @@ def _interp_sigmas(t_rows: np.ndarray, t_nodes: np.ndarray, sig_nodes: np.ndarra
     return (1.0 - a) * sig_nodes[j] + a * sig_nodes[j + 1]
 
 
+#: IMU rows converted at a time by :func:`_rows_frame` (bounds the temporaries, as the EKF's ``TRAJ_CHUNK``)
+ROWS_CHUNK = 50_000
+
+
+def _rows_frame(frame: LocalFrame, t_s, R_t_b, p_t, v_t) -> pd.DataFrame:
+    """:func:`trajectory_frame` without covariances, in chunks of :data:`ROWS_CHUNK` rows."""
+    parts = [trajectory_frame(frame, t_s[i:i + ROWS_CHUNK], R_t_b[i:i + ROWS_CHUNK], p_t[i:i + ROWS_CHUNK],
+                              v_t[i:i + ROWS_CHUNK]) for i in range(0, len(t_s), ROWS_CHUNK)]
+    return parts[0] if len(parts) == 1 else pd.concat(parts, ignore_index=True)
+
+
 def _merge_rows(kf: pd.DataFrame, rows: pd.DataFrame) -> pd.DataFrame:
     """Keyframe rows and the IMU rows between them in time order, column ``keyframe`` (True on keyframe rows);
     the keyframe-only columns (bias, scale factors) carried forward from the keyframe the rows were integrated
@@ -1707,15 +1734,15 @@ def _filtered_solution(nav: GraphNavigator, res: _Causal, backend: str) -> pd.Da
     kf = trajectory_frame(nav.frame, t_key, res.filt_R, res.filt_p, res.filt_v, res.filt_P_pose, res.filt_P_vel,
                           res.filt_bias, res.filt_sf if nav.sf_on else None)
     io = res.imu_out
-    if io is None or not io.t:
+    if io is None or io.n == 0:
         return kf
-    keep = np.ones(len(io.t), bool)
+    keep = np.ones(io.n, bool)
     keep[io.at_key] = False                      # the predictions at keyframe times: the keyframe rows instead
     if not keep.any():
         return kf
     idx = np.flatnonzero(keep)
-    t = np.asarray(io.t, float)[idx]
-    rows = trajectory_frame(nav.frame, t, np.asarray(io.R)[idx], np.asarray(io.p)[idx], np.asarray(io.v)[idx])
+    t = io.t[idx]
+    rows = _rows_frame(nav.frame, t, io.R[idx], io.p[idx], io.v[idx])
     sig = _node_sigmas(nav.frame, io.node_R, io.node_p, io.node_P9)
     rows[SIGMA_COLUMNS] = _interp_sigmas(t, np.asarray(io.node_t, float), sig)
     return _merge_rows(kf, rows)
@@ -1812,7 +1839,7 @@ def _imu_rate_smoothed(nav: GraphNavigator, est: gtsam.Values, marg) -> pd.DataF
     if not t_r:
         return None
     t_all = np.concatenate(t_r)
-    out = trajectory_frame(nav.frame, t_all, np.concatenate(R_r), np.concatenate(p_r), np.concatenate(v_r))
+    out = _rows_frame(nav.frame, t_all, np.concatenate(R_r), np.concatenate(p_r), np.concatenate(v_r))
     sig = _node_sigmas(nav.frame, np.concatenate(n_R), np.concatenate(n_p), np.concatenate(n_P))
     out[SIGMA_COLUMNS] = _interp_sigmas(t_all, np.concatenate(n_t), sig)
     return out
