@@ -228,3 +228,40 @@ def test_smoothed_interval_covariance_is_the_brownian_bridge_for_a_random_walk()
     u = ti / T_s
     want = (1 - u) ** 2 * a + u**2 * c + q * ti * (T_s - ti) / T_s
     np.testing.assert_allclose(np.diagonal(P, axis1=1, axis2=2), np.repeat(want[:, None], 9, 1), rtol=RTOL_BRIDGE)
+
+
+def _assert_rows_have_sigmas(traj, n_keyframes: int) -> None:
+    assert np.all(np.diff(traj[S.T].to_numpy()) > 0)
+    sig = traj[SIGMAS].to_numpy()
+    assert np.all(np.isfinite(sig)) and np.all(sig > 0)
+    assert int(traj["keyframe"].sum()) == n_keyframes
+
+
+def test_scale_factor_variables_and_the_full_smoother_give_sigmas_on_every_row():
+    """With per-keyframe scale factors (effective-bias variables e_k) and one full iSAM2 instead of the fixed lag,
+    every filtered, smoothed and batch row has its sigmas."""
+    data = simulate_drive(duration_s=90.0, seed=3, outages=[(1050.0, 1070.0)], gyro_sf=(3e-4, -2e-4, 1e-4))
+    cfg = _cfg()
+    cfg = replace(cfg, graph=replace(cfg.graph, scale_factors="on", smoother="full"))
+    sol = _run(run_isam2, data, cfg)
+    bat = _run(run_batch, data, replace(cfg, backend="batch"))
+    n = sol.info["n_keyframes"]
+    for traj in (sol.traj, sol.smoothed.traj, bat.traj):
+        _assert_rows_have_sigmas(traj, n)
+        n_imu_after_alignment = (data.imu[S.T].iloc[-1] - sol.alignment_time_s) / IMU_DT_S
+        assert len(traj) >= 0.99 * n_imu_after_alignment                   # every IMU sample
+
+
+def test_a_reinitialised_run_gives_sigmas_on_every_row():
+    """An IMU gap too long to bridge starts a new chain (fgnav.backends.graph, *Divergence*): the rows of both
+    chains carry sigmas, and there is no row between the gap and the new alignment."""
+    from fgnav.sim import faults as F
+    data, fault = F.imu_dropout(simulate_drive(duration_s=120.0, seed=11), 1060.0, duration_s=3.0)
+    sol = _run(run_isam2, data, _cfg())
+    assert sol.info["reinitialisations"] == 1
+    t_new = sol.info["divergences"][0]["t_realigned_s"]
+    n = sol.info["n_keyframes"]
+    for traj in (sol.traj, sol.smoothed.traj):
+        _assert_rows_have_sigmas(traj, n)
+        t = traj[S.T].to_numpy()
+        assert not np.any((t > fault.t_end_s + 1e-6) & (t < t_new - 1e-6))
