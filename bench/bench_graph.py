@@ -133,7 +133,8 @@ def bench_speed(hours: float) -> None:
         ri = _run_child("isam2", path, output="imu")
         print(f"isam2 with graph.output = imu (every IMU row with sigmas, filtered {ri['n_rows']} and smoothed "
               f"{ri['n_rows_smoothed']} rows): total {ri['wall_s']:.1f} s wall / {ri['wall_cpu_s']:.1f} s CPU "
-              f"(causal {ri['causal_s']:.1f} s) vs keyframe output {r['wall_s']:.1f} s / {r['wall_cpu_s']:.1f} s CPU")
+              f"(causal {ri['causal_s']:.1f} s wall / {ri['causal_cpu_s']:.1f} s CPU) vs keyframe output "
+              f"{r['wall_s']:.1f} s / {r['wall_cpu_s']:.1f} s CPU; peak memory {ri['maxrss_mb']:.0f} MB")
         b = _run_child("batch", path)
         print(f"batch: total {b['wall_s']:.1f} s wall / {b['wall_cpu_s']:.1f} s CPU (causal initialisation "
               f"{b['causal_s']:.1f} s + LM and marginals {b['batch_lm_s']:.1f} s wall, {b['batch_cpu_s']:.1f} s CPU) "
