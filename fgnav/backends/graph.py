@@ -1856,6 +1856,8 @@ def _base_info(nav: GraphNavigator, res: _Causal) -> dict:
     info = dict(nav.info)
     info["alignment"] = nav.init.info
     info["n_keyframes"] = len(res.t_key)
+    # rows: "keyframes", or "imu" (every IMU sample, sigmas propagated / bridged between keyframes)
+    info["output"] = "imu" if res.imu_out is not None else "keyframes"
     info["n_factors"] = int(res.graph.size())
     info["factor_counts"] = dict(res.counts)
     info.update(_latency_info(res, np.asarray(res.t_key)))
