@@ -365,29 +365,26 @@ def _empty_rows() -> pd.DataFrame:
 
 def _isam2_stepper(data: Dataset, cfg: Config, initial: InitialState) -> RunLoopStepper:
     """``isam2``: :class:`fgnav.backends.graph.GraphNavigator`'s causal pass; rows = its filtered keyframe output
-    (or, with ``graph.output = "imu"``, its per-IMU-sample output), as :func:`fgnav.backends.graph.run_isam2`."""
+    (or, with ``graph.output = "imu"``, also the IMU rows between keyframes with their propagated sigmas), made by
+    :func:`fgnav.backends.graph.filtered_rows` as in :func:`fgnav.backends.graph.run_isam2`."""
     from .backends import graph  # noqa: PLC0415 (gtsam loads only when the graph backend is used)
 
     nav = graph.GraphNavigator(data, cfg, initial)
-    done = [0]
+    done = [0, 0]   # keyframes and IMU rows emitted so far
 
     def start(gated):
         _with_globals(graph.GraphNavigator.run, iter_epochs=gated)(nav, False)
 
     def new_rows() -> pd.DataFrame:
-        res, a = nav.res, done[0]
-        if res.imu_out is not None:
-            io = res.imu_out
-            n = len(io["t"])
-            frame = (graph.trajectory_frame(nav.frame, io["t"][a:n], io["R"][a:n], io["p"][a:n], io["v"][a:n])
-                     if n > a else _empty_rows())
-        else:
-            n = len(res.filt_P_vel)   # the last list _store_output fills: rows [0, n) are complete
-            frame = (graph.trajectory_frame(nav.frame, res.t_key[a:n], res.filt_R[a:n], res.filt_p[a:n],
-                                            res.filt_v[a:n], res.filt_P_pose[a:n], res.filt_P_vel[a:n],
-                                            res.filt_bias[a:n]) if n > a else _empty_rows())
-        done[0] = n
-        return frame
+        res, (k0, i0) = nav.res, done
+        k1 = len(res.filt_P_vel)   # the last list _store_output fills: keyframes [0, k1) are complete
+        if k1 == k0:
+            return _empty_rows()
+        i1 = 0
+        if res.imu_out is not None:   # IMU rows up to the newest complete keyframe (its prediction included)
+            i1 = int(np.searchsorted(res.imu_out.t, res.t_key[k1 - 1] + _stream.T_EPS_S, side="right"))
+        done[:] = [k1, max(i1, i0)]
+        return graph.filtered_rows(nav, res, slice(k0, k1), slice(i0, max(i1, i0)))
 
     return RunLoopStepper(start, new_rows)
 

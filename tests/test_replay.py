@@ -226,6 +226,22 @@ def test_replayed_isam2_equals_the_batch_filtered_output(drive, batch_isam2):
     assert summary["n_estimates"] == len(est)
 
 
+def test_replayed_isam2_imu_rate_output_equals_the_batch_filtered_output(drive):
+    """graph.output = "imu": the replay emits the keyframes and the IMU rows between them with their propagated
+    sigmas, exactly the rows of run_isam2 (sigmas finite on every row)."""
+    from fgnav.backends.graph import run_isam2
+
+    cfg, data = drive
+    cfg = replace(cfg, graph=replace(cfg.graph, output="imu"))
+    lat = R.LatencyModel(gnss_delay_s=0.1, gnss_jitter_s=0.2, max_delay_s=3.0, seed=5)
+    est, _ = _estimates(list(R.replay(cfg, "isam2", data=data, latency=lat)))
+    batch = run_isam2(data, cfg, False).traj
+    assert len(batch) > 10 * len(data.gnss)          # IMU rate, not keyframes only
+    assert_same_trajectory(est, batch)
+    sig = S.POS_SIGMA + S.VEL_SIGMA + S.ATT_SIGMA
+    assert np.isfinite(est[sig].to_numpy(float)).all() and (est[sig].to_numpy(float) > 0).all()
+
+
 @pytest.mark.parametrize("output", ["gnss", "imu"])
 def test_replayed_ekf_equals_the_batch_filtered_output(drive, output):
     from fgnav.backends.ekf import run as run_ekf

@@ -125,6 +125,7 @@ Graceful stop
 
 from __future__ import annotations
 
+import bisect
 import logging
 import re
 import time
@@ -1730,24 +1731,35 @@ def _merge_rows(kf: pd.DataFrame, rows: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def _filtered_solution(nav: GraphNavigator, res: _Causal, backend: str) -> pd.DataFrame:
-    """Filtered rows: the keyframes with their marginals and, with ``graph.output = "imu"``, the IMU rows between
-    them with the propagated sigmas (module docstring, *IMU-rate output*)."""
-    t_key = np.asarray(res.t_key)
-    kf = trajectory_frame(nav.frame, t_key, res.filt_R, res.filt_p, res.filt_v, res.filt_P_pose, res.filt_P_vel,
-                          res.filt_bias, res.filt_sf if nav.sf_on else None)
+def filtered_rows(nav: GraphNavigator, res: _Causal, keys: slice = slice(None), imu_rows: slice = slice(None)
+                  ) -> pd.DataFrame:
+    """Filtered rows: the keyframes ``keys`` with their marginals and, with ``graph.output = "imu"``, the IMU rows
+    ``imu_rows`` of ``res.imu_out`` between them with the propagated sigmas (module docstring, *IMU-rate output*).
+
+    The whole run by default; :mod:`fgnav.replay` asks for the rows completed since its last call, so that an online
+    replay emits exactly the rows of :func:`run_isam2`.
+    """
+    k0, k1, _ = keys.indices(len(res.t_key))
+    kf = trajectory_frame(nav.frame, np.asarray(res.t_key[k0:k1], float), res.filt_R[k0:k1], res.filt_p[k0:k1],
+                          res.filt_v[k0:k1], res.filt_P_pose[k0:k1], res.filt_P_vel[k0:k1], res.filt_bias[k0:k1],
+                          res.filt_sf[k0:k1] if nav.sf_on else None)
     io = res.imu_out
     if io is None or io.n == 0:
         return kf
-    keep = np.ones(io.n, bool)
-    keep[io.at_key] = False                      # the predictions at keyframe times: the keyframe rows instead
+    i0, i1, _ = imu_rows.indices(io.n)
+    keep = np.ones(max(i1 - i0, 0), bool)
+    at_key = np.asarray(io.at_key, int)
+    keep[at_key[(at_key >= i0) & (at_key < i1)] - i0] = False   # predictions at keyframe times: keyframe rows instead
     if not keep.any():
         return kf
-    idx = np.flatnonzero(keep)
+    idx = i0 + np.flatnonzero(keep)
     t = io.t[idx]
     rows = _rows_frame(nav.frame, t, io.R[idx], io.p[idx], io.v[idx])
-    sig = _node_sigmas(nav.frame, io.node_R, io.node_p, io.node_P9)
-    rows[SIGMA_COLUMNS] = _interp_sigmas(t, np.asarray(io.node_t, float), sig)
+    # the nodes that bracket these rows (the interpolation of a row uses the nodes of its own interval only)
+    j0 = max(bisect.bisect_right(io.node_t, t[0]) - 1, 0)
+    j1 = min(bisect.bisect_right(io.node_t, t[-1]) + 1, len(io.node_t))
+    sig = _node_sigmas(nav.frame, io.node_R[j0:j1], io.node_p[j0:j1], io.node_P9[j0:j1])
+    rows[SIGMA_COLUMNS] = _interp_sigmas(t, np.asarray(io.node_t[j0:j1], float), sig)
     return _merge_rows(kf, rows)
 
 
@@ -1907,7 +1919,7 @@ def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
     info = _base_info(nav, res)
     info["causal_wall_time_s"] = t_causal
     info["causal_cpu_time_s"] = time.process_time() - cpu0
-    traj = _mark_invalid(_filtered_solution(nav, res, "isam2"), nav, info)
+    traj = _mark_invalid(filtered_rows(nav, res), nav, info)
     smoothed = None
     if res.stopped:
         _mark_partial(info, "filtered trajectory to the stop; final smoothing skipped")
@@ -1938,7 +1950,7 @@ def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
     info["causal_cpu_time_s"] = time.process_time() - cpu0
     if res.stopped:
         _mark_partial(info, "causal filtered trajectory to the stop; batch solve skipped")
-        return Solution("batch", _mark_invalid(_filtered_solution(nav, res, "batch"), nav, info),
+        return Solution("batch", _mark_invalid(filtered_rows(nav, res), nav, info),
                         alignment_time_s=nav.init.t_s,
                         innovations=_innovations(res), wall_time_s=time.perf_counter() - tic, info=info)
     cpu1 = time.process_time()
