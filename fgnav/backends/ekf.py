@@ -211,7 +211,7 @@ class Nominal:
         c = self.calib
         return Nominal(self.r.copy(), self.v.copy(), self.q.copy(), self.bg.copy(), self.ba.copy(), self.sg.copy(),
                        self.sa.copy(), self.bg0.copy(), self.ba0.copy(),
-                       Calib(c.lever_arm_b_m.copy(), c.R_v_b.copy(), c.nhc_point_b_m.copy()))
+                       Calib(c.lever_arm_b_m.copy(), c.R_v_b.copy(), c.nhc_point_b_m.copy(), c.gnss_err_w_m.copy()))
 
     @property
     def R_e_b(self) -> np.ndarray:
@@ -238,6 +238,8 @@ class Nominal:
             c.R_v_b = exp_so3(dx[layout.mount]) @ c.R_v_b
         if layout.nhc_point is not None:
             c.nhc_point_b_m = c.nhc_point_b_m + dx[layout.nhc_point]
+        if layout.gnss_err is not None:
+            c.gnss_err_w_m = c.gnss_err_w_m + dx[layout.gnss_err]
 
 
 def _initial(init: InitialState, calib: Calib, cfg: Config, layout: Layout, noise) -> tuple[Nominal, np.ndarray]:
@@ -273,7 +275,17 @@ def _initial(init: InitialState, calib: Calib, cfg: Config, layout: Layout, nois
         P[layout.mount, layout.mount] = np.eye(3) * (cc.mounting_sigma_deg * DEG) ** 2
     if layout.nhc_point is not None:
         P[layout.nhc_point, layout.nhc_point] = np.eye(3) * cc.nhc_point_sigma_m**2
+    if layout.gnss_err is not None:
+        P[layout.gnss_err, layout.gnss_err] = gnss_err_cov_ecef(cfg.aiding.gnss, init.lat_rad, init.lon_rad)
     return nom, P
+
+
+def gnss_err_cov_ecef(gc, lat_rad: float, lon_rad: float) -> np.ndarray:
+    """(3, 3) steady-state covariance Σ of the Gauss-Markov GNSS position error in ECEF [m²]: diag(σ_h², σ_h²,
+    σ_v²) in the local NED axes at (lat, lon) (``aiding.gnss.correlated_sigma_h_m`` / ``_v_m``)."""
+    R_e_n = R_ecef_ned(lat_rad, lon_rad)
+    sig = np.array([gc.correlated_sigma_h_m, gc.correlated_sigma_h_m, gc.correlated_sigma_v_m])
+    return (R_e_n * sig**2) @ R_e_n.T
 
 
 def _H_of(lin, layout: Layout) -> np.ndarray:
@@ -324,12 +336,16 @@ class _Filter:
         ec, gc, cc = cfg.ekf, cfg.aiding.gnss, cfg.aiding.constraints
         self.noise = to_si(cfg.imu)
         calib, self.calib_info = initial_calib(dataset, cfg)
-        self.layout = Layout.build(ec.n_states, gc.estimate_lever_arm, cc.estimate_mounting, cc.estimate_nhc_point)
+        self.layout = Layout.build(ec.n_states, gc.estimate_lever_arm, cc.estimate_mounting, cc.estimate_nhc_point,
+                                   gc.correlated_error)
         self.nom, self.P = _initial(init, calib, cfg, self.layout, self.noise)
         self.qc = qc_diagonal(self.layout, self.noise)
         for sl in (self.layout.lever, self.layout.mount, self.layout.nhc_point):
             if sl is not None:
                 self.qc[sl] = ec.calib_random_walk**2
+        # time-correlated GNSS error: Σ (ECEF) and τ, propagated exactly after the INS kernel (propagate_gnss_err)
+        self.gm_cov = (gnss_err_cov_ecef(gc, init.lat_rad, init.lon_rad) if self.layout.gnss_err is not None
+                       else None)
         self.rts = rts
         self.imu_t, self.imu_w, _ = imu_arrays(dataset)     # for the ZARU's window-mean gyro rate
         self.prev_dth = np.zeros(3)
@@ -367,7 +383,24 @@ class _Filter:
                    seg.dt_s, seg.gyro_radps, seg.acc_mps2, seg.rows, ec.cov_interval_s, ec.coning_sculling,
                    self.prev_dth, self.prev_dv, self.w_ib_b, self.rts, Phi_seg, do_store, store[0], seg.t_s,
                    store[1], store[2], store[3], store[4])
+        if self.gm_cov is not None:
+            self.propagate_gnss_err(float(seg.dt_s.sum()), Phi_seg)
         return Phi_seg if self.rts else None
+
+    def propagate_gnss_err(self, dt_s: float, Phi_seg: np.ndarray) -> None:
+        """Exact first-order Gauss-Markov propagation of the GNSS-error block over ``dt_s`` (Groves 2013 eq. 3.59
+        / 3.60): g ← φ g, Φ_g = φ I, Q_g = (1 − φ²) Σ, φ = exp(−Δt/τ). The INS kernel left the block constant
+        (F and Q zero there, no coupling), so scaling its rows and columns of P by φ and adding Q_g completes
+        Φ P Φᵀ + Q exactly; the block of the segment's Φ (RTS) is scaled likewise."""
+        sl = self.layout.gnss_err
+        phi = float(np.exp(-dt_s / self.cfg.aiding.gnss.correlated_tau_s))
+        c = self.nom.calib
+        c.gnss_err_w_m = c.gnss_err_w_m * phi
+        self.P[sl, :] *= phi
+        self.P[:, sl] *= phi
+        self.P[sl, sl] += (1.0 - phi**2) * self.gm_cov
+        if self.rts:
+            Phi_seg[sl, sl] *= phi
 
     def nav_point(self) -> NavPoint:
         R = self.nom.R_e_b
@@ -789,6 +822,9 @@ def _info(f: _Filter, init: InitialState, stream_info: dict) -> dict:
         info["nhc_point_estimated_b_m"] = nom.calib.nhc_point_b_m.tolist()
         info["nhc_point_sigma_b_m"] = np.sqrt(np.diag(f.P[lay.nhc_point, lay.nhc_point])).tolist()
     info["estimated_installation"] = estimated
+    if lay.gnss_err is not None:
+        lat, lon, _ = ecef_to_lla(nom.r)
+        info["gnss_err_final_ned_m"] = (R_ned_ecef(lat, lon) @ nom.calib.gnss_err_w_m).tolist()
     info["final_P_min_eigenvalue"] = float(np.linalg.eigvalsh(f.P).min())
     return info
 

@@ -58,6 +58,15 @@ Innovations
 GNSS covariance
     Position/velocity factors use the shared measurement's covariance: its NED sigmas, or with
     ``aiding.gnss.full_covariance`` the receiver's full covariance (:func:`fgnav.models.stream.full_covariances_ned`).
+Time-correlated GNSS position error (``aiding.gnss.correlated_error``)
+    The fixes' error is white (the covariance above) plus a first-order Gauss-Markov part g (world frame,
+    steady-state Σ = diag(σ_h², σ_h², σ_v²) in NED, correlation time τ), the EKF's augmented states as graph
+    variables: per fix a Point3 ``g_k`` holding the *apparent lever arm* a_k = l + R̂_kᵀ g_k, so that the GNSS
+    factor is the C++ ``GPSFactorArmCalib(x_k, g_k, z)`` with error p + R a − z = p + R l + g − z (exact up to
+    (R R̂ᵀ − I) g, i.e. the attitude correction times g: millimetres). The Gauss-Markov dynamics between
+    consecutive fixes, g_k − φ g_j ~ N(0, (1 − φ²) Σ) with φ = exp(−Δt/τ) (exact discretisation, Groves 2013
+    eq. 3.59), and the prior g ~ N(0, Σ) at the first fix of a chain are linear in a with R̂ fixed at the keyframe's
+    predicted attitude: ``LinearContainerFactor`` s of exact Jacobian factors (C++, flat cost).
 Installation and lever arm (``estimate_mounting``, ``estimate_nhc_point``, ``estimate_lever_arm``)
     In the causal pass they are graph variables (``m0`` = T_b_v, ``l0``), jointly estimated like the EKF's extra
     states: the NHC factors of :func:`nhc_installation_factor` and the GNSS velocity factors of
@@ -119,7 +128,7 @@ import gtsam
 import numpy as np
 import pandas as pd
 from scipy.stats import chi2
-from gtsam.symbol_shorthand import B, E, L, M, V, X
+from gtsam.symbol_shorthand import B, E, G, L, M, V, X
 from gtsam.symbol_shorthand import S as SF
 
 from .. import runctl
@@ -491,6 +500,16 @@ class GraphNavigator:
         self._sf_d_prev = None
         self._install_hat = None          # causal estimate of (R_v_b, c_b) when the installation is a variable
         self.info["gnss_covariance"] = "full" if cfg.aiding.gnss.full_covariance else "diagonal"
+        gnss_cfg = cfg.aiding.gnss
+        if gnss_cfg.correlated_error and gnss_cfg.estimate_lever_arm:
+            raise ConfigError("aiding.gnss.correlated_error with estimate_lever_arm is not supported by the graph "
+                              "backends (both use the GNSS factor's lever-arm slot)")
+        #: Gauss-Markov GNSS error chain: (k, t_s, R̂_t_b, ĝ_t) of the last fix with a g variable, and the new
+        #: variables' initial values / stamps for the next solver update
+        self._gm_last: tuple | None = None
+        self._gm_keys: set[int] = set()
+        self._extra_values = gtsam.Values()
+        self._extra_stamps: dict = {}
         # divergence handling (module docstring)
         self._t_now = self.init.t_s
         self._t_gnss_ok = self.init.t_s       # last GNSS position that passed the gate (no reset)
@@ -537,9 +556,10 @@ class GraphNavigator:
         sym = gtsam.Symbol(key)
         name = f"{chr(sym.chr())}{sym.index()}"
         what = {"x": "pose", "v": "velocity", "b": "IMU bias", "l": "GNSS lever arm", "e": "effective IMU bias",
-                "s": "IMU scale factors"}.get(chr(sym.chr()), "variable")
+                "s": "IMU scale factors", "g": "GNSS correlated error (apparent lever arm)"}.get(chr(sym.chr()),
+                                                                                                "variable")
         k = sym.index()
-        if chr(sym.chr()) in "xvbes" and k < len(self.res.t_key):
+        if chr(sym.chr()) in "xvbesg" and k < len(self.res.t_key):
             return f"{name} ({what} at t = {self.res.t_key[k]:.3f} s)"
         return f"{name} ({what})"
 
@@ -742,6 +762,7 @@ class GraphNavigator:
         self._store_output(k, solver)
         self._last_zupt_k = -10
         self._last_gnss_height = None
+        self._gm_last = None
         self._sf_d_prev = None
         self._gate_run = {}
         self._reset_times = []
@@ -779,14 +800,22 @@ class GraphNavigator:
                 z_t = fr.world.pos_from_ecef(m.pos_ecef)
                 R_t_ned = fr.R_t_ned(m.lat_rad, m.lon_rad)
                 cov = _ned_cov_t(R_t_ned, m.sigma_ned_m, m.cov_ned_m2)
+                gm = self._gm_predict(t_s, self._R_t_ned0()) if gc.correlated_error else None
                 if P_pos_pred is not None:
                     r = z_t - (pred.pose.translation() + R_hat @ lever)
-                    if not self._gate(kind, r, P_pos_pred + cov):
+                    S_gate = P_pos_pred + cov
+                    if gm is not None:
+                        r = r - gm[0]
+                        S_gate = S_gate + gm[1]
+                    if not self._gate(kind, r, S_gate):
                         self._mark_rejected(first)
                         continue
                 kern = gg.robust_kernel_gnss_pos if gg.robust_kernel_gnss_pos != "default" else gc.robust_kernel
                 model = _robust(kern, gc.robust_k, gtsam.noiseModel.Gaussian.Covariance(cov))
-                if self.res.lever_key is not None:
+                if gm is not None:
+                    self._gm_factors(k, t_s, R_hat, lever, gm[0], graph)
+                    graph.add(gtsam.GPSFactorArmCalib(X(k), G(k), z_t, model))
+                elif self.res.lever_key is not None:
                     graph.add(gtsam.GPSFactorArmCalib(X(k), self.res.lever_key, z_t, model))
                 else:
                     graph.add(gtsam.GPSFactorArm(X(k), z_t, lever, model))
@@ -813,6 +842,15 @@ class GraphNavigator:
                     counts["zupt_rejected_moving"] = counts.get("zupt_rejected_moving", 0) + 1
                     del self.res.innov[first:]          # as the EKF: not a measurement at speed
                     continue
+                # the EKF's chi-square gate on every measurement: a stillness detection while the vehicle creeps
+                # (e.g. reversing at 0.4 m/s into a parking space) contradicts the predicted velocity; no gate-run
+                # reset for constraints (as the EKF)
+                if P_vel_pred is not None and self._chi2:
+                    S_z = P_vel_pred + np.eye(3) * m.sigma_mps**2
+                    if float(pred.vel @ np.linalg.solve(S_z, pred.vel)) > self._chi2[3]:
+                        counts["zupt_gated"] = counts.get("zupt_gated", 0) + 1
+                        self._mark_rejected(first)
+                        continue
                 model = _robust(gg.robust_kernel_zupt, gg.robust_k_constraints,
                                 gtsam.noiseModel.Isotropic.Sigma(3, m.sigma_mps))
                 graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3), model))
@@ -875,6 +913,57 @@ class GraphNavigator:
                 counts[f"ignored_{kind}"] = counts.get(f"ignored_{kind}", 0) + 1
         if zupt_here:
             self._last_zupt_k = k
+
+    def _R_t_ned0(self) -> np.ndarray:
+        """NED axes at the anchor in t (the Gauss-Markov Σ is defined there; over a city they turn by < 1e-3)."""
+        return self.frame.R_t_ned(self.frame.lat0_rad, self.frame.lon0_rad)
+
+    def _gm_sigma_t(self, R_t_ned: np.ndarray) -> np.ndarray:
+        """Steady-state covariance Σ (3, 3) of the Gauss-Markov GNSS error in the frame t [m²]."""
+        gc = self.cfg.aiding.gnss
+        sig = np.array([gc.correlated_sigma_h_m, gc.correlated_sigma_h_m, gc.correlated_sigma_v_m])
+        return (R_t_ned * sig**2) @ R_t_ned.T
+
+    def _gm_predict(self, t_s: float, R_t_ned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted Gauss-Markov GNSS error at ``t_s`` and its covariance in t: (φ ĝ_j, φ² P_j + (1 − φ²) Σ), or
+        (0, Σ) at the first fix of a chain."""
+        Sig = self._gm_sigma_t(R_t_ned)
+        if self._gm_last is None:
+            return np.zeros(3), Sig
+        k_j, t_j, R_j, g_j = self._gm_last
+        phi = float(np.exp(-(t_s - t_j) / self.cfg.aiding.gnss.correlated_tau_s))
+        try:
+            solver = self.res.solver
+            g_j = R_j @ (np.asarray(solver.calculateEstimatePoint3(G(k_j)), float) - self._lever_hat)
+            P_j = R_j @ solver.marginalCovariance(G(k_j)) @ R_j.T
+        except (RuntimeError, IndexError, ValueError):   # already marginalized out of the window
+            P_j = Sig
+        return phi * g_j, phi**2 * P_j + (1.0 - phi**2) * Sig
+
+    def _gm_factors(self, k: int, t_s: float, R_hat: np.ndarray, lever: np.ndarray, g_pred: np.ndarray,
+                    graph: gtsam.NonlinearFactorGraph) -> None:
+        """Variable g_k (apparent lever arm a = l + R̂ᵀ g, module docstring) with its Gauss-Markov prior or the
+        transition factor from the previous fix's variable."""
+        gc = self.cfg.aiding.gnss
+        lever = np.asarray(lever, float)
+        Sig = self._gm_sigma_t(self._R_t_ned0())
+        lin = gtsam.Values()
+        lin.insert(G(k), np.zeros(3))
+        if self._gm_last is None:
+            # g_k = R̂ (a_k − l) ~ N(0, Σ)
+            jf = gtsam.JacobianFactor(G(k), R_hat, R_hat @ lever, gtsam.noiseModel.Gaussian.Covariance(Sig))
+        else:
+            k_j, t_j, R_j, _ = self._gm_last
+            phi = float(np.exp(-(t_s - t_j) / gc.correlated_tau_s))
+            lin.insert(G(k_j), np.zeros(3))
+            # g_k − φ g_j = R̂_k a_k − φ R̂_j a_j − (R̂_k − φ R̂_j) l ~ N(0, (1 − φ²) Σ)
+            jf = gtsam.JacobianFactor(G(k_j), -phi * R_j, G(k), R_hat, (R_hat - phi * R_j) @ lever,
+                                      gtsam.noiseModel.Gaussian.Covariance((1.0 - phi**2) * Sig))
+        graph.add(gtsam.LinearContainerFactor(jf, lin))
+        self._extra_values.insert(G(k), lever + R_hat.T @ g_pred)
+        self._extra_stamps[G(k)] = float(t_s)
+        self._gm_keys.add(k)
+        self._gm_last = (k, float(t_s), R_hat.copy(), np.asarray(g_pred, float).copy())
 
     def nhc_between(self, k: int, dt_s: float, sig_lat: float, sig_vert: float):
         """The NHC between-factor of keyframes (k-1, k) with the current installation estimate."""
@@ -1102,6 +1191,13 @@ class GraphNavigator:
         return res
 
     def _update(self, solver, graph, values, stamps, fixed_lag: bool, k: int) -> None:
+        if self._extra_values.size():
+            values.insert(self._extra_values)
+            stamps.update(self._extra_stamps)
+            self._extra_values, self._extra_stamps = gtsam.Values(), {}
+        if fixed_lag and self._gm_last is not None:
+            # the last correlated-error variable stays in the window until the next fix links to it (GNSS gaps)
+            stamps[G(self._gm_last[0])] = float(self.res.t_key[k])
         tic = time.perf_counter()
         cpu = time.process_time()
         try:
@@ -1200,6 +1296,8 @@ class GraphNavigator:
         d.insert(X(k), st.pose)
         d.insert(V(k), st.vel)
         d.insert(B(k), st.bias)
+        if k in self._gm_keys:
+            d.insert(G(k), solver.calculateEstimatePoint3(G(k)))
         if st.sf is not None:
             d.insert(SF(k), st.sf)
             if k not in self._chain_starts:

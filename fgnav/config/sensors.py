@@ -70,9 +70,19 @@ class GnssAidingConfig:
     #: GNSS position/velocity noise with the receiver's correlations (RTKLIB ``sdne/sdeu/sdun``, ``sdvne/...``)
     #: and the standard deviations above (floors/scales applied); fixes without those columns stay diagonal
     full_covariance: bool = False
+    #: time-correlated GNSS position error (slowly varying single-point biases: atmosphere, orbit/clock, multipath):
+    #: a first-order Gauss-Markov error of the fixes, per local axis north/east (``correlated_sigma_h_m``) and down
+    #: (``correlated_sigma_v_m``), steady-state sigma and correlation time ``correlated_tau_s``, estimated as extra
+    #: EKF states / graph variables; the reported (or floored) covariance stays the white part. Off by default.
+    correlated_error: bool = False
+    correlated_sigma_h_m: float = 1.0
+    correlated_sigma_v_m: float = 2.0
+    correlated_tau_s: float = 60.0
 
     def __post_init__(self):
         check(len(self.lever_arm_b_m) in (0, 3), "aiding.gnss.lever_arm_b_m", "must have 3 elements or be empty")
+        for name in ("correlated_sigma_h_m", "correlated_sigma_v_m", "correlated_tau_s"):
+            check(getattr(self, name) > 0, f"aiding.gnss.{name}", f"must be > 0, got {getattr(self, name)!r}")
         for name in ("pos_sigma_floor_m", "vel_sigma_floor_mps", "pos_sigma_scale", "vel_sigma_scale",
                      "vel_sigma_default_mps", "lever_arm_sigma_m", "robust_k"):
             check(getattr(self, name) > 0, f"aiding.gnss.{name}", f"must be > 0, got {getattr(self, name)!r}")

@@ -17,7 +17,9 @@ BG0     24:27      gyro turn-on bias, random constant (27 states)             ra
 ======  =========  =========================================================  ==============
 
 followed by optional calibration blocks (random constants): LEVER (antenna lever arm, body, m), MOUNT (mounting
-rotation, vehicle frame, rad), NHCP (NHC point, body, m).
+rotation, vehicle frame, rad), NHCP (NHC point, body, m), and GNSSE (time-correlated GNSS position error, world
+frame, m: first-order Gauss-Markov, ``aiding.gnss.correlated_error``; its dynamics do not couple to the INS blocks,
+so the backend propagates it exactly, Φ = e^(−Δt/τ) I, Q = (1 − Φ²) Σ, outside F).
 
 Dynamics (thesis, with f̃ = f + b_a + diag(f) s_a + w_a and ω̃ likewise):
     δṙ = δv
@@ -62,6 +64,7 @@ class Layout:
     ----------
     n_core : 15, 21 or 27
     lever, mount, nhc_point : slices of the calibration blocks, or None when not estimated
+    gnss_err : slice of the time-correlated GNSS position error, or None
     n : total dimension
     """
 
@@ -69,14 +72,16 @@ class Layout:
     lever: slice | None = None
     mount: slice | None = None
     nhc_point: slice | None = None
+    gnss_err: slice | None = None
 
     @staticmethod
-    def build(n_core: int, lever: bool = False, mount: bool = False, nhc_point: bool = False) -> "Layout":
+    def build(n_core: int, lever: bool = False, mount: bool = False, nhc_point: bool = False,
+              gnss_err: bool = False) -> "Layout":
         if n_core not in (15, 21, 27):
             raise ValueError(f"n_core must be 15, 21 or 27, got {n_core}")
         k = n_core
         out = {}
-        for name, on in (("lever", lever), ("mount", mount), ("nhc_point", nhc_point)):
+        for name, on in (("lever", lever), ("mount", mount), ("nhc_point", nhc_point), ("gnss_err", gnss_err)):
             if on:
                 out[name] = slice(k, k + 3)
                 k += 3
@@ -84,7 +89,7 @@ class Layout:
 
     @property
     def n(self) -> int:
-        last = [s.stop for s in (self.lever, self.mount, self.nhc_point) if s is not None]
+        last = [s.stop for s in (self.lever, self.mount, self.nhc_point, self.gnss_err) if s is not None]
         return max([self.n_core] + last)
 
     def columns(self, block: str) -> list[slice]:
@@ -97,7 +102,7 @@ class Layout:
             return [Err.ATT]
         if block == "bg":
             return [Err.BG] + ([Err.BG0] if self.n_core == 27 else [])
-        if block in ("lever", "mount", "nhc_point"):
+        if block in ("lever", "mount", "nhc_point", "gnss_err"):
             s = getattr(self, block)
             return [] if s is None else [s]
         raise KeyError(f"unknown Jacobian block {block!r}")

@@ -22,6 +22,7 @@ Error (perturbation) conventions, identical for every model:
 ``lever``      antenna lever arm error δl_b, body frame                                        [m]
 ``mount``      mounting error δm_v, vehicle frame (left): R_v_b,true = Exp(δm_v) R̂_v_b        [rad]
 ``nhc_point``  NHC point error δc_b, body frame                                               [m]
+``gnss_err``   time-correlated GNSS position error δg_w, world frame: g_true = ĝ + δg_w          [m]
 
 With these, a filter row is ``H = [jac[k] placed in its state columns]``, ``y = residual``, ``R = cov``; a factor's
 error is ``h - z = -residual`` with the same Jacobians.
@@ -74,11 +75,14 @@ class Calib:
     lever_arm_b_m : (3,) GNSS antenna relative to the IMU, body FRD [m]
     R_v_b : (3, 3) IMU body -> vehicle frame (mounting angles)
     nhc_point_b_m : (3,) point where the non-holonomic constraint holds (e.g. rear axle), relative to the IMU [m]
+    gnss_err_w_m : (3,) current estimate of the time-correlated GNSS position error (fix − antenna), world
+        frame [m]; zero when it is not modelled (``aiding.gnss.correlated_error``)
     """
 
     lever_arm_b_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     R_v_b: np.ndarray = field(default_factory=lambda: np.eye(3))
     nhc_point_b_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    gnss_err_w_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
 @dataclass
@@ -112,6 +116,10 @@ def att_jacobian_body(J_att_w: np.ndarray, R_w_b: np.ndarray) -> np.ndarray:
 class GnssPosMeas:
     """GNSS antenna position fix (thesis: loosely-coupled position update with lever arm Δr^e = R_b^e l^b).
 
+    h = p + R_w_b l_b + g_w, with g_w the time-correlated (Gauss-Markov) fix error when a backend models it
+    (``calib.gnss_err_w_m``, Jacobian block ``gnss_err`` = I; Groves 2013 §14.1.4 / §3.4.3: a correlated
+    measurement error estimated as augmented states); the covariance is the white part.
+
     Attributes
     ----------
     t_s : fix time
@@ -137,9 +145,9 @@ class GnssPosMeas:
         R_w_ned = world.R_w_ned(self.lat_rad, self.lon_rad)
         z_w = world.pos_from_ecef(self.pos_ecef)
         l_w = nav.R_w_b @ calib.lever_arm_b_m
-        h = nav.pos_w + l_w
+        h = nav.pos_w + l_w + np.asarray(calib.gnss_err_w_m, float)
         cov = _ned_cov_in_world(R_w_ned, self.sigma_ned_m, self.cov_ned_m2)
-        jac = {"pos": np.eye(3), "att": -_skew(l_w), "lever": nav.R_w_b.copy()}
+        jac = {"pos": np.eye(3), "att": -_skew(l_w), "lever": nav.R_w_b.copy(), "gnss_err": np.eye(3)}
         return Linearized(self.kind, self.t_s, z_w - h, jac, cov)
 
 
