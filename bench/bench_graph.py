@@ -3,7 +3,7 @@
     python bench/bench_graph.py speed [--hours 1.0]     one hour of 200 Hz IMU + 1 Hz GNSS (simulated, tactical IMU)
     python bench/bench_graph.py nhc                      NHC as C++ between-factor vs Python CustomFactor
     python bench/bench_graph.py datasets [NAME ...]      filter vs smoother on the shared datasets
-    python bench/bench_graph.py urban [NAME ...]         every backend via the pipeline on the urban sets
+    python bench/bench_graph.py urban [NAME ...] [--seeds 1 2 3]   every backend via the pipeline on the urban sets
     python bench/bench_graph.py all
 
 Targets (issue 5): isam2 ≥ 100× real time, per-epoch latency p95 ≤ 5 ms and max ≤ 50 ms, flat over the hour
@@ -195,8 +195,38 @@ def _dataset_row(name: str, overrides: dict) -> list[str]:
     return rows
 
 
-def bench_urban(names: list[str], overrides: dict) -> None:
-    """Filter and smoother of every backend through ``fgnav.pipeline.run`` (pre-processing as in ``fgnav run``)."""
+def _mean_split(sol, data, t_from_s: float) -> tuple[float, float]:
+    """Horizontal error of ``sol`` from ``t_from_s`` split into |mean| and the RMS about the mean [m]."""
+    import numpy as np
+    from fgnav import schema as S
+    from fgnav.evaluation.errors import compute_errors
+    e = compute_errors(sol, data.truth)
+    e = e[e[S.T] >= t_from_s]
+    n, ea = e["north_m"].to_numpy(), e["east_m"].to_numpy()
+    return float(np.hypot(n.mean(), ea.mean())), float(np.sqrt(np.mean((n - n.mean())**2 + (ea - ea.mean())**2)))
+
+
+def _fix_error_floor(data, t_from_s: float, clip_m: float = 10.0) -> tuple[float, float, float]:
+    """Mean north / east error of the raw fixes from ``t_from_s`` (fixes within ``clip_m`` of the truth: multipath
+    episodes excluded) and its horizontal norm [m]: a constant error common to every fix is unobservable to a
+    loosely-coupled GNSS/INS, so a smoother's horizontal RMS cannot fall below about this norm."""
+    import numpy as np
+    from fgnav import schema as S
+    from fgnav.sim.gnss import error_series
+    fe = error_series(data.gnss, data.truth)
+    fe = fe[fe[S.T] >= t_from_s]
+    n, ea = fe["err_north_m"].to_numpy(), fe["err_east_m"].to_numpy()
+    ok = np.hypot(n, ea) < clip_m
+    return float(n[ok].mean()), float(ea[ok].mean()), float(np.hypot(n[ok].mean(), ea[ok].mean()))
+
+
+def bench_urban(names: list[str], overrides: dict, seeds: list[int] | None = None) -> None:
+    """Filter and smoother of every backend through ``fgnav.pipeline.run`` (pre-processing as in ``fgnav run``).
+
+    Besides RMS / p95 / heading, every row splits the horizontal error into its mean over the section (|mean|) and
+    the RMS about that mean; the ``fixes`` row gives the mean error of the raw fixes over the same section — the
+    part no loosely-coupled backend can remove (``_fix_error_floor``). ``seeds``: the dataset option ``seed``.
+    """
     from fgnav.datasets import load_dataset
     from fgnav.evaluation import evaluate
     from fgnav.pipeline import get_config, run
@@ -204,12 +234,16 @@ def bench_urban(names: list[str], overrides: dict) -> None:
         print(f"config overrides: {overrides}")
     print("## urban sets: every backend via fgnav.pipeline.run (section converged; issue 5 targets nagoya-ln200: "
           "filter RMS <= 1.8 / p95 <= 2.5 m, smoother <= 1.5 / 2.0 m; nagoya-motox: filter <= 2.0, smoother <= 1.6 m)")
-    print("| dataset | solution | horiz RMS m | horiz p95 m | heading ° | wall s |")
-    print("|---|---|---|---|---|---|")
-    for name in names:
-        raw = load_dataset(get_config(name).dataset)
+    print("| dataset | seed | solution | horiz RMS m | horiz p95 m | heading ° | |mean| m | RMS about mean m | wall s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, seed in ((n, s) for n in names for s in (seeds or [None])):
+        dcfg = get_config(name).dataset
+        if seed is not None:
+            dcfg = replace(dcfg, options={**dict(dcfg.options), "seed": seed})
+        raw = load_dataset(dcfg)
+        floor_done = False
         for be in ("ekf", "ekf-rts", "isam2", "batch"):
-            cfg = get_config(name, be)
+            cfg = replace(get_config(name, be), dataset=dcfg)
             for k, v in overrides.items():
                 cfg = _override(cfg, k, v)
             tic = time.perf_counter()
@@ -217,13 +251,22 @@ def bench_urban(names: list[str], overrides: dict) -> None:
                 warnings.simplefilter("ignore")
                 res = run(cfg, out_dir=None, progress=False, data=raw)
             wall = time.perf_counter() - tic
-            sols = [(be if be != "isam2" else "isam2 filter", res.metrics)]
+            t_from = res.solution.alignment_time_s + res.config.evaluation.converged_after_alignment_s
+            seed_s = "-" if seed is None else str(seed)
+            if not floor_done:
+                fn, fe_, fh = _fix_error_floor(res.dataset, t_from)
+                print(f"| {name} | {seed_s} | fixes: mean error N {fn:.2f} / E {fe_:.2f} m | | | | {fh:.2f} | | |")
+                floor_done = True
+            sols = [(be if be != "isam2" else "isam2 filter", res.solution, res.metrics)]
             if be == "isam2" and res.solution.smoothed is not None:
-                sols.append(("isam2 smoothed", evaluate(res.solution.smoothed, res.dataset, res.config.evaluation)))
-            for label, m in sols:
+                sm = res.solution.smoothed
+                sm.alignment_time_s = res.solution.alignment_time_s
+                sols.append(("isam2 smoothed", sm, evaluate(sm, res.dataset, res.config.evaluation)))
+            for label, sol, m in sols:
                 c = m["errors"]["converged"]
-                print(f"| {name} | {label} | {c['horizontal_m']['rms']:.2f} | {c['horizontal_m']['p95']:.2f} | "
-                      f"{c['heading_deg']['rms']:.3f} | {wall:.1f} |", flush=True)
+                mean_h, about = _mean_split(sol, res.dataset, t_from)
+                print(f"| {name} | {seed_s} | {label} | {c['horizontal_m']['rms']:.2f} | {c['horizontal_m']['p95']:.2f} | "
+                      f"{c['heading_deg']['rms']:.3f} | {mean_h:.2f} | {about:.2f} | {wall:.1f} |", flush=True)
 
 
 def bench_datasets(names: list[str], overrides: dict) -> None:
@@ -249,6 +292,7 @@ def main(argv=None) -> None:
     ap.add_argument("what", choices=["speed", "nhc", "datasets", "urban", "all", "_child"])
     ap.add_argument("rest", nargs="*")
     ap.add_argument("--hours", type=float, default=1.0)
+    ap.add_argument("--seeds", type=int, nargs="+", default=None, help="urban: dataset seeds (option 'seed')")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="config override for the datasets benchmark, e.g. aiding.constraints.estimate_nhc_point=True")
     a = ap.parse_args(argv)
@@ -267,7 +311,7 @@ def main(argv=None) -> None:
     if a.what in ("datasets", "all"):
         bench_datasets(a.rest or DATASETS, overrides)
     if a.what in ("urban", "all"):
-        bench_urban(a.rest or ["nagoya-ln200", "nagoya-motox"], overrides)
+        bench_urban(a.rest or ["nagoya-ln200", "nagoya-motox"], overrides, a.seeds)
 
 
 if __name__ == "__main__":

@@ -949,16 +949,20 @@ class GraphNavigator:
         Sig = self._gm_sigma_t(self._R_t_ned0())
         lin = gtsam.Values()
         lin.insert(G(k), np.zeros(3))
+        # Jacobian factors take diagonal noise only: whiten by the Cholesky factor, Σ = C Cᵀ
+        unit = gtsam.noiseModel.Unit.Create(3)
         if self._gm_last is None:
             # g_k = R̂ (a_k − l) ~ N(0, Σ)
-            jf = gtsam.JacobianFactor(G(k), R_hat, R_hat @ lever, gtsam.noiseModel.Gaussian.Covariance(Sig))
+            Ci = np.linalg.inv(np.linalg.cholesky(Sig))
+            jf = gtsam.JacobianFactor(G(k), Ci @ R_hat, Ci @ R_hat @ lever, unit)
         else:
             k_j, t_j, R_j, _ = self._gm_last
             phi = float(np.exp(-(t_s - t_j) / gc.correlated_tau_s))
             lin.insert(G(k_j), np.zeros(3))
             # g_k − φ g_j = R̂_k a_k − φ R̂_j a_j − (R̂_k − φ R̂_j) l ~ N(0, (1 − φ²) Σ)
-            jf = gtsam.JacobianFactor(G(k_j), -phi * R_j, G(k), R_hat, (R_hat - phi * R_j) @ lever,
-                                      gtsam.noiseModel.Gaussian.Covariance((1.0 - phi**2) * Sig))
+            Ci = np.linalg.inv(np.linalg.cholesky((1.0 - phi**2) * Sig))
+            jf = gtsam.JacobianFactor(G(k_j), -phi * Ci @ R_j, G(k), Ci @ R_hat, Ci @ (R_hat - phi * R_j) @ lever,
+                                      unit)
         graph.add(gtsam.LinearContainerFactor(jf, lin))
         self._extra_values.insert(G(k), lever + R_hat.T @ g_pred)
         self._extra_stamps[G(k)] = float(t_s)

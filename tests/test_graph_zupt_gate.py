@@ -1,0 +1,41 @@
+"""The graph gates IMU-stillness ZUPTs on their normalised innovation, as the EKF gates every measurement.
+
+A car creeping at walking pace on a straight road looks still to an IMU (no turn rate, nearly constant specific
+force); an IMU-stillness ZUPT (allowed below ``zupt_imu_max_speed_mps``) then claims v = 0 while the vehicle moves.
+Taken as a hard 1 cm/s velocity prior plus a zero-displacement between-factor it drags the trajectory metres off
+the fixes (measured before the gate: 4.3 m RMS, 11 m max on this drive; on nagoya-ln200 a 3 m jump while the car
+reversed at 0.36 m/s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from fgnav import schema as S
+from fgnav.backends import get_backend
+from fgnav.config import Config
+from test_graph_sim import TACTICAL, simulate_drive, truth_errors
+
+#: the simulated fixes' horizontal sigma is 0.5 m: a filter that is not dragged by false ZUPTs stays below it [m]
+MAX_H_RMS_M = 0.5
+T_SCORE_FROM_S = 1040.0   # after the 20 s standstill and the 12 s start-up ramp
+
+
+def _h_rms(sol, data) -> float:
+    e = truth_errors(sol.traj, data.truth)
+    keep = sol.traj[S.T].to_numpy() > T_SCORE_FROM_S
+    return float(np.sqrt(np.mean((e.pos_n**2 + e.pos_e**2)[keep])))
+
+
+def test_false_stillness_zupts_are_gated_while_creeping():
+    data = simulate_drive(duration_s=120.0, seed=3, v_cruise_mps=0.5, turn_amp_rad=0.0)
+    cfg = Config(backend="isam2", imu=TACTICAL)
+    ekf = get_backend("ekf")(data, replace(cfg, backend="ekf"), False)
+    isam2 = get_backend("isam2")(data, cfg, False)
+    # the drive does produce false stillness ZUPTs, and both backends reject them
+    assert ekf.info["update_counts"].get("zupt_imu_still_rejected", 0) > 0
+    assert isam2.info["factor_counts"].get("zupt_gated", 0) > 0
+    assert _h_rms(ekf, data) < MAX_H_RMS_M
+    assert _h_rms(isam2, data) < MAX_H_RMS_M
