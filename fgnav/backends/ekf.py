@@ -34,6 +34,12 @@ calibration"]``) whatever the policy; with ``ekf.installation_calibration = "pas
 whole drive and the second pass keeps the configured policy with the calibrated values fixed
 (``info["installation_calibration_pass"]``). What was estimated is listed in ``info["estimated_installation"]``.
 
+Time-correlated GNSS error (``aiding.gnss.correlated_error``): three more states (``Layout.gnss_err``, world frame),
+the first-order Gauss-Markov error of the fixes with steady-state sigma ``correlated_sigma_h_m`` / ``_v_m`` and
+correlation time ``correlated_tau_s``; GNSS position h = p + R l + g (the reported covariance is the white part).
+Propagated exactly after every segment (:meth:`_Filter.propagate_gnss_err`), smoothed by the RTS like every state;
+the final estimate is ``info["gnss_err_final_ned_m"]``.
+
 Output: one row per epoch (the GNSS fixes, and the constraint grid where there is no fix, e.g. in outages) or,
 with ``ekf.output = "imu"``, one per IMU sample; sigmas from P (attitude sigmas through the Euler-angle Jacobian);
 ``Solution.innovations`` holds every linearised measurement (innovation, its sigma, normalised value, NIS, accepted).

@@ -23,7 +23,9 @@ Factors
     - GNSS position with lever arm ``GPSFactorArm`` (error p + R l − z), or ``GPSFactorArmCalib`` with the lever arm
       variable; GNSS velocity: a velocity prior at the IMU after removing the lever-arm velocity R (ω_eb × l)
       (computed at the predicted state).
-    - ZUPT: zero-velocity prior; between two consecutive standstill keyframes also an identity ``BetweenFactorPose3``
+    - ZUPT: zero-velocity prior (gated on its normalised innovation against the predicted velocity, as the EKF
+      gates every measurement: a creeping car looks still to an IMU); between two consecutive standstill keyframes
+      also an identity ``BetweenFactorPose3``
       (zero displacement; with ``aiding.constraints.zaru`` also zero rotation, sigma
       ``aiding.constraints.zaru_sigma_radps`` · Δt).
     - NHC (see below), height (a translation prior whose information acts along the local up axis only), external
