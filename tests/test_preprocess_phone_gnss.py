@@ -84,3 +84,42 @@ def test_low_speed_course_is_uninformative_and_errors():
         P.phone_fixes_to_gnss(fx.drop(columns=[S.HACC]), source="phone.csv")
     with pytest.raises(S.InputError, match="course_deg"):
         P.phone_fixes_to_gnss(fx, course="reported")
+
+
+#: the white-noise sigma of a Doppler speed series recovered from its second differences: relative tolerance
+#: for 600 samples (the MAD's standard error is ~1.65/√n ≈ 7 % of σ; the smooth speed profile adds < 1 %)
+RTOL_SPEED_SIGMA = 0.15
+SPEED_NOISE_MPS = 0.2
+
+
+def _noisy_speed_fixes(seed=4, n=600):
+    rng = np.random.default_rng(seed)
+    fixes = _straight_fixes(n=n)
+    t = fixes[S.T].to_numpy() - fixes[S.T].iloc[0]
+    true_speed = SPEED_MPS + 3.0 * np.sin(2 * np.pi * t / 120.0)     # ± 3 m/s over 2 min: a car's speed changes
+    fixes[S.SPEED] = true_speed + rng.standard_normal(n) * SPEED_NOISE_MPS
+    fixes[S.COURSE] = COURSE_DEG
+    return fixes
+
+
+def test_speed_noise_from_its_second_differences():
+    fixes = _noisy_speed_fixes()
+    sig = P.speed_noise_sigma(fixes[S.T].to_numpy(), fixes[S.SPEED].to_numpy())
+    assert sig == pytest.approx(SPEED_NOISE_MPS, rel=RTOL_SPEED_SIGMA)
+    assert np.isnan(P.speed_noise_sigma(fixes[S.T].to_numpy()[:4], fixes[S.SPEED].to_numpy()[:4]))
+    # at rest (below min_speed) the rectified |v| carries no usable noise figure
+    assert np.isnan(P.speed_noise_sigma(fixes[S.T].to_numpy(), np.full(len(fixes), 0.1)))
+
+
+def test_estimated_speed_sigma_replaces_the_propagated_one():
+    fixes = _noisy_speed_fixes()
+    prop, _ = P.phone_fixes_to_gnss(fixes, course="reported", pos_sigma_model="isotropic")
+    est, rep = P.phone_fixes_to_gnss(fixes, course="reported", pos_sigma_model="isotropic", speed_sigma="estimated")
+    sig = rep.sigma_speed_estimated_mps
+    assert sig == pytest.approx(SPEED_NOISE_MPS, rel=RTOL_SPEED_SIGMA)
+    # isotropic Doppler velocity noise: σ_s along the track, s σ_c = σ_s across it, so σ_vN = σ_vE = σ_s
+    np.testing.assert_allclose(est[S.VEL_SIGMA[0]], sig, rtol=1e-9)
+    np.testing.assert_allclose(est[S.VEL_SIGMA[1]], sig, rtol=1e-9)
+    assert np.all(prop[S.VEL_SIGMA[0]] > 5 * sig)     # differenced 4 m fixes: metres per second
+    with pytest.raises(ValueError, match="speed_sigma"):
+        P.phone_fixes_to_gnss(fixes, speed_sigma="guess")

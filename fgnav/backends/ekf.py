@@ -129,12 +129,43 @@ def book_gate_reset(reset_times: list, invalid: list, t_gnss_ok_s: float, t_s: f
 # --------------------------------------------------------------------------------------------------------------
 
 @njit(cache=True)
+def _sf_regressor_add(sf_reg, sf_acc, dv, dth, dt, window_s, noise, kappa):
+    """Accumulate one sample's corrected increments ``dv``, ``dth`` (3,) [m/s], [rad] into ``sf_acc`` (7,); when
+    the window of ``window_s`` is complete, ``sf_reg`` (6,) ← its mean [f, ω] with every axis whose mean lies within
+    ``kappa`` noise sigmas of zero set to 0 (sigma of a window mean = N / √T, ``noise`` (6,) the white-noise
+    densities [acc, gyro] in unit/√Hz) and the accumulator is cleared.
+
+    Why (errors in variables): the mechanized rate error is δb + ω δs + w, so the scale-factor column of F must be
+    the TRUE rate ω. The measured rate ω + w carries the same noise w that drives the attitude error, and a fit of
+    that error on its own noise explains noise by scale factor: the estimate is pulled towards +σ²/(ω² + σ²), 20-30 %
+    on a phone's x/y gyros, whose rates in a car are mostly below the per-sample noise (0.05 rad/s). A regressor
+    from an earlier window is independent of the noise now being integrated; axes without a significant mean
+    carry no scale-factor information, only noise, and are zeroed (as the graph's ``sf_regressor_min_snr``).
+    """
+    for i in range(3):
+        sf_acc[i] += dv[i]
+        sf_acc[3 + i] += dth[i]
+    sf_acc[6] += dt
+    if sf_acc[6] >= window_s:
+        T = sf_acc[6]
+        for i in range(6):
+            mean = sf_acc[i] / T
+            sf_reg[i] = mean if abs(mean) > kappa * noise[i] / np.sqrt(T) else 0.0
+            sf_acc[i] = 0.0
+        sf_acc[6] = 0.0
+
+
+@njit(cache=True)
 def _propagate(r, v, q, bg, ba, sg, sa, P, n_core, tau_b, tau_s, qc, dts, gyro, acc, rows, cov_dt, coning,
-               prev_dth, prev_dv, w_last, do_phi, Phi_seg, store, out_t, t_sub, out_r, out_v, out_q, out_P):
+               prev_dth, prev_dv, w_last, do_phi, Phi_seg, store, out_t, t_sub, out_r, out_v, out_q, out_P,
+               sf_reg, sf_acc, sf_mode, sf_window_s, sf_noise, sf_kappa):
     """Mechanize the segment's sub-steps and propagate P (module docstring). Arrays are updated in place.
 
     w_last receives the corrected angular rate ω_ib^b of the last sub-step; with ``store`` the state after each
     sub-step is written to row ``rows[k]`` of the out arrays (and the pos/vel/att covariance blocks to ``out_P``).
+    Scale-factor regressor (columns SA, SG of F; :func:`_sf_regressor_add`): ``sf_mode`` 0 = the covariance step's
+    own mean specific force / rate; 1 = ``sf_reg`` (6,) [f (3), ω (3)], the thresholded mean of the last completed
+    window of ``sf_window_s``, accumulated in ``sf_acc`` (7,) [Σ Δv, Σ Δθ, Σ Δt] across segments.
     """
     n = P.shape[0]
     R, t4a, t4b, fe, dth, dv = mech_workspace()
@@ -158,7 +189,10 @@ def _propagate(r, v, q, bg, ba, sg, sa, P, n_core, tau_b, tau_s, qc, dts, gyro, 
         n_acc += 1
         if acc_dt >= cov_dt or k == m - 1:
             quat_to_R_nb(q, R)
-            fill_F(F, n_core, R, s_fe / acc_dt, s_dv / acc_dt, s_dth / acc_dt, r, tau_b, tau_s)
+            if sf_mode == 0:
+                fill_F(F, n_core, R, s_fe / acc_dt, s_dv / acc_dt, s_dth / acc_dt, r, tau_b, tau_s)
+            else:
+                fill_F(F, n_core, R, s_fe / acc_dt, sf_reg[:3], sf_reg[3:], r, tau_b, tau_s)
             propagate_cov(P, F, qc, acc_dt, n_acc > 1, Phi)
             if do_phi:
                 Phi_seg[:, :] = Phi @ Phi_seg
@@ -167,6 +201,8 @@ def _propagate(r, v, q, bg, ba, sg, sa, P, n_core, tau_b, tau_s, qc, dts, gyro, 
             s_dth[:] = 0.0
             acc_dt = 0.0
             n_acc = 0
+        if sf_mode == 1:
+            _sf_regressor_add(sf_reg, sf_acc, prev_dv, prev_dth, dt, sf_window_s, sf_noise, sf_kappa)
         if store:
             j = rows[k]
             out_t[j] = t_sub[k]
@@ -335,6 +371,11 @@ class _Filter:
         self.prev_dth = np.zeros(3)
         self.prev_dv = np.zeros(3)
         self.w_ib_b = np.zeros(3)
+        # scale-factor regressor (:func:`_sf_regressor_add`): [f, ω] of the last completed window, accumulator
+        self.sf_mode = 1 if ec.sf_regressor == "previous" else 0
+        self.sf_reg = np.zeros(6)
+        self.sf_acc = np.zeros(7)
+        self.sf_noise = np.r_[np.full(3, self.noise.acc_wn_mps2_rthz), np.full(3, self.noise.gyro_wn_radps_rthz)]
         self.gate_p = gc.gate_probability
         self.chi2 = {m: float(chi2.ppf(self.gate_p, m)) for m in (1, 2, 3)} if self.gate_p > 0 else {}
         self.robust, self.robust_k = gc.robust_kernel, gc.robust_k
@@ -366,7 +407,8 @@ class _Filter:
                    self.layout.n_core, self.noise.bias_tau_s, self.noise.sf_tau_s, self.qc,
                    seg.dt_s, seg.gyro_radps, seg.acc_mps2, seg.rows, ec.cov_interval_s, ec.coning_sculling,
                    self.prev_dth, self.prev_dv, self.w_ib_b, self.rts, Phi_seg, do_store, store[0], seg.t_s,
-                   store[1], store[2], store[3], store[4])
+                   store[1], store[2], store[3], store[4], self.sf_reg, self.sf_acc, self.sf_mode,
+                   ec.sf_regressor_window_s, self.sf_noise, ec.sf_regressor_min_snr)
         return Phi_seg if self.rts else None
 
     def nav_point(self) -> NavPoint:
@@ -550,6 +592,8 @@ class _Filter:
         self.prev_dth = np.zeros(3)
         self.prev_dv = np.zeros(3)
         self.w_ib_b = np.zeros(3)
+        self.sf_reg = np.zeros(6)
+        self.sf_acc = np.zeros(7)
         self.last_h = None
         self.rejected_run = {}
         self.reset_times = []

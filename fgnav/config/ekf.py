@@ -32,9 +32,18 @@ class EkfConfig:
     #: policy; `pass` = a first calibration pass with those states over the whole drive, then the configured
     #: policy with the calibrated values fixed (not causal: the second pass uses values learnt from all the data)
     installation_calibration: Literal["states", "pass"] = "states"
+    #: scale-factor states (n_states >= 21): regressor of their F columns. `previous` = the mean specific force /
+    #: rate of the last completed window of ``sf_regressor_window_s`` (independent of the noise being
+    #: integrated), axes within ``sf_regressor_min_snr`` noise sigmas of zero set to 0; `sample` = the covariance
+    #: step's own measured mean (biased by the noise it contains: errors in variables)
+    sf_regressor: Literal["previous", "sample"] = "previous"
+    sf_regressor_window_s: float = 1.0
+    sf_regressor_min_snr: float = 3.0
 
     def __post_init__(self):
         check(self.n_states in (15, 21, 27), "ekf.n_states", "must be 15, 21 or 27")
         check(self.cov_interval_s >= 0, "ekf.cov_interval_s", "must be >= 0")
         check(self.gate_reset_after >= 1, "ekf.gate_reset_after", "must be >= 1")
         check(self.calib_random_walk >= 0, "ekf.calib_random_walk", "must be >= 0")
+        check(self.sf_regressor_window_s > 0, "ekf.sf_regressor_window_s", "must be > 0")
+        check(self.sf_regressor_min_snr >= 0, "ekf.sf_regressor_min_snr", "must be >= 0")

@@ -46,6 +46,10 @@ class PhoneGnssConfig:
     pos_sigma: Literal["keep", "thesis", "isotropic"] = "keep"
     #: below this reported speed the course carries no information [m/s]
     min_speed_mps: float = 0.5
+    #: speed sigma when the fixes report no speed accuracy: ``propagated`` (thesis: differenced positions) or
+    #: ``estimated`` (the Doppler speed's own white noise from its second differences; a reported bearing then
+    #: gets σ_c = σ_s / speed) (:func:`fgnav.preprocess.phone_gnss.speed_noise_sigma`)
+    speed_sigma: Literal["propagated", "estimated"] = "propagated"
 
     def __post_init__(self):
         check(self.min_speed_mps > 0, "preprocess.phone_gnss.min_speed_mps", "must be > 0")

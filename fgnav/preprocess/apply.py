@@ -103,7 +103,7 @@ def _step_phone_gnss(gnss, c, source):
     if not (S.HACC in gnss.columns and S.SPEED in gnss.columns):
         return gnss, {"applied": False, "reason": f"fixes have no velocity and no {S.HACC}/{S.SPEED}"}
     out, rep = phone_fixes_to_gnss(gnss, c.course, "thesis" if c.pos_sigma == "keep" else c.pos_sigma,
-                                   c.min_speed_mps, source=source)
+                                   c.min_speed_mps, source=source, speed_sigma=c.speed_sigma)
     if c.pos_sigma == "keep":
         for col in S.POS_SIGMA:
             out[col] = gnss[col].to_numpy(float)
@@ -111,7 +111,8 @@ def _step_phone_gnss(gnss, c, source):
         if col not in out.columns:
             out[col] = gnss[col].to_numpy()
     return out, {"applied": True, "course_source": rep.course_source, "pos_sigma": c.pos_sigma,
-                 "median_sigma_vel_h_mps": rep.median_sigma_vel_h_mps, "n_low_speed": rep.n_low_speed}
+                 "median_sigma_vel_h_mps": rep.median_sigma_vel_h_mps, "n_low_speed": rep.n_low_speed,
+                 "speed_sigma": c.speed_sigma, "sigma_speed_estimated_mps": rep.sigma_speed_estimated_mps}
 
 
 def _step_clock(imu, gnss, c):

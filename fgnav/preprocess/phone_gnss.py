@@ -49,17 +49,46 @@ class PhoneGnssReport:
     pos_sigma_model : ``thesis`` or ``isotropic``
     median_sigma_vel_h_mps : median horizontal velocity sigma √(σ_vN² + σ_vE²)
     n_low_speed : epochs below ``min_speed_mps`` (course undefined: σ_c = π/√3, uniform course)
+    sigma_speed_estimated_mps : the speed noise from :func:`speed_noise_sigma` (``speed_sigma="estimated"``),
+        else nan
     """
 
     course_source: dict
     pos_sigma_model: str
     median_sigma_vel_h_mps: float
     n_low_speed: int
+    sigma_speed_estimated_mps: float = float("nan")
+
+
+def speed_noise_sigma(t_s: np.ndarray, speed_mps: np.ndarray, min_speed_mps: float = 0.5) -> float:
+    """White-noise sigma of a reported speed series from its own roughness [m/s] (nan if too few samples).
+
+    The second difference of three consecutive speeds on a regular grid, Δ²s_k = s_{k+1} − 2 s_k + s_{k−1}, holds
+    the vehicle's jerk × Δt² plus the noise with variance 6 σ_s² (independent samples); a car's jerk is small
+    most of the time, so the robust spread (1.4826 × median absolute deviation) of Δ²s over epochs at speed
+    (≥ ``min_speed_mps``: no rectification of |v| near zero) and with equal spacing gives σ_s = MAD·1.4826 / √6.
+    An upper bound where the vehicle's jerk contributes.
+    """
+    t = np.asarray(t_s, float)
+    s = np.asarray(speed_mps, float)
+    if t.size < 5:
+        return float("nan")
+    dt = np.diff(t)
+    d2 = s[2:] - 2.0 * s[1:-1] + s[:-2]
+    ok = (np.abs(dt[1:] - dt[:-1]) < 0.1 * np.median(dt)) & (np.minimum(np.minimum(s[2:], s[1:-1]), s[:-2])
+                                                              >= min_speed_mps) & np.isfinite(d2)
+    if ok.sum() < 10:
+        return float("nan")
+    d2 = d2[ok]
+    mad = np.median(np.abs(d2 - np.median(d2)))
+    return float(1.4826 * mad / np.sqrt(6.0))
 
 
 def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good", "reported"] = "auto",
                         pos_sigma_model: Literal["thesis", "isotropic"] = "thesis", min_speed_mps: float = 0.5,
-                        min_split_fraction: float = 0.1, source: str = "") -> tuple[pd.DataFrame, PhoneGnssReport]:
+                        min_split_fraction: float = 0.1, source: str = "",
+                        speed_sigma: Literal["propagated", "estimated"] = "propagated",
+                        ) -> tuple[pd.DataFrame, PhoneGnssReport]:
     """GNSS DataFrame with ``vel_*`` and ``sigma_vel_*`` (and position sigmas) from phone fixes.
 
     Parameters
@@ -73,6 +102,10 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
         that the axis across the course never gets a zero sigma
     min_speed_mps : below it the course carries no information (σ_c = π/√3) — the velocity is still s·[cos, sin]
     source : name for error messages
+    speed_sigma : without a reported speed accuracy, ``propagated`` (thesis: σ_s of the differenced positions) or
+        ``estimated`` (the reported speed is a Doppler measurement, not a position difference: its own white
+        noise from :func:`speed_noise_sigma`; a reported Doppler bearing then gets σ_c = σ_s / s, the same
+        isotropic velocity noise across the track)
 
     Returns
     -------
@@ -117,13 +150,25 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
         raise ValueError(f"course must be 'auto', 'made_good' or 'reported', got {course!r}")
     c = np.where(use_rep, rep_c, c_made)
     sig_c = sig_c_made.copy()
+    has_rep_sc = np.zeros(n, bool)
     if SIGMA_COURSE in df.columns:
         rep_sc = df[SIGMA_COURSE].to_numpy(float) * DEG
-        sig_c = np.where(use_rep & np.isfinite(rep_sc) & (rep_sc > 0), rep_sc, sig_c)
+        has_rep_sc = use_rep & np.isfinite(rep_sc) & (rep_sc > 0)
+        sig_c = np.where(has_rep_sc, rep_sc, sig_c)
     low = speed < min_speed_mps
     sig_c = np.where(low, np.pi / np.sqrt(3.0), np.minimum(sig_c, np.pi / np.sqrt(3.0)))
 
     sig_s = sig_perp / np.maximum(dt, 1e-9)  # along-track sigma of the same differences (isotropic: = σ_⊥)
+    sigma_speed_est = float("nan")
+    if speed_sigma == "estimated":
+        sigma_speed_est = speed_noise_sigma(t, speed, min_speed_mps)
+        if np.isfinite(sigma_speed_est):
+            sig_s = np.full(n, sigma_speed_est)
+            # Doppler bearing: across-track velocity noise = the along-track one, σ_c = σ_s / s
+            sig_c = np.where(use_rep & ~low & ~has_rep_sc, sigma_speed_est / np.maximum(speed, min_speed_mps),
+                             sig_c)
+    elif speed_sigma != "propagated":
+        raise ValueError(f"speed_sigma must be 'propagated' or 'estimated', got {speed_sigma!r}")
     if SIGMA_SPEED in df.columns:
         rep_ss = df[SIGMA_SPEED].to_numpy(float)
         sig_s = np.where(np.isfinite(rep_ss) & (rep_ss > 0), rep_ss, sig_s)
@@ -157,5 +202,5 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
             out[extra] = df[extra].to_numpy()
     out = S.validate_gnss(out, source)
     rep = PhoneGnssReport({"made_good": int(np.sum(~use_rep)), "reported": int(np.sum(use_rep))}, pos_sigma_model,
-                          float(np.median(np.hypot(s_vn, s_ve))), int(np.sum(low)))
+                          float(np.median(np.hypot(s_vn, s_ve))), int(np.sum(low)), sigma_speed_est)
     return out, rep
