@@ -139,3 +139,24 @@ def test_gauss_markov_fit():
     assert fit.sigma == pytest.approx(sig, rel=0.10)
     assert fit.q == pytest.approx(2 * fit.sigma**2 * fit.beta_per_s)
     assert fit.level >= 1
+
+
+def test_hold_static_replaces_the_period_by_its_mean():
+    rng = np.random.default_rng(21)
+    imu = _static_imu(rng, 1000, 0.02, -0.01, 1.0)
+    t = imu[S.T].to_numpy()
+    margin = 1.0
+    iv = (t[200], t[700])
+    held, used = C.hold_static(imu, [iv], margin)
+    assert used == [[iv[0] + margin, iv[1] - margin]]
+    inside = (t >= iv[0] + margin) & (t <= iv[1] - margin)
+    cols = S.GYRO + S.ACC
+    x, y = imu[cols].to_numpy(), held[cols].to_numpy()
+    np.testing.assert_allclose(y[inside], np.broadcast_to(x[inside].mean(axis=0), y[inside].shape), atol=1e-12)
+    np.testing.assert_array_equal(y[~inside], x[~inside])
+    np.testing.assert_array_equal(imu[cols].to_numpy(), x)          # the input is not modified
+    # the integrated rotation over the held period is the mean rate × its length: the sample noise is gone
+    assert np.ptp(y[inside, 0]) == 0.0 and np.std(x[inside, 0]) > GYRO_SIGMA / 2
+    # an interval shorter than twice the margin is left alone
+    _, none = C.hold_static(imu, [(t[10], t[30])], margin)
+    assert none == []

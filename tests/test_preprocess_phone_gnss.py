@@ -123,3 +123,43 @@ def test_estimated_speed_sigma_replaces_the_propagated_one():
     assert np.all(prop[S.VEL_SIGMA[0]] > 5 * sig)     # differenced 4 m fixes: metres per second
     with pytest.raises(ValueError, match="speed_sigma"):
         P.phone_fixes_to_gnss(fixes, speed_sigma="guess")
+
+
+#: fix-error correlation fitted from the fixes and their Doppler velocity on a 2-h record with a known error
+#: process (first-order Gauss-Markov τ = 60 s, 90 % of the variance, + white): relative tolerances on τ and on the
+#: equivalent white-noise factor k (the variogram of one 2-h record scatters: error seeds 5, 6, 7 give τ = 48, 51,
+#: 80 s and k = 9.2, 9.7, 11.7 for the true 10.4)
+TAU_TRUE_S, FRAC_TRUE, SIGMA_FIX_M = 60.0, 0.9, 5.0
+RTOL_TAU, RTOL_K = 0.4, 0.2
+
+
+def _correlated_fix_errors(seed, n, dt=1.0):
+    rng = np.random.default_rng(seed)
+    phi = np.exp(-dt / TAU_TRUE_S)
+    gm = np.zeros((n, 2))
+    gm[0] = rng.standard_normal(2)
+    for k in range(1, n):
+        gm[k] = phi * gm[k - 1] + np.sqrt(1 - phi**2) * rng.standard_normal(2)
+    return SIGMA_FIX_M * (np.sqrt(FRAC_TRUE) * gm + np.sqrt(1 - FRAC_TRUE) * rng.standard_normal((n, 2)))
+
+
+def test_fix_error_correlation_recovers_a_gauss_markov_process():
+    n, dt, sig_v = 7200, 1.0, 0.2
+    rng = np.random.default_rng(11)
+    t = np.arange(n) * dt
+    vel = np.column_stack([8.0 * np.cos(t / 300.0), 8.0 * np.sin(t / 300.0)])     # a slow circle
+    pos = np.vstack([np.zeros((1, 2)), np.cumsum(0.5 * (vel[1:] + vel[:-1]) * dt, axis=0)])
+    fixes = pos + _correlated_fix_errors(5, n, dt)
+    vel_meas = vel + rng.standard_normal((n, 2)) * sig_v
+    c = P.fix_error_correlation(t, fixes, vel_meas, sig_v)
+    assert c.ok
+    assert c.tau_s == pytest.approx(TAU_TRUE_S, rel=RTOL_TAU)
+    k_true = np.sqrt((1 - FRAC_TRUE) + FRAC_TRUE * 2 * TAU_TRUE_S / dt)
+    assert c.sigma_factor == pytest.approx(k_true, rel=RTOL_K)
+    # independent fixes: no inflation
+    white = pos + rng.standard_normal((n, 2)) * SIGMA_FIX_M
+    cw = P.fix_error_correlation(t, white, vel_meas, sig_v)
+    assert cw.sigma_factor == pytest.approx(1.0, abs=0.3)
+    # too short a record for the lags: flagged, no inflation
+    short = P.fix_error_correlation(t[:100], fixes[:100], vel_meas[:100], sig_v)
+    assert not short.ok and short.sigma_factor == 1.0

@@ -42,8 +42,10 @@ class PhoneGnssConfig:
     #: course source: ``auto`` (reported bearing at speed, else made good), ``made_good`` (thesis), ``reported``
     course: Literal["auto", "made_good", "reported"] = "auto"
     #: position sigmas: ``keep`` (the dataset's), ``thesis`` (hacc split along the course), ``isotropic``
-    #: (per-axis sigma of a circular Gaussian whose 68 % radius is the reported accuracy: hacc / 1.5096)
-    pos_sigma: Literal["keep", "thesis", "isotropic"] = "keep"
+    #: (per-axis sigma of a circular Gaussian whose 68 % radius is the reported accuracy: hacc / 1.5096),
+    #: ``correlated`` (isotropic × the equivalent white-noise factor of the fix errors' time correlation, fitted to
+    #: the fixes and their Doppler velocity: :func:`fgnav.preprocess.phone_gnss.fix_error_correlation`)
+    pos_sigma: Literal["keep", "thesis", "isotropic", "correlated"] = "keep"
     #: below this reported speed the course carries no information [m/s]
     min_speed_mps: float = 0.5
     #: speed sigma when the fixes report no speed accuracy: ``propagated`` (thesis: differenced positions) or
@@ -91,6 +93,11 @@ class StaticConfig:
     #: static periods must end within this time of the data start to count as turn-on periods [s]
     #: (0 = any static period: the first one found is used)
     max_start_s: float = 0.0
+    #: offline: replace the gyro and accelerometer samples of every detected static period (shrunk by
+    #: ``window_s`` at both ends) by the period's mean, so that the backends do not integrate the sensor noise of
+    #: a standstill into the attitude (a phone gyro's 0.01 rad/s/√Hz is 4.4 deg of heading per minute); uses the
+    #: whole period, i.e. up to its length of future data (:func:`fgnav.preprocess.static_calibration.hold_static`)
+    hold_static: bool = False
 
     def __post_init__(self):
         for name in ("window_s", "min_duration_s", "threshold_factor", "gnss_speed_mps"):

@@ -41,7 +41,7 @@ from ..types import Dataset
 from . import magnetometer as mag
 from . import wavelet as wv
 from .phone_gnss import phone_fixes_to_gnss
-from .static_calibration import coarse_level, detect_static, noise_density_1s, turn_on_biases
+from .static_calibration import coarse_level, detect_static, hold_static, noise_density_1s, turn_on_biases
 from .timebase import estimate_clock_offset, regularize_imu
 
 log = logging.getLogger(__name__)
@@ -112,7 +112,11 @@ def _step_phone_gnss(gnss, c, source):
             out[col] = gnss[col].to_numpy()
     return out, {"applied": True, "course_source": rep.course_source, "pos_sigma": c.pos_sigma,
                  "median_sigma_vel_h_mps": rep.median_sigma_vel_h_mps, "n_low_speed": rep.n_low_speed,
-                 "speed_sigma": c.speed_sigma, "sigma_speed_estimated_mps": rep.sigma_speed_estimated_mps}
+                 "speed_sigma": c.speed_sigma, "sigma_speed_estimated_mps": rep.sigma_speed_estimated_mps,
+                 **({} if rep.correlation is None else {
+                     "fix_error_tau_s": rep.correlation.tau_s,
+                     "fix_error_correlated_fraction": rep.correlation.correlated_fraction,
+                     "pos_sigma_factor": rep.correlation.sigma_factor, "correlation_fit_ok": rep.correlation.ok})}
 
 
 def _step_clock(imu, gnss, c):
@@ -142,9 +146,9 @@ def _step_static(imu, gnss, c):
     info = {"n_static_periods": len(det.intervals), "static_periods_s": [list(iv) for iv in det.intervals],
             "gyro_std_threshold_radps": det.gyro_std_threshold_radps,
             "acc_std_threshold_mps2": det.acc_std_threshold_mps2}
-    if not cand:
-        info.update(applied=False, reason="no static period found")
-        return imu, info
+    if not cand or not c.seed_biases:
+        info.update(applied=False, reason="no static period found" if not cand else "seed_biases is off")
+        return _hold(imu, det, c, info), info
     iv = cand[0]
     lat = float(gnss[S.LAT].iloc[0]) * DEG if len(gnss) else 0.0
     h = float(gnss[S.H].iloc[0]) if len(gnss) else 0.0
@@ -172,7 +176,16 @@ def _step_static(imu, gnss, c):
                 roll_pitch_deg=[roll / DEG, pitch / DEG],
                 gyro_white_deg_rthr=(np.asarray(wn_g) * RAD_RTHZ_TO_DEG_RTHR).tolist(),
                 acc_white_mps_rthr=(np.asarray(wn_a) * MPS2_RTHZ_TO_MPS_RTHR).tolist())
-    return out, info
+    return _hold(out, det, c, info), info
+
+
+def _hold(imu, det, c, info):
+    """``static.hold_static``: every detected static period held at its mean (after the bias seeding)."""
+    if not c.hold_static:
+        return imu
+    out, held = hold_static(imu, det.intervals, c.window_s)
+    info.update(held_periods_s=held, held_s=float(sum(b - a for a, b in held)))
+    return out
 
 
 def _step_denoise(imu, c):
@@ -323,7 +336,7 @@ def prepare(dataset: Dataset, cfg: Config) -> tuple[Dataset, dict]:
         gnss, info["phone_gnss"] = _step_phone_gnss(gnss, pc.phone_gnss, src)
     if pc.clock.mode != "off":
         imu, info["clock"] = _step_clock(imu, gnss, pc.clock)
-    if pc.static.seed_biases:
+    if pc.static.seed_biases or pc.static.hold_static:
         imu, info["static"] = _step_static(imu, gnss, pc.static)
     if pc.denoise.enabled:
         imu, info["denoise"] = _step_denoise(imu, pc.denoise)

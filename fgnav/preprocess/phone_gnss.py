@@ -58,6 +58,7 @@ class PhoneGnssReport:
     median_sigma_vel_h_mps: float
     n_low_speed: int
     sigma_speed_estimated_mps: float = float("nan")
+    correlation: FixErrorCorrelation | None = None
 
 
 def speed_noise_sigma(t_s: np.ndarray, speed_mps: np.ndarray, min_speed_mps: float = 0.5) -> float:
@@ -84,8 +85,71 @@ def speed_noise_sigma(t_s: np.ndarray, speed_mps: np.ndarray, min_speed_mps: flo
     return float(1.4826 * mad / np.sqrt(6.0))
 
 
+@dataclass(frozen=True)
+class FixErrorCorrelation:
+    """Time correlation of the fix errors, fitted to the fixes themselves (:func:`fix_error_correlation`).
+
+    tau_s : correlation time of the correlated part [s]; correlated_fraction : its share of the error variance;
+    sigma_factor : k = √((1 − f) + f · 2τ/Δt), the equivalent-white-noise factor on the per-fix sigma; n_fixes,
+    max_lag_s : data used; ok : False when the record was too short (k = 1 then)
+    """
+
+    tau_s: float
+    correlated_fraction: float
+    sigma_factor: float
+    n_fixes: int
+    max_lag_s: float
+    ok: bool
+
+
+def fix_error_correlation(t_s, ned_h_m, vel_h_mps, sigma_vel_axis_mps: float, max_lag_s: float = 180.0,
+                          tau_grid_s=None) -> FixErrorCorrelation:
+    """Fit the fix errors' time correlation from the fixes and their own (Doppler) velocity.
+
+    r_k = p_k − Σ v Δt (trapezoid) removes the motion, so that r_{k+L} − r_k = e_{k+L} − e_k − (integrated velocity
+    error). For a fix error = white (σ_w²) + first-order Gauss-Markov (σ_m², τ) and a white velocity error of
+    ``sigma_vel_axis_mps`` per axis, the per-axis mean square over lag L·Δt is (variogram)::
+
+        E[(r_{k+L} − r_k)²] = 2 σ_w² + 2 σ_m² (1 − e^{−LΔt/τ}) + σ_v² L Δt²
+
+    fitted by linear least squares in (σ_w², σ_m²) on a grid of τ (lags 1 … ``max_lag_s``). A filter that treats
+    the fixes as independent over-weights them: over a window long against τ the mean of N fixes has the variance
+    σ² (f 2τ/Δt + 1 − f) / N, that of N independent fixes of sigma k σ with k² = (1 − f) + f 2τ/Δt (f =
+    σ_m²/(σ_w² + σ_m²)): the equivalent white-noise sigma factor.
+
+    t_s : (n,) [s]; ned_h_m : (n, 2) horizontal positions N, E [m]; vel_h_mps : (n, 2) v_N, v_E [m/s]
+    """
+    t = np.asarray(t_s, float)
+    p = np.asarray(ned_h_m, float)
+    v = np.asarray(vel_h_mps, float)
+    n = t.size
+    dt_med = float(np.median(np.diff(t))) if n > 1 else 1.0
+    n_lag = int(round(max_lag_s / dt_med))
+    if n < 3 * n_lag or n_lag < 5:
+        return FixErrorCorrelation(float("nan"), float("nan"), 1.0, n, max_lag_s, False)
+    dt = np.diff(t)
+    r = p - np.vstack([np.zeros((1, 2)), np.cumsum(0.5 * (v[1:] + v[:-1]) * dt[:, None], axis=0)])
+    lags = np.arange(1, n_lag + 1)
+    msd = np.array([np.mean((r[L:] - r[:-L]) ** 2) for L in lags])          # per-axis mean square
+    y = msd - sigma_vel_axis_mps**2 * lags * dt_med**2
+    taus = np.arange(dt_med, 2.0 * max_lag_s, dt_med) if tau_grid_s is None else np.asarray(tau_grid_s, float)
+    best = None
+    for tau in taus:
+        A = np.column_stack([np.full(lags.size, 2.0), 2.0 * (1.0 - np.exp(-lags * dt_med / tau))])
+        x, *_ = np.linalg.lstsq(A, y, rcond=None)
+        x = np.maximum(x, 0.0)
+        cost = float(np.sum((A @ x - y) ** 2))
+        if best is None or cost < best[0]:
+            best = (cost, float(tau), x)
+    _, tau, (s_w2, s_m2) = best
+    f = float(s_m2 / (s_w2 + s_m2)) if s_w2 + s_m2 > 0 else 0.0
+    k = float(np.sqrt(max((1.0 - f) + f * 2.0 * tau / dt_med, 1.0)))
+    return FixErrorCorrelation(tau, f, k, n, max_lag_s, True)
+
+
 def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good", "reported"] = "auto",
-                        pos_sigma_model: Literal["thesis", "isotropic"] = "thesis", min_speed_mps: float = 0.5,
+                        pos_sigma_model: Literal["thesis", "isotropic", "correlated"] = "thesis",
+                        min_speed_mps: float = 0.5,
                         min_split_fraction: float = 0.1, source: str = "",
                         speed_sigma: Literal["propagated", "estimated"] = "propagated",
                         ) -> tuple[pd.DataFrame, PhoneGnssReport]:
@@ -184,8 +248,12 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
         s_e = np.maximum(hacc * np.abs(sc), floor)
     elif pos_sigma_model == "isotropic":
         s_n = s_e = sig_h_axis
+    elif pos_sigma_model == "correlated":
+        sig_v_axis = float(np.median(np.hypot(s_vn, s_ve)) / np.sqrt(2.0))
+        corr = fix_error_correlation(t, ned[:, :2], np.column_stack([v_n, v_e]), sig_v_axis)
+        s_n = s_e = sig_h_axis * corr.sigma_factor
     else:
-        raise ValueError(f"pos_sigma_model must be 'thesis' or 'isotropic', got {pos_sigma_model!r}")
+        raise ValueError(f"pos_sigma_model must be 'thesis', 'isotropic' or 'correlated', got {pos_sigma_model!r}")
     s_u = VERTICAL_FACTOR * hacc
     if VACC in df.columns:
         va = df[VACC].to_numpy(float)
@@ -202,5 +270,6 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
             out[extra] = df[extra].to_numpy()
     out = S.validate_gnss(out, source)
     rep = PhoneGnssReport({"made_good": int(np.sum(~use_rep)), "reported": int(np.sum(use_rep))}, pos_sigma_model,
-                          float(np.median(np.hypot(s_vn, s_ve))), int(np.sum(low)), sigma_speed_est)
+                          float(np.median(np.hypot(s_vn, s_ve))), int(np.sum(low)), sigma_speed_est,
+                          corr if pos_sigma_model == "correlated" else None)
     return out, rep

@@ -102,6 +102,31 @@ def detect_static(imu: pd.DataFrame, window_s: float = 1.0, min_duration_s: floa
     return StaticDetection(mask, intervals, float(thr_g), float(thr_a), float(window_s))
 
 
+def hold_static(imu: pd.DataFrame, intervals, margin_s: float) -> tuple[pd.DataFrame, list]:
+    """Replace ``gyro_*``/``acc_*`` inside each static interval by the interval's mean (a new DataFrame).
+
+    During a standstill the true angular rate and specific force are constant, so the period mean is their best
+    estimate (plus the biases, which the backends keep estimating); the samples' white noise, which a backend
+    would otherwise integrate into attitude and velocity (heading random walk N √T), is removed. Each interval
+    (t_start, t_end) [s] is shrunk by ``margin_s`` at both ends (the detector's centred window reaches that far
+    into the motion). Returns (DataFrame, the held intervals as [t_start, t_end] lists).
+    """
+    out = imu.copy()
+    t = imu[S.T].to_numpy(float)
+    cols = S.GYRO + S.ACC
+    x = imu[cols].to_numpy(float, copy=True)
+    held = []
+    for a, b in intervals:
+        a, b = a + margin_s, b - margin_s
+        sel = (t >= a) & (t <= b)
+        if b <= a or sel.sum() < 2:
+            continue
+        x[sel] = x[sel].mean(axis=0)
+        held.append([float(a), float(b)])
+    out[cols] = x
+    return out, held
+
+
 def coarse_level(f_b) -> tuple[float, float]:
     """Roll, pitch [rad] from the mean specific force in body FRD (Groves 2013 eq. 5.101 / 14.x)."""
     f = np.asarray(f_b, float)
