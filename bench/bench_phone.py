@@ -14,12 +14,17 @@ Filters: ``ekf``, ``isam2`` (its causal fixed-lag output); smoothers: ``ekf-rts`
 benchmark goes on. Also printed: the raw-fix row and the automatic pre-processing choices (static-period turn-on
 biases against the simulated ones, noise densities, clock offset, magnetometer verdict).
 
-Run: ``python bench/bench_phone.py [set ...] [--backends ekf,ekf-rts,isam2,batch]`` (needs ``../shared``).
+With ``--seeds 1,2,3`` every set is rebuilt with each dataset seed (``dataset.options.seed``: other IMU-error and
+fix-error draws, same configuration): the over-fitting guard of issue 6, one row per set × seed × backend.
+
+Run: ``python bench/bench_phone.py [set ...] [--backends ekf,ekf-rts,isam2,batch] [--seeds 1,2,3]`` (needs
+``../shared``).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 import traceback
 import warnings
@@ -58,10 +63,11 @@ def _cell(value, limit) -> str:
     return f"{value:.2f} {'ok' if value <= limit else 'MISS'} (≤ {limit:g})"
 
 
-def _row(set_name: str, label: str, fig: dict, wall_s: float | None) -> list:
+def _row(set_name: str, label: str, fig: dict, wall_s: float | None, seed=None) -> list:
     t = TARGETS.get(set_name, dict.fromkeys(("heading_smoother", "heading_filter", "roll", "pitch", "horizontal")))
     head_lim = t["heading_smoother"] if label in SMOOTHERS else t["heading_filter"]
-    return [set_name, label, _cell(fig["horizontal"], t["horizontal"]), _cell(fig["roll"], t["roll"]),
+    return [set_name if seed is None else f"{set_name} seed {seed}", label,
+            _cell(fig["horizontal"], t["horizontal"]), _cell(fig["roll"], t["roll"]),
             _cell(fig["pitch"], t["pitch"]), _cell(fig["heading"], head_lim),
             "—" if wall_s is None else f"{wall_s:.1f}"]
 
@@ -98,10 +104,18 @@ def _preprocess_summary(set_name: str, data, info: dict) -> list[str]:
     return lines
 
 
-def bench_set(set_name: str, backends) -> list[list]:
+def _with_seed(cfg, seed):
+    """``cfg`` with ``dataset.options.seed`` = ``seed`` (None: unchanged)."""
+    if seed is None:
+        return cfg
+    return dataclasses.replace(cfg, dataset=dataclasses.replace(cfg.dataset,
+                                                                options={**cfg.dataset.options, "seed": seed}))
+
+
+def bench_set(set_name: str, backends, seed: int | None = None) -> list[list]:
     rows = []
     try:
-        base_cfg = get_config(set_name)
+        base_cfg = _with_seed(get_config(set_name), seed)
     except ConfigError as e:
         print(f"{set_name}: no config ({e})")
         return rows
@@ -111,7 +125,8 @@ def bench_set(set_name: str, backends) -> list[list]:
     except (OSError, ValueError) as e:
         print(f"{set_name}: dataset not available ({type(e).__name__}: {e})")
         return rows
-    print(f"{set_name}: loaded in {time.perf_counter() - t0:.1f} s ({raw.duration_s:.0f} s of data, "
+    label = set_name if seed is None else f"{set_name} seed {seed}"
+    print(f"{label}: loaded in {time.perf_counter() - t0:.1f} s ({raw.duration_s:.0f} s of data, "
           f"IMU {raw.imu_rate_hz:.1f} Hz, {len(raw.gnss)} fixes)", flush=True)
     summary_done = False
     for be in backends:
@@ -119,25 +134,25 @@ def bench_set(set_name: str, backends) -> list[list]:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                res = run(get_config(set_name, be), out_dir=None, progress=False, data=raw)
+                res = run(_with_seed(get_config(set_name, be), seed), out_dir=None, progress=False, data=raw)
         except Exception as e:  # noqa: BLE001  (a failing backend is reported, the benchmark goes on)
             last = traceback.extract_tb(e.__traceback__)[-1]
             msg = str(e).strip().splitlines()
             print(f"  {be}: FAILED {type(e).__name__}: {msg[0] if msg else ''} {' '.join(msg[1:3])} "
                   f"(at {last.filename.split('/')[-1]}:{last.lineno})", flush=True)
-            rows.append([set_name, be, "failed", "", "", "", ""])
+            rows.append([set_name if seed is None else f"{set_name} seed {seed}", be, "failed", "", "", "", ""])
             continue
         wall = time.perf_counter() - t1
         if not summary_done:
             print("\n".join(_preprocess_summary(set_name, res.dataset, res.metrics.get("preprocess", {}))))
             if res.gnss_metrics is not None:
-                rows.append(_row(set_name, "raw fixes", _figures(res.gnss_metrics), None))
+                rows.append(_row(set_name, "raw fixes", _figures(res.gnss_metrics), None, seed))
             summary_done = True
-        rows.append(_row(set_name, be, _figures(res.metrics), wall))
+        rows.append(_row(set_name, be, _figures(res.metrics), wall, seed))
         print(f"  {be}: done in {wall:.1f} s", flush=True)
         if be == "isam2" and res.solution.smoothed is not None:
             m_s = evaluate(res.solution.smoothed, res.dataset, res.config.evaluation)
-            rows.append(_row(set_name, "isam2 (smoothed)", _figures(m_s), None))
+            rows.append(_row(set_name, "isam2 (smoothed)", _figures(m_s), None, seed))
     return rows
 
 
@@ -145,10 +160,13 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sets", nargs="*", default=list(SETS))
     ap.add_argument("--backends", default=",".join(BACKENDS))
+    ap.add_argument("--seeds", default="", help="comma-separated dataset seeds (default: the config's)")
     args = ap.parse_args()
+    seeds = [int(x) for x in args.seeds.split(",") if x] or [None]
     rows = []
     for s in args.sets:
-        rows += bench_set(s, [b for b in args.backends.split(",") if b])
+        for seed in seeds:
+            rows += bench_set(s, [b for b in args.backends.split(",") if b], seed)
     print()
     print("Section 'converged' (alignment + 60 s to the end), RMS; targets of issue 6 in brackets")
     print(md_table(["set", "backend", "horizontal [m]", "roll [deg]", "pitch [deg]", "heading [deg]", "wall [s]"],

@@ -137,8 +137,8 @@ def _sf_regressor_add(sf_reg, sf_acc, dv, dth, dt, window_s, noise, kappa):
 
     Why (errors in variables): the mechanized rate error is δb + ω δs + w, so the scale-factor column of F must be
     the TRUE rate ω. The measured rate ω + w carries the same noise w that drives the attitude error, and a fit of
-    that error on its own noise explains noise by scale factor: the estimate is pulled towards +σ²/(ω² + σ²), 20-30 %
-    on a phone's x/y gyros, whose rates in a car are mostly below the per-sample noise (0.05 rad/s). A regressor
+    that error on its own noise explains noise by scale factor: the estimate is pulled towards +σ²/(ω² + σ²),
+    20-30 % on a phone's x/y gyros, whose rates in a car are mostly below the per-sample noise (0.05 rad/s). A regressor
     from an earlier window is independent of the noise now being integrated; axes without a significant mean
     carry no scale-factor information, only noise, and are zeroed (as the graph's ``sf_regressor_min_snr``).
     """

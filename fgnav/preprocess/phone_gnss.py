@@ -106,9 +106,9 @@ def fix_error_correlation(t_s, ned_h_m, vel_h_mps, sigma_vel_axis_mps: float, ma
                           tau_grid_s=None) -> FixErrorCorrelation:
     """Fit the fix errors' time correlation from the fixes and their own (Doppler) velocity.
 
-    r_k = p_k − Σ v Δt (trapezoid) removes the motion, so that r_{k+L} − r_k = e_{k+L} − e_k − (integrated velocity
-    error). For a fix error = white (σ_w²) + first-order Gauss-Markov (σ_m², τ) and a white velocity error of
-    ``sigma_vel_axis_mps`` per axis, the per-axis mean square over lag L·Δt is (variogram)::
+    r_k = p_k − Σ v Δt (trapezoid) removes the motion, so that r_{k+L} − r_k = e_{k+L} − e_k − (the integrated
+    velocity error). For a fix error = white (σ_w²) + first-order Gauss-Markov (σ_m², τ) and a white velocity
+    error of ``sigma_vel_axis_mps`` per axis, the per-axis mean square over lag L·Δt is (variogram)::
 
         E[(r_{k+L} − r_k)²] = 2 σ_w² + 2 σ_m² (1 − e^{−LΔt/τ}) + σ_v² L Δt²
 
