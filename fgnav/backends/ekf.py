@@ -106,6 +106,8 @@ BRIDGE_RATE_RADPS = 0.2
 REINIT_GAP_S = 0.5
 #: at a re-initialisation the filter keeps its own attitude if it is within this of the new alignment's [deg]
 REALIGN_KEEP_ATT_DEG = 3.0
+#: ekf.zaru_hold_attitude: a ZARU epoch holds the attitude of the previous one only if it lies this close [s]
+ZARU_HOLD_GAP_S = 3.0
 
 
 class DivergenceWarning(UserWarning):
@@ -391,6 +393,7 @@ class _Filter:
         self.sf_mode = 1 if ec.sf_regressor == "previous" else 0
         self.sf_reg = np.zeros(6)
         self.sf_acc = np.zeros(7)
+        self.hold_q, self.hold_t = None, None        # attitude after the last ZARU epoch (ekf.zaru_hold_attitude)
         self.sf_noise = np.r_[np.full(3, self.noise.acc_wn_mps2_rthz), np.full(3, self.noise.gyro_wn_radps_rthz)]
         self.gate_p = gc.gate_probability
         self.chi2 = {m: float(chi2.ppf(self.gate_p, m)) for m in (1, 2, 3)} if self.gate_p > 0 else {}
@@ -450,11 +453,12 @@ class _Filter:
 
     def update(self, t: float, measurements) -> np.ndarray:
         cc = self.cfg.aiding.constraints
+        speed = float(np.linalg.norm(self.nom.v))
+        hold = self._zaru_hold(t, measurements, speed)
         nav = self.nav_point()
         rows_H, rows_y, rows_R = [], [], []
         zupt_used = False
         gnss_pos_ok = False
-        speed = float(np.linalg.norm(self.nom.v))
         ordered = sorted(measurements, key=lambda m: isinstance(m, NhcMeas))  # ZUPT decisions before NHC
         if cc.zaru and any(self._imu_still_zupt(m) for m in ordered):
             z = self.zaru(t)
@@ -542,6 +546,7 @@ class _Filter:
             P = IKH @ P @ IKH.T + K @ Rm @ K.T      # Joseph form
             self.P = 0.5 * (P + P.T)
             self.nom.apply(dx, self.layout)
+        self.hold_q, self.hold_t = (self.nom.q.copy(), t) if hold else (None, None)
         if gnss_pos_ok:
             lat, lon, h = ecef_to_lla(self.nom.r)
             up = -R_ecef_ned(lat, lon)[:, 2]
@@ -554,6 +559,27 @@ class _Filter:
         cc = self.cfg.aiding.constraints
         return isinstance(m, ZuptMeas) and (m.source == "imu_still"
                                             or (m.source == "gnss_speed" and cc.zupt_gnss_requires_imu_still))
+
+    def _zaru_hold(self, t: float, measurements, speed: float) -> bool:
+        """``ekf.zaru_hold_attitude``: at a ZARU epoch (IMU-still ZUPT, speed rule) that follows another within
+        ZARU_HOLD_GAP_S, the attitude is reset to the one after that epoch's update (at rest R_e_b is constant).
+
+        The ZARU observes the gyro bias but does not take back the rotation the gyro noise integrated during the
+        stop (:meth:`zaru`: its noise's correlation with the attitude error is neglected); a phone gyro's
+        0.01 rad/s/√Hz is 4.4 deg of heading per minute of standstill, and a bias known to N/√T after T seconds
+        adds as much. The hold is the graph's zero-rotation between-factor of a stop, with P left as propagated
+        (conservative). The RTS pass smooths the held nominal trajectory: the hold is not a correction of the
+        earlier epochs' attitude (the rotation it removes happened in the interval), so it is not part of the
+        recorded correction. Returns whether this epoch is a ZARU epoch (its attitude is stored after the update).
+        """
+        cc = self.cfg.aiding.constraints
+        if not (cc.zaru and self.cfg.ekf.zaru_hold_attitude) or speed > cc.zupt_imu_max_speed_mps \
+                or not any(self._imu_still_zupt(m) for m in measurements):
+            return False
+        if self.hold_q is not None and t - self.hold_t <= ZARU_HOLD_GAP_S:
+            self.nom.q = self.hold_q.copy()
+            self.count("zaru_attitude_held")
+        return True
 
     def zaru(self, t: float) -> ZaruMeas | None:
         """Zero angular-rate update at ``t`` from the still window (t − zupt_window_s, t] the detector flagged.
@@ -627,6 +653,7 @@ class _Filter:
         self.w_ib_b = np.zeros(3)
         self.sf_reg = np.zeros(6)
         self.sf_acc = np.zeros(7)
+        self.hold_q, self.hold_t = None, None
         self.last_h = None
         self.rejected_run = {}
         self.reset_times = []

@@ -39,6 +39,10 @@ class EkfConfig:
     sf_regressor: Literal["previous", "sample"] = "previous"
     sf_regressor_window_s: float = 1.0
     sf_regressor_min_snr: float = 3.0
+    #: at consecutive zero angular-rate update epochs (``aiding.constraints.zaru``) hold the attitude of the
+    #: previous one: the rotation the gyro noise integrates during a stop is not kept (the graph's zero-rotation
+    #: factor); off = the ZARU observes the gyro bias only
+    zaru_hold_attitude: bool = False
 
     def __post_init__(self):
         check(self.n_states in (15, 21, 27), "ekf.n_states", "must be 15, 21 or 27")
