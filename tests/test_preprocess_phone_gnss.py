@@ -84,3 +84,82 @@ def test_low_speed_course_is_uninformative_and_errors():
         P.phone_fixes_to_gnss(fx.drop(columns=[S.HACC]), source="phone.csv")
     with pytest.raises(S.InputError, match="course_deg"):
         P.phone_fixes_to_gnss(fx, course="reported")
+
+
+#: the white-noise sigma of a Doppler speed series recovered from its second differences: relative tolerance
+#: for 600 samples (the MAD's standard error is ~1.65/√n ≈ 7 % of σ; the smooth speed profile adds < 1 %)
+RTOL_SPEED_SIGMA = 0.15
+SPEED_NOISE_MPS = 0.2
+
+
+def _noisy_speed_fixes(seed=4, n=600):
+    rng = np.random.default_rng(seed)
+    fixes = _straight_fixes(n=n)
+    t = fixes[S.T].to_numpy() - fixes[S.T].iloc[0]
+    true_speed = SPEED_MPS + 3.0 * np.sin(2 * np.pi * t / 120.0)     # ± 3 m/s over 2 min: a car's speed changes
+    fixes[S.SPEED] = true_speed + rng.standard_normal(n) * SPEED_NOISE_MPS
+    fixes[S.COURSE] = COURSE_DEG
+    return fixes
+
+
+def test_speed_noise_from_its_second_differences():
+    fixes = _noisy_speed_fixes()
+    sig = P.speed_noise_sigma(fixes[S.T].to_numpy(), fixes[S.SPEED].to_numpy())
+    assert sig == pytest.approx(SPEED_NOISE_MPS, rel=RTOL_SPEED_SIGMA)
+    assert np.isnan(P.speed_noise_sigma(fixes[S.T].to_numpy()[:4], fixes[S.SPEED].to_numpy()[:4]))
+    # at rest (below min_speed) the rectified |v| carries no usable noise figure
+    assert np.isnan(P.speed_noise_sigma(fixes[S.T].to_numpy(), np.full(len(fixes), 0.1)))
+
+
+def test_estimated_speed_sigma_replaces_the_propagated_one():
+    fixes = _noisy_speed_fixes()
+    prop, _ = P.phone_fixes_to_gnss(fixes, course="reported", pos_sigma_model="isotropic")
+    est, rep = P.phone_fixes_to_gnss(fixes, course="reported", pos_sigma_model="isotropic", speed_sigma="estimated")
+    sig = rep.sigma_speed_estimated_mps
+    assert sig == pytest.approx(SPEED_NOISE_MPS, rel=RTOL_SPEED_SIGMA)
+    # isotropic Doppler velocity noise: σ_s along the track, s σ_c = σ_s across it, so σ_vN = σ_vE = σ_s
+    np.testing.assert_allclose(est[S.VEL_SIGMA[0]], sig, rtol=1e-9)
+    np.testing.assert_allclose(est[S.VEL_SIGMA[1]], sig, rtol=1e-9)
+    assert np.all(prop[S.VEL_SIGMA[0]] > 5 * sig)     # differenced 4 m fixes: metres per second
+    with pytest.raises(ValueError, match="speed_sigma"):
+        P.phone_fixes_to_gnss(fixes, speed_sigma="guess")
+
+
+#: fix-error correlation fitted from the fixes and their Doppler velocity on a 2-h record with a known error
+#: process (first-order Gauss-Markov τ = 60 s, 90 % of the variance, + white): relative tolerances on τ and on the
+#: equivalent white-noise factor k (the variogram of one 2-h record scatters: error seeds 5, 6, 7 give τ = 48, 51,
+#: 80 s and k = 9.2, 9.7, 11.7 for the true 10.4)
+TAU_TRUE_S, FRAC_TRUE, SIGMA_FIX_M = 60.0, 0.9, 5.0
+RTOL_TAU, RTOL_K = 0.4, 0.2
+
+
+def _correlated_fix_errors(seed, n, dt=1.0):
+    rng = np.random.default_rng(seed)
+    phi = np.exp(-dt / TAU_TRUE_S)
+    gm = np.zeros((n, 2))
+    gm[0] = rng.standard_normal(2)
+    for k in range(1, n):
+        gm[k] = phi * gm[k - 1] + np.sqrt(1 - phi**2) * rng.standard_normal(2)
+    return SIGMA_FIX_M * (np.sqrt(FRAC_TRUE) * gm + np.sqrt(1 - FRAC_TRUE) * rng.standard_normal((n, 2)))
+
+
+def test_fix_error_correlation_recovers_a_gauss_markov_process():
+    n, dt, sig_v = 7200, 1.0, 0.2
+    rng = np.random.default_rng(11)
+    t = np.arange(n) * dt
+    vel = np.column_stack([8.0 * np.cos(t / 300.0), 8.0 * np.sin(t / 300.0)])     # a slow circle
+    pos = np.vstack([np.zeros((1, 2)), np.cumsum(0.5 * (vel[1:] + vel[:-1]) * dt, axis=0)])
+    fixes = pos + _correlated_fix_errors(5, n, dt)
+    vel_meas = vel + rng.standard_normal((n, 2)) * sig_v
+    c = P.fix_error_correlation(t, fixes, vel_meas, sig_v)
+    assert c.ok
+    assert c.tau_s == pytest.approx(TAU_TRUE_S, rel=RTOL_TAU)
+    k_true = np.sqrt((1 - FRAC_TRUE) + FRAC_TRUE * 2 * TAU_TRUE_S / dt)
+    assert c.sigma_factor == pytest.approx(k_true, rel=RTOL_K)
+    # independent fixes: no inflation
+    white = pos + rng.standard_normal((n, 2)) * SIGMA_FIX_M
+    cw = P.fix_error_correlation(t, white, vel_meas, sig_v)
+    assert cw.sigma_factor == pytest.approx(1.0, abs=0.3)
+    # too short a record for the lags: flagged, no inflation
+    short = P.fix_error_correlation(t[:100], fixes[:100], vel_meas[:100], sig_v)
+    assert not short.ok and short.sigma_factor == 1.0

@@ -112,6 +112,8 @@ BRIDGE_RATE_RADPS = 0.2
 REINIT_GAP_S = 0.5
 #: at a re-initialisation the filter keeps its own attitude if it is within this of the new alignment's [deg]
 REALIGN_KEEP_ATT_DEG = 3.0
+#: ekf.zaru_hold_attitude: a ZARU epoch holds the attitude of the previous one only if it lies this close [s]
+ZARU_HOLD_GAP_S = 3.0
 
 
 class DivergenceWarning(UserWarning):
@@ -135,12 +137,43 @@ def book_gate_reset(reset_times: list, invalid: list, t_gnss_ok_s: float, t_s: f
 # --------------------------------------------------------------------------------------------------------------
 
 @njit(cache=True)
+def _sf_regressor_add(sf_reg, sf_acc, dv, dth, dt, window_s, noise, kappa):
+    """Accumulate one sample's corrected increments ``dv``, ``dth`` (3,) [m/s], [rad] into ``sf_acc`` (7,); when
+    the window of ``window_s`` is complete, ``sf_reg`` (6,) ← its mean [f, ω] with every axis whose mean lies within
+    ``kappa`` noise sigmas of zero set to 0 (sigma of a window mean = N / √T, ``noise`` (6,) the white-noise
+    densities [acc, gyro] in unit/√Hz) and the accumulator is cleared.
+
+    Why (errors in variables): the mechanized rate error is δb + ω δs + w, so the scale-factor column of F must be
+    the TRUE rate ω. The measured rate ω + w carries the same noise w that drives the attitude error, and a fit of
+    that error on its own noise explains noise by scale factor: the estimate is pulled towards +σ²/(ω² + σ²),
+    20-30 % on a phone's x/y gyros, whose rates in a car are mostly below the per-sample noise (0.05 rad/s). A regressor
+    from an earlier window is independent of the noise now being integrated; axes without a significant mean
+    carry no scale-factor information, only noise, and are zeroed (as the graph's ``sf_regressor_min_snr``).
+    """
+    for i in range(3):
+        sf_acc[i] += dv[i]
+        sf_acc[3 + i] += dth[i]
+    sf_acc[6] += dt
+    if sf_acc[6] >= window_s:
+        T = sf_acc[6]
+        for i in range(6):
+            mean = sf_acc[i] / T
+            sf_reg[i] = mean if abs(mean) > kappa * noise[i] / np.sqrt(T) else 0.0
+            sf_acc[i] = 0.0
+        sf_acc[6] = 0.0
+
+
+@njit(cache=True)
 def _propagate(r, v, q, bg, ba, sg, sa, P, n_core, tau_b, tau_s, qc, dts, gyro, acc, rows, cov_dt, coning,
-               prev_dth, prev_dv, w_last, do_phi, Phi_seg, store, out_t, t_sub, out_r, out_v, out_q, out_P):
+               prev_dth, prev_dv, w_last, do_phi, Phi_seg, store, out_t, t_sub, out_r, out_v, out_q, out_P,
+               sf_reg, sf_acc, sf_mode, sf_window_s, sf_noise, sf_kappa):
     """Mechanize the segment's sub-steps and propagate P (module docstring). Arrays are updated in place.
 
     w_last receives the corrected angular rate ω_ib^b of the last sub-step; with ``store`` the state after each
     sub-step is written to row ``rows[k]`` of the out arrays (and the pos/vel/att covariance blocks to ``out_P``).
+    Scale-factor regressor (columns SA, SG of F; :func:`_sf_regressor_add`): ``sf_mode`` 0 = the covariance step's
+    own mean specific force / rate; 1 = ``sf_reg`` (6,) [f (3), ω (3)], the thresholded mean of the last completed
+    window of ``sf_window_s``, accumulated in ``sf_acc`` (7,) [Σ Δv, Σ Δθ, Σ Δt] across segments.
     """
     n = P.shape[0]
     R, t4a, t4b, fe, dth, dv = mech_workspace()
@@ -164,7 +197,10 @@ def _propagate(r, v, q, bg, ba, sg, sa, P, n_core, tau_b, tau_s, qc, dts, gyro, 
         n_acc += 1
         if acc_dt >= cov_dt or k == m - 1:
             quat_to_R_nb(q, R)
-            fill_F(F, n_core, R, s_fe / acc_dt, s_dv / acc_dt, s_dth / acc_dt, r, tau_b, tau_s)
+            if sf_mode == 0:
+                fill_F(F, n_core, R, s_fe / acc_dt, s_dv / acc_dt, s_dth / acc_dt, r, tau_b, tau_s)
+            else:
+                fill_F(F, n_core, R, s_fe / acc_dt, sf_reg[:3], sf_reg[3:], r, tau_b, tau_s)
             propagate_cov(P, F, qc, acc_dt, n_acc > 1, Phi)
             if do_phi:
                 Phi_seg[:, :] = Phi @ Phi_seg
@@ -173,6 +209,8 @@ def _propagate(r, v, q, bg, ba, sg, sa, P, n_core, tau_b, tau_s, qc, dts, gyro, 
             s_dth[:] = 0.0
             acc_dt = 0.0
             n_acc = 0
+        if sf_mode == 1:
+            _sf_regressor_add(sf_reg, sf_acc, prev_dv, prev_dth, dt, sf_window_s, sf_noise, sf_kappa)
         if store:
             j = rows[k]
             out_t[j] = t_sub[k]
@@ -357,6 +395,12 @@ class _Filter:
         self.prev_dth = np.zeros(3)
         self.prev_dv = np.zeros(3)
         self.w_ib_b = np.zeros(3)
+        # scale-factor regressor (:func:`_sf_regressor_add`): [f, ω] of the last completed window, accumulator
+        self.sf_mode = 1 if ec.sf_regressor == "previous" else 0
+        self.sf_reg = np.zeros(6)
+        self.sf_acc = np.zeros(7)
+        self.hold_q, self.hold_t = None, None        # attitude after the last ZARU epoch (ekf.zaru_hold_attitude)
+        self.sf_noise = np.r_[np.full(3, self.noise.acc_wn_mps2_rthz), np.full(3, self.noise.gyro_wn_radps_rthz)]
         self.gate_p = gc.gate_probability
         self.chi2 = {m: float(chi2.ppf(self.gate_p, m)) for m in (1, 2, 3)} if self.gate_p > 0 else {}
         self.robust, self.robust_k = gc.robust_kernel, gc.robust_k
@@ -388,7 +432,8 @@ class _Filter:
                    self.layout.n_core, self.noise.bias_tau_s, self.noise.sf_tau_s, self.qc,
                    seg.dt_s, seg.gyro_radps, seg.acc_mps2, seg.rows, ec.cov_interval_s, ec.coning_sculling,
                    self.prev_dth, self.prev_dv, self.w_ib_b, self.rts, Phi_seg, do_store, store[0], seg.t_s,
-                   store[1], store[2], store[3], store[4])
+                   store[1], store[2], store[3], store[4], self.sf_reg, self.sf_acc, self.sf_mode,
+                   ec.sf_regressor_window_s, self.sf_noise, ec.sf_regressor_min_snr)
         if self.gm_cov is not None:
             self.propagate_gnss_err(float(seg.dt_s.sum()), Phi_seg)
         return Phi_seg if self.rts else None
@@ -414,11 +459,12 @@ class _Filter:
 
     def update(self, t: float, measurements) -> np.ndarray:
         cc = self.cfg.aiding.constraints
+        speed = float(np.linalg.norm(self.nom.v))
+        hold = self._zaru_hold(t, measurements, speed)
         nav = self.nav_point()
         rows_H, rows_y, rows_R = [], [], []
         zupt_used = False
         gnss_pos_ok = False
-        speed = float(np.linalg.norm(self.nom.v))
         ordered = sorted(measurements, key=lambda m: isinstance(m, NhcMeas))  # ZUPT decisions before NHC
         if cc.zaru and any(self._imu_still_zupt(m) for m in ordered):
             z = self.zaru(t)
@@ -506,6 +552,7 @@ class _Filter:
             P = IKH @ P @ IKH.T + K @ Rm @ K.T      # Joseph form
             self.P = 0.5 * (P + P.T)
             self.nom.apply(dx, self.layout)
+        self.hold_q, self.hold_t = (self.nom.q.copy(), t) if hold else (None, None)
         if gnss_pos_ok:
             lat, lon, h = ecef_to_lla(self.nom.r)
             up = -R_ecef_ned(lat, lon)[:, 2]
@@ -518,6 +565,27 @@ class _Filter:
         cc = self.cfg.aiding.constraints
         return isinstance(m, ZuptMeas) and (m.source == "imu_still"
                                             or (m.source == "gnss_speed" and cc.zupt_gnss_requires_imu_still))
+
+    def _zaru_hold(self, t: float, measurements, speed: float) -> bool:
+        """``ekf.zaru_hold_attitude``: at a ZARU epoch (IMU-still ZUPT, speed rule) that follows another within
+        ZARU_HOLD_GAP_S, the attitude is reset to the one after that epoch's update (at rest R_e_b is constant).
+
+        The ZARU observes the gyro bias but does not take back the rotation the gyro noise integrated during the
+        stop (:meth:`zaru`: its noise's correlation with the attitude error is neglected); a phone gyro's
+        0.01 rad/s/√Hz is 4.4 deg of heading per minute of standstill, and a bias known to N/√T after T seconds
+        adds as much. The hold is the graph's zero-rotation between-factor of a stop, with P left as propagated
+        (conservative). The RTS pass smooths the held nominal trajectory: the hold is not a correction of the
+        earlier epochs' attitude (the rotation it removes happened in the interval), so it is not part of the
+        recorded correction. Returns whether this epoch is a ZARU epoch (its attitude is stored after the update).
+        """
+        cc = self.cfg.aiding.constraints
+        if not (cc.zaru and self.cfg.ekf.zaru_hold_attitude) or speed > cc.zupt_imu_max_speed_mps \
+                or not any(self._imu_still_zupt(m) for m in measurements):
+            return False
+        if self.hold_q is not None and t - self.hold_t <= ZARU_HOLD_GAP_S:
+            self.nom.q = self.hold_q.copy()
+            self.count("zaru_attitude_held")
+        return True
 
     def zaru(self, t: float) -> ZaruMeas | None:
         """Zero angular-rate update at ``t`` from the still window (t − zupt_window_s, t] the detector flagged.
@@ -589,6 +657,9 @@ class _Filter:
         self.prev_dth = np.zeros(3)
         self.prev_dv = np.zeros(3)
         self.w_ib_b = np.zeros(3)
+        self.sf_reg = np.zeros(6)
+        self.sf_acc = np.zeros(7)
+        self.hold_q, self.hold_t = None, None
         self.last_h = None
         self.rejected_run = {}
         self.reset_times = []

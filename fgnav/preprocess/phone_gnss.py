@@ -49,17 +49,110 @@ class PhoneGnssReport:
     pos_sigma_model : ``thesis`` or ``isotropic``
     median_sigma_vel_h_mps : median horizontal velocity sigma √(σ_vN² + σ_vE²)
     n_low_speed : epochs below ``min_speed_mps`` (course undefined: σ_c = π/√3, uniform course)
+    sigma_speed_estimated_mps : the speed noise from :func:`speed_noise_sigma` (``speed_sigma="estimated"``),
+        else nan
     """
 
     course_source: dict
     pos_sigma_model: str
     median_sigma_vel_h_mps: float
     n_low_speed: int
+    sigma_speed_estimated_mps: float = float("nan")
+    correlation: FixErrorCorrelation | None = None
+
+
+def speed_noise_sigma(t_s: np.ndarray, speed_mps: np.ndarray, min_speed_mps: float = 0.5) -> float:
+    """White-noise sigma of a reported speed series from its own roughness [m/s] (nan if too few samples).
+
+    The second difference of three consecutive speeds on a regular grid, Δ²s_k = s_{k+1} − 2 s_k + s_{k−1}, holds
+    the vehicle's jerk × Δt² plus the noise with variance 6 σ_s² (independent samples); a car's jerk is small
+    most of the time, so the robust spread (1.4826 × median absolute deviation) of Δ²s over epochs at speed
+    (≥ ``min_speed_mps``: no rectification of |v| near zero) and with equal spacing gives σ_s = MAD·1.4826 / √6.
+    An upper bound where the vehicle's jerk contributes.
+    """
+    t = np.asarray(t_s, float)
+    s = np.asarray(speed_mps, float)
+    if t.size < 5:
+        return float("nan")
+    dt = np.diff(t)
+    d2 = s[2:] - 2.0 * s[1:-1] + s[:-2]
+    ok = (np.abs(dt[1:] - dt[:-1]) < 0.1 * np.median(dt)) & (np.minimum(np.minimum(s[2:], s[1:-1]), s[:-2])
+                                                              >= min_speed_mps) & np.isfinite(d2)
+    if ok.sum() < 10:
+        return float("nan")
+    d2 = d2[ok]
+    mad = np.median(np.abs(d2 - np.median(d2)))
+    return float(1.4826 * mad / np.sqrt(6.0))
+
+
+@dataclass(frozen=True)
+class FixErrorCorrelation:
+    """Time correlation of the fix errors, fitted to the fixes themselves (:func:`fix_error_correlation`).
+
+    tau_s : correlation time of the correlated part [s]; correlated_fraction : its share of the error variance;
+    sigma_factor : k = √((1 − f) + f · 2τ/Δt), the equivalent-white-noise factor on the per-fix sigma; n_fixes,
+    max_lag_s : data used; ok : False when the record was too short (k = 1 then)
+    """
+
+    tau_s: float
+    correlated_fraction: float
+    sigma_factor: float
+    n_fixes: int
+    max_lag_s: float
+    ok: bool
+
+
+def fix_error_correlation(t_s, ned_h_m, vel_h_mps, sigma_vel_axis_mps: float, max_lag_s: float = 180.0,
+                          tau_grid_s=None) -> FixErrorCorrelation:
+    """Fit the fix errors' time correlation from the fixes and their own (Doppler) velocity.
+
+    r_k = p_k − Σ v Δt (trapezoid) removes the motion, so that r_{k+L} − r_k = e_{k+L} − e_k − (the integrated
+    velocity error). For a fix error = white (σ_w²) + first-order Gauss-Markov (σ_m², τ) and a white velocity
+    error of ``sigma_vel_axis_mps`` per axis, the per-axis mean square over lag L·Δt is (variogram)::
+
+        E[(r_{k+L} − r_k)²] = 2 σ_w² + 2 σ_m² (1 − e^{−LΔt/τ}) + σ_v² L Δt²
+
+    fitted by linear least squares in (σ_w², σ_m²) on a grid of τ (lags 1 … ``max_lag_s``). A filter that treats
+    the fixes as independent over-weights them: over a window long against τ the mean of N fixes has the variance
+    σ² (f 2τ/Δt + 1 − f) / N, that of N independent fixes of sigma k σ with k² = (1 − f) + f 2τ/Δt (f =
+    σ_m²/(σ_w² + σ_m²)): the equivalent white-noise sigma factor.
+
+    t_s : (n,) [s]; ned_h_m : (n, 2) horizontal positions N, E [m]; vel_h_mps : (n, 2) v_N, v_E [m/s]
+    """
+    t = np.asarray(t_s, float)
+    p = np.asarray(ned_h_m, float)
+    v = np.asarray(vel_h_mps, float)
+    n = t.size
+    dt_med = float(np.median(np.diff(t))) if n > 1 else 1.0
+    n_lag = int(round(max_lag_s / dt_med))
+    if n < 3 * n_lag or n_lag < 5:
+        return FixErrorCorrelation(float("nan"), float("nan"), 1.0, n, max_lag_s, False)
+    dt = np.diff(t)
+    r = p - np.vstack([np.zeros((1, 2)), np.cumsum(0.5 * (v[1:] + v[:-1]) * dt[:, None], axis=0)])
+    lags = np.arange(1, n_lag + 1)
+    msd = np.array([np.mean((r[L:] - r[:-L]) ** 2) for L in lags])          # per-axis mean square
+    y = msd - sigma_vel_axis_mps**2 * lags * dt_med**2
+    taus = np.arange(dt_med, 2.0 * max_lag_s, dt_med) if tau_grid_s is None else np.asarray(tau_grid_s, float)
+    best = None
+    for tau in taus:
+        A = np.column_stack([np.full(lags.size, 2.0), 2.0 * (1.0 - np.exp(-lags * dt_med / tau))])
+        x, *_ = np.linalg.lstsq(A, y, rcond=None)
+        x = np.maximum(x, 0.0)
+        cost = float(np.sum((A @ x - y) ** 2))
+        if best is None or cost < best[0]:
+            best = (cost, float(tau), x)
+    _, tau, (s_w2, s_m2) = best
+    f = float(s_m2 / (s_w2 + s_m2)) if s_w2 + s_m2 > 0 else 0.0
+    k = float(np.sqrt(max((1.0 - f) + f * 2.0 * tau / dt_med, 1.0)))
+    return FixErrorCorrelation(tau, f, k, n, max_lag_s, True)
 
 
 def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good", "reported"] = "auto",
-                        pos_sigma_model: Literal["thesis", "isotropic"] = "thesis", min_speed_mps: float = 0.5,
-                        min_split_fraction: float = 0.1, source: str = "") -> tuple[pd.DataFrame, PhoneGnssReport]:
+                        pos_sigma_model: Literal["thesis", "isotropic", "correlated"] = "thesis",
+                        min_speed_mps: float = 0.5,
+                        min_split_fraction: float = 0.1, source: str = "",
+                        speed_sigma: Literal["propagated", "estimated"] = "propagated",
+                        ) -> tuple[pd.DataFrame, PhoneGnssReport]:
     """GNSS DataFrame with ``vel_*`` and ``sigma_vel_*`` (and position sigmas) from phone fixes.
 
     Parameters
@@ -73,6 +166,10 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
         that the axis across the course never gets a zero sigma
     min_speed_mps : below it the course carries no information (σ_c = π/√3) — the velocity is still s·[cos, sin]
     source : name for error messages
+    speed_sigma : without a reported speed accuracy, ``propagated`` (thesis: σ_s of the differenced positions) or
+        ``estimated`` (the reported speed is a Doppler measurement, not a position difference: its own white
+        noise from :func:`speed_noise_sigma`; a reported Doppler bearing then gets σ_c = σ_s / s, the same
+        isotropic velocity noise across the track)
 
     Returns
     -------
@@ -117,13 +214,25 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
         raise ValueError(f"course must be 'auto', 'made_good' or 'reported', got {course!r}")
     c = np.where(use_rep, rep_c, c_made)
     sig_c = sig_c_made.copy()
+    has_rep_sc = np.zeros(n, bool)
     if SIGMA_COURSE in df.columns:
         rep_sc = df[SIGMA_COURSE].to_numpy(float) * DEG
-        sig_c = np.where(use_rep & np.isfinite(rep_sc) & (rep_sc > 0), rep_sc, sig_c)
+        has_rep_sc = use_rep & np.isfinite(rep_sc) & (rep_sc > 0)
+        sig_c = np.where(has_rep_sc, rep_sc, sig_c)
     low = speed < min_speed_mps
     sig_c = np.where(low, np.pi / np.sqrt(3.0), np.minimum(sig_c, np.pi / np.sqrt(3.0)))
 
     sig_s = sig_perp / np.maximum(dt, 1e-9)  # along-track sigma of the same differences (isotropic: = σ_⊥)
+    sigma_speed_est = float("nan")
+    if speed_sigma == "estimated":
+        sigma_speed_est = speed_noise_sigma(t, speed, min_speed_mps)
+        if np.isfinite(sigma_speed_est):
+            sig_s = np.full(n, sigma_speed_est)
+            # Doppler bearing: across-track velocity noise = the along-track one, σ_c = σ_s / s
+            sig_c = np.where(use_rep & ~low & ~has_rep_sc, sigma_speed_est / np.maximum(speed, min_speed_mps),
+                             sig_c)
+    elif speed_sigma != "propagated":
+        raise ValueError(f"speed_sigma must be 'propagated' or 'estimated', got {speed_sigma!r}")
     if SIGMA_SPEED in df.columns:
         rep_ss = df[SIGMA_SPEED].to_numpy(float)
         sig_s = np.where(np.isfinite(rep_ss) & (rep_ss > 0), rep_ss, sig_s)
@@ -139,8 +248,12 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
         s_e = np.maximum(hacc * np.abs(sc), floor)
     elif pos_sigma_model == "isotropic":
         s_n = s_e = sig_h_axis
+    elif pos_sigma_model == "correlated":
+        sig_v_axis = float(np.median(np.hypot(s_vn, s_ve)) / np.sqrt(2.0))
+        corr = fix_error_correlation(t, ned[:, :2], np.column_stack([v_n, v_e]), sig_v_axis)
+        s_n = s_e = sig_h_axis * corr.sigma_factor
     else:
-        raise ValueError(f"pos_sigma_model must be 'thesis' or 'isotropic', got {pos_sigma_model!r}")
+        raise ValueError(f"pos_sigma_model must be 'thesis', 'isotropic' or 'correlated', got {pos_sigma_model!r}")
     s_u = VERTICAL_FACTOR * hacc
     if VACC in df.columns:
         va = df[VACC].to_numpy(float)
@@ -157,5 +270,6 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
             out[extra] = df[extra].to_numpy()
     out = S.validate_gnss(out, source)
     rep = PhoneGnssReport({"made_good": int(np.sum(~use_rep)), "reported": int(np.sum(use_rep))}, pos_sigma_model,
-                          float(np.median(np.hypot(s_vn, s_ve))), int(np.sum(low)))
+                          float(np.median(np.hypot(s_vn, s_ve))), int(np.sum(low)), sigma_speed_est,
+                          corr if pos_sigma_model == "correlated" else None)
     return out, rep
