@@ -1,8 +1,11 @@
-"""EKF attitude hold at consecutive zero angular-rate updates (``ekf.zaru_hold_attitude``) on a simulated phone drive.
+"""EKF standstill attitude model (``ekf.zaru_hold_attitude``) on a simulated phone drive, filter and RTS smoother.
 
-At rest R_e_b is constant, but the EKF integrates the gyro noise into the attitude between the stop's epochs (the
+At rest R_e_b is constant, but a free EKF integrates the gyro noise into the attitude between the stop's epochs (the
 ZARU observes only the bias): a Moto-X-grade gyro (N = 0.01 rad/s/√Hz) turns the heading by N √Δt ≈ 0.57 deg per
-1-s epoch. With the hold, only the updates' corrections move the heading during a stop.
+1-s epoch. With the option, a segment between two ZARU epochs that the stillness detector flags is propagated with
+the known body rate (Earth rate, Groves 2013 §15.3.3) and the attitude process noise of a stop, so the filter's
+heading moves only by the updates' corrections, and the Φ and Q the RTS pass uses are the ones the filter used: the
+smoothed heading is constant over the stop and not worse than the filter's there.
 """
 
 from __future__ import annotations
@@ -15,52 +18,111 @@ import numpy as np
 import pytest
 
 from fgnav import schema as S
+from fgnav.backends.ekf import filter_and_smoother
 from fgnav.config import config_from_dict
-from fgnav.pipeline import run
+from fgnav.pipeline import prepare
 
 from phone_synth import phone_sim
 
 PHONE_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "hguide-motox.toml"
 #: heading random walk per 1-s epoch of the phone gyro: N √Δt [deg]
 STEP_RW_DEG = np.rad2deg(0.01 * np.sqrt(1.0))
-#: without the hold the RMS heading step at rest is at least this fraction of the random walk (0.62-0.71 deg on
-#: seeds 3, 5, 7 of the sim drive) ...
+#: without the option the RMS filter heading step at rest is at least this fraction of the random walk (0.62-0.71 deg
+#: on seeds 3, 5, 7 of the sim drive) ...
 NO_HOLD_MIN_FRACTION = 0.9
 #: ... and with it at most this fraction: what is left are the updates' corrections (0.29-0.35 deg)
 HOLD_MAX_FRACTION = 0.65
 #: truth speed below which an epoch counts as at rest [m/s]
 REST_SPEED_MPS = 0.01
+#: epochs of a stop before the detector flags it: its window (zupt_window_s = 2 s) and the window before it that the
+#: change test compares with [epochs of 1 s]
+DETECTOR_LAG_EPOCHS = 4
+#: the smoothed heading may step between consecutive epochs of a stop by 3 sigma of the stop's attitude process
+#: noise, zaru_sigma_radps (1e-4 rad/s) × Δt (1 s) [deg]; the old reset of the nominal attitude outside the Kalman
+#: equations left 0.05-0.09 deg steps there, the free filter 1.1-1.6 deg
+CONTINUITY_TOL_DEG = 3.0 * np.rad2deg(1e-4 * 1.0)
+#: the stop's smoothed heading RMS (pooled over the seeds) is at most this multiple of the filter's
+SMOOTHER_NOT_WORSE = 1.0
+SEEDS = (3, 5, 7)
 
 
-def _heading_steps_at_rest(data, hold: bool) -> tuple[np.ndarray, dict]:
+def _run(data, hold: bool) -> dict:
+    """Filter and smoother on ``data`` with the phone config; heading errors [deg] and truth speed at the epochs."""
     cfg_d = tomllib.loads(PHONE_CONFIG.read_text())
-    cfg_d["backend"] = "ekf"
+    cfg_d["backend"] = "ekf-rts"
     cfg_d["ekf"]["zaru_hold_attitude"] = hold
     cfg_d["evaluation"] = {"figures": False}
+    cfg = config_from_dict(cfg_d, str(PHONE_CONFIG))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = run(config_from_dict(cfg_d, str(PHONE_CONFIG)), out_dir=None, progress=False, data=data)
-    sol, tr = res.solution.traj, data.truth
-    t = sol[S.T].to_numpy(float)
-    heading = np.unwrap(np.deg2rad(sol[S.ATT[2]].to_numpy(float)))
-    speed = np.interp(t, tr[S.T].to_numpy(float), np.hypot(tr[S.VEL[0]], tr[S.VEL[1]]).to_numpy(float))
-    rest = speed < REST_SPEED_MPS
-    pairs = rest[1:] & rest[:-1] & (np.diff(t) < 1.5)
-    return np.rad2deg(np.diff(heading))[pairs], res.solution.info["update_counts"]
+        prepared, _ = prepare(data, cfg)
+        fwd, smo = filter_and_smoother(prepared, cfg, progress=False)
+    tr = prepared.truth
+    tt = tr[S.T].to_numpy(float)
+    heading_true = np.unwrap(np.deg2rad(tr[S.ATT[2]].to_numpy(float)))
+    out = {"counts": fwd.info["update_counts"]}
+    for name, sol in (("ekf", fwd), ("ekf-rts", smo)):
+        t = sol.traj[S.T].to_numpy(float)
+        d = np.deg2rad(sol.traj[S.ATT[2]].to_numpy(float)) - np.interp(t, tt, heading_true)
+        out[name] = np.rad2deg(np.angle(np.exp(1j * d)))
+        out["t"] = t
+    out["speed"] = np.interp(out["t"], tt, np.hypot(tr[S.VEL[0]], tr[S.VEL[1]]).to_numpy(float))
+    return out
+
+
+def _filter_steps_at_rest(r: dict) -> np.ndarray:
+    rest = r["speed"] < REST_SPEED_MPS
+    pairs = rest[1:] & rest[:-1] & (np.diff(r["t"]) < 1.5)
+    return np.diff(np.unwrap(np.deg2rad(r["ekf"])))[pairs] / np.deg2rad(1.0)
+
+
+def _mid_drive_stop(r: dict) -> slice:
+    """Epochs of the first stop that is followed by motion, without the detector's lag at its start."""
+    rest = (r["speed"] < REST_SPEED_MPS).astype(int)
+    edges = np.flatnonzero(np.diff(np.r_[0, rest, 0]))
+    a, b = next((a, b) for a, b in zip(edges[::2], edges[1::2]) if b < rest.size)
+    return slice(a + DETECTOR_LAG_EPOCHS, b)
 
 
 @pytest.fixture(scope="module")
-def drive():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return phone_sim(seed=3)
+def runs():
+    out = {}
+    for seed in SEEDS:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            data = phone_sim(seed=seed)
+        out[seed, True] = _run(data, hold=True)
+        if seed == SEEDS[0]:
+            out[seed, False] = _run(data, hold=False)
+    return out
 
 
-def test_hold_keeps_the_heading_at_rest(drive):
-    steps_free, counts_free = _heading_steps_at_rest(drive, hold=False)
-    steps_held, counts_held = _heading_steps_at_rest(drive, hold=True)
+def test_hold_keeps_the_filter_heading_at_rest(runs):
+    free, held = runs[SEEDS[0], False], runs[SEEDS[0], True]
+    steps_free, steps_held = _filter_steps_at_rest(free), _filter_steps_at_rest(held)
     assert steps_free.size > 50 and steps_held.size == steps_free.size
-    assert "zaru_attitude_held" not in counts_free
-    assert counts_held["zaru_attitude_held"] > 50
+    assert "zaru_rest_propagated" not in free["counts"]
+    assert held["counts"]["zaru_rest_propagated"] > 50
     assert np.sqrt(np.mean(steps_free**2)) >= NO_HOLD_MIN_FRACTION * STEP_RW_DEG
     assert np.sqrt(np.mean(steps_held**2)) <= HOLD_MAX_FRACTION * STEP_RW_DEG
+
+
+def test_smoothed_heading_over_a_stop_is_continuous_and_not_worse_than_the_filter(runs):
+    sq_f, sq_s, n = 0.0, 0.0, 0
+    for seed in SEEDS:
+        r = runs[seed, True]
+        stop = _mid_drive_stop(r)
+        e_f, e_s = r["ekf"][stop], r["ekf-rts"][stop]
+        assert e_s.size >= 10, seed
+        assert np.abs(np.diff(e_s)).max() <= CONTINUITY_TOL_DEG, seed
+        sq_f += float(np.sum(e_f**2))
+        sq_s += float(np.sum(e_s**2))
+        n += e_s.size
+    assert np.sqrt(sq_s / n) <= SMOOTHER_NOT_WORSE * np.sqrt(sq_f / n)
+
+
+def test_free_filter_smoothed_heading_is_not_continuous_at_rest(runs):
+    """The continuity tolerance separates the models: without the option the smoothed heading follows the gyro
+    noise the filter integrated during the stop."""
+    r = runs[SEEDS[0], False]
+    assert np.abs(np.diff(r["ekf-rts"][_mid_drive_stop(r)])).max() > 10 * CONTINUITY_TOL_DEG

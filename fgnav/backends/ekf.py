@@ -26,6 +26,9 @@ height constraint holds the IMU height of the last epoch with an accepted GNSS p
 sigma (thesis). With ``aiding.constraints.zaru`` every ZUPT at which the IMU stillness detector flags a standstill
 also gets a zero angular-rate update (:class:`fgnav.models.measurements.ZaruMeas` on the gyro mean over the
 detector's window, sigma² = ``zaru_sigma_radps``² + N_g²/T; :meth:`_Filter.zaru`), under the same speed rule.
+With ``ekf.zaru_hold_attitude`` the segment between two such epochs, if the detector flags all its IMU rows, is
+propagated with the known body rate ω_ib^b = R_b_e ω_ie^e instead of the gyro (:meth:`_Filter.rest_segment`): F and
+Q of that model (attitude error δθ̇ = −Ω_ie δθ, process noise zaru_sigma · Δt) are the ones stored for the RTS.
 
 Installation parameters: ``aiding.gnss.estimate_lever_arm`` adds lever-arm states;
 ``aiding.constraints.estimate_mounting`` / ``estimate_nhc_point`` add mounting-angle / NHC-point states and, since
@@ -112,7 +115,7 @@ BRIDGE_RATE_RADPS = 0.2
 REINIT_GAP_S = 0.5
 #: at a re-initialisation the filter keeps its own attitude if it is within this of the new alignment's [deg]
 REALIGN_KEEP_ATT_DEG = 3.0
-#: ekf.zaru_hold_attitude: a ZARU epoch holds the attitude of the previous one only if it lies this close [s]
+#: ekf.zaru_hold_attitude: a segment is a rest segment only if the previous ZARU epoch lies this close [s]
 ZARU_HOLD_GAP_S = 3.0
 
 
@@ -166,8 +169,13 @@ def _sf_regressor_add(sf_reg, sf_acc, dv, dth, dt, window_s, noise, kappa):
 @njit(cache=True)
 def _propagate(r, v, q, bg, ba, sg, sa, P, n_core, tau_b, tau_s, qc, dts, gyro, acc, rows, cov_dt, coning,
                prev_dth, prev_dv, w_last, do_phi, Phi_seg, store, out_t, t_sub, out_r, out_v, out_q, out_P,
-               sf_reg, sf_acc, sf_mode, sf_window_s, sf_noise, sf_kappa):
+               sf_reg, sf_acc, sf_mode, sf_window_s, sf_noise, sf_kappa, rest):
     """Mechanize the segment's sub-steps and propagate P (module docstring). Arrays are updated in place.
+
+    ``rest`` (``ekf.zaru_hold_attitude`` at a standstill, :meth:`_Filter.rest_segment`): the body rate is the
+    known Earth rate, ω_ib^b = R_b_e ω_ie^e (Groves 2013 §15.3.3), instead of the measured gyro rate, so the
+    attitude is constant in the e-frame and its error obeys δθ̇ = −Ω_ie δθ (the gyro-error columns of the
+    attitude rows of F are zero; the caller passes ``qc`` without gyro white noise on the attitude).
 
     w_last receives the corrected angular rate ω_ib^b of the last sub-step; with ``store`` the state after each
     sub-step is written to row ``rows[k]`` of the out arrays (and the pos/vel/att covariance blocks to ``out_P``).
@@ -188,6 +196,11 @@ def _propagate(r, v, q, bg, ba, sg, sa, P, n_core, tau_b, tau_s, qc, dts, gyro, 
     for k in range(m):
         dt = dts[k]
         correct_increments(gyro[k], acc[k], dt, bg, ba, sg, sa, prev_dth, prev_dv, coning, dth, dv)
+        if rest:
+            # Δθ_ib^b = R_e_bᵀ ω_ie^e Δt (ω_ie^e = (0, 0, Ω)): zero rotation relative to the Earth
+            quat_to_R_nb(q, R)
+            for i in range(3):
+                dth[i] = R[2, i] * OMEGA_IE_RADPS * dt
         mech_step(r, v, q, dth, dv, dt, R, t4a, t4b, fe)
         for i in range(3):
             s_fe[i] += fe[i] * dt
@@ -201,6 +214,11 @@ def _propagate(r, v, q, bg, ba, sg, sa, P, n_core, tau_b, tau_s, qc, dts, gyro, 
                 fill_F(F, n_core, R, s_fe / acc_dt, s_dv / acc_dt, s_dth / acc_dt, r, tau_b, tau_s)
             else:
                 fill_F(F, n_core, R, s_fe / acc_dt, sf_reg[:3], sf_reg[3:], r, tau_b, tau_s)
+            if rest:
+                for i in range(6, 9):
+                    for j in range(12, min(n_core, 27)):
+                        if j < 15 or 18 <= j < 21 or j >= 24:
+                            F[i, j] = 0.0
             propagate_cov(P, F, qc, acc_dt, n_acc > 1, Phi)
             if do_phi:
                 Phi_seg[:, :] = Phi @ Phi_seg
@@ -387,6 +405,9 @@ class _Filter:
         for sl in (self.layout.lever, self.layout.mount, self.layout.nhc_point):
             if sl is not None:
                 self.qc[sl] = ec.calib_random_walk**2
+        # at rest (ekf.zaru_hold_attitude) the attitude is propagated with the known Earth rate: no gyro noise
+        self.qc_rest = self.qc.copy()
+        self.qc_rest[Err.ATT] = 0.0
         # time-correlated GNSS error: Σ (ECEF) and τ, propagated exactly after the INS kernel (propagate_gnss_err)
         self.gm_cov = (gnss_err_cov_ecef(gc, init.lat_rad, init.lon_rad) if self.layout.gnss_err is not None
                        else None)
@@ -399,7 +420,7 @@ class _Filter:
         self.sf_mode = 1 if ec.sf_regressor == "previous" else 0
         self.sf_reg = np.zeros(6)
         self.sf_acc = np.zeros(7)
-        self.hold_q, self.hold_t = None, None        # attitude after the last ZARU epoch (ekf.zaru_hold_attitude)
+        self.hold_t = None        # time of the last ZARU epoch (ekf.zaru_hold_attitude: rest_segment)
         self.sf_noise = np.r_[np.full(3, self.noise.acc_wn_mps2_rthz), np.full(3, self.noise.gyro_wn_radps_rthz)]
         self.gate_p = gc.gate_probability
         self.chi2 = {m: float(chi2.ppf(self.gate_p, m)) for m in (1, 2, 3)} if self.gate_p > 0 else {}
@@ -417,7 +438,9 @@ class _Filter:
     def count(self, key: str) -> None:
         self.counts[key] = self.counts.get(key, 0) + 1
 
-    def propagate(self, seg, store=None) -> np.ndarray | None:
+    def propagate(self, seg, store=None, rest: bool = False) -> np.ndarray | None:
+        """Mechanize segment ``seg`` and propagate P (and the segment's Φ for the RTS); ``rest``: the segment is a
+        standstill between two ZARU epochs (:meth:`rest_segment`), propagated with the known Earth rate."""
         if seg.n == 0:
             return None
         nom, ec = self.nom, self.cfg.ekf
@@ -429,11 +452,16 @@ class _Filter:
         else:
             do_store = True
         _propagate(nom.r, nom.v, nom.q, nom.bg + nom.bg0, nom.ba + nom.ba0, nom.sg, nom.sa, self.P,
-                   self.layout.n_core, self.noise.bias_tau_s, self.noise.sf_tau_s, self.qc,
+                   self.layout.n_core, self.noise.bias_tau_s, self.noise.sf_tau_s, self.qc_rest if rest else self.qc,
                    seg.dt_s, seg.gyro_radps, seg.acc_mps2, seg.rows, ec.cov_interval_s, ec.coning_sculling,
                    self.prev_dth, self.prev_dv, self.w_ib_b, self.rts, Phi_seg, do_store, store[0], seg.t_s,
                    store[1], store[2], store[3], store[4], self.sf_reg, self.sf_acc, self.sf_mode,
-                   ec.sf_regressor_window_s, self.sf_noise, ec.sf_regressor_min_snr)
+                   ec.sf_regressor_window_s, self.sf_noise, ec.sf_regressor_min_snr, rest)
+        if rest:
+            # residual turn of the stop: the graph's zero-rotation between-factor sigma, zaru_sigma · Δt per axis
+            self.P[Err.ATT, Err.ATT] += np.eye(3) * (self.cfg.aiding.constraints.zaru_sigma_radps
+                                                     * float(seg.dt_s.sum())) ** 2
+            self.count("zaru_rest_propagated")
         if self.gm_cov is not None:
             self.propagate_gnss_err(float(seg.dt_s.sum()), Phi_seg)
         return Phi_seg if self.rts else None
@@ -460,7 +488,7 @@ class _Filter:
     def update(self, t: float, measurements) -> np.ndarray:
         cc = self.cfg.aiding.constraints
         speed = float(np.linalg.norm(self.nom.v))
-        hold = self._zaru_hold(t, measurements, speed)
+        hold = self._zaru_epoch(measurements, speed)
         nav = self.nav_point()
         rows_H, rows_y, rows_R = [], [], []
         zupt_used = False
@@ -552,7 +580,7 @@ class _Filter:
             P = IKH @ P @ IKH.T + K @ Rm @ K.T      # Joseph form
             self.P = 0.5 * (P + P.T)
             self.nom.apply(dx, self.layout)
-        self.hold_q, self.hold_t = (self.nom.q.copy(), t) if hold else (None, None)
+        self.hold_t = t if hold else None
         if gnss_pos_ok:
             lat, lon, h = ecef_to_lla(self.nom.r)
             up = -R_ecef_ned(lat, lon)[:, 2]
@@ -566,26 +594,29 @@ class _Filter:
         return isinstance(m, ZuptMeas) and (m.source == "imu_still"
                                             or (m.source == "gnss_speed" and cc.zupt_gnss_requires_imu_still))
 
-    def _zaru_hold(self, t: float, measurements, speed: float) -> bool:
-        """``ekf.zaru_hold_attitude``: at a ZARU epoch (IMU-still ZUPT, speed rule) that follows another within
-        ZARU_HOLD_GAP_S, the attitude is reset to the one after that epoch's update (at rest R_e_b is constant).
-
-        The ZARU observes the gyro bias but does not take back the rotation the gyro noise integrated during the
-        stop (:meth:`zaru`: its noise's correlation with the attitude error is neglected); a phone gyro's
-        0.01 rad/s/√Hz is 4.4 deg of heading per minute of standstill, and a bias known to N/√T after T seconds
-        adds as much. The hold is the graph's zero-rotation between-factor of a stop, with P left as propagated
-        (conservative). The RTS pass smooths the held nominal trajectory: the hold is not a correction of the
-        earlier epochs' attitude (the rotation it removes happened in the interval), so it is not part of the
-        recorded correction. Returns whether this epoch is a ZARU epoch (its attitude is stored after the update).
-        """
+    def _zaru_epoch(self, measurements, speed: float) -> bool:
+        """``ekf.zaru_hold_attitude``: whether this epoch is a ZARU epoch (an IMU-still ZUPT under the speed rule);
+        the segment to the next epoch may then be a rest segment (:meth:`rest_segment`)."""
         cc = self.cfg.aiding.constraints
-        if not (cc.zaru and self.cfg.ekf.zaru_hold_attitude) or speed > cc.zupt_imu_max_speed_mps \
-                or not any(self._imu_still_zupt(m) for m in measurements):
+        return bool(cc.zaru and self.cfg.ekf.zaru_hold_attitude and speed <= cc.zupt_imu_max_speed_mps
+                    and any(self._imu_still_zupt(m) for m in measurements))
+
+    def rest_segment(self, t: float, measurements, seg, still: np.ndarray) -> bool:
+        """``ekf.zaru_hold_attitude``: the segment (t_prev, t] is a standstill to be propagated with the known body
+        rate (:func:`_propagate` ``rest``) — the previous epoch was a ZARU epoch at most ZARU_HOLD_GAP_S ago, this
+        one is too (speed rule at the speed of the state before the segment), and the stillness detector flags
+        every IMU row of the segment.
+
+        At rest the body does not turn relative to the Earth, ω_ib^b = R_b_e ω_ie^e (Groves 2013 §15.3.3, the
+        ZARU's own premise), so the attitude is propagated with that rate instead of the measured one: the gyro
+        noise and bias of a stop (a phone gyro's 0.01 rad/s/√Hz turns the heading by 4.4 deg per minute) are not
+        integrated, the attitude error obeys δθ̇ = −Ω_ie δθ with no gyro-error coupling, and its process noise is
+        the graph's zero-rotation factor's (zaru_sigma · Δt). The stored Φ and P⁻ are those of this model, so the
+        RTS pass smooths the trajectory the filter actually propagated."""
+        if (self.hold_t is None or t - self.hold_t > ZARU_HOLD_GAP_S or seg.n == 0
+                or not bool(still[seg.rows].all())):
             return False
-        if self.hold_q is not None and t - self.hold_t <= ZARU_HOLD_GAP_S:
-            self.nom.q = self.hold_q.copy()
-            self.count("zaru_attitude_held")
-        return True
+        return self._zaru_epoch(measurements, float(np.linalg.norm(self.nom.v)))
 
     def zaru(self, t: float) -> ZaruMeas | None:
         """Zero angular-rate update at ``t`` from the still window (t − zupt_window_s, t] the detector flagged.
@@ -659,7 +690,7 @@ class _Filter:
         self.w_ib_b = np.zeros(3)
         self.sf_reg = np.zeros(6)
         self.sf_acc = np.zeros(7)
-        self.hold_q, self.hold_t = None, None
+        self.hold_t = None
         self.last_h = None
         self.rejected_run = {}
         self.reset_times = []
@@ -823,7 +854,7 @@ def _forward(dataset: Dataset, cfg: Config, progress: bool, rts: bool, init: Ini
             seg = imu_segment(*arrays, pending.t_s, ep.t_s)
             pending = None
             boundary = True
-        Phi = f.propagate(seg, imu_out)
+        Phi = f.propagate(seg, imu_out, rest=not boundary and f.rest_segment(ep.t_s, ep.measurements, seg, still))
         gap = float(seg.dt_s.max()) if seg.n else 0.0
         if gap > REINIT_GAP_S:
             t_gap_end = float(dataset.imu[S.T].iat[int(seg.rows[int(np.argmax(seg.dt_s))])])

@@ -39,9 +39,10 @@ class EkfConfig:
     sf_regressor: Literal["previous", "sample"] = "previous"
     sf_regressor_window_s: float = 1.0
     sf_regressor_min_snr: float = 3.0
-    #: at consecutive zero angular-rate update epochs (``aiding.constraints.zaru``) hold the attitude of the
-    #: previous one: the rotation the gyro noise integrates during a stop is not kept (the graph's zero-rotation
-    #: factor); off = the ZARU observes the gyro bias only
+    #: between consecutive zero angular-rate update epochs (``aiding.constraints.zaru``) that the stillness
+    #: detector flags, propagate the attitude with the known body rate (Earth rate) and the stop's process noise
+    #: (zaru_sigma · Δt, the graph's zero-rotation factor) instead of the measured gyro: the gyro noise of a stop is
+    #: not integrated, and the RTS pass smooths with the same Φ and Q; off = the ZARU observes the gyro bias only
     zaru_hold_attitude: bool = False
 
     def __post_init__(self):
