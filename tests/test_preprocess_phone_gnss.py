@@ -131,6 +131,9 @@ def test_estimated_speed_sigma_replaces_the_propagated_one():
 #: 80 s and k = 9.2, 9.7, 11.7 for the true 10.4)
 TAU_TRUE_S, FRAC_TRUE, SIGMA_FIX_M = 60.0, 0.9, 5.0
 RTOL_TAU, RTOL_K = 0.4, 0.2
+#: relative tolerance on the fitted white and Gauss-Markov sigmas (true 1.58 m / 4.74 m; error seeds 5, 6, 7 give
+#: 1.60 / 4.25, 1.49 / 4.80, 1.95 / 4.64 m)
+RTOL_SIGMA = 0.3
 
 
 def _correlated_fix_errors(seed, n, dt=1.0):
@@ -156,6 +159,8 @@ def test_fix_error_correlation_recovers_a_gauss_markov_process():
     assert c.tau_s == pytest.approx(TAU_TRUE_S, rel=RTOL_TAU)
     k_true = np.sqrt((1 - FRAC_TRUE) + FRAC_TRUE * 2 * TAU_TRUE_S / dt)
     assert c.sigma_factor == pytest.approx(k_true, rel=RTOL_K)
+    assert c.sigma_white_m == pytest.approx(SIGMA_FIX_M * np.sqrt(1 - FRAC_TRUE), rel=RTOL_SIGMA)
+    assert c.sigma_corr_m == pytest.approx(SIGMA_FIX_M * np.sqrt(FRAC_TRUE), rel=RTOL_SIGMA)
     # independent fixes: no inflation
     white = pos + rng.standard_normal((n, 2)) * SIGMA_FIX_M
     cw = P.fix_error_correlation(t, white, vel_meas, sig_v)
@@ -163,3 +168,13 @@ def test_fix_error_correlation_recovers_a_gauss_markov_process():
     # too short a record for the lags: flagged, no inflation
     short = P.fix_error_correlation(t[:100], fixes[:100], vel_meas[:100], sig_v)
     assert not short.ok and short.sigma_factor == 1.0
+
+
+def test_white_part_sigma_is_the_isotropic_one_without_a_correlation_fit():
+    """``white_part`` = isotropic × √(1 − f); a record too short for the fit (f unknown) keeps the isotropic sigma."""
+    fixes = _straight_fixes()
+    iso, _ = P.phone_fixes_to_gnss(fixes, pos_sigma_model="isotropic")
+    wp, rep = P.phone_fixes_to_gnss(fixes, pos_sigma_model="white_part")
+    assert not rep.correlation.ok
+    np.testing.assert_allclose(wp[S.POS_SIGMA[0]], HACC_M / P.R68_PER_SIGMA, rtol=1e-12)
+    np.testing.assert_allclose(wp[list(S.POS_SIGMA)].to_numpy(), iso[list(S.POS_SIGMA)].to_numpy(), rtol=1e-12)

@@ -44,8 +44,10 @@ class PhoneGnssConfig:
     #: position sigmas: ``keep`` (the dataset's), ``thesis`` (hacc split along the course), ``isotropic``
     #: (per-axis sigma of a circular Gaussian whose 68 % radius is the reported accuracy: hacc / 1.5096),
     #: ``correlated`` (isotropic × the equivalent white-noise factor of the fix errors' time correlation, fitted to
-    #: the fixes and their Doppler velocity: :func:`fgnav.preprocess.phone_gnss.fix_error_correlation`)
-    pos_sigma: Literal["keep", "thesis", "isotropic", "correlated"] = "keep"
+    #: the fixes and their Doppler velocity: :func:`fgnav.preprocess.phone_gnss.fix_error_correlation`),
+    #: ``white_part`` (isotropic × √(1 − f), f the fitted correlated fraction: the white remainder, for use with
+    #: ``aiding.gnss.correlated_error`` modelling the correlated part)
+    pos_sigma: Literal["keep", "thesis", "isotropic", "correlated", "white_part"] = "keep"
     #: below this reported speed the course carries no information [m/s]
     min_speed_mps: float = 0.5
     #: speed sigma when the fixes report no speed accuracy: ``propagated`` (thesis: differenced positions) or

@@ -116,7 +116,9 @@ def _step_phone_gnss(gnss, c, source):
                  **({} if rep.correlation is None else {
                      "fix_error_tau_s": rep.correlation.tau_s,
                      "fix_error_correlated_fraction": rep.correlation.correlated_fraction,
-                     "pos_sigma_factor": rep.correlation.sigma_factor, "correlation_fit_ok": rep.correlation.ok})}
+                     "pos_sigma_factor": rep.correlation.sigma_factor, "correlation_fit_ok": rep.correlation.ok,
+                     "fix_error_sigma_white_m": rep.correlation.sigma_white_m,
+                     "fix_error_sigma_corr_m": rep.correlation.sigma_corr_m})}
 
 
 def _step_clock(imu, gnss, c):

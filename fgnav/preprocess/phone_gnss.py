@@ -91,7 +91,8 @@ class FixErrorCorrelation:
 
     tau_s : correlation time of the correlated part [s]; correlated_fraction : its share of the error variance;
     sigma_factor : k = √((1 − f) + f · 2τ/Δt), the equivalent-white-noise factor on the per-fix sigma; n_fixes,
-    max_lag_s : data used; ok : False when the record was too short (k = 1 then)
+    max_lag_s : data used; ok : False when the record was too short (k = 1 then); sigma_white_m, sigma_corr_m :
+    the fitted per-axis sigmas σ_w, σ_m of the white and the Gauss-Markov part [m] (nan when not ok)
     """
 
     tau_s: float
@@ -100,6 +101,8 @@ class FixErrorCorrelation:
     n_fixes: int
     max_lag_s: float
     ok: bool
+    sigma_white_m: float = float("nan")
+    sigma_corr_m: float = float("nan")
 
 
 def fix_error_correlation(t_s, ned_h_m, vel_h_mps, sigma_vel_axis_mps: float, max_lag_s: float = 180.0,
@@ -144,11 +147,11 @@ def fix_error_correlation(t_s, ned_h_m, vel_h_mps, sigma_vel_axis_mps: float, ma
     _, tau, (s_w2, s_m2) = best
     f = float(s_m2 / (s_w2 + s_m2)) if s_w2 + s_m2 > 0 else 0.0
     k = float(np.sqrt(max((1.0 - f) + f * 2.0 * tau / dt_med, 1.0)))
-    return FixErrorCorrelation(tau, f, k, n, max_lag_s, True)
+    return FixErrorCorrelation(tau, f, k, n, max_lag_s, True, float(np.sqrt(s_w2)), float(np.sqrt(s_m2)))
 
 
 def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good", "reported"] = "auto",
-                        pos_sigma_model: Literal["thesis", "isotropic", "correlated"] = "thesis",
+                        pos_sigma_model: Literal["thesis", "isotropic", "correlated", "white_part"] = "thesis",
                         min_speed_mps: float = 0.5,
                         min_split_fraction: float = 0.1, source: str = "",
                         speed_sigma: Literal["propagated", "estimated"] = "propagated",
@@ -248,12 +251,19 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
         s_e = np.maximum(hacc * np.abs(sc), floor)
     elif pos_sigma_model == "isotropic":
         s_n = s_e = sig_h_axis
-    elif pos_sigma_model == "correlated":
+    elif pos_sigma_model in ("correlated", "white_part"):
         sig_v_axis = float(np.median(np.hypot(s_vn, s_ve)) / np.sqrt(2.0))
         corr = fix_error_correlation(t, ned[:, :2], np.column_stack([v_n, v_e]), sig_v_axis)
-        s_n = s_e = sig_h_axis * corr.sigma_factor
+        if pos_sigma_model == "correlated":
+            s_n = s_e = sig_h_axis * corr.sigma_factor
+        else:
+            # the white remainder of the isotropic per-fix variance: σ² (1 − f) (the Gauss-Markov part is modelled
+            # by the backend's correlated GNSS-error states)
+            f_corr = corr.correlated_fraction if corr.ok else 0.0
+            s_n = s_e = sig_h_axis * np.sqrt(1.0 - f_corr)
     else:
-        raise ValueError(f"pos_sigma_model must be 'thesis', 'isotropic' or 'correlated', got {pos_sigma_model!r}")
+        raise ValueError("pos_sigma_model must be 'thesis', 'isotropic', 'correlated' or 'white_part', got "
+                         f"{pos_sigma_model!r}")
     s_u = VERTICAL_FACTOR * hacc
     if VACC in df.columns:
         va = df[VACC].to_numpy(float)
@@ -271,5 +281,5 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
     out = S.validate_gnss(out, source)
     rep = PhoneGnssReport({"made_good": int(np.sum(~use_rep)), "reported": int(np.sum(use_rep))}, pos_sigma_model,
                           float(np.median(np.hypot(s_vn, s_ve))), int(np.sum(low)), sigma_speed_est,
-                          corr if pos_sigma_model == "correlated" else None)
+                          corr if pos_sigma_model in ("correlated", "white_part") else None)
     return out, rep
