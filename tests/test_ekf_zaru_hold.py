@@ -126,3 +126,35 @@ def test_free_filter_smoothed_heading_is_not_continuous_at_rest(runs):
     noise the filter integrated during the stop."""
     r = runs[SEEDS[0], False]
     assert np.abs(np.diff(r["ekf-rts"][_mid_drive_stop(r)])).max() > 10 * CONTINUITY_TOL_DEG
+
+
+#: a creeping car (speed 0.5 ± 1.5 m/s, forward and back, constant heading) looks still to the detector but most of
+#: its ZUPTs fail the gate; a rest segment may only follow an epoch whose standstill the gate confirmed. A hold that
+#: ignored the gate gave 22-56 deg heading RMS on this drive; a correct one stays at the free filter's level (0.2 deg)
+#: within this margin [deg], a tenth of the phone gyro's heading random walk over a minute
+CREEP_HEADING_MARGIN_DEG = 0.5
+
+
+def test_no_rest_propagation_while_creeping_with_rejected_zupts():
+    from dataclasses import replace
+
+    from test_graph_sim import TACTICAL, simulate_drive, truth_errors
+
+    from fgnav.backends import get_backend
+    from fgnav.config import Config
+
+    data = simulate_drive(duration_s=120.0, seed=3, v_cruise_mps=0.5, turn_amp_rad=0.0)
+    rms = {}
+    for hold in (False, True):
+        cfg = Config(backend="ekf", imu=TACTICAL)
+        cfg = replace(cfg, aiding=replace(cfg.aiding, constraints=replace(cfg.aiding.constraints, zaru=True)),
+                      ekf=replace(cfg.ekf, zaru_hold_attitude=hold))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sol = get_backend("ekf")(data, cfg, False)
+        # parked t_static_s = 20 s, then the 12-s speed ramp of test_graph_sim._profile
+        moving = sol.traj[S.T].to_numpy() > data.imu[S.T].iloc[0] + 20.0 + 12.0
+        rms[hold] = float(np.sqrt(np.mean(truth_errors(sol.traj, data.truth).heading[moving] ** 2)))
+        if hold:
+            assert sol.info["update_counts"].get("zupt_imu_still_rejected", 0) > 0   # the case under test occurs
+    assert rms[True] <= rms[False] + CREEP_HEADING_MARGIN_DEG

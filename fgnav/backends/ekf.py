@@ -492,6 +492,7 @@ class _Filter:
         nav = self.nav_point()
         rows_H, rows_y, rows_R = [], [], []
         zupt_used = False
+        rest_ok = {"zupt": False, "zaru": False}   # this epoch's IMU-still ZUPT and ZARU passed the gate
         gnss_pos_ok = False
         ordered = sorted(measurements, key=lambda m: isinstance(m, NhcMeas))  # ZUPT decisions before NHC
         if cc.zaru and any(self._imu_still_zupt(m) for m in ordered):
@@ -553,6 +554,8 @@ class _Filter:
                 self.count(f"{key}_accepted")
                 if m.kind == "zupt":
                     zupt_used = True
+                if self._imu_still_zupt(m) or isinstance(m, ZaruMeas):
+                    rest_ok["zaru" if isinstance(m, ZaruMeas) else "zupt"] = True
                 if m.kind == "gnss_pos":
                     gnss_pos_ok = True
             else:
@@ -580,7 +583,9 @@ class _Filter:
             P = IKH @ P @ IKH.T + K @ Rm @ K.T      # Joseph form
             self.P = 0.5 * (P + P.T)
             self.nom.apply(dx, self.layout)
-        self.hold_t = t if hold else None
+        # a rest segment may follow only an epoch whose standstill the gate confirmed: a detector-flagged "still"
+        # window whose ZUPT/ZARU the gate rejected is a vehicle creeping smoothly, not at rest
+        self.hold_t = t if hold and rest_ok["zupt"] and rest_ok["zaru"] else None
         if gnss_pos_ok:
             lat, lon, h = ecef_to_lla(self.nom.r)
             up = -R_ecef_ned(lat, lon)[:, 2]
