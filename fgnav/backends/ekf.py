@@ -115,7 +115,9 @@ BRIDGE_RATE_RADPS = 0.2
 REINIT_GAP_S = 0.5
 #: at a re-initialisation the filter keeps its own attitude if it is within this of the new alignment's [deg]
 REALIGN_KEEP_ATT_DEG = 3.0
-#: ekf.zaru_hold_attitude: a segment is a rest segment only if the previous ZARU epoch lies this close [s]
+#: ekf.zaru_hold_attitude: a segment is a rest segment only if the previous ZARU epoch lies this close [s]: the
+#: constraint epochs are 1 s apart (aiding.constraints.rate_hz); a longer gap means an epoch without a stillness
+#: decision in between (a dropped constraint epoch or a GNSS-only epoch), over which rest is not known
 ZARU_HOLD_GAP_S = 3.0
 
 
@@ -149,7 +151,8 @@ def _sf_regressor_add(sf_reg, sf_acc, dv, dth, dt, window_s, noise, kappa):
     Why (errors in variables): the mechanized rate error is δb + ω δs + w, so the scale-factor column of F must be
     the TRUE rate ω. The measured rate ω + w carries the same noise w that drives the attitude error, and a fit of
     that error on its own noise explains noise by scale factor: the estimate is pulled towards +σ²/(ω² + σ²),
-    20-30 % on a phone's x/y gyros, whose rates in a car are mostly below the per-sample noise (0.05 rad/s). A regressor
+    19-33 % on a phone's x/y gyros (hguide-motox / nagoya-motox seed 1, 21 states, end of drive), whose rates in a car
+    are mostly below the per-sample noise (0.05 rad/s); with the previous-window regressor ≤ 2.4 %. A regressor
     from an earlier window is independent of the noise now being integrated; axes without a significant mean
     carry no scale-factor information, only noise, and are zeroed (as the graph's ``sf_regressor_min_snr``).
     """

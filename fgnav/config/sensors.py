@@ -73,7 +73,8 @@ class GnssAidingConfig:
     #: time-correlated GNSS position error (slowly varying single-point biases: atmosphere, orbit/clock, multipath):
     #: a first-order Gauss-Markov error of the fixes, per local axis north/east (``correlated_sigma_h_m``) and down
     #: (``correlated_sigma_v_m``), steady-state sigma and correlation time ``correlated_tau_s``, estimated as extra
-    #: EKF states / graph variables; the reported (or floored) covariance stays the white part. Off by default.
+    #: EKF states / graph variables, on top of the fixes' reported (floored, scaled) covariance, which is then taken
+    #: as the white part. Off by default.
     correlated_error: bool = False
     correlated_sigma_h_m: float = 1.0
     correlated_sigma_v_m: float = 2.0

@@ -113,12 +113,14 @@ def fix_error_correlation(t_s, ned_h_m, vel_h_mps, sigma_vel_axis_mps: float, ma
     velocity error). For a fix error = white (σ_w²) + first-order Gauss-Markov (σ_m², τ) and a white velocity
     error of ``sigma_vel_axis_mps`` per axis, the per-axis mean square over lag L·Δt is (variogram)::
 
-        E[(r_{k+L} − r_k)²] = 2 σ_w² + 2 σ_m² (1 − e^{−LΔt/τ}) + σ_v² L Δt²
+        E[(r_{k+L} − r_k)²] = 2 σ_w² + 2 σ_m² (1 − e^{−LΔt/τ}) + σ_v² (L − ½) Δt²
 
-    fitted by linear least squares in (σ_w², σ_m²) on a grid of τ (lags 1 … ``max_lag_s``). A filter that treats
-    the fixes as independent over-weights them: over a window long against τ the mean of N fixes has the variance
-    σ² (f 2τ/Δt + 1 − f) / N, that of N independent fixes of sigma k σ with k² = (1 − f) + f 2τ/Δt (f =
-    σ_m²/(σ_w² + σ_m²)): the equivalent white-noise sigma factor.
+    (the trapezoid sum of L white velocity errors weights its two end samples by ½), fitted by linear least squares
+    in (σ_w², σ_m²) on a grid of τ (lags 1 … ``max_lag_s``). A filter that treats the fixes as independent
+    over-weights them: over a window long against τ the mean of N fixes has the variance
+    σ² (f (1 + φ)/(1 − φ) + 1 − f) / N with φ = e^{−Δt/τ} (the sum of the AR(1) autocorrelations φ^|j|), that of
+    N independent fixes of sigma k σ with k² = (1 − f) + f (1 + φ)/(1 − φ) ≈ (1 − f) + f 2τ/Δt for τ ≫ Δt
+    (f = σ_m²/(σ_w² + σ_m²)): the equivalent white-noise sigma factor.
 
     t_s : (n,) [s]; ned_h_m : (n, 2) horizontal positions N, E [m]; vel_h_mps : (n, 2) v_N, v_E [m/s]
     """
@@ -134,7 +136,7 @@ def fix_error_correlation(t_s, ned_h_m, vel_h_mps, sigma_vel_axis_mps: float, ma
     r = p - np.vstack([np.zeros((1, 2)), np.cumsum(0.5 * (v[1:] + v[:-1]) * dt[:, None], axis=0)])
     lags = np.arange(1, n_lag + 1)
     msd = np.array([np.mean((r[L:] - r[:-L]) ** 2) for L in lags])          # per-axis mean square
-    y = msd - sigma_vel_axis_mps**2 * lags * dt_med**2
+    y = msd - sigma_vel_axis_mps**2 * (lags - 0.5) * dt_med**2
     taus = np.arange(dt_med, 2.0 * max_lag_s, dt_med) if tau_grid_s is None else np.asarray(tau_grid_s, float)
     best = None
     for tau in taus:
@@ -146,7 +148,8 @@ def fix_error_correlation(t_s, ned_h_m, vel_h_mps, sigma_vel_axis_mps: float, ma
             best = (cost, float(tau), x)
     _, tau, (s_w2, s_m2) = best
     f = float(s_m2 / (s_w2 + s_m2)) if s_w2 + s_m2 > 0 else 0.0
-    k = float(np.sqrt(max((1.0 - f) + f * 2.0 * tau / dt_med, 1.0)))
+    phi = np.exp(-dt_med / tau)
+    k = float(np.sqrt((1.0 - f) + f * (1.0 + phi) / (1.0 - phi)))
     return FixErrorCorrelation(tau, f, k, n, max_lag_s, True, float(np.sqrt(s_w2)), float(np.sqrt(s_m2)))
 
 
