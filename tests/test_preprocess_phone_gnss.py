@@ -111,6 +111,11 @@ def test_speed_noise_from_its_second_differences():
     assert np.isnan(P.speed_noise_sigma(fixes[S.T].to_numpy(), np.full(len(fixes), 0.1)))
 
 
+#: the thesis's propagated speed sigma from differenced fixes (4 m accuracy: sqrt(2) 2.65 m / 1 s = 3.7 m/s) is far
+#: above the Doppler speed's own noise (0.2 m/s, ratio 18): at least this ratio
+PROPAGATED_OVER_DOPPLER_MIN = 5.0
+
+
 def test_estimated_speed_sigma_replaces_the_propagated_one():
     fixes = _noisy_speed_fixes()
     prop, _ = P.phone_fixes_to_gnss(fixes, course="reported", pos_sigma_model="isotropic")
@@ -120,7 +125,7 @@ def test_estimated_speed_sigma_replaces_the_propagated_one():
     # isotropic Doppler velocity noise: σ_s along the track, s σ_c = σ_s across it, so σ_vN = σ_vE = σ_s
     np.testing.assert_allclose(est[S.VEL_SIGMA[0]], sig, rtol=1e-9)
     np.testing.assert_allclose(est[S.VEL_SIGMA[1]], sig, rtol=1e-9)
-    assert np.all(prop[S.VEL_SIGMA[0]] > 5 * sig)     # differenced 4 m fixes: metres per second
+    assert np.all(prop[S.VEL_SIGMA[0]] > PROPAGATED_OVER_DOPPLER_MIN * sig)
     with pytest.raises(ValueError, match="speed_sigma"):
         P.phone_fixes_to_gnss(fixes, speed_sigma="guess")
 
@@ -134,6 +139,9 @@ RTOL_TAU, RTOL_K = 0.4, 0.2
 #: relative tolerance on the fitted white and Gauss-Markov sigmas (true 1.58 m / 4.74 m; error seeds 5, 6, 7 give
 #: 1.60 / 4.25, 1.49 / 4.80, 1.95 / 4.64 m)
 RTOL_SIGMA = 0.3
+#: independent fixes have k = 1; a spurious fitted correlated share of the white variogram's scatter may raise it to
+#: this (k 1.3: f (1 + φ)/(1 − φ) ≤ 0.69, e.g. f ≤ 0.6 % at τ = 60 s)
+ATOL_K_WHITE = 0.3
 
 
 def _correlated_fix_errors(seed, n, dt=1.0):
@@ -157,14 +165,15 @@ def test_fix_error_correlation_recovers_a_gauss_markov_process():
     c = P.fix_error_correlation(t, fixes, vel_meas, sig_v)
     assert c.ok
     assert c.tau_s == pytest.approx(TAU_TRUE_S, rel=RTOL_TAU)
-    k_true = np.sqrt((1 - FRAC_TRUE) + FRAC_TRUE * 2 * TAU_TRUE_S / dt)
+    phi = np.exp(-dt / TAU_TRUE_S)
+    k_true = np.sqrt((1 - FRAC_TRUE) + FRAC_TRUE * (1 + phi) / (1 - phi))     # AR(1): sum of φ^|j|
     assert c.sigma_factor == pytest.approx(k_true, rel=RTOL_K)
     assert c.sigma_white_m == pytest.approx(SIGMA_FIX_M * np.sqrt(1 - FRAC_TRUE), rel=RTOL_SIGMA)
     assert c.sigma_corr_m == pytest.approx(SIGMA_FIX_M * np.sqrt(FRAC_TRUE), rel=RTOL_SIGMA)
     # independent fixes: no inflation
     white = pos + rng.standard_normal((n, 2)) * SIGMA_FIX_M
     cw = P.fix_error_correlation(t, white, vel_meas, sig_v)
-    assert cw.sigma_factor == pytest.approx(1.0, abs=0.3)
+    assert cw.sigma_factor == pytest.approx(1.0, abs=ATOL_K_WHITE)
     # too short a record for the lags: flagged, no inflation
     short = P.fix_error_correlation(t[:100], fixes[:100], vel_meas[:100], sig_v)
     assert not short.ok and short.sigma_factor == 1.0
