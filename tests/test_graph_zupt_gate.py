@@ -20,17 +20,24 @@ from test_graph_sim import TACTICAL, simulate_drive, truth_errors
 
 #: the simulated fixes' horizontal sigma is 0.5 m: a filter that is not dragged by false ZUPTs stays below it [m]
 MAX_H_RMS_M = 0.5
-T_SCORE_FROM_S = 1040.0   # after the 20 s standstill and the 12 s start-up ramp
+#: the drive: parked this long before it starts to creep [s]
+T_STATIC_S = 20.0
+#: the simulator's start-up ramp from standstill to cruise speed (test_graph_sim._profile) [s]
+RAMP_S = 12.0
+#: scored from this long after the ramp: the filters' transient after the standstill (the first ZUPT-free fixes)
+#: has settled [s]
+SETTLE_S = 8.0
 
 
 def _h_rms(sol, data) -> float:
     e = truth_errors(sol.traj, data.truth)
-    keep = sol.traj[S.T].to_numpy() > T_SCORE_FROM_S
+    t_score_from_s = float(data.truth[S.T].iloc[0]) + T_STATIC_S + RAMP_S + SETTLE_S
+    keep = sol.traj[S.T].to_numpy() > t_score_from_s
     return float(np.sqrt(np.mean((e.pos_n**2 + e.pos_e**2)[keep])))
 
 
 def test_false_stillness_zupts_are_gated_while_creeping():
-    data = simulate_drive(duration_s=120.0, seed=3, v_cruise_mps=0.5, turn_amp_rad=0.0)
+    data = simulate_drive(duration_s=120.0, seed=3, v_cruise_mps=0.5, turn_amp_rad=0.0, t_static_s=T_STATIC_S)
     cfg = Config(backend="isam2", imu=TACTICAL)
     ekf = get_backend("ekf")(data, replace(cfg, backend="ekf"), False)
     isam2 = get_backend("isam2")(data, cfg, False)

@@ -141,7 +141,7 @@ import logging
 import re
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import gtsam
 import numpy as np
@@ -157,6 +157,7 @@ from ..constants import DEG, OMEGA_IE_ECEF
 from ..frames import R_ecef_ned, ecef_to_lla, gravity_ecef, lla_to_ecef
 from ..ins.alignment import align, realign_after
 from ..ins.noise import to_si
+from ..models.gnss_error import gm_phi, gnss_gm_cov
 from ..models.installation import initial_calib
 from ..models.measurements import Calib, HeightMeas, NavPoint
 from ..models.stream import T_EPS_S, imu_arrays, imu_segment, iter_epochs
@@ -464,6 +465,7 @@ class _ImuOut:
         self.P_start: np.ndarray | None = None          # (15, 15) joint marginal of the newest keyframe
         self.intervals: list = []                       # (k, params, f_c, w, dts, t_ends) to re-integrate
         self.at_key: list = []
+        self.node_every: int = 1                        # a sigma node every this many IMU sub-steps
 
     def extend(self, t, R, p, v) -> None:
         m = len(t)
@@ -723,17 +725,24 @@ class GraphNavigator:
 
         The shared model's residual ``z − h`` at the predicted state in ECEF (the EKF's world frame, so that the
         components compare line by line) and ``S = Σ J P Jᵀ + R`` over the position, velocity and attitude blocks
-        of the predicted covariance (cross-covariances and the bias/installation uncertainty neglected).
+        of the predicted covariance (cross-covariances and the bias/installation uncertainty neglected). With the
+        correlated GNSS error, ``calib.gnss_err_w_m`` is its prediction φ ĝ, ``P_e["gnss_err"]`` its predicted
+        covariance and ``P_e["pos_gnss_err"]`` its cross-covariance with the predicted position (ECEF,
+        :meth:`_gm_predict`): the residual and S the gate decided on.
         """
         first = len(self.res.innov)
         if P_e is None:
             return first
         lin = m.linearize(nav_e, calib, ECEF)
         S_cov = np.array(lin.cov, float)
-        for block in ("pos", "vel", "att"):
+        for block in ("pos", "vel", "att", "gnss_err"):
             J = lin.jac.get(block)
-            if J is not None:
+            if J is not None and block in P_e:
                 S_cov = S_cov + J @ P_e[block] @ J.T
+        if "pos_gnss_err" in P_e:
+            # cross-covariance of the predicted position and GNSS error (_gm_predict)
+            Jc = lin.jac["pos"] @ P_e["pos_gnss_err"] @ lin.jac["gnss_err"].T
+            S_cov = S_cov + Jc + Jc.T
         y = lin.residual
         try:
             nis = float(y @ np.linalg.solve(S_cov, y))
@@ -860,19 +869,28 @@ class GraphNavigator:
         for m in meas:
             kind = m.kind
             counts[kind] = counts.get(kind, 0) + 1
+            # the predicted Gauss-Markov GNSS error (φ ĝ, its covariance P_g in t) before the innovation, so that
+            # the recorded z − h and S are the ones the gate uses: h = p + R l + φ ĝ, S += R_e_t P_g R_e_tᵀ
+            gm = (self._gm_predict(t_s, self._R_t_ned0(), k - 1 if k > 0 else None, dt_prev_s)
+                  if kind == "gnss_pos" and gc.correlated_error else None)
             if kind in ("gnss_pos", "gnss_vel", "zupt", "heading") or (kind == "nhc" and k > 0):
-                first = self._record_innovation(t_s, m, nav_e, calib, P_e)
+                if gm is not None and P_e is not None:
+                    R_e_t = fr.world.R_ecef_w
+                    first = self._record_innovation(
+                        t_s, m, nav_e, replace(calib, gnss_err_w_m=R_e_t @ gm[0]),
+                        {**P_e, "gnss_err": R_e_t @ gm[1] @ R_e_t.T, "pos_gnss_err": R_e_t @ gm[2] @ R_e_t.T})
+                else:
+                    first = self._record_innovation(t_s, m, nav_e, calib, P_e)
             if kind == "gnss_pos":
                 z_t = fr.world.pos_from_ecef(m.pos_ecef)
                 R_t_ned = fr.R_t_ned(m.lat_rad, m.lon_rad)
                 cov = _ned_cov_t(R_t_ned, m.sigma_ned_m, m.cov_ned_m2)
-                gm = self._gm_predict(t_s, self._R_t_ned0()) if gc.correlated_error else None
                 if P_pos_pred is not None:
                     r = z_t - (pred.pose.translation() + R_hat @ lever)
                     S_gate = P_pos_pred + cov
                     if gm is not None:
                         r = r - gm[0]
-                        S_gate = S_gate + gm[1]
+                        S_gate = S_gate + gm[1] + gm[2] + gm[2].T
                     if not self._gate(kind, r, S_gate):
                         self._mark_rejected(first)
                         continue
@@ -984,27 +1002,42 @@ class GraphNavigator:
         """NED axes at the anchor in t (the Gauss-Markov Σ is defined there; over a city they turn by < 1e-3)."""
         return self.frame.R_t_ned(self.frame.lat0_rad, self.frame.lon0_rad)
 
-    def _gm_sigma_t(self, R_t_ned: np.ndarray) -> np.ndarray:
-        """Steady-state covariance Σ (3, 3) of the Gauss-Markov GNSS error in the frame t [m²]."""
-        gc = self.cfg.aiding.gnss
-        sig = np.array([gc.correlated_sigma_h_m, gc.correlated_sigma_h_m, gc.correlated_sigma_v_m])
-        return (R_t_ned * sig**2) @ R_t_ned.T
+    def _gm_predict(self, t_s: float, R_t_ned: np.ndarray, k_prev: int | None = None, dt_s: float = 0.0
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Predicted Gauss-Markov GNSS error at ``t_s`` in t: (φ ĝ_j, φ² P_j + (1 − φ²) Σ, C), or (0, Σ, 0) at the
+        first fix of a chain.
 
-    def _gm_predict(self, t_s: float, R_t_ned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Predicted Gauss-Markov GNSS error at ``t_s`` and its covariance in t: (φ ĝ_j, φ² P_j + (1 − φ²) Σ), or
-        (0, Σ) at the first fix of a chain."""
-        Sig = self._gm_sigma_t(R_t_ned)
+        C (3, 3) = Cov(p̂, ĝ) is the cross-covariance of the predicted IMU position (carried from keyframe
+        ``k_prev`` over ``dt_s``: p + v Δt) with the predicted error, φ (Cov(p_prev, g_j) + Δt Cov(v_prev, g_j))
+        from one joint marginal of (x_prev, v_prev, g_j). A fix determines p + g much better than either (the
+        filter's estimates of p and g are strongly negatively correlated), so without C the innovation covariance
+        of h = p + R l + g overstates the spread (measured on tests/test_gnss_correlated.py, seed 1: normalised
+        innovation RMS 0.51 without C, EKF 1.01).
+        """
+        Sig = gnss_gm_cov(self.cfg.aiding.gnss, R_t_ned)
+        C = np.zeros((3, 3))
         if self._gm_last is None:
-            return np.zeros(3), Sig
+            return np.zeros(3), Sig, C
         k_j, t_j, R_j, g_j = self._gm_last
-        phi = float(np.exp(-(t_s - t_j) / self.cfg.aiding.gnss.correlated_tau_s))
+        phi = gm_phi(t_s - t_j, self.cfg.aiding.gnss.correlated_tau_s)
+        solver = self.res.solver
         try:
-            solver = self.res.solver
             g_j = R_j @ (np.asarray(solver.calculateEstimatePoint3(G(k_j)), float) - self._lever_hat)
             P_j = R_j @ solver.marginalCovariance(G(k_j)) @ R_j.T
         except (RuntimeError, IndexError, ValueError):   # already marginalized out of the window
-            P_j = Sig
-        return phi * g_j, phi**2 * P_j + (1.0 - phi**2) * Sig
+            return phi * g_j, Sig, C
+        if k_prev is not None:
+            src = solver.getISAM2() if isinstance(solver, gtsam.IncrementalFixedLagSmoother) else solver
+            try:
+                J = np.asarray(src.jointMarginalCovariance(gtsam.KeyVector([X(k_prev), V(k_prev), G(k_j)]))
+                               .fullMatrix(), float)
+            except (RuntimeError, IndexError, ValueError):
+                J = None
+            if J is not None:
+                # order [rot_b, pos_b (x), v_t, a_j]: δp_t = R δp_b, δg_t = R_j δa
+                R_p = self.res.filt_R[k_prev]
+                C = phi * (R_p @ J[3:6, 9:12] + dt_s * J[6:9, 9:12]) @ R_j.T
+        return phi * g_j, phi**2 * P_j + (1.0 - phi**2) * Sig, C
 
     def _gm_factors(self, k: int, t_s: float, R_hat: np.ndarray, lever: np.ndarray, g_pred: np.ndarray,
                     graph: gtsam.NonlinearFactorGraph) -> None:
@@ -1012,7 +1045,7 @@ class GraphNavigator:
         transition factor from the previous fix's variable."""
         gc = self.cfg.aiding.gnss
         lever = np.asarray(lever, float)
-        Sig = self._gm_sigma_t(self._R_t_ned0())
+        Sig = gnss_gm_cov(gc, self._R_t_ned0())
         lin = gtsam.Values()
         lin.insert(G(k), np.zeros(3))
         # Jacobian factors take diagonal noise only: whiten by the Cholesky factor, Σ = C Cᵀ
@@ -1023,7 +1056,7 @@ class GraphNavigator:
             jf = gtsam.JacobianFactor(G(k), Ci @ R_hat, Ci @ R_hat @ lever, unit)
         else:
             k_j, t_j, R_j, _ = self._gm_last
-            phi = float(np.exp(-(t_s - t_j) / gc.correlated_tau_s))
+            phi = gm_phi(t_s - t_j, gc.correlated_tau_s)
             lin.insert(G(k_j), np.zeros(3))
             # g_k − φ g_j = R̂_k a_k − φ R̂_j a_j − (R̂_k − φ R̂_j) l ~ N(0, (1 − φ²) Σ)
             Ci = np.linalg.inv(np.linalg.cholesky((1.0 - phi**2) * Sig))
@@ -1119,6 +1152,8 @@ class GraphNavigator:
         window: list[int] = [0]
         t_imu_all = self.data.imu[S.T].to_numpy(float)
         node_every = max(1, int(round(SIGMA_NODE_S / float(np.median(np.diff(t_imu_all)))))) if want_imu else 0
+        if want_imu:
+            res.imu_out.node_every = node_every      # the smoothed rows re-integrate with the same nodes
         stream_info: dict = {}
         epochs = iter_epochs(self.data, self.cfg, self.init.t_s, info=stream_info,
                              force_nhc=self.nhc_calib.active)
@@ -1875,6 +1910,32 @@ def _smoothed_frame(nav: GraphNavigator, est: gtsam.Values, Pp, Pv, marg) -> pd.
     return kf if rows is None else _merge_rows(kf, rows)
 
 
+def _so3_right_jacobian(theta: np.ndarray) -> np.ndarray:
+    """J_r(θ) (3, 3): Exp(θ + δ) = Exp(θ) Exp(J_r(θ) δ) to first order."""
+    a = float(np.linalg.norm(theta))
+    K = skew(theta)
+    if a < 1e-8:
+        return np.eye(3) - 0.5 * K
+    return np.eye(3) - (1.0 - np.cos(a)) / a**2 * K + (a - np.sin(a)) / a**3 * K @ K
+
+
+def preint_cov_to_tangent(Q: np.ndarray, R_k: np.ndarray, R_t: np.ndarray) -> np.ndarray:
+    """``preintMeasCov`` Q (n, 15, 15) mapped into the NavState tangent at the predicted states (n, 9, 9).
+
+    GTSAM's tangent preintegration ζ = [θ, Δp, Δv] lives in the frame of keyframe k (θ in log coordinates); the
+    prediction is R_t = R_k Exp(θ), p_t = p_k + R_k Δp, v_t likewise (corrections for gravity and the Earth rate do
+    not depend on ζ), so the tangent error at t is M δζ with M = diag(J_r(θ), ΔRᵀ, ΔRᵀ), ΔR = R_kᵀ R_t, θ = Log ΔR.
+    ``R_k`` (3, 3), ``R_t`` (n, 3, 3): attitudes R_t_b of the keyframe and of the predicted states.
+    """
+    R_t = np.asarray(R_t, float).reshape(-1, 3, 3)
+    dR = np.asarray(R_k, float).T @ R_t
+    M = np.zeros((R_t.shape[0], 9, 9))
+    for i in range(R_t.shape[0]):
+        M[i, :3, :3] = _so3_right_jacobian(log_so3(dR[i]))
+        M[i, 3:6, 3:6] = M[i, 6:9, 6:9] = dR[i].T
+    return M @ np.asarray(Q, float)[:, :9, :9] @ np.transpose(M, (0, 2, 1))
+
+
 def bridge_cov(Phi: np.ndarray, Q: np.ndarray, P_kj: np.ndarray) -> np.ndarray:
     """Smoothed covariances (n - 1, 9, 9) at the nodes inside a measurement-free keyframe interval k → j.
 
@@ -1886,7 +1947,13 @@ def bridge_cov(Phi: np.ndarray, Q: np.ndarray, P_kj: np.ndarray) -> np.ndarray:
     (nav_k, b, nav_j): P(t) = L P_kj Lᵀ + Q_t − K A_{j,t} Q_t with L = [A_t − K A_j, G_t − K G_j, K]. It equals
     P_k at t_k and P_j at t_j.
 
-    Phi (n, 9, 15), Q (n, 15, 15): :func:`integrate_interval`'s nodes (the last at t_j); P_kj (24, 24) in the
+    Coordinates: Φ = ∂nav_t/∂(nav_k, b) from ``predict`` is in the NavState tangent at t, so Q_t must be too:
+    ``preintMeasCov`` is in the preintegration frame of keyframe k (:func:`preint_cov_to_tangent` maps it). Only
+    then is u_j = A_{j,t} u_t + r_t consistent, i.e. Q_j − A_{j,t} Q_t A_{j,t}ᵀ ⪰ 0 (its smallest eigenvalue is the
+    gyro noise added between t and t_j).
+
+    Phi (n, 9, 15): :func:`integrate_interval`'s nodes (the last at t_j); Q (n, 9, 9) or (n, 15, 15) (upper-left
+    9 x 9 used): the nodes' preintegration covariance in the NavState tangent at each node; P_kj (24, 24) in the
     order [nav_k, b, nav_j].
     """
     A, G, Qn = Phi[:-1, :, :9], Phi[:-1, :, 9:], Q[:-1, :9, :9]
@@ -1913,7 +1980,7 @@ def _imu_rate_smoothed(nav: GraphNavigator, est: gtsam.Values, marg) -> pd.DataF
     if io is None or not io.intervals:
         return None
     t_key = res.t_key
-    node_every = max(1, int(round(SIGMA_NODE_S / float(np.median(np.diff(nav.data.imu[S.T].to_numpy(float)))))))
+    node_every = io.node_every
     t_r, R_r, p_r, v_r = [], [], [], []
     # sigma nodes of every interval (time, state, covariance), converted to sigmas together at the end
     n_t, n_R, n_p, n_P = [], [], [], []
@@ -1953,7 +2020,8 @@ def _imu_rate_smoothed(nav: GraphNavigator, est: gtsam.Values, marg) -> pd.DataF
         n_R.append(np.concatenate([R_k[None], np.asarray(nodes[1][:-1]).reshape(-1, 3, 3), R_j[None]]))
         n_p.append(np.vstack([np.asarray(pose_k.translation(), float), np.asarray(nodes[2][:-1]).reshape(-1, 3),
                               np.asarray(pose_j.translation(), float)]))
-        n_P.append(np.concatenate([P_kj[None, :9, :9], bridge_cov(nodes[4], nodes[5], P_kj),
+        Q_tan = preint_cov_to_tangent(nodes[5], R_k, np.asarray(nodes[1]))
+        n_P.append(np.concatenate([P_kj[None, :9, :9], bridge_cov(nodes[4], Q_tan, P_kj),
                                    P_kj[None, 15:, 15:]]))
     if not t_r:
         return None
