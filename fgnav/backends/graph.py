@@ -106,7 +106,8 @@ IMU-rate output (``graph.output = "imu"``; filtered, smoothed and batch alike)
     from the smoothed keyframe and end on the next one (:func:`_imu_rate_smoothed`); their sigmas are the
     fixed-interval combination of the two neighbouring smoothed keyframes: the conditional of the state between
     two keyframes given both (no measurement acts in between) averaged over their joint smoothed marginal
-    (:func:`bridge_cov`).
+    (:func:`bridge_cov`; ``preintMeasCov`` mapped into the NavState tangent, :func:`preint_cov_to_tangent`), and
+    their states that conditional's mean (the bridge gain times the end mismatch, interpolated between nodes).
 Failures
     IMU values are checked first (:func:`fgnav.schema.check_imu_for_run`: non-finite values are an
     :class:`fgnav.schema.InputError` naming the column and row; gaps longer than ``schema.IMU_BRIDGE_MAX_S`` an
@@ -1936,7 +1937,7 @@ def preint_cov_to_tangent(Q: np.ndarray, R_k: np.ndarray, R_t: np.ndarray) -> np
     return M @ np.asarray(Q, float)[:, :9, :9] @ np.transpose(M, (0, 2, 1))
 
 
-def bridge_cov(Phi: np.ndarray, Q: np.ndarray, P_kj: np.ndarray) -> np.ndarray:
+def bridge_cov(Phi: np.ndarray, Q: np.ndarray, P_kj: np.ndarray, return_gain: bool = False):
     """Smoothed covariances (n - 1, 9, 9) at the nodes inside a measurement-free keyframe interval k → j.
 
     Linearised model (NavState tangent, bias b constant over the interval): nav(t) = A_t nav_k + G_t b + u_t,
@@ -1949,12 +1950,13 @@ def bridge_cov(Phi: np.ndarray, Q: np.ndarray, P_kj: np.ndarray) -> np.ndarray:
 
     Coordinates: Φ = ∂nav_t/∂(nav_k, b) from ``predict`` is in the NavState tangent at t, so Q_t must be too:
     ``preintMeasCov`` is in the preintegration frame of keyframe k (:func:`preint_cov_to_tangent` maps it). Only
-    then is u_j = A_{j,t} u_t + r_t consistent, i.e. Q_j − A_{j,t} Q_t A_{j,t}ᵀ ⪰ 0 (its smallest eigenvalue is the
-    gyro noise added between t and t_j).
+    then is u_j = A_{j,t} u_t + r_t consistent, i.e. Q_j − A_{j,t} Q_t A_{j,t}ᵀ ⪰ 0 (the noise added between t
+    and t_j); with Q_t in the frame of keyframe k it is indefinite on a turn (tests/test_graph_bridge.py).
 
     Phi (n, 9, 15): :func:`integrate_interval`'s nodes (the last at t_j); Q (n, 9, 9) or (n, 15, 15) (upper-left
     9 x 9 used): the nodes' preintegration covariance in the NavState tangent at each node; P_kj (24, 24) in the
-    order [nav_k, b, nav_j].
+    order [nav_k, b, nav_j]. With ``return_gain`` also K (n - 1, 9, 9): the conditional mean's correction at the
+    inner nodes is K times the end mismatch nav_j ⊖ (A_j nav_k + G_j b) (NavState tangents at t and at t_j).
     """
     A, G, Qn = Phi[:-1, :, :9], Phi[:-1, :, 9:], Q[:-1, :9, :9]
     A_j, G_j, Q_j = Phi[-1, :, :9], Phi[-1, :, 9:], Q[-1, :9, :9]
@@ -1962,15 +1964,19 @@ def bridge_cov(Phi: np.ndarray, Q: np.ndarray, P_kj: np.ndarray) -> np.ndarray:
     K = np.transpose(np.linalg.solve(Q_j, A_jt @ Qn), (0, 2, 1))          # Q_t A_jtᵀ Q_j⁻¹ (Q symmetric)
     L = np.concatenate([A - K @ A_j, G - K @ G_j, K], axis=2)
     P = L @ P_kj @ np.transpose(L, (0, 2, 1)) + Qn - K @ A_jt @ Qn
-    return 0.5 * (P + np.transpose(P, (0, 2, 1)))
+    P = 0.5 * (P + np.transpose(P, (0, 2, 1)))
+    return (P, K) if return_gain else P
 
 
 def _imu_rate_smoothed(nav: GraphNavigator, est: gtsam.Values, marg) -> pd.DataFrame | None:
     """IMU rows between smoothed keyframes k and j = k + 1, with sigmas (module docstring, *IMU-rate output*).
 
     State: the IMU integrated from the smoothed x_k, v_k with the interval's smoothed bias (b_k; with scale
-    factors e_j), plus the share (t − t_k)/(t_j − t_k) of the prediction's mismatch with the smoothed x_j, v_j
-    (world-frame rotation, position and velocity), so that the rows end on the smoothed keyframe.
+    factors e_j), corrected by the fixed-interval conditional mean: at a sigma node K δ_j, with δ_j the prediction's
+    mismatch with the smoothed x_j, v_j (NavState tangent at the prediction's end) and K the bridge gain of
+    :func:`bridge_cov` (the mean whose covariance is reported), expressed in the world frame (rotation, position,
+    velocity) and interpolated linearly in time between the nodes (zero at t_k, δ_j at t_j), so that the rows end
+    on the smoothed keyframe.
     Covariance at a sigma node: the fixed-interval combination of the two smoothed keyframes (:func:`bridge_cov`,
     from one joint marginal of (x_k, v_k, bias, x_j, v_j) per interval); at the keyframes exactly their smoothed
     marginals.
@@ -1996,32 +2002,38 @@ def _imu_rate_smoothed(nav: GraphNavigator, est: gtsam.Values, marg) -> pd.DataF
         rows, nodes = integrate_interval(pim, gtsam.NavState(pose_k, est.atVector(V(k))), bias, f_c, w, dts,
                                          t_ends, node_every)
         tk, tj = t_key[k], t_key[j]
-        # the forward prediction's mismatch at t_j, shared linearly over the interval (world frame)
-        R_fj, p_fj, v_fj = nodes[1][-1], nodes[2][-1], nodes[3][-1]
-        d_th = log_so3(pose_j.rotation().matrix() @ R_fj.T)
-        d_p = np.asarray(pose_j.translation(), float) - p_fj
-        d_v = np.asarray(est.atVector(V(j)), float) - v_fj
-        if len(rows[0]) > 1:                       # all but the last (the keyframe j's row)
-            t_rows = np.asarray(rows[0][:-1], float)
-            a = ((t_rows - tk) / (tj - tk))[:, None]
-            t_r.append(t_rows)
-            R_r.append(exp_so3(a * d_th) @ np.asarray(rows[1][:-1]))
-            p_r.append(np.asarray(rows[2][:-1]) + a * d_p)
-            v_r.append(np.asarray(rows[3][:-1]) + a * d_v)
-        # one joint marginal of (x_k, v_k, bias, x_j, v_j) for both ends and the bridge between them
         R_k, R_j = pose_k.rotation().matrix(), pose_j.rotation().matrix()
+        # the forward prediction's mismatch at t_j in its NavState tangent [rot_b, pos_b, vel_b]
+        R_fj, p_fj, v_fj = nodes[1][-1], nodes[2][-1], nodes[3][-1]
+        delta_j = np.r_[log_so3(R_fj.T @ R_j), R_fj.T @ (np.asarray(pose_j.translation(), float) - p_fj),
+                        R_fj.T @ (np.asarray(est.atVector(V(j)), float) - v_fj)]
+        Q_tan = preint_cov_to_tangent(nodes[5], R_k, np.asarray(nodes[1]))
         P_kj = np.asarray(marg.jointMarginalCovariance(gtsam.KeyVector([X(k), V(k), bkey, X(j), V(j)]))
                           .fullMatrix(), float)
         T = np.eye(24)
         T[6:9, 6:9] = R_k.T
         T[21:24, 21:24] = R_j.T
         P_kj = T @ P_kj @ T.T                     # NavState tangents of both ends, [nav_k, b, nav_j]
+        P_in, K = bridge_cov(nodes[4], Q_tan, P_kj, return_gain=True)
+        if len(rows[0]) > 1:                       # all but the last (the keyframe j's row)
+            # conditional-mean correction at the nodes (tangent at each node -> world frame: R δ), with zero at
+            # t_k and the full mismatch at t_j, interpolated linearly in time between nodes
+            R_n = np.asarray(nodes[1], float).reshape(-1, 3, 3)
+            d_n = np.concatenate([K @ delta_j, delta_j[None]])                # (n, 9) at the nodes
+            c_n = np.concatenate([np.einsum("nij,nj->ni", R_n, d_n[:, 3 * b:3 * b + 3]) for b in range(3)], 1)
+            t_n = np.r_[tk, np.asarray(nodes[0], float)]
+            c_n = np.vstack([np.zeros(9), c_n])
+            t_rows = np.asarray(rows[0][:-1], float)
+            c = np.column_stack([np.interp(t_rows, t_n, c_n[:, i]) for i in range(9)])
+            t_r.append(t_rows)
+            R_r.append(exp_so3(c[:, :3]) @ np.asarray(rows[1][:-1]))
+            p_r.append(np.asarray(rows[2][:-1]) + c[:, 3:6])
+            v_r.append(np.asarray(rows[3][:-1]) + c[:, 6:])
         n_t.append(np.r_[tk, np.asarray(nodes[0], float)])
         n_R.append(np.concatenate([R_k[None], np.asarray(nodes[1][:-1]).reshape(-1, 3, 3), R_j[None]]))
         n_p.append(np.vstack([np.asarray(pose_k.translation(), float), np.asarray(nodes[2][:-1]).reshape(-1, 3),
                               np.asarray(pose_j.translation(), float)]))
-        Q_tan = preint_cov_to_tangent(nodes[5], R_k, np.asarray(nodes[1]))
-        n_P.append(np.concatenate([P_kj[None, :9, :9], bridge_cov(nodes[4], Q_tan, P_kj),
+        n_P.append(np.concatenate([P_kj[None, :9, :9], P_in,
                                    P_kj[None, 15:, 15:]]))
     if not t_r:
         return None
