@@ -99,8 +99,8 @@ def _h_rms(sol, data) -> float:
 @pytest.fixture(scope="module")
 def results():
     """Horizontal RMS [m] per (backend, correlated model on/off), one value per seed (ekf-rts, batch: smoothed;
-    ekf, isam2: filtered, correlated model only), and the normalised GNSS-position innovation RMS per ("norm", backend) with the correlated
-    model (ekf-rts: the forward EKF's innovations; isam2: the causal pass's)."""
+    ekf, isam2: filtered, correlated model only), and the normalised GNSS-position innovation RMS per
+    ("norm", backend) with the correlated model (ekf: the forward EKF's innovations; isam2: the causal pass's)."""
     out = {}
     for seed in SEEDS:
         drive = _with_gm_errors(simulate_drive(duration_s=DURATION_S, seed=seed, sigma_pos_h_m=0.0,

@@ -56,7 +56,8 @@ Innovations
     ``Solution.innovations`` holds the causal pass's pre-update innovations with the EKF's columns: the shared
     model's ``z − h`` at the predicted state, in ECEF, with the predicted covariance (previous marginals carried
     over the interval plus the preintegration noise) and the measurement noise; ``accepted`` is False for gated
-    fixes.
+    fixes. With ``aiding.gnss.correlated_error`` the GNSS position's h includes the predicted error φ ĝ and S its
+    covariance and its cross-covariance with the predicted position — the residual and S the gate uses.
 GNSS covariance
     Position/velocity factors use the shared measurement's covariance: its NED sigmas, or with
     ``aiding.gnss.full_covariance`` the receiver's full covariance (:func:`fgnav.models.stream.full_covariances_ned`).
