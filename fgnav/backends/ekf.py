@@ -91,6 +91,7 @@ from ..ins.error_model import Err, Layout, fill_F, propagate_cov, qc_diagonal
 from ..ins.mechanization import correct_increments, mech_step, mech_workspace, quat_to_R_nb
 from ..ins.noise import DEG_PER_H, MG, to_si
 from ..models.installation import initial_calib
+from ..models.gnss_error import gm_phi, gnss_gm_cov
 from ..models.measurements import Calib, HeightMeas, NavPoint, NhcMeas, ZaruMeas, ZuptMeas
 from ..models.stillness import detect_stillness
 from ..models.stream import T_EPS_S, imu_arrays, imu_segment, iter_epochs
@@ -346,11 +347,9 @@ def _initial(init: InitialState, calib: Calib, cfg: Config, layout: Layout, nois
 
 
 def gnss_err_cov_ecef(gc, lat_rad: float, lon_rad: float) -> np.ndarray:
-    """(3, 3) steady-state covariance Σ of the Gauss-Markov GNSS position error in ECEF [m²]: diag(σ_h², σ_h²,
-    σ_v²) in the local NED axes at (lat, lon) (``aiding.gnss.correlated_sigma_h_m`` / ``_v_m``)."""
-    R_e_n = R_ecef_ned(lat_rad, lon_rad)
-    sig = np.array([gc.correlated_sigma_h_m, gc.correlated_sigma_h_m, gc.correlated_sigma_v_m])
-    return (R_e_n * sig**2) @ R_e_n.T
+    """(3, 3) steady-state covariance Σ of the Gauss-Markov GNSS position error in ECEF [m²] at (lat, lon)
+    (:func:`fgnav.models.gnss_error.gnss_gm_cov` with the local NED axes there)."""
+    return gnss_gm_cov(gc, R_ecef_ned(lat_rad, lon_rad))
 
 
 def _H_of(lin, layout: Layout) -> np.ndarray:
@@ -475,7 +474,7 @@ class _Filter:
         (F and Q zero there, no coupling), so scaling its rows and columns of P by φ and adding Q_g completes
         Φ P Φᵀ + Q exactly; the block of the segment's Φ (RTS) is scaled likewise."""
         sl = self.layout.gnss_err
-        phi = float(np.exp(-dt_s / self.cfg.aiding.gnss.correlated_tau_s))
+        phi = gm_phi(dt_s, self.cfg.aiding.gnss.correlated_tau_s)
         c = self.nom.calib
         c.gnss_err_w_m = c.gnss_err_w_m * phi
         self.P[sl, :] *= phi
