@@ -30,20 +30,22 @@ DURATION_S = 240.0
 SCORE_AFTER_ALIGN_S = 30.0
 #: drives (one realisation of a 30-s Gauss-Markov error over 240 s holds few independent samples, so the claim is
 #: about the mean over drives: in a single drive white-noise modelling can win by chance)
-SEEDS = (0, 1, 2, 3)
-#: one-sided confidence that the mean per-seed gain (1 − RMS_correlated / RMS_white) is positive, tested with
-#: Student's t over the seeds' own spread: mean gain > t_{p, n−1} · std / √n. Measured (seeds 0-3): ekf-rts gains
-#: 0.074, 0.609, 0.239, 0.288 (mean 0.303, std 0.224: t = 2.70 against t_{0.95, 3} = 2.35, margin 15 %); batch
-#: alike. On seeds 4-7 the gains are 0.30, -0.54, 0.15, 0.16 (one 240-s realisation of a 30-s process holds few
-#: independent samples): over seeds 0-7 t = 1.39, so the claim rests on these four drives
+SEEDS = tuple(range(8))
+#: With the error modelled, the linear-Gaussian smoother is the minimum-mean-square-error estimator, so its EXPECTED
+#: squared error is below the mismatched (white-noise) one's: the mean over drives of the per-drive difference
+#: d = MSE_white − MSE_correlated [m²] is tested positive with Student's t over the drives' own spread (one-sided,
+#: this confidence): mean d > t_{p, n−1} · std(d) / √n. Measured (seeds 0-7, ekf-rts): horizontal RMS white /
+#: correlated 1.54/1.42, 1.65/0.65, 1.92/1.46, 1.19/0.85, 1.38/0.96, 0.48/0.74, 0.83/0.70, 1.29/1.09 m: mean
+#: d = 0.78 m², t = 2.66 against t_{0.95, 7} = 1.89 (batch alike). (A per-drive ratio test is weaker: seed 5's
+#: small white-model error makes its ratio −0.54.)
 GAIN_CONFIDENCE = 0.95
 #: EKF-RTS and batch smoother, same models: horizontal RMS within this of each other [m]
 ATOL_BACKENDS_M = 0.10
 #: EKF and isam2 filtered output, same models (forward filters): horizontal RMS within this of each other [m]
 ATOL_FILTERS_M = 0.10
-#: normalised GNSS-position innovations of a consistent filter have unit RMS; over 4 × ~215 fixes × 3 components
-#: of unit normals the sample RMS has a standard deviation of 1/√(2 · 2580) = 0.014, but consecutive innovations
-#: are correlated (Gauss-Markov error): allow 0.1 [-]
+#: normalised GNSS-position innovations of a consistent filter have unit RMS; per drive ~215 fixes × 3 components of
+#: unit normals give a sample RMS with a standard deviation of 1/√(2 · 645) = 0.028, and consecutive innovations are
+#: correlated (Gauss-Markov error), which widens it: allow 0.1 [-]
 ATOL_NORM_RMS = 0.10
 #: isam2 and EKF normalised-innovation RMS within this fraction of each other [-] (before the fix: isam2 1.97 /
 #: 1.43 against EKF 1.01 / 0.99 on seeds 1, 3 — the S without the predicted error's covariance)
@@ -144,10 +146,10 @@ def test_gauss_markov_propagation_is_exact_and_stationary():
 @pytest.mark.parametrize("backend", ["ekf-rts", "batch"])
 def test_modelling_the_correlated_error_lowers_the_smoothed_error(results, backend):
     from scipy.stats import t as student_t
-    gain = 1.0 - results[backend, True] / results[backend, False]
-    n = gain.size
-    bound = student_t.ppf(GAIN_CONFIDENCE, n - 1) * gain.std(ddof=1) / np.sqrt(n)
-    assert gain.mean() > bound, (backend, gain, bound)
+    d = results[backend, False] ** 2 - results[backend, True] ** 2          # per-drive MSE difference [m²]
+    n = d.size
+    bound = student_t.ppf(GAIN_CONFIDENCE, n - 1) * d.std(ddof=1) / np.sqrt(n)
+    assert d.mean() > bound, (backend, d, bound)
 
 
 def test_ekf_rts_and_batch_agree_with_the_correlated_model(results):
