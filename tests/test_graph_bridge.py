@@ -34,7 +34,9 @@ RTOL_EIG = 1e-3
 RTOL_PSD = 1e-12
 
 
-def _interval(gyro_n=GYRO_N, acc_n=ACC_N):
+def _pim(gyro_n: float, acc_n: float):
+    """Zero-bias combined preintegration with white gyro / accelerometer noise densities [rad/s/√Hz], [m/s²/√Hz]
+    and (nearly) constant biases; returns (pim, bias)."""
     p = gtsam.PreintegrationCombinedParams(np.array([0.0, 0.0, 9.81]))
     p.setGyroscopeCovariance(np.eye(3) * gyro_n**2)
     p.setAccelerometerCovariance(np.eye(3) * acc_n**2)
@@ -42,7 +44,11 @@ def _interval(gyro_n=GYRO_N, acc_n=ACC_N):
     p.setBiasOmegaCovariance(np.eye(3) * 1e-14)
     p.setBiasAccCovariance(np.eye(3) * 1e-12)
     bias = gtsam.imuBias.ConstantBias()
-    pim = gtsam.PreintegratedCombinedMeasurements(p, bias)
+    return gtsam.PreintegratedCombinedMeasurements(p, bias), bias
+
+
+def _interval(gyro_n=GYRO_N, acc_n=ACC_N):
+    pim, bias = _pim(gyro_n, acc_n)
     dts = np.full(N_STEPS, DT_S)
     w = np.tile([0.0, 0.0, YAW_RATE_RADPS], (N_STEPS, 1))
     f = np.tile([0.0, YAW_RATE_RADPS * SPEED_MPS, -9.81], (N_STEPS, 1))      # centripetal, body FRD
@@ -104,14 +110,7 @@ def test_bridge_gain_is_the_conditional_mean_of_the_double_integrator():
     """A velocity mismatch δv at t_j with no position mismatch: for white acceleration noise (integrated Brownian
     motion) E[p(t)] = t²(t − T)/T³ · T δv and E[v(t)] = (3t²/T² − 2t/T) δv. A linear share of the mismatch gives
     p = 0 and v = (t/T) δv instead (at T/2: −T δv/8 and −δv/4 against 0 and δv/2)."""
-    p = gtsam.PreintegrationCombinedParams(np.array([0.0, 0.0, 9.81]))
-    p.setGyroscopeCovariance(np.eye(3) * GYRO_N_DI**2)
-    p.setAccelerometerCovariance(np.eye(3) * ACC_N_DI**2)
-    p.setIntegrationCovariance(np.eye(3) * INT_SIGMA**2)
-    p.setBiasOmegaCovariance(np.eye(3) * 1e-14)
-    p.setBiasAccCovariance(np.eye(3) * 1e-12)
-    bias = gtsam.imuBias.ConstantBias()
-    pim = gtsam.PreintegratedCombinedMeasurements(p, bias)
+    pim, bias = _pim(GYRO_N_DI, ACC_N_DI)
     dts = np.full(N_STEPS, DT_S)
     f = np.tile([0.0, 0.0, -9.81], (N_STEPS, 1))
     nav0 = gtsam.NavState(gtsam.Pose3(), np.array([SPEED_MPS, 0.0, 0.0]))
