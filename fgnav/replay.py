@@ -406,13 +406,13 @@ def _ekf_stepper(data: Dataset, cfg: Config, initial: InitialState) -> RunLoopSt
             held["imu_done"] = 0
             held["done"] = 0
 
-        def propagate(self, seg, store=None):
+        def propagate(self, seg, store=None, **options):
             held["imu_out"] = store
             if seg.n:
                 # the IMU row that the segment's end splits is written again by the next segment: not final yet
                 j = int(seg.rows[-1])
                 held["imu_last"] = j if seg.t_s[-1] >= t_imu[j] - _stream.T_EPS_S else j - 1
-            return super().propagate(seg, store)
+            return super().propagate(seg, store, **options)
 
     def start(gated):
         _with_globals(ekf._forward, iter_epochs=gated, _Filter=_Held)(data, cfg, False, False, initial)
