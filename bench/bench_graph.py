@@ -122,10 +122,14 @@ def bench_speed(hours: float) -> None:
         cpu = r["latency_cpu_ms"]
         print(f"  solver CPU time per keyframe: p50 {cpu['p50']:.2f} ms, p95 {cpu['p95']:.2f} ms, max {cpu['max']:.2f} ms "
               f"(insensitive to other processes on the shared cores)")
-        print("  per 10-minute block:  block | n | wall p50 / p95 / max ms | CPU p50 / p95 / max ms")
+        print("  per 10-minute block:  block | n | wall p50 / p95 / max ms | CPU p50 / p95 / max ms | iSAM2 factor "
+              "slots / live factors at the block's end")
         for b in r["blocks"]:
             print(f"    {b['block']:2d} | {b['n']:5d} | {b['p50_ms']:.2f} / {b['p95_ms']:.2f} / {b['max_ms']:.2f} | "
-                  f"{b['cpu_p50_ms']:.2f} / {b['cpu_p95_ms']:.2f} / {b['cpu_max_ms']:.2f}")
+                  f"{b['cpu_p50_ms']:.2f} / {b['cpu_p95_ms']:.2f} / {b['cpu_max_ms']:.2f} | "
+                  f"{b.get('solver_factor_slots')} / {b.get('solver_factors_live')}")
+        print("  (slots emptied by marginalisation stay in the iSAM2 (ISAM2Params.findUnusedFactorSlots = False): "
+              "the cost of its batch re-eliminations, about 1 update in 5, grows with them)")
         print(f"  final smoothing of the whole graph: {r['smoothing_s']:.1f} s wall, {r['smoothing_cpu_s']:.1f} s CPU; "
               f"isam2 total wall {r['wall_s']:.1f} s")
         print(f"  peak memory (process, incl. data): {r['maxrss_mb']:.0f} MB (after loading data "

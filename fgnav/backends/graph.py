@@ -181,6 +181,8 @@ GRAVITY_UPDATE_M = 20.0
 SF_SIGMA_MIN = 1e-9
 #: the causal pass polls fgnav.runctl.stop_requested() every this many keyframes (as the EKF every 200 epochs)
 STOP_CHECK_KEYFRAMES = 200
+#: the causal pass records the solver's factor-slot count every this many keyframes (``info["latency_blocks"]``)
+SOLVER_COUNT_KEYFRAMES = 100
 #: IMU-rate output: the covariance is propagated at sigma nodes this far apart (and at every keyframe) and the
 #: sigmas are interpolated linearly in between [s] (module docstring, *IMU-rate output*). Measured on a 180 s
 #: drive (tests/test_graph_output_sigma.py, seed 0): sigmas within 0.13 % of nodes at every IMU row (0.5 s:
@@ -505,6 +507,7 @@ class _Causal:
     latency_s: list = field(default_factory=list)          # solver wall time per keyframe update
     latency_cpu_s: list = field(default_factory=list)      # solver CPU time (all threads) per keyframe update
     epoch_time_s: list = field(default_factory=list)       # wall time per keyframe (factors + solver + output)
+    solver_factors: list = field(default_factory=list)     # (t_s, factor slots, live factors) inside the iSAM2
     graph: gtsam.NonlinearFactorGraph = field(default_factory=gtsam.NonlinearFactorGraph)
     departed: gtsam.Values = field(default_factory=gtsam.Values)   # estimates when leaving the window
     imu_out: _ImuOut | None = None
@@ -1315,6 +1318,10 @@ class GraphNavigator:
             raise self.solver_error(e, f"isam2 update at keyframe {k} (t = {self.res.t_key[k]:.3f} s)") from None
         self.res.latency_s.append(time.perf_counter() - tic)
         self.res.latency_cpu_s.append(time.process_time() - cpu)
+        if k % SOLVER_COUNT_KEYFRAMES == 0:
+            # slots include those emptied by marginalisation: GTSAM keeps them (ISAM2Params.findUnusedFactorSlots)
+            fg = (solver.getISAM2() if fixed_lag else solver).getFactorsUnsafe()
+            self.res.solver_factors.append((float(self.res.t_key[k]), int(fg.size()), int(fg.nrFactors())))
         self.res.graph.push_back(graph)
 
     def _imu_factors_sf(self, k: int, pim, w_radps: np.ndarray, f_mps2: np.ndarray, dts: np.ndarray,
@@ -1733,13 +1740,19 @@ def _latency_info(res: _Causal, t_key: np.ndarray, block_s: float = 600.0) -> di
     tk = t_key[1:1 + lat.size]
     blocks = []
     b = np.floor((tk - tk[0]) / block_s).astype(int)
+    sf = np.asarray(res.solver_factors, float).reshape(-1, 3)
+    b_sf = np.floor((sf[:, 0] - tk[0]) / block_s).astype(int)
     for i in np.unique(b):
         x = lat[b == i]
         c = cpu[b == i]
+        last = sf[b_sf == i][-1] if np.any(b_sf == i) else None
         blocks.append({"block": int(i), "n": int(x.size), "p50_ms": float(np.percentile(x, 50)),
                        "p95_ms": float(np.percentile(x, 95)), "max_ms": float(x.max()),
                        "cpu_p50_ms": float(np.percentile(c, 50)), "cpu_p95_ms": float(np.percentile(c, 95)),
-                       "cpu_max_ms": float(c.max())})
+                       "cpu_max_ms": float(c.max()),
+                       # the solver's factor slots and live factors at the block's last sample
+                       "solver_factor_slots": None if last is None else int(last[1]),
+                       "solver_factors_live": None if last is None else int(last[2])})
     return {"latency_solver_ms": {"p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95)),
                                   "max": float(lat.max())},
             "latency_solver_cpu_ms": {"p50": float(np.percentile(cpu, 50)), "p95": float(np.percentile(cpu, 95)),
