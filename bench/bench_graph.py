@@ -128,8 +128,8 @@ def bench_speed(hours: float) -> None:
             print(f"    {b['block']:2d} | {b['n']:5d} | {b['p50_ms']:.2f} / {b['p95_ms']:.2f} / {b['max_ms']:.2f} | "
                   f"{b['cpu_p50_ms']:.2f} / {b['cpu_p95_ms']:.2f} / {b['cpu_max_ms']:.2f} | "
                   f"{b.get('solver_factor_slots')} / {b.get('solver_factors_live')}")
-        print("  (slots emptied by marginalisation stay in the iSAM2 (ISAM2Params.findUnusedFactorSlots = False): "
-              "the cost of its batch re-eliminations, about 1 update in 5, grows with them)")
+        print("  (the fixed-lag smoother reuses the slots marginalisation empties (ISAM2Params.findUnusedFactorSlots): "
+              "kept, they grow by 5 per keyframe and slow its batch re-eliminations, about 1 update in 5)")
         print(f"  final smoothing of the whole graph: {r['smoothing_s']:.1f} s wall, {r['smoothing_cpu_s']:.1f} s CPU; "
               f"isam2 total wall {r['wall_s']:.1f} s")
         print(f"  peak memory (process, incl. data): {r['maxrss_mb']:.0f} MB (after loading data "

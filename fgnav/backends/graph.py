@@ -610,8 +610,15 @@ class GraphNavigator:
         self._params, self._gravity_pos = p, np.asarray(pos_t, float).copy()
         return p
 
-    def _isam2_params(self, tight: bool = False, factorization: str | None = None) -> gtsam.ISAM2Params:
+    def _isam2_params(self, tight: bool = False, factorization: str | None = None,
+                      reuse_factor_slots: bool = False) -> gtsam.ISAM2Params:
+        """iSAM2 parameters. ``reuse_factor_slots`` (the fixed-lag smoother only): marginalisation empties factor
+        slots, which iSAM2 keeps (5 per keyframe, 17 491 after an hour for 43 live factors) and which make its
+        periodic batch re-elimination slower as the drive goes on (solver p95 0.65 → 0.93 ms over the hour;
+        ``findUnusedFactorSlots`` keeps it flat). A full iSAM2 never empties slots, and the flag would make each of
+        its updates scan the whole graph for free slots, so it is off there."""
         p = gtsam.ISAM2Params()
+        p.findUnusedFactorSlots = reuse_factor_slots
         if tight:
             p.setRelinearizeThreshold(1e-12)
             p.relinearizeSkip = 1
@@ -1142,7 +1149,7 @@ class GraphNavigator:
         gg = self.gc
         res = self.res
         fixed_lag = gg.smoother == "fixed_lag"
-        solver = (gtsam.IncrementalFixedLagSmoother(gg.lag_s, self._isam2_params()) if fixed_lag
+        solver = (gtsam.IncrementalFixedLagSmoother(gg.lag_s, self._isam2_params(reuse_factor_slots=True)) if fixed_lag
                   else gtsam.ISAM2(self._isam2_params()))
         res.solver = solver
         graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
@@ -1319,7 +1326,7 @@ class GraphNavigator:
         self.res.latency_s.append(time.perf_counter() - tic)
         self.res.latency_cpu_s.append(time.process_time() - cpu)
         if k % SOLVER_COUNT_KEYFRAMES == 0:
-            # slots include those emptied by marginalisation: GTSAM keeps them (ISAM2Params.findUnusedFactorSlots)
+            # slots, including empty ones (the fixed-lag smoother reuses them: _isam2_params reuse_factor_slots)
             fg = (solver.getISAM2() if fixed_lag else solver).getFactorsUnsafe()
             self.res.solver_factors.append((float(self.res.t_key[k]), int(fg.size()), int(fg.nrFactors())))
         self.res.graph.push_back(graph)
