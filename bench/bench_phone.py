@@ -34,7 +34,11 @@ import numpy as np
 import common  # noqa: F401  (puts the repository on sys.path)
 from common import md_table
 
+from fgnav import schema as S
 from fgnav.config import ConfigError
+from fgnav.constants import DEG
+from fgnav.evaluation.errors import interpolate_truth
+from fgnav.frames import R_ecef_ned, lla_to_ecef
 from fgnav.datasets import load_dataset
 from fgnav.evaluation import evaluate
 from fgnav.pipeline import get_config, run
@@ -104,6 +108,33 @@ def _preprocess_summary(set_name: str, data, info: dict) -> list[str]:
     return lines
 
 
+#: moving-mean windows of the fix-error floor [s]
+FLOOR_WINDOWS_S = (60.0, 240.0)
+
+
+def fix_error_floor(data, t_from_s: float, windows_s=FLOOR_WINDOWS_S) -> dict:
+    """Horizontal RMS [m] of the fixes' error (fix − truth, local NED) after a centred moving mean over each window,
+    at the fixes from ``t_from_s``: the slowly varying part of the fix error that an INS unable to bridge that long
+    cannot remove (a loosely coupled smoother keeps it)."""
+    g = data.gnss
+    t = g[S.T].to_numpy(float)
+    tr = interpolate_truth(data.truth, t)
+    lat, lon = tr[S.LAT].to_numpy(float) * DEG, tr[S.LON].to_numpy(float) * DEG
+    d = lla_to_ecef(g[S.LAT].to_numpy(float) * DEG, g[S.LON].to_numpy(float) * DEG, g[S.H].to_numpy(float)) \
+        - lla_to_ecef(lat, lon, tr[S.H].to_numpy(float))
+    e_ne = np.einsum("nji,nj->ni", R_ecef_ned(lat, lon), d)[:, :2]
+    ok = np.isfinite(e_ne).all(axis=1)
+    keep = ok & (t >= t_from_s)
+    dt = float(np.median(np.diff(t)))
+    out = {}
+    for w_s in windows_s:
+        k = np.ones(max(int(round(w_s / dt)), 1))
+        num = np.column_stack([np.convolve(np.where(ok, e_ne[:, i], 0.0), k, mode="same") for i in range(2)])
+        lp = num / np.convolve(ok.astype(float), k, mode="same")[:, None]
+        out[w_s] = float(np.sqrt(np.mean(np.sum(lp[keep] ** 2, axis=1))))
+    return out
+
+
 def _with_seed(cfg, seed):
     """``cfg`` with ``dataset.options.seed`` = ``seed`` (None: unchanged)."""
     if seed is None:
@@ -147,6 +178,10 @@ def bench_set(set_name: str, backends, seed: int | None = None) -> list[list]:
             print("\n".join(_preprocess_summary(set_name, res.dataset, res.metrics.get("preprocess", {}))))
             if res.gnss_metrics is not None:
                 rows.append(_row(set_name, "raw fixes", _figures(res.gnss_metrics), None, seed))
+            if res.dataset.truth is not None:
+                floor = fix_error_floor(res.dataset, res.solution.alignment_time_s + 60.0)
+                print("  fix error after a moving mean (horizontal RMS from alignment + 60 s): "
+                      + ", ".join(f"{w:.0f} s {v:.2f} m" for w, v in floor.items()))
             summary_done = True
         rows.append(_row(set_name, be, _figures(res.metrics), wall, seed))
         print(f"  {be}: done in {wall:.1f} s", flush=True)
