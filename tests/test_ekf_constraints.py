@@ -6,9 +6,11 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from fgnav import schema as S
 from fgnav.backends.ekf import run
+from fgnav.config import Config
 from fgnav.constants import DEG
 from fgnav.rotations import R_to_euler, euler_to_R, wrap_pi
 
@@ -129,3 +131,28 @@ def test_zaru_estimates_the_gyro_bias_and_holds_the_heading_at_a_stop():
     arw_deg = noise.gyro_arw_deg_rthr * np.sqrt(stop_s / 3600.0)
     assert abs(drift_deg) < abs(bias_err_deg_h) * stop_s / 3600.0 + 4.0 * arw_deg
     assert abs(drift_deg) < abs(out[False][0])
+
+
+#: relative tolerance on the ZARU noise variance: the windows hold whole IMU samples, so T is the window length to
+#: one sample (1/100 s of 1-2 s) [-]
+RTOL_ZARU_VAR = 0.02
+
+
+def test_overlapping_zaru_windows_carry_no_extra_information():
+    """A stop gives the same gyro-noise information per constraint epoch whatever the still window: windows of T
+    seconds at rate f overlap T·f times, so the ZARU's noise variance is max(1, T f) N²/T — N² f for T f ≥ 1 (a 2-s
+    window at 1 Hz is not twice as informative as a 1-s window; each sample is used twice)."""
+    from fgnav.backends.ekf import _Filter  # noqa: PLC0415
+    from test_graph_sim import simulate_drive, truth_initial_state  # noqa: PLC0415
+    data = simulate_drive(duration_s=40.0, seed=1, t_static_s=30.0)
+    var = {}
+    for window_s in (1.0, 2.0, 4.0):
+        cfg = Config(aiding=replace(Config().aiding, constraints=replace(
+            Config().aiding.constraints, zaru=True, zupt_window_s=window_s, rate_hz=1.0)))
+        f = _Filter(data, cfg, truth_initial_state(data, 1000.0), rts=False)
+        z = f.zaru(1020.0)
+        var[window_s] = z.sigma_radps**2 - cfg.aiding.constraints.zaru_sigma_radps**2
+        n_g = f.noise.gyro_wn_radps_rthz
+    for window_s in (2.0, 4.0):
+        assert var[window_s] == pytest.approx(var[1.0], rel=RTOL_ZARU_VAR)
+    assert var[1.0] == pytest.approx(n_g**2 * 1.0, rel=RTOL_ZARU_VAR)

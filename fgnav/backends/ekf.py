@@ -629,8 +629,10 @@ class _Filter:
         """Zero angular-rate update at ``t`` from the still window (t − zupt_window_s, t] the detector flagged.
 
         Measurement: the window-mean gyro rate corrected by the current bias and scale-factor estimates
-        (mechanization step 1); sigma² = zaru_sigma² + N_g² / T (N_g the gyro white-noise density, T the window
-        length). It observes the gyro biases; the correlation of its noise with the attitude error the same gyro
+        (mechanization step 1); sigma² = zaru_sigma² + m N_g² / T (N_g the gyro white-noise density, T the window
+        length, m = max(1, T · aiding.constraints.rate_hz) the number of consecutive windows each sample falls in:
+        overlapping windows share their noise, and m keeps the information of a stop the same as non-overlapping
+        windows would give). It observes the gyro biases; the correlation of its noise with the attitude error the same gyro
         noise caused is neglected (Groves 2013 §15.3.3), so it does not take back the turn integrated from gyro
         noise during a stop (the graph's zero-rotation between-factor does).
         """
@@ -643,7 +645,8 @@ class _Filter:
         T = float(dt.sum())
         w = (self.imu_w[a:b] * dt[:, None]).sum(axis=0) / T
         w = (w - (nom.bg + nom.bg0)) / (1.0 + nom.sg)
-        return ZaruMeas(t, w, float(np.sqrt(cc.zaru_sigma_radps**2 + self.noise.gyro_wn_radps_rthz**2 / T)))
+        overlap = max(1.0, T * cc.rate_hz)
+        return ZaruMeas(t, w, float(np.sqrt(cc.zaru_sigma_radps**2 + overlap * self.noise.gyro_wn_radps_rthz**2 / T)))
 
     def _gate_run_reset(self, t: float) -> None:
         """Book a gate-run reset at ``t``: the output since the last gated fix was wrong; a second reset within
