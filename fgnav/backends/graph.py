@@ -419,6 +419,11 @@ def _nhc_custom_factor(kx: int, kv: int, R_v_b: np.ndarray, c_b: np.ndarray, ome
     return gtsam.CustomFactor(model, [kx, kv], error)
 
 
+def _isam2_of(solver):
+    """The ISAM2 inside ``solver`` (an ``IncrementalFixedLagSmoother``'s, or the solver itself)."""
+    return solver.getISAM2() if isinstance(solver, gtsam.IncrementalFixedLagSmoother) else solver
+
+
 def _ned_cov_t(R_t_ned: np.ndarray, sigma_ned: np.ndarray, cov_ned: np.ndarray | None) -> np.ndarray:
     """(3, 3) covariance in ``t`` of a GNSS measurement: its full NED covariance (``aiding.gnss.full_covariance``)
     or its NED sigmas."""
@@ -1039,7 +1044,7 @@ class GraphNavigator:
         except (RuntimeError, IndexError, ValueError):   # already marginalized out of the window
             return phi * g_j, Sig, C
         if k_prev is not None:
-            src = solver.getISAM2() if isinstance(solver, gtsam.IncrementalFixedLagSmoother) else solver
+            src = _isam2_of(solver)
             try:
                 J = np.asarray(src.jointMarginalCovariance(gtsam.KeyVector([X(k_prev), V(k_prev), G(k_j)]))
                                .fullMatrix(), float)
@@ -1327,7 +1332,7 @@ class GraphNavigator:
         self.res.latency_cpu_s.append(time.process_time() - cpu)
         if k % SOLVER_COUNT_KEYFRAMES == 0:
             # slots, including empty ones (the fixed-lag smoother reuses them: _isam2_params reuse_factor_slots)
-            fg = (solver.getISAM2() if fixed_lag else solver).getFactorsUnsafe()
+            fg = _isam2_of(solver).getFactorsUnsafe()
             self.res.solver_factors.append((float(self.res.t_key[k]), int(fg.size()), int(fg.nrFactors())))
         self.res.graph.push_back(graph)
 
@@ -1414,7 +1419,7 @@ class GraphNavigator:
     def _imu_keyframe(self, k: int, solver, st: _State) -> None:
         """Joint marginal of keyframe ``k`` (the start of the next interval's propagation) and its sigma node."""
         io = self.res.imu_out
-        src = solver.getISAM2() if isinstance(solver, gtsam.IncrementalFixedLagSmoother) else solver
+        src = _isam2_of(solver)
         # the next interval's rows are divided by (1 + ŝ): its (effective) bias is b / (1 + ŝ)
         P = joint_tangent_cov(src, k, st.pose.rotation().matrix(),
                               bias_scale=None if st.sf is None else 1.0 / (1.0 + np.asarray(st.sf, float)))
