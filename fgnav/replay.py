@@ -353,6 +353,42 @@ class RunLoopStepper:
                 self._to_loop.put("stop")
 
 
+class ApiStepper:
+    """An :class:`fgnav.backends.api.Estimator` behind the stepper interface of :func:`replay` (no thread).
+
+    ``next_epoch`` asks the estimator for its next epoch, ``release`` pushes it, ``new_rows`` returns the
+    estimator's :meth:`~fgnav.backends.api.Estimator.estimates`. A backend failure becomes a :class:`ReplayError`.
+    """
+
+    def __init__(self, est, initial: InitialState):
+        self.est = est
+        self._ep = None
+        try:
+            est.start(initial)
+        except Exception as e:
+            raise ReplayError(f"backend failed during replay: {type(e).__name__}: {e}") from e
+
+    @property
+    def stream_info(self) -> dict:
+        return getattr(self.est, "stream_info", {})
+
+    def next_epoch(self):
+        self._ep = self.est.next_epoch()
+        return self._ep
+
+    def release(self) -> None:
+        try:
+            self.est.push(self._ep)
+        except Exception as e:
+            raise ReplayError(f"backend failed during replay: {type(e).__name__}: {e}") from e
+
+    def new_rows(self) -> pd.DataFrame:
+        return self.est.estimates()
+
+    def close(self) -> None:
+        """Nothing to join: the estimator runs in the caller's thread."""
+
+
 def _with_globals(fn, **names):
     """A copy of function ``fn`` that sees ``names`` in place of its module globals (no module is modified)."""
     g = {**fn.__globals__, **names}

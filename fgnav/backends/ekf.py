@@ -98,44 +98,21 @@ from ..models.stream import T_EPS_S, imu_arrays, imu_segment, iter_epochs
 from ..models.world import ECEF
 from ..rotations import R_to_euler, R_to_quat, exp_so3, quat_from_rotvec, quat_mul, quat_to_R
 from ..types import Dataset, InitialState, Solution
+from ..aiding.policy import (DIVERGED_POS_SIGMA_M, DIVERGED_VEL_SIGMA_MPS, DIVERGENCE_WINDOW_S,  # noqa: F401
+                             MIN_ROBUST_WEIGHT, REINIT_GAP_S, DivergenceWarning, book_gate_reset, robust_weight)
 
 OMEGA_IE_E = np.array([0.0, 0.0, OMEGA_IE_RADPS])
-#: a position / velocity standard deviation above this means the covariance has blown up [m], [m/s]
-DIVERGED_POS_SIGMA_M = 1e4
-DIVERGED_VEL_SIGMA_MPS = 1e3
-#: floor of the robust weight (a singular S gives ‖ν‖_S = inf; R / w stays finite)
-MIN_ROBUST_WEIGHT = 1e-6
-#: a second gate-run reset this soon after the first is a divergence [s]
-DIVERGENCE_WINDOW_S = 60.0
 #: the error of bridging an IMU gap with a held sample is bounded by the change of the vehicle's acceleration and
 #: turn rate over the gap (car: about 2 m/s² and 0.2 rad/s, a 90 deg turn in 8 s): P grows by (a g)² in velocity,
 #: (½ a g²)² in position and (ω g)² in attitude
 BRIDGE_ACC_MPS2 = 2.0
 BRIDGE_RATE_RADPS = 0.2
-#: a bridged step longer than this (attitude σ growth 0.1 rad: the error state stops being small) re-initialises [s]
-REINIT_GAP_S = 0.5
 #: at a re-initialisation the filter keeps its own attitude if it is within this of the new alignment's [deg]
 REALIGN_KEEP_ATT_DEG = 3.0
 #: ekf.zaru_hold_attitude: a segment is a rest segment only if the previous ZARU epoch lies this close [s]: the
 #: constraint epochs are 1 s apart (aiding.constraints.rate_hz); a longer gap means an epoch without a stillness
 #: decision in between (a dropped constraint epoch or a GNSS-only epoch), over which rest is not known
 ZARU_HOLD_GAP_S = 3.0
-
-
-class DivergenceWarning(UserWarning):
-    """The filter diverged (NaN, covariance blow-up, repeated gate-run resets, IMU gap) and was re-initialised."""
-
-
-def book_gate_reset(reset_times: list, invalid: list, t_gnss_ok_s: float, t_s: float) -> bool:
-    """Record a gate-run reset at ``t_s`` (shared by the EKF and the graph): the output since the last gated fix
-    ``t_gnss_ok_s`` was wrong (appended to ``invalid``). Returns True when a reset at an earlier epoch lies within
-    DIVERGENCE_WINDOW_S, i.e. the previous reset did not hold (lockout → re-initialisation)."""
-    if reset_times and reset_times[-1] == t_s:
-        return False                                        # pos and vel reset at the same epoch
-    lockout = any(t_s - DIVERGENCE_WINDOW_S <= r < t_s for r in reset_times)
-    reset_times.append(t_s)
-    invalid.append((t_gnss_ok_s, t_s))
-    return lockout
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -363,19 +340,6 @@ def _H_of(lin, layout: Layout) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------------------
 # the filter
 # --------------------------------------------------------------------------------------------------------------
-
-def robust_weight(kernel: str, r: float, k: float) -> float:
-    """M-estimator weight w(r) of the normalised innovation norm ``r`` = √(νᵀ S⁻¹ ν) (dimensionless).
-
-    Huber: w = 1 for r ≤ k, k / r above; Cauchy: w = 1 / (1 + (r / k)²) (Zhang 1997, "Parameter estimation
-    techniques", Table 1; the weights of GTSAM's ``mEstimator.Huber`` / ``Cauchy``); ``none``: w = 1.
-    """
-    if kernel == "huber":
-        return 1.0 if r <= k else k / r
-    if kernel == "cauchy":
-        return 1.0 / (1.0 + (r / k) ** 2)
-    return 1.0
-
 
 @dataclass
 class _Record:

@@ -120,7 +120,7 @@ Divergence and re-initialisation (the EKF's rules and constants, :mod:`fgnav.bac
     Divergence = an IMU step longer than ``REINIT_GAP_S`` (too long to bridge), a non-finite or exploding marginal
     covariance of the newest state (position σ > ``DIVERGED_POS_SIGMA_M``, velocity σ > ``DIVERGED_VEL_SIGMA_MPS``)
     or a second gate-run reset within ``DIVERGENCE_WINDOW_S`` of the first. Then the backend warns
-    (:class:`fgnav.backends.ekf.DivergenceWarning`), re-aligns with :func:`fgnav.ins.alignment.align` on the data
+    (:class:`fgnav.aiding.DivergenceWarning`), re-aligns with :func:`fgnav.ins.alignment.align` on the data
     after the event only, and starts a new chain: the next keyframe sits at the new alignment time with priors on
     x, v, b (and s) from it and no IMU/NHC/ZUPT factor to the old chain (the installation and lever-arm variables
     stay shared). Epochs before the new alignment produce no keyframe. The whole-graph solves treat the chains as
@@ -166,8 +166,8 @@ from ..models.stream import T_EPS_S, imu_arrays, imu_segment, iter_epochs
 from ..models.world import ECEF, World, local_ned
 from ..rotations import R_to_euler, exp_so3, log_so3, skew
 from ..types import Dataset, InitialState, Solution
-from .ekf import (DIVERGED_POS_SIGMA_M, DIVERGED_VEL_SIGMA_MPS, DIVERGENCE_WINDOW_S, REINIT_GAP_S, DivergenceWarning,
-                  book_gate_reset)
+from ..aiding.policy import (DIVERGED_POS_SIGMA_M, DIVERGED_VEL_SIGMA_MPS, DIVERGENCE_WINDOW_S, REINIT_GAP_S,
+                             DivergenceWarning, book_gate_reset)
 
 log = logging.getLogger(__name__)
 
