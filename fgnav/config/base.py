@@ -3,6 +3,10 @@
 ``from_dict(cls, data, key_path)`` builds a dataclass from a dict, rejecting unknown keys and
 values of the wrong type with a :class:`ConfigError` that names the full key (``ekf.gating.chi2_prob``).
 A dataclass can check ranges in ``__post_init__`` by calling :func:`check`.
+
+Every number read from a file is also checked against the physical bound of its unit (:data:`UNIT_BOUNDS`, chosen
+by the key's unit suffix): a value beyond it (``gyro_bias_sigma_deg_per_h = 1e200``) is a typo or a unit error, and
+would overflow the estimators' arithmetic.
 """
 
 from __future__ import annotations
@@ -22,6 +26,42 @@ def check(ok: bool, key: str, message: str) -> None:
     """Raise :class:`ConfigError` for ``key`` unless ``ok``."""
     if not ok:
         raise ConfigError(f"config key '{key}': {message}")
+
+
+#: key unit suffix -> largest physically meaningful magnitude in that unit (longest suffix first). Generous on
+#: purpose: each is about 100× beyond the worst sensor or drive a user could have, far below float overflow.
+UNIT_BOUNDS: tuple[tuple[str, float, str], ...] = (
+    ("_deg_rthr", 1e2, "an angle random walk above 100 deg/√h"),
+    ("_mps_rthr", 1e2, "a velocity random walk above 100 m/s/√h"),
+    ("_deg_per_h", 1e6, "a gyro bias above 1e6 deg/h (280 deg/s)"),
+    ("_radps", 1e2, "an angular rate above 100 rad/s (the 4000 deg/s full scale is 70 rad/s)"),
+    ("_mps2", 1e4, "a specific force above 1000 g"),
+    ("_mps", 1e4, "a speed above 10 km/s"),
+    ("_ppm", 1e6, "a scale factor above 100 %"),
+    ("_mg", 1e5, "an accelerometer bias above 100 g"),
+    ("_deg", 1e3, "an angle above 1000 deg"),
+    ("_ut", 1e4, "a magnetic field above 10 mT"),
+    ("_hz", 1e6, "a rate above 1 MHz"),
+    ("_s", 1e10, "a time beyond 1e10 s (GPS seconds are about 1.4e9)"),
+    ("_m", 1e8, "a length beyond 1e8 m (far past the Moon's orbit / 4)"),
+)
+#: bound of a number whose key carries no unit (scales, probabilities, counts, tolerances)
+UNITLESS_BOUND = 1e6
+
+
+def _bound_of(key: str) -> tuple[float, str]:
+    """(largest magnitude, what it would mean) for config key ``key`` (its last component, index removed)."""
+    name = key.rsplit(".", 1)[-1].split("[", 1)[0]
+    for suffix, bound, meaning in UNIT_BOUNDS:
+        if name.endswith(suffix):
+            return bound, meaning
+    return UNITLESS_BOUND, "a unitless setting above 1e6"
+
+
+def _check_bound(value: float, key: str) -> None:
+    bound, meaning = _bound_of(key)
+    check(abs(value) <= bound, key, f"{value:g} is not physically meaningful ({meaning}; |value| must be "
+                                    f"<= {bound:g})")
 
 
 def _convert(value: Any, tp: Any, key: str) -> Any:
@@ -64,9 +104,11 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
     if tp is float:
         check(isinstance(value, (int, float)) and not isinstance(value, bool), key, f"must be a number, got {value!r}")
         check(math.isfinite(value), key, f"must be a finite number, got {value!r}")
+        _check_bound(float(value), key)
         return float(value)
     if tp is int:
         check(isinstance(value, int) and not isinstance(value, bool), key, f"must be an integer, got {value!r}")
+        _check_bound(float(value), key)
         return value
     if tp is bool:
         check(isinstance(value, bool), key, f"must be true or false, got {value!r}")
