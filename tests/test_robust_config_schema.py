@@ -8,6 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from fgnav import schema as S
+from fgnav.config.base import _bound_of
 from fgnav.config import Config, ConfigError, config_from_dict, resolved_toml
 
 SECTIONS = ["backend", "dataset", "imu", "aiding", "alignment", "ekf", "graph", "evaluation"]
@@ -34,14 +35,15 @@ def test_any_table_gives_config_or_config_error(data):
 
 @settings(max_examples=200, deadline=None)
 @given(st.floats(allow_nan=True, allow_infinity=True))
-def test_any_noise_value_is_accepted_only_if_positive_and_finite(value):
+def test_any_noise_value_is_accepted_only_if_positive_finite_and_within_its_unit_bound(value):
+    bound = _bound_of("imu.gyro_arw_deg_rthr")[0]
     try:
         cfg = config_from_dict({"imu": {"gyro_arw_deg_rthr": value}})
     except ConfigError as e:
         assert "imu.gyro_arw_deg_rthr" in str(e)
-        assert not (0 < value < float("inf"))
+        assert not (0 < value <= bound)
         return
-    assert 0 < cfg.imu.gyro_arw_deg_rthr < float("inf")
+    assert 0 < cfg.imu.gyro_arw_deg_rthr <= bound
 
 
 def _imu_frame(n):
