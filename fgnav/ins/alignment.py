@@ -31,6 +31,7 @@ Every automatic choice goes into ``InitialState.info``; every value can be overr
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -113,66 +114,63 @@ def _kinematic_tilt(t, acc, g, v_ned, k_fix, heading, grav_fn):
     return float(sol.x[0]), float(sol.x[1])
 
 
-def align(dataset: Dataset, cfg: Config) -> InitialState:
-    """Initial state at the IMU from the data alone (see module docstring); overrides from ``cfg.alignment``."""
-    ac = cfg.alignment
-    noise = to_si(cfg.imu)
-    info: dict = {}
-    t, gyro, acc = imu_arrays(dataset)
-    g = gnss_table(dataset, cfg)
-    if g.n == 0:
-        raise ValueError("alignment needs at least one GNSS fix")
-    calib, cinfo = initial_calib(dataset, cfg)
-    info.update(cinfo)
-    lever = calib.lever_arm_b_m
-    lat0, h0 = float(g.lat_rad[0]), float(g.h_m[0])
-    still = detect_stillness(dataset.imu, cfg.aiding.constraints, lat0, h0)
-    v_ned = _velocities(g)
-    speed_h = np.hypot(v_ned[:, 0], v_ned[:, 1])
-    info["velocity_source"] = "reported" if np.all(np.isfinite(g.vel_ned_mps)) else "reported/differenced"
+@dataclass
+class _Inputs:
+    """What every alignment stage reads: IMU arrays, GNSS table and velocities, config, the info being filled."""
 
-    # --- 1. alignment epoch -----------------------------------------------------------------
+    t: np.ndarray               # (n,) IMU times [s]
+    gyro: np.ndarray            # (n, 3) mean rates, body FRD [rad/s]
+    acc: np.ndarray             # (n, 3) mean specific forces, body FRD [m/s²]
+    g: object                   # fgnav.models.stream.GnssTable
+    v_ned: np.ndarray           # (m, 3) GNSS NED velocity, reported or differenced [m/s]
+    speed_h: np.ndarray         # (m,) horizontal GNSS speed [m/s]
+    cfg: Config
+    info: dict
+
+
+@dataclass
+class _Static:
+    """Attitude and biases from a static period (step 2 of the module docstring)."""
+
+    roll_pitch: tuple[float, float]   # at the alignment epoch [rad]
+    bg: np.ndarray
+    sig_bg: np.ndarray
+    ba: np.ndarray
+
+
+def _alignment_epoch(x: _Inputs) -> int:
+    """Index of the alignment fix (step 1)."""
+    ac, t, g, info = x.cfg.alignment, x.t, x.g, x.info
     in_imu = (g.t_s > t[0] + YAW_WINDOW_S) & (g.t_s <= t[-1])
-    if ac.mode == "given" and (ac.roll_deg is None or ac.pitch_deg is None or ac.heading_deg is None):
-        raise ConfigError("config key 'alignment.mode': 'given' needs roll_deg, pitch_deg and heading_deg")
     if ac.t_start_s is not None:
         cand = np.flatnonzero(in_imu & (g.t_s >= ac.t_start_s - 1e-9))
         if cand.size == 0:
             raise ConfigError(f"config key 'alignment.t_start_s': no GNSS fix at or after {ac.t_start_s}")
-        k_fix = int(cand[0])
         info["alignment_epoch_source"] = "config t_start_s"
-    else:
-        k_fix = -1
-        for k in np.flatnonzero(in_imu & (speed_h > ac.min_speed_mps)):
-            w_sel = (t > g.t_s[k] - YAW_WINDOW_S) & (t <= g.t_s[k])
-            f_m = acc[w_sel].mean(axis=0)
-            down_b = -f_m / np.linalg.norm(f_m)
-            yaw_rate = float(gyro[w_sel].mean(axis=0) @ down_b)
-            if abs(yaw_rate) < ac.max_yaw_rate_radps:
-                k_fix = int(k)
-                info["alignment_yaw_rate_radps"] = yaw_rate
-                break
-        if k_fix < 0:
-            need_heading = ac.heading_deg is None
-            k_fix = int(np.flatnonzero(in_imu)[0]) if in_imu.any() else 0
-            if need_heading:
-                warnings.warn(f"alignment: GNSS speed never exceeds {ac.min_speed_mps} m/s with a low yaw rate; "
-                              "heading unknown (0 deg, sigma 180 deg)", stacklevel=2)
-            info["alignment_epoch_source"] = "first fix (no kinematic heading possible)"
-        else:
+        return int(cand[0])
+    for k in np.flatnonzero(in_imu & (x.speed_h > ac.min_speed_mps)):
+        w_sel = (t > g.t_s[k] - YAW_WINDOW_S) & (t <= g.t_s[k])
+        f_m = x.acc[w_sel].mean(axis=0)
+        down_b = -f_m / np.linalg.norm(f_m)
+        yaw_rate = float(x.gyro[w_sel].mean(axis=0) @ down_b)
+        if abs(yaw_rate) < ac.max_yaw_rate_radps:
+            info["alignment_yaw_rate_radps"] = yaw_rate
             info["alignment_epoch_source"] = "first fix above min_speed_mps with low yaw rate"
-    t_fix = float(g.t_s[k_fix])
-    info["alignment_fix_time_s"] = t_fix
-    info["alignment_speed_mps"] = float(speed_h[k_fix])
-    k_imu = int(np.clip(np.searchsorted(t, t_fix), 0, t.size - 1))
-    t_state = float(t[k_imu])
+            return int(k)
+    if ac.heading_deg is None:
+        warnings.warn(f"alignment: GNSS speed never exceeds {ac.min_speed_mps} m/s with a low yaw rate; "
+                      "heading unknown (0 deg, sigma 180 deg)", stacklevel=3)
+    info["alignment_epoch_source"] = "first fix (no kinematic heading possible)"
+    return int(np.flatnonzero(in_imu)[0]) if in_imu.any() else 0
 
-    # --- 2. static period ------------------------------------------------------------------------
-    static = None
+
+def _static_period(x: _Inputs, still: np.ndarray, t_fix: float) -> tuple[int, int] | None:
+    """IMU rows (a, b) of the last static period before the alignment epoch, or None (step 2)."""
+    cfg, t, g = x.cfg, x.t, x.g
     # a fix shows motion when its speed exceeds the ZUPT threshold and three times its own velocity sigma, and the
     # next fix agrees (a noisy fix at standstill must not end the static period)
     sv_h = np.where(np.isfinite(g.sigma_vel_ned_mps[:, 0]), g.sigma_vel_ned_mps[:, 0], 0.0)
-    fast = np.isfinite(speed_h) & (speed_h > np.maximum(cfg.aiding.constraints.zupt_gnss_speed_mps, 3.0 * sv_h))
+    fast = np.isfinite(x.speed_h) & (x.speed_h > np.maximum(cfg.aiding.constraints.zupt_gnss_speed_mps, 3.0 * sv_h))
     fast = fast & np.concatenate([fast[1:], [True]])
     moving_fix_t = g.t_s[fast]
     for a, b in reversed(still_runs(t, still)):
@@ -184,72 +182,76 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
             continue
         # the detector's flag at b describes the window ending at b: the static data start one window earlier
         a0 = int(np.searchsorted(t, t[a] - cfg.aiding.constraints.zupt_window_s))
-        if t[b] <= t_fix and t[b] - t[a0] >= ac.static_min_s and t_fix - t[b] <= MAX_BRIDGE_S:
-            static = (a0, b)
-            break
-    # heading at the alignment epoch
-    if ac.heading_deg is not None:
-        heading = ac.heading_deg * DEG
-        sig_heading = ac.sigma_heading_deg * DEG
-        info["heading_source"] = "config"
-    elif speed_h[k_fix] > ac.min_speed_mps or ac.t_start_s is not None:
-        heading = float(np.arctan2(v_ned[k_fix, 1], v_ned[k_fix, 0]))
-        sv = g.sigma_vel_ned_mps[k_fix, :2]
-        sv_h = float(np.max(sv)) if np.all(np.isfinite(sv)) else cfg.aiding.gnss.vel_sigma_default_mps
-        sig_heading = max(sv_h / max(speed_h[k_fix], 1e-3), ac.sigma_heading_deg * DEG)
-        info["heading_source"] = "kinematic (GNSS course)"
-    else:
-        heading, sig_heading = 0.0, np.pi
-        info["heading_source"] = "unknown (0, sigma 180 deg)"
+        if t[b] <= t_fix and t[b] - t[a0] >= cfg.alignment.static_min_s and t_fix - t[b] <= MAX_BRIDGE_S:
+            return a0, b
+    return None
 
-    bg = np.zeros(3)
-    ba = np.zeros(3)
-    sig_bg = np.full(3, noise.gyro_turn_on_sigma_radps)
-    sig_ba = np.full(3, noise.acc_turn_on_sigma_mps2)
-    if static is not None:
-        a, b = static
-        f_mean = acc[a:b + 1].mean(axis=0)
-        w_mean = gyro[a:b + 1].mean(axis=0)
-        n_s = b + 1 - a
-        roll, pitch = _tilt_from_f(f_mean)
-        # gravity of the mechanization's model (J2 + centrifugal) at the IMU (antenna height + down component of
-        # R_n_b l, which does not depend on the heading), so that a perfect IMU gives a zero bias
-        k_g = int(np.clip(np.searchsorted(g.t_s, 0.5 * (t[a] + t[b])), 0, g.n - 1))
-        h_imu = float(g.h_m[k_g]) + float(euler_to_R(roll, pitch, 0.0)[2] @ lever)
-        grav = float(np.linalg.norm(gravity_ecef(lla_to_ecef(float(g.lat_rad[k_g]), float(g.lon_rad[k_g]), h_imu))))
-        info["static_period_s"] = (float(t[a]), float(t[b]))
-        info["tilt_source"] = "static coarse alignment"
-        seg = slice(b + 1, k_imu + 1)
-        dt_seg = np.diff(t[b:k_imu + 1])
-        w_ie_n = _omega_ie_ned(lat0)
-        heading_static = 0.0
-        for _ in range(2):  # pass 1: vertical Earth rate only; pass 2: full Earth rate with the derived heading
-            R_s = euler_to_R(roll, pitch, heading_static)
-            bg_s = w_mean - R_s.T @ w_ie_n
-            R_a = _integrate(R_s, gyro[seg], dt_seg, bg_s, lat0)
-            heading_static = float(wrap_pi(heading_static + heading - R_to_euler(R_a)[2]))
-        if ac.estimate_gyro_bias_from_static:
-            bg = bg_s
-            # per-sample spread -> sigma of the mean (white-noise assumption), never below the Gauss-Markov sigma
-            sig_bg = np.maximum(1.0 * gyro[a:b + 1].std(axis=0) / np.sqrt(n_s), noise.gyro_bias_sigma_radps)
-            info["gyro_bias_source"] = "static mean minus Earth rate"
-        else:
-            info["gyro_bias_source"] = "zero (estimate_gyro_bias_from_static = false)"
-        ba = f_mean - R_s.T @ np.array([0.0, 0.0, -grav])
-        info["acc_bias_source"] = "static mean minus gravity (component along gravity only)"
-        # the static tilt absorbs the horizontal accelerometer bias: tilt error = bias / g (perfectly correlated),
-        # plus the noise of the mean; a backend can build the correlated initial covariance from these
-        tilt_noise = float(np.max(acc[a:b + 1].std(axis=0)) / np.sqrt(n_s) / grav)
-        info["tilt_bias_correlated"] = {"R_ned_b_static": R_s.tolist(), "gravity_mps2": grav,
-                                        "tilt_noise_sigma_rad": max(3.0 * tilt_noise, TILT_NOISE_FLOOR_RAD)}
-        roll_a, pitch_a = R_to_euler(R_a)[:2]
-        info["heading_at_static_deg"] = heading_static / DEG
+
+def _kinematic_heading(x: _Inputs, k_fix: int) -> tuple[float, float]:
+    """(heading, sigma) [rad] at the alignment epoch: configured, GNSS course, or unknown (step 3)."""
+    ac, g, info = x.cfg.alignment, x.g, x.info
+    if ac.heading_deg is not None:
+        info["heading_source"] = "config"
+        return ac.heading_deg * DEG, ac.sigma_heading_deg * DEG
+    if x.speed_h[k_fix] > ac.min_speed_mps or ac.t_start_s is not None:
+        heading = float(np.arctan2(x.v_ned[k_fix, 1], x.v_ned[k_fix, 0]))
+        sv = g.sigma_vel_ned_mps[k_fix, :2]
+        sv_h = float(np.max(sv)) if np.all(np.isfinite(sv)) else x.cfg.aiding.gnss.vel_sigma_default_mps
+        info["heading_source"] = "kinematic (GNSS course)"
+        return heading, max(sv_h / max(x.speed_h[k_fix], 1e-3), ac.sigma_heading_deg * DEG)
+    info["heading_source"] = "unknown (0, sigma 180 deg)"
+    return 0.0, np.pi
+
+
+def _static_alignment(x: _Inputs, static: tuple[int, int], k_imu: int, heading: float, lever: np.ndarray,
+                      noise) -> _Static:
+    """Tilt and turn-on biases from the static period, carried to the alignment epoch by the gyros (step 2)."""
+    t, gyro, acc, g, info, ac = x.t, x.gyro, x.acc, x.g, x.info, x.cfg.alignment
+    lat0 = float(g.lat_rad[0])
+    a, b = static
+    f_mean = acc[a:b + 1].mean(axis=0)
+    w_mean = gyro[a:b + 1].mean(axis=0)
+    n_s = b + 1 - a
+    roll, pitch = _tilt_from_f(f_mean)
+    # gravity of the mechanization's model (J2 + centrifugal) at the IMU (antenna height + down component of
+    # R_n_b l, which does not depend on the heading), so that a perfect IMU gives a zero bias
+    k_g = int(np.clip(np.searchsorted(g.t_s, 0.5 * (t[a] + t[b])), 0, g.n - 1))
+    h_imu = float(g.h_m[k_g]) + float(euler_to_R(roll, pitch, 0.0)[2] @ lever)
+    grav = float(np.linalg.norm(gravity_ecef(lla_to_ecef(float(g.lat_rad[k_g]), float(g.lon_rad[k_g]), h_imu))))
+    info["static_period_s"] = (float(t[a]), float(t[b]))
+    info["tilt_source"] = "static coarse alignment"
+    seg = slice(b + 1, k_imu + 1)
+    dt_seg = np.diff(t[b:k_imu + 1])
+    w_ie_n = _omega_ie_ned(lat0)
+    heading_static = 0.0
+    for _ in range(2):  # pass 1: vertical Earth rate only; pass 2: full Earth rate with the derived heading
+        R_s = euler_to_R(roll, pitch, heading_static)
+        bg_s = w_mean - R_s.T @ w_ie_n
+        R_a = _integrate(R_s, gyro[seg], dt_seg, bg_s, lat0)
+        heading_static = float(wrap_pi(heading_static + heading - R_to_euler(R_a)[2]))
+    bg, sig_bg = np.zeros(3), np.full(3, noise.gyro_turn_on_sigma_radps)
+    if ac.estimate_gyro_bias_from_static:
+        bg = bg_s
+        # per-sample spread -> sigma of the mean (white-noise assumption), never below the Gauss-Markov sigma
+        sig_bg = np.maximum(1.0 * gyro[a:b + 1].std(axis=0) / np.sqrt(n_s), noise.gyro_bias_sigma_radps)
+        info["gyro_bias_source"] = "static mean minus Earth rate"
     else:
-        roll_a, pitch_a = _kinematic_tilt(t, acc, g, v_ned, k_fix, heading, grav_fn=gravity_ecef)
-        info["tilt_source"] = ("mean specific force over the second before the alignment epoch matched to the GNSS "
-                               "acceleration minus gravity (no static period)")
-        info["gyro_bias_source"] = "zero (no static period)"
-        info["acc_bias_source"] = "zero (no static period)"
+        info["gyro_bias_source"] = "zero (estimate_gyro_bias_from_static = false)"
+    ba = f_mean - R_s.T @ np.array([0.0, 0.0, -grav])
+    info["acc_bias_source"] = "static mean minus gravity (component along gravity only)"
+    # the static tilt absorbs the horizontal accelerometer bias: tilt error = bias / g (perfectly correlated),
+    # plus the noise of the mean; a backend can build the correlated initial covariance from these
+    tilt_noise = float(np.max(acc[a:b + 1].std(axis=0)) / np.sqrt(n_s) / grav)
+    info["tilt_bias_correlated"] = {"R_ned_b_static": R_s.tolist(), "gravity_mps2": grav,
+                                    "tilt_noise_sigma_rad": max(3.0 * tilt_noise, TILT_NOISE_FLOOR_RAD)}
+    info["heading_at_static_deg"] = heading_static / DEG
+    roll_a, pitch_a = R_to_euler(R_a)[:2]
+    return _Static((roll_a, pitch_a), bg, sig_bg, ba)
+
+
+def _apply_overrides(x: _Inputs, roll_a: float, pitch_a: float, bg: np.ndarray, ba: np.ndarray):
+    """``[alignment]`` roll/pitch/bias overrides; returns (roll, pitch, bg, ba)."""
+    ac, info = x.cfg.alignment, x.info
     if ac.roll_deg is not None:
         roll_a = ac.roll_deg * DEG
         info["tilt_source"] += "; roll from config"
@@ -262,33 +264,84 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     if len(ac.acc_bias_mps2) == 3:
         ba = np.array(ac.acc_bias_mps2, float)
         info["acc_bias_source"] = "config"
-    R_n_b = euler_to_R(roll_a, pitch_a, heading)
+    return roll_a, pitch_a, bg, ba
 
-    # --- 4. antenna -> IMU, fix time -> IMU sample time ----------------------------------------
+
+def _antenna_to_imu(x: _Inputs, k_fix: int, t_state: float, R_n_b: np.ndarray, bg: np.ndarray, lever: np.ndarray):
+    """IMU position (lat, lon, h) and NED velocity at the IMU sample time from the alignment fix (step 4)."""
+    t, g = x.t, x.g
+    t_fix = float(g.t_s[k_fix])
     w_sel = (t > t_fix - 0.1) & (t <= t_fix)
-    w_b = (gyro[w_sel].mean(axis=0) if w_sel.any() else np.zeros(3)) - bg
+    w_b = (x.gyro[w_sel].mean(axis=0) if w_sel.any() else np.zeros(3)) - bg
     w_nb_b = w_b - R_n_b.T @ _omega_ie_ned(float(g.lat_rad[k_fix]))
-    v_ant = v_ned[k_fix] if np.all(np.isfinite(v_ned[k_fix])) else np.zeros(3)
+    v_ant = x.v_ned[k_fix] if np.all(np.isfinite(x.v_ned[k_fix])) else np.zeros(3)
     v_imu = v_ant - R_n_b @ np.cross(w_nb_b, lever)
     R_e_n = R_ecef_ned(g.lat_rad[k_fix], g.lon_rad[k_fix])
     p_ant = lla_to_ecef(g.lat_rad[k_fix], g.lon_rad[k_fix], g.h_m[k_fix])
     p_imu = p_ant - R_e_n @ (R_n_b @ lever) + R_e_n @ v_imu * (t_state - t_fix)
-    lat, lon, h = ecef_to_lla(p_imu)
+    return ecef_to_lla(p_imu), v_imu
+
+
+def _tilt_sigma(x: _Inputs, sig_ba: np.ndarray) -> float:
+    """Roll/pitch sigma [rad]: the static tilt's marginal, or the configured one."""
+    ac, info = x.cfg.alignment, x.info
+    tb = info.get("tilt_bias_correlated")
+    if tb is not None and ac.roll_deg is None and ac.pitch_deg is None:
+        # marginal of the static tilt: horizontal accelerometer bias / g and the noise of the mean
+        info["tilt_sigma_source"] = "static: accelerometer turn-on sigma / g and the noise of the mean"
+        return float(np.hypot(np.max(sig_ba[:2]) / tb["gravity_mps2"], tb["tilt_noise_sigma_rad"]))
+    info.pop("tilt_bias_correlated", None)
+    info["tilt_sigma_source"] = "config sigma_roll_pitch_deg"
+    return ac.sigma_roll_pitch_deg * DEG
+
+
+def align(dataset: Dataset, cfg: Config) -> InitialState:
+    """Initial state at the IMU from the data alone (see module docstring); overrides from ``cfg.alignment``."""
+    ac = cfg.alignment
+    noise = to_si(cfg.imu)
+    info: dict = {}
+    t, gyro, acc = imu_arrays(dataset)
+    g = gnss_table(dataset, cfg)
+    if g.n == 0:
+        raise ValueError("alignment needs at least one GNSS fix")
+    calib, cinfo = initial_calib(dataset, cfg)
+    info.update(cinfo)
+    lever = calib.lever_arm_b_m
+    still = detect_stillness(dataset.imu, cfg.aiding.constraints, float(g.lat_rad[0]), float(g.h_m[0]))
+    v_ned = _velocities(g)
+    info["velocity_source"] = "reported" if np.all(np.isfinite(g.vel_ned_mps)) else "reported/differenced"
+    x = _Inputs(t, gyro, acc, g, v_ned, np.hypot(v_ned[:, 0], v_ned[:, 1]), cfg, info)
+    if ac.mode == "given" and (ac.roll_deg is None or ac.pitch_deg is None or ac.heading_deg is None):
+        raise ConfigError("config key 'alignment.mode': 'given' needs roll_deg, pitch_deg and heading_deg")
+
+    k_fix = _alignment_epoch(x)
+    t_fix = float(g.t_s[k_fix])
+    info["alignment_fix_time_s"] = t_fix
+    info["alignment_speed_mps"] = float(x.speed_h[k_fix])
+    k_imu = int(np.clip(np.searchsorted(t, t_fix), 0, t.size - 1))
+    t_state = float(t[k_imu])
+    static = _static_period(x, still, t_fix)
+    heading, sig_heading = _kinematic_heading(x, k_fix)
+    sig_ba = np.full(3, noise.acc_turn_on_sigma_mps2)
+    if static is not None:
+        st = _static_alignment(x, static, k_imu, heading, lever, noise)
+        (roll_a, pitch_a), bg, sig_bg, ba = st.roll_pitch, st.bg, st.sig_bg, st.ba
+    else:
+        bg, ba, sig_bg = np.zeros(3), np.zeros(3), np.full(3, noise.gyro_turn_on_sigma_radps)
+        roll_a, pitch_a = _kinematic_tilt(t, acc, g, v_ned, k_fix, heading, grav_fn=gravity_ecef)
+        info["tilt_source"] = ("mean specific force over the second before the alignment epoch matched to the GNSS "
+                               "acceleration minus gravity (no static period)")
+        info["gyro_bias_source"] = "zero (no static period)"
+        info["acc_bias_source"] = "zero (no static period)"
+    roll_a, pitch_a, bg, ba = _apply_overrides(x, roll_a, pitch_a, bg, ba)
+    R_n_b = euler_to_R(roll_a, pitch_a, heading)
+    (lat, lon, h), v_imu = _antenna_to_imu(x, k_fix, t_state, R_n_b, bg, lever)
     info["state_time_s"] = t_state
     info["roll_pitch_heading_deg"] = [float(roll_a / DEG), float(pitch_a / DEG), float(heading / DEG)]
     info["gyro_bias_deg_per_h"] = (bg / (DEG / 3600.0)).tolist()
     info["acc_bias_mg"] = (ba / 9.80665e-3).tolist()
-
     sig_pos = np.maximum(ac.sigma_pos_m, g.sigma_ned_m[k_fix])
-    sig_tilt = ac.sigma_roll_pitch_deg * DEG
-    tb = info.get("tilt_bias_correlated")
-    if tb is not None and ac.roll_deg is None and ac.pitch_deg is None:
-        # marginal of the static tilt: horizontal accelerometer bias / g and the noise of the mean
-        sig_tilt = float(np.hypot(np.max(sig_ba[:2]) / tb["gravity_mps2"], tb["tilt_noise_sigma_rad"]))
-        info["tilt_sigma_source"] = "static: accelerometer turn-on sigma / g and the noise of the mean"
-    else:
-        info.pop("tilt_bias_correlated", None)
-        info["tilt_sigma_source"] = "config sigma_roll_pitch_deg"
+    sig_tilt = _tilt_sigma(x, sig_ba)
     sig_att = np.array([sig_tilt, sig_tilt, sig_heading])
     info["sigma_heading_deg"] = float(sig_heading / DEG)
     return InitialState(t_s=t_state, lat_rad=float(lat), lon_rad=float(lon), h_m=float(h), vel_ned_mps=v_imu,
