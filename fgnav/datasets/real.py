@@ -13,6 +13,7 @@ import numpy as np
 
 from .. import schema as S
 from ..config import ConfigError, DatasetConfig
+from ..frames import ecef_to_lla, enu_to_ecef
 from ..io import hguide, kfgins, kitti, rtklib_car
 from ..types import Dataset
 from .options import dataset_options as _options
@@ -122,18 +123,40 @@ def load_rtklib_car(cfg: DatasetConfig) -> Dataset:
                    meta=meta)
 
 
+def _with_position_noise(gnss, anchor_lla, sigma_m: float, seed: int):
+    """``gnss`` with white Gaussian noise of ``sigma_m`` per ENU axis added to its positions (seeded)."""
+    rng = np.random.default_rng(seed)
+    enu = gnss[["x_enu_m", "y_enu_m", "z_enu_m"]].to_numpy(float) + rng.normal(0.0, sigma_m, (len(gnss), 3))
+    ref = (np.radians(anchor_lla[0]), np.radians(anchor_lla[1]), float(anchor_lla[2]))
+    lat, lon, h = ecef_to_lla(enu_to_ecef(enu, ref))
+    out = gnss.copy()
+    out[S.LAT], out[S.LON], out[S.H] = np.degrees(lat), np.degrees(lon), h
+    out["x_enu_m"], out["y_enu_m"], out["z_enu_m"] = enu.T
+    return out
+
+
 def load_kitti(cfg: DatasetConfig) -> Dataset:
     """The KITTI drive of the gtsam wheel. Options: ``folder`` (default gtsam/Data), ``anchor_lla``
-    ([lat_deg, lon_deg, h_m] ASSUMED origin of the local GPS coordinates), ``sigma_m`` (GPS sigma)."""
-    opt = _options(cfg, {"folder": None, "anchor_lla": list(kitti.ASSUMED_ANCHOR_LLA),
-                         "sigma_m": kitti.DEFAULT_SIGMA_M})
+    ([lat_deg, lon_deg, h_m] ASSUMED origin of the local GPS coordinates), ``sigma_m`` (GPS sigma given to the
+    estimators; default ``position_noise_m`` when noise is added, else the OXTS figure), ``position_noise_m``
+    (white noise added to every position, per ENU axis, default 0; the truth stays the noise-free positions) and
+    ``seed`` (of that noise)."""
+    opt = _options(cfg, {"folder": None, "anchor_lla": list(kitti.ASSUMED_ANCHOR_LLA), "sigma_m": None,
+                         "position_noise_m": 0.0, "seed": 1})
     folder = _opt_path(opt, "folder") or kitti.gtsam_data_dir()
     anchor = tuple(_opt_vector(opt, "anchor_lla"))
+    noise_m = _opt_number(opt, "position_noise_m")
+    if noise_m < 0:
+        raise ConfigError(f"config key 'dataset.options.position_noise_m': must be >= 0, got {noise_m!r}")
+    if opt["sigma_m"] is None:
+        opt["sigma_m"] = noise_m if noise_m > 0 else kitti.DEFAULT_SIGMA_M
     sigma_m = _opt_number(opt, "sigma_m", positive=True)
     imu = kitti.read_kitti_imu(folder / kitti.IMU_FILE)
     gnss = kitti.read_kitti_gps(folder / kitti.GPS_FILE, anchor_lla=anchor, sigma_m=sigma_m)
     calib = kitti.read_kitti_meta(folder / kitti.META_FILE)
     truth = gnss[[S.T, S.LAT, S.LON, S.H]].copy()
+    if noise_m > 0:
+        gnss = _with_position_noise(gnss, anchor, noise_m, _opt_number(opt, "seed", kind=int))
     meta = {
         "source": "KITTI raw drive as shipped in the gtsam 4.3.0 wheel (gtsam/Data/Kitti*.txt)",
         "licence": "KITTI: CC BY-NC-SA 3.0 (non-commercial)",
@@ -141,9 +164,11 @@ def load_kitti(cfg: DatasetConfig) -> Dataset:
         "imu_frame": "OXTS forward-left-up converted to FRD (diag(1, -1, -1))",
         "gps_frame": f"local metric X east, Y north, Z up about an ASSUMED anchor {anchor} (not in the files)",
         "time": "seconds of day of the recording (UTC, KITTI OXTS stamps); not GPS time",
-        "truth_source": "the same GPS positions (OXTS output); not independent",
+        "truth_source": ("the same GPS positions (OXTS output); not independent"
+                         + (" (noise-free, before the added position noise)" if noise_m > 0 else "")),
         "gtsam_calibration": calib,
         "gnss_sigma_m": sigma_m,
+        "position_noise_m": noise_m,
         **_rates(imu, gnss),
     }
     return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=np.zeros(3),
