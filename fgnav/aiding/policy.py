@@ -6,6 +6,11 @@ depends on a backend.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
 #: a position / velocity standard deviation above this means the covariance has blown up [m], [m/s]
 DIVERGED_POS_SIGMA_M = 1e4
 DIVERGED_VEL_SIGMA_MPS = 1e3
@@ -44,3 +49,118 @@ def robust_weight(kernel: str, r: float, k: float) -> float:
     if kernel == "cauchy":
         return 1.0 / (1.0 + (r / k) ** 2)
     return 1.0
+
+
+#: measurement kinds whose repeated rejection means the estimator, not the sensor, is wrong (absolute aiding):
+#: after a run of rejections they are re-admitted. A constraint (ZUPT, NHC, height) may legitimately not hold
+#: for a while (a creeping car, a skid), so its rejections never re-admit it.
+READMIT_KINDS = ("gnss_pos", "gnss_vel")
+#: measurement dimensions the gate has thresholds for
+GATE_DIMS = (1, 2, 3, 4, 5, 6)
+
+
+def counter_key(kind: str, source: str | None = None) -> str:
+    """The one counter prefix of a measurement: its kind, ZUPTs by source (``zupt_imu_still``, ``zupt_gnss_speed``)."""
+    return f"{kind}_{source}" if kind == "zupt" and source else kind
+
+
+@dataclass(frozen=True)
+class GateDecision:
+    """What the policy decided for one measurement.
+
+    accepted : use it
+    readmitted : accepted although it failed the gate, because the run of rejections of its kind reached
+        ``readmit_after`` (the estimator must make room for it: the EKF inflates the measured states' covariance)
+    weight : robust M-estimator weight in (0, 1] (the measurement covariance is divided by it)
+    """
+
+    accepted: bool
+    readmitted: bool = False
+    weight: float = 1.0
+
+
+class AidingPolicy:
+    """The one gating / robust-weighting / re-admission policy of every backend, with one set of counters.
+
+    Gate: a measurement with normalised innovation squared ``nis`` = νᵀ S⁻¹ ν above the χ²(dim) quantile of
+    ``gate_probability`` fails (``gate_probability = 0``: no gate). Re-admission: after ``readmit_after``
+    consecutive failures of a :data:`READMIT_KINDS` kind, its next failure is accepted (``readmitted``). Robust weight
+    (GNSS only, accepted and not re-admitted): :func:`robust_weight` of √nis.
+
+    Counters (``counts``): ``<key>_accepted``, ``<key>_rejected``, ``<key>_readmitted``, ``<key>_downweighted``
+    with ``key`` from :func:`counter_key`; backends add their own ``<key>_<reason>`` skips through :meth:`count`.
+    """
+
+    def __init__(self, gate_probability: float, readmit_after: int, robust_kernel: str = "none",
+                 robust_k: float = 1.345):
+        self.gate_probability = float(gate_probability)
+        self.readmit_after = int(readmit_after)
+        self.robust_kernel, self.robust_k = robust_kernel, float(robust_k)
+        self.chi2 = ({d: float(chi2.ppf(self.gate_probability, d)) for d in GATE_DIMS}
+                     if self.gate_probability > 0 else {})
+        self.runs: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+
+    def count(self, key: str, n: int = 1) -> None:
+        self.counts[key] = self.counts.get(key, 0) + n
+
+    def passes(self, nis: float, dim: int) -> bool:
+        """True if ``nis`` passes the χ²(``dim``) gate (always without a gate)."""
+        return not self.chi2 or nis <= self.chi2[dim]
+
+    def decide(self, kind: str, nis: float, dim: int, key: str | None = None, robust: bool | None = None
+               ) -> GateDecision:
+        """Gate, re-admit and weight one measurement of ``kind`` (counted under ``key``, default ``kind``).
+
+        ``robust``: apply the robust kernel (default: for :data:`READMIT_KINDS`).
+        """
+        key = key or kind
+        if not self.passes(nis, dim):
+            run = self.runs.get(kind, 0) + 1
+            if kind in READMIT_KINDS and run > self.readmit_after:
+                self.runs[kind] = 0
+                self.count(f"{key}_readmitted")
+                return GateDecision(True, readmitted=True)
+            self.runs[kind] = run
+            self.count(f"{key}_rejected")
+            return GateDecision(False)
+        self.runs[kind] = 0
+        w = 1.0
+        if (kind in READMIT_KINDS if robust is None else robust) and self.robust_kernel != "none":
+            w = max(robust_weight(self.robust_kernel, float(np.sqrt(nis)), self.robust_k), MIN_ROBUST_WEIGHT)
+            if w < 1.0:
+                self.count(f"{key}_downweighted")
+        self.count(f"{key}_accepted")
+        return GateDecision(True, weight=w)
+
+    def in_rejection_run(self, kind: str) -> bool:
+        """True while the last measurement of ``kind`` failed the gate."""
+        return self.runs.get(kind, 0) > 0
+
+    def summary(self) -> dict:
+        """``rejected`` / ``readmitted`` / ``downweighted`` counts per key (the metrics' one naming)."""
+        out: dict[str, dict[str, int]] = {"accepted": {}, "rejected": {}, "readmitted": {}, "downweighted": {}}
+        for k, v in sorted(self.counts.items()):
+            for what in out:
+                if k.endswith(f"_{what}"):
+                    out[what][k[: -len(what) - 1]] = v
+        return out
+
+
+def divergence_reason(finite: bool, var_pos: np.ndarray, var_vel: np.ndarray, lockout: bool) -> str | None:
+    """Why an estimator must be re-initialised, or None (the same tests for every backend).
+
+    finite : state and covariance free of NaN/inf
+    var_pos, var_vel : (3,) position / velocity variances [m²], [(m/s)²]
+    lockout : a second gate-run re-admission within DIVERGENCE_WINDOW_S (:func:`book_gate_reset`)
+    """
+    if not finite:
+        return "NaN/inf in the state or its covariance"
+    if min(np.min(var_pos), np.min(var_vel)) < 0:
+        return "negative variance in the covariance"
+    if np.max(var_pos) > DIVERGED_POS_SIGMA_M**2 or np.max(var_vel) > DIVERGED_VEL_SIGMA_MPS**2:
+        return (f"covariance blow-up (position sigma {np.sqrt(np.max(var_pos)):.3g} m, velocity sigma "
+                f"{np.sqrt(np.max(var_vel)):.3g} m/s)")
+    if lockout:
+        return f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s: the reset onto the fixes did not hold"
+    return None
