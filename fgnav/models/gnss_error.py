@@ -29,4 +29,30 @@ def gnss_gm_cov(gnss_cfg, R_w_ned: np.ndarray) -> np.ndarray:
     return (R_w_ned * sig**2) @ R_w_ned.T
 
 
-__all__ = ["gm_phi", "gnss_gm_cov"]
+class GnssErrorStep:
+    """The Gauss-Markov transition of the correlated fix error between two fixes, as a (linear) model.
+
+    residual r = −(g_k − φ g_{k−1}) at the estimates (z = 0), Jacobians ∂h/∂δg_k = I, ∂h/∂δg_{k−1} = −φ I,
+    covariance (1 − φ²) Σ_w (the discretisation of the module docstring). The EKF propagates the same φ and Q in
+    its state transition; the graph makes one linear factor of it.
+
+    Attributes
+    ----------
+    t_s : time of the later fix [s]
+    phi : φ over the interval [-]
+    cov_w : (3, 3) steady-state covariance Σ_w in the world frame [m²]
+    """
+
+    kind = "gnss_err"
+
+    def __init__(self, t_s: float, phi: float, cov_w: np.ndarray):
+        self.t_s, self.phi, self.cov_w = float(t_s), float(phi), np.asarray(cov_w, float)
+
+    def linearize_pair(self, g_prev_w: np.ndarray, g_w: np.ndarray):
+        """(residual (3,), {"gnss_err": I, "gnss_err_prev": −φ I}, covariance (3, 3)) at the two estimates."""
+        r = -(np.asarray(g_w, float) - self.phi * np.asarray(g_prev_w, float))
+        jac = {"gnss_err": np.eye(3), "gnss_err_prev": -self.phi * np.eye(3)}
+        return r, jac, (1.0 - self.phi**2) * self.cov_w
+
+
+__all__ = ["gm_phi", "gnss_gm_cov", "GnssErrorStep"]

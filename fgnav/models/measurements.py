@@ -29,7 +29,8 @@ error is ``h - z = -residual`` with the same Jacobians.
 
 The models implement the thesis's loosely-coupled update (``../shared/notes/thesis.md``, "Error-state EKF"):
 antenna position ``p + R_w_b l_b``, antenna velocity ``v + R_w_b (ω_eb^b × l_b)``, ZUPT ``v = 0``, NHC
-(lateral and vertical velocity of the NHC point in the vehicle frame = 0), height and external heading.
+(lateral and vertical velocity of the NHC point in the vehicle frame = 0), odometer speed (its forward velocity),
+height and external heading. :mod:`fgnav.models.registry` lists every kind.
 """
 
 from __future__ import annotations
@@ -259,6 +260,40 @@ class NhcMeas:
 
 
 @dataclass(frozen=True)
+class OdometerMeas:
+    """Odometer / wheel speed: the forward speed of the odometer point (e.g. the rear axle, the NHC point ``c_b``).
+
+    h = row x of ``R_v_b (R_w_bᵀ v_w + ω_eb^b × c_b)`` (the NHC's point velocity, forward component; Groves 2013
+    §16.3.2 odometry with the lever arm and the mounting), z = the measured speed [m/s] (signed: negative when
+    reversing).
+
+    Attributes
+    ----------
+    t_s : epoch time
+    speed_mps : measured forward speed [m/s]
+    sigma_mps : its standard deviation [m/s] (noise, quantisation and the scale-factor error of the wheel radius)
+    """
+
+    t_s: float
+    speed_mps: float
+    sigma_mps: float
+    kind: str = "odometer"
+
+    def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
+        R_b_w = nav.R_w_b.T
+        u_b = R_b_w @ nav.vel_w + np.cross(nav.omega_eb_b, calib.nhc_point_b_m)
+        u_v = calib.R_v_b @ u_b
+        S = calib.R_v_b[0:1]
+        jac = {"vel": S @ R_b_w,
+               "att": S @ R_b_w @ _skew(nav.vel_w),
+               "bg": S @ _skew(calib.nhc_point_b_m),
+               "nhc_point": S @ _skew(nav.omega_eb_b),
+               "mount": -_skew(u_v)[0:1]}
+        return Linearized(self.kind, self.t_s, np.array([self.speed_mps - u_v[0]]), jac,
+                          np.array([[self.sigma_mps**2]]))
+
+
+@dataclass(frozen=True)
 class HeightMeas:
     """Height constraint on the IMU's ellipsoidal height (thesis: h = height at the last updated epoch).
 
@@ -312,5 +347,5 @@ class HeadingMeas:
         return Linearized(self.kind, self.t_s, np.array([r]), {"att": J_w[None, :]}, np.array([[self.sigma_rad**2]]))
 
 
-__all__ = ["NavPoint", "Calib", "Linearized", "GnssPosMeas", "GnssVelMeas", "ZuptMeas", "NhcMeas", "HeightMeas",
-           "HeadingMeas", "att_jacobian_body", "skew"]
+__all__ = ["NavPoint", "Calib", "Linearized", "GnssPosMeas", "GnssVelMeas", "ZuptMeas", "NhcMeas", "OdometerMeas",
+           "HeightMeas", "HeadingMeas", "att_jacobian_body", "skew"]
