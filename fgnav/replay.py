@@ -400,29 +400,12 @@ def _empty_rows() -> pd.DataFrame:
 
 
 def _isam2_stepper(data: Dataset, cfg: Config, initial: InitialState) -> RunLoopStepper:
-    """``isam2``: :class:`fgnav.backends.graph.GraphNavigator`'s causal pass; rows = its filtered keyframe output
-    (or, with ``graph.output = "imu"``, also the IMU rows between keyframes with their propagated sigmas), made by
-    :func:`fgnav.backends.graph.filtered_rows` as in :func:`fgnav.backends.graph.run_isam2`."""
+    """``isam2``: :class:`fgnav.backends.graph.GraphEstimator` (the graph's causal pass behind the step API); rows =
+    its filtered keyframe output (or, with ``graph.output = "imu"``, also the IMU rows between keyframes with their
+    propagated sigmas), exactly the filtered rows of :func:`fgnav.backends.graph.run_isam2`."""
     from .backends import graph  # noqa: PLC0415 (gtsam loads only when the graph backend is used)
 
-    nav = graph.GraphNavigator(data, cfg, initial)
-    done = [0, 0]   # keyframes and IMU rows emitted so far
-
-    def start(gated):
-        _with_globals(graph.GraphNavigator.run, iter_epochs=gated)(nav, False)
-
-    def new_rows() -> pd.DataFrame:
-        res, (k0, i0) = nav.res, done
-        k1 = len(res.filt_P_vel)   # the last list _store_output fills: keyframes [0, k1) are complete
-        if k1 == k0:
-            return _empty_rows()
-        i1 = 0
-        if res.imu_out is not None:   # IMU rows up to the newest complete keyframe (its prediction included)
-            i1 = int(np.searchsorted(res.imu_out.t, res.t_key[k1 - 1] + _stream.T_EPS_S, side="right"))
-        done[:] = [k1, max(i1, i0)]
-        return graph.filtered_rows(nav, res, slice(k0, k1), slice(i0, max(i1, i0)))
-
-    return RunLoopStepper(start, new_rows)
+    return ApiStepper(graph.GraphEstimator(data, cfg, "isam2", initial), initial)
 
 
 def _ekf_stepper(data: Dataset, cfg: Config, initial: InitialState) -> RunLoopStepper:

@@ -538,16 +538,17 @@ def test_shared_gnss_measurement_uses_its_full_covariance():
 
 #: the stop is requested when this epoch is handed to the causal pass
 STOP_AT_EPOCH = 30
-#: stop-poll interval for the test (the 150 s drive has ~125 keyframes, fewer than the default 200)
-STOP_CHECK_KEYFRAMES_TEST = 20
+#: stop-poll interval of the driver for the test (the 150 s drive has ~125 epochs, fewer than the default 200)
+STOP_CHECK_EPOCHS_TEST = 20
 
 
 @pytest.fixture
 def stop_after_epochs(monkeypatch):
     """Request a stop (as SIGINT under :func:`fgnav.runctl.install_stop_handlers` would) when epoch STOP_AT_EPOCH
     is handed to the causal pass; yields a list that receives the time of that epoch [s]; clears the stop after."""
-    import fgnav.backends.graph as G
+    import fgnav.backends.graph.navigator as G
     from fgnav import runctl
+    from fgnav.backends import api
 
     original_iter_epochs = G.iter_epochs
     t_request = []
@@ -560,7 +561,7 @@ def stop_after_epochs(monkeypatch):
             yield ep
 
     monkeypatch.setattr(G, "iter_epochs", iter_epochs_then_stop)
-    monkeypatch.setattr(G, "STOP_CHECK_KEYFRAMES", STOP_CHECK_KEYFRAMES_TEST)
+    monkeypatch.setattr(api, "STOP_CHECK_EPOCHS", STOP_CHECK_EPOCHS_TEST)
     runctl.clear_stop()
     yield t_request
     runctl.clear_stop()
@@ -579,7 +580,7 @@ def test_a_stopped_run_returns_the_filtered_solution_so_far(noise_free, stop_aft
     (t_request,) = stop_after_epochs
     n_before = int(np.sum(t < t_request))
     assert n_before >= STOP_AT_EPOCH          # nothing before the request is lost
-    assert n_before < len(sol.traj) <= n_before + STOP_CHECK_KEYFRAMES_TEST
+    assert n_before < len(sol.traj) <= n_before + STOP_CHECK_EPOCHS_TEST
     assert t[-1] < float(noise_free.imu[S.T].iloc[-1]) - 1.0
     assert len(sol.traj) == sol.info["n_keyframes"] and np.all(np.diff(t) > 0)
     e = truth_errors(sol.traj, noise_free.truth)

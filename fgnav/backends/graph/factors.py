@@ -1,0 +1,119 @@
+"""Noise models, square-root-information helpers and the custom factors of the graph (NHC, GNSS velocity with
+the lever arm as a variable; :mod:`fgnav.backends.graph`, *Factors*)."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from ...rotations import skew
+from .state import FREE_ROW_WEIGHT
+
+
+def _robust(kind: str, k: float, base):
+    if kind == "none":
+        return base
+    est = gtsam.noiseModel.mEstimator.Huber.Create(k) if kind == "huber" else gtsam.noiseModel.mEstimator.Cauchy.Create(k)
+    return gtsam.noiseModel.Robust.Create(est, base)
+
+
+def nhc_sqrt_information(R_v_b: np.ndarray, nhc_point_b_m: np.ndarray, sigma_lat_mps: float, sigma_vert_mps: float,
+                         dt_s: float) -> np.ndarray:
+    """Square-root information (6, 6) of the NHC between-factor on Log(X_i⁻¹ X_j) = [ω; ρ] (GTSAM order).
+
+    Rows 4, 5 are S Ad(T⁻¹) / (σ Δt) with T = (R_b_v, c_b) the vehicle frame at the NHC point (see module doc);
+    the other rows carry a negligible weight so that the matrix stays invertible.
+    """
+    T = gtsam.Pose3(gtsam.Rot3(R_v_b.T), np.asarray(nhc_point_b_m, float))
+    Ad = T.inverse().AdjointMap()
+    R = np.zeros((6, 6))
+    R[:4] = Ad[:4] * FREE_ROW_WEIGHT
+    R[4] = Ad[4] / (sigma_lat_mps * dt_s)
+    R[5] = Ad[5] / (sigma_vert_mps * dt_s)
+    return R
+
+
+def nhc_installation_factor(ki: int, kj: int, km: int, sig_lat_mps: float, sig_vert_mps: float, dt_s: float,
+                            kernel: str = "none", k: float = 1.345):
+    """NHC between keyframes i, j with the installation T_b_v = (R_b_v, c_b) as a variable (Python CustomFactor).
+
+    error = rows (y, z) of Log(T⁻¹ X_i⁻¹ X_j T) (the NHC point's constant-twist displacement in vehicle axes),
+    sigmas σ Δt. Jacobians (B = T⁻¹ A T, ξ = Log B, J = LogmapDerivative(B) = J_r⁻¹(ξ)):
+    ∂ξ/∂X_j = J Ad(T⁻¹), ∂ξ/∂X_i = −J Ad(B⁻¹) Ad(T⁻¹), ∂ξ/∂T = J (I − Ad(B⁻¹)) (right perturbations).
+    Used in the causal pass only, where the Values handed to Python are bounded by the fixed-lag window.
+    """
+    model = _robust(kernel, k, gtsam.noiseModel.Diagonal.Sigmas(np.array([sig_lat_mps * dt_s, sig_vert_mps * dt_s])))
+
+    def error(this, values, H):
+        Xi, Xj, T = values.atPose3(ki), values.atPose3(kj), values.atPose3(km)
+        Ti = T.inverse()
+        Bp = Ti.compose(Xi.between(Xj)).compose(T)
+        xi = gtsam.Pose3.Logmap(Bp)
+        if H is not None:
+            J = gtsam.Pose3.LogmapDerivative(Bp)[4:6]
+            Ad_Ti = Ti.AdjointMap()
+            Ad_Bi = Bp.inverse().AdjointMap()
+            H[0] = -J @ Ad_Bi @ Ad_Ti
+            H[1] = J @ Ad_Ti
+            H[2] = J @ (np.eye(6) - Ad_Bi)
+        return xi[4:6]
+
+    return gtsam.CustomFactor(model, [ki, kj, km], error)
+
+
+def gnss_velocity_lever_factor(kx: int, kv: int, kl: int, z_ant_t: np.ndarray, omega_eb_b: np.ndarray, model):
+    """GNSS antenna velocity with the lever arm as a variable (Python CustomFactor, causal pass only).
+
+    error = v + R (ω_eb × l) − z (thesis: Δv = R_b (ω_eb^b × l^b)); Jacobians for right perturbations:
+    ∂/∂X = [−R [(ω × l)×], 0], ∂/∂v = I, ∂/∂l = R [ω×].
+    """
+    z = np.asarray(z_ant_t, float).copy()
+    w = np.asarray(omega_eb_b, float).copy()
+    w_x = skew(w)
+
+    def error(this, values, H):
+        pose = values.atPose3(kx)
+        v = values.atVector(kv)
+        l_b = values.atPoint3(kl)
+        R = pose.rotation().matrix()
+        u_b = np.cross(w, l_b)
+        if H is not None:
+            H[0] = np.hstack([-R @ skew(u_b), np.zeros((3, 3))])
+            H[1] = np.eye(3)
+            H[2] = R @ w_x
+        return v + R @ u_b - z
+
+    return gtsam.CustomFactor(model, [kx, kv, kl], error)
+
+
+def _nhc_custom_factor(kx: int, kv: int, R_v_b: np.ndarray, c_b: np.ndarray, omega_eb_b: np.ndarray, model):
+    """NHC as a Python CustomFactor on (x, v): h = rows (y, z) of R_v_b (R_t_bᵀ v + ω_eb × c) (for comparison)."""
+    Sv = np.ascontiguousarray(R_v_b[1:3])
+    wc = np.cross(omega_eb_b, c_b)
+
+    def error(this, values, H):
+        pose = values.atPose3(kx)
+        v = values.atVector(kv)
+        R = pose.rotation().matrix()
+        v_b = R.T @ v
+        if H is not None:
+            H[0] = np.hstack([Sv @ skew(v_b), np.zeros((2, 3))])
+            H[1] = Sv @ R.T
+        return Sv @ (v_b + wc)
+
+    return gtsam.CustomFactor(model, [kx, kv], error)
+
+
+def _isam2_of(solver):
+    """The ISAM2 inside ``solver`` (an ``IncrementalFixedLagSmoother``'s, or the solver itself)."""
+    return solver.getISAM2() if isinstance(solver, gtsam.IncrementalFixedLagSmoother) else solver
+
+
+def _partial_sqrt_info(rows: np.ndarray, dim: int = 6) -> np.ndarray:
+    """A (dim, dim) square-root information with the given leading rows and negligible weight elsewhere."""
+    R = np.eye(dim) * FREE_ROW_WEIGHT
+    R[: rows.shape[0]] = rows
+    # rotate the free rows away from the informative ones so the matrix has full rank
+    q, _ = np.linalg.qr(np.vstack([rows, np.eye(dim)]).T)
+    R[rows.shape[0]:] = q[:, rows.shape[0]:dim].T * FREE_ROW_WEIGHT
+    return R
