@@ -37,6 +37,12 @@ from .state import (GRAVITY_UPDATE_M, MIN_DT_S, SF_SIGMA_MIN, SIGMA_NODE_S, SOLV
 class GraphNavigator(MeasurementFactors, SmoothingGraph):
     """Builds the factor graph epoch by epoch and runs the incremental solver (the causal pass).
 
+    One epoch at a time: :meth:`begin` (keyframe 0), then :meth:`push` for every :meth:`next_epoch` (the epoch stream
+    of :func:`fgnav.models.stream.iter_epochs`, continued after a re-initialisation), then :meth:`end`; :meth:`run`
+    does all three. ``self.res`` (:class:`_Causal`) holds the filtered output and the full graph. The measurement
+    factors come from :class:`MeasurementFactors`, the whole-graph factors from :class:`SmoothingGraph`;
+    :class:`fgnav.backends.graph.GraphEstimator` puts the pass behind the step API.
+
     Parameters
     ----------
     dataset, cfg : inputs and configuration (``[imu]``, ``[aiding]``, ``[alignment]``, ``[graph]``)
