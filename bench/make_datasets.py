@@ -16,8 +16,10 @@ import warnings
 
 from common import ROOT  # noqa: F401  (puts the repository on sys.path)
 
+from generate_sets import generate
+
 from fgnav.constants import DEG
-from fgnav.sim import car_drive, generate, perfect_imu
+from fgnav.sim import car_drive, perfect_imu
 
 SETS = ["sim-noise-free", "nagoya-ln200", "nagoya-motox", "hguide-motox", "rtklib-car", "hguide-hill-outage"]
 

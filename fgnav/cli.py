@@ -12,8 +12,11 @@ import sys
 import warnings
 from pathlib import Path
 
-from .config import BACKENDS, ConfigError
+from .backends import BACKEND_NAMES, CATALOGUE, ONLINE_BACKENDS
+from .config import ConfigError
+from .runctl import install_stop_handlers
 from .schema import InputError
+from .util import dumps_json
 
 EXIT_BAD_INPUT = 2
 #: a run stopped by SIGINT/SIGTERM (128 + SIGINT, the shell's convention); its partial results are written
@@ -21,8 +24,8 @@ EXIT_INTERRUPTED = 130
 
 
 def _cmd_run(args) -> int:
-    from .evaluation import comparison_table_markdown
-    from .pipeline import default_out_dir, get_config, run
+    from .evaluation import comparison_table_markdown  # noqa: PLC0415 (pandas-heavy paths load per command)
+    from .pipeline import default_out_dir, get_config, run  # noqa: PLC0415 (as above)
 
     cfg = get_config(args.config, args.backend)
     out = Path(args.out) if args.out else default_out_dir(cfg)
@@ -44,15 +47,15 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_compare(args) -> int:
-    from .compare import compare, row_label, timing_table_markdown
-    from .evaluation import comparison_table_markdown
-    from .pipeline import get_config
+    from .compare import compare, row_label, timing_table_markdown  # noqa: PLC0415 (pandas-heavy, per command)
+    from .evaluation import comparison_table_markdown  # noqa: PLC0415 (as above)
+    from .pipeline import get_config  # noqa: PLC0415 (as above)
 
     cfg = get_config(args.config)
     backends = [b.strip() for b in args.backends.split(",") if b.strip()]
-    bad = [b for b in backends if b not in BACKENDS]
+    bad = [b for b in backends if b not in BACKEND_NAMES]
     if bad or not backends:
-        raise ConfigError(f"--backends: unknown backend(s) {bad}; choose from {list(BACKENDS)}")
+        raise ConfigError(f"--backends: unknown backend(s) {bad}; choose from {list(BACKEND_NAMES)}")
     out = Path(args.out) if args.out else Path("runs") / f"{cfg.dataset.name}-compare"
     res = compare(cfg, backends, out, progress=not args.quiet, overwrite=args.overwrite)
     rows = {row_label(k): m for k, m in res.metrics.items()}
@@ -72,8 +75,8 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_datasets(args) -> int:
-    from .datasets import load_dataset
-    from .pipeline import REPO_CONFIGS, get_config
+    from .datasets import load_dataset  # noqa: PLC0415 (pandas-heavy, per command)
+    from .pipeline import REPO_CONFIGS, get_config  # noqa: PLC0415 (as above)
 
     folders = [Path.cwd() / "configs", REPO_CONFIGS]
     seen = {}
@@ -108,7 +111,7 @@ def _cmd_datasets(args) -> int:
 
 
 def _cmd_evaluate(args) -> int:
-    from .evaluation import evaluate_files, section_table_markdown
+    from .evaluation import evaluate_files, section_table_markdown  # noqa: PLC0415 (pandas-heavy, per command)
 
     metrics = evaluate_files(args.solution, args.reference, out_dir=args.out)
     print(section_table_markdown(metrics))
@@ -116,10 +119,8 @@ def _cmd_evaluate(args) -> int:
 
 
 def _cmd_replay(args) -> int:
-    from .pipeline import get_config
-    from .replay import LatencyModel, replay
-    from .runctl import install_stop_handlers
-    from .util import dumps_json
+    from .pipeline import get_config  # noqa: PLC0415 (pandas-heavy, per command)
+    from .replay import LatencyModel, replay  # noqa: PLC0415 (as above)
 
     cfg = get_config(args.config)
     latency = LatencyModel(gnss_delay_s=args.gnss_delay_s, gnss_jitter_s=args.gnss_jitter_s,
@@ -159,7 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run one backend on a dataset and evaluate it")
     r.add_argument("config", nargs="?", default=None,
                    help="TOML config path or dataset name (default: hguide-hill, the HGuide n380 hill drive)")
-    r.add_argument("--backend", choices=BACKENDS, default=None, help="override the config's backend")
+    r.add_argument("--backend", choices=BACKEND_NAMES, default=None,
+                   help="override the config's backend: " + "; ".join(f"{e.name}: {e.description}" for e in CATALOGUE))
     r.add_argument("--out", default=None, help="output folder (default runs/<dataset>-<backend>-<time>)")
     r.add_argument("--overwrite", action="store_true", help="allow writing into a folder with earlier results")
     r.add_argument("--no-figures", action="store_true", help="skip the figures")
@@ -168,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("compare", help="run several backends on the same data and write one report")
     c.add_argument("config", nargs="?", default=None, help="TOML config path or dataset name")
-    c.add_argument("--backends", default="gnss,ekf,ekf-rts,isam2,batch", help="comma-separated backend names")
+    c.add_argument("--backends", default=",".join(BACKEND_NAMES), help="comma-separated backend names")
     c.add_argument("--out", default=None, help="output folder (default runs/<dataset>-compare)")
     c.add_argument("--overwrite", action="store_true")
     c.add_argument("--quiet", action="store_true")
@@ -176,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("replay", help="replay a drive as a live stream through an online backend (JSON lines)")
     rp.add_argument("config", nargs="?", default=None, help="TOML config path or dataset name")
-    rp.add_argument("--backend", choices=("isam2", "ekf"), default="isam2")
+    rp.add_argument("--backend", choices=ONLINE_BACKENDS, default="isam2")
     pace = rp.add_mutually_exclusive_group()
     pace.add_argument("--speed", type=float, default=1.0, help="× real time (default 1: live)")
     pace.add_argument("--as-fast-as-possible", action="store_true",

@@ -3,7 +3,7 @@
 The data are loaded and prepared once; each backend runs on them in turn (a progress bar each). Rows of the report:
 one per backend and, for ``isam2``, a second row ``isam2 (smoothed)`` from :attr:`fgnav.types.Solution.smoothed`
 (filter against smoother is the point of the comparison). The raw-GNSS row (``gnss``) is evaluated at the antenna
-as in :func:`fgnav.pipeline.evaluate_raw_gnss` — with the dataset's lever arm or, when the dataset does not know
+as in :func:`fgnav.evaluation.raw_gnss.evaluate_raw_gnss` — with the dataset's lever arm or, when the dataset does not know
 it, the lever arm estimated by the first backend that reports ``lever_arm_estimated_b_m`` — and over the
 navigation backends' span (from the first navigation row's first epoch; its ``converged`` section starts where
 that row's does), so that every row of a table covers the same epochs.
@@ -26,9 +26,9 @@ written with ``"partial": true``.
 Timing: wall time of each output (``isam2``: the causal pass; ``isam2 (smoothed)``: the whole call, i.e. the
 causal pass plus the final smoothing; ``ekf-rts``: forward pass plus RTS), × real time = data duration / wall
 time, and for the online rows (``ekf``, ``isam2``) the per-epoch latency percentiles where the backend records
-them (graph backends: ``info["latency_epoch_ms"]``, wall time per keyframe for factors, solver and output; any
-backend: ``info["epoch_latency_s"]``, a list of per-epoch seconds). The mean compute time per output epoch
-(wall time / epochs) is given for every row.
+them (:attr:`fgnav.results.Timing.latency`: the graph backends' wall time per keyframe for factors, solver and
+output, or any backend's per-epoch compute times; "—" where none are recorded). The mean compute time per output
+epoch (wall time / epochs) is given for every row.
 """
 
 from __future__ import annotations
@@ -45,18 +45,29 @@ from pathlib import Path
 import numpy as np
 
 from . import schema as S
-from .backends import get_backend
-from .config import BACKENDS, Config, ConfigError, resolved_toml
+from .backends import BACKEND_NAMES, get_backend
+from .backends import ONLINE_BACKENDS as _ONLINE
+from .config import Config, ConfigError, resolved_toml
 from .datasets import load_dataset
+from .evaluation import (comparison_table_markdown, consistency_comparison_markdown, outage_table_markdown,
+                         raw_gnss_row, section_table_markdown, write_metrics_json)
+from .evaluation.errors import EvaluationWarning
+from .evaluation.metrics import evaluate_with_errors, solution_errors
+from .evaluation.tables import markdown_table
+from .io.export import write_gpx, write_kml
+from .io.solution import write_solution_csv
+from .pipeline import prepare_out_dir
 from .preprocess.apply import prepare
 from .runctl import install_stop_handlers, stop_requested
 from .types import Dataset, Solution
+from .util import atomic_write_text, write_json
 
 log = logging.getLogger(__name__)
 
-DEFAULT_BACKENDS = ("gnss", "ekf", "ekf-rts", "isam2", "batch")
+#: every backend of the catalogue (:data:`fgnav.backends.CATALOGUE`), in its order
+DEFAULT_BACKENDS = BACKEND_NAMES
 #: backends whose output is causal (each estimate uses only earlier data): latency is meaningful for them
-ONLINE_BACKENDS = ("ekf", "isam2")
+ONLINE_BACKENDS = _ONLINE
 #: row key of the smoothed trajectory an incremental backend returns in ``Solution.smoothed``
 SMOOTHED_SUFFIX = "-smoothed"
 #: the row labels of the tables
@@ -68,19 +79,6 @@ def row_label(key: str) -> str:
     if key in ROW_LABELS:
         return ROW_LABELS[key]
     return f"{key[:-len(SMOOTHED_SUFFIX)]} (smoothed)" if key.endswith(SMOOTHED_SUFFIX) else key
-
-
-def _latency_ms(info: dict) -> dict | None:
-    """``{p50, p95, max}`` per-epoch latency [ms] from a backend's ``info`` (None if it records none)."""
-    lat = info.get("epoch_latency_s")
-    if lat is not None and len(lat):
-        x = 1e3 * np.asarray(lat, float)
-        return {"p50": float(np.percentile(x, 50)), "p95": float(np.percentile(x, 95)), "max": float(x.max()),
-                "source": "epoch_latency_s"}
-    d = info.get("latency_epoch_ms")
-    if isinstance(d, dict) and d.get("p50") is not None:
-        return {"p50": float(d["p50"]), "p95": float(d["p95"]), "max": float(d["max"]), "source": "latency_epoch_ms"}
-    return None
 
 
 def timing_figures(solution: Solution, data_duration_s: float, key: str | None = None,
@@ -102,10 +100,10 @@ def timing_figures(solution: Solution, data_duration_s: float, key: str | None =
     and, for causal rows whose backend records them, ``latency_p50_ms``, ``latency_p95_ms``, ``latency_max_ms``.
     """
     key = key or solution.backend
-    info = solution.info
+    timing = solution.run_info.timing
     total = float(total_wall_time_s if total_wall_time_s is not None else solution.wall_time_s)
     smoothed = key.endswith(SMOOTHED_SUFFIX)
-    causal = info.get("causal_wall_time_s", info.get("forward_wall_time_s"))
+    causal = timing.causal_wall_time_s
     if key == "gnss":
         mode, wall = "baseline", total
     elif smoothed or key not in ONLINE_BACKENDS:
@@ -121,17 +119,15 @@ def timing_figures(solution: Solution, data_duration_s: float, key: str | None =
            "filter_pass_s": float(causal) if causal is not None and mode == "offline" else None,
            "n_epochs": int(n)}
     if mode == "causal":
-        lat = _latency_ms(info)
+        lat = timing.latency
         if lat is not None:
-            out.update(latency_p50_ms=lat["p50"], latency_p95_ms=lat["p95"], latency_max_ms=lat["max"],
-                       latency_source=lat["source"])
+            out.update(latency_p50_ms=lat.p50_ms, latency_p95_ms=lat.p95_ms, latency_max_ms=lat.max_ms,
+                       latency_source=lat.source)
     return out
 
 
 def timing_table_markdown(timing: dict[str, dict]) -> str:
     """One row per output: mode, wall time, × real time, mean per epoch and latency percentiles."""
-    from .evaluation.tables import markdown_table
-
     def f(v, d=1):
         if v is None:
             return "—"
@@ -269,34 +265,7 @@ def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
             p.unlink()
 
 
-def _lever_arm(data: Dataset, solutions: dict[str, Solution]) -> tuple[np.ndarray | None, str]:
-    """The antenna lever arm for the raw-GNSS row and where it comes from."""
-    if data.lever_arm_b_m is not None:
-        return np.asarray(data.lever_arm_b_m, float), "dataset"
-    for name, sol in solutions.items():
-        if sol.info.get("lever_arm_estimated_b_m") is not None:
-            return np.asarray(sol.info["lever_arm_estimated_b_m"], float), f"estimated by {name}"
-    return None, "unknown (compared at the IMU point)"
-
-
-def raw_gnss_row(gnss: Solution, data: Dataset, solutions: dict[str, Solution]) -> tuple[Solution, Dataset, dict]:
-    """The raw-GNSS solution restricted to the navigation span, the dataset with the lever arm to evaluate it
-    with, and what was chosen (used by ``fgnav run`` too, so both print the same raw-GNSS row)."""
-    lever, source = _lever_arm(data, solutions)
-    nav = next((s for k, s in solutions.items() if k != "gnss" and len(s.traj)), None)
-    sol, note = gnss, {"lever_arm_source": source, "lever_arm_b_m": None if lever is None else lever.tolist()}
-    if nav is not None:
-        t_nav0 = float(nav.traj[S.T].iloc[0])
-        traj = gnss.traj.loc[gnss.traj[S.T].to_numpy(float) >= t_nav0].reset_index(drop=True)
-        sol = replace(gnss, traj=traj, alignment_time_s=nav.alignment_time_s)
-        note.update(span_from=nav.backend, t_start_s=t_nav0)
-    return sol, (data if lever is None else replace(data, lever_arm_b_m=lever)), note
-
-
 def _evaluate(sol: Solution, data: Dataset, cfg: Config, outage_errors: bool):
-    from .evaluation.errors import EvaluationWarning
-    from .evaluation.metrics import evaluate_with_errors, solution_errors
-
     m, err = evaluate_with_errors(sol, data, cfg.evaluation)
     full = None
     if outage_errors and err is not None and data.outages:
@@ -320,17 +289,14 @@ def compare(cfg: Config, backends=DEFAULT_BACKENDS, out_dir: str | Path | None =
     folder holding an earlier comparison without ``overwrite``.
     """
     backends = list(backends)
-    bad = [b for b in backends if b not in BACKENDS]
+    bad = [b for b in backends if b not in BACKEND_NAMES]
     if bad or not backends or len(set(backends)) != len(backends):
-        raise ConfigError(f"backends: {backends} — give distinct names from {list(BACKENDS)}"
+        raise ConfigError(f"backends: {backends} — give distinct names from {list(BACKEND_NAMES)}"
                           + (f"; unknown: {bad}" if bad else ""))
     with install_stop_handlers():
         if out_dir is not None:
             out_dir = Path(out_dir)
             _check_out_dir(out_dir, overwrite)
-            from .pipeline import prepare_out_dir
-            from .util import atomic_write_text
-
             out_dir = prepare_out_dir(out_dir, overwrite)
             atomic_write_text(out_dir / "config.toml", resolved_toml(cfg))
         if data is None:
@@ -365,7 +331,7 @@ def _run_backends(data: Dataset, cfg: Config, backends: list[str], progress: boo
             continue
         if not np.isfinite(sol.wall_time_s):
             sol.wall_time_s = time.perf_counter() - t0
-        partial = partial or bool(sol.info.get("partial", False))
+        partial = partial or sol.run_info.partial
         solutions[name] = sol
         log.info("compare: %s %.1f s wall", name, sol.wall_time_s)
     return solutions, failed, partial
@@ -391,7 +357,7 @@ def _evaluate_rows(cfg: Config, data: Dataset, solutions: dict[str, Solution], p
         m["row"] = row_label(key)
         m["output"] = ("raw fixes" if key == "gnss" else "smoothed" if parent is not None or key not in
                        ONLINE_BACKENDS else "filtered")
-        m["partial"] = bool((parent or sol).info.get("partial", False))
+        m["partial"] = (parent or sol).run_info.partial
         m["preprocess"] = preprocess_info
         m.update(extra)
         metrics[key] = m
@@ -415,9 +381,6 @@ def _converged_start(metrics: dict[str, dict]) -> float | None:
 
 
 def _report_markdown(res: CompareResult, figures, backends: list[str]) -> str:
-    from .evaluation import (comparison_table_markdown, consistency_comparison_markdown, outage_table_markdown,
-                             section_table_markdown)
-
     data, metrics = res.dataset, res.metrics
     labelled = {row_label(k): m for k, m in metrics.items()}
     t0 = data.t_display0_s
@@ -473,15 +436,12 @@ def _report_markdown(res: CompareResult, figures, backends: list[str]) -> str:
 
 
 def _write(res: CompareResult, out_dir: Path, backends: list[str]) -> None:
-    from .evaluation.overlay import overlay_figures
-    from .io.export import write_gpx, write_kml
-    from .io.solution import write_solution_csv
-    from .util import atomic_write_text, write_json
+    from .evaluation.overlay import overlay_figures  # noqa: PLC0415 (defers matplotlib until figures are drawn)
 
     files = []
     for key, sol in res.solutions.items():
         files.append(write_solution_csv(sol, out_dir / key / "solution.csv"))
-        files.append(write_json(out_dir / key / "metrics.json", res.metrics[key]))
+        files.append(write_metrics_json(out_dir / key / "metrics.json", res.metrics[key]))
     figures = []
     if res.config.evaluation.figures and (res.errors or res.dataset.truth is not None):
         figures = overlay_figures(res.errors, res.dataset, out_dir / "figures",

@@ -17,12 +17,15 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from . import schema as S
-from .backends import get_backend
+from .backends import BACKEND_NAMES, get_backend
 from .config import Config, ConfigError, load_config, resolved_toml
 from .datasets import load_dataset
+from .evaluation import evaluate, evaluate_raw_gnss, make_figures, section_table_markdown, write_metrics_json
+from .io.solution import write_solution_csv
 from .preprocess.apply import prepare
 from .runctl import install_stop_handlers, stop_requested
 from .types import Dataset, Solution
+from .util import atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -52,9 +55,8 @@ def get_config(name_or_path: str | None, backend: str | None = None) -> Config:
     """Load a config by path or dataset name, optionally overriding the backend."""
     cfg = load_config(resolve_config_path(name_or_path))
     if backend is not None:
-        from .config import BACKENDS
-        if backend not in BACKENDS:
-            raise ConfigError(f"unknown backend {backend!r}; choose one of {list(BACKENDS)}")
+        if backend not in BACKEND_NAMES:
+            raise ConfigError(f"unknown backend {backend!r}; choose one of {list(BACKEND_NAMES)}")
         cfg = replace(cfg, backend=backend)
     return cfg
 
@@ -93,34 +95,12 @@ def prepare_out_dir(out_dir: Path, overwrite: bool = False) -> Path:
     return out_dir
 
 
-def evaluate_raw_gnss(data: Dataset, cfg: Config, solution: Solution | None = None) -> dict:
-    """Metrics of the raw GNSS fixes (the raw-GNSS row), by the rule of ``fgnav compare``
-    (:func:`fgnav.compare.raw_gnss_row`): at the antenna, with the dataset's lever arm or the one the backend
-    estimated (``lever_arm_source``), over the backend's span and its ``converged`` window."""
-    import warnings
-
-    from .compare import raw_gnss_row
-    from .evaluation import evaluate
-
-    gnss = get_backend("gnss")(data, cfg, False)
-    sol, eval_data, note = raw_gnss_row(gnss, data, {} if solution is None else {solution.backend: solution})
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="antenna lever arm unknown")
-        m = evaluate(sol, eval_data, cfg.evaluation)
-    m.update(note)
-    return m
-
-
 def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, figures: bool | None = None,
         overwrite: bool = False, data: Dataset | None = None) -> RunResult:
     """Run ``cfg.backend`` on ``cfg.dataset``, evaluate against the truth, write the results to ``out_dir``.
 
     ``out_dir=None`` writes nothing (Python API use); ``data`` reuses an already loaded dataset.
     """
-    from .evaluation import evaluate, make_figures, section_table_markdown
-    from .io.solution import write_solution_csv
-    from .util import atomic_write_text, write_json
-
     # the stop handlers cover writing, loading, the backend and evaluation: a first SIGINT/SIGTERM never kills the
     # process half-way through a file (a second one aborts, and atomic_open removes its temporary file)
     with install_stop_handlers():
@@ -133,7 +113,7 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
         if stop_requested():
             raise KeyboardInterrupt  # stopped before the backend began: there are no results to keep
         solution = get_backend(cfg.backend)(data, cfg, progress)
-        partial = bool(solution.info.get("partial", False))
+        partial = solution.run_info.partial
         metrics = evaluate(solution, data, cfg.evaluation)
         metrics["partial"] = partial
         if partial:
@@ -156,6 +136,6 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
             if figures if figures is not None else cfg.evaluation.figures:
                 files += make_figures(solution, data, metrics, out_dir / "figures")
             # metrics.json last: its presence marks a finished run ("partial": true if it was stopped)
-            write_json(out_dir / "metrics.json", metrics)
+            write_metrics_json(out_dir / "metrics.json", metrics)
             files.append(out_dir / "metrics.json")
     return RunResult(cfg, data, solution, metrics, out_dir, files, gnss_metrics)

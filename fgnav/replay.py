@@ -80,7 +80,7 @@ from .types import Dataset, InitialState
 log = logging.getLogger(__name__)
 
 #: backends that run online
-ONLINE_BACKENDS = ("isam2", "ekf")
+from .backends import ONLINE_BACKENDS  # noqa: E402 (the catalogue, fgnav.backends.CATALOGUE)
 #: message kinds
 IMU, GNSS = "imu", "gnss"
 

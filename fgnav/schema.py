@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from .constants import STANDARD_GRAVITY_MPS2
+
 T = "t_s"
 
 # --- IMU: mean rates over (t[k-1], t[k]], body frame FRD -------------------------------
@@ -42,6 +44,8 @@ TRUTH_OPTIONAL = [*VEL, *ATT]
 # --- Solution: truth columns plus their standard deviations ---------------------------
 ATT_SIGMA = ["sigma_roll_deg", "sigma_pitch_deg", "sigma_heading_deg"]
 SOLUTION_COLUMNS = [T, LAT, LON, H, *VEL, *ATT, *POS_SIGMA, *VEL_SIGMA, *ATT_SIGMA]
+#: optional solution column: False on rows known to be wrong (inside a divergence's invalid interval)
+VALID = "valid"
 
 #: a gap in the IMU time series longer than this multiple of the median Δt is reported
 IMU_GAP_FACTOR = 1.5
@@ -182,8 +186,6 @@ def validate_imu(df: pd.DataFrame, source: str = "", row_offset: int = 0, report
     _check_columns(df, IMU_REQUIRED, IMU_OPTIONAL, source, row_offset)
     _check_time(df[T].to_numpy(float), source, row_offset)
     if check_units:
-        from .io.checks import check_imu_rates, check_imu_units  # noqa: PLC0415 (io.checks imports this module)
-
         df = check_imu_units(df, source, row_offset)
         check_imu_rates(df, source)
     if report_gaps:
@@ -215,8 +217,6 @@ def validate_gnss(df: pd.DataFrame, source: str = "", row_offset: int = 0, check
     if has_vel and len(has_vel) != 3:
         raise InputError(f"velocity needs all of {VEL}", source, has_vel[0])
     if check_units:
-        from .io.checks import check_positions  # noqa: PLC0415 (io.checks imports this module)
-
         df = check_positions(df, source, row_offset)
     return df
 
@@ -227,7 +227,166 @@ def validate_truth(df: pd.DataFrame, source: str = "", row_offset: int = 0, chec
     _check_columns(df, TRUTH_REQUIRED, TRUTH_OPTIONAL, source, row_offset)
     _check_time(df[T].to_numpy(float), source, row_offset)
     if check_units:
-        from .io.checks import check_positions  # noqa: PLC0415 (io.checks imports this module)
-
         df = check_positions(df, source, row_offset)
+    return df
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# unit and plausibility checks of one stream (the rules: fgnav.io.checks's module docstring)
+
+_DEG_PER_RAD = 180.0 / np.pi
+#: statistics need this many rows (1 s at 100 Hz); shorter streams get only the full-scale checks
+MIN_ROWS_STATS = 100
+#: median specific-force magnitude of data in m/s² on the Earth's surface [m/s²]
+ACC_MEDIAN_MIN_MPS2 = 5.0
+ACC_MEDIAN_MAX_MPS2 = 12.5
+#: median specific-force magnitude of data in g [g]
+ACC_MEDIAN_G_MIN = 0.8
+ACC_MEDIAN_G_MAX = 1.25
+#: gravity dominates a specific force: the norm of its mean vector is this fraction of the median magnitude or more
+#: (0.98-1.00 on the drives here, also over any 40 s); gravity-free (linear) accelerations, whose median can be
+#: near 1 m/s², average out to a small mean vector and are never taken for g
+ACC_GRAVITY_MEAN_FRACTION_MIN = 0.9
+#: median and 99th-percentile angular-rate magnitude above which rad/s is implausible [rad/s]
+GYRO_MEDIAN_MAX_RADPS = 1.0
+GYRO_P99_MAX_RADPS = 8.0
+#: beyond the full scale of navigation MEMS gyros (4000 deg/s, e.g. TDK ICM-45686) [rad/s]
+GYRO_FULL_SCALE_MAX_RADPS = np.radians(4000.0)
+#: beyond the full scale of navigation accelerometers (100 g; MEMS parts saturate at 16-32 g) [m/s²]
+ACC_FULL_SCALE_MAX_MPS2 = 100.0 * STANDARD_GRAVITY_MPS2
+#: plausible ellipsoidal heights of a ground or air track [m]
+HEIGHT_MIN_M = -1000.0
+HEIGHT_MAX_M = 100_000.0
+#: largest plausible time stamp magnitude: 317 years of GPS seconds (larger: week and seconds of week swapped,
+#: nanoseconds given as seconds) [s]
+TIME_MAX_S = 1e10
+#: fastest plausible vehicle [m/s]
+SPEED_MAX_MPS = 1000.0
+
+
+def _warn(message: str) -> None:
+    warnings.warn(message, InputWarning, stacklevel=4)
+
+
+def _where(source: str) -> str:
+    return f"file {source}" if source else "input"
+
+
+def _first_row(mask: np.ndarray, row_offset: int) -> int:
+    return int(np.flatnonzero(mask)[0]) + row_offset
+
+
+def check_time_range(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> None:
+    """Time stamps beyond ±:data:`TIME_MAX_S` are an error naming the first such row."""
+    t = df[T].to_numpy(float)
+    bad = np.abs(t) > TIME_MAX_S
+    if bad.any():
+        raise InputError(f"time stamp {t[bad][0]:.6g} s is beyond ±{TIME_MAX_S:.0e} s (317 years): GPS week and "
+                         f"seconds of week swapped, or nanoseconds given as seconds?", source, T,
+                         _first_row(bad, row_offset))
+
+
+def check_imu_units(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> pd.DataFrame:
+    """Check an IMU frame (columns :data:`fgnav.schema.IMU_REQUIRED`, already numeric and finite) for SI units.
+
+    Returns the frame, with the accelerometer columns converted g -> m/s² if they are in g (InputWarning).
+    Raises :class:`InputError` for implausible magnitudes (see the module docstring).
+    """
+    check_time_range(df, source, row_offset)
+    gyro = df[GYRO].to_numpy(float)
+    acc = df[ACC].to_numpy(float)
+    w = np.linalg.norm(gyro, axis=1)
+    f = np.linalg.norm(acc, axis=1)
+    over = w > GYRO_FULL_SCALE_MAX_RADPS
+    if over.any():
+        k = int(np.flatnonzero(over)[0])
+        col = GYRO[int(np.argmax(np.abs(gyro[k])))]
+        raise InputError(f"angular rate |ω| = {w[k]:.4g} rad/s exceeds any gyro's full scale "
+                         f"({GYRO_FULL_SCALE_MAX_RADPS:.1f} rad/s = 4000 deg/s): deg/s given as rad/s, or a "
+                         f"corrupt row?", source, col, k + row_offset)
+    if len(df) >= MIN_ROWS_STATS:
+        f_med = float(np.median(f))
+        gravity_like = float(np.linalg.norm(acc.mean(axis=0))) >= ACC_GRAVITY_MEAN_FRACTION_MIN * f_med
+        if ACC_MEDIAN_G_MIN <= f_med <= ACC_MEDIAN_G_MAX and gravity_like:
+            df = df.copy()
+            for c in ACC:
+                df[c] = df[c].to_numpy(float) * STANDARD_GRAVITY_MPS2
+            acc = acc * STANDARD_GRAVITY_MPS2
+            f = f * STANDARD_GRAVITY_MPS2
+            _warn(f"{_where(source)}: columns {ACC}: median specific-force magnitude {f_med:.3f} ≈ 1 means the "
+                  f"accelerometer is in g, not m/s²; converted (× {STANDARD_GRAVITY_MPS2} m/s² per g)")
+        elif not ACC_MEDIAN_MIN_MPS2 <= f_med <= ACC_MEDIAN_MAX_MPS2:
+            col = ACC[int(np.argmax(np.median(np.abs(acc), axis=0)))]
+            raise InputError(f"median specific-force magnitude {f_med:.4g} m/s² is implausible (≈ 9.8 m/s² at any "
+                             f"speed on Earth; ≈ 1 would be g, ≈ 0 gravity removed, ≈ 980/1000 cm/s² or mg, "
+                             f"≈ 32 ft/s², anything else a wrong column)", source, col)
+        w_med, w_99 = float(np.median(w)), float(np.percentile(w, 99.0))
+        if w_med > GYRO_MEDIAN_MAX_RADPS or w_99 > GYRO_P99_MAX_RADPS:
+            col = GYRO[int(np.argmax(np.percentile(np.abs(gyro), 99.0, axis=0)))]
+            raise InputError(f"angular rates implausible for rad/s: median |ω| {w_med:.3g}, 99th percentile "
+                             f"{w_99:.3g} rad/s (a vehicle stays below {GYRO_MEDIAN_MAX_RADPS:g} and "
+                             f"{GYRO_P99_MAX_RADPS:g}); deg/s given as rad/s (would be {w_99 / _DEG_PER_RAD:.3g} "
+                             f"rad/s), or an accelerometer column?", source, col)
+    over = f > ACC_FULL_SCALE_MAX_MPS2
+    if over.any():
+        k = int(np.flatnonzero(over)[0])
+        col = ACC[int(np.argmax(np.abs(acc[k])))]
+        raise InputError(f"specific force |f| = {f[k]:.4g} m/s² exceeds any accelerometer's full scale "
+                         f"({ACC_FULL_SCALE_MAX_MPS2:.0f} m/s² = 100 g): wrong units or a corrupt row?",
+                         source, col, k + row_offset)
+    return df
+
+
+def check_imu_rates(df: pd.DataFrame, source: str = "") -> None:
+    """Warn about mixed sampling rates: many intervals far from the median Δt (gaps are reported separately)."""
+    t = df[T].to_numpy(float)
+    if t.size < MIN_ROWS_STATS:
+        return
+    d = np.diff(t)
+    med = float(np.median(d))
+    short = int(np.count_nonzero(d < 0.5 * med))
+    long = int(np.count_nonzero(d > IMU_GAP_FACTOR * med))
+    if short > 0.01 * d.size or long > 0.01 * d.size:
+        _warn(f"{_where(source)}: column '{T}': mixed sampling rates: median Δt {med:.4g} s, {short} interval(s) "
+              f"shorter than half of it and {long} longer than {IMU_GAP_FACTOR:g} × it "
+              f"(Δt from {d.min():.4g} to {d.max():.4g} s); rows are used with their own Δt")
+
+
+def check_positions(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> pd.DataFrame:
+    """Check lat/lon/h (and velocity, if present) of a GNSS or truth frame; returns it (longitudes wrapped to
+    (-180, 180] deg when given as 0-360)."""
+    check_time_range(df, source, row_offset)
+    lat = df[LAT].to_numpy(float)
+    lon = df[LON].to_numpy(float)
+    h = df[H].to_numpy(float)
+    bad = np.abs(lat) > 90.0
+    if bad.any():
+        raise InputError(f"latitude {lat[bad][0]!r} deg outside [-90, 90]", source, LAT,
+                         _first_row(bad, row_offset))
+    bad = np.abs(lon) > 360.0
+    if bad.any():
+        raise InputError(f"longitude {lon[bad][0]!r} deg outside [-360, 360]", source, LON,
+                         _first_row(bad, row_offset))
+    if lat.size and np.all(np.abs(lat) <= np.pi / 2) and np.all(np.abs(lon) <= np.pi):
+        raise InputError("every position lies within ±π/2 deg latitude and ±π deg longitude of 0°N 0°E "
+                         "(open ocean): latitude/longitude in radians given as degrees?", source, LAT)
+    east = lon > 180.0
+    if east.any():
+        df = df.copy()
+        df[LON] = np.where(east, lon - 360.0, lon)
+        _warn(f"{_where(source)}: column '{LON}': {int(east.sum())} longitude(s) in (180, 360] deg "
+              f"(0-360 convention, first at row {_first_row(east, row_offset)}); wrapped to (-180, 180]")
+    bad = (h < HEIGHT_MIN_M) | (h > HEIGHT_MAX_M)
+    if bad.any():
+        raise InputError(f"height {h[bad][0]!r} m outside [{HEIGHT_MIN_M:g}, {HEIGHT_MAX_M:g}] (ECEF coordinates "
+                         f"or a shifted column?)", source, H, _first_row(bad, row_offset))
+    if all(c in df.columns for c in VEL):
+        v = df[VEL].to_numpy(float)
+        speed = np.linalg.norm(v, axis=1)
+        bad = np.isfinite(speed) & (speed > SPEED_MAX_MPS)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            col = VEL[int(np.argmax(np.abs(v[k])))]
+            raise InputError(f"speed {speed[k]:.4g} m/s above {SPEED_MAX_MPS:g} m/s (wrong units or column?)",
+                             source, col, k + row_offset)
     return df

@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from . import schema as S
+from .results import RunInfo
 
 
 @dataclass
@@ -78,7 +79,7 @@ class Solution:
     alignment_time_s : time from which the backend's solution is navigation-grade (``converged`` starts 60 s later)
     innovations : optional DataFrame of measurement innovations (t_s, kind, component columns, normalised values)
     wall_time_s : processing wall time [s]
-    info : counts and automatic choices (rejected measurements, alignment choices, latency figures ...)
+    info : counts and automatic choices as the backend wrote them (untyped; read :attr:`run_info` instead)
     smoothed : for incremental backends, the smoothed trajectory obtained at the end of the run
     """
 
@@ -95,6 +96,12 @@ class Solution:
         for c in missing:
             self.traj[c] = np.nan
         self.traj = self.traj[S.SOLUTION_COLUMNS + [c for c in self.traj.columns if c not in S.SOLUTION_COLUMNS]]
+
+    @property
+    def run_info(self) -> RunInfo:
+        """The typed metadata (:class:`fgnav.results.RunInfo`) of :attr:`info` and :attr:`wall_time_s`, converted
+        on access (a backend may complete ``info`` after building the Solution)."""
+        return RunInfo.from_info(self.info, self.wall_time_s)
 
 
 @dataclass

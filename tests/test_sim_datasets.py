@@ -14,13 +14,20 @@ from fgnav.constants import DEG
 from fgnav.datasets import load_dataset, shared_dir
 from fgnav.io import kfgins
 from fgnav.pipeline import REPO_CONFIGS
-from fgnav.sim import generate
 from fgnav.sim import gnss as simgnss
 from fgnav.sim import imu as simimu
 
 NAGOYA = shared_dir() / "data" / "nagoya_urban"
 RTKLIB = shared_dir() / "data" / "rtklib_car"
 HAVE_ONAVDATA = importlib.util.find_spec("onavdata") is not None
+
+
+def _bench_generate():
+    """``generate`` of ``bench/generate_sets.py`` (a bench tool, not part of the package)."""
+    spec = importlib.util.spec_from_file_location("bench_generate_sets", REPO_CONFIGS.parent / "bench" / "generate_sets.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.generate
 META_KEYS = ("source", "truth_source", "imu_grade", "seed")
 ATOL_EXACT_M = 1e-6  # perfect GNSS: fix = antenna truth to 1 µm
 
@@ -93,7 +100,7 @@ def test_generate_writes_kfgins_files_that_read_back(tmp_path):
     cfg_path = tmp_path / "tiny-sim.toml"
     cfg_path.write_text('[dataset]\nname = "tiny-sim"\nkind = "sim"\n'
                         'options = { duration_s = 200.0, imu_grade = "motox", gnss_model = "spp", seed = 5 }\n')
-    paths = generate(str(cfg_path), seed=6, out_dir=tmp_path / "out")
+    paths = _bench_generate()(str(cfg_path), seed=6, out_dir=tmp_path / "out")
     d = _load(DatasetConfig(name="tiny-sim", kind="sim", options={"duration_s": 200.0, "imu_grade": "motox",
                                                                    "gnss_model": "spp", "seed": 6}))
     import json

@@ -1,35 +1,82 @@
-"""Backends behind one interface: ``run(dataset, cfg, progress) -> Solution``.
+"""Backends behind one interface: ``run(dataset, cfg, progress) -> Solution``, and the one catalogue of them.
 
-Each backend module registers a callable in :data:`BACKENDS` under its name. Backends that also run
-online (``ekf``, ``isam2``) expose an incremental core so :mod:`fgnav.replay` can feed them as data arrive;
-``run`` is that core driven over the whole log.
+:data:`CATALOGUE` lists every backend once: its name, a one-line description, where its ``run`` lives
+(``"module:function"``, imported lazily so that gtsam loads only when a graph backend runs), whether it runs online
+(``fgnav replay``; its output is causal), whether it is a smoother, and the causal backend it smooths
+(``ekf-rts`` → ``ekf``, ``batch`` → ``isam2``). The CLI choices, ``fgnav compare``'s default rows, the replay's
+online backends, the config's allowed ``backend`` values and the tests' parametrisations all read it.
 
-Nothing below this package imports gtsam except :mod:`fgnav.backends.graph`.
+This module imports nothing from fgnav at module level (the config layer reads the names from it); nothing
+below this package imports gtsam except the graph backend.
 """
 
 from __future__ import annotations
 
 import importlib
-from typing import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable
 
-from ..config import Config
-from ..types import Dataset, Solution
+if TYPE_CHECKING:
+    from ..config import Config
+    from ..types import Dataset, Solution
 
-#: backend name -> "module:function" (imported lazily so that gtsam loads only when needed)
-_REGISTRY: dict[str, str] = {
-    "gnss": "fgnav.backends.gnss:run",
-    "ekf": "fgnav.backends.ekf:run",
-    "ekf-rts": "fgnav.backends.ekf:run_rts",
-    "isam2": "fgnav.backends.graph:run_isam2",
-    "batch": "fgnav.backends.graph:run_batch",
-}
+
+@dataclass(frozen=True)
+class BackendEntry:
+    """One backend of the catalogue.
+
+    Attributes
+    ----------
+    name : backend name (``cfg.backend``, ``--backend``, the row key of ``fgnav compare``)
+    description : one line for ``--help`` and the README
+    target : ``"module:function"`` of its ``run(dataset, cfg, progress) -> Solution``
+    online : runs causally, one epoch at a time (``fgnav replay`` can drive it; latency is meaningful)
+    smoother : its output uses later data (offline)
+    causal_partner : for a smoother, the causal backend whose pass it smooths (None otherwise)
+    """
+
+    name: str
+    description: str
+    target: str
+    online: bool = False
+    smoother: bool = False
+    causal_partner: str | None = None
+
+
+#: every backend, in the order of the reports (raw fixes, filters and their smoothers)
+CATALOGUE: tuple[BackendEntry, ...] = (
+    BackendEntry("gnss", "the raw GNSS fixes as a solution (the baseline row)", "fgnav.backends.gnss:run"),
+    BackendEntry("ekf", "error-state EKF, causal", "fgnav.backends.ekf:run", online=True),
+    BackendEntry("ekf-rts", "the EKF forward pass smoothed by Rauch-Tung-Striebel", "fgnav.backends.ekf:run_rts",
+                 smoother=True, causal_partner="ekf"),
+    BackendEntry("isam2", "incremental factor graph (iSAM2), causal fixed-lag output and a final smoothed pass",
+                 "fgnav.backends.graph:run_isam2", online=True),
+    BackendEntry("batch", "batch factor graph (Levenberg-Marquardt over the whole drive)",
+                 "fgnav.backends.graph:run_batch", smoother=True, causal_partner="isam2"),
+)
+
+_BY_NAME: dict[str, BackendEntry] = {e.name: e for e in CATALOGUE}
+
+#: every backend name, catalogue order
+BACKEND_NAMES: tuple[str, ...] = tuple(e.name for e in CATALOGUE)
+#: backends that run online (causal output; ``fgnav replay``)
+ONLINE_BACKENDS: tuple[str, ...] = tuple(e.name for e in CATALOGUE if e.online)
+#: smoothers (offline output)
+SMOOTHER_BACKENDS: tuple[str, ...] = tuple(e.name for e in CATALOGUE if e.smoother)
+#: navigation backends (every backend but the raw-fixes baseline)
+NAVIGATION_BACKENDS: tuple[str, ...] = tuple(e.name for e in CATALOGUE if e.online or e.smoother)
+
+
+def backend_entry(name: str) -> BackendEntry:
+    """The catalogue entry of ``name`` (ValueError naming the choices if unknown)."""
+    if name not in _BY_NAME:
+        raise ValueError(f"unknown backend {name!r}; choose one of {list(BACKEND_NAMES)}")
+    return _BY_NAME[name]
 
 
 def get_backend(name: str) -> Callable[[Dataset, Config, bool], Solution]:
     """The ``run(dataset, cfg, progress=True) -> Solution`` callable of backend ``name``."""
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown backend {name!r}; choose one of {sorted(_REGISTRY)}")
-    mod, fn = _REGISTRY[name].split(":")
+    mod, fn = backend_entry(name).target.split(":")
     try:
         module = importlib.import_module(mod)
     except ModuleNotFoundError as e:
@@ -40,4 +87,8 @@ def get_backend(name: str) -> Callable[[Dataset, Config, bool], Solution]:
 
 
 def available_backends() -> list[str]:
-    return list(_REGISTRY)
+    return list(BACKEND_NAMES)
+
+
+__all__ = ["BACKEND_NAMES", "CATALOGUE", "NAVIGATION_BACKENDS", "ONLINE_BACKENDS", "SMOOTHER_BACKENDS",
+           "BackendEntry", "available_backends", "backend_entry", "get_backend"]

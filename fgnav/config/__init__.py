@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
+from ..backends import BACKEND_NAMES
 from .base import ConfigError, check, dump_toml, from_dict, to_dict
 from .dataset import DatasetConfig, OutageProtocol
 from .ekf import EkfConfig
@@ -19,14 +20,15 @@ from .graph import GraphConfig
 from .preprocess import PreprocessConfig
 from .sensors import AidingConfig, AlignmentConfig, ConstraintConfig, GnssAidingConfig, ImuNoiseConfig
 
-BACKENDS = ("gnss", "ekf", "ekf-rts", "isam2", "batch")
+#: the backend names (of the catalogue, :data:`fgnav.backends.CATALOGUE`)
+BACKENDS = BACKEND_NAMES
 
 
 @dataclass(frozen=True)
 class Config:
     """A complete run configuration."""
 
-    backend: Literal["gnss", "ekf", "ekf-rts", "isam2", "batch"] = "ekf"
+    backend: Literal[BACKEND_NAMES] = "ekf"
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     imu: ImuNoiseConfig = field(default_factory=ImuNoiseConfig)
     aiding: AidingConfig = field(default_factory=AidingConfig)

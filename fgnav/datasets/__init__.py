@@ -15,6 +15,7 @@ import numpy as np
 
 from .. import schema as S
 from ..config import DatasetConfig
+from ..io.checks import check_imu_gnss
 from ..types import Dataset
 
 #: loader kind -> "module:function"
@@ -71,8 +72,6 @@ def load_dataset(cfg: DatasetConfig) -> Dataset:
             if df is not None:
                 t = df[S.T].to_numpy()
                 setattr(data, attr, df.loc[(t >= lo) & (t <= hi)].reset_index(drop=True))
-    from ..io.checks import check_imu_gnss
-
     # the gyro's turning must match the GNSS course (catches deg/s data, sign errors and clock mix-ups)
     course = check_imu_gnss(data.imu, data.gnss, f"{cfg.name} IMU", f"{cfg.name} GNSS", strict=False)
     data.meta["gyro_course_ratio"] = None if course is None else float(course.ratio)

@@ -15,6 +15,7 @@ from .. import schema as S
 from ..config import ConfigError, DatasetConfig
 from ..io import hguide, kfgins, kitti, rtklib_car
 from ..types import Dataset
+from . import shared_dir
 from .options import dataset_options as _options
 
 
@@ -97,8 +98,6 @@ def load_rtklib_car(cfg: DatasetConfig) -> Dataset:
     the README's -0.125 s). The truth (RTK positions and velocities, no attitude) is the GNSS input itself: use
     this set for a sanity run; the degraded 1 Hz benchmark set is built elsewhere.
     """
-    from . import shared_dir  # noqa: PLC0415 (avoid an import cycle at module import)
-
     opt = _options(cfg, {"folder": None, "time_offset_s": rtklib_car.IMU_TIME_OFFSET_S})
     folder = _opt_path(opt, "folder") or shared_dir() / "data" / "rtklib_car"
     imu = rtklib_car.read_rtklib_car_imu(folder / rtklib_car.IMU_FILE,

@@ -21,11 +21,15 @@ import pandas as pd
 from .. import schema as S
 from ..config import ConfigError, DatasetConfig
 from ..constants import DEG, SECONDS_PER_WEEK
+from ..io import hguide
+from ..io.nagoya import read_nagoya_fixes, read_nagoya_reference
 from ..sim import gnss as simgnss
 from ..sim import imu as simimu
 from ..sim import trajectory as simtraj
 from ..types import Dataset
+from . import shared_dir
 from .options import dataset_options as _options
+from .real import load_rtklib_car
 
 #: default start of simulated drives: GPS week 2300, TOW 345600 s (2024-02-01 00:00 GPST)
 SIM_T0_S = 2300 * SECONDS_PER_WEEK + 345600.0
@@ -92,14 +96,10 @@ def _fit_meta(traj: simtraj.Trajectory) -> dict:
 
 
 def _shared_folder(value, sub: str) -> Path:
-    from . import shared_dir  # noqa: PLC0415 (avoid an import cycle at module import)
-
     return Path(value) if value else shared_dir() / "data" / sub
 
 
 def _urban_series(folder: Path) -> pd.DataFrame:
-    from ..io.nagoya import read_nagoya_fixes, read_nagoya_reference  # noqa: PLC0415
-
     ref = read_nagoya_reference(folder / "reference.csv")
     fixes = read_nagoya_fixes(folder / "rover_1Hz_spp.pos")
     return simgnss.error_series(fixes, ref)
@@ -166,8 +166,6 @@ def load_nagoya(cfg: DatasetConfig) -> Dataset:
     (``<shared>/data/nagoya_urban``), ``knot_spacing_s`` (0.2, reference fit).
     The POS LV reference point is taken as the IMU point and as the antenna (no lever arm is given by the set).
     """
-    from ..io.nagoya import read_nagoya_fixes, read_nagoya_reference  # noqa: PLC0415
-
     opt = _options(cfg, {"imu_grade": "ln200", "imu_rate_hz": None, "seed": 1, "folder": None,
                          "knot_spacing_s": 0.2})
     seed = _int(opt, "seed")
@@ -206,8 +204,6 @@ def load_hguide_motox(cfg: DatasetConfig) -> Dataset:
     ``gnss_model`` (``phone``), ``seed`` (1), ``knot_spacing_s`` (0.2). The phone sits at the IMU point (no lever
     arm).
     """
-    from ..io import hguide  # noqa: PLC0415
-
     opt = _options(cfg, {"drive": "hill", "root": None, "imu_grade": "motox", "imu_rate_hz": None,
                          "gnss_model": "phone", "seed": 1, "knot_spacing_s": 0.2})
     seed = _int(opt, "seed")
@@ -261,8 +257,6 @@ def load_rtklib_car_spp(cfg: DatasetConfig) -> Dataset:
     Options: ``folder``, ``time_offset_s`` (passed to the ``rtklib-car`` loader), ``gnss_model`` (``spp``),
     ``seed`` (1).
     """
-    from .real import load_rtklib_car  # noqa: PLC0415
-
     opt = _options(cfg, {"folder": None, "time_offset_s": None, "gnss_model": "spp", "seed": 1})
     seed = _int(opt, "seed")
     base_opts = {k: opt[k] for k in ("folder", "time_offset_s") if opt[k] is not None}

@@ -12,9 +12,12 @@ import pandas as pd
 
 from .. import schema as S
 from ..config import EvaluationConfig
+from ..io.solution import read_reference_file, solution_from_csv
 from ..types import Dataset
+from ..util import atomic_write_text
 from .errors import ERROR_COLUMNS, EvaluationWarning, compute_errors, interpolate_truth, resample_indices
-from .metrics import evaluate, evaluate_with_errors, solution_errors
+from .metrics import evaluate, evaluate_with_errors, solution_errors, write_metrics_json
+from .raw_gnss import evaluate_raw_gnss, raw_gnss_row
 from .tables import (
     comparison_table_markdown,
     consistency_comparison_markdown,
@@ -27,7 +30,7 @@ from .tables import (
 
 def make_figures(solutions, dataset: Dataset, metrics, out_dir) -> list[Path]:
     """See :func:`fgnav.evaluation.plots.make_figures` (imported lazily: matplotlib loads only when drawing)."""
-    from .plots import make_figures as _make_figures
+    from .plots import make_figures as _make_figures  # noqa: PLC0415 (defers matplotlib until a figure is drawn)
 
     return _make_figures(solutions, dataset, metrics, out_dir)
 
@@ -41,9 +44,6 @@ def evaluate_files(solution_path: str | Path, reference_path: str | Path, out_di
     receives ``metrics.json`` and ``table.md`` (atomically). Bad files, and a solution with no epoch inside the
     reference's time span, raise :class:`fgnav.schema.InputError`.
     """
-    from ..io.solution import read_reference_file, solution_from_csv
-    from ..util import atomic_write_text, write_json
-
     solution = solution_from_csv(solution_path)
     truth = read_reference_file(reference_path)
     t_sol = solution.traj[S.T].to_numpy(float)
@@ -63,13 +63,14 @@ def evaluate_files(solution_path: str | Path, reference_path: str | Path, out_di
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "table.md", section_table_markdown(metrics) + "\n")
-        write_json(out / "metrics.json", metrics)
+        write_metrics_json(out / "metrics.json", metrics)
     return metrics
 
 
 __all__ = [
     "ERROR_COLUMNS", "EvaluationWarning", "compute_errors", "interpolate_truth", "resample_indices", "evaluate",
-    "evaluate_with_errors", "solution_errors", "make_figures", "evaluate_files", "comparison_table_markdown",
+    "evaluate_with_errors", "solution_errors", "write_metrics_json", "evaluate_raw_gnss", "raw_gnss_row",
+    "make_figures", "evaluate_files", "comparison_table_markdown",
     "consistency_comparison_markdown",
     "consistency_table_markdown", "error_table_markdown", "outage_table_markdown", "section_table_markdown",
 ]

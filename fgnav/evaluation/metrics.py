@@ -31,7 +31,7 @@ import pandas as pd
 from .. import schema as S
 from ..config import EvaluationConfig
 from ..types import Dataset, Solution
-from ..util import json_clean
+from ..util import json_clean, write_json
 from .errors import (
     ATT_ERR,
     ERROR_COLUMNS,
@@ -194,7 +194,7 @@ def solution_errors(solution: Solution, dataset: Dataset, eval_cfg: EvaluationCo
     if dataset.truth is None:
         raise ValueError(f"dataset {dataset.name!r} has no reference trajectory")
     return compute_errors(solution.traj, dataset.truth, truth_lever_arm_b_m=dataset.truth_lever_arm_b_m,
-                          point=solution.info.get("point", POINT_IMU), antenna_lever_arm_b_m=dataset.lever_arm_b_m,
+                          point=solution.run_info.point, antenna_lever_arm_b_m=dataset.lever_arm_b_m,
                           rate_hz=eval_cfg.rate_hz if resample else 0.0)
 
 
@@ -218,9 +218,10 @@ def evaluate_with_errors(solution: Solution, dataset: Dataset, eval_cfg: Evaluat
         "wall_time_s": _num(solution.wall_time_s),
         "alignment_time_s": _num(solution.alignment_time_s),
         "t_display0_s": float(dataset.t_display0_s),
-        "reference_point": solution.info.get("point", POINT_IMU),
+        "reference_point": solution.run_info.point,
         "evaluation_rate_hz": float(eval_cfg.rate_hz),
         "n_solution_epochs": int(t_sol.size),
+        "run": solution.run_info.summary_json(),
     }
     if dataset.truth is None or len(dataset.truth) < 2 or t_sol.size == 0:
         warnings.warn(f"dataset {dataset.name!r}: no reference trajectory (or empty solution), nothing to "
@@ -258,13 +259,21 @@ def evaluate(solution: Solution, dataset: Dataset, eval_cfg: EvaluationConfig | 
     ``consistency`` (section -> ``rms_normalized``, ``nees_per_dof``, ``n_epochs``) and, when the dataset has
     GNSS outages, ``outages`` (``count``, ``n_evaluated``, ``per_outage`` list of ``{t_start_s, t_end_s,
     duration_s, n_epochs, max_horizontal_m, max_abs_up_m}``, ``mean_max_horizontal_m``,
-    ``rms_max_horizontal_m``, ``worst_max_horizontal_m``). NaN never appears: missing values are None.
+    ``rms_max_horizontal_m``, ``worst_max_horizontal_m``), and ``run``: the solution's typed metadata
+    (:meth:`fgnav.results.RunInfo.summary_json`: ``counts``, ``timing``, ``alignment``, ``installation``,
+    ``reinitialisations``, ``divergences``, ``invalid_rows`` ...). NaN never appears: missing values are None.
     """
     return evaluate_with_errors(solution, dataset, eval_cfg)[0]
+
+
+def write_metrics_json(path, metrics: dict):
+    """The one writer of ``metrics.json`` (``fgnav run``, each row of ``fgnav compare``, ``fgnav evaluate``):
+    ``metrics`` as strict JSON, atomically. Returns the path."""
+    return write_json(path, metrics)
 
 
 __all__ = [
     "ALL", "CONVERGED", "NEES_GROUPS", "quantity_stats", "horizontal_stats", "section_metrics",
     "consistency_metrics", "outage_metrics", "section_bounds", "metrics_from_errors", "solution_errors",
-    "evaluate", "evaluate_with_errors",
+    "evaluate", "evaluate_with_errors", "write_metrics_json",
 ]

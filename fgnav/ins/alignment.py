@@ -31,15 +31,17 @@ Every automatic choice goes into ``InitialState.info``; every value can be overr
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace as replace_dc
 
 import numpy as np
 
+from .. import schema as S
 from ..config import Config, ConfigError
 from ..constants import DEG, OMEGA_IE_RADPS
 from ..frames import R_ecef_ned, ecef_to_lla, gravity_ecef, lla_to_ecef
 from ..models.installation import initial_calib
 from ..models.stillness import detect_stillness, still_runs
-from ..models.stream import gnss_table, imu_arrays
+from ..models.stream import T_EPS_S, gnss_table, imu_arrays
 from ..rotations import R_to_euler, euler_to_R, exp_so3, wrap_pi
 from ..types import Dataset, InitialState
 from .noise import to_si
@@ -300,11 +302,6 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
 def realign_after(dataset: Dataset, cfg: Config, t_s: float) -> InitialState:
     """A new alignment from the data after ``t_s`` only, for re-initialisation after a divergence (used by the EKF
     and the graph). Automatic mode: a configured start time or attitude belongs to the start of the drive."""
-    from dataclasses import replace as replace_dc
-
-    from .. import schema as S
-    from ..models.stream import T_EPS_S
-
     t_i = dataset.imu[S.T].to_numpy()
     t_g = dataset.gnss[S.T].to_numpy()
     sub = replace_dc(dataset, imu=dataset.imu.loc[t_i > t_s - T_EPS_S].reset_index(drop=True),

@@ -2,7 +2,7 @@
 as valid numbers.
 
 The schema validators (:func:`fgnav.schema.validate_imu`, ``validate_gnss``, ``validate_truth``) call the
-single-stream checks below after their own checks (columns, numbers, time order); :func:`check_imu_gnss`
+single-stream checks (defined in :mod:`fgnav.schema`, re-exported here) after their own checks (columns, numbers, time order); :func:`check_imu_gnss`
 cross-checks the two streams of one dataset. Each check either passes, repairs with an
 :class:`~fgnav.schema.InputWarning` (only where the repair is exact and the evidence unambiguous), or raises an
 :class:`~fgnav.schema.InputError` naming the file, the column and, where one row is at fault, the row.
@@ -50,34 +50,14 @@ import pandas as pd
 from .. import schema as S
 from ..constants import STANDARD_GRAVITY_MPS2, WGS84_A_M
 from ..schema import InputError, InputWarning
+from ..schema import (  # the single-stream checks live beside the validators that run them (no import cycle)
+    MIN_ROWS_STATS, ACC_MEDIAN_MIN_MPS2, ACC_MEDIAN_MAX_MPS2, ACC_MEDIAN_G_MIN,
+    ACC_MEDIAN_G_MAX, ACC_GRAVITY_MEAN_FRACTION_MIN, GYRO_MEDIAN_MAX_RADPS, GYRO_P99_MAX_RADPS,
+    GYRO_FULL_SCALE_MAX_RADPS, ACC_FULL_SCALE_MAX_MPS2, HEIGHT_MIN_M, HEIGHT_MAX_M,
+    TIME_MAX_S, SPEED_MAX_MPS, check_time_range, check_imu_units,
+    check_imu_rates, check_positions,
+)
 
-#: statistics need this many rows (1 s at 100 Hz); shorter streams get only the full-scale checks
-MIN_ROWS_STATS = 100
-#: median specific-force magnitude of data in m/s² on the Earth's surface [m/s²]
-ACC_MEDIAN_MIN_MPS2 = 5.0
-ACC_MEDIAN_MAX_MPS2 = 12.5
-#: median specific-force magnitude of data in g [g]
-ACC_MEDIAN_G_MIN = 0.8
-ACC_MEDIAN_G_MAX = 1.25
-#: gravity dominates a specific force: the norm of its mean vector is this fraction of the median magnitude or more
-#: (0.98-1.00 on the drives here, also over any 40 s); gravity-free (linear) accelerations, whose median can be
-#: near 1 m/s², average out to a small mean vector and are never taken for g
-ACC_GRAVITY_MEAN_FRACTION_MIN = 0.9
-#: median and 99th-percentile angular-rate magnitude above which rad/s is implausible [rad/s]
-GYRO_MEDIAN_MAX_RADPS = 1.0
-GYRO_P99_MAX_RADPS = 8.0
-#: beyond the full scale of navigation MEMS gyros (4000 deg/s, e.g. TDK ICM-45686) [rad/s]
-GYRO_FULL_SCALE_MAX_RADPS = np.radians(4000.0)
-#: beyond the full scale of navigation accelerometers (100 g; MEMS parts saturate at 16-32 g) [m/s²]
-ACC_FULL_SCALE_MAX_MPS2 = 100.0 * STANDARD_GRAVITY_MPS2
-#: plausible ellipsoidal heights of a ground or air track [m]
-HEIGHT_MIN_M = -1000.0
-HEIGHT_MAX_M = 100_000.0
-#: largest plausible time stamp magnitude: 317 years of GPS seconds (larger: week and seconds of week swapped,
-#: nanoseconds given as seconds) [s]
-TIME_MAX_S = 1e10
-#: fastest plausible vehicle [m/s]
-SPEED_MAX_MPS = 1000.0
 #: course check: GNSS speed above which the course is used [m/s], total turning needed [rad], accepted ratio
 COURSE_MIN_SPEED_MPS = 5.0
 COURSE_MIN_TURN_RAD = np.pi
@@ -87,134 +67,6 @@ COURSE_RATIO_MAX = 1.25
 COURSE_MAX_GAP_FACTOR = 2.5
 
 _DEG_PER_RAD = 180.0 / np.pi
-
-
-def _warn(message: str) -> None:
-    warnings.warn(message, InputWarning, stacklevel=4)
-
-
-def _where(source: str) -> str:
-    return f"file {source}" if source else "input"
-
-
-def _first_row(mask: np.ndarray, row_offset: int) -> int:
-    return int(np.flatnonzero(mask)[0]) + row_offset
-
-
-def check_time_range(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> None:
-    """Time stamps beyond ±:data:`TIME_MAX_S` are an error naming the first such row."""
-    t = df[S.T].to_numpy(float)
-    bad = np.abs(t) > TIME_MAX_S
-    if bad.any():
-        raise InputError(f"time stamp {t[bad][0]:.6g} s is beyond ±{TIME_MAX_S:.0e} s (317 years): GPS week and "
-                         f"seconds of week swapped, or nanoseconds given as seconds?", source, S.T,
-                         _first_row(bad, row_offset))
-
-
-def check_imu_units(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> pd.DataFrame:
-    """Check an IMU frame (columns :data:`fgnav.schema.IMU_REQUIRED`, already numeric and finite) for SI units.
-
-    Returns the frame, with the accelerometer columns converted g -> m/s² if they are in g (InputWarning).
-    Raises :class:`InputError` for implausible magnitudes (see the module docstring).
-    """
-    check_time_range(df, source, row_offset)
-    gyro = df[S.GYRO].to_numpy(float)
-    acc = df[S.ACC].to_numpy(float)
-    w = np.linalg.norm(gyro, axis=1)
-    f = np.linalg.norm(acc, axis=1)
-    over = w > GYRO_FULL_SCALE_MAX_RADPS
-    if over.any():
-        k = int(np.flatnonzero(over)[0])
-        col = S.GYRO[int(np.argmax(np.abs(gyro[k])))]
-        raise InputError(f"angular rate |ω| = {w[k]:.4g} rad/s exceeds any gyro's full scale "
-                         f"({GYRO_FULL_SCALE_MAX_RADPS:.1f} rad/s = 4000 deg/s): deg/s given as rad/s, or a "
-                         f"corrupt row?", source, col, k + row_offset)
-    if len(df) >= MIN_ROWS_STATS:
-        f_med = float(np.median(f))
-        gravity_like = float(np.linalg.norm(acc.mean(axis=0))) >= ACC_GRAVITY_MEAN_FRACTION_MIN * f_med
-        if ACC_MEDIAN_G_MIN <= f_med <= ACC_MEDIAN_G_MAX and gravity_like:
-            df = df.copy()
-            for c in S.ACC:
-                df[c] = df[c].to_numpy(float) * STANDARD_GRAVITY_MPS2
-            acc = acc * STANDARD_GRAVITY_MPS2
-            f = f * STANDARD_GRAVITY_MPS2
-            _warn(f"{_where(source)}: columns {S.ACC}: median specific-force magnitude {f_med:.3f} ≈ 1 means the "
-                  f"accelerometer is in g, not m/s²; converted (× {STANDARD_GRAVITY_MPS2} m/s² per g)")
-        elif not ACC_MEDIAN_MIN_MPS2 <= f_med <= ACC_MEDIAN_MAX_MPS2:
-            col = S.ACC[int(np.argmax(np.median(np.abs(acc), axis=0)))]
-            raise InputError(f"median specific-force magnitude {f_med:.4g} m/s² is implausible (≈ 9.8 m/s² at any "
-                             f"speed on Earth; ≈ 1 would be g, ≈ 0 gravity removed, ≈ 980/1000 cm/s² or mg, "
-                             f"≈ 32 ft/s², anything else a wrong column)", source, col)
-        w_med, w_99 = float(np.median(w)), float(np.percentile(w, 99.0))
-        if w_med > GYRO_MEDIAN_MAX_RADPS or w_99 > GYRO_P99_MAX_RADPS:
-            col = S.GYRO[int(np.argmax(np.percentile(np.abs(gyro), 99.0, axis=0)))]
-            raise InputError(f"angular rates implausible for rad/s: median |ω| {w_med:.3g}, 99th percentile "
-                             f"{w_99:.3g} rad/s (a vehicle stays below {GYRO_MEDIAN_MAX_RADPS:g} and "
-                             f"{GYRO_P99_MAX_RADPS:g}); deg/s given as rad/s (would be {w_99 / _DEG_PER_RAD:.3g} "
-                             f"rad/s), or an accelerometer column?", source, col)
-    over = f > ACC_FULL_SCALE_MAX_MPS2
-    if over.any():
-        k = int(np.flatnonzero(over)[0])
-        col = S.ACC[int(np.argmax(np.abs(acc[k])))]
-        raise InputError(f"specific force |f| = {f[k]:.4g} m/s² exceeds any accelerometer's full scale "
-                         f"({ACC_FULL_SCALE_MAX_MPS2:.0f} m/s² = 100 g): wrong units or a corrupt row?",
-                         source, col, k + row_offset)
-    return df
-
-
-def check_imu_rates(df: pd.DataFrame, source: str = "") -> None:
-    """Warn about mixed sampling rates: many intervals far from the median Δt (gaps are reported separately)."""
-    t = df[S.T].to_numpy(float)
-    if t.size < MIN_ROWS_STATS:
-        return
-    d = np.diff(t)
-    med = float(np.median(d))
-    short = int(np.count_nonzero(d < 0.5 * med))
-    long = int(np.count_nonzero(d > S.IMU_GAP_FACTOR * med))
-    if short > 0.01 * d.size or long > 0.01 * d.size:
-        _warn(f"{_where(source)}: column '{S.T}': mixed sampling rates: median Δt {med:.4g} s, {short} interval(s) "
-              f"shorter than half of it and {long} longer than {S.IMU_GAP_FACTOR:g} × it "
-              f"(Δt from {d.min():.4g} to {d.max():.4g} s); rows are used with their own Δt")
-
-
-def check_positions(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> pd.DataFrame:
-    """Check lat/lon/h (and velocity, if present) of a GNSS or truth frame; returns it (longitudes wrapped to
-    (-180, 180] deg when given as 0-360)."""
-    check_time_range(df, source, row_offset)
-    lat = df[S.LAT].to_numpy(float)
-    lon = df[S.LON].to_numpy(float)
-    h = df[S.H].to_numpy(float)
-    bad = np.abs(lat) > 90.0
-    if bad.any():
-        raise InputError(f"latitude {lat[bad][0]!r} deg outside [-90, 90]", source, S.LAT,
-                         _first_row(bad, row_offset))
-    bad = np.abs(lon) > 360.0
-    if bad.any():
-        raise InputError(f"longitude {lon[bad][0]!r} deg outside [-360, 360]", source, S.LON,
-                         _first_row(bad, row_offset))
-    if lat.size and np.all(np.abs(lat) <= np.pi / 2) and np.all(np.abs(lon) <= np.pi):
-        raise InputError("every position lies within ±π/2 deg latitude and ±π deg longitude of 0°N 0°E "
-                         "(open ocean): latitude/longitude in radians given as degrees?", source, S.LAT)
-    east = lon > 180.0
-    if east.any():
-        df = df.copy()
-        df[S.LON] = np.where(east, lon - 360.0, lon)
-        _warn(f"{_where(source)}: column '{S.LON}': {int(east.sum())} longitude(s) in (180, 360] deg "
-              f"(0-360 convention, first at row {_first_row(east, row_offset)}); wrapped to (-180, 180]")
-    bad = (h < HEIGHT_MIN_M) | (h > HEIGHT_MAX_M)
-    if bad.any():
-        raise InputError(f"height {h[bad][0]!r} m outside [{HEIGHT_MIN_M:g}, {HEIGHT_MAX_M:g}] (ECEF coordinates "
-                         f"or a shifted column?)", source, S.H, _first_row(bad, row_offset))
-    if all(c in df.columns for c in S.VEL):
-        v = df[S.VEL].to_numpy(float)
-        speed = np.linalg.norm(v, axis=1)
-        bad = np.isfinite(speed) & (speed > SPEED_MAX_MPS)
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
-            col = S.VEL[int(np.argmax(np.abs(v[k])))]
-            raise InputError(f"speed {speed[k]:.4g} m/s above {SPEED_MAX_MPS:g} m/s (wrong units or column?)",
-                             source, col, k + row_offset)
-    return df
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ import pandas as pd
 
 from .. import schema as S
 from ..constants import GPS_MINUS_UNIX_S, GPS_UTC_LEAP_S
+from ..util import atomic_write_text
 
 KML_NS = "http://www.opengis.net/kml/2.2"
 GPX_NS = "http://www.topografix.com/GPX/1/1"
@@ -38,8 +39,6 @@ def _decimate(traj: pd.DataFrame, max_points: int) -> pd.DataFrame:
 
 
 def _write_xml(root: ET.Element, path: Path) -> Path:
-    from ..util import atomic_write_text
-
     ET.indent(root)
     text = ET.tostring(root, encoding="unicode", xml_declaration=False)
     atomic_write_text(path, '<?xml version="1.0" encoding="UTF-8"?>\n' + text + "\n")

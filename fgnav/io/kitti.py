@@ -33,6 +33,7 @@ GNSS sigmas
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -56,8 +57,6 @@ META_FILE = "KittiEquivBiasedImu_metadata.txt"
 
 def gtsam_data_dir() -> Path:
     """``gtsam/Data`` of the installed gtsam wheel (located without importing gtsam)."""
-    import importlib.util  # noqa: PLC0415
-
     spec = importlib.util.find_spec("gtsam")
     if spec is None or not spec.submodule_search_locations:
         raise FileNotFoundError("gtsam is not installed: the KITTI files ship in its wheel")

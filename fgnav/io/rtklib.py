@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from .. import schema as S
+from ..covariance import covariance_neu  # noqa: F401 (re-exported: rebuilt by a neutral module)
 from .common import gps_seconds, gpst_strings_to_gps_seconds, numeric, read_csv_checked
 from ..schema import InputError
 
@@ -101,20 +102,3 @@ def read_rtklib_pos(path: str | Path) -> pd.DataFrame:
         if c in df:
             df[c] = df[c].round().astype(int)
     return S.validate_gnss(df, source=source, row_offset=n_header)
-
-
-def covariance_neu(df: pd.DataFrame, velocity: bool = False) -> np.ndarray:
-    """Full (n, 3, 3) north-east-up covariance [m², or (m/s)² with ``velocity``] rebuilt from the RTKLIB sigmas
-    and the signed square roots of the covariances (``c = s·|s|``)."""
-    if velocity:
-        sd = df[S.VEL_SIGMA].to_numpy()
-        ne, eu, un = (df[c].to_numpy() for c in ("sdvne_mps", "sdveu_mps", "sdvun_mps"))
-    else:
-        sd = df[S.POS_SIGMA].to_numpy()
-        ne, eu, un = (df[c].to_numpy() for c in ("sdne_m", "sdeu_m", "sdun_m"))
-    P = np.zeros((len(df), 3, 3))
-    P[:, 0, 0], P[:, 1, 1], P[:, 2, 2] = sd[:, 0] ** 2, sd[:, 1] ** 2, sd[:, 2] ** 2
-    P[:, 0, 1] = P[:, 1, 0] = ne * np.abs(ne)
-    P[:, 1, 2] = P[:, 2, 1] = eu * np.abs(eu)
-    P[:, 2, 0] = P[:, 0, 2] = un * np.abs(un)
-    return P

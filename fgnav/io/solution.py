@@ -4,7 +4,9 @@ The solution file has one header line with the :data:`fgnav.schema.SOLUTION_COLU
 ``lon_deg``, ``h_m``, ``vel_north_mps`` ... ``heading_deg`` and their ``sigma_*`` columns), comma separated, one row
 per epoch. Floats are written with Python's shortest round-trip representation (``repr``), so latitude and
 longitude survive a write/read cycle bit for bit (1e-9 deg ≈ 0.1 mm would need 11 significant digits; repr
-keeps all 17). Unknown values (e.g. the attitude of the ``gnss`` baseline) are empty fields.
+keeps all 17). Unknown values (e.g. the attitude of the ``gnss`` baseline) are empty fields. A last column
+``valid`` (1 / 0) follows when the solution has one (every navigation backend: 0 on rows inside a divergence's
+invalid interval); reading accepts 1/0 and true/false.
 """
 
 from __future__ import annotations
@@ -27,13 +29,15 @@ _SIGMAS = [*S.POS_SIGMA, *S.VEL_SIGMA, *S.ATT_SIGMA]
 def write_solution_csv(solution: Solution | pd.DataFrame, path: str | Path) -> Path:
     """Write the trajectory of ``solution`` (a :class:`Solution` or its ``traj`` frame) to ``path`` atomically.
 
-    Only :data:`fgnav.schema.SOLUTION_COLUMNS` are written (missing ones as empty fields), in that order; heading
-    is written in [0, 360) deg. Returns the path.
+    :data:`fgnav.schema.SOLUTION_COLUMNS` are written (missing ones as empty fields), in that order, then
+    ``valid`` (1 / 0) if the trajectory has it; heading is written in [0, 360) deg. Returns the path.
     """
     traj = solution.traj if isinstance(solution, Solution) else solution
     out = pd.DataFrame({c: (traj[c].to_numpy(float) if c in traj.columns else np.full(len(traj), np.nan))
                         for c in S.SOLUTION_COLUMNS})
     out[S.ATT[2]] = np.mod(out[S.ATT[2]].to_numpy(float), 360.0)
+    if S.VALID in traj.columns:
+        out[S.VALID] = traj[S.VALID].to_numpy(bool).astype(int)
     path = Path(path)
     with atomic_open(path, "w", newline="") as f:
         out.to_csv(f, index=False, na_rep="", lineterminator="\n")
@@ -77,17 +81,31 @@ def _validate_extra_numeric(df: pd.DataFrame, cols, src: str) -> None:
         df[col] = v
 
 
+_VALID_VALUES = {"1": True, "0": False, "true": True, "false": False, "1.0": True, "0.0": False}
+
+
+def _read_valid(col: pd.Series, src: str) -> np.ndarray:
+    """Column ``valid`` as bool (1/0 or true/false, any case); anything else is an error naming the row."""
+    text = col.astype(str).str.strip().str.lower()
+    bad = np.flatnonzero(~text.isin(list(_VALID_VALUES)).to_numpy())
+    if bad.size:
+        raise InputError(f"value {col.iloc[bad[0]]!r} is not 1/0 or true/false", src, S.VALID, int(bad[0]))
+    return text.map(_VALID_VALUES).to_numpy(bool)
+
+
 def read_solution_csv(path: str | Path) -> pd.DataFrame:
     """Read a solution CSV (as :func:`write_solution_csv` writes) into a frame with all SOLUTION_COLUMNS.
 
     Raises :class:`fgnav.schema.InputError` naming the file, column and (0-based data) row for a missing
     required column (``t_s``, ``lat_deg``, ``lon_deg``, ``h_m``), non-numeric or infinite values, NaN in a
-    required column, non-positive sigmas, and duplicate or decreasing time. Extra columns are kept after the
-    standard ones.
+    required column, non-positive sigmas, duplicate or decreasing time, and a ``valid`` value other than 1/0 or
+    true/false. Extra columns (``valid`` as bool) are kept after the standard ones.
     """
     df, src = _read_csv(path)
     df = S.validate_truth(df, src)
     _validate_extra_numeric(df, _SIGMAS, src)
+    if S.VALID in df.columns:
+        df[S.VALID] = _read_valid(df[S.VALID], src)
     for c in S.SOLUTION_COLUMNS:
         if c not in df.columns:
             df[c] = np.nan

@@ -40,6 +40,7 @@ import numpy as np
 from .. import schema as S
 from ..config import Config
 from ..constants import DEG
+from ..covariance import covariance_neu
 from ..types import Dataset
 from .measurements import GnssPosMeas, GnssVelMeas, HeadingMeas, HeightMeas, NhcMeas, ZuptMeas
 from .stillness import detect_stillness
@@ -182,14 +183,13 @@ def with_sigmas(P: np.ndarray, sig: np.ndarray) -> np.ndarray:
 
 
 def full_covariances_ned(g, sig_ned_m: np.ndarray, sig_vel_ned_mps: np.ndarray):
-    """Full NED covariances of the fixes ``g`` from the RTKLIB correlation columns (:func:`fgnav.io.rtklib.
+    """Full NED covariances of the fixes ``g`` from the RTKLIB correlation columns (:func:`fgnav.covariance.
     covariance_neu`; NEU -> NED flips the sign of the north-up and east-up terms), with the standard deviations
     ``sig_ned_m``, ``sig_vel_ned_mps`` (n, 3) (floors and scales applied).
 
     Returns (position (n, 3, 3) [m²] or None, velocity (n, 3, 3) [(m/s)²] or None): None where the fixes have no
     correlation columns (or, for velocity, no finite sigmas).
     """
-    from ..io.rtklib import covariance_neu
     F = np.diag([1.0, 1.0, -1.0])
     cov_p = cov_v = None
     if all(c in g.columns for c in ("sdne_m", "sdeu_m", "sdun_m")):

@@ -1,4 +1,5 @@
-"""Regenerate a benchmark set and write it in KF-GINS text formats for outside tools.
+"""Regenerate a benchmark set and write it in KF-GINS text formats for outside tools (a bench tool: it sits above
+fgnav's config, dataset and pipeline layers, so it lives outside the package; ``bench/make_datasets.py`` runs it).
 
 ``generate(name, seed, out_dir)`` loads the set ``configs/<name>.toml`` (seed overridden where the kind has one),
 and writes into ``out_dir/<name>/``:
@@ -18,7 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import schema as S
+from fgnav import schema as S
+from fgnav.config import load_config
+from fgnav.datasets import load_dataset
+from fgnav.io import kfgins
+from fgnav.pipeline import resolve_config_path
+from fgnav.util import write_json
 
 #: loader kinds whose sets take ``options.seed``
 SEEDED_KINDS = ("sim", "nagoya", "hguide-motox", "rtklib-car-spp")
@@ -26,10 +32,6 @@ SEEDED_KINDS = ("sim", "nagoya", "hguide-motox", "rtklib-car-spp")
 
 def load_set(name: str, seed: int | None = None):
     """The :class:`fgnav.types.Dataset` of config ``name`` (seed overridden for seeded kinds) and the config."""
-    from ..config import load_config  # noqa: PLC0415 (fgnav.datasets imports fgnav.sim)
-    from ..datasets import load_dataset  # noqa: PLC0415
-    from ..pipeline import resolve_config_path  # noqa: PLC0415
-
     cfg = load_config(resolve_config_path(name))
     dcfg = cfg.dataset
     if seed is not None:
@@ -43,9 +45,6 @@ def load_set(name: str, seed: int | None = None):
 def generate(name: str, seed: int | None = None, out_dir: str | Path = "runs/datasets") -> dict:
     """Regenerate set ``name`` (a config name or a ``.toml`` path) and write it to ``out_dir/<name>`` (see the module
     docstring); returns the paths."""
-    from ..io import kfgins  # noqa: PLC0415
-    from ..util import write_json  # noqa: PLC0415
-
     data, cfg = load_set(name, seed)
     name = Path(name).stem if name.endswith(".toml") else name
     folder = Path(out_dir) / name

@@ -1,0 +1,250 @@
+"""Typed metadata of a :class:`fgnav.types.Solution`: what the pipeline, ``fgnav compare``, the evaluation and the
+benchmarks read, with one naming for every backend.
+
+The backends still fill the untyped ``Solution.info`` dict; :meth:`RunInfo.from_info` is the one converter from it
+(``Solution.run_info`` applies it), so no consumer reads ``info`` by string. Counter names are unified here: the
+EKF's ``<kind>_rejected`` and the graph's ``<kind>_gated`` are both :attr:`Counts.rejected`; the EKF's
+``<kind>_reset_after_gate_run`` and the graph's ``<kind>_gate_reset`` are both :attr:`Counts.gate_resets`.
+Backend-specific detail (factor counts, solver iterations, marginals, ...) stays in :attr:`RunInfo.extra`.
+
+Latency (:class:`Latency`): the compute time per causal epoch, percentiles in milliseconds. Filled from
+``info["epoch_latency_s"]`` (per-epoch seconds; the shared driver loop's ``fgnav.backends.api.Step.compute_s`` will
+write it) or the graph's ``info["latency_epoch_ms"]`` (wall time per keyframe: factors, solver and output);
+``None`` where the backend records neither (the EKF today).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+#: ``Solution.info["point"]`` of a solution at the IMU (every backend but the raw-fixes baseline)
+POINT_IMU = "imu"
+
+#: info keys converted into typed fields (everything else goes to ``extra``)
+_TYPED_KEYS = frozenset({
+    "update_counts", "rejected_counts", "downweighted_counts", "factor_counts", "causal_wall_time_s",
+    "forward_wall_time_s", "epoch_latency_s", "latency_epoch_ms", "alignment", "estimated_installation",
+    "lever_arm_estimated_b_m", "lever_arm_sigma_b_m", "lever_arm_smoothed_b_m", "mounting_estimated_rpy_deg",
+    "mounting_sigma_deg", "nhc_point_estimated_b_m", "nhc_point_sigma_b_m", "reinitialisations", "divergences",
+    "invalid_intervals_s", "invalid_rows", "partial", "partial_output", "output", "point",
+})
+
+
+def _floats(x) -> tuple[float, ...] | None:
+    return None if x is None else tuple(float(v) for v in np.asarray(x, float).ravel())
+
+
+@dataclass(frozen=True)
+class Counts:
+    """Measurements per kind (``gnss_pos``, ``gnss_vel``, ``zupt``, ``nhc``, ``height`` ...), one naming for both
+    backends.
+
+    Attributes
+    ----------
+    updates : measurements used (EKF: ``<kind>_accepted``; graph: offered minus gated and ignored)
+    rejected : rejected by the innovation gate (EKF ``<kind>_rejected``, graph ``<kind>_gated``)
+    downweighted : accepted with a robust weight < 1 (EKF ``<kind>_downweighted``; the graph's robust kernels
+        weight inside the solver and count nothing)
+    gate_resets : accepted again after a run of gate rejections (EKF ``<kind>_reset_after_gate_run``, graph
+        ``<kind>_gate_reset``)
+    """
+
+    updates: dict[str, int] = field(default_factory=dict)
+    rejected: dict[str, int] = field(default_factory=dict)
+    downweighted: dict[str, int] = field(default_factory=dict)
+    gate_resets: dict[str, int] = field(default_factory=dict)
+
+    @classmethod
+    def from_info(cls, info: dict) -> Counts:
+        if "update_counts" in info:  # the EKF: one counter per "<kind>_<outcome>"
+            raw = info["update_counts"]
+            return cls(updates=_suffixed(raw, "_accepted"), rejected=dict(info.get("rejected_counts") or {}),
+                       downweighted=dict(info.get("downweighted_counts") or {}),
+                       gate_resets=_suffixed(raw, "_reset_after_gate_run"))
+        raw = info.get("factor_counts")
+        if raw is None:
+            return cls()
+        gated, resets = _suffixed(raw, "_gated"), _suffixed(raw, "_gate_reset")
+        kinds = [k for k in raw if not k.startswith("ignored_") and not k.endswith(_GRAPH_DERIVED)
+                 and k not in _GRAPH_NOT_KINDS]
+        updates = {k: int(raw[k]) - gated.get(k, 0) - int(raw.get(f"ignored_{k}", 0)) for k in kinds}
+        return cls(updates=updates, rejected=gated, gate_resets=resets)
+
+
+#: graph counters that are outcomes of a kind, not a kind (``<kind>_gated`` ...), or no kind at all
+_GRAPH_DERIVED = ("_gated", "_gate_reset", "_rejected_moving")
+_GRAPH_NOT_KINDS = ("empty_epochs", "reinitialisations")
+
+
+def _suffixed(raw: dict, suffix: str) -> dict[str, int]:
+    """``{kind: n}`` of the counters named ``<kind><suffix>``."""
+    return {k[:-len(suffix)]: int(v) for k, v in raw.items() if k.endswith(suffix)}
+
+
+@dataclass(frozen=True)
+class Latency:
+    """Compute time per causal epoch [ms] and where it comes from (module docstring)."""
+
+    p50_ms: float
+    p95_ms: float
+    max_ms: float
+    source: str
+
+    @classmethod
+    def from_info(cls, info: dict) -> Latency | None:
+        lat = info.get("epoch_latency_s")
+        if lat is not None and len(lat):
+            x = 1e3 * np.asarray(lat, float)
+            return cls(float(np.percentile(x, 50)), float(np.percentile(x, 95)), float(x.max()), "epoch_latency_s")
+        d = info.get("latency_epoch_ms")
+        if isinstance(d, dict) and d.get("p50") is not None:
+            return cls(float(d["p50"]), float(d["p95"]), float(d["max"]), "latency_epoch_ms")
+        return None
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Wall times [s] of one backend call.
+
+    Attributes
+    ----------
+    wall_time_s : the whole call (``Solution.wall_time_s``)
+    causal_wall_time_s : the causal pass inside it (isam2 / batch: the incremental pass; ekf-rts: the forward
+        filter), None where the call is only that pass
+    latency : per-epoch compute time of the causal pass, None where not recorded
+    """
+
+    wall_time_s: float
+    causal_wall_time_s: float | None = None
+    latency: Latency | None = None
+
+    def x_real_time(self, data_duration_s: float) -> float | None:
+        """Data duration / wall time (None without a positive wall time)."""
+        w = self.wall_time_s
+        return data_duration_s / w if np.isfinite(w) and w > 0 else None
+
+
+@dataclass(frozen=True)
+class AlignmentSummary:
+    """The automatic choices of the initial alignment (``InitialState.info``; the full record is in ``extra``)."""
+
+    state_time_s: float | None = None
+    roll_pitch_heading_deg: tuple[float, ...] | None = None
+    heading_source: str | None = None
+    tilt_source: str | None = None
+    sigma_heading_deg: float | None = None
+    static_period_s: tuple[float, ...] | None = None
+
+    @classmethod
+    def from_info(cls, a: dict | None) -> AlignmentSummary | None:
+        if not a:
+            return None
+        t = a.get("state_time_s")
+        return cls(None if t is None else float(t), _floats(a.get("roll_pitch_heading_deg")),
+                   a.get("heading_source"), a.get("tilt_source"),
+                   None if a.get("sigma_heading_deg") is None else float(a["sigma_heading_deg"]),
+                   _floats(a.get("static_period_s")))
+
+
+@dataclass(frozen=True)
+class Installation:
+    """Installation parameters the backend estimated (None: not estimated). Body frame FRD."""
+
+    estimated: tuple[str, ...] = ()
+    lever_arm_b_m: tuple[float, ...] | None = None
+    lever_arm_sigma_b_m: tuple[float, ...] | None = None
+    #: the smoothed lever arm (isam2's final smoothing, batch)
+    lever_arm_smoothed_b_m: tuple[float, ...] | None = None
+    mounting_rpy_deg: tuple[float, ...] | None = None
+    mounting_sigma_deg: tuple[float, ...] | None = None
+    nhc_point_b_m: tuple[float, ...] | None = None
+    nhc_point_sigma_b_m: tuple[float, ...] | None = None
+
+    @classmethod
+    def from_info(cls, info: dict) -> Installation:
+        est = list(info.get("estimated_installation") or [])
+        if info.get("lever_arm_estimated_b_m") is not None and "lever_arm" not in est:
+            est.append("lever_arm")
+        return cls(tuple(est), _floats(info.get("lever_arm_estimated_b_m")), _floats(info.get("lever_arm_sigma_b_m")),
+                   _floats(info.get("lever_arm_smoothed_b_m")), _floats(info.get("mounting_estimated_rpy_deg")),
+                   _floats(info.get("mounting_sigma_deg")), _floats(info.get("nhc_point_estimated_b_m")),
+                   _floats(info.get("nhc_point_sigma_b_m")))
+
+
+@dataclass(frozen=True)
+class Divergence:
+    """One divergence event: detected at ``t_detected_s`` for ``reason``; rows (``invalid_from_s``,
+    ``t_detected_s``] are marked invalid; ``t_realigned_s``: where the re-initialisation started (None: none)."""
+
+    t_detected_s: float
+    reason: str
+    invalid_from_s: float | None = None
+    t_realigned_s: float | None = None
+
+    @classmethod
+    def from_info(cls, d: dict) -> Divergence:
+        def f(k):
+            return None if d.get(k) is None else float(d[k])
+        return cls(float(d["t_detected_s"]), str(d.get("reason", "")), f("invalid_from_s"), f("t_realigned_s"))
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """Everything a consumer needs from one backend call (module docstring).
+
+    Attributes
+    ----------
+    counts : measurement counters (:class:`Counts`)
+    timing : wall times and latency (:class:`Timing`)
+    alignment : summary of the initial alignment (None if the backend did none, e.g. ``gnss``)
+    installation : estimated installation parameters
+    reinitialisations : re-alignments after a divergence
+    divergences : the divergence events
+    invalid_intervals_s : (t_from, t_to] intervals of output known to be wrong (``valid = False`` rows)
+    invalid_rows : rows with ``valid = False``
+    partial : the run was stopped by a signal (results so far); ``partial_output`` says which output
+    output : row type (``epochs``, ``keyframes``, ``imu``), None where the backend does not say
+    point : where the trajectory refers to (``imu``; ``antenna`` for the raw fixes)
+    extra : every other ``info`` key, backend-specific
+    """
+
+    counts: Counts
+    timing: Timing
+    alignment: AlignmentSummary | None = None
+    installation: Installation = field(default_factory=Installation)
+    reinitialisations: int = 0
+    divergences: tuple[Divergence, ...] = ()
+    invalid_intervals_s: tuple[tuple[float, float], ...] = ()
+    invalid_rows: int = 0
+    partial: bool = False
+    partial_output: str | None = None
+    output: str | None = None
+    point: str = POINT_IMU
+    extra: dict = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def from_info(cls, info: dict, wall_time_s: float = float("nan")) -> RunInfo:
+        """The typed view of a backend's ``info`` dict (``wall_time_s``: ``Solution.wall_time_s``)."""
+        causal = info.get("causal_wall_time_s", info.get("forward_wall_time_s"))
+        timing = Timing(float(wall_time_s), None if causal is None else float(causal), Latency.from_info(info))
+        return cls(counts=Counts.from_info(info), timing=timing,
+                   alignment=AlignmentSummary.from_info(info.get("alignment")),
+                   installation=Installation.from_info(info),
+                   reinitialisations=int(info.get("reinitialisations", 0)),
+                   divergences=tuple(Divergence.from_info(d) for d in info.get("divergences") or ()),
+                   invalid_intervals_s=tuple((float(a), float(b)) for a, b in info.get("invalid_intervals_s") or ()),
+                   invalid_rows=int(info.get("invalid_rows", 0)), partial=bool(info.get("partial", False)),
+                   partial_output=info.get("partial_output"), output=info.get("output"),
+                   point=info.get("point", POINT_IMU),
+                   extra={k: v for k, v in info.items() if k not in _TYPED_KEYS})
+
+    def summary_json(self) -> dict:
+        """The ``run`` section of ``metrics.json``: every typed field except ``extra`` (JSON types)."""
+        d = asdict(self)
+        d.pop("extra")
+        return d
+
+
+__all__ = ["POINT_IMU", "AlignmentSummary", "Counts", "Divergence", "Installation", "Latency", "RunInfo", "Timing"]
