@@ -169,6 +169,32 @@ def _reference_at(truth: pd.DataFrame, k: np.ndarray, tau: np.ndarray) -> dict:
     return out
 
 
+def _error_frame(sol: pd.DataFrame, pos_ref_ecef: np.ndarray, v_ref_neu: np.ndarray,
+                 euler_ref_deg: np.ndarray) -> pd.DataFrame:
+    """The error frame of :func:`compute_errors`: solution rows ``sol`` against the reference at the evaluated
+    point (ECEF position (n, 3) [m], north-east-up velocity (n, 3) [m/s], roll/pitch/heading (n, 3) [deg])."""
+    lat_ref, lon_ref, h_ref = ecef_to_lla(pos_ref_ecef)
+    R_e_n = R_ecef_ned(lat_ref, lon_ref)
+    # differences solution − reference in NED at the reference point: R_ned_ecef (x_sol − x_ref)
+    pos_sol_ecef = lla_to_ecef(sol[S.LAT].to_numpy(float) * DEG, sol[S.LON].to_numpy(float) * DEG,
+                               sol[S.H].to_numpy(float))
+    d_ned = np.einsum("nji,nj->ni", R_e_n, pos_sol_ecef - pos_ref_ecef)
+    out = pd.DataFrame({S.T: sol[S.T].to_numpy(float)})
+    out["north_m"], out["east_m"], out["up_m"] = d_ned[:, 0], d_ned[:, 1], -d_ned[:, 2]
+    dv = sol[S.VEL].to_numpy(float) - v_ref_neu
+    for j, c in enumerate(VEL_ERR):
+        out[c] = dv[:, j]
+    datt = wrap_180(sol[S.ATT].to_numpy(float) - euler_ref_deg)
+    for j, c in enumerate(ATT_ERR):
+        out[c] = datt[:, j]
+    for c in ERROR_COLUMNS:
+        out[SIGMA_OF[c]] = sol[SIGMA_OF[c]].to_numpy(float)
+    out["ref_lat_deg"], out["ref_lon_deg"], out["ref_h_m"] = lat_ref / DEG, lon_ref / DEG, h_ref
+    out["ref_heading_deg"] = np.mod(euler_ref_deg[:, 2], 360.0)
+    out["sol_heading_deg"] = np.mod(sol[S.ATT[2]].to_numpy(float), 360.0)
+    return out
+
+
 def compute_errors(traj: pd.DataFrame | Solution, truth: pd.DataFrame, *,
                    truth_lever_arm_b_m=None, point: str = POINT_IMU, antenna_lever_arm_b_m=None,
                    max_gap_s: float | None = None, rate_hz: float = 0.0) -> pd.DataFrame:
@@ -253,25 +279,7 @@ def compute_errors(traj: pd.DataFrame | Solution, truth: pd.DataFrame, *,
                 euler_ref_deg = euler_ref_deg[keep]
                 n = int(keep.sum())
 
-    lat_ref, lon_ref, h_ref = ecef_to_lla(pos_ref_ecef)
-    R_e_n = R_ecef_ned(lat_ref, lon_ref)
-    # differences solution − reference in NED at the reference point: R_ned_ecef (x_sol − x_ref)
-    pos_sol_ecef = lla_to_ecef(sol[S.LAT].to_numpy(float) * DEG, sol[S.LON].to_numpy(float) * DEG,
-                               sol[S.H].to_numpy(float))
-    d_ned = np.einsum("nji,nj->ni", R_e_n, pos_sol_ecef - pos_ref_ecef)
-    out = pd.DataFrame({S.T: sol[S.T].to_numpy(float)})
-    out["north_m"], out["east_m"], out["up_m"] = d_ned[:, 0], d_ned[:, 1], -d_ned[:, 2]
-    dv = sol[S.VEL].to_numpy(float) - v_ref_neu
-    for j, c in enumerate(VEL_ERR):
-        out[c] = dv[:, j]
-    datt = wrap_180(sol[S.ATT].to_numpy(float) - euler_ref_deg)
-    for j, c in enumerate(ATT_ERR):
-        out[c] = datt[:, j]
-    for c in ERROR_COLUMNS:
-        out[SIGMA_OF[c]] = sol[SIGMA_OF[c]].to_numpy(float)
-    out["ref_lat_deg"], out["ref_lon_deg"], out["ref_h_m"] = lat_ref / DEG, lon_ref / DEG, h_ref
-    out["ref_heading_deg"] = np.mod(euler_ref_deg[:, 2], 360.0)
-    out["sol_heading_deg"] = np.mod(sol[S.ATT[2]].to_numpy(float), 360.0)
+    out = _error_frame(sol, pos_ref_ecef, v_ref_neu, euler_ref_deg)
     out.attrs["point"] = point
     out.attrs["lever_arm_applied"] = lever_applied
     return out

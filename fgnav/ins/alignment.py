@@ -115,6 +115,141 @@ def _kinematic_tilt(t, acc, g, v_ned, k_fix, heading, grav_fn):
     return float(sol.x[0]), float(sol.x[1])
 
 
+def _alignment_epoch(t: np.ndarray, gyro: np.ndarray, acc: np.ndarray, g, moving: np.ndarray, ac, info: dict) -> int:
+    """Index of the GNSS fix to align at (step 1 of the module docstring): ``alignment.t_start_s``, else the first
+    fix of ``moving`` (inside the IMU span, above ``min_speed_mps``) with a low yaw rate, else the first fix inside
+    the IMU span. IMU arrays ``t`` (n,) [s], ``gyro``, ``acc`` (n, 3); records the choice in ``info``."""
+    in_imu = (g.t_s > t[0] + YAW_WINDOW_S) & (g.t_s <= t[-1])
+    if ac.t_start_s is not None:
+        cand = np.flatnonzero(in_imu & (g.t_s >= ac.t_start_s - 1e-9))
+        if cand.size == 0:
+            raise ConfigError(f"config key 'alignment.t_start_s': no GNSS fix at or after {ac.t_start_s}")
+        k_fix = int(cand[0])
+        info["alignment_epoch_source"] = "config t_start_s"
+    else:
+        k_fix = -1
+        for k in np.flatnonzero(moving):
+            w_sel = (t > g.t_s[k] - YAW_WINDOW_S) & (t <= g.t_s[k])
+            f_m = acc[w_sel].mean(axis=0)
+            down_b = -f_m / np.linalg.norm(f_m)
+            yaw_rate = float(gyro[w_sel].mean(axis=0) @ down_b)
+            if abs(yaw_rate) < ac.max_yaw_rate_radps:
+                k_fix = int(k)
+                info["alignment_yaw_rate_radps"] = yaw_rate
+                break
+        if k_fix < 0:
+            need_heading = ac.heading_deg is None
+            k_fix = int(np.flatnonzero(in_imu)[0]) if in_imu.any() else 0
+            if need_heading:
+                warnings.warn(f"alignment: GNSS speed never exceeds {ac.min_speed_mps} m/s with a low yaw rate; "
+                              "heading unknown (0 deg, sigma 180 deg)", stacklevel=3)
+            info["alignment_epoch_source"] = "first fix (no kinematic heading possible)"
+        else:
+            info["alignment_epoch_source"] = "first fix above min_speed_mps with low yaw rate"
+    return k_fix
+
+
+def _static_period(t: np.ndarray, still: np.ndarray, g, speed_h: np.ndarray, t_fix: float, cfg: Config):
+    """(first, last) IMU indices of the static period used for the coarse alignment (step 2 of the module
+    docstring), or None: the last still run before ``t_fix`` long enough and close enough to it."""
+    ac = cfg.alignment
+    static = None
+    # a fix shows motion when its speed exceeds the ZUPT threshold and three times its own velocity sigma, and the
+    # next fix agrees (a noisy fix at standstill must not end the static period)
+    sv_h = np.where(np.isfinite(g.sigma_vel_ned_mps[:, 0]), g.sigma_vel_ned_mps[:, 0], 0.0)
+    fast = np.isfinite(speed_h) & (speed_h > np.maximum(cfg.aiding.constraints.zupt_gnss_speed_mps, 3.0 * sv_h))
+    fast = fast & np.concatenate([fast[1:], [True]])
+    moving_fix_t = g.t_s[fast]
+    for a, b in reversed(still_runs(t, still)):
+        # end the run before the first GNSS fix that shows motion (a smooth start can look still to the IMU)
+        k_mv = np.searchsorted(moving_fix_t, t[a])
+        if k_mv < moving_fix_t.size:
+            b = min(b, int(np.searchsorted(t, moving_fix_t[k_mv] - 1.0)))
+        if b <= a:
+            continue
+        # the detector's flag at b describes the window ending at b: the static data start one window earlier
+        a0 = int(np.searchsorted(t, t[a] - cfg.aiding.constraints.zupt_window_s))
+        if t[b] <= t_fix and t[b] - t[a0] >= ac.static_min_s and t_fix - t[b] <= MAX_BRIDGE_S:
+            static = (a0, b)
+            break
+    return static
+
+
+def _heading(g, v_ned: np.ndarray, speed_h: np.ndarray, k_fix: int, cfg: Config, info: dict) -> tuple[float, float]:
+    """(heading, its sigma) [rad] at the alignment epoch: the config's, else the GNSS course, else unknown."""
+    ac = cfg.alignment
+    if ac.heading_deg is not None:
+        heading = ac.heading_deg * DEG
+        sig_heading = ac.sigma_heading_deg * DEG
+        info["heading_source"] = "config"
+    elif speed_h[k_fix] > ac.min_speed_mps or ac.t_start_s is not None:
+        heading = float(np.arctan2(v_ned[k_fix, 1], v_ned[k_fix, 0]))
+        sv = g.sigma_vel_ned_mps[k_fix, :2]
+        sv_h = float(np.max(sv)) if np.all(np.isfinite(sv)) else cfg.aiding.gnss.vel_sigma_default_mps
+        sig_heading = max(sv_h / max(speed_h[k_fix], 1e-3), ac.sigma_heading_deg * DEG)
+        info["heading_source"] = "kinematic (GNSS course)"
+    else:
+        heading, sig_heading = 0.0, np.pi
+        info["heading_source"] = "unknown (0, sigma 180 deg)"
+    return heading, sig_heading
+
+
+def _config_overrides(ac, roll_a: float, pitch_a: float, bg: np.ndarray, ba: np.ndarray, info: dict):
+    """Roll, pitch [rad] and the biases (3,) [rad/s], [m/s²] with the values ``alignment`` gives replacing the
+    estimated ones (recorded in ``info``)."""
+    if ac.roll_deg is not None:
+        roll_a = ac.roll_deg * DEG
+        info["tilt_source"] += "; roll from config"
+    if ac.pitch_deg is not None:
+        pitch_a = ac.pitch_deg * DEG
+        info["tilt_source"] += "; pitch from config"
+    if len(ac.gyro_bias_radps) == 3:
+        bg = np.array(ac.gyro_bias_radps, float)
+        info["gyro_bias_source"] = "config"
+    if len(ac.acc_bias_mps2) == 3:
+        ba = np.array(ac.acc_bias_mps2, float)
+        info["acc_bias_source"] = "config"
+    return roll_a, pitch_a, bg, ba
+
+
+def _tilt_sigma(ac, sig_ba: np.ndarray, info: dict) -> float:
+    """Initial roll/pitch sigma [rad]: from the static alignment's correlation with the accelerometer bias
+    (``sig_ba`` (3,) [m/s²]) where it was made and not overridden, else ``alignment.sigma_roll_pitch_deg``."""
+    sig_tilt = ac.sigma_roll_pitch_deg * DEG
+    tb = info.get("tilt_bias_correlated")
+    if tb is not None and ac.roll_deg is None and ac.pitch_deg is None:
+        # marginal of the static tilt: horizontal accelerometer bias / g and the noise of the mean
+        sig_tilt = float(np.hypot(np.max(sig_ba[:2]) / tb["gravity_mps2"], tb["tilt_noise_sigma_rad"]))
+        info["tilt_sigma_source"] = "static: accelerometer turn-on sigma / g and the noise of the mean"
+    else:
+        info.pop("tilt_bias_correlated", None)
+        info["tilt_sigma_source"] = "config sigma_roll_pitch_deg"
+    return sig_tilt
+
+
+def _static_gravity(g, t_s: float, roll: float, pitch: float, lever_b_m: np.ndarray) -> float:
+    """|gravity| [m/s²] of the mechanization's model (J2 + centrifugal) at the IMU during the static period (at
+    the fix nearest ``t_s``: antenna height + down component of R_n_b l, which does not depend on the heading), so
+    that a perfect IMU gives a zero bias."""
+    k_g = int(np.clip(np.searchsorted(g.t_s, t_s), 0, g.n - 1))
+    h_imu = float(g.h_m[k_g]) + float(euler_to_R(roll, pitch, 0.0)[2] @ lever_b_m)
+    return float(np.linalg.norm(gravity_ecef(lla_to_ecef(float(g.lat_rad[k_g]), float(g.lon_rad[k_g]), h_imu))))
+
+
+def _antenna_to_imu(g, v_ned: np.ndarray, k_fix: int, R_n_b: np.ndarray, w_b: np.ndarray, lever_b_m: np.ndarray,
+                    dt_s: float):
+    """(lat [rad], lon [rad], h [m], velocity NED (3,) [m/s]) of the IMU ``dt_s`` after fix ``k_fix``: the
+    antenna's minus the lever arm, v_imu = v_ant − R_n_b (ω_nb_b × l), ``w_b`` the bias-corrected body rate."""
+    w_nb_b = w_b - R_n_b.T @ _omega_ie_ned(float(g.lat_rad[k_fix]))
+    v_ant = v_ned[k_fix] if np.all(np.isfinite(v_ned[k_fix])) else np.zeros(3)
+    v_imu = v_ant - R_n_b @ np.cross(w_nb_b, lever_b_m)
+    R_e_n = R_ecef_ned(g.lat_rad[k_fix], g.lon_rad[k_fix])
+    p_ant = lla_to_ecef(g.lat_rad[k_fix], g.lon_rad[k_fix], g.h_m[k_fix])
+    p_imu = p_ant - R_e_n @ (R_n_b @ lever_b_m) + R_e_n @ v_imu * dt_s
+    lat, lon, h = ecef_to_lla(p_imu)
+    return lat, lon, h, v_imu
+
+
 def align(dataset: Dataset, cfg: Config) -> InitialState:
     """Initial state at the IMU from the data alone (see module docstring); overrides from ``cfg.alignment``."""
     ac = cfg.alignment
@@ -137,32 +272,7 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     in_imu = (g.t_s > t[0] + YAW_WINDOW_S) & (g.t_s <= t[-1])
     if ac.mode == "given" and (ac.roll_deg is None or ac.pitch_deg is None or ac.heading_deg is None):
         raise ConfigError("config key 'alignment.mode': 'given' needs roll_deg, pitch_deg and heading_deg")
-    if ac.t_start_s is not None:
-        cand = np.flatnonzero(in_imu & (g.t_s >= ac.t_start_s - 1e-9))
-        if cand.size == 0:
-            raise ConfigError(f"config key 'alignment.t_start_s': no GNSS fix at or after {ac.t_start_s}")
-        k_fix = int(cand[0])
-        info["alignment_epoch_source"] = "config t_start_s"
-    else:
-        k_fix = -1
-        for k in np.flatnonzero(in_imu & (speed_h > ac.min_speed_mps)):
-            w_sel = (t > g.t_s[k] - YAW_WINDOW_S) & (t <= g.t_s[k])
-            f_m = acc[w_sel].mean(axis=0)
-            down_b = -f_m / np.linalg.norm(f_m)
-            yaw_rate = float(gyro[w_sel].mean(axis=0) @ down_b)
-            if abs(yaw_rate) < ac.max_yaw_rate_radps:
-                k_fix = int(k)
-                info["alignment_yaw_rate_radps"] = yaw_rate
-                break
-        if k_fix < 0:
-            need_heading = ac.heading_deg is None
-            k_fix = int(np.flatnonzero(in_imu)[0]) if in_imu.any() else 0
-            if need_heading:
-                warnings.warn(f"alignment: GNSS speed never exceeds {ac.min_speed_mps} m/s with a low yaw rate; "
-                              "heading unknown (0 deg, sigma 180 deg)", stacklevel=2)
-            info["alignment_epoch_source"] = "first fix (no kinematic heading possible)"
-        else:
-            info["alignment_epoch_source"] = "first fix above min_speed_mps with low yaw rate"
+    k_fix = _alignment_epoch(t, gyro, acc, g, in_imu & (speed_h > ac.min_speed_mps), ac, info)
     t_fix = float(g.t_s[k_fix])
     info["alignment_fix_time_s"] = t_fix
     info["alignment_speed_mps"] = float(speed_h[k_fix])
@@ -170,40 +280,8 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     t_state = float(t[k_imu])
 
     # --- 2. static period ------------------------------------------------------------------------
-    static = None
-    # a fix shows motion when its speed exceeds the ZUPT threshold and three times its own velocity sigma, and the
-    # next fix agrees (a noisy fix at standstill must not end the static period)
-    sv_h = np.where(np.isfinite(g.sigma_vel_ned_mps[:, 0]), g.sigma_vel_ned_mps[:, 0], 0.0)
-    fast = np.isfinite(speed_h) & (speed_h > np.maximum(cfg.aiding.constraints.zupt_gnss_speed_mps, 3.0 * sv_h))
-    fast = fast & np.concatenate([fast[1:], [True]])
-    moving_fix_t = g.t_s[fast]
-    for a, b in reversed(still_runs(t, still)):
-        # end the run before the first GNSS fix that shows motion (a smooth start can look still to the IMU)
-        k_mv = np.searchsorted(moving_fix_t, t[a])
-        if k_mv < moving_fix_t.size:
-            b = min(b, int(np.searchsorted(t, moving_fix_t[k_mv] - 1.0)))
-        if b <= a:
-            continue
-        # the detector's flag at b describes the window ending at b: the static data start one window earlier
-        a0 = int(np.searchsorted(t, t[a] - cfg.aiding.constraints.zupt_window_s))
-        if t[b] <= t_fix and t[b] - t[a0] >= ac.static_min_s and t_fix - t[b] <= MAX_BRIDGE_S:
-            static = (a0, b)
-            break
-    # heading at the alignment epoch
-    if ac.heading_deg is not None:
-        heading = ac.heading_deg * DEG
-        sig_heading = ac.sigma_heading_deg * DEG
-        info["heading_source"] = "config"
-    elif speed_h[k_fix] > ac.min_speed_mps or ac.t_start_s is not None:
-        heading = float(np.arctan2(v_ned[k_fix, 1], v_ned[k_fix, 0]))
-        sv = g.sigma_vel_ned_mps[k_fix, :2]
-        sv_h = float(np.max(sv)) if np.all(np.isfinite(sv)) else cfg.aiding.gnss.vel_sigma_default_mps
-        sig_heading = max(sv_h / max(speed_h[k_fix], 1e-3), ac.sigma_heading_deg * DEG)
-        info["heading_source"] = "kinematic (GNSS course)"
-    else:
-        heading, sig_heading = 0.0, np.pi
-        info["heading_source"] = "unknown (0, sigma 180 deg)"
-
+    static = _static_period(t, still, g, speed_h, t_fix, cfg)
+    heading, sig_heading = _heading(g, v_ned, speed_h, k_fix, cfg, info)  # at the alignment epoch
     bg = np.zeros(3)
     ba = np.zeros(3)
     sig_bg = np.full(3, noise.gyro_turn_on_sigma_radps)
@@ -214,11 +292,7 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
         w_mean = gyro[a:b + 1].mean(axis=0)
         n_s = b + 1 - a
         roll, pitch = _tilt_from_f(f_mean)
-        # gravity of the mechanization's model (J2 + centrifugal) at the IMU (antenna height + down component of
-        # R_n_b l, which does not depend on the heading), so that a perfect IMU gives a zero bias
-        k_g = int(np.clip(np.searchsorted(g.t_s, 0.5 * (t[a] + t[b])), 0, g.n - 1))
-        h_imu = float(g.h_m[k_g]) + float(euler_to_R(roll, pitch, 0.0)[2] @ lever)
-        grav = float(np.linalg.norm(gravity_ecef(lla_to_ecef(float(g.lat_rad[k_g]), float(g.lon_rad[k_g]), h_imu))))
+        grav = _static_gravity(g, 0.5 * (t[a] + t[b]), roll, pitch, lever)
         info["static_period_s"] = (float(t[a]), float(t[b]))
         info["tilt_source"] = "static coarse alignment"
         seg = slice(b + 1, k_imu + 1)
@@ -252,45 +326,20 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
                                "acceleration minus gravity (no static period)")
         info["gyro_bias_source"] = "zero (no static period)"
         info["acc_bias_source"] = "zero (no static period)"
-    if ac.roll_deg is not None:
-        roll_a = ac.roll_deg * DEG
-        info["tilt_source"] += "; roll from config"
-    if ac.pitch_deg is not None:
-        pitch_a = ac.pitch_deg * DEG
-        info["tilt_source"] += "; pitch from config"
-    if len(ac.gyro_bias_radps) == 3:
-        bg = np.array(ac.gyro_bias_radps, float)
-        info["gyro_bias_source"] = "config"
-    if len(ac.acc_bias_mps2) == 3:
-        ba = np.array(ac.acc_bias_mps2, float)
-        info["acc_bias_source"] = "config"
+    roll_a, pitch_a, bg, ba = _config_overrides(ac, roll_a, pitch_a, bg, ba, info)
     R_n_b = euler_to_R(roll_a, pitch_a, heading)
 
     # --- 4. antenna -> IMU, fix time -> IMU sample time ----------------------------------------
     w_sel = (t > t_fix - 0.1) & (t <= t_fix)
     w_b = (gyro[w_sel].mean(axis=0) if w_sel.any() else np.zeros(3)) - bg
-    w_nb_b = w_b - R_n_b.T @ _omega_ie_ned(float(g.lat_rad[k_fix]))
-    v_ant = v_ned[k_fix] if np.all(np.isfinite(v_ned[k_fix])) else np.zeros(3)
-    v_imu = v_ant - R_n_b @ np.cross(w_nb_b, lever)
-    R_e_n = R_ecef_ned(g.lat_rad[k_fix], g.lon_rad[k_fix])
-    p_ant = lla_to_ecef(g.lat_rad[k_fix], g.lon_rad[k_fix], g.h_m[k_fix])
-    p_imu = p_ant - R_e_n @ (R_n_b @ lever) + R_e_n @ v_imu * (t_state - t_fix)
-    lat, lon, h = ecef_to_lla(p_imu)
+    lat, lon, h, v_imu = _antenna_to_imu(g, v_ned, k_fix, R_n_b, w_b, lever, t_state - t_fix)
     info["state_time_s"] = t_state
     info["roll_pitch_heading_deg"] = [float(roll_a / DEG), float(pitch_a / DEG), float(heading / DEG)]
     info["gyro_bias_deg_per_h"] = (bg / (DEG / 3600.0)).tolist()
     info["acc_bias_mg"] = (ba / 9.80665e-3).tolist()
 
     sig_pos = np.maximum(ac.sigma_pos_m, g.sigma_ned_m[k_fix])
-    sig_tilt = ac.sigma_roll_pitch_deg * DEG
-    tb = info.get("tilt_bias_correlated")
-    if tb is not None and ac.roll_deg is None and ac.pitch_deg is None:
-        # marginal of the static tilt: horizontal accelerometer bias / g and the noise of the mean
-        sig_tilt = float(np.hypot(np.max(sig_ba[:2]) / tb["gravity_mps2"], tb["tilt_noise_sigma_rad"]))
-        info["tilt_sigma_source"] = "static: accelerometer turn-on sigma / g and the noise of the mean"
-    else:
-        info.pop("tilt_bias_correlated", None)
-        info["tilt_sigma_source"] = "config sigma_roll_pitch_deg"
+    sig_tilt = _tilt_sigma(ac, sig_ba, info)
     sig_att = np.array([sig_tilt, sig_tilt, sig_heading])
     info["sigma_heading_deg"] = float(sig_heading / DEG)
     return InitialState(t_s=t_state, lat_rad=float(lat), lon_rad=float(lon), h_m=float(h), vel_ned_mps=v_imu,

@@ -22,7 +22,7 @@ bearing accuracies and a vertical accuracy). The thesis turned that into an e-fr
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Callable, Literal
 
 import numpy as np
 import pandas as pd
@@ -153,6 +153,48 @@ def fix_error_correlation(t_s, ned_h_m, vel_h_mps, sigma_vel_axis_mps: float, ma
     return FixErrorCorrelation(tau, f, k, n, max_lag_s, True, float(np.sqrt(s_w2)), float(np.sqrt(s_m2)))
 
 
+def _reported_course(df: pd.DataFrame, course: str, speed: np.ndarray, min_speed_mps: float,
+                     source: str) -> tuple[np.ndarray, np.ndarray]:
+    """(reported course (n,) [rad], NaN where absent; which fixes use it) for the ``course`` rule of
+    :func:`phone_fixes_to_gnss`."""
+    n = len(df)
+    rep_c = df[S.COURSE].to_numpy(float) * DEG if S.COURSE in df.columns else np.full(n, np.nan)
+    if course == "made_good":
+        use_rep = np.zeros(n, bool)
+    elif course == "reported":
+        if S.COURSE not in df.columns:
+            raise S.InputError("course='reported' needs a course_deg column", source, S.COURSE)
+        use_rep = np.isfinite(rep_c)
+    elif course == "auto":
+        use_rep = np.isfinite(rep_c) & (speed >= min_speed_mps)
+    else:
+        raise ValueError(f"course must be 'auto', 'made_good' or 'reported', got {course!r}")
+    return rep_c, use_rep
+
+
+def _position_sigmas(model: str, hacc: np.ndarray, c: np.ndarray, min_split_fraction: float,
+                     correlation: Callable[[], FixErrorCorrelation]):
+    """(σ_N, σ_E (n,) [m], the fitted correlation or None) of position-sigma ``model`` (module docstring) from the
+    accuracy radius ``hacc`` (n,) [m] and the course ``c`` (n,) [rad]; ``correlation()`` fits the fixes' error
+    correlation (only the ``correlated`` and ``white_part`` models need it)."""
+    sig_h_axis = hacc / R68_PER_SIGMA
+    if model == "thesis":
+        floor = min_split_fraction * hacc
+        return np.maximum(hacc * np.abs(np.cos(c)), floor), np.maximum(hacc * np.abs(np.sin(c)), floor), None
+    if model == "isotropic":
+        return sig_h_axis, sig_h_axis, None
+    if model in ("correlated", "white_part"):
+        corr = correlation()
+        if model == "correlated":
+            return sig_h_axis * corr.sigma_factor, sig_h_axis * corr.sigma_factor, corr
+        # the white remainder of the isotropic per-fix variance: σ² (1 − f) (the Gauss-Markov part is modelled
+        # by the backend's correlated GNSS-error states)
+        f_corr = corr.correlated_fraction if corr.ok else 0.0
+        return sig_h_axis * np.sqrt(1.0 - f_corr), sig_h_axis * np.sqrt(1.0 - f_corr), corr
+    raise ValueError("pos_sigma_model must be 'thesis', 'isotropic', 'correlated' or 'white_part', got "
+                     f"{model!r}")
+
+
 def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good", "reported"] = "auto",
                         pos_sigma_model: Literal["thesis", "isotropic", "correlated", "white_part"] = "thesis",
                         min_speed_mps: float = 0.5,
@@ -207,17 +249,7 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
     sig_perp = np.sqrt(sig_h_axis[ia] ** 2 + sig_h_axis[ib] ** 2)
     sig_c_made = np.where(dist > 0, sig_perp / np.maximum(dist, 1e-9), np.inf)
 
-    rep_c = df[S.COURSE].to_numpy(float) * DEG if S.COURSE in df.columns else np.full(n, np.nan)
-    if course == "made_good":
-        use_rep = np.zeros(n, bool)
-    elif course == "reported":
-        if S.COURSE not in df.columns:
-            raise S.InputError("course='reported' needs a course_deg column", source, S.COURSE)
-        use_rep = np.isfinite(rep_c)
-    elif course == "auto":
-        use_rep = np.isfinite(rep_c) & (speed >= min_speed_mps)
-    else:
-        raise ValueError(f"course must be 'auto', 'made_good' or 'reported', got {course!r}")
+    rep_c, use_rep = _reported_course(df, course, speed, min_speed_mps, source)
     c = np.where(use_rep, rep_c, c_made)
     sig_c = sig_c_made.copy()
     has_rep_sc = np.zeros(n, bool)
@@ -248,25 +280,10 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
     # covariance propagation of v = s [cos c, sin c]
     s_vn = np.sqrt(cc**2 * sig_s**2 + speed**2 * sc**2 * sig_c**2)
     s_ve = np.sqrt(sc**2 * sig_s**2 + speed**2 * cc**2 * sig_c**2)
-    if pos_sigma_model == "thesis":
-        floor = min_split_fraction * hacc
-        s_n = np.maximum(hacc * np.abs(cc), floor)
-        s_e = np.maximum(hacc * np.abs(sc), floor)
-    elif pos_sigma_model == "isotropic":
-        s_n = s_e = sig_h_axis
-    elif pos_sigma_model in ("correlated", "white_part"):
-        sig_v_axis = float(np.median(np.hypot(s_vn, s_ve)) / np.sqrt(2.0))
-        corr = fix_error_correlation(t, ned[:, :2], np.column_stack([v_n, v_e]), sig_v_axis)
-        if pos_sigma_model == "correlated":
-            s_n = s_e = sig_h_axis * corr.sigma_factor
-        else:
-            # the white remainder of the isotropic per-fix variance: σ² (1 − f) (the Gauss-Markov part is modelled
-            # by the backend's correlated GNSS-error states)
-            f_corr = corr.correlated_fraction if corr.ok else 0.0
-            s_n = s_e = sig_h_axis * np.sqrt(1.0 - f_corr)
-    else:
-        raise ValueError("pos_sigma_model must be 'thesis', 'isotropic', 'correlated' or 'white_part', got "
-                         f"{pos_sigma_model!r}")
+    sig_v_axis = float(np.median(np.hypot(s_vn, s_ve)) / np.sqrt(2.0))
+    s_n, s_e, corr = _position_sigmas(pos_sigma_model, hacc, c, min_split_fraction,
+                                      lambda: fix_error_correlation(t, ned[:, :2], np.column_stack([v_n, v_e]),
+                                                                    sig_v_axis))
     s_u = VERTICAL_FACTOR * hacc
     if VACC in df.columns:
         va = df[VACC].to_numpy(float)
@@ -284,5 +301,5 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
     out = S.validate_gnss(out, source)
     rep = PhoneGnssReport({"made_good": int(np.sum(~use_rep)), "reported": int(np.sum(use_rep))}, pos_sigma_model,
                           float(np.median(np.hypot(s_vn, s_ve))), int(np.sum(low)), sigma_speed_est,
-                          corr if pos_sigma_model in ("correlated", "white_part") else None)
+                          corr)
     return out, rep
