@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from common import md_table  # noqa: E402
 from test_faults import T0_S, errors_h, gnss_pos_rejections, make_drive, reinit_count, run_backend  # noqa: E402
 
+from fgnav.backends import NAVIGATION_BACKENDS  # noqa: E402
 from fgnav.sim import faults as F  # noqa: E402
 
 
@@ -53,7 +54,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--blocks", type=int, default=30)
     ap.add_argument("--seed", type=int, default=5)
-    ap.add_argument("--backends", default="ekf,ekf-rts,isam2,batch")
+    ap.add_argument("--backends", default=",".join(NAVIGATION_BACKENDS))
     ap.add_argument("--only", default="", help="run only the faults whose name contains this text (and 'none')")
     args = ap.parse_args()
     drive = make_drive(args.blocks, args.seed)

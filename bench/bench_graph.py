@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
+from fgnav.backends import NAVIGATION_BACKENDS  # noqa: E402
 from fgnav.config import Config  # noqa: E402
 
 DATASETS = ["hguide-hill", "hguide-hill-outage", "nagoya-ln200", "nagoya-motox"]
@@ -77,14 +78,16 @@ def _child(backend: str, data_path: str, nhc_factor: str, smoother: str, output:
         warnings.simplefilter("ignore")
         sol = (run_isam2 if backend == "isam2" else run_batch)(data, cfg, progress=False)
     wall = time.perf_counter() - tic
-    info = sol.info
+    run = sol.run_info
+    info, lat = run.extra, run.timing.latency   # typed fields, and the graph's own detail
     out = {"backend": backend, "wall_s": wall, "duration_s": data.duration_s,
-           "causal_s": info.get("causal_wall_time_s"), "smoothing_s": info.get("smoothing_wall_time_s"),
+           "causal_s": run.timing.causal_wall_time_s, "smoothing_s": info.get("smoothing_wall_time_s"),
            "causal_cpu_s": info.get("causal_cpu_time_s"), "smoothing_cpu_s": info.get("smoothing_cpu_time_s"),
            "batch_cpu_s": info.get("batch_cpu_time_s"), "wall_cpu_s": time.process_time() - cpu0,
            "batch_lm_s": info.get("batch_wall_time_s"), "n_keyframes": info["n_keyframes"],
            "n_factors": info["n_factors"], "latency_solver_ms": info.get("latency_solver_ms"),
-           "latency_epoch_ms": info.get("latency_epoch_ms"), "latency_cpu_ms": info.get("latency_solver_cpu_ms"), "blocks": info.get("latency_blocks"),
+           "latency_epoch_ms": None if lat is None else {"p50": lat.p50_ms, "p95": lat.p95_ms, "max": lat.max_ms},
+           "latency_cpu_ms": info.get("latency_solver_cpu_ms"), "blocks": info.get("latency_blocks"),
            "maxrss_before_mb": rss0, "maxrss_mb": _maxrss_mb(), "factor_counts": info.get("factor_counts"),
            "n_rows": len(sol.traj), "n_rows_smoothed": len(sol.smoothed.traj) if sol.smoothed is not None else 0}
     print("RESULT " + json.dumps(out))
@@ -253,7 +256,7 @@ def bench_urban(names: list[str], overrides: dict, seeds: list[int] | None = Non
             dcfg = replace(dcfg, options={**dict(dcfg.options), "seed": seed})
         raw = load_dataset(dcfg)
         floor_done = False
-        for be in ("ekf", "ekf-rts", "isam2", "batch"):
+        for be in NAVIGATION_BACKENDS:
             cfg = replace(get_config(name, be), dataset=dcfg)
             for k, v in overrides.items():
                 cfg = _override(cfg, k, v)

@@ -35,6 +35,7 @@ import common  # noqa: F401  (puts the repository on sys.path)
 from common import md_table
 
 from fgnav import schema as S
+from fgnav.backends import NAVIGATION_BACKENDS, SMOOTHER_BACKENDS
 from fgnav.config import ConfigError
 from fgnav.constants import DEG
 from fgnav.evaluation.errors import interpolate_truth
@@ -44,8 +45,8 @@ from fgnav.evaluation import evaluate
 from fgnav.pipeline import get_config, run
 
 SETS = ("hguide-motox", "nagoya-motox")
-BACKENDS = ("ekf", "ekf-rts", "isam2", "batch")
-SMOOTHERS = {"ekf-rts", "batch", "isam2 (smoothed)"}
+BACKENDS = NAVIGATION_BACKENDS
+SMOOTHERS = {*SMOOTHER_BACKENDS, "isam2 (smoothed)"}
 #: issue 6 targets [deg, m]; None = no target
 TARGETS = {
     "hguide-motox": {"heading_smoother": 3.0, "heading_filter": 5.0, "roll": 1.0, "pitch": 1.0, "horizontal": 2.0},

@@ -42,7 +42,9 @@ import numpy as np
 
 from common import ROOT, md_table, peak_rss_mb
 
-BACKENDS = ("gnss", "ekf", "ekf-rts", "isam2", "batch")
+from fgnav.backends import BACKEND_NAMES, ONLINE_BACKENDS
+
+BACKENDS = BACKEND_NAMES
 CACHE = ROOT / "bench" / "results" / "cache"
 BLOCK_S = 600.0
 #: child processes that run longer than this are stopped [s]
@@ -139,11 +141,14 @@ def child(backend: str, cache: Path, minutes_list: list[float], repeats: int, re
         out["growth"].append({"minutes": minutes, "data_s": d.duration_s, "wall_s": times, "median_s": med,
                               "x_real_time": d.duration_s / med, "rows": len(sol.traj)})
         if minutes == max(minutes_list) and backend == "isam2":
-            out["latency_blocks_solver"] = sol.info.get("latency_blocks")
-            out["latency_solver_ms"] = sol.info.get("latency_solver_ms")
-            out["latency_epoch_ms"] = sol.info.get("latency_epoch_ms")
+            run = sol.run_info
+            lat = run.timing.latency
+            out["latency_blocks_solver"] = run.extra.get("latency_blocks")
+            out["latency_solver_ms"] = run.extra.get("latency_solver_ms")
+            out["latency_epoch_ms"] = (None if lat is None else
+                                       {"p50": lat.p50_ms, "p95": lat.p95_ms, "max": lat.max_ms})
     out["peak_rss_mb"] = peak_rss_mb()
-    if replay_latency and backend in ("isam2", "ekf"):
+    if replay_latency and backend in ONLINE_BACKENDS:
         from fgnav.replay import LatencyModel, replay
 
         d = _prefix(data, max(minutes_list))
@@ -270,7 +275,7 @@ def main(argv=None) -> int:
     results = []
     for b in [x.strip() for x in a.backends.split(",") if x.strip()]:
         t1 = time.perf_counter()
-        r = run_child(b, cache, minutes_list, repeats, replay_latency=b in ("isam2", "ekf"))
+        r = run_child(b, cache, minutes_list, repeats, replay_latency=b in ONLINE_BACKENDS)
         print(f"{b}: {r['status']} ({time.perf_counter() - t1:.0f} s)", file=sys.stderr)
         results.append(r)
     text = report(results, minutes, minutes_list, repeats, gen_info)

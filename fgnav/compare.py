@@ -3,8 +3,8 @@
 The data are loaded and prepared once; each backend runs on them in turn (a progress bar each). Rows of the report:
 one per backend and, for ``isam2``, a second row ``isam2 (smoothed)`` from :attr:`fgnav.types.Solution.smoothed`
 (filter against smoother is the point of the comparison). The raw-GNSS row (``gnss``) is evaluated at the antenna
-as in :func:`fgnav.evaluation.raw_gnss.evaluate_raw_gnss` — with the dataset's lever arm or, when the dataset does not know
-it, the lever arm estimated by the first backend that reports ``lever_arm_estimated_b_m`` — and over the
+as in :func:`fgnav.evaluation.raw_gnss.evaluate_raw_gnss` — with the dataset's lever arm or, when the dataset does
+not know it, the lever arm estimated by the first backend that reports one (``run_info.installation``) — and over the
 navigation backends' span (from the first navigation row's first epoch; its ``converged`` section starts where
 that row's does), so that every row of a table covers the same epochs.
 

@@ -22,9 +22,10 @@ import numpy as np
 #: ``Solution.info["point"]`` of a solution at the IMU (every backend but the raw-fixes baseline)
 POINT_IMU = "imu"
 
-#: info keys converted into typed fields (everything else goes to ``extra``)
+#: info keys converted into typed fields (everything else goes to ``extra``, including the raw counters
+#: ``update_counts`` / ``factor_counts`` that :class:`Counts` summarises)
 _TYPED_KEYS = frozenset({
-    "update_counts", "rejected_counts", "downweighted_counts", "factor_counts", "causal_wall_time_s",
+    "rejected_counts", "downweighted_counts", "causal_wall_time_s",
     "forward_wall_time_s", "epoch_latency_s", "latency_epoch_ms", "alignment", "estimated_installation",
     "lever_arm_estimated_b_m", "lever_arm_sigma_b_m", "lever_arm_smoothed_b_m", "mounting_estimated_rpy_deg",
     "mounting_sigma_deg", "nhc_point_estimated_b_m", "nhc_point_sigma_b_m", "reinitialisations", "divergences",

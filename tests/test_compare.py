@@ -201,7 +201,7 @@ def test_raw_gnss_row_is_at_the_antenna_with_the_estimated_lever_arm_over_the_na
     ekf = result.solutions["ekf"]
     assert g["reference_point"] == "antenna"
     assert g["lever_arm_source"] == "estimated by ekf"
-    np.testing.assert_allclose(g["lever_arm_b_m"], ekf.info["lever_arm_estimated_b_m"], rtol=0, atol=0)
+    np.testing.assert_allclose(g["lever_arm_b_m"], ekf.run_info.installation.lever_arm_b_m, rtol=0, atol=0)
     t_nav0 = float(ekf.traj[S.T].iloc[0])
     assert g["errors"]["all"]["t_start_s"] >= t_nav0
     assert g["sections"]["converged"] == result.metrics["ekf"]["sections"]["converged"]
@@ -221,7 +221,8 @@ def test_timing_covers_every_row(result):
         assert t["x_real_time"] == pytest.approx(dur / t["wall_time_s"], rel=RTOL_TIMING)
     isam2 = result.solutions["isam2"]
     assert result.timing["isam2"]["mode"] == "causal"
-    assert result.timing["isam2"]["wall_time_s"] == pytest.approx(isam2.info["causal_wall_time_s"], rel=RTOL_TIMING)
+    assert result.timing["isam2"]["wall_time_s"] == pytest.approx(isam2.run_info.timing.causal_wall_time_s,
+                                                                     rel=RTOL_TIMING)
     assert result.timing["isam2-smoothed"]["wall_time_s"] == pytest.approx(isam2.wall_time_s, rel=RTOL_TIMING)
     lat = result.timing["isam2"]
     assert 0 < lat["latency_p50_ms"] <= lat["latency_p95_ms"] <= lat["latency_max_ms"]

@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from fgnav import schema as S
-from fgnav.backends import get_backend
+from fgnav.backends import NAVIGATION_BACKENDS, get_backend
 from fgnav.config import Config, replace
 from fgnav.constants import DEG, STANDARD_GRAVITY_MPS2
 from fgnav.frames import R_ned_ecef, lla_to_ecef
@@ -36,7 +36,7 @@ from fgnav.sim import imu as simi
 from fgnav.sim import trajectory as simt
 from fgnav.types import Dataset
 
-BACKENDS = ["ekf", "ekf-rts", "isam2", "batch"]
+BACKENDS = list(NAVIGATION_BACKENDS)  # the catalogue: every backend but the raw fixes
 T0_S = 1000.0
 ANCHOR = (51.0 * DEG, -114.0 * DEG, 1100.0)
 LEVER_B_M = np.array([0.5, 0.0, -1.2])
@@ -172,10 +172,8 @@ def _position_difference_h(a, b) -> float:
 
 
 def gnss_pos_rejections(sol) -> int:
-    """Rejected GNSS positions (EKF: ``info["rejected_counts"]``, graph: ``info["factor_counts"]`` gated)."""
-    if "rejected_counts" in sol.info:
-        return int(sol.info["rejected_counts"].get("gnss_pos", 0))
-    return int(sol.info.get("factor_counts", {}).get("gnss_pos_gated", 0))
+    """Rejected GNSS positions (one name for every backend: ``run_info.counts.rejected``)."""
+    return sol.run_info.counts.rejected.get("gnss_pos", 0)
 
 
 #: a row still marked valid during a lockout has drifted free-inertially for at most ~11 fixes (the gate gives up
@@ -196,8 +194,8 @@ def assert_garbage_marked_invalid(drive: Drive, run: Run, backend: str) -> None:
 
 
 def reinit_count(sol) -> int:
-    """Re-initialisations after a detected divergence (contract: ``info["reinitialisations"]``, an int)."""
-    return int(sol.info.get("reinitialisations", 0))
+    """Re-initialisations after a detected divergence (``run_info.reinitialisations``)."""
+    return sol.run_info.reinitialisations
 
 
 def xfail(reason: str, strict: bool = True):

@@ -16,7 +16,7 @@ import pytest
 from scipy.signal import lfilter
 
 from fgnav import schema as S
-from fgnav.backends import get_backend
+from fgnav.backends import SMOOTHER_BACKENDS, get_backend
 from fgnav.backends.ekf import filter_and_smoother
 from fgnav.config import Config, ConfigError
 from fgnav.constants import DEG
@@ -143,7 +143,7 @@ def test_gauss_markov_propagation_is_exact_and_stationary():
     np.testing.assert_allclose(Phi[sl, sl], phi * np.eye(3), atol=1e-15)
 
 
-@pytest.mark.parametrize("backend", ["ekf-rts", "batch"])
+@pytest.mark.parametrize("backend", SMOOTHER_BACKENDS)
 def test_modelling_the_correlated_error_lowers_the_smoothed_error(results, backend):
     from scipy.stats import t as student_t
     d = results[backend, False] ** 2 - results[backend, True] ** 2          # per-drive MSE difference [m²]

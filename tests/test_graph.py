@@ -12,6 +12,7 @@ from scipy.stats import chi2
 from fgnav import schema as S
 from fgnav.backends.graph import (GraphNavigator, GraphSolverError, _with_recovery, gnss_velocity_lever_factor,
                                   nhc_installation_factor, nhc_sqrt_information, run_batch, run_isam2)
+from fgnav.backends import ONLINE_BACKENDS
 from fgnav.config import Config, ConfigError, ImuNoiseConfig, config_from_dict
 from fgnav.rotations import euler_to_R
 from test_graph_sim import TACTICAL, simulate_drive, truth_errors, truth_initial_state
@@ -468,7 +469,7 @@ def test_full_gnss_covariance_is_built_from_the_rtklib_columns():
     assert gnss_table(simulate_drive(duration_s=30.0, seed=3), cfg).cov_ned_m2 is None   # no RTKLIB columns
 
 
-@pytest.mark.parametrize("backend", ["isam2", "ekf"])
+@pytest.mark.parametrize("backend", ONLINE_BACKENDS)
 def test_full_gnss_covariance_improves_position_with_correlated_fixes(backend):
     """Fixes with strongly correlated north/east errors (ρ = 0.9, σ = 3 m): the error along the north-east
     anti-diagonal has σ √(1 − ρ) ≈ 0.95 m, which only the full covariance exploits — in both backends, through

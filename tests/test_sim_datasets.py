@@ -24,7 +24,8 @@ HAVE_ONAVDATA = importlib.util.find_spec("onavdata") is not None
 
 def _bench_generate():
     """``generate`` of ``bench/generate_sets.py`` (a bench tool, not part of the package)."""
-    spec = importlib.util.spec_from_file_location("bench_generate_sets", REPO_CONFIGS.parent / "bench" / "generate_sets.py")
+    path = REPO_CONFIGS.parent / "bench" / "generate_sets.py"
+    spec = importlib.util.spec_from_file_location("bench_generate_sets", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module.generate

@@ -2,8 +2,8 @@
 as valid numbers.
 
 The schema validators (:func:`fgnav.schema.validate_imu`, ``validate_gnss``, ``validate_truth``) call the
-single-stream checks (defined in :mod:`fgnav.schema`, re-exported here) after their own checks (columns, numbers, time order); :func:`check_imu_gnss`
-cross-checks the two streams of one dataset. Each check either passes, repairs with an
+single-stream checks (defined in :mod:`fgnav.schema`, re-exported here) after their own checks (columns, numbers,
+time order); :func:`check_imu_gnss` cross-checks the two streams of one dataset. Each check either passes, repairs with an
 :class:`~fgnav.schema.InputWarning` (only where the repair is exact and the evidence unambiguous), or raises an
 :class:`~fgnav.schema.InputError` naming the file, the column and, where one row is at fault, the row.
 

@@ -153,6 +153,24 @@ def fix_error_correlation(t_s, ned_h_m, vel_h_mps, sigma_vel_axis_mps: float, ma
     return FixErrorCorrelation(tau, f, k, n, max_lag_s, True, float(np.sqrt(s_w2)), float(np.sqrt(s_m2)))
 
 
+def _course_made_good(t: np.ndarray, ned: np.ndarray, hacc: np.ndarray):
+    """Course made good from position differences (thesis): the differencing pairs ``ia``, ``ib`` (central
+    (k-1, k+1), one-sided at the ends), their Δt [s], the course [rad], the sigma across the track of the
+    difference [m] and the course sigma [rad] (inf where the fixes coincide). ``ned`` (n, 3) [m], ``hacc`` (n,) [m]."""
+    n = t.size
+    ia = np.concatenate([[0], np.arange(0, n - 2), [n - 2]])
+    ib = np.concatenate([[1], np.arange(2, n), [n - 1]])
+    dN = ned[ib, 0] - ned[ia, 0]
+    dE = ned[ib, 1] - ned[ia, 1]
+    dt = t[ib] - t[ia]
+    dist = np.hypot(dN, dE)
+    c_made = np.arctan2(dE, dN)
+    sig_h_axis = hacc / R68_PER_SIGMA
+    sig_perp = np.sqrt(sig_h_axis[ia] ** 2 + sig_h_axis[ib] ** 2)
+    sig_c_made = np.where(dist > 0, sig_perp / np.maximum(dist, 1e-9), np.inf)
+    return ia, ib, dt, c_made, sig_perp, sig_c_made
+
+
 def _reported_course(df: pd.DataFrame, course: str, speed: np.ndarray, min_speed_mps: float,
                      source: str) -> tuple[np.ndarray, np.ndarray]:
     """(reported course (n,) [rad], NaN where absent; which fixes use it) for the ``course`` rule of
@@ -237,17 +255,7 @@ def phone_fixes_to_gnss(fixes: pd.DataFrame, course: Literal["auto", "made_good"
     if n < 2:
         raise S.InputError("need at least 2 fixes for a course made good", source, S.T)
     ned = lla_to_ned(lat, lon, h, (lat[0], lon[0], h[0]))
-    # differencing pairs: central (k-1, k+1), one-sided at the ends
-    ia = np.concatenate([[0], np.arange(0, n - 2), [n - 2]])
-    ib = np.concatenate([[1], np.arange(2, n), [n - 1]])
-    dN = ned[ib, 0] - ned[ia, 0]
-    dE = ned[ib, 1] - ned[ia, 1]
-    dt = t[ib] - t[ia]
-    dist = np.hypot(dN, dE)
-    c_made = np.arctan2(dE, dN)
-    sig_h_axis = hacc / R68_PER_SIGMA
-    sig_perp = np.sqrt(sig_h_axis[ia] ** 2 + sig_h_axis[ib] ** 2)
-    sig_c_made = np.where(dist > 0, sig_perp / np.maximum(dist, 1e-9), np.inf)
+    ia, ib, dt, c_made, sig_perp, sig_c_made = _course_made_good(t, ned, hacc)
 
     rep_c, use_rep = _reported_course(df, course, speed, min_speed_mps, source)
     c = np.where(use_rep, rep_c, c_made)
