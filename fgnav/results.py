@@ -19,8 +19,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-#: ``Solution.info["point"]`` of a solution at the IMU (every backend but the raw-fixes baseline)
-POINT_IMU = "imu"
+#: ``Solution.info["point"]``: the point a trajectory describes (the IMU; the antenna for the raw fixes)
+POINT_IMU, POINT_ANTENNA = "imu", "antenna"
 
 #: info keys converted into typed fields (everything else goes to ``extra``, including the raw counters
 #: ``update_counts`` / ``factor_counts`` that :class:`Counts` summarises)
@@ -248,4 +248,4 @@ class RunInfo:
         return d
 
 
-__all__ = ["POINT_IMU", "AlignmentSummary", "Counts", "Divergence", "Installation", "Latency", "RunInfo", "Timing"]
+__all__ = ["POINT_ANTENNA", "POINT_IMU", "AlignmentSummary", "Counts", "Divergence", "Installation", "Latency", "RunInfo", "Timing"]

@@ -3,8 +3,8 @@ re-run never silently overwrites earlier results.
 
 The runs are real ``fgnav run`` processes on the HGuide stoplight drive (onavdata). Backends that poll
 :func:`fgnav.runctl.stop_requested` are needed to stop midway; the test registers a slow test-only backend in the
-child process (``fgnav.backends._REGISTRY["ekf"]``) that emits the GNSS fixes one by one and polls the flag, so the
-mechanism itself (signal -> flag -> partial solution -> pipeline -> files) is what is tested.
+child process (the catalogue's ``ekf`` entry, :func:`fgnav.backends.backend_entry`, pointed at it) that emits the
+GNSS fixes one by one and polls the flag, so the mechanism itself (signal -> flag -> partial solution -> pipeline -> files) is what is tested.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ ROWS_BEFORE_SIGNAL = 5
 TIMEOUT_S = 60.0
 
 BACKEND = '''
-import os, sys, time
+import dataclasses, os, sys, time
 import numpy as np
 import pandas as pd
 import fgnav.backends as B
@@ -62,7 +62,7 @@ def run(data, cfg, progress=True):
     return Solution("ekf", traj, alignment_time_s=t0, info={{"partial": n < len(g), "n_fixes_total": len(g)}})
 
 
-B._REGISTRY["ekf"] = "__main__:run"
+B._BY_NAME["ekf"] = dataclasses.replace(B.backend_entry("ekf"), target="__main__:run")
 from fgnav.cli import main
 sys.exit(main(sys.argv[1:]))
 '''.format(rows=ROWS_BEFORE_SIGNAL, step=STEP_S)

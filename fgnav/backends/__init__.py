@@ -16,7 +16,7 @@ import importlib
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # type hints only: at run time this module imports nothing from fgnav
     from ..config import Config
     from ..types import Dataset, Solution
 

@@ -39,6 +39,7 @@ from ..rotations import (
     quat_to_R,
     wrap_180,
 )
+from ..results import POINT_ANTENNA, POINT_IMU  # the evaluation points
 from ..types import Solution
 
 DEG = np.pi / 180.0
@@ -55,9 +56,6 @@ REF_COLUMNS = ["ref_lat_deg", "ref_lon_deg", "ref_h_m", "ref_heading_deg", "sol_
 
 #: default largest truth gap interpolated across: this multiple of the truth's median Δt
 TRUTH_GAP_FACTOR = 5.0
-
-#: evaluation points
-POINT_IMU, POINT_ANTENNA = "imu", "antenna"
 
 
 class EvaluationWarning(UserWarning):

@@ -35,7 +35,6 @@ from ..util import json_clean, write_json
 from .errors import (
     ATT_ERR,
     ERROR_COLUMNS,
-    POINT_IMU,
     POS_ERR,
     SIGMA_OF,
     VEL_ERR,

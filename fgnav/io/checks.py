@@ -48,7 +48,7 @@ import numpy as np
 import pandas as pd
 
 from .. import schema as S
-from ..constants import STANDARD_GRAVITY_MPS2, WGS84_A_M
+from ..constants import WGS84_A_M
 from ..schema import InputError, InputWarning
 from ..schema import (  # the single-stream checks live beside the validators that run them (no import cycle)
     MIN_ROWS_STATS, ACC_MEDIAN_MIN_MPS2, ACC_MEDIAN_MAX_MPS2, ACC_MEDIAN_G_MIN,
