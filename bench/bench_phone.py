@@ -17,8 +17,8 @@ biases against the simulated ones, noise densities, clock offset, magnetometer v
 With ``--seeds 1,2,3`` every set is rebuilt with each dataset seed (``dataset.options.seed``: other IMU-error and
 fix-error draws, same configuration): the over-fitting guard of issue 6, one row per set × seed × backend.
 
-Run: ``python bench/bench_phone.py [set ...] [--backends ekf,ekf-rts,isam2,batch] [--seeds 1,2,3]`` (needs
-``../shared``).
+Run: ``python bench/bench_phone.py [set ...] [--backends ekf,ekf-rts,isam2,batch] [--seeds 1,2,3]`` (the Nagoya
+set reads ``data/nagoya_urban``).
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@
 - phone-style velocities: the RTK fixes degraded to phone fixes (hacc = 3 m noise, 1 Hz), velocity via the thesis's
   course made good × speed, compared with the RTK velocity.
 
-Run: ``python bench/bench_preprocess.py`` (needs ``../shared/data/rtklib_car``).
+Run: ``python bench/bench_preprocess.py`` (reads ``data/rtklib_car``).
 """
 
 from __future__ import annotations
@@ -20,13 +20,13 @@ import numpy as np
 
 from fgnav import schema as S
 from fgnav.constants import DEG
-from fgnav.datasets import shared_dir
+from fgnav.datasets import data_dir
 from fgnav.io import rtklib_car
 from fgnav.preprocess import phone_gnss, static_calibration, timebase, wavelet
 
 
 def main() -> int:
-    folder = shared_dir() / "data" / "rtklib_car"
+    folder = data_dir() / "rtklib_car"
     if not folder.is_dir():
         print(f"skip: {folder} not found")
         return 0

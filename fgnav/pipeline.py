@@ -26,8 +26,8 @@ from .types import Dataset, Solution
 
 log = logging.getLogger(__name__)
 
-#: the folder of the configs shipped with the repository
-REPO_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+#: the configs shipped with the package (package data; the repository's top-level configs/ points here)
+REPO_CONFIGS = Path(__file__).resolve().parent / "configs"
 DEFAULT_DATASET = "hguide-hill"
 
 

@@ -1,17 +1,15 @@
-"""Shared fixtures. ``shared``: the ``../shared`` data folder (``$FGNAV_SHARED`` overrides); tests that need it
-skip, with the reason, only when the folder is absent."""
+"""Shared fixtures. ``data``: the folder of the real drives shipped with the package (``data/`` of the repository,
+``fgnav/data`` when installed; ``$FGNAV_DATA`` overrides). The drives are part of the repository, so no test skips
+for want of them."""
 
 from __future__ import annotations
 
 import pytest
 
-from fgnav.datasets import shared_dir
+from fgnav.datasets import data_dir
 
 
 @pytest.fixture(scope="session")
-def shared():
-    """Path of the shared data folder; skips the test when it is absent."""
-    path = shared_dir()
-    if not (path / "data").is_dir():
-        pytest.skip(f"shared data folder {path}/data is absent (set FGNAV_SHARED)")
-    return path
+def data():
+    """Path of the data folder (holds ``rtklib_car/`` and ``nagoya_urban/``)."""
+    return data_dir()

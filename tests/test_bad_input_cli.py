@@ -3,7 +3,7 @@
 
 Three cases run ``python -m fgnav`` as a real process (exit status, stderr, no traceback); the rest call
 :func:`fgnav.cli.main` in this process (same code path, no interpreter start-up per case). The data are KF-GINS
-files written from the rtklib_car drive (../shared) and then corrupted, in tmp_path.
+files written from the rtklib_car drive (data/) and then corrupted, in tmp_path.
 """
 
 from __future__ import annotations
@@ -27,13 +27,13 @@ DEG_PER_RAD = 180.0 / np.pi
 
 
 @pytest.fixture(scope="module")
-def drive(shared, tmp_path_factory):
+def drive(data, tmp_path_factory):
     """KF-GINS IMU/GNSS files of 20 s of the rtklib_car drive, a config using them, and a solution/reference pair."""
     folder = tmp_path_factory.mktemp("cli")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", S.InputWarning)
-        imu = rtklib_car.read_rtklib_car_imu(shared / "data" / "rtklib_car" / rtklib_car.IMU_FILE)
-        gnss = rtklib.read_rtklib_pos(shared / "data" / "rtklib_car" / rtklib_car.GNSS_FILE)
+        imu = rtklib_car.read_rtklib_car_imu(data / "rtklib_car" / rtklib_car.IMU_FILE)
+        gnss = rtklib.read_rtklib_pos(data / "rtklib_car" / rtklib_car.GNSS_FILE)
     t0 = float(gnss[S.T].iloc[40])
     imu = imu.loc[(imu[S.T] > t0) & (imu[S.T] < t0 + 20)].reset_index(drop=True)
     gnss = gnss.loc[(gnss[S.T] > t0) & (gnss[S.T] < t0 + 20)].reset_index(drop=True)

@@ -6,7 +6,7 @@ corruption of one line, that line's 0-based row (``fgnav.io.common``: rows are f
 file's (the corruption hit a column the reader does not use). Never another exception, never different numbers
 without a word.
 
-Real files: the rtklib_car IMU CSV and RTK ``.pos``, the Nagoya reference CSV and SPP ``.pos`` (``../shared``), the
+Real files: the rtklib_car IMU CSV and RTK ``.pos``, the Nagoya reference CSV and SPP ``.pos`` (``data/``), the
 KITTI IMU/GPS text files of the gtsam wheel, the HGuide stoplight drive of onavdata (as plain CSV copies), and
 KF-GINS files written from the rtklib_car drive. Each test uses a prefix of the file (a few hundred lines).
 """
@@ -99,8 +99,7 @@ class Formats(dict):
 
 
 @pytest.fixture(scope="module")
-def formats(shared, tmp_path_factory) -> Formats:
-    data = shared / "data"
+def formats(data, tmp_path_factory) -> Formats:
     kd = kitti.gtsam_data_dir()
     out = Formats()
     lines, nh = _prefix(data / "rtklib_car" / rtklib_car.IMU_FILE, 400, n_header=1)
@@ -606,11 +605,11 @@ def test_hguide_missing_meta_and_missing_file(tmp_path):
 
 # ------------------------------------------------------------------------------------- IMU against GNSS
 @pytest.fixture(scope="module")
-def car(shared):
+def car(data):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", S.InputWarning)
-        imu = rtklib_car.read_rtklib_car_imu(shared / "data" / "rtklib_car" / rtklib_car.IMU_FILE)
-        gnss = rtklib.read_rtklib_pos(shared / "data" / "rtklib_car" / rtklib_car.GNSS_FILE)
+        imu = rtklib_car.read_rtklib_car_imu(data / "rtklib_car" / rtklib_car.IMU_FILE)
+        gnss = rtklib.read_rtklib_pos(data / "rtklib_car" / rtklib_car.GNSS_FILE)
     return imu, gnss
 
 

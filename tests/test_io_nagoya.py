@@ -1,4 +1,4 @@
-"""Nagoya POS LV reference reader and the SPP fixes against it (../shared/data/nagoya_urban, MIT)."""
+"""Nagoya POS LV reference reader and the SPP fixes against it (data/nagoya_urban, MIT)."""
 
 from __future__ import annotations
 
@@ -17,8 +17,8 @@ ATOL_ECEF_M = 0.01           # the file's lat/lon (8 decimals) and ECEF columns 
 
 
 @pytest.fixture(scope="module")
-def nagoya(shared):
-    d = shared / "data" / "nagoya_urban"
+def nagoya(data):
+    d = data / "nagoya_urban"
     return read_nagoya_reference(d / "reference.csv"), read_nagoya_fixes(d / "rover_1Hz_spp.pos"), d
 
 

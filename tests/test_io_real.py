@@ -46,7 +46,7 @@ def test_hguide_stoplight_and_bad_options():
         _load("hguide", drvie="hill")
 
 
-def test_rtklib_car_dataset(shared):
+def test_rtklib_car_dataset(data):
     d = _load("rtklib-car")
     np.testing.assert_allclose(d.lever_arm_b_m, [0.0, -0.05, 0.0])
     np.testing.assert_allclose(d.R_v_b, np.eye(3))

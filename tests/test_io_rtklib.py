@@ -1,4 +1,4 @@
-"""RTKLIB .pos reader on the two real files of ../shared (rtklib_car RTK at 4 Hz, Nagoya SPP at 1 Hz)."""
+"""RTKLIB .pos reader on the two real files of data/ (rtklib_car RTK at 4 Hz, Nagoya SPP at 1 Hz)."""
 
 from __future__ import annotations
 
@@ -14,13 +14,13 @@ ATOL_TIME_S = 1e-6                 # 1 µs: calendar -> GPS seconds
 
 
 @pytest.fixture(scope="module")
-def car(shared):
-    return read_rtklib_pos(shared / "data" / "rtklib_car" / "gnss_1934_sf.pos")
+def car(data):
+    return read_rtklib_pos(data / "rtklib_car" / "gnss_1934_sf.pos")
 
 
 @pytest.fixture(scope="module")
-def spp(shared):
-    return read_rtklib_pos(shared / "data" / "nagoya_urban" / "rover_1Hz_spp.pos")
+def spp(data):
+    return read_rtklib_pos(data / "nagoya_urban" / "rover_1Hz_spp.pos")
 
 
 def test_rtklib_car_counts_quality_and_time(car):
@@ -74,8 +74,8 @@ def _copy_lines(src, dst, edit):
     return lines
 
 
-def test_corrupted_value_names_file_column_row(shared, tmp_path):
-    src = shared / "data" / "nagoya_urban" / "rover_1Hz_spp.pos"
+def test_corrupted_value_names_file_column_row(data, tmp_path):
+    src = data / "nagoya_urban" / "rover_1Hz_spp.pos"
     n_header = sum(1 for ln in src.read_text().splitlines() if ln.startswith("%"))
     bad = tmp_path / "bad.pos"
 
@@ -90,16 +90,16 @@ def test_corrupted_value_names_file_column_row(shared, tmp_path):
         read_rtklib_pos(bad)
 
 
-def test_truncated_file_names_last_row(shared, tmp_path):
-    src = shared / "data" / "rtklib_car" / "gnss_1934_sf.pos"
+def test_truncated_file_names_last_row(data, tmp_path):
+    src = data / "rtklib_car" / "gnss_1934_sf.pos"
     bad = tmp_path / "cut.pos"
     lines = _copy_lines(src, bad, lambda ls: ls[:-1] + [ls[-1][:60]])
     with pytest.raises(S.InputError, match=rf"cut\.pos.*row {len(lines) - 1}"):
         read_rtklib_pos(bad)
 
 
-def test_bad_date_and_time_going_backwards(shared, tmp_path):
-    src = shared / "data" / "rtklib_car" / "gnss_1934_sf.pos"
+def test_bad_date_and_time_going_backwards(data, tmp_path):
+    src = data / "rtklib_car" / "gnss_1934_sf.pos"
     bad = tmp_path / "date.pos"
 
     def edit_date(ls):

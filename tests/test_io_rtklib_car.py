@@ -1,6 +1,6 @@
 """rtklib_car IMU reader: the sensor -> body rotation and the time base proven physically against the RTK track.
 
-Data: ../shared/data/rtklib_car (rtklibexplorer/GNSS_IMU drive_0708, BSD-3). No attitude truth exists, so the
+Data: data/rtklib_car (rtklibexplorer/GNSS_IMU drive_0708, BSD-3). No attitude truth exists, so the
 mounting is checked with gravity at the stops, the RTK course rate, the RTK speed change and the centripetal
 acceleration.
 """
@@ -27,8 +27,8 @@ SMOOTH_SAMPLES = 25            # 0.25 s moving mean of the 100 Hz IMU, the RTK e
 
 
 @pytest.fixture(scope="module")
-def drive(shared):
-    d = shared / "data" / "rtklib_car"
+def drive(data):
+    d = data / "rtklib_car"
     raw = pd.read_csv(d / rc.IMU_FILE)
     return rc.read_rtklib_car_imu(d / rc.IMU_FILE), rc.read_rtklib_car_gnss(d / rc.GNSS_FILE), raw
 

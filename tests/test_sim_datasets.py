@@ -11,15 +11,15 @@ from fgnav import frames
 from fgnav import schema as S
 from fgnav.config import ConfigError, DatasetConfig, load_config
 from fgnav.constants import DEG
-from fgnav.datasets import load_dataset, shared_dir
+from fgnav.datasets import load_dataset, data_dir
 from fgnav.io import kfgins
 from fgnav.pipeline import REPO_CONFIGS
 from fgnav.sim import generate
 from fgnav.sim import gnss as simgnss
 from fgnav.sim import imu as simimu
 
-NAGOYA = shared_dir() / "data" / "nagoya_urban"
-RTKLIB = shared_dir() / "data" / "rtklib_car"
+NAGOYA = data_dir() / "nagoya_urban"
+RTKLIB = data_dir() / "rtklib_car"
 HAVE_ONAVDATA = importlib.util.find_spec("onavdata") is not None
 META_KEYS = ("source", "truth_source", "imu_grade", "seed")
 ATOL_EXACT_M = 1e-6  # perfect GNSS: fix = antenna truth to 1 µm
@@ -125,7 +125,6 @@ def test_hguide_hill_outage_windows():
     assert len(d.gnss_available()) < len(d.gnss) - 170
 
 
-@pytest.mark.skipif(not RTKLIB.is_dir(), reason="needs ../shared/data/rtklib_car")
 def test_rtklib_car_spp_set():
     d = _load("rtklib-car")
     assert d.gnss_rate_hz == pytest.approx(1.0)
@@ -141,7 +140,6 @@ def test_rtklib_car_spp_set():
     assert d.meta["seed"] == 1 and "truth_source" in d.meta
 
 
-@pytest.mark.skipif(not NAGOYA.is_dir(), reason="needs ../shared/data/nagoya_urban")
 def test_nagoya_sets_carry_the_real_fixes_and_a_synthetic_imu():
     from fgnav.io.nagoya import read_nagoya_fixes, read_nagoya_reference
 
@@ -185,7 +183,6 @@ def test_imu_rate_override_and_grade_option():
     assert simimu.grade("hg4930").rate_hz == 100.0
 
 
-@pytest.mark.skipif(not NAGOYA.is_dir(), reason="needs ../shared/data/nagoya_urban")
 def test_sim_with_transplanted_urban_errors():
     d = _load(DatasetConfig(name="urban-sim", kind="sim", options={
         "duration_s": 1200.0, "imu_grade": "perfect", "imu_rate_hz": 10.0, "gnss_errors": "nagoya"}))

@@ -7,7 +7,7 @@ import pytest
 from fgnav import frames
 from fgnav import schema as S
 from fgnav.constants import DEG
-from fgnav.datasets import shared_dir
+from fgnav.datasets import data_dir
 from fgnav.sim import gnss as simgnss
 from fgnav.sim import trajectory as simtraj
 
@@ -15,7 +15,7 @@ ANCHOR = (35.0 * DEG, 137.0 * DEG, 50.0)
 LEVER_B_M = np.array([1.2, -0.3, -1.5])
 ATOL_POS_M = 1e-6  # 1 µm
 ATOL_VEL_FD_MPS = 1e-5  # central difference of the antenna position, h = 1 ms
-NAGOYA = shared_dir() / "data" / "nagoya_urban"
+NAGOYA = data_dir() / "nagoya_urban"
 
 
 def _drive(duration_s=600.0):
@@ -121,7 +121,6 @@ def test_same_seed_same_fixes():
     assert not np.allclose(a[S.LAT], c[S.LAT], atol=0, rtol=0)
 
 
-@pytest.mark.skipif(not NAGOYA.is_dir(), reason="needs ../shared/data/nagoya_urban")
 def test_transplanted_urban_errors_reproduce_the_nagoya_statistics():
     from fgnav.io.nagoya import read_nagoya_fixes, read_nagoya_reference
 

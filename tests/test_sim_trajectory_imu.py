@@ -8,7 +8,7 @@ from scipy.interpolate import make_interp_spline
 from fgnav import frames
 from fgnav import schema as S
 from fgnav.constants import DEG, OMEGA_IE_ECEF, OMEGA_IE_RADPS
-from fgnav.datasets import shared_dir
+from fgnav.datasets import data_dir
 from fgnav.rotations import R_to_quat, log_so3, quat_mul, quat_to_R, skew, wrap_pi
 from fgnav.sim import imu as simimu
 from fgnav.sim import trajectory as simtraj
@@ -21,7 +21,7 @@ ATOL_ACC_FD_MPS2 = 1e-5  # central difference of the velocity, h = 1 ms
 ATOL_STATIC_F_MPS2 = 2e-4  # J2 gravitation vs Somigliana normal gravity (model truncation, see test_frames)
 ATOL_STATIC_W_RADPS = 1e-12
 ANCHOR = (45.0 * DEG, 10.0 * DEG, 200.0)
-NAGOYA = shared_dir() / "data" / "nagoya_urban"
+NAGOYA = data_dir() / "nagoya_urban"
 
 
 def _dynamic_trajectory():
@@ -89,7 +89,6 @@ def test_perfect_imu_reproduces_segment_trajectory():
     _check_reproduces(traj, 100.0)
 
 
-@pytest.mark.skipif(not NAGOYA.is_dir(), reason="needs ../shared/data/nagoya_urban")
 def test_perfect_imu_reproduces_reference_fit_trajectory():
     from fgnav.io.nagoya import read_nagoya_reference
 
@@ -151,7 +150,6 @@ def test_segments_hold_the_nonholonomic_constraint_and_turn_angles():
     assert float(end[S.H].iloc[0] - start[S.H].iloc[0]) == pytest.approx(8.0, abs=0.01)
 
 
-@pytest.mark.skipif(not NAGOYA.is_dir(), reason="needs ../shared/data/nagoya_urban")
 def test_reference_fit_follows_the_reference_and_its_derivatives():
     """The IMU synthesized from the POS LV fit agrees with the reference's own velocity and heading changes."""
     from fgnav.io.nagoya import read_nagoya_reference
@@ -181,10 +179,9 @@ def test_reference_fit_follows_the_reference_and_its_derivatives():
     assert np.sqrt(np.mean(dv**2)) < 0.05  # m/s per 0.2 s
 
 
-RTKLIB = shared_dir() / "data" / "rtklib_car"
+RTKLIB = data_dir() / "rtklib_car"
 
 
-@pytest.mark.skipif(not RTKLIB.is_dir(), reason="needs ../shared/data/rtklib_car")
 def test_imu_synthesized_from_the_rtk_track_matches_the_real_imu():
     """The rtklib_car RTK track (no attitude: heading = course, pitch = path angle) fitted and synthesized gives
     the yaw rate and forward specific force the car's real MEMS IMU measured (1-s averages while moving)."""

@@ -30,16 +30,15 @@ _LOADERS: dict[str, str] = {
 }
 
 
-def shared_dir() -> Path:
-    """The ``shared`` folder holding the real drives: ``$FGNAV_SHARED`` or ``../shared`` beside the repository."""
-    env = os.environ.get("FGNAV_SHARED")
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve().parents[2]
-    for cand in (here.parent / "shared", Path.cwd().parent / "shared", Path.cwd() / "shared"):
-        if cand.is_dir():
-            return cand
-    return here.parent / "shared"
+#: the real drives shipped as package data (the repository's top-level ``data/`` points here)
+PACKAGE_DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+def data_dir() -> Path:
+    """The folder of the shipped real drives (``rtklib_car/``, ``nagoya_urban/``): ``$FGNAV_DATA`` if set, else the
+    installed package's ``fgnav/data`` (the repository's ``data/``)."""
+    env = os.environ.get("FGNAV_DATA")
+    return Path(env) if env else PACKAGE_DATA
 
 
 def outage_windows(first_fix_s: float, t_end_s: float, start_after_s: float, duration_s: float,

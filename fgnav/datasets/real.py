@@ -93,21 +93,21 @@ def load_hguide(cfg: DatasetConfig) -> Dataset:
 def load_rtklib_car(cfg: DatasetConfig) -> Dataset:
     """rtklib_car drive: the raw RTK fixes as GNSS input and the RTK track (at the antenna) as truth.
 
-    Options: ``folder`` (default ``<shared>/data/rtklib_car``), ``time_offset_s`` (IMU logging delay, default
+    Options: ``folder`` (default ``data/rtklib_car``), ``time_offset_s`` (IMU logging delay, default
     the README's -0.125 s). The truth (RTK positions and velocities, no attitude) is the GNSS input itself: use
     this set for a sanity run; the degraded 1 Hz benchmark set is built elsewhere.
     """
-    from . import shared_dir  # noqa: PLC0415 (avoid an import cycle at module import)
+    from . import data_dir  # noqa: PLC0415 (avoid an import cycle at module import)
 
     opt = _options(cfg, {"folder": None, "time_offset_s": rtklib_car.IMU_TIME_OFFSET_S})
-    folder = _opt_path(opt, "folder") or shared_dir() / "data" / "rtklib_car"
+    folder = _opt_path(opt, "folder") or data_dir() / "rtklib_car"
     imu = rtklib_car.read_rtklib_car_imu(folder / rtklib_car.IMU_FILE,
                                          time_offset_s=_opt_number(opt, "time_offset_s"))
     gnss = rtklib_car.read_rtklib_car_gnss(folder / rtklib_car.GNSS_FILE)
     truth = gnss[[S.T, S.LAT, S.LON, S.H, *S.VEL]].copy()
     lever = rtklib_car.LEVER_ARM_ANTENNA_B_M.copy()
     meta = {
-        "source": "rtklibexplorer/GNSS_IMU data/drive_0708 (commit 8235ee6c), via ../shared/data/rtklib_car",
+        "source": "rtklibexplorer/GNSS_IMU data/drive_0708 (commit 8235ee6c), shipped in data/rtklib_car",
         "licence": "BSD-3-Clause",
         "folder": str(folder),
         "sensor": "TDK ICM-45686 MEMS IMU, u-blox X20 RTK receiver (roof)",

@@ -91,10 +91,10 @@ def _fit_meta(traj: simtraj.Trajectory) -> dict:
     return {k: v for k, v in traj.info.items() if k.startswith("fit_") or k == "knot_spacing_s"}
 
 
-def _shared_folder(value, sub: str) -> Path:
-    from . import shared_dir  # noqa: PLC0415 (avoid an import cycle at module import)
+def _data_folder(value, sub: str) -> Path:
+    from . import data_dir  # noqa: PLC0415 (avoid an import cycle at module import)
 
-    return Path(value) if value else shared_dir() / "data" / sub
+    return Path(value) if value else data_dir() / sub
 
 
 def _urban_series(folder: Path) -> pd.DataFrame:
@@ -138,7 +138,7 @@ def load_sim(cfg: DatasetConfig) -> Dataset:
         gnss = simgnss.simulate_fixes(traj, t_fix, gm, seed + 1000, lever_arm_b_m=lever)
         gnss_source = f"synthesized, model {gm.name}: {gm.source}"
     elif opt["gnss_errors"] == "nagoya":
-        series = _urban_series(_shared_folder(opt["nagoya_folder"], "nagoya_urban"))
+        series = _urban_series(_data_folder(opt["nagoya_folder"], "nagoya_urban"))
         gnss = simgnss.transplant_errors(traj, series, t_fix0, lever_arm_b_m=lever)
         gnss_source = "real Nagoya urban-canyon SPP errors (fix - POS LV, local ENU), sigmas and gaps transplanted"
     else:
@@ -163,7 +163,7 @@ def load_nagoya(cfg: DatasetConfig) -> Dataset:
     """Nagoya urban canyon: real SPP fixes, IMU synthesized from the POS LV reference, truth = POS LV (fitted).
 
     Options: ``imu_grade`` (``ln200``; ``motox`` ...), ``imu_rate_hz`` (the grade's), ``seed`` (1), ``folder``
-    (``<shared>/data/nagoya_urban``), ``knot_spacing_s`` (0.2, reference fit).
+    (``data/nagoya_urban``), ``knot_spacing_s`` (0.2, reference fit).
     The POS LV reference point is taken as the IMU point and as the antenna (no lever arm is given by the set).
     """
     from ..io.nagoya import read_nagoya_fixes, read_nagoya_reference  # noqa: PLC0415
@@ -171,7 +171,7 @@ def load_nagoya(cfg: DatasetConfig) -> Dataset:
     opt = _options(cfg, {"imu_grade": "ln200", "imu_rate_hz": None, "seed": 1, "folder": None,
                          "knot_spacing_s": 0.2})
     seed = _int(opt, "seed")
-    folder = _shared_folder(opt["folder"], "nagoya_urban")
+    folder = _data_folder(opt["folder"], "nagoya_urban")
     ref = read_nagoya_reference(folder / "reference.csv")
     fixes = read_nagoya_fixes(folder / "rover_1Hz_spp.pos")
     traj = simtraj.from_reference(ref, knot_spacing_s=_float(opt, "knot_spacing_s", positive=True))

@@ -1,4 +1,4 @@
-"""Readers for the Nagoya urban-canyon set (``../shared/data/nagoya_urban``, from taroz/gtsam_gnss, MIT).
+"""Readers for the Nagoya urban-canyon set (``data/nagoya_urban``, from taroz/gtsam_gnss, MIT).
 
 ``reference.csv``
     Applanix POS LV reference at 5 Hz (tactical INS with RTK, independent of the fixes). CSV with a header whose

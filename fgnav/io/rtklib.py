@@ -7,7 +7,7 @@ Format
     ``ns``, ``sdn sde sdu`` [m], ``sdne sdeu sdun`` [m] (signed square roots of the covariances:
     ``sdne = sign(c_ne)·sqrt(|c_ne|)``), ``age(s)``, ``ratio`` and, in demo5 output with velocity,
     ``vn ve vu`` [m/s], ``sdvn sdve sdvu``, ``sdvne sdveu sdvun``.
-    Sources here: ``../shared/data/rtklib_car/gnss_1934_sf.pos``, ``../shared/data/nagoya_urban/rover_1Hz_spp.pos``.
+    Sources here: ``data/rtklib_car/gnss_1934_sf.pos``, ``data/nagoya_urban/rover_1Hz_spp.pos``.
 Conversions
     GPST calendar time or week/TOW -> GPS seconds since 1980-01-06; sdn/sde/sdu -> ``sigma_north/east/up_m``;
     velocity (already north/east/up) and its sigmas -> schema columns; ``Q`` -> ``quality``, ``ns`` -> ``num_sats``.

@@ -1,4 +1,4 @@
-"""Reader for the ``rtklib_car`` drive (``../shared/data/rtklib_car``; rtklibexplorer/GNSS_IMU data/drive_0708, BSD-3):
+"""Reader for the ``rtklib_car`` drive (``data/rtklib_car``; rtklibexplorer/GNSS_IMU data/drive_0708, BSD-3):
 a TDK ICM-45686 MEMS IMU at 100 Hz and a u-blox RTK solution at 4 Hz on a car roof.
 
 IMU file ``imu_1934_gpst.csv``
