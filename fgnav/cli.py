@@ -72,7 +72,7 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_datasets(args) -> int:
-    from .datasets import load_dataset
+    from .datasets import ADD_A_DRIVE, load_dataset
     from .pipeline import REPO_CONFIGS, get_config
 
     folders = [Path.cwd() / "configs", REPO_CONFIGS]
@@ -104,6 +104,7 @@ def _cmd_datasets(args) -> int:
     width = max(len(r[0]) for r in rows) if rows else 0
     for name, text in rows:
         print(f"{name:<{width}}  {text}")
+    print(f"\n{ADD_A_DRIVE}")
     return 0
 
 

@@ -84,5 +84,13 @@ def load_dataset(cfg: DatasetConfig) -> Dataset:
     return data
 
 
+#: printed by ``fgnav datasets`` after the list
+ADD_A_DRIVE = """Your own drive: point fgnav at its files and let it write a starter config,
+    fgnav inspect imu.csv gnss.pos --write-config mydrive.toml && fgnav run mydrive.toml
+or write [dataset] kind = "files" with one table per stream ([dataset.imu], [dataset.gnss], optional
+[dataset.truth]), each with path and format (kfgins, rtklib-pos, gnsslogger, nmea, rosbag, csv, hguide, kitti);
+README.md, section "Your own drive". Configs are found by name in ./configs and in the package."""
+
+
 def known_kinds() -> list[str]:
     return sorted(_LOADERS)
