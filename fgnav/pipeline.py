@@ -119,6 +119,7 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
     """
     from .evaluation import evaluate, make_figures, section_table_markdown
     from .io.solution import write_solution_csv
+    from .io.tracks import write_tracks
     from .util import atomic_write_text, write_json
 
     # the stop handlers cover writing, loading, the backend and evaluation: a first SIGINT/SIGTERM never kills the
@@ -145,6 +146,7 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
         if out_dir is not None:
             write_solution_csv(solution, out_dir / "solution.csv")
             files.append(out_dir / "solution.csv")
+            files += write_tracks(solution.traj, out_dir)  # solution.nav (KF-GINS) and solution.tum
             if solution.smoothed is not None:
                 write_solution_csv(solution.smoothed, out_dir / "solution_smoothed.csv")
                 files.append(out_dir / "solution_smoothed.csv")

@@ -40,8 +40,19 @@ def test_imu_layout_on_hand_written_lines(tmp_path):
     np.testing.assert_allclose(imu.loc[0, S.ACC].to_numpy(float), [1.0, 2.0, -9.81], atol=1e-12)
     np.testing.assert_allclose(imu.loc[1, "gyro_x_radps"], 0.02, atol=1e-9)
     np.testing.assert_allclose(imu.loc[1:3, "acc_x_mps2"], 2.0, atol=1e-9)
-    # the last row follows a 0.02 s gap (> 1.5 × the median Δt): one lost record, nominal interval
-    np.testing.assert_allclose(imu.loc[4, "acc_x_mps2"], 1.0, atol=1e-9)
+    # the last row follows a 0.02 s gap (> 1.5 × the median Δt): its increment spans its own 0.02 s (KF-GINS)
+    np.testing.assert_allclose(imu.loc[4, "acc_x_mps2"], 0.5, atol=1e-9)
+
+
+def test_imu_increment_uses_its_own_interval(tmp_path):
+    """A 9 ms record among 6 ms ones holds 9 ms of rotation: read with the nominal 6 ms it would be 1.5× too big."""
+    sow = 2000.0 + np.cumsum(np.r_[0.0, [0.006] * 9, 0.009, [0.006] * 9])
+    rate = np.array([0.1, -0.2, 0.3, 0.5, -0.4, -9.8])           # rad/s, m/s² held constant
+    dt = np.r_[0.006, np.diff(sow)]
+    p = tmp_path / "imu.txt"
+    np.savetxt(p, np.column_stack([sow, rate * dt[:, None]]), fmt="%.17g")
+    imu = kfgins.read_kfgins_imu(p, week=WEEK, rate_hz=1 / 0.006)
+    np.testing.assert_allclose(imu[S.GYRO + S.ACC].to_numpy(), np.tile(rate, (sow.size, 1)), rtol=1e-9)
 
 
 def test_imu_round_trip(tmp_path):

@@ -5,14 +5,14 @@ All files are whitespace separated, no header. Layouts (KF-GINS ``src/fileio/*fi
 IMU (``*.txt``, >= 7 columns)
     ``sow  dθx dθy dθz [rad]  dvx dvy dvz [m/s]`` — GPS seconds of week, increments over (t[k-1], t[k]] (stamped at
     the END of the interval), body frame forward-right-down. Extra columns (an odometer) are ignored. The file has
-    no week: the reader takes it as an argument. Mean rates = increment / Δt of the stamps; the first row and rows
-    after a gap (> 1.5 × the median Δt) use the nominal interval (``1 / rate_hz``, default the median Δt) — as
-    KF-GINS does for a first row.
+    no week: the reader takes it as an argument. Mean rates = increment / each row's own Δt (``t[k] - t[k-1]``, as
+    KF-GINS integrates them: a 9 ms record among 6 ms ones holds 9 ms of motion); the first row, which has no
+    previous stamp, uses the nominal interval (``1 / rate_hz``, default the median Δt). Gaps are reported.
 GNSS (7 or 13 columns)
     7: ``sow  lat lon [deg]  h [m]  σN σE σD [m]``;
     13: ``sow  lat lon h  vN vE vD [m/s]  σN σE σD [m]  σvN σvE σvD [m/s]`` (KF-GINS reads σ from columns 7-9
     when there are 13). σD is the vertical sigma (``sigma_up_m``); vD -> ``vel_up_mps = -vD``.
-Truth ``.nav`` (11 columns)
+Truth ``.nav`` (11 columns; 8 without attitude, 5 without velocity are read too)
     ``week  sow  lat lon [deg]  h [m]  vN vE vD [m/s]  roll pitch yaw [deg]`` — yaw is the heading (wrapped to
     [0, 360) on reading, written in (-180, 180]).
 
@@ -30,7 +30,7 @@ import pandas as pd
 from .. import schema as S
 from ..constants import SECONDS_PER_WEEK
 from ..rotations import wrap_180
-from .common import gps_seconds, gps_week_sow, numeric, rates_from_increments, read_csv_checked
+from .common import gps_seconds, gps_week_sow, numeric, read_csv_checked
 
 _FMT = "%.17g"
 
@@ -47,6 +47,14 @@ def _read_table(path: str | Path, widths: tuple[int, ...] | None = None, min_wid
     return raw, source
 
 
+def _own_dt(sow_s: np.ndarray, rate_hz: float | None) -> np.ndarray:
+    """(n,) interval of each increment [s]: ``t[k] - t[k-1]``; the first row's is ``1 / rate_hz`` (default the
+    median interval)."""
+    d = np.diff(sow_s)
+    nominal = (1.0 / rate_hz) if rate_hz else (float(np.median(d)) if d.size else 1.0)
+    return np.r_[nominal, np.where(d > 0, d, nominal)]
+
+
 def read_kfgins_imu(path: str | Path, week: int, rate_hz: float | None = None) -> pd.DataFrame:
     """KF-GINS IMU increments -> validated IMU DataFrame (mean rates, body FRD, GPS seconds).
 
@@ -54,7 +62,7 @@ def read_kfgins_imu(path: str | Path, week: int, rate_hz: float | None = None) -
     ----------
     path : IMU text file
     week : GPS week of the seconds of week in the file
-    rate_hz : nominal IMU rate, used for the first row and after gaps (default: 1 / median Δt)
+    rate_hz : nominal IMU rate, used for the first row only (default: 1 / median Δt)
     """
     raw, source = _read_table(path, min_width=7)
     x = numeric(raw, [f"col{j}" for j in range(7)], source)
@@ -63,7 +71,7 @@ def read_kfgins_imu(path: str | Path, week: int, rate_hz: float | None = None) -
                            source, "col0")
     t = gps_seconds(week, x[:, 0])
     # Δt from the seconds of week: GPS seconds (~1.4e9) as float64 resolve only ~0.24 µs
-    rates, _ = rates_from_increments(x[:, 0], x[:, 1:7], dt_nominal_s=(1.0 / rate_hz) if rate_hz else None)
+    rates = x[:, 1:7] / _own_dt(x[:, 0], rate_hz)[:, None]
     df = pd.DataFrame({S.T: t})
     for j, c in enumerate(S.GYRO + S.ACC):
         df[c] = rates[:, j]
@@ -73,15 +81,14 @@ def read_kfgins_imu(path: str | Path, week: int, rate_hz: float | None = None) -
 def write_kfgins_imu(path: str | Path, imu: pd.DataFrame, rate_hz: float | None = None) -> int:
     """Write an IMU DataFrame (mean rates) as KF-GINS increments; returns the GPS week of the first sample.
 
-    Increments = rate × Δt with the same Δt rule as :func:`read_kfgins_imu`. Seconds of week are relative to the
+    Increments = rate × Δt with each row's own Δt, as :func:`read_kfgins_imu` reads them. Seconds of week are relative to the
     week of the first sample (they may exceed 604800 if the data cross a week boundary, as KF-GINS expects).
     """
     t = imu[S.T].to_numpy(float)
     week = int(gps_week_sow(t[0])[0])
     sow = t - week * SECONDS_PER_WEEK
     rates = imu[S.GYRO + S.ACC].to_numpy(float)
-    _, dt = rates_from_increments(sow, rates, dt_nominal_s=(1.0 / rate_hz) if rate_hz else None)
-    np.savetxt(path, np.column_stack([sow, rates * dt[:, None]]), fmt=_FMT)
+    np.savetxt(path, np.column_stack([sow, rates * _own_dt(sow, rate_hz)[:, None]]), fmt=_FMT)
     return week
 
 
@@ -123,12 +130,16 @@ def write_kfgins_gnss(path: str | Path, gnss: pd.DataFrame, velocity: bool | Non
 
 
 def read_kfgins_nav(path: str | Path) -> pd.DataFrame:
-    """KF-GINS truth ``.nav`` (11 columns) -> validated truth DataFrame."""
-    raw, source = _read_table(path, widths=(11,))
+    """KF-GINS truth ``.nav`` -> validated truth DataFrame. 11 columns (the KF-GINS layout), or a truth that lacks
+    the attitude (8 columns: ``week sow lat lon h vN vE vD``) or the velocity too (5 columns): what is absent is
+    not scored."""
+    raw, source = _read_table(path, widths=(11, 8, 5))
     x = numeric(raw, list(raw.columns), source)
-    df = pd.DataFrame({S.T: gps_seconds(x[:, 0], x[:, 1]), S.LAT: x[:, 2], S.LON: x[:, 3], S.H: x[:, 4],
-                       "vel_north_mps": x[:, 5], "vel_east_mps": x[:, 6], "vel_up_mps": -x[:, 7],
-                       "roll_deg": x[:, 8], "pitch_deg": x[:, 9], "heading_deg": np.mod(x[:, 10], 360.0)})
+    df = pd.DataFrame({S.T: gps_seconds(x[:, 0], x[:, 1]), S.LAT: x[:, 2], S.LON: x[:, 3], S.H: x[:, 4]})
+    if x.shape[1] >= 8:
+        df["vel_north_mps"], df["vel_east_mps"], df["vel_up_mps"] = x[:, 5], x[:, 6], -x[:, 7]
+    if x.shape[1] == 11:
+        df["roll_deg"], df["pitch_deg"], df["heading_deg"] = x[:, 8], x[:, 9], np.mod(x[:, 10], 360.0)
     return S.validate_truth(df, source=source)
 
 

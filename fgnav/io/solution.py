@@ -97,14 +97,20 @@ def read_solution_csv(path: str | Path) -> pd.DataFrame:
 
 
 def read_reference_file(path: str | Path) -> pd.DataFrame:
-    """A reference trajectory for ``fgnav evaluate``: a solution CSV or a truth CSV in fgnav's schema.
+    """A reference trajectory for ``fgnav evaluate``: a solution CSV or a truth CSV in fgnav's schema, or a KF-GINS
+    ``.nav`` truth (by its suffix; with or without velocity and attitude).
 
     Returns a truth-schema frame (``t_s``, ``lat_deg``, ``lon_deg``, ``h_m`` and, where the file has them,
     velocity ``vel_*_mps`` and attitude ``roll_deg``/``pitch_deg``/``heading_deg``); velocity or attitude columns
     that are entirely empty are dropped. Bad files raise :class:`fgnav.schema.InputError`.
     """
-    df, src = _read_csv(path)
-    df = S.validate_truth(df, src)
+    if Path(path).suffix.lower() == ".nav":
+        from .kfgins import read_kfgins_nav  # noqa: PLC0415 (kfgins is only needed for .nav references)
+
+        df, src = read_kfgins_nav(path), str(path)
+    else:
+        df, src = _read_csv(path)
+        df = S.validate_truth(df, src)
     cols = [S.T, S.LAT, S.LON, S.H]
     for group in (S.VEL, S.ATT):
         present = [c for c in group if c in df.columns]

@@ -1,0 +1,63 @@
+"""The KF-GINS ``.nav`` and TUM files a run writes beside ``solution.csv``, and ``.nav`` truths for evaluation
+(with and without attitude / velocity)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fgnav import schema as S
+from fgnav.io import kfgins, tracks
+from fgnav.io.solution import read_reference_file
+from fgnav.rotations import quat_to_R
+
+#: metres per degree of latitude, near enough for a 100 m check [m/deg]
+M_PER_DEG_LAT = 111_000.0
+
+
+def _traj(n=50):
+    t = 1.4e9 + np.arange(n) * 0.5
+    return pd.DataFrame({S.T: t, S.LAT: 40.0 + 1e-5 * np.arange(n), S.LON: -105.0 + 0.0 * t, S.H: 1600.0 + 0 * t,
+                         "vel_north_mps": 2.2 + 0 * t, "vel_east_mps": 0 * t, "vel_up_mps": 0 * t,
+                         "roll_deg": 0 * t, "pitch_deg": 0 * t, "heading_deg": 90.0 + 0 * t})
+
+
+def test_tum_positions_are_local_enu_and_the_quaternion_body_flu(tmp_path):
+    p = tracks.write_tum(_traj(), tmp_path / "s.tum")
+    x = np.loadtxt(p)
+    assert x.shape == (50, 8)
+    # northwards by 1e-5 deg per row: ENU y grows by ~1.11 m per row, x and z stay ~0
+    np.testing.assert_allclose(x[:, 2], M_PER_DEG_LAT * 1e-5 * np.arange(50), rtol=0.01)
+    np.testing.assert_allclose(x[:, [1, 3]], 0.0, atol=1e-3)
+    # heading 90 deg (facing east): the body x (forward) axis is ENU +x, body z (up) is ENU +z
+    R_enu_flu = quat_to_R(np.r_[x[0, 7], x[0, 4:7]])
+    np.testing.assert_allclose(R_enu_flu[:, 0], [1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(R_enu_flu[:, 2], [0, 0, 1], atol=1e-12)
+
+
+def test_nav_round_trip_and_no_file_without_attitude(tmp_path):
+    traj = _traj()
+    back = kfgins.read_kfgins_nav(tracks.write_nav(traj, tmp_path / "s.nav"))
+    np.testing.assert_allclose(back[S.T], traj[S.T], atol=1e-6)
+    np.testing.assert_allclose(back[S.ATT + S.VEL].to_numpy(), traj[S.ATT + S.VEL].to_numpy(), atol=1e-9)
+    no_att = traj.assign(roll_deg=np.nan)
+    assert tracks.write_tracks(no_att, tmp_path / "none") == []
+
+
+@pytest.mark.parametrize("ncols", [11, 8, 5])
+def test_reference_nav_with_or_without_attitude_and_velocity(tmp_path, ncols):
+    p = tracks.write_nav(_traj(), tmp_path / "full.nav")
+    cut = tmp_path / f"ref{ncols}.nav"
+    np.savetxt(cut, np.loadtxt(p)[:, :ncols], fmt="%.17g")
+    ref = read_reference_file(cut)
+    assert (S.ATT[0] in ref) == (ncols == 11)
+    assert (S.VEL[0] in ref) == (ncols >= 8)
+    np.testing.assert_allclose(ref[S.LAT], _traj()[S.LAT], atol=1e-12)
+
+
+def test_reference_nav_with_a_wrong_width_names_the_file(tmp_path):
+    p = tmp_path / "bad.nav"
+    p.write_text("2300 1000 40 -105 1600 1 2\n")
+    with pytest.raises(S.InputError, match="bad.nav.*11 or 8 or 5 columns"):
+        read_reference_file(p)
