@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Literal
 
 from .base import ConfigError, check, dump_toml, from_dict, to_dict
-from .dataset import DatasetConfig, OutageProtocol
+from .dataset import DatasetConfig, OutageProtocol, resolve_stream_paths
 from .ekf import EkfConfig
 from .evaluation import EvaluationConfig, SectionConfig
 from .graph import GraphConfig
@@ -65,6 +65,7 @@ def _read_toml(path: Path, chain: tuple = ()) -> dict:
         raise ConfigError(f"{path}: not valid TOML: {e}") from None
     except UnicodeDecodeError as e:
         raise ConfigError(f"{path}: not a UTF-8 text file (TOML expected): {e.reason} at byte {e.start}") from None
+    resolve_stream_paths(data, path.parent)
     base = data.pop("extends", None)
     if base is None:
         return data

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from .base import check
 
@@ -36,3 +37,25 @@ class DatasetConfig:
     #: use only data in [t_start_s, t_end_s] on the display clock (None = all)
     t_start_s: float | None = None
     t_end_s: float | None = None
+    #: ``kind = "files"``: one table per stream (``path``, ``format`` and the format's options; keys are checked by
+    #: :mod:`fgnav.datasets.files`); a relative ``path`` is relative to the config file that states it
+    imu: dict = field(default_factory=dict)
+    gnss: dict = field(default_factory=dict)
+    truth: dict = field(default_factory=dict)
+
+
+#: the stream tables of ``kind = "files"``
+STREAMS = ("imu", "gnss", "truth")
+
+
+def resolve_stream_paths(data: dict, folder: Path) -> dict:
+    """Make the ``path`` of each ``[dataset.<stream>]`` table of a parsed config absolute, relative to ``folder``
+    (the folder of the config file that states it; called before ``extends`` merging)."""
+    ds = data.get("dataset")
+    if not isinstance(ds, dict):
+        return data
+    for name in STREAMS:
+        table = ds.get(name)
+        if isinstance(table, dict) and isinstance(table.get("path"), str):
+            table["path"] = str((folder / Path(table["path"]).expanduser()).resolve())
+    return data
