@@ -6,7 +6,7 @@ name = "mydrive"
 kind = "files"
 [dataset.imu]
 path = "imu.csv"                 # relative to the config file
-format = "csv"                   # kfgins | csv | gnsslogger | hguide | kitti
+format = "csv"                   # kfgins | csv | rosbag | gnsslogger | hguide | kitti
 columns = { t = "time", gyro_x = "gx", gyro_y = "gy", gyro_z = "gz", acc_x = "ax", acc_y = "ay", acc_z = "az" }
 time = "gpst-unix"               # fgnav.io.timebase.KINDS; with week / date / clock_offset_s / time_scale
 gyro_unit = "rad/s"              # or "deg/s"
@@ -16,16 +16,18 @@ euler_b_sensor_deg = [180, -6.79, 185.35]   # or R_b_sensor = [[...], [...], [..
 time_offset_s = -0.125
 [dataset.gnss]
 path = "fixes.pos"
-format = "rtklib-pos"            # rtklib-pos | kfgins | nmea | csv | gnsslogger | hguide | kitti
+format = "rtklib-pos"            # rtklib-pos | kfgins | nmea | csv | rosbag | gnsslogger | hguide | kitti
 lever_arm_b_m = [0.0, -0.05, 0.0]
-[dataset.truth]                  # optional; rtklib-pos | kfgins-nav | nmea | csv | hguide
+[dataset.truth]                  # optional; rtklib-pos | kfgins-nav | nmea | csv | rosbag | hguide
 path = "fixes.pos"
 format = "rtklib-pos"
 ```
 
 Rotation convention: ``R_b_sensor`` takes sensor axes to the body frame FRD (``v_b = R_b_sensor @ v_sensor``);
 ``euler_b_sensor_deg = [roll, pitch, yaw]`` are the z-y-x Euler angles of ``R_b_sensor`` (the same convention as
-the attitude: ``R_b_sensor = Rz(yaw) Ry(pitch) Rx(roll)``). Formats already in body axes default to the identity.
+the attitude: ``R_b_sensor = Rz(yaw) Ry(pitch) Rx(roll)``). Formats already in body axes default to the identity;
+``rosbag`` defaults to ``diag(1, -1, -1)`` (ROS forward-left-up) and to ``time = "unix-utc"`` (header stamps);
+``topic`` picks the bag topic (default: the only one of the message type), ``velocity_topic`` a TwistStamped.
 GNSS without sigmas (csv without ``sigma_*`` columns, NMEA without GST) gets ``sigma_h_m`` / ``sigma_v_m`` (defaults
 :data:`DEFAULT_SIGMA_H_M`, :data:`DEFAULT_SIGMA_V_M`) and a warning unless they are stated.
 """
@@ -35,13 +37,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from .. import schema as S
 from ..config import ConfigError, DatasetConfig
 from ..io import csvmap, kfgins, rtklib
 from ..io.common import warn
 from ..io.timebase import KINDS as TIME_KINDS
-from ..io.timebase import TimeBase
+from ..io.timebase import TimeBase, to_gps_seconds
 from ..rotations import euler_to_R
 from ..types import Dataset
 
@@ -50,16 +53,16 @@ DEFAULT_SIGMA_H_M = 3.0
 DEFAULT_SIGMA_V_M = 5.0
 
 FORMATS = {
-    "imu": ("kfgins", "csv", "gnsslogger", "hguide", "kitti"),
-    "gnss": ("rtklib-pos", "kfgins", "nmea", "csv", "gnsslogger", "hguide", "kitti"),
-    "truth": ("rtklib-pos", "kfgins-nav", "nmea", "csv", "hguide"),
+    "imu": ("kfgins", "csv", "rosbag", "gnsslogger", "hguide", "kitti"),
+    "gnss": ("rtklib-pos", "kfgins", "nmea", "csv", "rosbag", "gnsslogger", "hguide", "kitti"),
+    "truth": ("rtklib-pos", "kfgins-nav", "nmea", "csv", "rosbag", "hguide"),
 }
-_COMMON = {"path": None, "format": None, "columns": {}, "time": "gps", "week": None, "date": None,
+_COMMON = {"path": None, "format": None, "columns": {}, "topic": None, "time": "gps", "week": None, "date": None,
            "clock_offset_s": 0.0, "time_scale": 1.0, "time_offset_s": 0.0}
 _ALLOWED = {
     "imu": {**_COMMON, "gyro_unit": "rad/s", "acc_unit": "m/s2", "values": "rates", "R_b_sensor": None,
             "euler_b_sensor_deg": None, "rate_hz": None},
-    "gnss": {**_COMMON, "lever_arm_b_m": None, "sigma_h_m": None, "sigma_v_m": None},
+    "gnss": {**_COMMON, "lever_arm_b_m": None, "sigma_h_m": None, "sigma_v_m": None, "velocity_topic": None},
     "truth": {**_COMMON, "lever_arm_b_m": None},
 }
 
@@ -71,6 +74,8 @@ def _stream_options(stream: str, table: dict) -> dict:
     if unknown:
         raise ConfigError(f"config key '{key}.{unknown[0]}': unknown; allowed: {sorted(_ALLOWED[stream])}")
     opt = {**_ALLOWED[stream], **table}
+    if opt["format"] == "rosbag" and "time" not in table:
+        opt["time"] = "unix-utc"                     # ROS header stamps are Unix time
     for k in ("path", "format"):
         if not isinstance(opt[k], str):
             raise ConfigError(f"config key '{key}.{k}': required (a string) for dataset kind 'files'")
@@ -155,6 +160,8 @@ def _read_imu(opt: dict):
     if fmt == "csv":
         units = csvmap.ImuUnits(opt["gyro_unit"], opt["acc_unit"], opt["values"])
         return csvmap.read_csv_imu(path, opt["columns"], _time_base(opt, "imu"), units, R)
+    if fmt == "rosbag":
+        return _rosbag_imu(opt, path)
     if fmt == "kfgins":
         rate = _number(opt, "rate_hz", "imu", positive=True)
         imu = _shift(kfgins.read_kfgins_imu(path, _week(opt, "imu"), rate_hz=rate), opt["time_offset_s"])
@@ -174,6 +181,27 @@ def _read_imu(opt: dict):
         imu[S.GYRO] = imu[S.GYRO].to_numpy() @ R.T
         imu[S.ACC] = imu[S.ACC].to_numpy() @ R.T
     return imu
+
+
+def _rosbag_imu(opt: dict, path: Path):
+    from ..io.rosbag import R_FRD_FLU, read_rosbag_imu  # noqa: PLC0415 (rosbags only for bags)
+
+    stated = opt["R_b_sensor"] is not None or opt["euler_b_sensor_deg"] is not None
+    R = R_b_sensor_of(opt) if stated else R_FRD_FLU
+    t, w, f = read_rosbag_imu(path, opt["topic"])
+    df = pd.DataFrame({S.T: to_gps_seconds(t, _time_base(opt, "imu"))})
+    for cols, val in ((S.GYRO, w @ R.T), (S.ACC, f @ R.T)):
+        for j, c in enumerate(cols):
+            df[c] = val[:, j]
+    return S.validate_imu(df, source=str(path), check_units=True)
+
+
+def _rosbag_fixes(opt: dict, path: Path, stream: str):
+    from ..io.rosbag import read_rosbag_fixes  # noqa: PLC0415 (rosbags only for bags)
+
+    df = read_rosbag_fixes(path, opt["topic"], opt.get("velocity_topic"))
+    df[S.T] = to_gps_seconds(df[S.T].to_numpy(), _time_base(opt, stream))
+    return df
 
 
 def _hguide(folder: Path):
@@ -211,6 +239,9 @@ def _read_gnss(opt: dict):
 
         df = read_nmea(path, date=opt["date"], offset_s=_number(opt, "time_offset_s", "gnss"))
         return S.validate_gnss(_fill_sigmas(df, opt, str(path)), source=str(path))
+    if fmt == "rosbag":
+        df = _rosbag_fixes(opt, path, "gnss")
+        return S.validate_gnss(_fill_sigmas(df, opt, str(path)), source=str(path))
     if fmt == "gnsslogger":
         from ..io.android import read_gnsslogger  # noqa: PLC0415
 
@@ -232,6 +263,9 @@ def _read_truth(opt: dict):
         return _shift(kfgins.read_kfgins_nav(path), opt["time_offset_s"])
     if fmt == "csv":
         return csvmap.read_csv_truth(path, opt["columns"], _time_base(opt, "truth"))
+    if fmt == "rosbag":
+        df = _rosbag_fixes(opt, path, "truth")
+        return S.validate_truth(df[[S.T, S.LAT, S.LON, S.H]].copy(), source=str(path))
     if fmt == "nmea":
         from ..io.nmea import read_nmea  # noqa: PLC0415
 
