@@ -245,7 +245,10 @@ def _read_gnss(opt: dict):
     if fmt == "gnsslogger":
         from ..io.android import read_gnsslogger  # noqa: PLC0415
 
-        return _shift(read_gnsslogger(path).gnss, opt["time_offset_s"])
+        gnss = read_gnsslogger(path).gnss
+        if gnss is None:
+            raise S.InputError("the log has fewer than two Fix records of provider GPS", str(path), "Fix")
+        return _shift(gnss, opt["time_offset_s"])
     if fmt == "hguide":
         return _hguide(path).gnss
     from ..io import kitti  # noqa: PLC0415
