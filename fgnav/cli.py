@@ -108,6 +108,12 @@ def _cmd_datasets(args) -> int:
     return 0
 
 
+def _cmd_inspect(args) -> int:
+    from .inspect_report import run_inspect
+
+    return run_inspect(args.paths, args.week, args.write_config, args.name)
+
+
 def _cmd_evaluate(args) -> int:
     from .evaluation import evaluate_files, section_table_markdown
 
@@ -191,6 +197,13 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", default=None, help="JSON-lines file (default: stdout)")
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=_cmd_replay)
+
+    ins = sub.add_parser("inspect", help="report on a drive's files and write a starter config (kind = \"files\")")
+    ins.add_argument("paths", nargs="+", metavar="PATH[=FORMAT]", help="IMU, GNSS (and truth) files")
+    ins.add_argument("--week", type=int, default=None, help="GPS week of KF-GINS seconds of week")
+    ins.add_argument("--write-config", default=None, metavar="FILE", help="write a starter config")
+    ins.add_argument("--name", default=None, help="dataset name in the config (default: the file's stem)")
+    ins.set_defaults(func=_cmd_inspect)
 
     d = sub.add_parser("datasets", help="list the datasets the configs know")
     d.add_argument("--brief", action="store_true", help="names only; do not load the data")

@@ -160,6 +160,6 @@ def test_boulder_files_config_runs_end_to_end(tmp_path):
     from fgnav.config import replace
     cfg = replace(cfg, dataset=replace(cfg.dataset, t_end_s=240.0))
     res = run(cfg, out_dir=tmp_path / "run", progress=False, figures=False)
-    assert res.solution.info.get("reinitialisations", 0) == 0
+    assert res.solution.info["reinitialisations"] == 0
     assert res.metrics["errors"]["converged"]["horizontal_m"]["rms"] < MAX_HORIZONTAL_RMS_M
     assert (tmp_path / "run" / "solution.nav").is_file() and (tmp_path / "run" / "solution.tum").is_file()

@@ -70,7 +70,7 @@ def test_gnsslogger_streams_read_back_the_drive(car, tmp_path):
                                         gnss={"path": str(p), "format": "gnsslogger",
                                               "lever_arm_b_m": [0, -0.05, 0]}, t_end_s=SPAN_S - 5.0))
     res = run(cfg, out_dir=None, progress=False, figures=False)
-    assert res.solution.info.get("reinitialisations", 0) == 0
+    assert res.solution.info["reinitialisations"] == 0
     assert res.metrics["errors"]["converged"]["horizontal_m"]["rms"] < MAX_HORIZONTAL_RMS_M
 
 
@@ -88,7 +88,7 @@ def test_kfgins_streams_and_config_end_to_end(car, tmp_path):
                                rtol=1e-6, atol=1e-9)
     assert gps_week_sow(d.imu[S.T].iloc[0])[0] == week
     res = run(cfg, out_dir=None, progress=False, figures=False)
-    assert res.solution.info.get("reinitialisations", 0) == 0
+    assert res.solution.info["reinitialisations"] == 0
     assert res.metrics["errors"]["converged"]["horizontal_m"]["rms"] < MAX_HORIZONTAL_RMS_M
 
 

@@ -113,5 +113,5 @@ sigma_v_m = 0.04''')
     cfg = load_config(tmp_path / "nmea.toml")
     assert cfg.dataset.gnss["format"] == "nmea"
     res = run(cfg, out_dir=None, progress=False, figures=False)
-    assert res.solution.info.get("reinitialisations", 0) == 0
+    assert res.solution.info["reinitialisations"] == 0
     assert res.metrics["errors"]["converged"]["horizontal_m"]["rms"] < MAX_HORIZONTAL_RMS_M

@@ -119,5 +119,5 @@ def test_bag_config_runs_end_to_end(bag, car):
     imu, gnss = _streams(bag)
     cfg = replace(base, dataset=replace(base.dataset, imu=imu, gnss=gnss, t_end_s=SPAN_S - 5.0))
     res = run(cfg, out_dir=None, progress=False, figures=False)
-    assert res.solution.info.get("reinitialisations", 0) == 0
+    assert res.solution.info["reinitialisations"] == 0
     assert res.metrics["errors"]["converged"]["horizontal_m"]["rms"] < MAX_HORIZONTAL_RMS_M

@@ -277,6 +277,12 @@ def _read_truth(opt: dict):
     return _hguide(path).truth
 
 
+def read_stream(stream: str, table: dict):
+    """One stream (``imu``, ``gnss`` or ``truth``) from its table, as :func:`load_files` reads it."""
+    opt = _stream_options(stream, table)
+    return {"imu": _read_imu, "gnss": _read_gnss, "truth": _read_truth}[stream](opt)
+
+
 def _rates(df) -> float:
     t = df[S.T].to_numpy()
     return float(1.0 / np.median(np.diff(t))) if t.size > 1 else 0.0
