@@ -163,3 +163,16 @@ def test_boulder_files_config_runs_end_to_end(tmp_path):
     assert res.solution.info["reinitialisations"] == 0
     assert res.metrics["errors"]["converged"]["horizontal_m"]["rms"] < MAX_HORIZONTAL_RMS_M
     assert (tmp_path / "run" / "solution.nav").is_file() and (tmp_path / "run" / "solution.tum").is_file()
+
+
+def test_the_readme_example_reads_the_same_as_the_packaged_config(tmp_path, data, car_files):
+    """The README's first "Your own drive" example (Euler angles instead of the matrix) loads the same drive."""
+    text = (REPO_CONFIGS.parents[1] / "README.md").read_text(encoding="utf-8")
+    block = text.split("IMU CSV + RTKLIB `.pos`", 1)[1].split("```toml\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "data").symlink_to(data, target_is_directory=True)
+    (tmp_path / "configs" / "boulder.toml").write_text(block)
+    d = load_dataset(load_config(tmp_path / "configs" / "boulder.toml").dataset)
+    # the Euler angles are printed to 1e-3 deg: 1.7e-5 rad of rotation on |f| ≈ 10 m/s² [m/s²]
+    np.testing.assert_allclose(d.imu[S.ACC].to_numpy(), car_files.imu[S.ACC].to_numpy(), atol=5e-4)
+    np.testing.assert_allclose(d.imu[S.T], car_files.imu[S.T], atol=0)
