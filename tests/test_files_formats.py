@@ -13,42 +13,16 @@ from fgnav import schema as S
 from fgnav.config import DatasetConfig, load_config, replace
 from fgnav.datasets import load_dataset
 from fgnav.io import kfgins
-from fgnav.io.android import R_B_PHONE_DEFAULT
+from fgnav.examples import SPAN_S, write_examples, write_gnsslogger
 from fgnav.io.common import gps_week_sow
 from fgnav.pipeline import REPO_CONFIGS, run
 
-LEAP_S, UNIX_GPS0_S = 18.0, 315964800.0
-#: device clock (elapsedRealtimeNanos) = GPS time − this [s]
-DEVICE_OFFSET_S = 1.436e9
-SPAN_S = 200.0
 MAX_HORIZONTAL_RMS_M = 0.5
 
 
 @pytest.fixture(scope="module")
 def car():
     return load_dataset(load_config(REPO_CONFIGS / "rtklib-car-files.toml").dataset)
-
-
-def write_gnsslogger(car, path):
-    """UncalGyro/UncalAccel rows (phone axes, R_phone_b = R_B_PHONE_DEFAULT.T) and 1 Hz Fix rows of the first
-    SPAN_S seconds."""
-    t0 = car.imu[S.T].iloc[0]
-    imu = car.imu[car.imu[S.T] < t0 + SPAN_S]
-    R_phone_b = R_B_PHONE_DEFAULT.T
-    w, f = imu[S.GYRO].to_numpy() @ R_phone_b.T, imu[S.ACC].to_numpy() @ R_phone_b.T
-    rows = ["# Version: v3.0.5.6 Platform: 13 Manufacturer: test Model: Boulder-car-as-phone"]
-    for k, t in enumerate(imu[S.T].to_numpy()):
-        utc_ms, e_ns = int(round((t + UNIX_GPS0_S - LEAP_S) * 1e3)), int(round((t - DEVICE_OFFSET_S) * 1e9))
-        rows.append(f"UncalGyro,{utc_ms},{e_ns},{w[k, 0]:.17g},{w[k, 1]:.17g},{w[k, 2]:.17g},0.0,0.0,0.0")
-        rows.append(f"UncalAccel,{utc_ms},{e_ns},{f[k, 0]:.17g},{f[k, 1]:.17g},{f[k, 2]:.17g},0.0,0.0,0.0")
-    g = car.gnss[(car.gnss[S.T] < t0 + SPAN_S) & (np.abs(car.gnss[S.T] - np.round(car.gnss[S.T])) < 1e-3)]
-    for _, r in g.iterrows():
-        utc_ms, e_ns = int(round((r[S.T] + UNIX_GPS0_S - LEAP_S) * 1e3)), int(round((r[S.T] - DEVICE_OFFSET_S) * 1e9))
-        v_n, v_e = r[S.VEL[0]], r[S.VEL[1]]
-        rows.append(f"Fix,GPS,{r[S.LAT]:.12f},{r[S.LON]:.12f},{r[S.H]:.4f},{np.hypot(v_n, v_e):.3f},0.5,"
-                    f"{np.degrees(np.arctan2(v_e, v_n)) % 360:.2f},{utc_ms},0.1,5.0,{e_ns},1.0,0")
-    path.write_text("\n".join(rows) + "\n")
-    return path
 
 
 def test_gnsslogger_streams_read_back_the_drive(car, tmp_path):
@@ -111,3 +85,12 @@ def test_hguide_and_kitti_files_equal_the_builtin_loaders():
     ref = load_dataset(DatasetConfig(name="k", kind="kitti"))
     np.testing.assert_array_equal(own.imu[S.IMU_REQUIRED].to_numpy(), ref.imu[S.IMU_REQUIRED].to_numpy())
     np.testing.assert_array_equal(own.gnss[[S.LAT, S.LON]].to_numpy(), ref.gnss[[S.LAT, S.LON]].to_numpy())
+
+
+@pytest.mark.slow
+def test_the_example_configs_run_end_to_end(tmp_path):
+    """python -m fgnav.examples DIR: each written config (NMEA + IMU CSV, GnssLogger, ROS 2 bag) runs as it is."""
+    for path in write_examples(tmp_path):
+        res = run(load_config(path), out_dir=None, progress=False, figures=False)
+        assert res.solution.info["reinitialisations"] == 0, path.name
+        assert res.metrics["errors"]["converged"]["horizontal_m"]["rms"] < MAX_HORIZONTAL_RMS_M, path.name

@@ -4,57 +4,22 @@ read back against the track; and a ``kind = "files"`` config (NMEA + the IMU CSV
 
 from __future__ import annotations
 
-import datetime as dt
-
 import numpy as np
-import pynmea2
 import pytest
 
 from fgnav import schema as S
 from fgnav.config import load_config
-from fgnav.io.nmea import KNOT_MPS, read_nmea
+from fgnav.examples import write_nmea
+from fgnav.io.nmea import read_nmea
 from fgnav.io.rtklib import read_rtklib_pos
 from fgnav.pipeline import run
 
-#: GPS − UTC in July 2025 [s]
-LEAP_S = 18.0
-#: an assumed geoid separation for the synthetic log [m]
-GEOID_SEP_M = -16.5
 #: 7 decimals of arc minutes: 1e-7 / 60 deg [deg]
 ATOL_LATLON_DEG = 2e-9
 #: NMEA altitude has 3 decimals here [m]
 ATOL_H_M = 1e-3
 #: horizontal RMS of a 3-minute EKF run on the NMEA fixes against the RTK track [m]
 MAX_HORIZONTAL_RMS_M = 0.5
-
-
-def _ddmm(deg: float, lat: bool) -> tuple[str, str]:
-    a = abs(deg)
-    d = int(a)
-    return (f"{d:02d}" if lat else f"{d:03d}") + f"{(a - d) * 60:011.8f}", ("N" if deg >= 0 else "S") if lat else (
-        "E" if deg >= 0 else "W")
-
-
-def write_nmea(track, path, with_gst=True, with_rmc=True):
-    """Write GGA (+ RMC, GST) sentences for each row of a GNSS DataFrame (GPS seconds -> UTC)."""
-    lines = []
-    for _, r in track.iterrows():
-        utc = dt.datetime(1980, 1, 6, tzinfo=dt.timezone.utc) + dt.timedelta(seconds=r[S.T] - LEAP_S)
-        hms = utc.strftime("%H%M%S.") + f"{utc.microsecond // 10000:02d}"
-        la, ns = _ddmm(r[S.LAT], True)
-        lo, ew = _ddmm(r[S.LON], False)
-        lines.append(pynmea2.GGA("GN", "GGA", (hms, la, ns, lo, ew, "4", "12", "0.8", f"{r[S.H] - GEOID_SEP_M:.3f}",
-                                               "M", f"{GEOID_SEP_M:.1f}", "M", "", "")))
-        if with_rmc:
-            v_n, v_e = r[S.VEL[0]], r[S.VEL[1]]
-            lines.append(pynmea2.RMC("GN", "RMC", (hms, "A", la, ns, lo, ew, f"{np.hypot(v_n, v_e) / KNOT_MPS:.3f}",
-                                                   f"{np.degrees(np.arctan2(v_e, v_n)) % 360:.2f}",
-                                                   utc.strftime("%d%m%y"), "", "", "D")))
-        if with_gst:
-            lines.append(pynmea2.GST("GN", "GST", (hms, "0.1", "0.02", "0.01", "0", f"{r['sigma_north_m']:.3f}",
-                                                   f"{r['sigma_east_m']:.3f}", f"{r['sigma_up_m']:.3f}")))
-    path.write_text("\n".join(str(m) for m in lines) + "\n")
-    return path
 
 
 @pytest.fixture(scope="module")

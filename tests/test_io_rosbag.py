@@ -7,72 +7,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from rosbags.rosbag1 import Writer as Writer1
-from rosbags.rosbag2 import Writer as Writer2
-from rosbags.typesys import Stores, get_typestore
 
 from fgnav import schema as S
 from fgnav.config import DatasetConfig, load_config, replace
 from fgnav.datasets import load_dataset
+from fgnav.examples import SPAN_S, write_bag
 from fgnav.pipeline import REPO_CONFIGS, run
 
-#: GPS − UTC in July 2025 [s]; Unix seconds of the GPS epoch
-LEAP_S, UNIX_GPS0_S = 18.0, 315964800.0
 #: the stamps go through (sec, nanosec) integers: 1 ns, plus float64 rounding of 1.4e9 s (0.24 µs) [s]
 ATOL_TIME_S = 1e-6
-#: seconds of the drive written to the bags (the run starts standing for 34 s)
-SPAN_S = 200.0
 MAX_HORIZONTAL_RMS_M = 0.5
-R_FLU_FRD = np.diag([1.0, -1.0, -1.0])
-
-
-def _stamp(ts, t_gps_s: float):
-    unix = t_gps_s + UNIX_GPS0_S - LEAP_S
-    sec = int(np.floor(unix))
-    return ts.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=int(round((unix - sec) * 1e9)) % 1_000_000_000)
-
-
-def _messages(ts, car):
-    T = ts.types
-    V3, Q = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
-    ros1 = "seq" in T["std_msgs/msg/Header"].__dataclass_fields__
-
-    def Hdr(**kw):  # a ROS 1 header also has a sequence number
-        return T["std_msgs/msg/Header"](**({"seq": 0} if ros1 else {}), **kw)
-    t0 = car.imu[S.T].iloc[0]
-    imu = car.imu[car.imu[S.T] < t0 + SPAN_S]
-    gnss = car.gnss[car.gnss[S.T] < t0 + SPAN_S]
-    w, f = imu[S.GYRO].to_numpy() @ R_FLU_FRD.T, imu[S.ACC].to_numpy() @ R_FLU_FRD.T
-    z9 = np.zeros(9)
-    for k, t in enumerate(imu[S.T].to_numpy()):
-        yield "/imu/data", "sensor_msgs/msg/Imu", t, T["sensor_msgs/msg/Imu"](
-            header=Hdr(stamp=_stamp(ts, t), frame_id="imu"), orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),
-            orientation_covariance=np.r_[-1.0, np.zeros(8)], angular_velocity=V3(x=w[k, 0], y=w[k, 1], z=w[k, 2]),
-            angular_velocity_covariance=z9, linear_acceleration=V3(x=f[k, 0], y=f[k, 1], z=f[k, 2]),
-            linear_acceleration_covariance=z9)
-    Fix, St = T["sensor_msgs/msg/NavSatFix"], T["sensor_msgs/msg/NavSatStatus"]
-    Tw, Twist = T["geometry_msgs/msg/TwistStamped"], T["geometry_msgs/msg/Twist"]
-    for _, r in gnss.iterrows():
-        hdr = Hdr(stamp=_stamp(ts, r[S.T]), frame_id="gps")
-        cov = np.diag([r["sigma_east_m"] ** 2, r["sigma_north_m"] ** 2, r["sigma_up_m"] ** 2]).ravel()
-        yield "/fix", "sensor_msgs/msg/NavSatFix", r[S.T], Fix(
-            header=hdr, status=St(status=2, service=1), latitude=r[S.LAT], longitude=r[S.LON], altitude=r[S.H],
-            position_covariance=cov, position_covariance_type=2)
-        yield "/fix_velocity", "geometry_msgs/msg/TwistStamped", r[S.T], Tw(header=hdr, twist=Twist(
-            linear=V3(x=r[S.VEL[1]], y=r[S.VEL[0]], z=r[S.VEL[2]]), angular=V3(x=0.0, y=0.0, z=0.0)))
-
-
-def write_bag(car, path, ros1: bool):
-    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-    w = Writer1(path) if ros1 else Writer2(path, version=8)
-    conns = {}
-    with w:
-        for topic, mtype, t, msg in sorted(_messages(ts, car), key=lambda m: m[2]):
-            if topic not in conns:
-                conns[topic] = w.add_connection(topic, mtype, typestore=ts)
-            data = ts.serialize_ros1(msg, mtype) if ros1 else ts.serialize_cdr(msg, mtype)
-            w.write(conns[topic], int(round((t + UNIX_GPS0_S - LEAP_S) * 1e9)), data)
-    return path
 
 
 @pytest.fixture(scope="module")

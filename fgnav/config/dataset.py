@@ -43,6 +43,12 @@ class DatasetConfig:
     gnss: dict = field(default_factory=dict)
     truth: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        for name in STREAMS:
+            value = getattr(self, name)
+            check(isinstance(value, dict), f"dataset.{name}",
+                  f"must be a table (path = ..., format = ...), got {value!r}")
+
 
 #: the stream tables of ``kind = "files"``
 STREAMS = ("imu", "gnss", "truth")
