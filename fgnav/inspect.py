@@ -55,10 +55,15 @@ class Stream:
 
 
 # ------------------------------------------------------------------------------------------------ format guesses
+#: first fields of GnssLogger records
+GNSSLOGGER_RECORDS = ("Fix", "UncalAccel", "UncalGyro", "UncalMag", "Accel", "Gyro", "Mag", "Raw", "Status")
+
+
 def _first_line(path: Path) -> str:
+    """The first line that is not empty and not a comment (a GnssLogger ``# Version`` header line counts)."""
     with open(path, encoding="utf-8", errors="replace") as f:
         for line in f:
-            if line.strip() and not line.startswith("#") or line.startswith("# Version"):
+            if (line.strip() and not line.startswith("#")) or line.startswith("# Version"):
                 return line.strip()
     return ""
 
@@ -113,9 +118,10 @@ def guess(path: Path, fmt: str | None = None) -> list[Stream]:
             return [dict.__setitem__(s.table, "path", str(path)) or s for s in _csv_tables(path)]
         elif path.is_file():
             first = _first_line(path)
-            fmt = "nmea" if first.startswith("$") else "gnsslogger" if first.split(",")[0] in (
-                "Fix", "UncalAccel", "UncalGyro", "Accel", "Gyro", "# Version: v3.0.5.6") or first.startswith(
-                "# Version") else None
+            if first.startswith("$"):
+                fmt = "nmea"
+            elif first.startswith("# Version") or first.split(",")[0] in GNSSLOGGER_RECORDS:
+                fmt = "gnsslogger"
         if fmt is None:
             raise ValueError(f"{path}: cannot guess the format; give it as PATH=FORMAT (one of kfgins, csv, "
                              f"rtklib-pos, nmea, rosbag, gnsslogger, kfgins-nav)")

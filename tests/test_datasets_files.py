@@ -176,3 +176,13 @@ def test_the_readme_example_reads_the_same_as_the_packaged_config(tmp_path, data
     # the Euler angles are printed to 1e-3 deg: 1.7e-5 rad of rotation on |f| ≈ 10 m/s² [m/s²]
     np.testing.assert_allclose(d.imu[S.ACC].to_numpy(), car_files.imu[S.ACC].to_numpy(), atol=5e-4)
     np.testing.assert_allclose(d.imu[S.T], car_files.imu[S.T], atol=0)
+
+
+def test_a_time_offset_shifts_any_format(data, car_files):
+    from fgnav.datasets.files import read_stream
+
+    pos = str(data / "rtklib_car" / "gnss_1934_sf.pos")
+    shifted = read_stream("gnss", {"path": pos, "format": "rtklib-pos", "time_offset_s": 0.5})
+    np.testing.assert_allclose(shifted[S.T] - car_files.gnss[S.T], 0.5, atol=1e-6)
+    with pytest.raises(ConfigError, match=r"dataset\.gnss\.time_offset_s"):
+        read_stream("gnss", {"path": pos, "format": "rtklib-pos", "time_offset_s": "half"})

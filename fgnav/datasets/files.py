@@ -164,12 +164,12 @@ def _read_imu(opt: dict):
         return _rosbag_imu(opt, path)
     if fmt == "kfgins":
         rate = _number(opt, "rate_hz", "imu", positive=True)
-        imu = _shift(kfgins.read_kfgins_imu(path, _week(opt, "imu"), rate_hz=rate), opt["time_offset_s"])
+        imu = kfgins.read_kfgins_imu(path, _week(opt, "imu"), rate_hz=rate)
     elif fmt == "gnsslogger":
         from ..io.android import read_gnsslogger  # noqa: PLC0415 (only for phone logs)
 
         kw = {} if opt["R_b_sensor"] is None and opt["euler_b_sensor_deg"] is None else {"R_b_phone": R}
-        return _shift(read_gnsslogger(path, **kw).imu, opt["time_offset_s"])
+        return read_gnsslogger(path, **kw).imu
     elif fmt == "hguide":
         imu = _hguide(path).imu
     else:  # kitti
@@ -228,9 +228,9 @@ def _fill_sigmas(gnss, opt: dict, source: str):
 def _read_gnss(opt: dict):
     fmt, path = opt["format"], Path(opt["path"])
     if fmt == "rtklib-pos":
-        return _shift(rtklib.read_rtklib_pos(path), opt["time_offset_s"])
+        return rtklib.read_rtklib_pos(path)
     if fmt == "kfgins":
-        return _shift(kfgins.read_kfgins_gnss(path, _week(opt, "gnss")), opt["time_offset_s"])
+        return kfgins.read_kfgins_gnss(path, _week(opt, "gnss"))
     if fmt == "csv":
         df = csvmap.read_csv_gnss(path, opt["columns"], _time_base(opt, "gnss"))
         return S.validate_gnss(_fill_sigmas(df, opt, str(path)), source=str(path), row_offset=1)
@@ -248,7 +248,7 @@ def _read_gnss(opt: dict):
         gnss = read_gnsslogger(path).gnss
         if gnss is None:
             raise S.InputError("the log has fewer than two Fix records of provider GPS", str(path), "Fix")
-        return _shift(gnss, opt["time_offset_s"])
+        return gnss
     if fmt == "hguide":
         return _hguide(path).gnss
     from ..io import kitti  # noqa: PLC0415
@@ -261,9 +261,9 @@ def _read_truth(opt: dict):
     if fmt == "rtklib-pos":
         pos = rtklib.read_rtklib_pos(path)
         cols = [S.T, S.LAT, S.LON, S.H, *[c for c in S.VEL if c in pos]]
-        return _shift(S.validate_truth(pos[cols].copy(), source=str(path)), opt["time_offset_s"])
+        return S.validate_truth(pos[cols].copy(), source=str(path))
     if fmt == "kfgins-nav":
-        return _shift(kfgins.read_kfgins_nav(path), opt["time_offset_s"])
+        return kfgins.read_kfgins_nav(path)
     if fmt == "csv":
         return csvmap.read_csv_truth(path, opt["columns"], _time_base(opt, "truth"))
     if fmt == "rosbag":
@@ -277,10 +277,17 @@ def _read_truth(opt: dict):
     return _hguide(path).truth
 
 
+#: formats whose reader applies the time base and offset itself (the others are shifted after reading)
+_OWN_TIME = ("csv", "nmea", "rosbag")
+
+
 def read_stream(stream: str, table: dict):
     """One stream (``imu``, ``gnss`` or ``truth``) from its table, as :func:`load_files` reads it."""
     opt = _stream_options(stream, table)
-    return {"imu": _read_imu, "gnss": _read_gnss, "truth": _read_truth}[stream](opt)
+    df = {"imu": _read_imu, "gnss": _read_gnss, "truth": _read_truth}[stream](opt)
+    if opt["format"] not in _OWN_TIME:
+        df = _shift(df, _number(opt, "time_offset_s", stream) or 0.0)
+    return df
 
 
 def _rates(df) -> float:
@@ -300,8 +307,8 @@ def load_files(cfg: DatasetConfig) -> Dataset:
     o_gnss = _stream_options("gnss", cfg.gnss)
     o_truth = _stream_options("truth", cfg.truth) if cfg.truth else None
     try:
-        imu, gnss = _read_imu(o_imu), _read_gnss(o_gnss)
-        truth = _read_truth(o_truth) if o_truth else None
+        imu, gnss = read_stream("imu", cfg.imu), read_stream("gnss", cfg.gnss)
+        truth = read_stream("truth", cfg.truth) if o_truth else None
     except ValueError as e:
         if isinstance(e, (S.InputError, ConfigError)):
             raise
