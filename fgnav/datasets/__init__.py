@@ -2,7 +2,7 @@
 
 A loader kind (``DatasetConfig.kind``) maps to a function ``load(cfg: DatasetConfig) -> Dataset`` in one of
 the modules below: real drives in :mod:`fgnav.datasets.real`, simulated/semi-synthetic sets in
-:mod:`fgnav.datasets.synthetic`. Injected outages (``[dataset.outages]``) are applied here, once, for every kind.
+:mod:`fgnav.datasets.synthetic`, a user's own files (``kind = "files"``) in :mod:`fgnav.datasets.files`. Injected outages (``[dataset.outages]``) are applied here, once, for every kind.
 """
 
 from __future__ import annotations
