@@ -34,8 +34,10 @@ STILL_SPEED_MPS, STILL_MIN_S = 0.05, 2.0
 DRIVE_SPEED_MPS = 2.0
 #: largest IMU time offset searched [s]
 MAX_LAG_S = 1.0
-#: Allan deviation only from standstills at least this long [s]
-ALLAN_MIN_S = 10.0
+#: Allan deviation only from standstills at least this long [s]; noise only from standstills this long [s]
+ALLAN_MIN_S, NOISE_MIN_S = 10.0, 5.0
+#: the time offset goes into the config only if the two halves of the drive agree within this [s]
+OFFSET_AGREE_S = 0.05
 #: grades by the measured gyro noise density [deg/√h] (upper bounds; vibration included)
 GRADES = ((0.01, "navigation"), (0.3, "tactical"), (1.5, "industrial MEMS"), (np.inf, "consumer MEMS"))
 #: in-run bias and turn-on sigmas per grade: gyro [deg/h], acc [mg], gyro turn-on [deg/h], acc turn-on [mg]
@@ -229,8 +231,22 @@ def mount_yaw(imu, gnss, R_level: np.ndarray) -> float | None:
     return float(np.arctan2(np.sum(b[:, 0] * a_body[:, 1] - b[:, 1] * a_body[:, 0]), np.sum(b * a_body)))
 
 
-def time_offset(imu, gnss, R_b_sensor: np.ndarray) -> float | None:
-    """IMU time offset [s] to add to the IMU stamps (gyro yaw rate vs GNSS course rate; None without turns)."""
+def _lag_s(grid, c, ti, yaw, dt) -> float:
+    """The lag [s] maximising Σ c(t) yaw(t + lag) over ``grid`` (parabolic interpolation of the peak)."""
+    lags = np.arange(-int(MAX_LAG_S / dt), int(MAX_LAG_S / dt) + 1)
+    score = np.array([np.dot(c, np.interp(grid + k * dt, ti, yaw)) for k in lags])
+    j = int(np.argmax(score))
+    frac = 0.0
+    if 0 < j < len(lags) - 1:
+        y0, y1, y2 = score[j - 1:j + 2]
+        frac = 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2)
+    return float((lags[j] + frac) * dt)
+
+
+def time_offset(imu, gnss, R_b_sensor: np.ndarray) -> tuple[float, float] | None:
+    """IMU time offset [s] to add to the IMU stamps, and the estimates of the two halves of the drive apart [s]
+    (gyro yaw rate vs GNSS course rate; None without turns). The IMU sample at t + lag matches the GNSS at t: the
+    IMU stamps are late by the lag, so the offset is −lag."""
     t, vn, ve = _gnss_speed(gnss)
     ok = np.hypot(vn, ve) > DRIVE_SPEED_MPS
     if ok.sum() < 20:
@@ -242,13 +258,7 @@ def time_offset(imu, gnss, R_b_sensor: np.ndarray) -> float | None:
     grid = np.arange(max(t[0], ti[0]) + MAX_LAG_S, min(t[-1], ti[-1]) - MAX_LAG_S, dt)
     yaw = (imu[S.GYRO].to_numpy() @ R_b_sensor.T)[:, 2]    # FRD z is down: +ω_z turns the heading clockwise
     c = np.interp(grid, t, course_rate)
-    lags = np.arange(-int(MAX_LAG_S / dt), int(MAX_LAG_S / dt) + 1)
-    score = np.array([np.dot(c, np.interp(grid + k * dt, ti, yaw)) for k in lags])
-    j = int(np.argmax(score))
-    if 0 < j < len(lags) - 1:
-        y0, y1, y2 = score[j - 1:j + 2]
-        frac = 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2)
-    else:
-        frac = 0.0
-    # the IMU sample at t + lag matches the GNSS at t: the IMU stamps are late by lag -> offset = -lag
-    return float(-(lags[j] + frac) * dt)
+    half = grid.size // 2
+    lag = _lag_s(grid, c, ti, yaw, dt)
+    spread = abs(_lag_s(grid[:half], c[:half], ti, yaw, dt) - _lag_s(grid[half:], c[half:], ti, yaw, dt))
+    return -lag, spread

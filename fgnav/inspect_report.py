@@ -92,7 +92,8 @@ def _noise(imu, gnss, stills, out: Inspection) -> str:
     if not stills:
         out.say("noise: no standstill (GNSS speed < 0.05 m/s for 2 s): the defaults stay")
         return "unknown"
-    scores = [(I.noise(imu, w), w) for w in stills]
+    long_enough = [w for w in stills if w[1] - w[0] >= I.NOISE_MIN_S] or [max(stills, key=lambda w: w[1] - w[0])]
+    scores = [(I.noise(imu, w), w) for w in long_enough]
     nz, w = min(scores, key=lambda s: float(np.max(s[0]["gyro_arw_deg_rthr"])))
     arw, vrw = float(np.max(nz["gyro_arw_deg_rthr"])), float(np.max(nz["acc_vrw_mps_rthr"]))
     grade = I.grade_of(arw)
@@ -163,10 +164,19 @@ def inspect_files(specs: list[str], week: int | None = None) -> tuple[Inspection
     imu_b[S.GYRO] = imu[S.GYRO].to_numpy() @ R_b_reader.T
     imu_b[S.ACC] = imu[S.ACC].to_numpy() @ R_b_reader.T
     grade = _noise(imu_b, gnss, stills, out)
-    offset = I.time_offset(imu_b, gnss, np.eye(3))
-    if offset is not None:
+    found = I.time_offset(imu_b, gnss, np.eye(3))
+    offset = None
+    if found is not None:
+        offset, spread = found
+        # GnssLogger velocities are made good from the fixes (fgnav.preprocess.phone_gnss), not the receiver's:
+        # their timing says nothing about the IMU clock
+        derived = streams["gnss"].table["format"] == "gnsslogger" or S.VEL[0] not in gnss
+        used = spread < I.OFFSET_AGREE_S and not derived
+        why = ("written to the config" if used else "velocity made good from the fixes, not applied" if derived
+               else "too uncertain, not applied")
         out.say(f"time offset: the gyro yaw rate matches the GNSS course rate with {offset:+.3f} s added to the IMU "
-                f"stamps")
+                f"stamps (the two halves of the drive {spread:.3f} s apart: {why})")
+        offset = offset if used else None
     sig = float(np.median(gnss[S.POS_SIGMA[0]]))
     if sig < I.RTK_SIGMA_M:
         out.gnss_aiding = {"pos_sigma_floor_m": I.RTK_POS_FLOOR_M, "vel_sigma_floor_mps": I.RTK_VEL_FLOOR_MPS}
