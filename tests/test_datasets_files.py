@@ -186,3 +186,18 @@ def test_a_time_offset_shifts_any_format(data, car_files):
     np.testing.assert_allclose(shifted[S.T] - car_files.gnss[S.T], 0.5, atol=1e-6)
     with pytest.raises(ConfigError, match=r"dataset\.gnss\.time_offset_s"):
         read_stream("gnss", {"path": pos, "format": "rtklib-pos", "time_offset_s": "half"})
+
+
+def test_a_magnetometer_column_map_rotates_with_the_imu(tmp_path, car_files, data):
+    p = _write_variant(tmp_path, car_files.imu, n=500)
+    raw = pd.read_csv(p)
+    field_ut = np.array([20.0, -3.0, 45.0])                 # a constant field in the sensor axes [µT]
+    for name, val in zip(("mx", "my", "mz"), field_ut):
+        raw[name] = val
+    raw.to_csv(p, index=False, float_format="%.17g")
+    gnss = {"path": str(data / "rtklib_car" / "gnss_1934_sf.pos"), "format": "rtklib-pos"}
+    table = _variant_table(p, euler_b_sensor_deg=[0.0, 0.0, 90.0])
+    table["columns"] = {**table["columns"], "mag_x": "mx", "mag_y": "my", "mag_z": "mz"}
+    d = _load(table, gnss)
+    # Rz(90): sensor x -> body y, sensor y -> body -x; |B| unchanged
+    np.testing.assert_allclose(d.imu[S.MAG].to_numpy()[0], [3.0, 20.0, 45.0], atol=1e-9)

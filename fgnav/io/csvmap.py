@@ -2,7 +2,8 @@
 
 ``columns`` maps fgnav's short names to the file's header names:
 
-- IMU: ``t``, ``gyro_x gyro_y gyro_z``, ``acc_x acc_y acc_z`` (sensor axes), optional ``week``;
+- IMU: ``t``, ``gyro_x gyro_y gyro_z``, ``acc_x acc_y acc_z`` (sensor axes), optional ``mag_x mag_y mag_z`` [µT,
+  same axes], ``week``;
 - GNSS: ``t``, ``lat lon`` [deg], ``h`` [m ellipsoidal], optional ``sigma_north sigma_east sigma_up`` [m] (or
   ``sigma_h`` horizontal, ``sigma_v``), ``vel_north vel_east vel_up`` [m/s], ``week``;
 - truth: ``t``, ``lat lon h``, optional ``vel_north vel_east vel_up``, ``roll pitch heading`` [deg], ``week``.
@@ -28,6 +29,7 @@ from .common import numeric, read_csv_checked
 from .timebase import TimeBase, to_gps_seconds
 
 _IMU_KEYS = ["gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z"]
+_MAG_KEYS = ["mag_x", "mag_y", "mag_z"]
 _VEL_KEYS = ["vel_north", "vel_east", "vel_up"]
 _SIG_KEYS = ["sigma_north", "sigma_east", "sigma_up"]
 _ATT_KEYS = ["roll", "pitch", "heading"]
@@ -72,7 +74,7 @@ def _time(v: dict, base: TimeBase) -> np.ndarray:
 def read_csv_imu(path: str | Path, columns: dict, base: TimeBase, units: ImuUnits,
                  R_b_sensor: np.ndarray) -> pd.DataFrame:
     """A CSV IMU -> validated IMU DataFrame (mean rates, body FRD via ``R_b_sensor`` (3, 3), GPS seconds)."""
-    v, source = _read(path, columns, ["t", *_IMU_KEYS], ["week"])
+    v, source = _read(path, columns, ["t", *_IMU_KEYS], ["week", *_MAG_KEYS])
     t = _time(v, base)
     gyro = np.column_stack([v[k] for k in _IMU_KEYS[:3]])
     acc = np.column_stack([v[k] for k in _IMU_KEYS[3:]])
@@ -85,7 +87,10 @@ def read_csv_imu(path: str | Path, columns: dict, base: TimeBase, units: ImuUnit
         dt = np.r_[np.median(d) if d.size else 1.0, d]     # each row's own interval; the first: the median
         gyro, acc = gyro / dt[:, None], acc / dt[:, None]
     df = pd.DataFrame({S.T: t})
-    for cols, val in ((S.GYRO, gyro @ R_b_sensor.T), (S.ACC, acc @ R_b_sensor.T)):
+    vectors = [(S.GYRO, gyro @ R_b_sensor.T), (S.ACC, acc @ R_b_sensor.T)]
+    if all(k in v for k in _MAG_KEYS):  # magnetometer [µT], same sensor axes, sampled with the IMU rows
+        vectors.append((S.MAG, np.column_stack([v[k] for k in _MAG_KEYS]) @ R_b_sensor.T))
+    for cols, val in vectors:
         for j, c in enumerate(cols):
             df[c] = val[:, j]
     return S.validate_imu(df, source=source, row_offset=1, check_units=True)
