@@ -117,7 +117,7 @@ def guess(path: Path, fmt: str | None = None) -> list[Stream]:
         elif suffix == ".nav":
             fmt = "kfgins-nav"
         elif suffix == ".csv":
-            return [dict.__setitem__(s.table, "path", str(path)) or s for s in _csv_tables(path)]
+            fmt = "csv"
         elif path.is_file():
             first = _first_line(path)
             if first.startswith("$"):
@@ -128,9 +128,15 @@ def guess(path: Path, fmt: str | None = None) -> list[Stream]:
             raise ValueError(f"{path}: cannot guess the format; give it as PATH=FORMAT (one of kfgins, csv, "
                              f"rtklib-pos, nmea, rosbag, gnsslogger, kfgins-nav)")
     roles = {"rosbag": ("imu", "gnss"), "gnsslogger": ("imu", "gnss"), "kfgins-nav": ("truth",),
-             "rtklib-pos": ("gnss",), "nmea": ("gnss",), "kfgins": ("imu",), "csv": ()}[fmt]
+             "rtklib-pos": ("gnss",), "nmea": ("gnss",), "kfgins": ("imu",), "csv": ()}.get(fmt)
+    if roles is None:
+        raise ValueError(f"{path}: format {fmt!r} is not one fgnav inspect reads; choose one of kfgins, csv, "
+                         f"rtklib-pos, nmea, rosbag, gnsslogger, kfgins-nav")
     if fmt == "csv":
-        return [dict.__setitem__(s.table, "path", str(path)) or s for s in _csv_tables(path)]
+        found = _csv_tables(path)
+        for st in found:
+            st.table["path"] = str(path)
+        return found
     return [Stream(r, {"path": str(path), "format": fmt}) for r in roles]
 
 

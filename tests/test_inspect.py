@@ -64,6 +64,15 @@ def test_an_unknown_file_asks_for_the_format(tmp_path):
     p.write_text("1 2 3\n")
     with pytest.raises(ValueError, match="PATH=FORMAT"):
         I.guess(p)
+    with pytest.raises(ValueError, match="'excel' is not one"):
+        I.guess(p, "excel")
+
+
+def test_inspect_of_a_bad_spec_is_one_error_line(tmp_path, capsys):
+    p = tmp_path / "x.dat"
+    p.write_text("1 2 3\n")
+    assert main(["inspect", f"{p}=excel"]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
 
 
 @pytest.mark.slow
