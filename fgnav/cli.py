@@ -75,7 +75,7 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_datasets(args) -> int:
-    from .datasets import load_dataset  # noqa: PLC0415 (pandas-heavy, per command)
+    from .datasets import ADD_A_DRIVE, load_dataset  # noqa: PLC0415 (pandas-heavy, per command)
     from .pipeline import REPO_CONFIGS, get_config  # noqa: PLC0415 (as above)
 
     folders = [Path.cwd() / "configs", REPO_CONFIGS]
@@ -107,7 +107,14 @@ def _cmd_datasets(args) -> int:
     width = max(len(r[0]) for r in rows) if rows else 0
     for name, text in rows:
         print(f"{name:<{width}}  {text}")
+    print(f"\n{ADD_A_DRIVE}")
     return 0
+
+
+def _cmd_inspect(args) -> int:
+    from .inspect_report import run_inspect
+
+    return run_inspect(args.paths, args.week, args.write_config, args.name)
 
 
 def _cmd_evaluate(args) -> int:
@@ -192,6 +199,13 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", default=None, help="JSON-lines file (default: stdout)")
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=_cmd_replay)
+
+    ins = sub.add_parser("inspect", help="report on a drive's files and write a starter config (kind = \"files\")")
+    ins.add_argument("paths", nargs="+", metavar="PATH[=FORMAT]", help="IMU, GNSS (and truth) files")
+    ins.add_argument("--week", type=int, default=None, help="GPS week of KF-GINS seconds of week")
+    ins.add_argument("--write-config", default=None, metavar="FILE", help="write a starter config")
+    ins.add_argument("--name", default=None, help="dataset name in the config (default: the file's stem)")
+    ins.set_defaults(func=_cmd_inspect)
 
     d = sub.add_parser("datasets", help="list the datasets the configs know")
     d.add_argument("--brief", action="store_true", help="names only; do not load the data")

@@ -22,6 +22,7 @@ from .config import Config, ConfigError, load_config, resolved_toml
 from .datasets import load_dataset
 from .evaluation import evaluate, evaluate_raw_gnss, make_figures, section_table_markdown, write_metrics_json
 from .io.solution import write_solution_csv
+from .io.tracks import write_tracks
 from .preprocess.apply import prepare
 from .runctl import install_stop_handlers, stop_requested
 from .types import Dataset, Solution
@@ -29,8 +30,8 @@ from .util import atomic_write_text
 
 log = logging.getLogger(__name__)
 
-#: the folder of the configs shipped with the repository
-REPO_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+#: the configs shipped with the package (package data; the repository's top-level configs/ points here)
+REPO_CONFIGS = Path(__file__).resolve().parent / "configs"
 DEFAULT_DATASET = "hguide-hill"
 
 
@@ -125,6 +126,7 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
         if out_dir is not None:
             write_solution_csv(solution, out_dir / "solution.csv")
             files.append(out_dir / "solution.csv")
+            files += write_tracks(solution.traj, out_dir)  # solution.nav (KF-GINS) and solution.tum
             if solution.smoothed is not None:
                 write_solution_csv(solution.smoothed, out_dir / "solution_smoothed.csv")
                 files.append(out_dir / "solution_smoothed.csv")

@@ -2,7 +2,7 @@
 
 A loader kind (``DatasetConfig.kind``) maps to a function ``load(cfg: DatasetConfig) -> Dataset`` in one of
 the modules below: real drives in :mod:`fgnav.datasets.real`, simulated/semi-synthetic sets in
-:mod:`fgnav.datasets.synthetic`. Injected outages (``[dataset.outages]``) are applied here, once, for every kind.
+:mod:`fgnav.datasets.synthetic`, a user's own files (``kind = "files"``) in :mod:`fgnav.datasets.files`. Injected outages (``[dataset.outages]``) are applied here, once, for every kind.
 """
 
 from __future__ import annotations
@@ -28,19 +28,19 @@ _LOADERS: dict[str, str] = {
     "hguide-motox": "fgnav.datasets.synthetic:load_hguide_motox",
     "sim": "fgnav.datasets.synthetic:load_sim",
     "rtklib-car-spp": "fgnav.datasets.synthetic:load_rtklib_car_spp",
+    "files": "fgnav.datasets.files:load_files",
 }
 
 
-def shared_dir() -> Path:
-    """The ``shared`` folder holding the real drives: ``$FGNAV_SHARED`` or ``../shared`` beside the repository."""
-    env = os.environ.get("FGNAV_SHARED")
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve().parents[2]
-    for cand in (here.parent / "shared", Path.cwd().parent / "shared", Path.cwd() / "shared"):
-        if cand.is_dir():
-            return cand
-    return here.parent / "shared"
+#: the real drives shipped as package data (the repository's top-level ``data/`` points here)
+PACKAGE_DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+def data_dir() -> Path:
+    """The folder of the shipped real drives (``rtklib_car/``, ``nagoya_urban/``): ``$FGNAV_DATA`` if set, else the
+    installed package's ``fgnav/data`` (the repository's ``data/``)."""
+    env = os.environ.get("FGNAV_DATA")
+    return Path(env) if env else PACKAGE_DATA
 
 
 def outage_windows(first_fix_s: float, t_end_s: float, start_after_s: float, duration_s: float,
@@ -82,6 +82,14 @@ def load_dataset(cfg: DatasetConfig) -> Dataset:
         data.outages = sorted(data.outages + outage_windows(t_fix, t_end, p.start_after_first_fix_s, p.duration_s,
                                                            p.period_s, p.count))
     return data
+
+
+#: printed by ``fgnav datasets`` after the list
+ADD_A_DRIVE = """Your own drive: point fgnav at its files and let it write a starter config,
+    fgnav inspect imu.csv gnss.pos --write-config mydrive.toml && fgnav run mydrive.toml
+or write [dataset] kind = "files" with one table per stream ([dataset.imu], [dataset.gnss], optional
+[dataset.truth]), each with path and format (kfgins, rtklib-pos, gnsslogger, nmea, rosbag, csv, hguide, kitti);
+README.md, section "Your own drive". Configs are found by name in ./configs and in the package."""
 
 
 def known_kinds() -> list[str]:
