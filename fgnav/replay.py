@@ -428,54 +428,9 @@ def _isam2_stepper(data: Dataset, cfg: Config, initial: InitialState) -> RunLoop
 def _ekf_stepper(data: Dataset, cfg: Config, initial: InitialState) -> RunLoopStepper:
     """``ekf``: :mod:`fgnav.backends.ekf`'s forward pass; rows = its epoch output (or, with ``ekf.output = "imu"``,
     every IMU sample), as :func:`fgnav.backends.ekf.run`."""
-    from .backends import ekf  # noqa: PLC0415
+    from .backends.ekf import EkfEstimator  # noqa: PLC0415
 
-    held: dict = {}
-    t_imu = data.imu[S.T].to_numpy(float)
-
-    class _Held(ekf._Filter):
-        """The backend's filter, kept reachable so that its records can be read between epochs."""
-
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            held["filter"] = self
-            held["imu_done"] = 0
-            held["done"] = 0
-
-        def propagate(self, seg, store=None, **options):
-            held["imu_out"] = store
-            if seg.n:
-                # the IMU row that the segment's end splits is written again by the next segment: not final yet
-                j = int(seg.rows[-1])
-                held["imu_last"] = j if seg.t_s[-1] >= t_imu[j] - _stream.T_EPS_S else j - 1
-            return super().propagate(seg, store, **options)
-
-    def start(gated):
-        _with_globals(ekf._forward, iter_epochs=gated, _Filter=_Held)(data, cfg, False, False, initial)
-
-    def new_rows() -> pd.DataFrame:
-        f = held.get("filter")
-        if f is None:
-            return _empty_rows()
-        if cfg.ekf.output == "imu":
-            io = held.get("imu_out")
-            a, b = held["imu_done"], held.get("imu_last", -1) + 1
-            if io is None or b <= a:
-                return _empty_rows()
-            ok = a + np.flatnonzero(np.isfinite(io[0][a:b]))
-            held["imu_done"] = b
-            if ok.size == 0:
-                return _empty_rows()
-            return ekf._traj(io[0][ok], io[1][ok], io[2][ok], io[3][ok], io[4][ok].astype(float))
-        rec, a = f.rec, held["done"]
-        n = len(rec.Pb)
-        held["done"] = n
-        if n <= a:
-            return _empty_rows()
-        return ekf._traj(np.array(rec.t[a:n]), np.array(rec.r[a:n]), np.array(rec.v[a:n]), np.array(rec.q[a:n]),
-                         ekf._blocks(np.array(rec.Pb[a:n])))
-
-    return RunLoopStepper(start, new_rows)
+    return ApiStepper(EkfEstimator(data, cfg), initial)
 
 
 _STEPPERS: dict[str, Callable[[Dataset, Config, InitialState], RunLoopStepper]] = {

@@ -142,7 +142,7 @@ def test_overlapping_zaru_windows_carry_no_extra_information():
     """A stop gives the same gyro-noise information per constraint epoch whatever the still window: windows of T
     seconds at rate f overlap T·f times, so the ZARU's noise variance is max(1, T f) N²/T — N² f for T f ≥ 1 (a 2-s
     window at 1 Hz is not twice as informative as a 1-s window; each sample is used twice)."""
-    from fgnav.backends.ekf import _Filter  # noqa: PLC0415
+    from fgnav.backends.ekf.filter import _Filter  # noqa: PLC0415
     from test_graph_sim import simulate_drive, truth_initial_state  # noqa: PLC0415
     data = simulate_drive(duration_s=40.0, seed=1, t_static_s=30.0)
     var = {}

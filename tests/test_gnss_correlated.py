@@ -125,7 +125,7 @@ def results():
 
 def test_gauss_markov_propagation_is_exact_and_stationary():
     """From the steady state, the error block stays at Σ over any step, and its cross-covariances decay by φ."""
-    from fgnav.backends.ekf import _Filter
+    from fgnav.backends.ekf.filter import _Filter
     from test_graph_sim import truth_initial_state
     data = simulate_drive(duration_s=30.0, seed=1)
     cfg = _cfg("ekf", True)

@@ -1,0 +1,570 @@
+"""The EKF proper: nominal state, initial covariance and :class:`_Filter` (propagation, update, rest logic,
+divergence checks, restart). The thesis's loosely-coupled e-frame error-state EKF with feedback.
+
+Per epoch of :func:`fgnav.models.stream.iter_epochs` (driven by :class:`fgnav.backends.ekf.EkfEstimator`):
+
+1. propagate: e-frame mechanization (:mod:`fgnav.ins.mechanization`) of every IMU sub-step of the segment, and the
+   covariance with Φ and Q_k of :mod:`fgnav.ins.error_model` (one numba loop per segment,
+   :func:`fgnav.backends.ekf.kernel._propagate`);
+2. update: each measurement of the epoch is linearised with the shared models (:mod:`fgnav.models.measurements`,
+   world = ECEF), gated on its own normalised innovation squared against the chi-square quantile of
+   ``aiding.gnss.gate_probability`` (rejections are counted per kind in ``info["rejected_counts"]``; after
+   ``ekf.gate_reset_after`` consecutive rejections of a GNSS kind the measured states' covariance is inflated by
+   the squared innovation and the fix is used), and the accepted rows are applied in one Joseph-form update
+   (P = (I−KH) P (I−KH)ᵀ + K R Kᵀ, symmetrised). Robust GNSS handling inside the gate: with
+   ``aiding.gnss.robust_kernel`` = ``huber`` or ``cauchy`` (width ``aiding.gnss.robust_k``) a GNSS position or
+   velocity update that passed the gate has its noise inflated, R̃ = R / w(‖ν‖_S) with ‖ν‖_S = √(νᵀ S⁻¹ ν) and w
+   the kernel's weight (:func:`fgnav.aiding.policy.robust_weight`) — one iteratively-reweighted-least-squares step of
+   the M-estimator (Huber 1981 ch. 7; the innovation-weighted robust Kalman update of Karlgaard & Schaub 2007,
+   J. Guid. Control Dyn. 30(4), with the weight taken once at the predicted state), the same kernel and width as the
+   graph's GNSS factors. Down-weighted updates are counted as ``<kind>_downweighted`` in ``info["update_counts"]``
+   and in ``info["downweighted_counts"]``; the innovations table keeps the unweighted S. The gate-run reset update
+   is not down-weighted;
+3. feedback: the error estimate is added to the nominal state (attitude: R ← Exp(δθ) R) and reset to zero.
+
+Rules for the constraint measurements: an ``imu_still`` ZUPT is used only while the filter speed is below
+``aiding.constraints.zupt_imu_max_speed_mps``; when a ZUPT is applied, the NHC of the same epoch is dropped; the
+height constraint holds the IMU height of the last epoch with an accepted GNSS position, with that epoch's height
+sigma (thesis). With ``aiding.constraints.zaru`` every ZUPT at which the IMU stillness detector flags a standstill
+also gets a zero angular-rate update (:class:`fgnav.models.measurements.ZaruMeas` on the gyro mean over the
+detector's window, sigma² = ``zaru_sigma_radps``² + N_g²/T; :meth:`_Filter.zaru`), under the same speed rule.
+With ``ekf.zaru_hold_attitude`` the segment between two such epochs, if the detector flags all its IMU rows, is
+propagated with the known body rate ω_ib^b = R_b_e ω_ie^e instead of the gyro (:meth:`_Filter.rest_segment`): F and
+Q of that model (attitude error δθ̇ = −Ω_ie δθ, process noise zaru_sigma · Δt) are the ones stored for the RTS.
+
+Installation parameters: ``aiding.gnss.estimate_lever_arm`` adds lever-arm states;
+``aiding.constraints.estimate_mounting`` / ``estimate_nhc_point`` add mounting-angle / NHC-point states (the NHC
+is then applied at every constraint slot, :mod:`fgnav.backends.ekf.estimator`).
+
+Time-correlated GNSS error (``aiding.gnss.correlated_error``): three more states (``Layout.gnss_err``, world frame),
+the first-order Gauss-Markov error of the fixes with steady-state sigma ``correlated_sigma_h_m`` / ``_v_m`` and
+correlation time ``correlated_tau_s``; GNSS position h = p + R l + g (the reported covariance is the white part).
+Propagated exactly after every segment (:meth:`_Filter.propagate_gnss_err`), smoothed by the RTS like every state;
+the final estimate is ``info["gnss_err_final_ned_m"]``.
+
+Faults (issue 8): an IMU gap longer than ``schema.IMU_BRIDGE_MAX_S`` is bridged with the next row's mean rate and
+the covariance grows by the bridge's error bound (``BRIDGE_ACC_MPS2``, ``BRIDGE_RATE_RADPS``;
+:meth:`_Filter.inflate_for_gap`). Divergence (:meth:`_Filter.divergence`) = NaN/inf in the state or covariance, a
+covariance blow-up (position σ > ``DIVERGED_POS_SIGMA_M`` or velocity σ > ``DIVERGED_VEL_SIGMA_MPS``), or a second
+gate-run reset within ``DIVERGENCE_WINDOW_S`` of the first (the reset onto the fixes did not hold: the attitude is
+wrong too). After a re-alignment :meth:`_Filter.restart` keeps the filter's own attitude if it agrees with the new
+alignment within ``REALIGN_KEEP_ATT_DEG``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from dataclasses import replace as replace_dc
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+from scipy.stats import chi2
+
+from ...aiding.policy import (DIVERGED_POS_SIGMA_M, DIVERGED_VEL_SIGMA_MPS, DIVERGENCE_WINDOW_S,
+                              MIN_ROBUST_WEIGHT, book_gate_reset, robust_weight)
+from ...config import Config
+from ...constants import DEG, OMEGA_IE_RADPS
+from ...frames import R_ecef_ned, ecef_to_lla, lla_to_ecef
+from ...ins.error_model import Err, Layout, qc_diagonal
+from ...ins.noise import to_si
+from ...models.gnss_error import gm_phi, gnss_gm_cov
+from ...models.installation import initial_calib
+from ...models.measurements import Calib, HeightMeas, NavPoint, NhcMeas, ZaruMeas, ZuptMeas
+from ...models.stream import T_EPS_S, imu_arrays
+from ...models.world import ECEF
+from ...rotations import R_to_quat, exp_so3, quat_from_rotvec, quat_mul, quat_to_R
+from ...types import Dataset, InitialState
+from . import kernel as kern
+from .kernel import _propagate
+
+OMEGA_IE_E = np.array([0.0, 0.0, OMEGA_IE_RADPS])
+#: the error of bridging an IMU gap with a held sample is bounded by the change of the vehicle's acceleration and
+#: turn rate over the gap (car: about 2 m/s² and 0.2 rad/s, a 90 deg turn in 8 s): P grows by (a g)² in velocity,
+#: (½ a g²)² in position and (ω g)² in attitude
+BRIDGE_ACC_MPS2 = 2.0
+BRIDGE_RATE_RADPS = 0.2
+#: at a re-initialisation the filter keeps its own attitude if it is within this of the new alignment's [deg]
+REALIGN_KEEP_ATT_DEG = 3.0
+#: ekf.zaru_hold_attitude: a segment is a rest segment only if the previous ZARU epoch lies this close [s]: the
+#: constraint epochs are 1 s apart (aiding.constraints.rate_hz); a longer gap means an epoch without a stillness
+#: decision in between (a dropped constraint epoch or a GNSS-only epoch), over which rest is not known
+ZARU_HOLD_GAP_S = 3.0
+
+
+# --------------------------------------------------------------------------------------------------------------
+# nominal state
+# --------------------------------------------------------------------------------------------------------------
+
+@dataclass
+class Nominal:
+    """The filter's nominal (total) state; the error state is kept zero after every feedback.
+
+    r, v : (3,) ECEF position [m], velocity [m/s] of the IMU; q : (4,) q_e_b;
+    bg, ba : (3,) Gauss-Markov bias estimates [rad/s], [m/s²]; sg, sa : (3,) scale factors [-];
+    bg0, ba0 : (3,) turn-on biases (27 states); calib : lever arm, mounting rotation, NHC point.
+    """
+
+    r: np.ndarray
+    v: np.ndarray
+    q: np.ndarray
+    bg: np.ndarray
+    ba: np.ndarray
+    sg: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    sa: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    bg0: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    ba0: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    calib: Calib = field(default_factory=Calib)
+
+    def copy(self) -> "Nominal":
+        c = self.calib
+        return Nominal(self.r.copy(), self.v.copy(), self.q.copy(), self.bg.copy(), self.ba.copy(), self.sg.copy(),
+                       self.sa.copy(), self.bg0.copy(), self.ba0.copy(),
+                       Calib(c.lever_arm_b_m.copy(), c.R_v_b.copy(), c.nhc_point_b_m.copy(), c.gnss_err_w_m.copy()))
+
+    @property
+    def R_e_b(self) -> np.ndarray:
+        return quat_to_R(self.q)
+
+    def apply(self, dx: np.ndarray, layout: Layout) -> None:
+        """Feedback of an error estimate ``dx`` (n,) (true = nominal ⊕ dx)."""
+        self.r += dx[Err.POS]
+        self.v += dx[Err.VEL]
+        self.q = quat_mul(quat_from_rotvec(dx[Err.ATT]), self.q)
+        self.q /= np.linalg.norm(self.q)
+        self.ba += dx[Err.BA]
+        self.bg += dx[Err.BG]
+        if layout.n_core >= 21:
+            self.sa += dx[Err.SA]
+            self.sg += dx[Err.SG]
+        if layout.n_core == 27:
+            self.ba0 += dx[Err.BA0]
+            self.bg0 += dx[Err.BG0]
+        c = self.calib
+        if layout.lever is not None:
+            c.lever_arm_b_m = c.lever_arm_b_m + dx[layout.lever]
+        if layout.mount is not None:
+            c.R_v_b = exp_so3(dx[layout.mount]) @ c.R_v_b
+        if layout.nhc_point is not None:
+            c.nhc_point_b_m = c.nhc_point_b_m + dx[layout.nhc_point]
+        if layout.gnss_err is not None:
+            c.gnss_err_w_m = c.gnss_err_w_m + dx[layout.gnss_err]
+
+
+def _initial(init: InitialState, calib: Calib, cfg: Config, layout: Layout, noise) -> tuple[Nominal, np.ndarray]:
+    """Nominal state and P0 from the alignment."""
+    R_e_n = R_ecef_ned(init.lat_rad, init.lon_rad)
+    r = lla_to_ecef(init.lat_rad, init.lon_rad, init.h_m)
+    nom = Nominal(r=np.asarray(r, float), v=R_e_n @ init.vel_ned_mps, q=R_to_quat(R_e_n @ init.R_ned_b),
+                  bg=np.array(init.gyro_bias_radps, float), ba=np.array(init.acc_bias_mps2, float), calib=calib)
+    P = np.zeros((layout.n, layout.n))
+
+    def ned_block(sig):
+        return (R_e_n * np.asarray(sig, float) ** 2) @ R_e_n.T
+
+    P[Err.POS, Err.POS] = ned_block(init.sigma_pos_ned_m)
+    P[Err.VEL, Err.VEL] = ned_block(init.sigma_vel_ned_mps)
+    P[Err.ATT, Err.ATT] = ned_block(init.sigma_att_rad)
+    if layout.n_core == 27:
+        # Gauss-Markov part at its steady state, the turn-on part carries the alignment's uncertainty
+        P[Err.BA, Err.BA] = np.eye(3) * noise.acc_bias_sigma_mps2**2
+        P[Err.BG, Err.BG] = np.eye(3) * noise.gyro_bias_sigma_radps**2
+        P[Err.BA0, Err.BA0] = np.diag(np.asarray(init.sigma_acc_bias_mps2, float) ** 2)
+        P[Err.BG0, Err.BG0] = np.diag(np.asarray(init.sigma_gyro_bias_radps, float) ** 2)
+    else:
+        P[Err.BA, Err.BA] = np.diag(np.asarray(init.sigma_acc_bias_mps2, float) ** 2)
+        P[Err.BG, Err.BG] = np.diag(np.asarray(init.sigma_gyro_bias_radps, float) ** 2)
+    if layout.n_core >= 21:
+        P[Err.SA, Err.SA] = np.eye(3) * noise.acc_sf_sigma**2
+        P[Err.SG, Err.SG] = np.eye(3) * noise.gyro_sf_sigma**2
+    cc = cfg.aiding.constraints
+    if layout.lever is not None:
+        P[layout.lever, layout.lever] = np.eye(3) * cfg.aiding.gnss.lever_arm_sigma_m**2
+    if layout.mount is not None:
+        P[layout.mount, layout.mount] = np.eye(3) * (cc.mounting_sigma_deg * DEG) ** 2
+    if layout.nhc_point is not None:
+        P[layout.nhc_point, layout.nhc_point] = np.eye(3) * cc.nhc_point_sigma_m**2
+    if layout.gnss_err is not None:
+        P[layout.gnss_err, layout.gnss_err] = gnss_err_cov_ecef(cfg.aiding.gnss, init.lat_rad, init.lon_rad)
+    return nom, P
+
+
+def gnss_err_cov_ecef(gc, lat_rad: float, lon_rad: float) -> np.ndarray:
+    """(3, 3) steady-state covariance Σ of the Gauss-Markov GNSS position error in ECEF [m²] at (lat, lon)
+    (:func:`fgnav.models.gnss_error.gnss_gm_cov` with the local NED axes there)."""
+    return gnss_gm_cov(gc, R_ecef_ned(lat_rad, lon_rad))
+
+
+def _H_of(lin, layout: Layout) -> np.ndarray:
+    H = np.zeros((lin.dim, layout.n))
+    for block, J in lin.jac.items():
+        for sl in layout.columns(block):
+            H[:, sl] += J
+    return H
+
+
+def _kernel_par(cfg: Config, layout: Layout, noise) -> np.ndarray:
+    """The kernel's scalar settings (:data:`fgnav.backends.ekf.kernel.N_PAR`,); the per-call flags (DO_PHI,
+    STORE, REST) are set by :meth:`_Filter.propagate`."""
+    ec = cfg.ekf
+    par = np.zeros(kern.N_PAR)
+    par[kern.PAR_N_CORE] = layout.n_core
+    par[kern.PAR_TAU_B_S], par[kern.PAR_TAU_S_S] = noise.bias_tau_s, noise.sf_tau_s
+    par[kern.PAR_COV_DT_S] = ec.cov_interval_s
+    par[kern.PAR_CONING] = float(ec.coning_sculling)
+    par[kern.PAR_SF_MODE] = 1.0 if ec.sf_regressor == "previous" else 0.0
+    par[kern.PAR_SF_WINDOW_S], par[kern.PAR_SF_KAPPA] = ec.sf_regressor_window_s, ec.sf_regressor_min_snr
+    par[kern.PAR_SF_NOISE:kern.PAR_SF_NOISE + 6] = np.r_[np.full(3, noise.acc_wn_mps2_rthz),
+                                                    np.full(3, noise.gyro_wn_radps_rthz)]
+    return par
+
+
+# --------------------------------------------------------------------------------------------------------------
+# the filter
+# --------------------------------------------------------------------------------------------------------------
+
+@dataclass
+class _Record:
+    """What the forward pass keeps per epoch."""
+
+    t: list = field(default_factory=list)
+    r: list = field(default_factory=list)
+    v: list = field(default_factory=list)
+    q: list = field(default_factory=list)
+    Pb: list = field(default_factory=list)     # (9, 9) pos/vel/att block after the update
+    # RTS only
+    nom: list = field(default_factory=list)
+    P_pred: list = field(default_factory=list)
+    P_upd: list = field(default_factory=list)
+    Phi: list = field(default_factory=list)
+    dx: list = field(default_factory=list)
+
+
+class _Filter:
+    def __init__(self, dataset: Dataset, cfg: Config, init: InitialState, rts: bool):
+        self.cfg = cfg
+        ec, gc, cc = cfg.ekf, cfg.aiding.gnss, cfg.aiding.constraints
+        self.noise = to_si(cfg.imu)
+        calib, self.calib_info = initial_calib(dataset, cfg)
+        self.layout = Layout.build(ec.n_states, gc.estimate_lever_arm, cc.estimate_mounting, cc.estimate_nhc_point,
+                                   gc.correlated_error)
+        self.nom, self.P = _initial(init, calib, cfg, self.layout, self.noise)
+        self.qc = qc_diagonal(self.layout, self.noise)
+        for sl in (self.layout.lever, self.layout.mount, self.layout.nhc_point):
+            if sl is not None:
+                self.qc[sl] = ec.calib_random_walk**2
+        # at rest (ekf.zaru_hold_attitude) the attitude is propagated with the known Earth rate: no gyro noise
+        self.qc_rest = self.qc.copy()
+        self.qc_rest[Err.ATT] = 0.0
+        # time-correlated GNSS error: Σ (ECEF) and τ, propagated exactly after the INS kernel (propagate_gnss_err)
+        self.gm_cov = (gnss_err_cov_ecef(gc, init.lat_rad, init.lon_rad) if self.layout.gnss_err is not None
+                       else None)
+        self.rts = rts
+        self.imu_t, self.imu_w, _ = imu_arrays(dataset)     # for the ZARU's window-mean gyro rate
+        self.prev_dth = np.zeros(3)
+        self.prev_dv = np.zeros(3)
+        self.w_ib_b = np.zeros(3)
+        # scale-factor regressor (kernel._sf_regressor_add): [f, ω] of the last completed window, accumulator
+        self.sf_reg = np.zeros(6)
+        self.sf_acc = np.zeros(7)
+        self.hold_t = None        # time of the last ZARU epoch (ekf.zaru_hold_attitude: rest_segment)
+        self.kernel_par = _kernel_par(cfg, self.layout, self.noise)
+        self.gate_p = gc.gate_probability
+        self.chi2 = {m: float(chi2.ppf(self.gate_p, m)) for m in (1, 2, 3)} if self.gate_p > 0 else {}
+        self.robust, self.robust_k = gc.robust_kernel, gc.robust_k
+        self.counts: dict = {}
+        self.innov: list = []
+        self.rec = _Record()
+        self.last_h = None
+        self.rejected_run: dict[str, int] = {}
+        self.t_gnss_ok = init.t_s          # last GNSS measurement that passed the gate
+        self.reset_times: list = []        # epochs with a gate-run reset
+        self.invalid: list = []            # (t_from, t_to] intervals of output known to be wrong
+        self.lockout = False
+
+    def count(self, key: str) -> None:
+        self.counts[key] = self.counts.get(key, 0) + 1
+
+    def propagate(self, seg, store=None, rest: bool = False) -> np.ndarray | None:
+        """Mechanize segment ``seg`` and propagate P (and the segment's Φ for the RTS); ``rest``: the segment is a
+        standstill between two ZARU epochs (:meth:`rest_segment`), propagated with the known Earth rate.
+        ``store``: the ``ekf.output = "imu"`` arrays (t, r, v, q, P_blocks) the sub-steps are written to, or None."""
+        if seg.n == 0:
+            return None
+        nom = self.nom
+        Phi_seg = np.eye(self.layout.n) if self.rts else np.zeros((1, 1))
+        par = self.kernel_par
+        par[kern.PAR_DO_PHI], par[kern.PAR_STORE], par[kern.PAR_REST] = float(self.rts), float(store is not None), float(rest)
+        if store is None:
+            dummy2 = np.zeros((1, 3))
+            store = (np.zeros(1), dummy2, dummy2, np.zeros((1, 4)), np.zeros((1, 3, 3, 3), np.float32))
+        _propagate((nom.r, nom.v, nom.q, nom.bg + nom.bg0, nom.ba + nom.ba0, nom.sg, nom.sa), self.P,
+                   self.qc_rest if rest else self.qc, par, (seg.dt_s, seg.gyro_radps, seg.acc_mps2, seg.rows, seg.t_s),
+                   (self.prev_dth, self.prev_dv, self.w_ib_b, self.sf_reg, self.sf_acc), Phi_seg, tuple(store))
+        if rest:
+            # residual turn of the stop: the graph's zero-rotation between-factor sigma, zaru_sigma · Δt per axis
+            self.P[Err.ATT, Err.ATT] += np.eye(3) * (self.cfg.aiding.constraints.zaru_sigma_radps
+                                                     * float(seg.dt_s.sum())) ** 2
+            self.count("zaru_rest_propagated")
+        if self.gm_cov is not None:
+            self.propagate_gnss_err(float(seg.dt_s.sum()), Phi_seg)
+        return Phi_seg if self.rts else None
+
+    def propagate_gnss_err(self, dt_s: float, Phi_seg: np.ndarray) -> None:
+        """Exact first-order Gauss-Markov propagation of the GNSS-error block over ``dt_s`` (Groves 2013 eq. 3.59
+        / 3.60): g ← φ g, Φ_g = φ I, Q_g = (1 − φ²) Σ, φ = exp(−Δt/τ). The INS kernel left the block constant
+        (F and Q zero there, no coupling), so scaling its rows and columns of P by φ and adding Q_g completes
+        Φ P Φᵀ + Q exactly; the block of the segment's Φ (RTS) is scaled likewise."""
+        sl = self.layout.gnss_err
+        phi = gm_phi(dt_s, self.cfg.aiding.gnss.correlated_tau_s)
+        c = self.nom.calib
+        c.gnss_err_w_m = c.gnss_err_w_m * phi
+        self.P[sl, :] *= phi
+        self.P[:, sl] *= phi
+        self.P[sl, sl] += (1.0 - phi**2) * self.gm_cov
+        if self.rts:
+            Phi_seg[sl, sl] *= phi
+
+    def nav_point(self) -> NavPoint:
+        R = self.nom.R_e_b
+        return NavPoint(self.nom.r, self.nom.v, R, self.w_ib_b - R.T @ OMEGA_IE_E)
+
+    def update(self, t: float, measurements) -> np.ndarray:
+        cc = self.cfg.aiding.constraints
+        speed = float(np.linalg.norm(self.nom.v))
+        hold = self._zaru_epoch(measurements, speed)
+        nav = self.nav_point()
+        rows_H, rows_y, rows_R = [], [], []
+        zupt_used = False
+        rest_ok = {"zupt": False, "zaru": False}   # this epoch's IMU-still ZUPT and ZARU passed the gate
+        gnss_pos_ok = False
+        ordered = sorted(measurements, key=lambda m: isinstance(m, NhcMeas))  # ZUPT decisions before NHC
+        if cc.zaru and any(self._imu_still_zupt(m) for m in ordered):
+            z = self.zaru(t)
+            if z is not None:
+                ordered.insert(next(i for i, m in enumerate(ordered) if self._imu_still_zupt(m)) + 1, z)
+        for m in ordered:
+            if (isinstance(m, ZaruMeas) or isinstance(m, ZuptMeas) and m.source == "imu_still") \
+                    and speed > cc.zupt_imu_max_speed_mps:
+                self.count(f"{'zaru' if isinstance(m, ZaruMeas) else 'zupt_imu_still'}_speed_gated")
+                continue
+            if isinstance(m, NhcMeas) and zupt_used:
+                self.count("nhc_dropped_at_zupt")
+                continue
+            if isinstance(m, HeightMeas):
+                if self.last_h is None:
+                    self.count("height_no_reference")
+                    continue
+                m = m.with_value(*self.last_h)
+            lin = m.linearize(nav, self.nom.calib, ECEF)
+            H = _H_of(lin, self.layout)
+            S_ = H @ self.P @ H.T + lin.cov
+            y = lin.residual
+            try:
+                nis = float(y @ np.linalg.solve(S_, y))
+            except np.linalg.LinAlgError:
+                nis = np.inf
+            key = m.kind if m.kind != "zupt" else f"zupt_{m.source}"
+            accepted = True
+            reset = False
+            cov = lin.cov
+            if self.chi2 and nis > self.chi2[lin.dim]:
+                accepted = False
+                if m.kind.startswith("gnss"):
+                    run_k = self.rejected_run.get(m.kind, 0) + 1
+                    self.rejected_run[m.kind] = run_k
+                    if run_k > self.cfg.ekf.gate_reset_after:
+                        # recovery from divergence: inflate the covariance of the measured states by the squared
+                        # innovation, so that the update moves the state to the measurement
+                        blk = Err.POS if m.kind == "gnss_pos" else Err.VEL
+                        self.P[blk, blk] += np.diag(y**2)
+                        H = _H_of(lin, self.layout)
+                        accepted = reset = True
+                        self.count(f"{key}_reset_after_gate_run")
+                        self._gate_run_reset(t)
+            if accepted and not reset and self.robust != "none" and m.kind in ("gnss_pos", "gnss_vel"):
+                w = max(robust_weight(self.robust, float(np.sqrt(nis)), self.robust_k), MIN_ROBUST_WEIGHT)
+                if w < 1.0:
+                    # one IRLS step of the M-estimator: R̃ = R / w(‖ν‖_S) (module docstring)
+                    cov = cov / w
+                    self.count(f"{key}_downweighted")
+            if accepted:
+                if self.rejected_run.get(m.kind, 0) == 0 and m.kind.startswith("gnss"):
+                    self.t_gnss_ok = t
+                self.rejected_run[m.kind] = 0
+                rows_H.append(H)
+                rows_y.append(y)
+                rows_R.append(cov)
+                self.count(f"{key}_accepted")
+                if m.kind == "zupt":
+                    zupt_used = True
+                if self._imu_still_zupt(m) or isinstance(m, ZaruMeas):
+                    rest_ok["zaru" if isinstance(m, ZaruMeas) else "zupt"] = True
+                if m.kind == "gnss_pos":
+                    gnss_pos_ok = True
+            else:
+                self.count(f"{key}_rejected")
+            sig = np.sqrt(np.diag(S_))
+            for i in range(lin.dim):
+                self.innov.append((t, m.kind, i, float(y[i]), float(sig[i]), float(y[i] / sig[i]), accepted, nis))
+        dx = self._joseph_update(rows_H, rows_y, rows_R) if rows_H else np.zeros(self.layout.n)
+        # a rest segment may follow only an epoch whose standstill the gate confirmed: a detector-flagged "still"
+        # window whose ZUPT/ZARU the gate rejected is a vehicle creeping smoothly, not at rest
+        self.hold_t = t if hold and rest_ok["zupt"] and rest_ok["zaru"] else None
+        if gnss_pos_ok:
+            lat, lon, h = ecef_to_lla(self.nom.r)
+            up = -R_ecef_ned(lat, lon)[:, 2]
+            self.last_h = (float(h), float(np.sqrt(up @ self.P[Err.POS, Err.POS] @ up)))
+        return dx
+
+    def _joseph_update(self, rows_H: list, rows_y: list, rows_R: list) -> np.ndarray:
+        """One Kalman update with the stacked accepted rows (H (m, n), y (m,), R block-diagonal), Joseph form
+        P = (I−KH) P (I−KH)ᵀ + K R Kᵀ symmetrised, and the feedback of dx = K y; returns dx (n,)."""
+        H = np.vstack(rows_H)
+        y = np.concatenate(rows_y)
+        Rm = np.zeros((y.size, y.size))
+        k = 0
+        for Rb in rows_R:
+            d = Rb.shape[0]
+            Rm[k:k + d, k:k + d] = Rb
+            k += d
+        P = self.P
+        PHt = P @ H.T
+        S_ = H @ PHt + Rm
+        cf = cho_factor(S_)
+        K = cho_solve(cf, PHt.T).T
+        dx = K @ y
+        IKH = np.eye(self.layout.n) - K @ H
+        P = IKH @ P @ IKH.T + K @ Rm @ K.T      # Joseph form
+        self.P = 0.5 * (P + P.T)
+        self.nom.apply(dx, self.layout)
+        return dx
+
+    def _imu_still_zupt(self, m) -> bool:
+        """A ZUPT at which the IMU stillness detector flags a standstill (source ``imu_still``, or ``gnss_speed``
+        with ``zupt_gnss_requires_imu_still``)."""
+        cc = self.cfg.aiding.constraints
+        return isinstance(m, ZuptMeas) and (m.source == "imu_still"
+                                            or (m.source == "gnss_speed" and cc.zupt_gnss_requires_imu_still))
+
+    def _zaru_epoch(self, measurements, speed: float) -> bool:
+        """``ekf.zaru_hold_attitude``: whether this epoch is a ZARU epoch (an IMU-still ZUPT under the speed rule);
+        the segment to the next epoch may then be a rest segment (:meth:`rest_segment`)."""
+        cc = self.cfg.aiding.constraints
+        return bool(cc.zaru and self.cfg.ekf.zaru_hold_attitude and speed <= cc.zupt_imu_max_speed_mps
+                    and any(self._imu_still_zupt(m) for m in measurements))
+
+    def rest_segment(self, t: float, measurements, seg, still: np.ndarray) -> bool:
+        """``ekf.zaru_hold_attitude``: the segment (t_prev, t] is a standstill to be propagated with the known body
+        rate (:func:`_propagate` ``rest``) — the previous epoch was a ZARU epoch at most ZARU_HOLD_GAP_S ago, this
+        one is too (speed rule at the speed of the state before the segment), and the stillness detector flags
+        every IMU row of the segment.
+
+        At rest the body does not turn relative to the Earth, ω_ib^b = R_b_e ω_ie^e (Groves 2013 §15.3.3, the
+        ZARU's own premise), so the attitude is propagated with that rate instead of the measured one: the gyro
+        noise and bias of a stop (a phone gyro's 0.01 rad/s/√Hz turns the heading by 4.4 deg per minute) are not
+        integrated, the attitude error obeys δθ̇ = −Ω_ie δθ with no gyro-error coupling, and its process noise is
+        the graph's zero-rotation factor's (zaru_sigma · Δt). The stored Φ and P⁻ are those of this model, so the
+        RTS pass smooths the trajectory the filter actually propagated."""
+        if (self.hold_t is None or t - self.hold_t > ZARU_HOLD_GAP_S or seg.n == 0
+                or not bool(still[seg.rows].all())):
+            return False
+        return self._zaru_epoch(measurements, float(np.linalg.norm(self.nom.v)))
+
+    def zaru(self, t: float) -> ZaruMeas | None:
+        """Zero angular-rate update at ``t`` from the still window (t − zupt_window_s, t] the detector flagged.
+
+        Measurement: the window-mean gyro rate corrected by the current bias and scale-factor estimates
+        (mechanization step 1); sigma² = zaru_sigma² + m N_g² / T (N_g the gyro white-noise density, T the window
+        length, m = max(1, T · aiding.constraints.rate_hz) the number of consecutive windows each sample falls in:
+        overlapping windows share their noise, and m keeps the information of a stop the same as non-overlapping
+        windows would give). It observes the gyro biases; the correlation of its noise with the attitude error the same gyro
+        noise caused is neglected (Groves 2013 §15.3.3), so it does not take back the turn integrated from gyro
+        noise during a stop (the graph's zero-rotation between-factor does).
+        """
+        cc, nom = self.cfg.aiding.constraints, self.nom
+        a = max(int(np.searchsorted(self.imu_t, t - cc.zupt_window_s + T_EPS_S, side="left")), 1)
+        b = int(np.searchsorted(self.imu_t, t + T_EPS_S, side="right"))
+        if b <= a:
+            return None
+        dt = self.imu_t[a:b] - self.imu_t[a - 1:b - 1]
+        T = float(dt.sum())
+        w = (self.imu_w[a:b] * dt[:, None]).sum(axis=0) / T
+        w = (w - (nom.bg + nom.bg0)) / (1.0 + nom.sg)
+        overlap = max(1.0, T * cc.rate_hz)
+        return ZaruMeas(t, w, float(np.sqrt(cc.zaru_sigma_radps**2 + overlap * self.noise.gyro_wn_radps_rthz**2 / T)))
+
+    def _gate_run_reset(self, t: float) -> None:
+        """Book a gate-run reset at ``t``: the output since the last gated fix was wrong; a second reset within
+        DIVERGENCE_WINDOW_S (at an earlier epoch) means the reset did not hold (lockout)."""
+        self.lockout |= book_gate_reset(self.reset_times, self.invalid, self.t_gnss_ok, t)
+
+    def inflate_for_gap(self, gap_s: float) -> None:
+        """Covariance growth for an IMU gap of ``gap_s`` bridged by a held sample (see BRIDGE_ACC_MPS2)."""
+        eye = np.eye(3)
+        self.P[Err.POS, Err.POS] += eye * (0.5 * BRIDGE_ACC_MPS2 * gap_s**2) ** 2
+        self.P[Err.VEL, Err.VEL] += eye * (BRIDGE_ACC_MPS2 * gap_s) ** 2
+        self.P[Err.ATT, Err.ATT] += eye * (BRIDGE_RATE_RADPS * gap_s) ** 2
+        self.count("imu_gap_bridged")
+
+    def divergence(self) -> str | None:
+        """Why the filter must be re-initialised (module docstring), or None."""
+        nom, P = self.nom, self.P
+        if not all(np.all(np.isfinite(x)) for x in (nom.r, nom.v, nom.q, P)):
+            return "NaN/inf in the state or its covariance"
+        d = np.diag(P)
+        if np.any(d < 0):
+            return "negative variance in the covariance"
+        if d[Err.POS].max() > DIVERGED_POS_SIGMA_M**2 or d[Err.VEL].max() > DIVERGED_VEL_SIGMA_MPS**2:
+            return (f"covariance blow-up (position sigma {np.sqrt(d[Err.POS].max()):.3g} m, velocity sigma "
+                    f"{np.sqrt(d[Err.VEL].max()):.3g} m/s)")
+        if self.lockout:
+            return f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s: the reset onto the fixes did not hold"
+        return None
+
+    def restart(self, init: InitialState, after_gap: bool = False) -> bool:
+        """Re-initialise from a new alignment at the filter's current time (calibration states kept).
+
+        If the filter's attitude agrees with the new alignment within ``REALIGN_KEEP_ATT_DEG`` the attitude, the
+        IMU error states and their covariance are kept (a converged attitude is better than a kinematic one);
+        after an IMU gap (``after_gap``: the attitude was bridged) its variance grows by the squared disagreement.
+        Returns True if the attitude was kept.
+        """
+        nom, P = _initial(init, self.nom.calib, self.cfg, self.layout, self.noise)
+        d_att = R_to_quat(nom.R_e_b.T @ self.nom.R_e_b)
+        angle = 2.0 * np.arccos(np.clip(abs(d_att[0]), 0.0, 1.0)) if np.all(np.isfinite(d_att)) else np.inf
+        keep = bool(angle < REALIGN_KEEP_ATT_DEG * DEG and np.all(np.isfinite(self.P)))
+        if keep:
+            nom = replace_dc(self.nom.copy(), r=nom.r, v=nom.v)
+            rest = slice(Err.ATT.start, self.layout.n)
+            P[rest, rest] = self.P[rest, rest]
+            if after_gap:
+                P[Err.ATT, Err.ATT] += np.eye(3) * angle**2    # the two estimates disagree by this much
+        self.nom, self.P = nom, P
+        self.prev_dth = np.zeros(3)
+        self.prev_dv = np.zeros(3)
+        self.w_ib_b = np.zeros(3)
+        self.sf_reg = np.zeros(6)
+        self.sf_acc = np.zeros(7)
+        self.hold_t = None
+        self.last_h = None
+        self.rejected_run = {}
+        self.reset_times = []
+        self.lockout = False
+        self.t_gnss_ok = init.t_s
+        return keep
+
+    def record(self, t: float, P_pred=None, Phi=None, dx=None) -> None:
+        rec = self.rec
+        rec.t.append(t)
+        rec.r.append(self.nom.r.copy())
+        rec.v.append(self.nom.v.copy())
+        rec.q.append(self.nom.q.copy())
+        rec.Pb.append(self.P[:9, :9].copy())
+        if self.rts:
+            rec.nom.append(self.nom.copy())
+            rec.P_pred.append(P_pred)
+            rec.P_upd.append(self.P.copy())
+            rec.Phi.append(Phi)
+            rec.dx.append(dx)
+
+
