@@ -293,7 +293,8 @@ class _Filter:
         nom = self.nom
         Phi_seg = np.eye(self.layout.n) if self.rts else np.zeros((1, 1))
         par = self.kernel_par
-        par[kern.PAR_DO_PHI], par[kern.PAR_STORE], par[kern.PAR_REST] = float(self.rts), float(store is not None), float(rest)
+        par[kern.PAR_DO_PHI], par[kern.PAR_REST] = float(self.rts), float(rest)
+        par[kern.PAR_STORE] = float(store is not None)
         if store is None:
             dummy2 = np.zeros((1, 3))
             store = (np.zeros(1), dummy2, dummy2, np.zeros((1, 4)), np.zeros((1, 3, 3, 3), np.float32))
@@ -477,8 +478,8 @@ class _Filter:
         (mechanization step 1); sigma² = zaru_sigma² + m N_g² / T (N_g the gyro white-noise density, T the window
         length, m = max(1, T · aiding.constraints.rate_hz) the number of consecutive windows each sample falls in:
         overlapping windows share their noise, and m keeps the information of a stop the same as non-overlapping
-        windows would give). It observes the gyro biases; the correlation of its noise with the attitude error the same gyro
-        noise caused is neglected (Groves 2013 §15.3.3), so it does not take back the turn integrated from gyro
+        windows would give). It observes the gyro biases; the correlation of its noise with the attitude error the same
+        gyro noise caused is neglected (Groves 2013 §15.3.3), so it does not take back the turn integrated from gyro
         noise during a stop (the graph's zero-rotation between-factor does).
         """
         cc, nom = self.cfg.aiding.constraints, self.nom
@@ -518,7 +519,8 @@ class _Filter:
             return (f"covariance blow-up (position sigma {np.sqrt(d[Err.POS].max()):.3g} m, velocity sigma "
                     f"{np.sqrt(d[Err.VEL].max()):.3g} m/s)")
         if self.lockout:
-            return f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s: the reset onto the fixes did not hold"
+            return (f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s: the reset onto the fixes did "
+                    "not hold")
         return None
 
     def restart(self, init: InitialState, after_gap: bool = False) -> bool:
