@@ -66,6 +66,7 @@ class EkfEstimator:
         self.dataset, self.cfg, self.rts = dataset, cfg, rts
         self._allow_pass = calibration_pass
         self.stream_info: dict = {}
+        self.run_cfg = cfg                           # cfg with the calibration pass's values fixed (start)
         self.filter: _Filter | None = None
         self.initial: InitialState | None = None
         self.calib_pass: dict | None = None
@@ -73,6 +74,8 @@ class EkfEstimator:
         self._pending: InitialState | None = None    # the new alignment after a divergence, not reached yet
         self._ended = False                          # a divergence without a possible re-alignment
         self._epochs = None
+        self._still: np.ndarray | None = None        # stillness detector flags per IMU row
+        self._t_imu = dataset.imu[S.T].to_numpy(float)
         self._imu_out = None
         self._rows_done = 0                          # epoch records returned by estimates()
         self._imu_done = 0                           # IMU rows [0, _imu_done) returned by estimates()
@@ -100,7 +103,6 @@ class EkfEstimator:
         n = f.layout.n
         f.record(initial.t_s, f.P.copy() if self.rts else None, np.eye(n) if self.rts else None,
                  np.zeros(n) if self.rts else None)
-        self._t_imu = self.dataset.imu[S.T].to_numpy(float)
         self._epochs = iter_epochs(self.dataset, cfg, initial.t_s, still=self._still, force_nhc=force_nhc,
                                    info=self.stream_info)
 
