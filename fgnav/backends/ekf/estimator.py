@@ -193,7 +193,7 @@ class EkfEstimator:
     def _propagate(self, seg, store=None, rest: bool = False) -> np.ndarray | None:
         """:meth:`_Filter.propagate`, keeping track of the IMU rows that are final (:meth:`estimates`)."""
         self._imu_live = store is not None
-        if seg.n:
+        if self._imu_out is not None and seg.n:
             j = int(seg.rows[-1])
             self._imu_last = j if seg.t_s[-1] >= self._t_imu[j] - T_EPS_S else j - 1
         return self.filter.propagate(seg, store, rest=rest)
