@@ -52,18 +52,17 @@ Output
     ``partial``; ``fgnav replay`` does not install the handlers yet (Ctrl-C ends it with exit status 130, the
     JSON lines so far written, no summary).
 Backends
-    ``isam2`` (the fixed-lag filter of :mod:`fgnav.backends.graph`) and ``ekf`` (:mod:`fgnav.backends.ekf`).
-    Until their run loops offer a per-epoch step API, :class:`RunLoopStepper` drives the unchanged ``run`` loop in a
-    worker thread and hands it one epoch at a time; the epochs are the backend's own ``iter_epochs`` call, gated.
+    The catalogue's online backends (``isam2``: the fixed-lag filter of :mod:`fgnav.backends.graph`; ``ekf``),
+    through their step-API estimators (:mod:`fgnav.backends.api`) and the shared :class:`~fgnav.backends.api.Driver`
+    loop that ``fgnav run`` and ``fgnav compare`` use too: the driver pulls each epoch from the estimator's own
+    stream, the replay waits for its data to arrive (``before_push``), then the estimator processes it. No thread,
+    no private backend names.
 """
 
 from __future__ import annotations
 
 import logging
-import queue
-import threading
 import time
-import types
 import warnings
 from dataclasses import asdict, dataclass, field, replace
 from typing import Callable, Iterator
@@ -72,15 +71,17 @@ import numpy as np
 import pandas as pd
 
 from . import schema as S
+from .backends import ONLINE_BACKENDS, get_estimator_factory
+from .backends.api import Driver
 from .config import Config
+from .datasets import load_dataset
+from .ins.alignment import align
 from .models import stream as _stream
-from .runctl import stop_requested
+from .preprocess.apply import prepare
 from .types import Dataset, InitialState
 
 log = logging.getLogger(__name__)
 
-#: backends that run online
-from .backends import ONLINE_BACKENDS  # noqa: E402 (the catalogue, fgnav.backends.CATALOGUE)
 #: message kinds
 IMU, GNSS = "imu", "gnss"
 
@@ -260,166 +261,8 @@ def epoch_ready_time(stream: MessageStream, epoch, slot_dt_s: float, next_fix: b
     return ready
 
 
-# ---------------------------------------------------------------------------------------------------------------
-# backends driven one epoch at a time
-
-
 class ReplayError(RuntimeError):
     """The backend failed during a replay (the message carries the backend's error)."""
-
-
-class RunLoopStepper:
-    """A backend whose ``run`` loop pulls epochs from ``iter_epochs``, driven one epoch at a time.
-
-    ``start(iter_epochs)`` must run the backend's loop with ``iter_epochs`` in place of
-    :func:`fgnav.models.stream.iter_epochs`; it runs in a worker thread. :meth:`next_epoch` returns the next epoch
-    the loop asks for once everything before it is processed (``None`` at the end); :meth:`release` lets the
-    loop process it. ``new_rows()`` returns the estimate rows the backend produced since its previous call
-    (:data:`fgnav.schema.SOLUTION_COLUMNS` frame).
-    """
-
-    def __init__(self, start: Callable[[Callable], None], new_rows: Callable[[], pd.DataFrame]):
-        self._start = start
-        self._new_rows = new_rows
-        self._to_driver: queue.Queue = queue.Queue()
-        self._to_loop: queue.Queue = queue.Queue()
-        self._thread: threading.Thread | None = None
-        self._ended = False
-        self._finished = False
-        self.stream_info: dict = {}
-
-    def _gated(self, *args, **kwargs):
-        if kwargs.get("info") is None:
-            kwargs["info"] = self.stream_info
-        else:
-            self.stream_info = kwargs["info"]
-        for ep in _stream.iter_epochs(*args, **kwargs):
-            self._to_driver.put(("epoch", ep))
-            if self._to_loop.get() == "stop":
-                return
-            yield ep
-        self._to_driver.put(("end", None))
-
-    def _work(self) -> None:
-        try:
-            self._start(self._gated)
-        except Exception as e:  # handed to the driver thread, which re-raises it
-            self._to_driver.put(("error", e))
-            return
-        self._to_driver.put(("done", None))
-
-    def _finish(self, kind: str, obj) -> None:
-        self._thread.join()
-        self._finished = True
-        if kind == "error":
-            raise ReplayError(f"backend failed during replay: {type(obj).__name__}: {obj}") from obj
-
-    def next_epoch(self):
-        """Start the loop if needed; block until it asks for the next epoch; ``None`` when the epochs are over."""
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._work, name="fgnav-replay-backend", daemon=True)
-            self._thread.start()
-        if self._ended or self._finished:
-            return None
-        kind, obj = self._to_driver.get()
-        if kind == "epoch":
-            return obj
-        if kind == "end":
-            self._ended = True
-        else:
-            self._finish(kind, obj)
-        return None
-
-    def release(self) -> None:
-        """Let the loop process the epoch :meth:`next_epoch` returned."""
-        self._to_loop.put("go")
-
-    def new_rows(self) -> pd.DataFrame:
-        """Estimate rows produced since the previous call (call only while the loop waits for an epoch)."""
-        return self._new_rows()
-
-    def close(self) -> None:
-        """Let the loop finish (stopping it early if epochs are left) and join the worker thread."""
-        if self._thread is None or self._finished:
-            return
-        if not self._ended:
-            self._to_loop.put("stop")   # the loop waits for a command on the epoch it offered last
-        while True:
-            kind, obj = self._to_driver.get()
-            if kind in ("done", "error"):
-                self._finish(kind, obj)
-                return
-            if kind == "epoch":
-                self._to_loop.put("stop")
-
-
-class ApiStepper:
-    """An :class:`fgnav.backends.api.Estimator` behind the stepper interface of :func:`replay` (no thread).
-
-    ``next_epoch`` asks the estimator for its next epoch, ``release`` pushes it, ``new_rows`` returns the
-    estimator's :meth:`~fgnav.backends.api.Estimator.estimates`. A backend failure becomes a :class:`ReplayError`.
-    """
-
-    def __init__(self, est, initial: InitialState):
-        self.est = est
-        self._ep = None
-        try:
-            est.start(initial)
-        except Exception as e:
-            raise ReplayError(f"backend failed during replay: {type(e).__name__}: {e}") from e
-
-    @property
-    def stream_info(self) -> dict:
-        return getattr(self.est, "stream_info", {})
-
-    def next_epoch(self):
-        self._ep = self.est.next_epoch()
-        return self._ep
-
-    def release(self) -> None:
-        try:
-            self.est.push(self._ep)
-        except Exception as e:
-            raise ReplayError(f"backend failed during replay: {type(e).__name__}: {e}") from e
-
-    def new_rows(self) -> pd.DataFrame:
-        return self.est.estimates()
-
-    def close(self) -> None:
-        """Nothing to join: the estimator runs in the caller's thread."""
-
-
-def _with_globals(fn, **names):
-    """A copy of function ``fn`` that sees ``names`` in place of its module globals (no module is modified)."""
-    g = {**fn.__globals__, **names}
-    return types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
-
-
-def _empty_rows() -> pd.DataFrame:
-    return pd.DataFrame(columns=S.SOLUTION_COLUMNS)
-
-
-def _isam2_stepper(data: Dataset, cfg: Config, initial: InitialState) -> RunLoopStepper:
-    """``isam2``: :class:`fgnav.backends.graph.GraphEstimator` (the graph's causal pass behind the step API); rows =
-    its filtered keyframe output (or, with ``graph.output = "imu"``, also the IMU rows between keyframes with their
-    propagated sigmas), exactly the filtered rows of :func:`fgnav.backends.graph.run_isam2`."""
-    from .backends import graph  # noqa: PLC0415 (gtsam loads only when the graph backend is used)
-
-    return ApiStepper(graph.GraphEstimator(data, cfg, "isam2", initial), initial)
-
-
-def _ekf_stepper(data: Dataset, cfg: Config, initial: InitialState) -> RunLoopStepper:
-    """``ekf``: :mod:`fgnav.backends.ekf`'s forward pass; rows = its epoch output (or, with ``ekf.output = "imu"``,
-    every IMU sample), as :func:`fgnav.backends.ekf.run`."""
-    from .backends.ekf import EkfEstimator  # noqa: PLC0415
-
-    return ApiStepper(EkfEstimator(data, cfg), initial)
-
-
-_STEPPERS: dict[str, Callable[[Dataset, Config, InitialState], RunLoopStepper]] = {
-    "isam2": _isam2_stepper,
-    "ekf": _ekf_stepper,
-}
 
 
 def online_config(cfg: Config, backend: str) -> Config:
@@ -532,27 +375,19 @@ def _estimate_dicts(rows: pd.DataFrame, emitted_s: float, epoch_t_s: float, comp
         yield d
 
 
-def _prepare(data: Dataset, cfg: Config) -> tuple[Dataset, dict]:
-    """``[preprocess]`` as in ``fgnav run`` (:func:`fgnav.preprocess.apply.prepare`), where that step exists."""
-    try:
-        from .preprocess.apply import prepare  # noqa: PLC0415
-    except ImportError:
-        return data, {}
-    return prepare(data, cfg)
-
-
 def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, latency: LatencyModel | None = None,
-           speed: float | None = None, stepper_factory: Callable | None = None) -> Iterator[dict]:
+           speed: float | None = None, estimator_factory: Callable | None = None) -> Iterator[dict]:
     """Replay ``cfg``'s drive through ``backend`` as a live stream; yield each estimate when it exists.
 
     Parameters
     ----------
     cfg : run configuration (``cfg.dataset`` is loaded unless ``data`` is given)
-    backend : ``isam2`` or ``ekf``
+    backend : an online backend of the catalogue (``isam2``, ``ekf``)
     data : an already loaded dataset
     latency : message latency model (default :class:`LatencyModel()`)
     speed : × real time for paced replay; ``None`` = as fast as possible (simulated clock)
-    stepper_factory : ``(dataset, cfg, initial) -> RunLoopStepper`` (default: the backend's)
+    estimator_factory : ``(dataset, cfg, initial) -> Estimator`` (default: the catalogue's, see
+        :func:`fgnav.backends.get_estimator_factory`)
 
     Yields
     ------
@@ -560,9 +395,6 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
         ``type = "estimate"`` rows (:data:`fgnav.schema.SOLUTION_COLUMNS` plus ``epoch_t_s``, ``emitted_s``,
         ``latency_s``, ``compute_s``, ``gnss``), then one ``type = "summary"`` dict.
     """
-    from .datasets import load_dataset  # noqa: PLC0415
-    from .ins.alignment import align  # noqa: PLC0415
-
     if speed is not None and not (np.isfinite(speed) and speed > 0):
         raise ValueError(f"replay: speed must be > 0 (× real time), got {speed!r}")
     cfg = online_config(cfg, backend)
@@ -570,75 +402,94 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
     if data is None:
         data = load_dataset(cfg.dataset)
     lookahead = preprocess_lookahead(cfg)
-    data, pre_info = _prepare(data, cfg)          # on the whole log, as fgnav run (see the module docstring)
+    data, pre_info = prepare(data, cfg)           # on the whole log, as fgnav run (see the module docstring)
     stream = message_stream(data, lat)
     delivered = stream.delivered(data)
     if lookahead:
         warnings.warn("replay: pre-processing steps that look ahead in the log are applied to the whole log first: "
                       + "; ".join(f"{k}: {v}" for k, v in lookahead.items()), stacklevel=2)
     initial = align(delivered, cfg)
-    factory = stepper_factory if stepper_factory is not None else _STEPPERS[backend]
-    stepper = factory(delivered, cfg, initial)
-    slot_dt = 1.0 / cfg.aiding.constraints.rate_hz
-    t0 = float(min(stream.imu_arrival_s[0], stream.gnss_arrival_s[0] if stream.gnss_arrival_s.size else np.inf))
-    clock = _Clock(speed, t0)
+    factory = estimator_factory if estimator_factory is not None else get_estimator_factory(backend)
+    est = factory(delivered, cfg, initial)
+    run = _Run(stream, _Clock(speed, _first_arrival(stream)), 1.0 / cfg.aiding.constraints.rate_hz,
+               "phone_gnss" in lookahead, alignment_ready_time(stream, delivered, initial), float(initial.t_s))
+    driver = Driver(est, initial, before_push=run.before_push, stop_every=1)
     wall0 = time.perf_counter()
+    run.clock.start_epoch(run.ready_prev)
+    steps = iter(driver)
+    while True:
+        try:
+            step = next(steps)
+        except StopIteration:
+            break
+        except Exception as e:  # the backend's failure, reported as the replay's
+            raise ReplayError(f"backend failed during replay: {type(e).__name__}: {e}") from e
+        yield from run.emit(step)
+    yield _summary(run, stream, data, backend, lat, speed, driver, est, initial, time.perf_counter() - wall0,
+                   {"info": pre_info, "look_ahead": lookahead}, backend_lookahead(cfg, backend))
 
-    latencies, computes, waits = [], [], []
-    partial = False
-    n_rows = n_epochs = 0
-    ready_prev = alignment_ready_time(stream, delivered, initial)
-    epoch_t, epoch_gnss = float(initial.t_s), False
-    clock.start_epoch(ready_prev)
-    tic = time.perf_counter()
-    try:
-        while True:
-            ep = stepper.next_epoch()           # everything before `ep` is processed: its rows exist
-            rows = stepper.new_rows()
-            compute = time.perf_counter() - tic
-            emitted = clock.finish_epoch(compute)
-            computes.append(compute)
-            for d in _estimate_dicts(rows, emitted, epoch_t, compute, epoch_gnss):
-                latencies.append(d["latency_s"])
-                yield d
-            n_rows += len(rows)
-            if ep is None:
-                break
-            if stop_requested():            # SIGINT/SIGTERM under fgnav.runctl: end with the estimates so far
-                partial = True
-                break
-            ready = max(epoch_ready_time(stream, ep, slot_dt, next_fix="phone_gnss" in lookahead), ready_prev)
-            waits.append(ready - float(ep.t_s))
-            ready_prev = ready
-            clock.start_epoch(ready)
-            epoch_t, epoch_gnss = float(ep.t_s), bool(ep.gnss)
-            n_epochs += 1
-            tic = time.perf_counter()
-            stepper.release()
-    finally:
-        stepper.close()
-    wall = time.perf_counter() - wall0
+
+def _first_arrival(stream: MessageStream) -> float:
+    return float(min(stream.imu_arrival_s[0], stream.gnss_arrival_s[0] if stream.gnss_arrival_s.size else np.inf))
+
+
+@dataclass
+class _Run:
+    """The replay's bookkeeping around the shared driver loop: ready times, the clock, emitted figures."""
+
+    stream: MessageStream
+    clock: "_Clock"
+    slot_dt_s: float
+    next_fix: bool
+    ready_prev: float
+    epoch_t_s: float
+    epoch_gnss: bool = False
+    latencies: list = field(default_factory=list)
+    computes: list = field(default_factory=list)
+    waits: list = field(default_factory=list)
+    n_rows: int = 0
+
+    def before_push(self, ep) -> None:
+        """Wait (on the replay clock) until everything epoch ``ep`` depends on has arrived."""
+        ready = max(epoch_ready_time(self.stream, ep, self.slot_dt_s, next_fix=self.next_fix), self.ready_prev)
+        self.waits.append(ready - float(ep.t_s))
+        self.ready_prev = ready
+        self.clock.start_epoch(ready)
+        self.epoch_t_s, self.epoch_gnss = float(ep.t_s), bool(ep.gnss)
+
+    def emit(self, step) -> Iterator[dict]:
+        """The estimate dicts of one driver step, stamped with the clock time at which they exist."""
+        emitted = self.clock.finish_epoch(step.compute_s)
+        self.computes.append(step.compute_s)
+        for d in _estimate_dicts(step.rows, emitted, self.epoch_t_s, step.compute_s, self.epoch_gnss):
+            self.latencies.append(d["latency_s"])
+            yield d
+        self.n_rows += len(step.rows)
+
+
+def _summary(run: _Run, stream: MessageStream, data: Dataset, backend: str, lat: LatencyModel, speed, driver, est,
+             initial: InitialState, wall: float, preprocess: dict, look_ahead: dict) -> dict:
     nav_s = float(stream.imu_t_s[-1] - initial.t_s)
-    yield {
-        "type": "summary", "backend": backend, "dataset": data.name, "partial": partial,
-        "last_epoch_t_s": epoch_t,
+    return {
+        "type": "summary", "backend": backend, "dataset": data.name, "partial": driver.partial,
+        "last_epoch_t_s": run.epoch_t_s,
         "speed": speed, "as_fast_as_possible": speed is None,
         "latency_model": asdict(lat),
-        "n_estimates": n_rows, "n_epochs": n_epochs,
-        "latency_s": _percentiles(latencies),
-        "wait_s": _percentiles(waits),
-        "compute_ms": {k: (None if v is None else 1e3 * v) for k, v in _percentiles(computes).items()},
+        "n_estimates": run.n_rows, "n_epochs": driver.n_epochs,
+        "latency_s": _percentiles(run.latencies),
+        "wait_s": _percentiles(run.waits),
+        "compute_ms": {k: (None if v is None else 1e3 * v) for k, v in _percentiles(run.computes).items()},
         "messages": {"imu": int(stream.imu_t_s.size), "gnss": int(stream.gnss_t_s.size),
                      "gnss_used": int((~stream.gnss_dropped).sum()), "gnss_late_used": int(stream.gnss_late.sum()),
                      "gnss_dropped": int(stream.gnss_dropped.sum())},
         "alignment_t_s": float(initial.t_s),
         "wall_time_s": wall, "x_real_time": nav_s / wall if wall > 0 else None,
-        "stream": dict(stepper.stream_info),
-        "preprocess": {"info": pre_info, "look_ahead": lookahead},
-        "backend_look_ahead": backend_lookahead(cfg, backend),
+        "stream": dict(getattr(est, "stream_info", {})),
+        "preprocess": preprocess,
+        "backend_look_ahead": look_ahead,
     }
 
 
 __all__ = ["LatencyModel", "MessageStream", "message_stream", "alignment_ready_time", "epoch_ready_time",
            "preprocess_lookahead", "backend_lookahead",
-           "RunLoopStepper", "ReplayError", "online_config", "replay", "ONLINE_BACKENDS"]
+           "ReplayError", "online_config", "replay", "ONLINE_BACKENDS"]

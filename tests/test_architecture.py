@@ -20,11 +20,9 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "fgnav"
 MAX_FILE_LINES = 800
 MAX_FUNCTION_LINES = 100
-#: known exceptions, each an xfail(strict=True) so that it flips when fixed
-REPLAY_STEPPERS = "replay steppers being replaced"
-BACKEND_SPLIT = "backends being split into packages"
-PRIVATE_XFAIL = {"fgnav.replay": REPLAY_STEPPERS}
-SIZE_XFAIL = {"fgnav/backends/ekf.py": BACKEND_SPLIT, "fgnav/backends/graph.py": BACKEND_SPLIT}
+#: known exceptions, each an xfail(strict=True) so that it flips when fixed (none left)
+PRIVATE_XFAIL: dict[str, str] = {}
+SIZE_XFAIL: dict[str, str] = {}
 
 
 def _module_name(path: Path) -> str:

@@ -17,6 +17,7 @@ import pandas as pd
 import pytest
 
 from fgnav import replay as R
+from fgnav.backends import get_estimator_factory
 from fgnav import schema as S
 from fgnav.constants import DEG
 from fgnav.datasets import load_dataset
@@ -292,27 +293,37 @@ def test_paced_replay_follows_the_wall_clock(drive, batch_isam2):
     assert (est["latency_s"] > 0).all()
 
 
-def test_stopping_early_ends_the_backend_thread(drive):
+def test_stopping_early_leaves_no_thread_behind(drive):
     cfg, data = drive
+    n_threads = threading.active_count()
     gen = R.replay(cfg, "isam2", data=data)
     first = [next(gen) for _ in range(3)]
     assert all(d["type"] == "estimate" for d in first)
     gen.close()
-    assert not any(t.name == "fgnav-replay-backend" and t.is_alive() for t in threading.enumerate())
+    assert threading.active_count() <= n_threads     # the estimator runs in the caller's thread
+
+
+class _FailingEstimator:
+    """A real estimator whose 6th push raises (a backend failure in the middle of a replay)."""
+
+    def __init__(self, est):
+        self.est, self.name, self.n = est, est.name, 0
+
+    def __getattr__(self, item):
+        return getattr(self.est, item)
+
+    def push(self, epoch):
+        self.n += 1
+        if self.n == 6:
+            raise RuntimeError("solver exploded")
+        self.est.push(epoch)
 
 
 def test_a_backend_failure_is_reported(drive):
     cfg, data = drive
-
-    def failing(dataset, cfg_, initial):
-        def start(iter_epochs):
-            for i, _ in enumerate(iter_epochs(dataset, cfg_, initial.t_s)):
-                if i == 5:
-                    raise RuntimeError("solver exploded")
-        return R.RunLoopStepper(start, lambda: pd.DataFrame(columns=S.SOLUTION_COLUMNS))
-
+    factory = get_estimator_factory("isam2")
     with pytest.raises(R.ReplayError, match="RuntimeError: solver exploded"):
-        list(R.replay(cfg, "isam2", data=data, stepper_factory=failing))
+        list(R.replay(cfg, "isam2", data=data, estimator_factory=lambda d, c, i: _FailingEstimator(factory(d, c, i))))
 
 
 @pytest.mark.parametrize("kwargs, match", [({"backend": "batch"}, "does not run online"),

@@ -33,6 +33,8 @@ class BackendEntry:
     online : runs causally, one epoch at a time (``fgnav replay`` can drive it; latency is meaningful)
     smoother : its output uses later data (offline)
     causal_partner : for a smoother, the causal backend whose pass it smooths (None otherwise)
+    estimator : for an online backend, ``"module:function"`` of ``(dataset, cfg, initial) ->`` its step-API
+        estimator (:class:`fgnav.backends.api.Estimator`), which ``fgnav replay`` drives
     """
 
     name: str
@@ -41,16 +43,18 @@ class BackendEntry:
     online: bool = False
     smoother: bool = False
     causal_partner: str | None = None
+    estimator: str | None = None
 
 
 #: every backend, in the order of the reports (raw fixes, filters and their smoothers)
 CATALOGUE: tuple[BackendEntry, ...] = (
     BackendEntry("gnss", "the raw GNSS fixes as a solution (the baseline row)", "fgnav.backends.gnss:run"),
-    BackendEntry("ekf", "error-state EKF, causal", "fgnav.backends.ekf:run", online=True),
+    BackendEntry("ekf", "error-state EKF, causal", "fgnav.backends.ekf:run", online=True,
+                 estimator="fgnav.backends.ekf:online_estimator"),
     BackendEntry("ekf-rts", "the EKF forward pass smoothed by Rauch-Tung-Striebel", "fgnav.backends.ekf:run_rts",
                  smoother=True, causal_partner="ekf"),
     BackendEntry("isam2", "incremental factor graph (iSAM2), causal fixed-lag output and a final smoothed pass",
-                 "fgnav.backends.graph:run_isam2", online=True),
+                 "fgnav.backends.graph:run_isam2", online=True, estimator="fgnav.backends.graph:online_estimator"),
     BackendEntry("batch", "batch factor graph (Levenberg-Marquardt over the whole drive)",
                  "fgnav.backends.graph:run_batch", smoother=True, causal_partner="isam2"),
 )
@@ -74,9 +78,8 @@ def backend_entry(name: str) -> BackendEntry:
     return _BY_NAME[name]
 
 
-def get_backend(name: str) -> Callable[[Dataset, Config, bool], Solution]:
-    """The ``run(dataset, cfg, progress=True) -> Solution`` callable of backend ``name``."""
-    mod, fn = backend_entry(name).target.split(":")
+def _load(target: str, name: str):
+    mod, fn = target.split(":")
     try:
         module = importlib.import_module(mod)
     except ModuleNotFoundError as e:
@@ -86,9 +89,22 @@ def get_backend(name: str) -> Callable[[Dataset, Config, bool], Solution]:
     return getattr(module, fn)
 
 
+def get_backend(name: str) -> Callable[[Dataset, Config, bool], Solution]:
+    """The ``run(dataset, cfg, progress=True) -> Solution`` callable of backend ``name``."""
+    return _load(backend_entry(name).target, name)
+
+
+def get_estimator_factory(name: str) -> Callable:
+    """``(dataset, cfg, initial) -> Estimator`` of online backend ``name`` (ValueError if it does not run online)."""
+    entry = backend_entry(name)
+    if entry.estimator is None:
+        raise ValueError(f"backend {name!r} does not run online; choose one of {list(ONLINE_BACKENDS)}")
+    return _load(entry.estimator, name)
+
+
 def available_backends() -> list[str]:
     return list(BACKEND_NAMES)
 
 
 __all__ = ["BACKEND_NAMES", "CATALOGUE", "NAVIGATION_BACKENDS", "ONLINE_BACKENDS", "SMOOTHER_BACKENDS",
-           "BackendEntry", "available_backends", "backend_entry", "get_backend"]
+           "BackendEntry", "available_backends", "backend_entry", "get_backend", "get_estimator_factory"]

@@ -68,13 +68,16 @@ class Driver:
     Iterating yields one :class:`Step` after :meth:`Estimator.start` and one after every pushed epoch;
     ``before_push(epoch)`` (optional) runs before each push (replay uses it to wait for the data to arrive).
     With ``rows=False`` the steps carry no rows (``Step.rows is None``): a batch run does not build per-epoch frames.
-    A stop request (:func:`fgnav.runctl.stop_requested`) ends the iteration and marks the run partial.
+    A stop request (:func:`fgnav.runctl.stop_requested`, polled every ``stop_every`` epochs) ends the iteration and
+    marks the run partial.
     """
 
     def __init__(self, est: Estimator, initial: InitialState, progress: bool = False, total_s: float | None = None,
-                 before_push: Callable[[Epoch], None] | None = None, rows: bool = True):
+                 before_push: Callable[[Epoch], None] | None = None, rows: bool = True,
+                 stop_every: int = STOP_CHECK_EPOCHS):
         self.est, self.initial = est, initial
         self.rows = rows
+        self.stop_every = int(stop_every)
         self.progress, self.total_s = progress, total_s
         self.before_push = before_push
         self.partial = False
@@ -90,7 +93,7 @@ class Driver:
                 ep = self.est.next_epoch()
                 if ep is None:
                     return
-                if self.n_epochs % STOP_CHECK_EPOCHS == 0 and runctl.stop_requested():
+                if self.n_epochs % self.stop_every == 0 and runctl.stop_requested():
                     self.partial = True
                     return
                 if self.before_push is not None:

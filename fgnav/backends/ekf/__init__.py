@@ -21,8 +21,8 @@ The aiding constants (divergence thresholds, ``REINIT_GAP_S``), :class:`Divergen
 """
 
 from ...aiding.policy import REINIT_GAP_S, DivergenceWarning, robust_weight
-from .estimator import EkfEstimator, filter_and_smoother, run, run_rts
+from .estimator import EkfEstimator, filter_and_smoother, online_estimator, run, run_rts
 from .filter import gnss_err_cov_ecef
 
-__all__ = ["EkfEstimator", "run", "run_rts", "filter_and_smoother", "robust_weight", "REINIT_GAP_S",
+__all__ = ["EkfEstimator", "online_estimator", "run", "run_rts", "filter_and_smoother", "robust_weight", "REINIT_GAP_S",
            "DivergenceWarning", "gnss_err_cov_ecef"]

@@ -281,6 +281,11 @@ def _drive(dataset: Dataset, cfg: Config, progress: bool, init: InitialState | N
     return drive(est, initial, progress, total_s=total_s)
 
 
+def online_estimator(dataset: Dataset, cfg: Config, initial: InitialState | None = None) -> EkfEstimator:
+    """The ``ekf`` causal filter as a step-API estimator (the catalogue's online entry; ``fgnav replay``)."""
+    return EkfEstimator(dataset, cfg)
+
+
 def run(dataset: Dataset, cfg: Config, progress: bool = True, init: InitialState | None = None) -> Solution:
     """The ``ekf`` backend: causal filter solution (epochs, or every IMU sample with ``ekf.output = 'imu'``)."""
     return _drive(dataset, cfg, progress, init, rts=False)["ekf"]

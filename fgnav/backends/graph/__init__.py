@@ -145,7 +145,7 @@ Package layout
 """
 
 from .covariance import bridge_cov, integrate_interval, joint_tangent_cov, preint_cov_to_tangent
-from .estimator import GraphEstimator, run_batch, run_isam2
+from .estimator import GraphEstimator, online_estimator, run_batch, run_isam2
 from .factors import gnss_velocity_lever_factor, nhc_installation_factor, nhc_sqrt_information
 from .frame import LocalFrame
 from .installation import NhcCalibration
@@ -154,7 +154,7 @@ from .output import filtered_rows, trajectory_frame
 from .smoothing import _with_recovery
 from .state import INNOVATION_COLUMNS, SIGMA_NODE_S, GraphSolverError
 
-__all__ = ["run_isam2", "run_batch", "GraphEstimator", "GraphNavigator", "GraphSolverError", "LocalFrame",
+__all__ = ["run_isam2", "run_batch", "GraphEstimator", "online_estimator", "GraphNavigator", "GraphSolverError", "LocalFrame",
            "NhcCalibration", "nhc_sqrt_information", "nhc_installation_factor", "gnss_velocity_lever_factor",
            "trajectory_frame", "filtered_rows", "joint_tangent_cov", "integrate_interval", "preint_cov_to_tangent",
            "bridge_cov", "INNOVATION_COLUMNS", "SIGMA_NODE_S", "_with_recovery"]

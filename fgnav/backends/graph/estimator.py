@@ -136,6 +136,11 @@ def _run(dataset: Dataset, cfg: Config, method: str, progress: bool, initial: In
     return drive(est, est.initial, progress=progress, total_s=total_s)[method]
 
 
+def online_estimator(dataset: Dataset, cfg: Config, initial: InitialState) -> GraphEstimator:
+    """The ``isam2`` causal pass as a step-API estimator (the catalogue's online entry; ``fgnav replay``)."""
+    return GraphEstimator(dataset, cfg, "isam2", initial)
+
+
 def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: InitialState | None = None) -> Solution:
     """The ``isam2`` backend: filtered output per keyframe (``traj``) and, at the end, the smoothed trajectory."""
     return _run(dataset, cfg, "isam2", progress, initial)
