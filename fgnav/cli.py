@@ -1,4 +1,4 @@
-"""Command-line interface: ``fgnav run | compare | replay | datasets | evaluate``.
+"""Command-line interface: ``fgnav run | compare | replay | datasets | evaluate | sweep | tune``.
 
 Bad input and bad configuration end with one line ``fgnav: error: ...`` naming the file, key, column or row,
 and exit status 2 — never a traceback (``--debug`` shows it).
@@ -151,6 +151,18 @@ def _cmd_replay(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    from .campaigns.cli import sweep_command  # deferred: dask is imported only by the campaign commands
+
+    return sweep_command(args)
+
+
+def _cmd_tune(args) -> int:
+    from .campaigns.cli import tune_command  # deferred: dask and optuna only for the campaign commands
+
+    return tune_command(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fgnav", description="GNSS/INS navigation: EKF and factor-graph backends.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -200,6 +212,30 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("reference")
     e.add_argument("--out", default=None, help="folder for metrics.json and table.md")
     e.set_defaults(func=_cmd_evaluate)
+
+    sw = sub.add_parser("sweep", help="run a campaign (spec TOML, or --monte-carlo N CONFIG) on a dask cluster")
+    sw.add_argument("spec", nargs="?", default=None, help="campaign spec TOML (or the CONFIG with --monte-carlo)")
+    sw.add_argument("--example", action="store_true", help="print a small spec that runs as it is, and exit")
+    sw.add_argument("--monte-carlo", type=int, default=None, metavar="N",
+                    help="N seeds of a simulated set: NEES/NIS consistency with chi-square bounds")
+    sw.add_argument("--backends", default="ekf,isam2", help="backends of --monte-carlo (comma-separated)")
+    tu = sub.add_parser("tune", help="tune noise parameters with Optuna, trials as dask tasks")
+    tu.add_argument("config", help="TOML config path or dataset name")
+    tu.add_argument("--params", required=True,
+                    help="comma-separated dotted keys, each optionally KEY=LOW:HIGH (default: value/10 .. value*10)")
+    tu.add_argument("--trials", type=int, default=40)
+    tu.add_argument("--objective", default=None,
+                    help="nll (innovation likelihood, no truth; default), nis, or a converged-section error "
+                         "column with truth (horiz_rms_m, up_rms_m, heading_rms_deg ...)")
+    tu.add_argument("--backend", choices=BACKENDS, default=None, help="override the config's backend")
+    tu.add_argument("--seed", type=int, default=0, help="seed of the sampler")
+    for q in (sw, tu):
+        q.add_argument("--scheduler", default=None, help="dask scheduler address (default: an embedded LocalCluster)")
+        q.add_argument("--workers", type=int, default=None, help="workers of the embedded cluster (default: CPUs)")
+        q.add_argument("--out", default=None, help="campaign folder (default runs/<name>-campaign)")
+        q.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=_cmd_sweep)
+    tu.set_defaults(func=_cmd_tune)
     return p
 
 
