@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 import sys
 from pathlib import Path
 
@@ -11,8 +10,6 @@ from .engine import EngineOptions
 
 
 def _opts(args) -> EngineOptions:
-    # the scheduler and nannies log every connection at INFO; the campaign prints its own summary
-    logging.getLogger("distributed").setLevel(logging.WARNING)
     if args.workers is not None and args.workers < 1:
         raise ConfigError("--workers must be >= 1")
     return EngineOptions(scheduler=args.scheduler, workers=args.workers, progress=not args.quiet)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import json
+import logging
 import os
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -39,6 +40,8 @@ def dask_client(opts: EngineOptions):
     # deferred: dask is only needed by the campaign commands (``fgnav --help`` must not import it)
     from distributed import Client, LocalCluster
 
+    # the scheduler and nannies log every connection at INFO (set on import); the campaign prints its own summary
+    logging.getLogger("distributed").setLevel(logging.WARNING)
     if opts.scheduler:
         client = Client(opts.scheduler, timeout="20s")
         try:

@@ -14,7 +14,9 @@ import shutil
 import time
 import traceback
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 from ..util import atomic_write_text, dumps_json
 from .spec import Task, build_config
@@ -29,6 +31,17 @@ METRIC_COLUMNS = {
     "pitch_rms_deg": ("pitch_deg", "rms"), "heading_rms_deg": ("heading_deg", "rms"),
 }
 SECTION = "converged"
+
+
+@dataclass(frozen=True)
+class TaskHooks:
+    """Optional steps of a task (module-level functions, so that they pickle to the workers):
+    ``data_factory(cfg) -> Dataset | None`` builds the data instead of the config's loader (None: the loader);
+    ``after_run(result, folder) -> dict`` writes extra files into the (temporary) task folder and returns extra
+    table columns."""
+
+    data_factory: Callable | None = None
+    after_run: Callable | None = None
 
 
 def task_dir(out_dir: Path, task: Task) -> Path:
@@ -74,11 +87,8 @@ def _smoothed_metrics(res) -> dict | None:
     return evaluate(res.solution.smoothed, res.dataset, res.config.evaluation)
 
 
-def run_task(task: Task, out_dir: str | Path, data_factory=None) -> dict:
-    """Run one task into ``<out>/tasks/<task_id>`` and return its table row (``status`` ok / failed).
-
-    ``data_factory(cfg) -> Dataset`` builds the data instead of the config's loader (Monte Carlo sets).
-    """
+def run_task(task: Task, out_dir: str | Path, hooks: TaskHooks = TaskHooks()) -> dict:
+    """Run one task into ``<out>/tasks/<task_id>`` and return its table row (``status`` ok / failed)."""
     from ..pipeline import run
 
     out_dir = Path(out_dir)
@@ -92,9 +102,11 @@ def run_task(task: Task, out_dir: str | Path, data_factory=None) -> dict:
             warnings.simplefilter("always")
             cfg = build_config(task)
             shutil.rmtree(tmp, ignore_errors=True)
-            data = data_factory(cfg) if data_factory is not None else None
+            data = hooks.data_factory(cfg) if hooks.data_factory is not None else None
             res = run(cfg, out_dir=tmp, progress=False, data=data)
             smoothed = _smoothed_metrics(res)
+            if hooks.after_run is not None:
+                row.update(hooks.after_run(res, tmp))
         row.update(metric_columns(res.metrics), **metric_columns(smoothed, "smoothed_"))
         row.update(innovation_summary(res.solution.innovations))
         row.update(status="ok", n_warnings=len(caught), backend_wall_s=res.metrics.get("wall_time_s"),
