@@ -258,8 +258,8 @@ def consistency_figure(steps: pd.DataFrame, out_dir: Path) -> str | None:
             ax.set_yscale("log")
             ax.set_ylabel(q.replace("_", " "))
             ax.grid(alpha=0.3)
-            if i == 0:
-                ax.set_title(f"{b}: {100 * s['inside'].mean():.0f} % inside" if len(s) else b)
+            ax.set_title(f"{b}, {q.replace('_', ' ')}: {100 * s['inside'].mean():.0f} % of steps inside"
+                         if len(s) else b, fontsize=9)
         axes[-1, j].set_xlabel("time since first step [s]")
     axes[0, 0].legend(fontsize=8)
     fig.tight_layout()
