@@ -70,7 +70,7 @@ def _matched_models(reported_sigma_factor: float = 1.0):
 def matched_config_text(duration_s: float, seed: int = 1, reported_sigma_factor: float = 1.0) -> str:
     """The TOML config of ``sim-matched``: the simulator's noise, floors below the true sigmas, no constraints.
 
-    ``reported_sigma_factor`` multiplies the sigmas the fixes report (1 = honest; a tuning test sets it wrong
+    ``reported_sigma_factor`` multiplies the position sigmas the fixes report (1 = honest; a tuning test sets it wrong
     so that ``aiding.gnss.pos_sigma_scale`` = 1 / factor is the truth to recover).
     """
     from ..config import Config, replace, resolved_toml
@@ -114,7 +114,7 @@ def matched_dataset(cfg):
     t_fix = np.arange(SIM_T0_S + 1.0, traj.t_end_s + 1e-9, 1.0)
     fixes = simgnss.simulate_fixes(traj, t_fix, gnss_model, seed + 1000, lever_arm_b_m=lever)
     k = float(opt.get("reported_sigma_factor", 1.0))
-    fixes[S.POS_SIGMA + S.VEL_SIGMA] = fixes[S.POS_SIGMA + S.VEL_SIGMA] * k
+    fixes[S.POS_SIGMA] = fixes[S.POS_SIGMA] * k
     truth = S.validate_truth(traj.truth(np.arange(traj.t_start_s, traj.t_end_s + 1e-9, 0.1)), source="sim truth")
     return Dataset(name=MATCHED_NAME, imu=imu, gnss=fixes, truth=truth, lever_arm_b_m=lever, R_v_b=np.eye(3),
                    t_display0_s=SIM_T0_S, meta={"source": f"{MATCHED_NAME} seed {seed}", "seed": seed})

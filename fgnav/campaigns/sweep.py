@@ -3,11 +3,13 @@
 Resuming: a task whose folder ``<out>/tasks/<task_id>`` holds ``task.json`` is finished and skipped; failed and
 missing tasks are (re)run. The table ``<out>/campaign.parquet|csv`` lists every task of the spec (status ``ok``,
 ``failed`` or ``pending``) and is rewritten atomically after each completed task, so a crash loses at most the
-rows of the tasks then running.
+rows of the tasks then running. One campaign at a time per folder: a starting campaign removes the temporary
+folders a dead one left.
 """
 
 from __future__ import annotations
 
+import shutil
 import sys
 from dataclasses import dataclass, field
 from functools import partial
@@ -46,6 +48,8 @@ def run_campaign_tasks(tasks: tuple[Task, ...], out_dir: Path, opts: EngineOptio
     """
     out_dir = Path(out_dir)
     (out_dir / "tasks").mkdir(parents=True, exist_ok=True)
+    for stale in (out_dir / "tasks").glob(".*.tmp-*"):  # folders of tasks that were running when a campaign died
+        shutil.rmtree(stale, ignore_errors=True)
     rows: dict[str, dict] = {}
     todo = []
     for t in tasks:
