@@ -57,6 +57,8 @@ class TuneSpec:
     backend: str | None = None
     seed: int = 0
     overrides: dict = field(default_factory=dict)
+    #: values of the first trial (e.g. the datasheet noise); the sampler takes over from there
+    start: dict | None = None
 
 
 def _lookup(data: dict, key: str):
@@ -274,6 +276,8 @@ def run_tune(spec: TuneSpec, out_dir: str | Path, opts: EngineOptions = EngineOp
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     sampler = optuna.samplers.TPESampler(seed=spec.seed, n_startup_trials=max(2, min(10, spec.n_trials // 3)))
     study = optuna.create_study(direction="minimize", sampler=sampler)
+    if spec.start:
+        study.enqueue_trial(dict(spec.start))
     with dask_client(opts) as client:
         rows = _study_loop(client, spec, config_path, out_dir, study, opts.progress)
     rows.sort(key=lambda r: r["trial"])

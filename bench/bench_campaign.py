@@ -1,0 +1,130 @@
+"""Campaign benchmarks (issue 16).
+
+    python bench/bench_campaign.py speed [--overrides 20] [--t-end-s 300]
+        40 tasks (hguide-hill x ekf/isam2 x 20 overrides of the gyro white noise) on an embedded LocalCluster of
+        2 worker processes, against the same tasks run one after another in this process; prints the wall-time
+        ratio (target <= 0.65). The parallel time includes starting the cluster (what a user waits for).
+    python bench/bench_campaign.py tune-sim [--trials 40]
+        fgnav tune without truth (innovation likelihood) on sim-matched, starting from a 10x range around the
+        truth: gyro ARW and accelerometer VRW must come within 30 % of the simulator's values.
+    python bench/bench_campaign.py tune-rtklib [--trials 40]
+        rtklib-car started from the datasheet noise (0.228 deg/sqrt(h), 0.0412 m/s/sqrt(h), with which the EKF
+        diverged): tuning without truth must reach a converged horizontal RMS within 10 % of the hand-measured
+        config's (needs ../shared/data).
+    python bench/bench_campaign.py all
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from common import ROOT, md_table  # noqa: E402
+
+from fgnav.campaigns.engine import EngineOptions  # noqa: E402
+from fgnav.campaigns.spec import Task  # noqa: E402
+from fgnav.campaigns.sweep import run_campaign_tasks  # noqa: E402
+from fgnav.campaigns.tasks import run_task  # noqa: E402
+from fgnav.campaigns.tune import Param, TuneSpec, run_tune  # noqa: E402
+
+#: how bench/run_all.py runs this script (full run, --quick run)
+RUN_ALL_ARGS = {"full": ["all"], "quick": ["speed", "--overrides", "2", "--t-end-s", "120"]}
+SPEED_TARGET = 0.65
+TUNE_SIM_TOL = 0.30
+TUNE_RTKLIB_TOL = 0.10
+
+
+def speed_tasks(n_overrides: int, t_end_s: float) -> tuple[Task, ...]:
+    """hguide-hill x (ekf, isam2) x n gyro-ARW values (0.15 .. 0.6 deg/sqrt(h))."""
+    cfg = str(ROOT / "configs" / "hguide-hill.toml")
+    arw = [0.15 + 0.45 * i / max(1, n_overrides - 1) for i in range(n_overrides)]
+    common = {"dataset.t_end_s": t_end_s, "evaluation.figures": False}
+    return tuple(Task(cfg, b, None, {**common, "imu.gyro_arw_deg_rthr": round(a, 4)})
+                 for b in ("ekf", "isam2") for a in arw)
+
+
+def bench_speed(n_overrides: int, t_end_s: float) -> None:
+    tasks = speed_tasks(n_overrides, t_end_s)
+    work = Path(tempfile.mkdtemp(prefix="bench-campaign-"))
+    try:
+        run_task(tasks[0], work / "warm")  # numba compile cache and imports warm before either timing
+        t0 = time.perf_counter()
+        rows = [run_task(t, work / "serial") for t in tasks]
+        serial_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        res = run_campaign_tasks(tasks, work / "parallel", EngineOptions(workers=2, progress=False))
+        parallel_s = time.perf_counter() - t0
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    bad = sum(r["status"] != "ok" for r in rows) + len(res.failed)
+    ratio = parallel_s / serial_s
+    print(f"## campaign speed: {len(tasks)} tasks (hguide-hill to t = {t_end_s:.0f} s, ekf/isam2 x {n_overrides} "
+          f"overrides), {bad} failed")
+    print(md_table(["run", "wall [s]"], [["one after another (this process)", f"{serial_s:.1f}"],
+                                         ["LocalCluster, 2 worker processes", f"{parallel_s:.1f}"]]))
+    print(f"\nratio parallel / serial: {ratio:.2f} (target <= {SPEED_TARGET}: "
+          f"{'met' if ratio <= SPEED_TARGET else 'NOT met'})")
+
+
+def bench_tune_sim(n_trials: int) -> None:
+    from fgnav.sim import imu as simimu
+
+    true = simimu.grade("hg4930").to_noise_config()
+    keys = {"imu.gyro_arw_deg_rthr": true.gyro_arw_deg_rthr, "imu.acc_vrw_mps_rthr": true.acc_vrw_mps_rthr}
+    spec = TuneSpec("sim-matched", tuple(Param(k, v / 10.0, v * 10.0) for k, v in keys.items()), n_trials=n_trials,
+                    overrides={"dataset.options.duration_s": 900.0})
+    out = Path(tempfile.mkdtemp(prefix="bench-tune-sim-"))
+    t0 = time.perf_counter()
+    res = run_tune(spec, out, EngineOptions(workers=2, progress=False))
+    rows = [[k, f"{v:.4g}", f"{res.best_params[k]:.4g}", f"{res.best_params[k] / v - 1:+.0%}"] for k, v in keys.items()]
+    ok = all(abs(res.best_params[k] / v - 1) <= TUNE_SIM_TOL for k, v in keys.items())
+    print(f"## tune without truth on sim-matched (900 s, {n_trials} trials, {time.perf_counter() - t0:.0f} s); "
+          f"results in {out}")
+    print(md_table(["parameter", "true", "tuned", "error"], rows))
+    print(f"\nwithin {TUNE_SIM_TOL:.0%} of the truth: {'met' if ok else 'NOT met'}")
+
+
+def bench_tune_rtklib(n_trials: int) -> None:
+    from fgnav.pipeline import get_config, run
+
+    hand = run(get_config("rtklib-car"), out_dir=None, progress=False).metrics["errors"]["converged"]
+    datasheet = {"imu.gyro_arw_deg_rthr": 0.228, "imu.acc_vrw_mps_rthr": 0.0412}
+    params = (Param("imu.gyro_arw_deg_rthr", 0.1, 10.0), Param("imu.acc_vrw_mps_rthr", 0.02, 3.0),
+              Param("imu.gyro_bias_sigma_deg_per_h", 3.0, 300.0))
+    spec = TuneSpec("rtklib-car", params, n_trials=n_trials, start={**datasheet, "imu.gyro_bias_sigma_deg_per_h": 10.0})
+    out = Path(tempfile.mkdtemp(prefix="bench-tune-rtklib-"))
+    res = run_tune(spec, out, EngineOptions(workers=2, progress=False))
+    tuned = run(get_config(str(out / "best.toml")), out_dir=None, progress=False).metrics["errors"]["converged"]
+    h_hand, h_tuned = hand["horizontal_m"]["rms"], tuned["horizontal_m"]["rms"]
+    print(f"## tune without truth on rtklib-car from the datasheet noise ({n_trials} trials); results in {out}")
+    print(md_table(["config", "converged horizontal RMS [m]"], [["hand-measured", f"{h_hand:.2f}"],
+                                                                ["tuned (no truth)", f"{h_tuned:.2f}"]]))
+    print("best: " + ", ".join(f"{k} = {v:.4g}" for k, v in res.best_params.items()))
+    ok = h_tuned <= (1 + TUNE_RTKLIB_TOL) * h_hand
+    print(f"\nwithin {TUNE_RTKLIB_TOL:.0%} of the hand-measured config: {'met' if ok else 'NOT met'}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("what", choices=["speed", "tune-sim", "tune-rtklib", "all"])
+    ap.add_argument("--overrides", type=int, default=20, help="overrides per backend (speed)")
+    ap.add_argument("--t-end-s", type=float, default=300.0, help="hguide-hill display-clock end (speed)")
+    ap.add_argument("--trials", type=int, default=40)
+    a = ap.parse_args(argv)
+    if a.what in ("speed", "all"):
+        bench_speed(a.overrides, a.t_end_s)
+    if a.what in ("tune-sim", "all"):
+        bench_tune_sim(a.trials)
+    if a.what in ("tune-rtklib", "all"):
+        bench_tune_rtklib(a.trials)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
