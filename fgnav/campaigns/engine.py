@@ -57,11 +57,13 @@ def dask_client(opts: EngineOptions):
 
 
 def dashboard_link(client) -> str | None:
+    """The dashboard URL when the scheduler runs one (it needs bokeh), else None."""
     try:
-        link = client.dashboard_link
-    except Exception:  # no dashboard (bokeh missing or disabled): nothing to print
+        if "dashboard" not in client.scheduler_info().get("services", {}):
+            return None
+        return client.dashboard_link or None
+    except Exception:  # a scheduler that does not answer the question: nothing to print
         return None
-    return link or None
 
 
 def run_tasks(client, fn: Callable, items: Iterable[tuple[str, tuple]], on_row: Callable[[str, dict], None],
