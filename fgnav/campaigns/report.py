@@ -56,6 +56,7 @@ def distribution_figure(rows: list[dict], out_dir: Path) -> str | None:
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     fig.suptitle("error distribution per backend (section converged, one point per task)")
+    fig.tight_layout()
     return _save(fig, out_dir, "distributions")
 
 
