@@ -5,8 +5,9 @@
         2 worker processes, against the same tasks run one after another in this process; prints the wall-time
         ratio (target <= 0.65). The parallel time includes starting the cluster (what a user waits for).
     python bench/bench_campaign.py tune-sim [--trials 40]
-        fgnav tune without truth (innovation likelihood) on sim-matched, starting from a 10x range around the
-        truth: gyro ARW and accelerometer VRW must come within 30 % of the simulator's values.
+        fgnav tune without truth (innovation likelihood) on sim-matched-motox (phone-grade IMU with only the
+        modelled errors), searching a 10x range around the truth: gyro ARW and accelerometer VRW must come
+        within 30 % of the simulator's values.
     python bench/bench_campaign.py tune-rtklib [--trials 40]
         rtklib-car started from the datasheet noise (0.228 deg/sqrt(h), 0.0412 m/s/sqrt(h), with which the EKF
         diverged): tuning without truth must reach a converged horizontal RMS within 10 % of the hand-measured
@@ -37,6 +38,7 @@ from fgnav.campaigns.tune import Param, TuneSpec, run_tune  # noqa: E402
 RUN_ALL_ARGS = {"full": ["all"], "quick": ["speed", "--overrides", "2", "--t-end-s", "120"]}
 SPEED_TARGET = 0.65
 TUNE_SIM_TOL = 0.30
+SIM_GRADE = "motox"
 TUNE_RTKLIB_TOL = 0.10
 
 
@@ -73,18 +75,20 @@ def bench_speed(n_overrides: int, t_end_s: float) -> None:
 
 
 def bench_tune_sim(n_trials: int) -> None:
-    from fgnav.sim import imu as simimu
+    from fgnav.campaigns.montecarlo import _matched_models
 
-    true = simimu.grade("hg4930").to_noise_config()
+    # a phone-grade IMU: at HG4930 grade the white noise between 1 Hz fixes of 0.3 m is far below the GNSS
+    # noise and the innovations cannot see it (12 trials on sim-matched: +41 % / -65 %, the likelihood is flat)
+    true = _matched_models(SIM_GRADE)[0].to_noise_config()
     keys = {"imu.gyro_arw_deg_rthr": true.gyro_arw_deg_rthr, "imu.acc_vrw_mps_rthr": true.acc_vrw_mps_rthr}
-    spec = TuneSpec("sim-matched", tuple(Param(k, v / 10.0, v * 10.0) for k, v in keys.items()), n_trials=n_trials,
-                    overrides={"dataset.options.duration_s": 900.0})
+    spec = TuneSpec(f"sim-matched-{SIM_GRADE}", tuple(Param(k, v / 10.0, v * 10.0) for k, v in keys.items()),
+                    n_trials=n_trials, overrides={"dataset.options.duration_s": 900.0})
     out = Path(tempfile.mkdtemp(prefix="bench-tune-sim-"))
     t0 = time.perf_counter()
     res = run_tune(spec, out, EngineOptions(workers=2, progress=False))
     rows = [[k, f"{v:.4g}", f"{res.best_params[k]:.4g}", f"{res.best_params[k] / v - 1:+.0%}"] for k, v in keys.items()]
     ok = all(abs(res.best_params[k] / v - 1) <= TUNE_SIM_TOL for k, v in keys.items())
-    print(f"## tune without truth on sim-matched (900 s, {n_trials} trials, {time.perf_counter() - t0:.0f} s); "
+    print(f"## tune without truth on sim-matched-{SIM_GRADE} (900 s, {n_trials} trials, {time.perf_counter() - t0:.0f} s); "
           f"results in {out}")
     print(md_table(["parameter", "true", "tuned", "error"], rows))
     print(f"\nwithin {TUNE_SIM_TOL:.0%} of the truth: {'met' if ok else 'NOT met'}")

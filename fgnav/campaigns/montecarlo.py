@@ -8,7 +8,7 @@ position, velocity and attitude, with the solution's diagonal sigmas (the conven
 :func:`fgnav.evaluation.metrics.consistency_metrics`, from its error frame); NIS: the innovations table's
 ``nis`` (e^T S⁻¹ e with the full S) of each accepted GNSS position / velocity update (n = 3).
 
-The built-in set ``sim-matched`` is a simulated car drive (:func:`fgnav.sim.trajectory.car_drive`) whose IMU is
+The built-in set ``sim-matched`` (``sim-matched-<grade>`` for the ln200 or motox grade) is a simulated car drive (:func:`fgnav.sim.trajectory.car_drive`) whose IMU is
 the HG4930 grade without scale-factor and misalignment errors (white noise, Gauss-Markov bias, turn-on bias —
 exactly the 15-state model) and whose GNSS fixes have white errors with honestly reported sigmas; its config
 carries the simulator's noise (``ImuErrorModel.to_noise_config``), no constraints. Any other config runs with
@@ -53,13 +53,30 @@ class MonteCarloSpec:
 
 # --- the matched set ------------------------------------------------------------------------------------------
 
-def _matched_models(reported_sigma_factor: float = 1.0):
-    """The simulator's IMU model and GNSS error model of ``sim-matched``."""
+#: the grades a matched set can use: ``sim-matched`` (hg4930) and ``sim-matched-<grade>``
+MATCHED_GRADES = ("hg4930", "ln200", "motox")
+
+
+def matched_grade(name: str) -> str | None:
+    """The IMU grade of a matched set name (``sim-matched`` -> hg4930, ``sim-matched-motox`` -> motox), else None."""
+    if name == MATCHED_NAME:
+        return "hg4930"
+    grade = name[len(MATCHED_NAME) + 1:] if name.startswith(MATCHED_NAME + "-") else None
+    return grade if grade in MATCHED_GRADES else None
+
+
+def _matched_models(grade: str = "hg4930"):
+    """The simulator's IMU model (the grade with only the errors the 15-state model carries: white noise,
+    Gauss-Markov bias, random turn-on bias; no scale factor, misalignment, quantisation, jitter, fixed turn-on
+    mean) and the GNSS error model (white, honest sigmas) of a matched set."""
     from ..sim import gnss as simgnss
     from ..sim import imu as simimu
 
-    imu = simimu.grade("hg4930").replace(gyro_misalign_sigma_rad=0.0, acc_misalign_sigma_rad=0.0,
-                                         gyro_sf_sigma=0.0, acc_sf_sigma=0.0, name="hg4930-matched")
+    imu = simimu.grade(grade).replace(
+        gyro_misalign_sigma_rad=0.0, acc_misalign_sigma_rad=0.0, gyro_sf_sigma=0.0, acc_sf_sigma=0.0,
+        gyro_quant_rad=0.0, acc_quant_mps=0.0, gyro_lsb_radps=0.0, acc_lsb_mps2=0.0, dt_jitter_s=0.0,
+        stamp_noise_s=0.0, drop_probability=0.0, gyro_turn_on_mean_radps=(0.0, 0.0, 0.0),
+        acc_turn_on_mean_mps2=(0.0, 0.0, 0.0), name=f"{grade}-matched")
     gnss = simgnss.GnssErrorModel(name="white", white_sigma_h_m=MATCHED_GNSS_SIGMA_M[0],
                                   white_sigma_u_m=MATCHED_GNSS_SIGMA_M[1], vel_sigma_h_mps=MATCHED_GNSS_VEL_SIGMA_MPS[0],
                                   vel_sigma_u_mps=MATCHED_GNSS_VEL_SIGMA_MPS[1], sigma_floor_m=0.01,
@@ -67,33 +84,37 @@ def _matched_models(reported_sigma_factor: float = 1.0):
     return imu, gnss
 
 
-def matched_config_text(duration_s: float, seed: int = 1, reported_sigma_factor: float = 1.0) -> str:
-    """The TOML config of ``sim-matched``: the simulator's noise, floors below the true sigmas, no constraints.
+def matched_config_text(duration_s: float, seed: int = 1, reported_sigma_factor: float = 1.0,
+                        name: str = MATCHED_NAME) -> str:
+    """The TOML config of a matched set: the simulator's noise, floors below the true sigmas, no constraints.
 
-    ``reported_sigma_factor`` multiplies the position sigmas the fixes report (1 = honest; a tuning test sets it wrong
-    so that ``aiding.gnss.pos_sigma_scale`` = 1 / factor is the truth to recover).
+    ``reported_sigma_factor`` multiplies the position sigmas the fixes report (1 = honest; a tuning test sets it
+    wrong so that ``aiding.gnss.pos_sigma_scale`` = 1 / factor is the truth to recover).
     """
-    from ..config import Config, replace, resolved_toml
-    from ..config import AidingConfig, ConstraintConfig, DatasetConfig, GnssAidingConfig
+    from ..config import AidingConfig, Config, ConstraintConfig, DatasetConfig, GnssAidingConfig, replace, resolved_toml
 
-    imu, _ = _matched_models()
+    grade = matched_grade(name)
+    if grade is None:
+        raise ValueError(f"unknown matched set {name!r}; use {MATCHED_NAME} or {MATCHED_NAME}-<grade>, grade one "
+                         f"of {list(MATCHED_GRADES)}")
+    imu, _ = _matched_models(grade)
     cfg = Config(
         backend="ekf",
-        dataset=DatasetConfig(name=MATCHED_NAME, kind="sim", options={
+        dataset=DatasetConfig(name=name, kind="sim", options={
             "seed": seed, "duration_s": float(duration_s), "reported_sigma_factor": float(reported_sigma_factor)}),
         imu=imu.to_noise_config(),
         aiding=AidingConfig(gnss=GnssAidingConfig(pos_sigma_floor_m=0.01, vel_sigma_floor_mps=0.005),
                             constraints=ConstraintConfig(policy="off", zupt=False, nhc=False)),
     )
     cfg = replace(cfg, evaluation=replace(cfg.evaluation, figures=False, converged_after_alignment_s=0.0))
-    return (f"# {MATCHED_NAME}: HG4930-class IMU without scale-factor/misalignment errors, white GNSS "
-            f"{MATCHED_GNSS_SIGMA_M} m; config noise = the simulator's (fgnav.campaigns.montecarlo)\n"
+    return (f"# {name}: {grade} IMU with only the modelled errors, white GNSS {MATCHED_GNSS_SIGMA_M} m; config "
+            f"noise = the simulator's (fgnav.campaigns.montecarlo); runs through fgnav sweep / tune only\n"
             + resolved_toml(cfg))
 
 
 def matched_dataset(cfg):
-    """Data factory: the ``sim-matched`` drive for ``cfg.dataset.options`` (seed, duration_s,
-    reported_sigma_factor); None for any other dataset (its own loader is used)."""
+    """Data factory: the matched drive for ``cfg.dataset.options`` (seed, duration_s, reported_sigma_factor);
+    None for any other dataset (its own loader is used)."""
     from .. import schema as S
     from ..constants import DEG
     from ..datasets.synthetic import SIM_ANCHOR_LLA, SIM_T0_S
@@ -102,11 +123,12 @@ def matched_dataset(cfg):
     from ..sim import trajectory as simtraj
     from ..types import Dataset
 
-    if cfg.dataset.name != MATCHED_NAME:
+    grade = matched_grade(cfg.dataset.name)
+    if grade is None:
         return None
     opt = cfg.dataset.options
     seed, duration_s = int(opt.get("seed", 1)), float(opt.get("duration_s", 600.0))
-    imu_model, gnss_model = _matched_models()
+    imu_model, gnss_model = _matched_models(grade)
     a = SIM_ANCHOR_LLA
     traj = simtraj.car_drive((a[0] * DEG, a[1] * DEG, a[2]), t_start_s=SIM_T0_S, duration_s=duration_s)
     imu, _ = simimu.simulate_imu(traj, imu_model, seed)
@@ -116,8 +138,8 @@ def matched_dataset(cfg):
     k = float(opt.get("reported_sigma_factor", 1.0))
     fixes[S.POS_SIGMA] = fixes[S.POS_SIGMA] * k
     truth = S.validate_truth(traj.truth(np.arange(traj.t_start_s, traj.t_end_s + 1e-9, 0.1)), source="sim truth")
-    return Dataset(name=MATCHED_NAME, imu=imu, gnss=fixes, truth=truth, lever_arm_b_m=lever, R_v_b=np.eye(3),
-                   t_display0_s=SIM_T0_S, meta={"source": f"{MATCHED_NAME} seed {seed}", "seed": seed})
+    return Dataset(name=cfg.dataset.name, imu=imu, gnss=fixes, truth=truth, lever_arm_b_m=lever, R_v_b=np.eye(3),
+                   t_display0_s=SIM_T0_S, meta={"source": f"{cfg.dataset.name} seed {seed}", "seed": seed})
 
 
 # --- per run: NEES and NIS series -----------------------------------------------------------------------------
@@ -285,8 +307,9 @@ def mc_tasks(spec: MonteCarloSpec, out_dir: Path) -> tuple[Task, ...]:
 
     if spec.n_runs < 1:
         raise ValueError(f"--monte-carlo needs N >= 1 runs, got {spec.n_runs}")
-    if spec.config == MATCHED_NAME:
-        path = atomic_write_text(out_dir / f"{MATCHED_NAME}.toml", matched_config_text(spec.duration_s))
+    if matched_grade(spec.config) is not None:
+        path = atomic_write_text(out_dir / f"{spec.config}.toml",
+                                 matched_config_text(spec.duration_s, name=spec.config))
     else:
         path = resolve_config_path(spec.config)
     seeds = range(spec.first_seed, spec.first_seed + spec.n_runs)

@@ -28,7 +28,7 @@ import numpy as np
 from ..config import ConfigError, config_from_dict, resolved_toml
 from ..util import atomic_write_text
 from .engine import EngineOptions, dask_client, write_table
-from .montecarlo import MATCHED_NAME, matched_config_text, matched_dataset
+from .montecarlo import matched_config_text, matched_dataset, matched_grade
 from .spec import Task, config_dict
 from .tasks import METRIC_COLUMNS, TaskHooks, run_task
 
@@ -73,11 +73,11 @@ def _lookup(data: dict, key: str):
 def _config_path(config: str, out_dir: Path | None = None) -> Path:
     from ..pipeline import resolve_config_path
 
-    if config == MATCHED_NAME:
+    if matched_grade(config) is not None:
         if out_dir is None:
             import tempfile
             out_dir = Path(tempfile.mkdtemp(prefix="fgnav-tune-"))
-        return atomic_write_text(Path(out_dir) / f"{MATCHED_NAME}.toml", matched_config_text(600.0))
+        return atomic_write_text(Path(out_dir) / f"{config}.toml", matched_config_text(600.0, name=config))
     return resolve_config_path(config)
 
 
