@@ -226,3 +226,15 @@ def test_tune_recovers_a_gnss_sigma_scale(tmp_path):
     assert cfg.aiding.gnss.pos_sigma_scale == pytest.approx(best)
     trials = pd.read_parquet(tmp_path / "tune" / "trials.parquet")
     assert len(trials) == 10 and (trials["status"] == "ok").all()
+
+
+def test_tune_params_parse_ranges_and_reject_unknown_keys():
+    from fgnav.campaigns.tune import parse_params
+
+    p = parse_params("hguide-hill", "imu.gyro_arw_deg_rthr, aiding.gnss.pos_sigma_scale=0.5:4")
+    assert (p[0].low, p[0].high) == pytest.approx((0.03, 3.0))  # hguide-hill's 0.3 deg/sqrt(h) / 10 .. x 10
+    assert (p[1].key, p[1].low, p[1].high, p[1].log) == ("aiding.gnss.pos_sigma_scale", 0.5, 4.0, True)
+    with pytest.raises(ConfigError, match=r"imu\.nope"):
+        parse_params("hguide-hill", "imu.nope=1:2")
+    with pytest.raises(ConfigError, match="LOW < HIGH"):
+        parse_params("hguide-hill", "imu.gyro_arw_deg_rthr=2:1")

@@ -51,9 +51,10 @@ def sweep_command(args) -> int:
 def tune_command(args) -> int:
     from .tune import TuneSpec, parse_params, run_tune
 
-    spec = TuneSpec(config=args.config, params=parse_params(args.config, args.params, args.backend),
-                    n_trials=args.trials, objective=args.objective or "nll", backend=args.backend, seed=args.seed)
     out = Path(args.out) if args.out else Path("runs") / f"{Path(args.config).stem}-tune"
+    out.mkdir(parents=True, exist_ok=True)
+    spec = TuneSpec(config=args.config, params=parse_params(args.config, args.params, args.backend, out),
+                    n_trials=args.trials, objective=args.objective or "nll", backend=args.backend, seed=args.seed)
     res = run_tune(spec, out, _opts(args))
     print(res.summary)
     return 0 if res.best_value is not None else 1

@@ -19,6 +19,7 @@ and the optimisation history), ``report.html``.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -29,7 +30,7 @@ from ..config import ConfigError, config_from_dict, resolved_toml
 from ..util import atomic_write_text
 from .engine import EngineOptions, dask_client, write_table
 from .montecarlo import matched_config_text, matched_dataset, matched_grade
-from .spec import Task, config_dict
+from .spec import Task, config_dict, set_dotted
 from .tasks import METRIC_COLUMNS, TaskHooks, run_task
 
 OBJECTIVES = ("nll", "nis")
@@ -81,11 +82,14 @@ def _config_path(config: str, out_dir: Path | None = None) -> Path:
     return resolve_config_path(config)
 
 
-def parse_params(config: str, text: str, backend: str | None = None) -> tuple[Param, ...]:
-    """``KEY[=LOW:HIGH],...`` -> params; without a range, the config's value / 10 .. × 10 (resolved config)."""
-    from ..config import to_dict
+def parse_params(config: str, text: str, backend: str | None = None, out_dir: Path | None = None
+                 ) -> tuple[Param, ...]:
+    """``KEY[=LOW:HIGH],...`` -> params; without a range, the config's value / 10 .. × 10 (resolved config).
+    ``out_dir`` receives the config of a matched set (a temporary folder without it)."""
+    from ..config import _read_toml, to_dict  # the typed loader's first step (TOML with ``extends`` resolved)
 
-    cfg = config_from_dict(_read(config))
+    data = _read_toml(_config_path(config, out_dir))
+    cfg = config_from_dict(data)
     resolved = to_dict(replace(cfg, backend=backend) if backend else cfg)
     params = []
     for item in (s.strip() for s in text.split(",") if s.strip()):
@@ -103,16 +107,13 @@ def parse_params(config: str, text: str, backend: str | None = None) -> tuple[Pa
                               f"(value {value!r}); give a range KEY=LOW:HIGH")
         if not 0 < lo < hi:
             raise ConfigError(f"--params: config key '{key}': need 0 < LOW < HIGH, got {lo}:{hi}")
+        trial = copy.deepcopy(data)
+        set_dotted(trial, key, lo)
+        config_from_dict(trial, "--params")  # a key the config does not have fails here, naming it
         params.append(Param(key, lo, hi))
     if not params:
         raise ConfigError("--params: name at least one config key")
     return tuple(params)
-
-
-def _read(config: str) -> dict:
-    from ..config import _read_toml  # the typed loader's first step (TOML with ``extends`` resolved)
-
-    return _read_toml(_config_path(config))
 
 
 def innovation_objectives(res, folder: Path) -> dict:
