@@ -1,17 +1,23 @@
 """Campaign benchmarks (issue 16).
 
-    python bench/bench_campaign.py speed [--overrides 20] [--t-end-s 300]
+    python bench/bench_campaign.py speed [--overrides 20] [--t-end-s T]
         40 tasks (hguide-hill x ekf/isam2 x 20 overrides of the gyro white noise) on an embedded LocalCluster of
         2 worker processes, against the same tasks run one after another in this process; prints the wall-time
-        ratio (target <= 0.65). The parallel time includes starting the cluster (what a user waits for).
+        ratio (target <= 0.65). The whole drive unless --t-end-s. The serial loop is warmed first (imports, numba
+        cache); the parallel time includes starting the cluster and its workers' imports (what a user waits for),
+        so the ratio is conservative: on short tasks that start-up dominates (a loaded 2-core machine, 10 tasks
+        of 300 s of data, 1.9 s each: ratio 1.55).
     python bench/bench_campaign.py tune-sim [--trials 40]
         fgnav tune without truth (innovation likelihood) on sim-matched-motox (phone-grade IMU with only the
         modelled errors), searching a 10x range around the truth: gyro ARW and accelerometer VRW must come
-        within 30 % of the simulator's values.
+        within 30 % of the simulator's values. Small run (40 trials, December 2026): gyro ARW -18 %, accel VRW
+        +743 % (NOT met: the likelihood prefers more accelerometer noise than simulated at phone grade and
+        25.5 Hz; at HG4930 grade the IMU white noise does not show in the innovations between 1 Hz fixes).
     python bench/bench_campaign.py tune-rtklib [--trials 40]
         rtklib-car started from the datasheet noise (0.228 deg/sqrt(h), 0.0412 m/s/sqrt(h), with which the EKF
         diverged): tuning without truth must reach a converged horizontal RMS within 10 % of the hand-measured
-        config's (needs ../shared/data).
+        config's (needs ../shared/data). Small run (12 trials, December 2026): datasheet first trial 9.01 m with
+        14 re-initialisations; best 1.50 m against the hand config's 1.54 m (met).
     python bench/bench_campaign.py all
 """
 
@@ -42,16 +48,16 @@ SIM_GRADE = "motox"
 TUNE_RTKLIB_TOL = 0.10
 
 
-def speed_tasks(n_overrides: int, t_end_s: float) -> tuple[Task, ...]:
+def speed_tasks(n_overrides: int, t_end_s: float | None) -> tuple[Task, ...]:
     """hguide-hill x (ekf, isam2) x n gyro-ARW values (0.15 .. 0.6 deg/sqrt(h))."""
     cfg = str(ROOT / "configs" / "hguide-hill.toml")
     arw = [0.15 + 0.45 * i / max(1, n_overrides - 1) for i in range(n_overrides)]
-    common = {"dataset.t_end_s": t_end_s, "evaluation.figures": False}
+    common = {"evaluation.figures": False, **({"dataset.t_end_s": t_end_s} if t_end_s is not None else {})}
     return tuple(Task(cfg, b, None, {**common, "imu.gyro_arw_deg_rthr": round(a, 4)})
                  for b in ("ekf", "isam2") for a in arw)
 
 
-def bench_speed(n_overrides: int, t_end_s: float) -> None:
+def bench_speed(n_overrides: int, t_end_s: float | None) -> None:
     tasks = speed_tasks(n_overrides, t_end_s)
     work = Path(tempfile.mkdtemp(prefix="bench-campaign-"))
     try:
@@ -66,8 +72,9 @@ def bench_speed(n_overrides: int, t_end_s: float) -> None:
         shutil.rmtree(work, ignore_errors=True)
     bad = sum(r["status"] != "ok" for r in rows) + len(res.failed)
     ratio = parallel_s / serial_s
-    print(f"## campaign speed: {len(tasks)} tasks (hguide-hill to t = {t_end_s:.0f} s, ekf/isam2 x {n_overrides} "
-          f"overrides), {bad} failed")
+    span = "whole drive" if t_end_s is None else f"to t = {t_end_s:.0f} s"
+    print(f"## campaign speed: {len(tasks)} tasks (hguide-hill {span}, ekf/isam2 x {n_overrides} overrides), "
+          f"{bad} failed")
     print(md_table(["run", "wall [s]"], [["one after another (this process)", f"{serial_s:.1f}"],
                                          ["LocalCluster, 2 worker processes", f"{parallel_s:.1f}"]]))
     print(f"\nratio parallel / serial: {ratio:.2f} (target <= {SPEED_TARGET}: "
@@ -118,7 +125,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("what", choices=["speed", "tune-sim", "tune-rtklib", "all"])
     ap.add_argument("--overrides", type=int, default=20, help="overrides per backend (speed)")
-    ap.add_argument("--t-end-s", type=float, default=300.0, help="hguide-hill display-clock end (speed)")
+    ap.add_argument("--t-end-s", type=float, default=None, help="hguide-hill display-clock end (speed; default all)")
     ap.add_argument("--trials", type=int, default=40)
     a = ap.parse_args(argv)
     if a.what in ("speed", "all"):
