@@ -5,8 +5,11 @@
         2 worker processes, against the same tasks run one after another in this process; prints the wall-time
         ratio (target <= 0.65). The whole drive unless --t-end-s. The serial loop is warmed first (imports, numba
         cache); the parallel time includes starting the cluster and its workers' imports (what a user waits for),
-        so the ratio is conservative: on short tasks that start-up dominates (a loaded 2-core machine, 10 tasks
-        of 300 s of data, 1.9 s each: ratio 1.55).
+        so the ratio is conservative: on short tasks that start-up dominates. Small runs on the loaded 2-core
+        machine (load average 4-6 from other sessions), December 2026: 10 tasks of 300 s of data (1.9 s each)
+        ratio 1.55; 8 whole-drive tasks (4.1 s each) 1.47 — a warm worker runs a task in about 1.3x the
+        in-process time, the rest is cluster start-up and the other sessions' load. Not a measurement of the
+        target; run the full 40 tasks on a quiet machine.
     python bench/bench_campaign.py tune-sim [--trials 40]
         fgnav tune without truth (innovation likelihood) on sim-matched-motox (phone-grade IMU with only the
         modelled errors), searching a 10x range around the truth: gyro ARW and accelerometer VRW must come
