@@ -72,6 +72,9 @@ def run_campaign_tasks(tasks: tuple[Task, ...], out_dir: Path, opts: EngineOptio
                     print(f"dask dashboard: {link}", file=sys.stderr)
                 run_tasks(client, fn, ((t.task_id, (t, str(out_dir))) for t in todo), on_row, opts.progress)
     finally:
+        for t in todo:  # a task may have finished on its worker after the client stopped listening (Ctrl-C)
+            if rows[t.task_id].get("status") == "pending":
+                rows[t.task_id] = finished_row(out_dir, t) or rows[t.task_id]
         res.rows = list(rows.values())
         res.files = list(write_table(res.rows, out_dir))
         if report is not None:
