@@ -230,7 +230,7 @@ def _md_to_html(md: str, base_dir: Path | None = None) -> str:
     return "\n".join(out)
 
 
-def _html_page(title: str, md: str, base_dir: Path) -> str:
+def html_page(title: str, md: str, base_dir: Path) -> str:
     style = ("body{font-family:system-ui,sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;color:#222;"
              "line-height:1.4}table{border-collapse:collapse;margin:0.6em 0 1.2em;font-size:0.88em;"
              "font-variant-numeric:tabular-nums}td,th{border:1px solid #ccc;padding:2px 8px}th{background:#f0f0f0}"
@@ -455,7 +455,7 @@ def _write(res: CompareResult, out_dir: Path, backends: list[str]) -> None:
     files.append(write_gpx(tracks, out_dir / "tracks.gpx"))
     md = _report_markdown(res, figures, backends)
     files.append(atomic_write_text(out_dir / "report.md", md))
-    files.append(atomic_write_text(out_dir / "report.html", _html_page(f"fgnav comparison — {res.dataset.name}",
+    files.append(atomic_write_text(out_dir / "report.html", html_page(f"fgnav comparison — {res.dataset.name}",
                                                                          md, out_dir)))
     rows = [{"key": k, "label": row_label(k), "backend": k[:-len(SMOOTHED_SUFFIX)] if k.endswith(SMOOTHED_SUFFIX)
              else k, "output": res.metrics[k]["output"], "folder": k} for k in res.metrics]

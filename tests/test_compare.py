@@ -324,7 +324,7 @@ def test_html_keeps_table_alignment_and_embeds_images(tmp_path):
     (tmp_path / "figures" / "a.png").write_bytes(PNG_MAGIC + b"rest")
     md = ("# T\n\n| name | value |\n| ---- | ----: |\n| x<y | 1.5 |\n\n- item `code`\n\n"
           "![caption a](figures/a.png)\n")
-    page = C._html_page("t", md, tmp_path)
+    page = C.html_page("t", md, tmp_path)
     assert '<td style="text-align:right">1.5</td>' in page and "x&lt;y" in page
     assert "<li>item <code>code</code></li>" in page
     assert "data:image/png;base64,iVBORw0KGgpyZXN0" in page and "<figcaption>caption a</figcaption>" in page

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..compare import _html_page  # the Markdown -> self-contained HTML helper of `fgnav compare` (one copy)
+from ..compare import html_page  # the Markdown -> self-contained HTML helper of `fgnav compare` (one copy)
 from ..util import atomic_write_text
 
 FIG_DIR = "figures"
@@ -130,7 +130,7 @@ def write_report(title: str, sections: list[tuple[str, str]], out_dir: Path) -> 
     """``report.md`` + self-contained ``report.html`` from ``(heading, markdown)`` sections."""
     md = f"# {title}\n\n" + "\n\n".join(f"## {h}\n\n{body}" for h, body in sections) + "\n"
     return [atomic_write_text(out_dir / "report.md", md),
-            atomic_write_text(out_dir / "report.html", _html_page(title, md, out_dir))]
+            atomic_write_text(out_dir / "report.html", html_page(title, md, out_dir))]
 
 
 def write_sweep_report(rows: list[dict], out_dir: Path, title: str = "fgnav campaign") -> list[Path]:

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..config import BACKENDS, Config, ConfigError, config_from_dict
 # the config reader with ``extends`` resolved (the typed loader's own first step)
-from ..config import _read_toml
+from ..config import read_toml
 from ..pipeline import resolve_config_path
 
 SPEC_SECTIONS = ("campaign", "overrides", "grid", "cases", "random")
@@ -91,7 +91,7 @@ def set_dotted(data: dict, key: str, value) -> None:
 
 def config_dict(task: Task) -> dict:
     """The task's TOML dict: the config file (``extends`` resolved), backend, seed and overrides applied."""
-    data = _read_toml(Path(task.config_path))
+    data = read_toml(Path(task.config_path))
     data["backend"] = task.backend
     if task.seed is not None:
         set_dotted(data, "dataset.options.seed", task.seed)

@@ -86,9 +86,9 @@ def parse_params(config: str, text: str, backend: str | None = None, out_dir: Pa
                  ) -> tuple[Param, ...]:
     """``KEY[=LOW:HIGH],...`` -> params; without a range, the config's value / 10 .. × 10 (resolved config).
     ``out_dir`` receives the config of a matched set (a temporary folder without it)."""
-    from ..config import _read_toml, to_dict  # the typed loader's first step (TOML with ``extends`` resolved)
+    from ..config import read_toml, to_dict  # the typed loader's first step (TOML with ``extends`` resolved)
 
-    data = _read_toml(_config_path(config, out_dir))
+    data = read_toml(_config_path(config, out_dir))
     cfg = config_from_dict(data)
     resolved = to_dict(replace(cfg, backend=backend) if backend else cfg)
     params = []
@@ -256,9 +256,9 @@ def write_best(spec: TuneSpec, config_path: Path, best: dict, out_dir: Path) -> 
 
 
 def _read_toml_path(path: Path) -> dict:
-    from ..config import _read_toml  # the typed loader's first step (TOML with ``extends`` resolved)
+    from ..config import read_toml  # the typed loader's first step (TOML with ``extends`` resolved)
 
-    return _read_toml(path)
+    return read_toml(path)
 
 
 def run_tune(spec: TuneSpec, out_dir: str | Path, opts: EngineOptions = EngineOptions()) -> TuneResult:

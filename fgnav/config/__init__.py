@@ -54,7 +54,7 @@ def _deep_merge(base: dict, over: dict) -> dict:
     return out
 
 
-def _read_toml(path: Path, chain: tuple = ()) -> dict:
+def read_toml(path: Path, chain: tuple = ()) -> dict:
     """Parse ``path``; a top-level ``extends = "other.toml"`` (relative to this file) is loaded first and
     overridden key by key, so that a variant config states only what differs."""
     if not path.is_file():
@@ -73,13 +73,13 @@ def _read_toml(path: Path, chain: tuple = ()) -> dict:
         return data
     if not isinstance(base, str):
         raise ConfigError(f"{path}: config key 'extends' must be a file name")
-    return _deep_merge(_read_toml(path.parent / base, chain + (path.resolve(),)), data)
+    return _deep_merge(read_toml(path.parent / base, chain + (path.resolve(),)), data)
 
 
 def load_config(path: str | Path) -> Config:
     """Read and validate a TOML config file (with ``extends`` resolved)."""
     path = Path(path)
-    return config_from_dict(_read_toml(path), str(path))
+    return config_from_dict(read_toml(path), str(path))
 
 
 def resolved_toml(cfg: Config) -> str:
