@@ -2,9 +2,9 @@
 benchmarks read, with one naming for every backend.
 
 The backends still fill the untyped ``Solution.info`` dict; :meth:`RunInfo.from_info` is the one converter from it
-(``Solution.run_info`` applies it), so no consumer reads ``info`` by string. Counter names are unified here: the
-EKF's ``<kind>_rejected`` and the graph's ``<kind>_gated`` are both :attr:`Counts.rejected`; the EKF's
-``<kind>_reset_after_gate_run`` and the graph's ``<kind>_gate_reset`` are both :attr:`Counts.gate_resets`.
+(``Solution.run_info`` applies it), so no consumer reads ``info`` by string. Both backends count through the one
+aiding policy (:class:`fgnav.aiding.AidingPolicy`: ``info["aiding_counts"]`` = accepted / rejected / readmitted /
+downweighted per kind); :attr:`Counts.gate_resets` are its re-admissions.
 Backend-specific detail (factor counts, solver iterations, marginals, ...) stays in :attr:`RunInfo.extra`.
 
 Latency (:class:`Latency`): the compute time per causal epoch, percentiles in milliseconds. Filled from
@@ -44,12 +44,11 @@ class Counts:
 
     Attributes
     ----------
-    updates : measurements used (EKF: ``<kind>_accepted``; graph: offered minus gated and ignored)
-    rejected : rejected by the innovation gate (EKF ``<kind>_rejected``, graph ``<kind>_gated``)
-    downweighted : accepted with a robust weight < 1 (EKF ``<kind>_downweighted``; the graph's robust kernels
-        weight inside the solver and count nothing)
-    gate_resets : accepted again after a run of gate rejections (EKF ``<kind>_reset_after_gate_run``, graph
-        ``<kind>_gate_reset``)
+    updates : measurements used (EKF: the policy's accepted; graph: factors added per kind)
+    rejected : rejected by the innovation gate (the policy's ``rejected``)
+    downweighted : accepted with a robust weight < 1 (EKF: the policy's ``downweighted``; the graph's robust
+        kernels weight inside the solver and count nothing)
+    gate_resets : accepted again after a run of gate rejections (the policy's ``readmitted``)
     """
 
     updates: dict[str, int] = field(default_factory=dict)
@@ -59,23 +58,21 @@ class Counts:
 
     @classmethod
     def from_info(cls, info: dict) -> Counts:
-        if "update_counts" in info:  # the EKF: one counter per "<kind>_<outcome>"
-            raw = info["update_counts"]
-            return cls(updates=_suffixed(raw, "_accepted"), rejected=dict(info.get("rejected_counts") or {}),
-                       downweighted=dict(info.get("downweighted_counts") or {}),
-                       gate_resets=_suffixed(raw, "_reset_after_gate_run"))
+        ac = info.get("aiding_counts") or {}
+        rejected, resets = dict(ac.get("rejected") or {}), dict(ac.get("readmitted") or {})
+        if "update_counts" in info:  # the EKF: every measurement goes through the policy
+            return cls(updates=dict(ac.get("accepted") or {}), rejected=rejected,
+                       downweighted=dict(ac.get("downweighted") or {}), gate_resets=resets)
         raw = info.get("factor_counts")
         if raw is None:
             return cls()
-        gated, resets = _suffixed(raw, "_gated"), _suffixed(raw, "_gate_reset")
-        kinds = [k for k in raw if not k.startswith("ignored_") and not k.endswith(_GRAPH_DERIVED)
-                 and k not in _GRAPH_NOT_KINDS]
-        updates = {k: int(raw[k]) - gated.get(k, 0) - int(raw.get(f"ignored_{k}", 0)) for k in kinds}
-        return cls(updates=updates, rejected=gated, gate_resets=resets)
+        kinds = [k for k in raw if not k.endswith(_GRAPH_DERIVED) and k not in _GRAPH_NOT_KINDS]
+        updates = {k: int(raw[k]) - rejected.get(k, 0) for k in kinds}
+        return cls(updates=updates, rejected=rejected, gate_resets=resets)
 
 
 #: graph counters that are outcomes of a kind, not a kind (``<kind>_gated`` ...), or no kind at all
-_GRAPH_DERIVED = ("_gated", "_gate_reset", "_rejected_moving")
+_GRAPH_DERIVED = ("_rejected", "_readmitted", "_rejected_moving")
 _GRAPH_NOT_KINDS = ("empty_epochs", "reinitialisations")
 
 

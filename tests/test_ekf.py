@@ -34,7 +34,7 @@ def _cfg(noise=None, **sections) -> Config:
     gnss = replace(cfg.aiding.gnss, pos_sigma_floor_m=0.01, vel_sigma_floor_mps=0.01)
     cfg = replace(cfg, aiding=replace(cfg.aiding, gnss=gnss))
     for name, changes in sections.items():
-        if name in ("gnss", "constraints"):
+        if name in ("gnss", "constraints", "policy"):
             cfg = replace(cfg, aiding=replace(cfg.aiding, **{name: replace(getattr(cfg.aiding, name), **changes)}))
         else:
             cfg = replace(cfg, **{name: replace(getattr(cfg, name), **changes)})
@@ -289,7 +289,8 @@ def test_grouped_covariance_steps_match_per_sample_propagation():
 
 
 def test_recovers_after_a_run_of_rejected_fixes():
-    """A persistent 30 m jump of the fixes is rejected gate_reset_after times, then the filter resets onto it."""
+    """A persistent 30 m jump of the fixes is rejected aiding.policy.readmit_after times, then the filter resets
+    onto it."""
     traj = short_drive(200.0)
     ds, _ = make_dataset(traj, MATCHED_IMU, WHITE_GNSS, seed=22)
     g = ds.gnss.copy()
@@ -301,7 +302,7 @@ def test_recovers_after_a_run_of_rejected_fixes():
     cfg = _cfg(MATCHED_IMU.to_noise_config(), constraints=dict(policy="off"))
     sol = run(ds, cfg, progress=False)
     counts = sol.info["update_counts"]
-    n_reset = cfg.ekf.gate_reset_after
-    assert counts["gnss_pos_rejected"] >= n_reset and counts["gnss_pos_reset_after_gate_run"] >= 1
+    n_reset = cfg.aiding.policy.readmit_after
+    assert counts["gnss_pos_rejected"] >= n_reset and counts["gnss_pos_readmitted"] >= 1
     _, ep, *_ = _errors(sol, traj, t_jump + n_reset + 20.0)
     np.testing.assert_allclose(ep[:, 1], 30.0, atol=1.0)     # east error = the jump: the filter follows the fixes

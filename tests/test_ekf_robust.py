@@ -1,4 +1,4 @@
-"""Robust GNSS updates of the ekf backend (``aiding.gnss.robust_kernel``): M-estimator weights, heavy-tailed fixes."""
+"""Robust GNSS updates of the ekf backend (``aiding.policy.robust_kernel``): M-estimator weights, heavy-tailed fixes."""
 
 from __future__ import annotations
 
@@ -46,8 +46,8 @@ def _h_rms(sol, traj):
     return float(np.sqrt(np.mean(np.sum(ep[:, :2] ** 2, axis=1))))
 
 
-def _run(ds, **gnss):
-    cfg = _cfg(MATCHED_IMU.to_noise_config(), constraints=dict(policy="off"), gnss=gnss)
+def _run(ds, **policy):
+    cfg = _cfg(MATCHED_IMU.to_noise_config(), constraints=dict(policy="off"), policy=policy)
     return run(ds, cfg, progress=False)
 
 

@@ -177,7 +177,7 @@ def gnss_pos_rejections(sol) -> int:
 
 
 #: a row still marked valid during a lockout has drifted free-inertially for at most ~11 fixes (the gate gives up
-#: after 2 × ekf.gate_reset_after = 20 rejected measurements, pos + vel per fix) [s]
+#: after 2 × aiding.policy.readmit_after = 20 rejected measurements, pos + vel per fix) [s]
 LOCKOUT_S = 11.0
 
 

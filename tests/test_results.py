@@ -23,21 +23,23 @@ OUTLIER_M = 50.0
 
 
 def test_ekf_counters_map_to_the_common_names():
-    info = {"update_counts": {"gnss_pos_accepted": 5, "gnss_pos_rejected": 2, "gnss_pos_reset_after_gate_run": 1,
+    info = {"update_counts": {"gnss_pos_accepted": 5, "gnss_pos_rejected": 2, "gnss_pos_readmitted": 1,
                               "nhc_accepted": 3, "imu_gap_bridged": 4},
-            "rejected_counts": {"gnss_pos": 2}, "downweighted_counts": {"gnss_pos": 1}}
+            "aiding_counts": {"accepted": {"gnss_pos": 5, "nhc": 3}, "rejected": {"gnss_pos": 2},
+                              "readmitted": {"gnss_pos": 1}, "downweighted": {"gnss_pos": 1}}}
     c = Counts.from_info(info)
     assert c == Counts(updates={"gnss_pos": 5, "nhc": 3}, rejected={"gnss_pos": 2}, downweighted={"gnss_pos": 1},
                        gate_resets={"gnss_pos": 1})
 
 
 def test_graph_counters_map_to_the_common_names():
-    """The graph counts every offered measurement under its kind; gated and ignored ones are not used."""
-    info = {"factor_counts": {"gnss_pos": 10, "gnss_pos_gated": 3, "gnss_pos_gate_reset": 1, "nhc": 4,
-                              "height": 2, "ignored_height": 2, "zupt": 5, "zupt_rejected_moving": 1,
-                              "empty_epochs": 1}}
+    """The graph counts every offered measurement under its kind; the policy's rejected ones are not used."""
+    info = {"factor_counts": {"gnss_pos": 10, "nhc": 4, "height": 2, "zupt": 5, "zupt_rejected_moving": 1,
+                              "empty_epochs": 1},
+            "aiding_counts": {"accepted": {"gnss_pos": 7}, "rejected": {"gnss_pos": 3}, "readmitted": {"gnss_pos": 1},
+                              "downweighted": {}}}
     c = Counts.from_info(info)
-    assert c == Counts(updates={"gnss_pos": 7, "nhc": 4, "height": 0, "zupt": 5}, rejected={"gnss_pos": 3},
+    assert c == Counts(updates={"gnss_pos": 7, "nhc": 4, "height": 2, "zupt": 5}, rejected={"gnss_pos": 3},
                        gate_resets={"gnss_pos": 1})
 
 

@@ -84,22 +84,31 @@ class AidingPolicy:
 
     Gate: a measurement with normalised innovation squared ``nis`` = νᵀ S⁻¹ ν above the χ²(dim) quantile of
     ``gate_probability`` fails (``gate_probability = 0``: no gate). Re-admission: after ``readmit_after``
-    consecutive failures of a :data:`READMIT_KINDS` kind, its next failure is accepted (``readmitted``). Robust weight
-    (GNSS only, accepted and not re-admitted): :func:`robust_weight` of √nis.
+    consecutive failures of a :data:`READMIT_KINDS` kind, its next failure is accepted (``readmitted``) and booked
+    as a gate-run reset (:meth:`book_reset`); a second one within DIVERGENCE_WINDOW_S is a lock-out, i.e. a
+    divergence. Robust weight (accepted and not re-admitted): the kind's kernel (``[aiding.policy]``) of √nis.
+    ``t_gnss_ok_s``: the last GNSS measurement that passed the gate (where the output became wrong before a reset).
 
-    Counters (``counts``): ``<key>_accepted``, ``<key>_rejected``, ``<key>_readmitted``, ``<key>_downweighted``
-    with ``key`` from :func:`counter_key`; backends add their own ``<key>_<reason>`` skips through :meth:`count`.
+    Counters (``counts``): ``<key>_accepted`` (re-admitted ones included), ``<key>_rejected``, ``<key>_readmitted``,
+    ``<key>_downweighted`` with ``key`` from :func:`counter_key`; backends add their own ``<key>_<reason>`` skips
+    through :meth:`count`.
     """
 
-    def __init__(self, gate_probability: float, readmit_after: int, robust_kernel: str = "none",
-                 robust_k: float = 1.345):
-        self.gate_probability = float(gate_probability)
-        self.readmit_after = int(readmit_after)
-        self.robust_kernel, self.robust_k = robust_kernel, float(robust_k)
-        self.chi2 = ({d: float(chi2.ppf(self.gate_probability, d)) for d in GATE_DIMS}
-                     if self.gate_probability > 0 else {})
-        self.runs: dict[str, int] = {}
+    def __init__(self, cfg, t0_s: float):
+        """``cfg``: :class:`fgnav.config.AidingPolicyConfig`; ``t0_s``: the start (alignment) time [s]."""
+        self.cfg = cfg
+        self.readmit_after = int(cfg.readmit_after)
+        p = float(cfg.gate_probability)
+        self.chi2 = {d: float(chi2.ppf(p, d)) for d in GATE_DIMS} if p > 0 else {}
         self.counts: dict[str, int] = {}
+        self.restart(t0_s)
+
+    def restart(self, t0_s: float) -> None:
+        """Forget runs and resets (a re-initialisation at ``t0_s``); the counters stay."""
+        self.runs: dict[str, int] = {}
+        self.reset_times: list[float] = []
+        self.lockout = False
+        self.t_gnss_ok_s = float(t0_s)
 
     def count(self, key: str, n: int = 1) -> None:
         self.counts[key] = self.counts.get(key, 0) + n
@@ -108,37 +117,39 @@ class AidingPolicy:
         """True if ``nis`` passes the χ²(``dim``) gate (always without a gate)."""
         return not self.chi2 or nis <= self.chi2[dim]
 
-    def decide(self, kind: str, nis: float, dim: int, key: str | None = None, robust: bool | None = None
-               ) -> GateDecision:
-        """Gate, re-admit and weight one measurement of ``kind`` (counted under ``key``, default ``kind``).
-
-        ``robust``: apply the robust kernel (default: for :data:`READMIT_KINDS`).
-        """
+    def decide(self, kind: str, nis: float, dim: int, t_s: float, key: str | None = None) -> GateDecision:
+        """Gate, re-admit and weight one measurement of ``kind`` at ``t_s`` (counted under ``key``, default
+        ``kind``)."""
         key = key or kind
         if not self.passes(nis, dim):
             run = self.runs.get(kind, 0) + 1
             if kind in READMIT_KINDS and run > self.readmit_after:
                 self.runs[kind] = 0
                 self.count(f"{key}_readmitted")
+                self.count(f"{key}_accepted")
                 return GateDecision(True, readmitted=True)
             self.runs[kind] = run
             self.count(f"{key}_rejected")
             return GateDecision(False)
         self.runs[kind] = 0
+        if kind in READMIT_KINDS:
+            self.t_gnss_ok_s = float(t_s)
+        kernel, k = self.cfg.kernel_of(kind)
         w = 1.0
-        if (kind in READMIT_KINDS if robust is None else robust) and self.robust_kernel != "none":
-            w = max(robust_weight(self.robust_kernel, float(np.sqrt(nis)), self.robust_k), MIN_ROBUST_WEIGHT)
+        if kernel != "none":
+            w = max(robust_weight(kernel, float(np.sqrt(nis)), k), MIN_ROBUST_WEIGHT)
             if w < 1.0:
                 self.count(f"{key}_downweighted")
         self.count(f"{key}_accepted")
         return GateDecision(True, weight=w)
 
-    def in_rejection_run(self, kind: str) -> bool:
-        """True while the last measurement of ``kind`` failed the gate."""
-        return self.runs.get(kind, 0) > 0
+    def book_reset(self, t_s: float, invalid: list) -> None:
+        """A re-admission at ``t_s``: the output since :attr:`t_gnss_ok_s` was wrong (appended to ``invalid``);
+        sets :attr:`lockout` when an earlier reset lies within DIVERGENCE_WINDOW_S (:func:`book_gate_reset`)."""
+        self.lockout |= book_gate_reset(self.reset_times, invalid, self.t_gnss_ok_s, t_s)
 
     def summary(self) -> dict:
-        """``rejected`` / ``readmitted`` / ``downweighted`` counts per key (the metrics' one naming)."""
+        """``accepted`` / ``rejected`` / ``readmitted`` / ``downweighted`` counts per key (the metrics' naming)."""
         out: dict[str, dict[str, int]] = {"accepted": {}, "rejected": {}, "readmitted": {}, "downweighted": {}}
         for k, v in sorted(self.counts.items()):
             for what in out:
@@ -163,4 +174,22 @@ def divergence_reason(finite: bool, var_pos: np.ndarray, var_vel: np.ndarray, lo
                 f"{np.sqrt(np.max(var_vel)):.3g} m/s)")
     if lockout:
         return f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s: the reset onto the fixes did not hold"
+    return None
+
+
+def constraint_skip(m, speed_mps: float, zupt_used: bool, cc) -> str | None:
+    """Why constraint measurement ``m`` is not applied at this epoch (one rule set for every backend), or None.
+
+    - an IMU-stillness ZUPT or a ZARU while the estimator's own speed exceeds ``zupt_imu_max_speed_mps``
+      (a vibration-free steady drive looks still to an IMU): ``"speed_gated"``;
+    - an NHC at an epoch that applied a ZUPT (at rest the NHC adds nothing and its point velocity is noise):
+      ``"dropped_at_zupt"``.
+
+    ``cc``: ``aiding.constraints``. The counter is ``<counter_key>_<reason>``.
+    """
+    if (m.kind == "zaru" or (m.kind == "zupt" and getattr(m, "source", None) == "imu_still")) \
+            and speed_mps > cc.zupt_imu_max_speed_mps:
+        return "speed_gated"
+    if m.kind == "nhc" and zupt_used:
+        return "dropped_at_zupt"
     return None

@@ -18,7 +18,8 @@ from .ekf import EkfConfig
 from .evaluation import EvaluationConfig, SectionConfig
 from .graph import GraphConfig
 from .preprocess import PreprocessConfig
-from .sensors import AidingConfig, AlignmentConfig, ConstraintConfig, GnssAidingConfig, ImuNoiseConfig
+from .sensors import (MOVED_KEYS, AidingConfig, AidingPolicyConfig, AlignmentConfig, ConstraintConfig,
+                      GnssAidingConfig, ImuNoiseConfig)
 
 #: the backend names (of the catalogue, :data:`fgnav.backends.CATALOGUE`)
 BACKENDS = BACKEND_NAMES
@@ -39,9 +40,22 @@ class Config:
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
 
 
+def _check_moved(data: dict) -> None:
+    """A key of :data:`MOVED_KEYS` is an error that names where it went."""
+    for old, new in MOVED_KEYS.items():
+        node = data
+        for part in old.split("."):
+            node = node.get(part) if isinstance(node, dict) else None
+            if node is None:
+                break
+        else:
+            raise ConfigError(f"config key '{old}' moved to '{new}' (one aiding policy for every backend)")
+
+
 def config_from_dict(data: dict, source: str = "") -> Config:
     """Build a :class:`Config` from a parsed TOML dict; errors name the key (and ``source``)."""
     try:
+        _check_moved(data)
         return from_dict(Config, data)
     except ConfigError as e:
         raise ConfigError(f"{source}: {e}" if source else str(e)) from None

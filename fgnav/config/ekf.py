@@ -20,11 +20,6 @@ class EkfConfig:
     cov_interval_s: float = 0.0
     #: coning/sculling compensation of the increments (mechanization step 1)
     coning_sculling: bool = True
-    #: innovation outliers: a measurement whose normalised innovation squared exceeds the chi-square quantile
-    #: of ``aiding.gnss.gate_probability`` is rejected; after this many consecutive rejections of one GNSS kind
-    #: (position or velocity) the next one is accepted after the covariance of the measured states was inflated
-    #: by the squared innovation (recovery from a diverged state: the state moves to the measurement)
-    gate_reset_after: int = 10
     #: process noise (random walk) on estimated calibration states [unit/√s] (0 = random constants)
     calib_random_walk: float = 0.0
     #: how mounting angles / NHC point are estimated (``aiding.constraints.estimate_mounting`` /
@@ -48,7 +43,6 @@ class EkfConfig:
     def __post_init__(self):
         check(self.n_states in (15, 21, 27), "ekf.n_states", "must be 15, 21 or 27")
         check(self.cov_interval_s >= 0, "ekf.cov_interval_s", "must be >= 0")
-        check(self.gate_reset_after >= 1, "ekf.gate_reset_after", "must be >= 1")
         check(self.calib_random_walk >= 0, "ekf.calib_random_walk", "must be >= 0")
         check(self.sf_regressor_window_s > 0, "ekf.sf_regressor_window_s", "must be > 0")
         check(self.sf_regressor_min_snr >= 0, "ekf.sf_regressor_min_snr", "must be >= 0")

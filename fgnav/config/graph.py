@@ -11,7 +11,6 @@ from typing import Literal
 
 from .base import check
 
-Kernel = Literal["none", "huber", "cauchy"]
 
 
 @dataclass(frozen=True)
@@ -32,17 +31,6 @@ class GraphConfig:
     #: non-holonomic constraint: ``between`` (C++ BetweenFactorPose3 with a rank-2 information on the lateral and
     #: vertical displacement of the NHC point; flat cost) or ``custom`` (Python CustomFactor on velocity, for comparison)
     nhc_factor: Literal["between", "custom"] = "between"
-    #: robust kernels per measurement type; ``default`` = ``aiding.gnss.robust_kernel`` (with ``aiding.gnss.robust_k``)
-    robust_kernel_gnss_pos: Literal["default", "none", "huber", "cauchy"] = "default"
-    robust_kernel_gnss_vel: Literal["default", "none", "huber", "cauchy"] = "default"
-    robust_kernel_nhc: Kernel = "none"
-    robust_kernel_zupt: Kernel = "none"
-    robust_kernel_height: Kernel = "none"
-    robust_kernel_heading: Kernel = "none"
-    #: after this many consecutive chi-square rejections of a measurement kind the next one is accepted
-    gate_reset_count: int = 5
-    #: kernel width for the constraint kernels (in sigmas)
-    robust_k_constraints: float = 1.345
     #: preintegration integration-noise density [m²/s³] (GTSAM's integrationCovariance)
     integration_sigma: float = 1e-4
     #: floor on the height-constraint sigma [m]
@@ -75,10 +63,9 @@ class GraphConfig:
         check(self.lag_s > 0, "graph.lag_s", "must be > 0")
         check(self.relinearize_threshold > 0, "graph.relinearize_threshold", "must be > 0")
         check(self.relinearize_skip >= 1, "graph.relinearize_skip", "must be >= 1")
-        for name in ("robust_k_constraints", "integration_sigma", "height_sigma_floor_m",
+        for name in ("integration_sigma", "height_sigma_floor_m",
                      "relative_error_tol"):
             check(getattr(self, name) > 0, f"graph.{name}", f"must be > 0, got {getattr(self, name)!r}")
         check(self.sf_regressor_min_snr >= 0, "graph.sf_regressor_min_snr", "must be >= 0")
         check(self.installation_iterations >= 0, "graph.installation_iterations", "must be >= 0")
-        check(self.gate_reset_count >= 0, "graph.gate_reset_count", "must be >= 0")
         check(self.max_iterations >= 1, "graph.max_iterations", "must be >= 1")

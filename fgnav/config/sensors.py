@@ -62,11 +62,6 @@ class GnssAidingConfig:
     vel_sigma_scale: float = 1.0
     #: velocity sigma used when the fixes carry velocity without sigmas [m/s]
     vel_sigma_default_mps: float = 0.1
-    #: innovation gating: chi-square probability (0 disables gating)
-    gate_probability: float = 0.9999
-    #: robust kernel for graph factors
-    robust_kernel: Literal["none", "huber", "cauchy"] = "none"
-    robust_k: float = 1.345
     #: GNSS position/velocity noise with the receiver's correlations (RTKLIB ``sdne/sdeu/sdun``, ``sdvne/...``)
     #: and the standard deviations above (floors/scales applied); fixes without those columns stay diagonal
     full_covariance: bool = False
@@ -85,9 +80,8 @@ class GnssAidingConfig:
         for name in ("correlated_sigma_h_m", "correlated_sigma_v_m", "correlated_tau_s"):
             check(getattr(self, name) > 0, f"aiding.gnss.{name}", f"must be > 0, got {getattr(self, name)!r}")
         for name in ("pos_sigma_floor_m", "vel_sigma_floor_mps", "pos_sigma_scale", "vel_sigma_scale",
-                     "vel_sigma_default_mps", "lever_arm_sigma_m", "robust_k"):
+                     "vel_sigma_default_mps", "lever_arm_sigma_m"):
             check(getattr(self, name) > 0, f"aiding.gnss.{name}", f"must be > 0, got {getattr(self, name)!r}")
-        check(0 <= self.gate_probability < 1, "aiding.gnss.gate_probability", "must be in [0, 1)")
 
 
 @dataclass(frozen=True)
@@ -150,12 +144,68 @@ class ConstraintConfig:
             check(getattr(self, name) > 0, f"aiding.constraints.{name}", f"must be > 0, got {getattr(self, name)!r}")
 
 
+Kernel = Literal["none", "huber", "cauchy"]
+
+
+@dataclass(frozen=True)
+class AidingPolicyConfig:
+    """The one aiding policy of every backend (section ``[aiding.policy]``; :class:`fgnav.aiding.AidingPolicy`).
+
+    A measurement whose normalised innovation squared exceeds the χ² quantile of ``gate_probability`` is rejected
+    (0 disables the gate); after ``readmit_after`` consecutive rejections of a GNSS kind (position or velocity) the
+    next one is accepted (the state, not the fixes, is wrong: the EKF first inflates the measured states'
+    covariance by the squared innovation). Robust kernels (M-estimator weights, Huber / Cauchy of width
+    ``robust_k`` sigmas): ``robust_kernel`` on GNSS, one per constraint kind with width ``robust_k_constraints``.
+    """
+
+    gate_probability: float = 0.9999
+    readmit_after: int = 10
+    robust_kernel: Kernel = "none"
+    robust_k: float = 1.345
+    robust_kernel_nhc: Kernel = "none"
+    robust_kernel_zupt: Kernel = "none"
+    robust_kernel_height: Kernel = "none"
+    robust_kernel_heading: Kernel = "none"
+    robust_k_constraints: float = 1.345
+
+    def __post_init__(self):
+        check(0 <= self.gate_probability < 1, "aiding.policy.gate_probability", "must be in [0, 1)")
+        check(self.readmit_after >= 1, "aiding.policy.readmit_after", "must be >= 1")
+        for name in ("robust_k", "robust_k_constraints"):
+            check(getattr(self, name) > 0, f"aiding.policy.{name}", f"must be > 0, got {getattr(self, name)!r}")
+
+    def kernel_of(self, kind: str) -> tuple[str, float]:
+        """(kernel, width) for measurement ``kind`` (GNSS kinds: ``robust_kernel``; constraints: their own)."""
+        if kind.startswith("gnss"):
+            return self.robust_kernel, self.robust_k
+        return getattr(self, f"robust_kernel_{kind}", "none"), self.robust_k_constraints
+
+
+#: keys that moved into ``[aiding.policy]`` (old key -> new key): a config naming the old key gets an error
+#: saying where it went
+MOVED_KEYS = {
+    "aiding.gnss.gate_probability": "aiding.policy.gate_probability",
+    "aiding.gnss.robust_kernel": "aiding.policy.robust_kernel",
+    "aiding.gnss.robust_k": "aiding.policy.robust_k",
+    "ekf.gate_reset_after": "aiding.policy.readmit_after",
+    "graph.gate_reset_count": "aiding.policy.readmit_after",
+    "graph.robust_kernel_gnss_pos": "aiding.policy.robust_kernel",
+    "graph.robust_kernel_gnss_vel": "aiding.policy.robust_kernel",
+    "graph.robust_kernel_nhc": "aiding.policy.robust_kernel_nhc",
+    "graph.robust_kernel_zupt": "aiding.policy.robust_kernel_zupt",
+    "graph.robust_kernel_height": "aiding.policy.robust_kernel_height",
+    "graph.robust_kernel_heading": "aiding.policy.robust_kernel_heading",
+    "graph.robust_k_constraints": "aiding.policy.robust_k_constraints",
+}
+
+
 @dataclass(frozen=True)
 class AidingConfig:
     """Section ``[aiding]``."""
 
     gnss: GnssAidingConfig = field(default_factory=GnssAidingConfig)
     constraints: ConstraintConfig = field(default_factory=ConstraintConfig)
+    policy: AidingPolicyConfig = field(default_factory=AidingPolicyConfig)
 
 
 @dataclass(frozen=True)

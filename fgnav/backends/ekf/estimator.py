@@ -141,7 +141,7 @@ class EkfEstimator:
             Phi = np.zeros((n, n))   # no smoothing across a re-initialisation
         P_pred = f.P.copy() if rts else None
         dx = f.update(ep.t_s, ep.measurements)
-        if rts and f.reset_times and f.reset_times[-1] == ep.t_s:
+        if rts and f.policy.reset_times and f.policy.reset_times[-1] == ep.t_s:
             Phi = np.zeros((n, n))   # gate-run reset: no smoothing back into the wrong state
         if self._imu_out is not None and seg.n:
             io, j = self._imu_out, seg.rows[-1]
@@ -202,7 +202,7 @@ class EkfEstimator:
         """Record, warn, and schedule a re-alignment from the data after ``t_from``; if none is possible the
         estimator ends (:meth:`next_epoch` returns None)."""
         f = self.filter
-        t_bad = min([f.t_gnss_ok] + [a for a, b in f.invalid if b > t_detected - DIVERGENCE_WINDOW_S])
+        t_bad = min([f.policy.t_gnss_ok_s] + [a for a, b in f.invalid if b > t_detected - DIVERGENCE_WINDOW_S])
         f.invalid.append((t_bad, t_detected))
         event = {"t_detected_s": t_detected, "reason": reason, "invalid_from_s": t_bad}
         self.divergences.append(event)

@@ -58,10 +58,8 @@ from dataclasses import replace as replace_dc
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
-from scipy.stats import chi2
 
-from ...aiding.policy import (DIVERGED_POS_SIGMA_M, DIVERGED_VEL_SIGMA_MPS, DIVERGENCE_WINDOW_S,
-                              MIN_ROBUST_WEIGHT, book_gate_reset, robust_weight)
+from ...aiding.policy import AidingPolicy, constraint_skip, counter_key, divergence_reason
 from ...config import Config
 from ...constants import DEG, OMEGA_IE_RADPS
 from ...frames import R_ecef_ned, ecef_to_lla, lla_to_ecef
@@ -268,21 +266,15 @@ class _Filter:
         self.sf_acc = np.zeros(7)
         self.hold_t = None        # time of the last ZARU epoch (ekf.zaru_hold_attitude: rest_segment)
         self.kernel_par = _kernel_par(cfg, self.layout, self.noise)
-        self.gate_p = gc.gate_probability
-        self.chi2 = {m: float(chi2.ppf(self.gate_p, m)) for m in (1, 2, 3)} if self.gate_p > 0 else {}
-        self.robust, self.robust_k = gc.robust_kernel, gc.robust_k
-        self.counts: dict = {}
+        self.policy = AidingPolicy(cfg.aiding.policy, init.t_s)   # gate, re-admission, robust weights, counters
+        self.counts = self.policy.counts
         self.innov: list = []
         self.rec = _Record()
         self.last_h = None
-        self.rejected_run: dict[str, int] = {}
-        self.t_gnss_ok = init.t_s          # last GNSS measurement that passed the gate
-        self.reset_times: list = []        # epochs with a gate-run reset
         self.invalid: list = []            # (t_from, t_to] intervals of output known to be wrong
-        self.lockout = False
 
     def count(self, key: str) -> None:
-        self.counts[key] = self.counts.get(key, 0) + 1
+        self.policy.count(key)
 
     def propagate(self, seg, store=None, rest: bool = False) -> np.ndarray | None:
         """Mechanize segment ``seg`` and propagate P (and the segment's Φ for the RTS); ``rest``: the segment is a
@@ -344,12 +336,9 @@ class _Filter:
             if z is not None:
                 ordered.insert(next(i for i, m in enumerate(ordered) if self._imu_still_zupt(m)) + 1, z)
         for m in ordered:
-            if (isinstance(m, ZaruMeas) or isinstance(m, ZuptMeas) and m.source == "imu_still") \
-                    and speed > cc.zupt_imu_max_speed_mps:
-                self.count(f"{'zaru' if isinstance(m, ZaruMeas) else 'zupt_imu_still'}_speed_gated")
-                continue
-            if isinstance(m, NhcMeas) and zupt_used:
-                self.count("nhc_dropped_at_zupt")
+            skip = constraint_skip(m, speed, zupt_used, cc)
+            if skip is not None:
+                self.count(f"{counter_key(m.kind, getattr(m, 'source', None))}_{skip}")
                 continue
             if isinstance(m, HeightMeas):
                 if self.last_h is None:
@@ -364,46 +353,27 @@ class _Filter:
                 nis = float(y @ np.linalg.solve(S_, y))
             except np.linalg.LinAlgError:
                 nis = np.inf
-            key = m.kind if m.kind != "zupt" else f"zupt_{m.source}"
-            accepted = True
-            reset = False
+            d = self.policy.decide(m.kind, nis, lin.dim, t, counter_key(m.kind, getattr(m, "source", None)))
             cov = lin.cov
-            if self.chi2 and nis > self.chi2[lin.dim]:
-                accepted = False
-                if m.kind.startswith("gnss"):
-                    run_k = self.rejected_run.get(m.kind, 0) + 1
-                    self.rejected_run[m.kind] = run_k
-                    if run_k > self.cfg.ekf.gate_reset_after:
-                        # recovery from divergence: inflate the covariance of the measured states by the squared
-                        # innovation, so that the update moves the state to the measurement
-                        blk = Err.POS if m.kind == "gnss_pos" else Err.VEL
-                        self.P[blk, blk] += np.diag(y**2)
-                        H = _H_of(lin, self.layout)
-                        accepted = reset = True
-                        self.count(f"{key}_reset_after_gate_run")
-                        self._gate_run_reset(t)
-            if accepted and not reset and self.robust != "none" and m.kind in ("gnss_pos", "gnss_vel"):
-                w = max(robust_weight(self.robust, float(np.sqrt(nis)), self.robust_k), MIN_ROBUST_WEIGHT)
-                if w < 1.0:
-                    # one IRLS step of the M-estimator: R̃ = R / w(‖ν‖_S) (module docstring)
-                    cov = cov / w
-                    self.count(f"{key}_downweighted")
+            if d.readmitted:
+                # the state, not the fixes, is wrong: inflate the covariance of the measured states by the squared
+                # innovation, so that the update moves the state to the measurement
+                blk = Err.POS if m.kind == "gnss_pos" else Err.VEL
+                self.P[blk, blk] += np.diag(y**2)
+                self.policy.book_reset(t, self.invalid)
+            elif d.weight < 1.0:
+                cov = cov / d.weight      # one IRLS step of the M-estimator: R̃ = R / w(‖ν‖_S) (module docstring)
+            accepted = d.accepted
             if accepted:
-                if self.rejected_run.get(m.kind, 0) == 0 and m.kind.startswith("gnss"):
-                    self.t_gnss_ok = t
-                self.rejected_run[m.kind] = 0
                 rows_H.append(H)
                 rows_y.append(y)
                 rows_R.append(cov)
-                self.count(f"{key}_accepted")
                 if m.kind == "zupt":
                     zupt_used = True
                 if self._imu_still_zupt(m) or isinstance(m, ZaruMeas):
                     rest_ok["zaru" if isinstance(m, ZaruMeas) else "zupt"] = True
                 if m.kind == "gnss_pos":
                     gnss_pos_ok = True
-            else:
-                self.count(f"{key}_rejected")
             sig = np.sqrt(np.diag(S_))
             for i in range(lin.dim):
                 self.innov.append((t, m.kind, i, float(y[i]), float(sig[i]), float(y[i] / sig[i]), accepted, nis))
@@ -494,11 +464,6 @@ class _Filter:
         overlap = max(1.0, T * cc.rate_hz)
         return ZaruMeas(t, w, float(np.sqrt(cc.zaru_sigma_radps**2 + overlap * self.noise.gyro_wn_radps_rthz**2 / T)))
 
-    def _gate_run_reset(self, t: float) -> None:
-        """Book a gate-run reset at ``t``: the output since the last gated fix was wrong; a second reset within
-        DIVERGENCE_WINDOW_S (at an earlier epoch) means the reset did not hold (lockout)."""
-        self.lockout |= book_gate_reset(self.reset_times, self.invalid, self.t_gnss_ok, t)
-
     def inflate_for_gap(self, gap_s: float) -> None:
         """Covariance growth for an IMU gap of ``gap_s`` bridged by a held sample (see BRIDGE_ACC_MPS2)."""
         eye = np.eye(3)
@@ -515,13 +480,7 @@ class _Filter:
         d = np.diag(P)
         if np.any(d < 0):
             return "negative variance in the covariance"
-        if d[Err.POS].max() > DIVERGED_POS_SIGMA_M**2 or d[Err.VEL].max() > DIVERGED_VEL_SIGMA_MPS**2:
-            return (f"covariance blow-up (position sigma {np.sqrt(d[Err.POS].max()):.3g} m, velocity sigma "
-                    f"{np.sqrt(d[Err.VEL].max()):.3g} m/s)")
-        if self.lockout:
-            return (f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s: the reset onto the fixes did "
-                    "not hold")
-        return None
+        return divergence_reason(True, d[Err.POS], d[Err.VEL], self.policy.lockout)
 
     def restart(self, init: InitialState, after_gap: bool = False) -> bool:
         """Re-initialise from a new alignment at the filter's current time (calibration states kept).
@@ -549,10 +508,7 @@ class _Filter:
         self.sf_acc = np.zeros(7)
         self.hold_t = None
         self.last_h = None
-        self.rejected_run = {}
-        self.reset_times = []
-        self.lockout = False
-        self.t_gnss_ok = init.t_s
+        self.policy.restart(init.t_s)
         return keep
 
     def record(self, t: float, P_pred=None, Phi=None, dx=None) -> None:

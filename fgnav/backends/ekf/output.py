@@ -100,9 +100,11 @@ def _info(f: _Filter, init: InitialState, stream_info: dict) -> dict:
     nom, lay = f.nom, f.layout
     info = {"n_states": lay.n, "n_core_states": lay.n_core, "alignment": init.info, **f.calib_info,
             "update_counts": dict(sorted(f.counts.items())), **stream_info}
-    info["rejected_counts"] = {k[:-9]: v for k, v in f.counts.items() if k.endswith("_rejected")}
-    info["downweighted_counts"] = {k[:-13]: v for k, v in f.counts.items() if k.endswith("_downweighted")}
-    info["robust_kernel"] = {"kernel": f.robust, "k": f.robust_k}
+    info["aiding_counts"] = f.policy.summary()
+    info["rejected_counts"] = info["aiding_counts"]["rejected"]
+    info["downweighted_counts"] = info["aiding_counts"]["downweighted"]
+    pc = f.cfg.aiding.policy
+    info["robust_kernel"] = {"kernel": pc.robust_kernel, "k": pc.robust_k}
     info["final_gyro_bias_deg_per_h"] = ((nom.bg + nom.bg0) / DEG_PER_H).tolist()
     info["final_acc_bias_mg"] = ((nom.ba + nom.ba0) / MG).tolist()
     if lay.n_core >= 21:
