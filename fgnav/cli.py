@@ -243,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--objective", default=None,
                     help="nll (innovation likelihood, no truth; default), nis, or a converged-section error "
                          "column with truth (horiz_rms_m, up_rms_m, heading_rms_deg ...)")
-    tu.add_argument("--backend", choices=BACKENDS, default=None, help="override the config's backend")
+    tu.add_argument("--backend", choices=BACKEND_NAMES, default=None, help="override the config's backend")
     tu.add_argument("--seed", type=int, default=0, help="seed of the sampler")
     for q in (sw, tu):
         q.add_argument("--scheduler", default=None, help="dask scheduler address (default: an embedded LocalCluster)")

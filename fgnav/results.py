@@ -8,9 +8,9 @@ EKF's ``<kind>_rejected`` and the graph's ``<kind>_gated`` are both :attr:`Count
 Backend-specific detail (factor counts, solver iterations, marginals, ...) stays in :attr:`RunInfo.extra`.
 
 Latency (:class:`Latency`): the compute time per causal epoch, percentiles in milliseconds. Filled from
-``info["epoch_latency_s"]`` (per-epoch seconds; the shared driver loop's ``fgnav.backends.api.Step.compute_s`` will
-write it) or the graph's ``info["latency_epoch_ms"]`` (wall time per keyframe: factors, solver and output);
-``None`` where the backend records neither (the EKF today).
+``info["epoch_latency_s"]`` (per-epoch seconds, measured by the shared driver loop ``fgnav.backends.api.drive`` for
+every causal backend) or, failing that, the graph's ``info["latency_epoch_ms"]`` (wall time per keyframe);
+``None`` where neither exists.
 """
 
 from __future__ import annotations

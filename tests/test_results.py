@@ -90,13 +90,16 @@ def test_every_backend_counts_the_fixes_it_was_offered_under_one_name(outlier_ru
     assert c.updates["gnss_pos"] + c.rejected["gnss_pos"] == offered
 
 
-def test_latency_is_reported_where_recorded_and_none_elsewhere(outlier_runs):
+def test_latency_is_measured_by_the_driver_for_every_causal_backend_and_none_elsewhere(outlier_runs):
     data, sols = outlier_runs
-    t_isam2 = timing_figures(sols["isam2"], data.duration_s)
-    assert 0 < t_isam2["latency_p50_ms"] <= t_isam2["latency_p95_ms"] <= t_isam2["latency_max_ms"]
-    # the EKF records no per-epoch latency yet (the shared driver loop will): no column, never a made-up number
-    assert sols["ekf"].run_info.timing.latency is None
-    assert "latency_p50_ms" not in timing_figures(sols["ekf"], data.duration_s)
+    for name in ("isam2", "ekf"):
+        t = timing_figures(sols[name], data.duration_s)
+        assert 0 < t["latency_p50_ms"] <= t["latency_p95_ms"] <= t["latency_max_ms"]
+        lat = sols[name].run_info.timing.latency
+        assert lat.source == "epoch_latency_s"
+    # the raw fixes are no estimator: no latency, never a made-up number
+    gnss = get_backend("gnss")(data, Config(backend="gnss"), False)
+    assert gnss.run_info.timing.latency is None
 
 
 def test_metrics_json_has_the_run_section_and_solution_csv_the_valid_column(outlier_runs, tmp_path):
@@ -106,7 +109,7 @@ def test_metrics_json_has_the_run_section_and_solution_csv_the_valid_column(outl
     path = write_metrics_json(tmp_path / "metrics.json", evaluate(sol, data))
     run = json.loads(path.read_text())["run"]
     assert run["counts"]["rejected"] == {"gnss_pos": 1}
-    assert run["timing"]["latency"] is None and run["partial"] is False
+    assert run["timing"]["latency"]["source"] == "epoch_latency_s" and run["partial"] is False
     back = read_solution_csv(write_solution_csv(sol, tmp_path / "solution.csv"))
     assert (tmp_path / "solution.csv").read_text().splitlines()[0].split(",")[-1] == S.VALID
     np.testing.assert_array_equal(back[S.VALID].to_numpy(), sol.traj[S.VALID].to_numpy(bool))

@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Iterator, Protocol, runtime_checkable
 
+import numpy as np
 import pandas as pd
 
 from .. import runctl
@@ -82,6 +83,7 @@ class Driver:
         self.before_push = before_push
         self.partial = False
         self.n_epochs = 0
+        self.compute_s: list[float] = []     # per pushed epoch: push + estimates [s]
 
     def __iter__(self) -> Iterator[Step]:
         tic = time.perf_counter()
@@ -103,6 +105,7 @@ class Driver:
                 rows = self.est.estimates() if self.rows else None
                 compute = time.perf_counter() - tic
                 self.n_epochs += 1
+                self.compute_s.append(compute)
                 bar.update(float(ep.segment.dt_s.sum()))
                 yield Step(ep, rows, compute)
         finally:
@@ -114,11 +117,18 @@ class Driver:
 
 def drive(est: Estimator, initial: InitialState, progress: bool = False,
           total_s: float | None = None) -> dict[str, Solution]:
-    """Run ``est`` over all its epochs (:class:`Driver`) and return :meth:`Estimator.finish`'s solutions."""
+    """Run ``est`` over all its epochs (:class:`Driver`) and return :meth:`Estimator.finish`'s solutions.
+
+    The causal solution (``est.name``) gets ``info["epoch_latency_s"]``: the compute time of every epoch [s]
+    (:class:`fgnav.results.Latency`), measured the same way for every backend.
+    """
     driver = Driver(est, initial, progress, total_s, rows=False)
     for _ in driver:
         pass
-    return driver.finish()
+    solutions = driver.finish()
+    if est.name in solutions:
+        solutions[est.name].info["epoch_latency_s"] = np.asarray(driver.compute_s, float)
+    return solutions
 
 
 __all__ = ["Estimator", "Step", "Driver", "drive", "STOP_CHECK_EPOCHS"]
