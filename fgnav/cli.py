@@ -7,16 +7,20 @@ and exit status 2 — never a traceback (``--debug`` shows it).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import os
 import sys
 import warnings
 from pathlib import Path
+
+import numpy as np
 
 from .backends import BACKEND_NAMES, CATALOGUE, ONLINE_BACKENDS
 from .config import ConfigError
 from .runctl import install_stop_handlers
 from .schema import InputError
-from .util import dumps_json
+from .util import atomic_open, dumps_json
 
 EXIT_BAD_INPUT = 2
 #: a run stopped by SIGINT/SIGTERM (128 + SIGINT, the shell's convention); its partial results are written
@@ -126,19 +130,14 @@ def _cmd_replay(args) -> int:
     latency = LatencyModel(gnss_delay_s=args.gnss_delay_s, gnss_jitter_s=args.gnss_jitter_s,
                            max_delay_s=args.max_delay_s, in_order=not args.out_of_order, seed=args.seed)
     speed = None if args.as_fast_as_possible else args.speed
-    out = open(args.out, "w", encoding="utf-8") if args.out else sys.stdout
-    summary = None
-    try:
-        # a first SIGINT/SIGTERM ends the replay cleanly with a summary marked partial; a second aborts
-        with install_stop_handlers():
-            for d in replay(cfg, args.backend, latency=latency, speed=speed):
-                out.write(dumps_json(d, indent=None))
-                out.flush()                     # each estimate leaves the moment it exists
-                if d["type"] == "summary":
-                    summary = d
-    finally:
-        if out is not sys.stdout:
-            out.close()
+    stream = replay(cfg, args.backend, latency=latency, speed=speed)
+    if args.out:
+        _check_replay_out(Path(args.out))
+        # a temporary file renamed at the end: an existing FILE is replaced only by a complete replay
+        with atomic_open(args.out, "w") as out:
+            summary = _stream_replay(stream, out)
+    else:
+        summary = _stream_replay(stream, sys.stdout)
     if summary is not None:
         lat, m = summary["latency_s"], summary["messages"]
 
@@ -150,6 +149,35 @@ def _cmd_replay(args) -> int:
               f"{m['gnss_late_used']} late but used, {m['gnss_dropped']} dropped (later than {latency.max_delay_s} s); "
               f"{summary['wall_time_s']:.1f} s wall", file=sys.stderr)
     return 0
+
+
+def _check_replay_out(path: Path) -> None:
+    """Refuse a folder, or a file a result folder's manifest lists (a run's ``metrics.json`` ...)."""
+    from .outfolder import target_file_of_result  # noqa: PLC0415 (per command, as the other imports here)
+
+    if path.is_dir():
+        raise IsADirectoryError(f"--out {path}: is a folder; give a file name")
+    owner = target_file_of_result(path)
+    if owner is not None:
+        raise FileExistsError(f"--out {path}: the file belongs to the results of 'fgnav {owner}'; choose another")
+
+
+def _stream_replay(stream, out) -> dict | None:
+    """Write each replayed message as one JSON line to ``out``; returns the summary (None if none came)."""
+    from .replay import ReplayError  # noqa: PLC0415 (per command)
+
+    summary = None
+    # a first SIGINT/SIGTERM ends the replay cleanly with a summary marked partial; a second aborts
+    with install_stop_handlers():
+        try:
+            for d in stream:
+                out.write(dumps_json(d, indent=None))
+                out.flush()                     # each estimate leaves the moment it exists
+                if d["type"] == "summary":
+                    summary = d
+        except ReplayError as e:
+            raise InputError(str(e)) from e
+    return summary
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -223,11 +251,22 @@ def main(argv: list[str] | None = None) -> int:
         warnings.formatwarning = _format_warning  # one line per warning, no source line
     try:
         return args.func(args)
+    except BrokenPipeError:
+        # the reader went away (``fgnav datasets | head -1``): not an input error; silence the final flush
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (InputError, ConfigError, OSError, NotImplementedError, ValueError) as e:
         # OSError covers FileNotFoundError, FileExistsError, IsADirectoryError, PermissionError (they name the path)
         if args.debug:
             raise
         print(f"fgnav: error: {_one_line(e)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (RuntimeError, ArithmeticError, np.linalg.LinAlgError) as e:
+        # a backend's numerical failure (solver, factorisation, overflow) on data that passed the checks
+        if args.debug:
+            raise
+        print(f"fgnav: error: {type(e).__name__}: {_one_line(e)} (--debug shows where)", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("fgnav: interrupted", file=sys.stderr)

@@ -1,12 +1,13 @@
 """config -> loaded data -> backend -> Solution -> evaluation -> files.
 
 :func:`run` is the Python API behind ``fgnav run``. Every run writes into its output folder:
-``solution.csv``, ``config.toml`` (the resolved configuration), ``metrics.json``, ``table.md`` and
-``figures/*.png``; every file is written atomically (temporary file + rename), so an interrupted run never
-leaves a half-written file that looks complete. A run stopped by SIGINT/SIGTERM writes the results so far with
-``"partial": true`` in ``metrics.json`` (and a note at the top of ``table.md``); stopped before its backend began,
-it writes no results. ``metrics.json`` is written last and marks a finished run: a folder holding one is never
-written into again without ``overwrite`` (which removes it first).
+``solution.csv``, ``config.toml`` (the resolved configuration), ``metrics.json``, ``table.md``, ``figures/*.png``
+and a manifest (``.fgnav-manifest.json``). The files are written into a hidden staging folder beside the target
+and committed into place when complete (:mod:`fgnav.outfolder`): concurrent runs cannot mix files, ``overwrite``
+replaces exactly the files of the earlier run, and a folder holding other files is refused. A run stopped by
+SIGINT/SIGTERM writes the results so far with ``"partial": true`` in ``metrics.json`` (and a note at the top of
+``table.md``); stopped before its backend began, it writes no results. ``metrics.json`` marks a finished run and
+carries the same ``run_id`` as the manifest and the first line of ``config.toml``.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from .io.solution import write_solution_csv
 from .preprocess.apply import prepare
 from .runctl import install_stop_handlers, stop_requested
 from .types import Dataset, Solution
+from .outfolder import Staging, abort, begin, commit, remove_leftovers, safe_name
 from .util import atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -76,21 +78,23 @@ class RunResult:
 
 
 def default_out_dir(cfg: Config) -> Path:
+    """``runs/<dataset>-<backend>-<time>``; the dataset name is made one safe path component (never outside
+    ``runs/``)."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{cfg.dataset.name}-{cfg.backend}-{stamp}"
+    return Path("runs") / f"{safe_name(cfg.dataset.name)}-{cfg.backend}-{stamp}"
 
 
 def prepare_out_dir(out_dir: Path, overwrite: bool = False) -> Path:
-    """Create the output folder; refuse to overwrite a folder holding earlier results unless ``overwrite``."""
+    """Create an output folder in place (``fgnav compare``; ``fgnav run`` stages and commits, see
+    :mod:`fgnav.outfolder`); refuse a folder holding earlier results unless ``overwrite``."""
     out_dir = Path(out_dir)
     marker = out_dir / "metrics.json"
     if marker.exists():
         if not overwrite:
             raise FileExistsError(f"{out_dir} already holds results (metrics.json); choose another --out or pass "
                                   f"--overwrite")
-        # the completion marker goes first: a re-run that dies midway must not leave the old metrics.json beside
-        # new files, where it would vouch for results it does not describe
-        marker.unlink()
+        marker.unlink()  # the completion marker first: it must not vouch for a half-rewritten folder
+    remove_leftovers(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     return out_dir
 
@@ -102,40 +106,66 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
     ``out_dir=None`` writes nothing (Python API use); ``data`` reuses an already loaded dataset.
     """
     # the stop handlers cover writing, loading, the backend and evaluation: a first SIGINT/SIGTERM never kills the
-    # process half-way through a file (a second one aborts, and atomic_open removes its temporary file)
+    # process half-way through a file (a second one aborts, and the staging folder is removed)
     with install_stop_handlers():
-        if out_dir is not None:
-            out_dir = prepare_out_dir(Path(out_dir), overwrite)
-            atomic_write_text(out_dir / "config.toml", resolved_toml(cfg))
-        if data is None:
-            data = load_dataset(cfg.dataset)
-        data, preprocess_info = prepare(data, cfg)
-        if stop_requested():
-            raise KeyboardInterrupt  # stopped before the backend began: there are no results to keep
-        solution = get_backend(cfg.backend)(data, cfg, progress)
-        partial = solution.run_info.partial
-        metrics = evaluate(solution, data, cfg.evaluation)
-        metrics["partial"] = partial
-        if partial:
-            t = solution.traj[S.T].to_numpy(float)
-            metrics["partial_t_end_s"] = float(t[-1]) if t.size else None
-        metrics["preprocess"] = preprocess_info
-        gnss_metrics = metrics if cfg.backend == "gnss" else evaluate_raw_gnss(data, cfg, solution)
-        files: list[Path] = []
-        if out_dir is not None:
-            write_solution_csv(solution, out_dir / "solution.csv")
-            files.append(out_dir / "solution.csv")
-            if solution.smoothed is not None:
-                write_solution_csv(solution.smoothed, out_dir / "solution_smoothed.csv")
-                files.append(out_dir / "solution_smoothed.csv")
-            note = (f"**Partial results**: the run was stopped by a signal; the solution ends at t = "
-                    f"{metrics['partial_t_end_s']} s.\n\n" if partial else "")
-            atomic_write_text(out_dir / "table.md", note + section_table_markdown(metrics) + "\n\n## Raw GNSS\n\n"
-                              + section_table_markdown(gnss_metrics))
-            files.append(out_dir / "table.md")
-            if figures if figures is not None else cfg.evaluation.figures:
-                files += make_figures(solution, data, metrics, out_dir / "figures")
-            # metrics.json last: its presence marks a finished run ("partial": true if it was stopped)
-            write_metrics_json(out_dir / "metrics.json", metrics)
-            files.append(out_dir / "metrics.json")
+        staging = None if out_dir is None else begin(out_dir, "run", overwrite)
+        try:
+            res = _run_into(cfg, staging, progress, figures, data)
+        except BaseException:
+            if staging is not None:
+                abort(staging)
+            raise
+        if staging is not None:
+            res.out_dir = commit(staging)
+            res.files = [res.out_dir / p.relative_to(staging.path) for p in res.files]
+    return res
+
+
+def _run_into(cfg: Config, staging: Staging | None, progress: bool, figures: bool | None,
+              data: Dataset | None) -> RunResult:
+    """The body of :func:`run`: files go into the staging folder (``staging=None``: no files)."""
+    out_dir = None if staging is None else staging.path
+    if out_dir is not None:
+        atomic_write_text(out_dir / "config.toml", f"# fgnav run {staging.run_id}\n" + resolved_toml(cfg))
+    if data is None:
+        data = load_dataset(cfg.dataset)
+    data, preprocess_info = prepare(data, cfg)
+    if stop_requested():
+        raise KeyboardInterrupt  # stopped before the backend began: there are no results to keep
+    solution = get_backend(cfg.backend)(data, cfg, progress)
+    partial = solution.run_info.partial
+    metrics = evaluate(solution, data, cfg.evaluation)
+    metrics["partial"] = partial
+    if partial:
+        t = solution.traj[S.T].to_numpy(float)
+        metrics["partial_t_end_s"] = float(t[-1]) if t.size else None
+    metrics["preprocess"] = preprocess_info
+    if staging is not None:
+        metrics["run_id"] = staging.run_id
+    gnss_metrics = metrics if cfg.backend == "gnss" else evaluate_raw_gnss(data, cfg, solution)
+    files: list[Path] = []
+    if out_dir is not None:
+        files = _write_run_files(out_dir, solution, data, metrics, gnss_metrics,
+                                 figures if figures is not None else cfg.evaluation.figures)
     return RunResult(cfg, data, solution, metrics, out_dir, files, gnss_metrics)
+
+
+def _write_run_files(out_dir: Path, solution: Solution, data: Dataset, metrics: dict, gnss_metrics: dict,
+                     figures: bool) -> list[Path]:
+    """solution CSVs, table.md, figures, and metrics.json last (it marks a finished run); returns the paths."""
+    files = [out_dir / "config.toml"]
+    write_solution_csv(solution, out_dir / "solution.csv")
+    files.append(out_dir / "solution.csv")
+    if solution.smoothed is not None:
+        write_solution_csv(solution.smoothed, out_dir / "solution_smoothed.csv")
+        files.append(out_dir / "solution_smoothed.csv")
+    note = (f"**Partial results**: the run was stopped by a signal; the solution ends at t = "
+            f"{metrics['partial_t_end_s']} s.\n\n" if metrics["partial"] else "")
+    atomic_write_text(out_dir / "table.md", note + section_table_markdown(metrics) + "\n\n## Raw GNSS\n\n"
+                      + section_table_markdown(gnss_metrics))
+    files.append(out_dir / "table.md")
+    if figures:
+        files += make_figures(solution, data, metrics, out_dir / "figures")
+    write_metrics_json(out_dir / "metrics.json", metrics)
+    files.append(out_dir / "metrics.json")
+    return files

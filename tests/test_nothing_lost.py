@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from fgnav.outfolder import MANIFEST
+
 from fgnav.cli import main
 from fgnav.io.solution import read_solution_csv
 
@@ -118,7 +120,8 @@ def _finish(proc: subprocess.Popen) -> tuple[int, str, str]:
 
 
 def _no_temporary_files(out: Path) -> None:
-    left = [p for p in out.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]
+    left = [p for p in out.rglob("*") if (p.name.startswith(".") or p.suffix == ".tmp") and p.name != MANIFEST]
+    left += list(out.parent.glob(f".{out.name}.staging-*"))
     assert not left, f"temporary files left behind: {left}"
 
 
@@ -166,19 +169,20 @@ def _abort_with_two_signals(proc: subprocess.Popen, marker: Path, sig: int) -> t
     return rc, stderr
 
 
-def test_overwrite_removes_the_old_marker_first_and_a_second_signal_aborts(setup):
+def test_aborted_overwrite_keeps_the_earlier_results_whole(setup):
     out = setup / "run"
     proc, _ = _start(setup, "gnss", out)
     rc, _, stderr = _finish(proc)
     assert rc == 0, stderr
     assert _check_finished_files(out)["partial"] is False
-    # --overwrite, then the run is aborted (SIGINT twice into a backend that never polls): the old metrics.json
-    # must not vouch for whatever the new run left
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    # --overwrite, then the run is aborted (SIGINT twice into a backend that never polls): the new run was staged
+    # beside the folder, so the earlier results stay whole and nothing of the new run is left
     proc, marker = _start(setup, "ekf", out, "--overwrite", poll=False)
     rc, stderr = _abort_with_two_signals(proc, marker, signal.SIGINT)
     assert rc == 130 and "Traceback" not in stderr
     assert stderr.strip().splitlines()[-1] == "fgnav: interrupted"
-    assert not (out / "metrics.json").exists()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     _no_temporary_files(out)
 
 

@@ -14,6 +14,7 @@ from .. import schema as S
 from ..config import EvaluationConfig
 from ..io.solution import read_reference_file, solution_from_csv
 from ..types import Dataset
+from ..outfolder import abort, begin, commit
 from ..util import atomic_write_text
 from .errors import ERROR_COLUMNS, EvaluationWarning, compute_errors, interpolate_truth, resample_indices
 from .metrics import evaluate, evaluate_with_errors, solution_errors, write_metrics_json
@@ -41,7 +42,7 @@ def evaluate_files(solution_path: str | Path, reference_path: str | Path, out_di
 
     The reference is a solution CSV or a truth CSV in fgnav's schema, at the same point as the solution (no lever
     arm is applied); sections other than ``all``/``converged`` are not known here. With ``out_dir`` the folder
-    receives ``metrics.json`` and ``table.md`` (atomically). Bad files, and a solution with no epoch inside the
+    receives ``metrics.json`` and ``table.md`` (staged and committed whole; never into a run's folder). Bad files, and a solution with no epoch inside the
     reference's time span, raise :class:`fgnav.schema.InputError`.
     """
     solution = solution_from_csv(solution_path)
@@ -60,11 +61,22 @@ def evaluate_files(solution_path: str | Path, reference_path: str | Path, out_di
     metrics["solution_file"] = str(solution_path)
     metrics["reference_file"] = str(reference_path)
     if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "table.md", section_table_markdown(metrics) + "\n")
-        write_metrics_json(out / "metrics.json", metrics)
+        _write_evaluation(Path(out_dir), metrics)
     return metrics
+
+
+def _write_evaluation(out: Path, metrics: dict) -> Path:
+    """``table.md`` and ``metrics.json`` staged and committed as one result folder (:mod:`fgnav.outfolder`):
+    a folder holding a run's results, or files no fgnav command wrote, is refused."""
+    st = begin(out, "evaluate")
+    try:
+        metrics["run_id"] = st.run_id
+        atomic_write_text(st.path / "table.md", section_table_markdown(metrics) + "\n")
+        write_metrics_json(st.path / "metrics.json", metrics)
+    except BaseException:
+        abort(st)
+        raise
+    return commit(st)
 
 
 __all__ = [
