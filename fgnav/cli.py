@@ -10,6 +10,7 @@ import argparse
 import contextlib
 import logging
 import os
+import re
 import sys
 import warnings
 from pathlib import Path
@@ -233,8 +234,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: ``np.float64(1.5)`` in a message (a numpy scalar formatted with ``!r``) -> ``1.5``
+_NUMPY_REPR = re.compile(r"np\.(?:float|int|uint)\d+\(([^()]*)\)")
+
+
 def _one_line(e: BaseException | str) -> str:
-    return " ".join(str(e).split())
+    return _NUMPY_REPR.sub(r"\1", " ".join(str(e).split()))
 
 
 def _format_warning(message, category, filename, lineno, line=None) -> str:

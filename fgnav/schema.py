@@ -112,11 +112,11 @@ def _check_time(t: np.ndarray, source: str, row_offset: int) -> None:
     d = np.diff(t)
     dup = np.flatnonzero(d == 0)
     if dup.size:
-        raise InputError(f"duplicate time stamp {t[dup[0] + 1]!r}", source, T, int(dup[0]) + 1 + row_offset)
+        raise InputError(f"duplicate time stamp {float(t[dup[0] + 1])!r}", source, T, int(dup[0]) + 1 + row_offset)
     back = np.flatnonzero(d < 0)
     if back.size:
         k = int(back[0]) + 1
-        raise InputError(f"time goes backwards ({t[k - 1]!r} -> {t[k]!r})", source, T, k + row_offset)
+        raise InputError(f"time goes backwards ({float(t[k - 1])!r} -> {float(t[k])!r})", source, T, k + row_offset)
 
 
 def _check_positive(df: pd.DataFrame, cols, source: str, row_offset: int) -> None:
@@ -126,8 +126,38 @@ def _check_positive(df: pd.DataFrame, cols, source: str, row_offset: int) -> Non
         v = df[col].to_numpy(float)
         bad = np.flatnonzero(np.isfinite(v) & (v <= 0))
         if bad.size:
-            raise InputError(f"standard deviation must be > 0, got {v[bad[0]]!r}", source, col,
+            raise InputError(f"standard deviation must be > 0, got {v[bad[0]]:g}", source, col,
                              int(bad[0]) + row_offset)
+
+
+#: a fix whose position sigma exceeds this carries no information for a ground or air track, and a sigma this large
+#: overflows the estimators' information matrices (1e30 m: "not positive definite" / "Singular matrix") [m]
+POS_SIGMA_UNUSABLE_M = 1.0e4
+#: likewise for a velocity sigma [m/s]
+VEL_SIGMA_UNUSABLE_MPS = 1.0e3
+
+
+def _drop_unusable_fixes(df: pd.DataFrame, source: str, row_offset: int) -> pd.DataFrame:
+    """Drop fixes whose sigma is beyond :data:`POS_SIGMA_UNUSABLE_M` / :data:`VEL_SIGMA_UNUSABLE_MPS` (a warning
+    names the column and rows); an error if no fix is left."""
+    bad = np.zeros(len(df), bool)
+    worst = None
+    for cols, limit in ((POS_SIGMA + [HACC], POS_SIGMA_UNUSABLE_M), (VEL_SIGMA, VEL_SIGMA_UNUSABLE_MPS)):
+        for col in (c for c in cols if c in df.columns):
+            hit = df[col].to_numpy(float) > limit
+            if hit.any() and worst is None:
+                worst = (col, limit)
+            bad |= hit
+    if not bad.any():
+        return df
+    rows = np.flatnonzero(bad) + row_offset
+    listed = ", ".join(str(int(r)) for r in rows[:5]) + (" ..." if rows.size > 5 else "")
+    if bad.all():
+        raise InputError(f"every fix has a standard deviation above {worst[1]:g} (unusable)", source, worst[0],
+                         int(rows[0]))
+    _warn(f"file {source}: {rows.size} fix(es) with a standard deviation above {worst[1]:g} (column "
+          f"'{worst[0]}' and others) are unusable and dropped: rows {listed}")
+    return df.loc[~bad].reset_index(drop=True)
 
 
 def imu_gaps(imu: pd.DataFrame, factor: float = IMU_GAP_FACTOR) -> list[Gap]:
@@ -185,6 +215,8 @@ def validate_imu(df: pd.DataFrame, source: str = "", row_offset: int = 0, report
     df = df.reset_index(drop=True)
     _check_columns(df, IMU_REQUIRED, IMU_OPTIONAL, source, row_offset)
     _check_time(df[T].to_numpy(float), source, row_offset)
+    if check_units and len(df) < 2:  # a file, not a slice: one row has no interval to integrate over
+        raise InputError(f"too few IMU rows ({len(df)}): need at least 2", source, T)
     if check_units:
         df = check_imu_units(df, source, row_offset)
         check_imu_rates(df, source)
@@ -208,10 +240,11 @@ def validate_gnss(df: pd.DataFrame, source: str = "", row_offset: int = 0, check
     _check_columns(df, GNSS_REQUIRED, GNSS_OPTIONAL, source, row_offset)
     _check_time(df[T].to_numpy(float), source, row_offset)
     _check_positive(df, POS_SIGMA + VEL_SIGMA + [HACC], source, row_offset)
+    df = _drop_unusable_fixes(df, source, row_offset)
     lat = df[LAT].to_numpy(float)
     bad = np.flatnonzero(np.abs(lat) > 90.0)
     if bad.size:
-        raise InputError(f"latitude {lat[bad[0]]!r} deg outside [-90, 90] (radians given as degrees?)", source, LAT,
+        raise InputError(f"latitude {lat[bad[0]]:g} deg outside [-90, 90] (radians given as degrees?)", source, LAT,
                          int(bad[0]) + row_offset)
     has_vel = [c for c in VEL if c in df.columns]
     if has_vel and len(has_vel) != 3:
@@ -361,11 +394,11 @@ def check_positions(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> 
     h = df[H].to_numpy(float)
     bad = np.abs(lat) > 90.0
     if bad.any():
-        raise InputError(f"latitude {lat[bad][0]!r} deg outside [-90, 90]", source, LAT,
+        raise InputError(f"latitude {float(lat[bad][0])!r} deg outside [-90, 90]", source, LAT,
                          _first_row(bad, row_offset))
     bad = np.abs(lon) > 360.0
     if bad.any():
-        raise InputError(f"longitude {lon[bad][0]!r} deg outside [-360, 360]", source, LON,
+        raise InputError(f"longitude {float(lon[bad][0])!r} deg outside [-360, 360]", source, LON,
                          _first_row(bad, row_offset))
     if lat.size and np.all(np.abs(lat) <= np.pi / 2) and np.all(np.abs(lon) <= np.pi):
         raise InputError("every position lies within ±π/2 deg latitude and ±π deg longitude of 0°N 0°E "
@@ -378,7 +411,7 @@ def check_positions(df: pd.DataFrame, source: str = "", row_offset: int = 0) -> 
               f"(0-360 convention, first at row {_first_row(east, row_offset)}); wrapped to (-180, 180]")
     bad = (h < HEIGHT_MIN_M) | (h > HEIGHT_MAX_M)
     if bad.any():
-        raise InputError(f"height {h[bad][0]!r} m outside [{HEIGHT_MIN_M:g}, {HEIGHT_MAX_M:g}] (ECEF coordinates "
+        raise InputError(f"height {float(h[bad][0])!r} m outside [{HEIGHT_MIN_M:g}, {HEIGHT_MAX_M:g}] (ECEF coordinates "
                          f"or a shifted column?)", source, H, _first_row(bad, row_offset))
     if all(c in df.columns for c in VEL):
         v = df[VEL].to_numpy(float)

@@ -153,10 +153,13 @@ def test_error_inside_a_file_names_file_and_key(tmp_path):
         load_config(p)
 
 
-def test_empty_file_is_the_default_configuration(tmp_path):
+@pytest.mark.parametrize("text", ["", "# nothing\n\n"])
+def test_empty_config_is_refused_naming_what_is_missing(tmp_path, text):
+    """An empty config used to run the default drive with untuned defaults (2.43 m instead of 0.15 m)."""
     p = tmp_path / "empty.toml"
-    p.write_text("")
-    assert load_config(p) == Config()
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=rf"{p}: the config is empty: say which data to use \(\[dataset\]"):
+        load_config(p)
 
 
 def test_binary_file_is_a_config_error_naming_the_file(tmp_path):

@@ -78,7 +78,12 @@ def _read_toml(path: Path, chain: tuple = ()) -> dict:
 def load_config(path: str | Path) -> Config:
     """Read and validate a TOML config file (with ``extends`` resolved)."""
     path = Path(path)
-    return config_from_dict(_read_toml(path), str(path))
+    data = _read_toml(path)
+    cfg = config_from_dict(data, str(path))
+    if not data:  # an empty file would run the default drive with every untuned default, silently
+        raise ConfigError(f"{path}: the config is empty: say which data to use ([dataset] name and kind, or "
+                          f"extends = \"<a shipped config>.toml\"; 'fgnav datasets' lists them)")
+    return cfg
 
 
 def resolved_toml(cfg: Config) -> str:

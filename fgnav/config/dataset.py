@@ -36,3 +36,8 @@ class DatasetConfig:
     #: use only data in [t_start_s, t_end_s] on the display clock (None = all)
     t_start_s: float | None = None
     t_end_s: float | None = None
+
+    def __post_init__(self):
+        if self.t_start_s is not None and self.t_end_s is not None:
+            check(self.t_end_s > self.t_start_s, "dataset.t_end_s",
+                  f"must be > dataset.t_start_s ({self.t_start_s:g} s), got {self.t_end_s:g} s")

@@ -11,12 +11,11 @@ import importlib
 import os
 from pathlib import Path
 
-import numpy as np
-
 from .. import schema as S
 from ..config import DatasetConfig
 from ..io.checks import check_imu_gnss
 from ..types import Dataset
+from .window import check_truth_overlap, cut_to_window, note_streams_past_imu
 
 #: loader kind -> "module:function"
 _LOADERS: dict[str, str] = {
@@ -64,14 +63,9 @@ def load_dataset(cfg: DatasetConfig) -> Dataset:
     mod, fn = _LOADERS[cfg.kind].split(":")
     data: Dataset = getattr(importlib.import_module(mod), fn)(cfg)
     data.name = cfg.name
-    if cfg.t_start_s is not None or cfg.t_end_s is not None:
-        lo = data.t_display0_s + (cfg.t_start_s if cfg.t_start_s is not None else -np.inf)
-        hi = data.t_display0_s + (cfg.t_end_s if cfg.t_end_s is not None else np.inf)
-        for attr in ("imu", "gnss", "truth"):
-            df = getattr(data, attr)
-            if df is not None:
-                t = df[S.T].to_numpy()
-                setattr(data, attr, df.loc[(t >= lo) & (t <= hi)].reset_index(drop=True))
+    check_truth_overlap(data)
+    cut_to_window(data, cfg)
+    note_streams_past_imu(data)
     # the gyro's turning must match the GNSS course (catches deg/s data, sign errors and clock mix-ups)
     course = check_imu_gnss(data.imu, data.gnss, f"{cfg.name} IMU", f"{cfg.name} GNSS", strict=False)
     data.meta["gyro_course_ratio"] = None if course is None else float(course.ratio)

@@ -13,10 +13,11 @@ import pandas as pd
 from .. import schema as S
 from ..config import EvaluationConfig
 from ..io.solution import read_reference_file, solution_from_csv
-from ..types import Dataset
 from ..outfolder import abort, begin, commit
+from ..types import Dataset
 from ..util import atomic_write_text
 from .errors import ERROR_COLUMNS, EvaluationWarning, compute_errors, interpolate_truth, resample_indices
+from .pairing import check_heading_units, check_height_units, check_overlap
 from .metrics import evaluate, evaluate_with_errors, solution_errors, write_metrics_json
 from .raw_gnss import evaluate_raw_gnss, raw_gnss_row
 from .tables import (
@@ -53,6 +54,9 @@ def evaluate_files(solution_path: str | Path, reference_path: str | Path, out_di
         raise S.InputError(f"no epoch ({t_sol[0]:.3f} .. {t_sol[-1]:.3f} s) inside the reference's time span "
                          f"({t_ref[0]:.3f} .. {t_ref[-1]:.3f} s, {reference_path}): different clocks or files?",
                          str(solution_path), S.T)
+    check_overlap(t_sol, t_ref, str(solution_path))
+    check_heading_units(solution.traj, truth, str(solution_path), str(reference_path))
+    check_height_units(t_sol, solution.traj[S.H].to_numpy(float), truth, str(solution_path), str(reference_path))
     empty_imu = pd.DataFrame({c: pd.Series(dtype=float) for c in S.IMU_REQUIRED})
     empty_gnss = pd.DataFrame({c: pd.Series(dtype=float) for c in S.GNSS_REQUIRED})
     data = Dataset(name=Path(reference_path).stem, imu=empty_imu, gnss=empty_gnss, truth=truth,

@@ -30,6 +30,7 @@ import pandas as pd
 from .. import schema as S
 from ..constants import SECONDS_PER_WEEK
 from ..rotations import wrap_180
+from ..util import atomic_open
 from .common import gps_seconds, gps_week_sow, numeric, rates_from_increments, read_csv_checked
 
 _FMT = "%.17g"
@@ -81,7 +82,8 @@ def write_kfgins_imu(path: str | Path, imu: pd.DataFrame, rate_hz: float | None 
     sow = t - week * SECONDS_PER_WEEK
     rates = imu[S.GYRO + S.ACC].to_numpy(float)
     _, dt = rates_from_increments(sow, rates, dt_nominal_s=(1.0 / rate_hz) if rate_hz else None)
-    np.savetxt(path, np.column_stack([sow, rates * dt[:, None]]), fmt=_FMT)
+    with atomic_open(path, "w") as f:
+        np.savetxt(f, np.column_stack([sow, rates * dt[:, None]]), fmt=_FMT)
     return week
 
 
@@ -118,7 +120,8 @@ def write_kfgins_gnss(path: str | Path, gnss: pd.DataFrame, velocity: bool | Non
         cols = [sow, pos, v, sig, gnss[S.VEL_SIGMA].to_numpy(float)]
     else:
         cols = [sow, pos, sig]
-    np.savetxt(path, np.column_stack(cols), fmt=_FMT)
+    with atomic_open(path, "w") as f:
+        np.savetxt(f, np.column_stack(cols), fmt=_FMT)
     return week
 
 
@@ -141,4 +144,5 @@ def write_kfgins_nav(path: str | Path, truth: pd.DataFrame) -> None:
     v = truth[S.VEL].to_numpy(float) * np.array([1.0, 1.0, -1.0])
     att = truth[S.ATT].to_numpy(float).copy()
     att[:, 2] = wrap_180(att[:, 2])
-    np.savetxt(path, np.column_stack([week, sow, truth[[S.LAT, S.LON, S.H]].to_numpy(float), v, att]), fmt=_FMT)
+    with atomic_open(path, "w") as f:
+        np.savetxt(f, np.column_stack([week, sow, truth[[S.LAT, S.LON, S.H]].to_numpy(float), v, att]), fmt=_FMT)
