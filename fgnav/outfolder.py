@@ -165,7 +165,11 @@ def commit(st: Staging) -> Path:
     """Move the staged files into ``st.target`` (module docstring); returns the target."""
     new = _files(st.path)
     with _locked(st.target.parent):
-        check_target(st.target, st.command, st.overwrite, new)
+        try:
+            check_target(st.target, st.command, st.overwrite, new)
+        except FileExistsError as e:
+            abort(st)  # another command committed into the target while this one ran
+            raise FileExistsError(f"{e} (written while this command ran; its results are discarded)") from None
         _write_manifest(st.path, st, new)
         if not st.target.exists() or not any(st.target.iterdir()):
             with contextlib.suppress(FileNotFoundError):

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import pytest
 
-from fgnav import outfolder
 from fgnav.cli import EXIT_BAD_INPUT, main
 from fgnav.datasets import load_dataset
 from fgnav.outfolder import MANIFEST, begin, commit
@@ -114,9 +113,9 @@ def test_concurrent_runs_one_wins_the_other_is_refused(sim, tmp_path):
         (st.path / "metrics.json").write_text(json.dumps({"run_id": st.run_id}))
         (st.path / "config.toml").write_text(f"# fgnav run {st.run_id}\n")
     commit(a)
-    with pytest.raises(FileExistsError, match="already holds results"):
+    with pytest.raises(FileExistsError, match=r"already holds results .* \(written while this command ran"):
         commit(b)
-    outfolder.abort(b)
+    assert not b.path.exists()
     assert assert_consistent(out)["run_id"] == a.run_id
     c, d = begin(out, "run", overwrite=True), begin(out, "run", overwrite=True)
     for st in (c, d):
