@@ -81,7 +81,12 @@ def default_out_dir(cfg: Config) -> Path:
     """``runs/<dataset>-<backend>-<time>``; the dataset name is made one safe path component (never outside
     ``runs/``)."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{safe_name(cfg.dataset.name)}-{cfg.backend}-{stamp}"
+    base = Path("runs") / f"{safe_name(cfg.dataset.name)}-{cfg.backend}-{stamp}"
+    out, n = base, 1
+    while out.exists():  # two runs in one second get distinct folders
+        n += 1
+        out = base.with_name(f"{base.name}-{n}")
+    return out
 
 
 def prepare_out_dir(out_dir: Path, overwrite: bool = False) -> Path:

@@ -26,6 +26,7 @@ def files(tmp_path_factory):
         "seed": 1, "duration_s": DURATION_S, "imu_grade": "perfect", "gnss_model": "perfect"}))
     week = kfgins.write_kfgins_imu(folder / "imu.txt", d.imu)
     kfgins.write_kfgins_gnss(folder / "gnss.txt", d.gnss, velocity=False)
+    kfgins.write_kfgins_gnss(folder / "gnss13.txt", d.gnss, velocity=True)
     kfgins.write_kfgins_nav(folder / "truth.nav", d.truth)
     write_solution_csv(d.truth, folder / "ref.csv")
     return {"folder": folder, "week": week, "data": d, "lever": [float(v) for v in d.lever_arm_b_m]}
@@ -43,6 +44,8 @@ def config(tmp_path: Path, files: dict, backend: str = "gnss", imu: Path | None 
 
 
 def one_error(capsys, argv) -> str:
+    if argv[0] == "run" and "--out" not in argv:
+        argv = [*argv, "--out", str(Path(argv[1]).parent / "out")]
     rc = main(argv)
     err = capsys.readouterr().err
     lines = [ln for ln in err.splitlines() if ln.startswith("fgnav: error:")]
@@ -122,7 +125,23 @@ def test_imu_file_cut_in_the_middle_is_reported_with_the_times(files, tmp_path, 
     cut.write_text("\n".join(lines[: len(lines) // 2]) + "\n")
     with pytest.warns(S.InputWarning, match=r"the GNSS data continue to t = 204\.995 s, past the IMU's last row at "
                                             r"t = 102\.725 s"):
-        assert main(["run", str(config(tmp_path, files, imu=cut)), "--quiet"]) == 0
+        assert main(["run", str(config(tmp_path, files, imu=cut)), "--quiet", "--out", str(tmp_path / "o")]) == 0
+
+
+@pytest.mark.parametrize("gyro, acc, column", [(1, 4, "gyro_x_radps"), (2, 5, "gyro_y_radps")])
+def test_a_gyro_column_swapped_with_an_accelerometer_column_is_caught(files, tmp_path, capsys, gyro, acc, column):
+    """Level mounting: both swapped columns are near zero at rest, |f| is still g, the z gyro still turns with the
+    course — only the per-axis physics in motion shows the swap (it used to run to 84 m / 84° RMS)."""
+    rows = [ln.split() for ln in (files["folder"] / "imu.txt").read_text().splitlines()]
+    for r in rows:
+        r[gyro], r[acc] = r[acc], r[gyro]
+    swapped = tmp_path / "imu.txt"
+    swapped.write_text("\n".join(" ".join(r) for r in rows) + "\n")
+    gnss = files["folder"] / "gnss13.txt"
+    line = one_error(capsys, ["run", str(config(tmp_path, files, imu=swapped, gnss=gnss)), "--quiet"])
+    assert f"column '{column}'" in line and "accelerometer column in the gyro's place" in line
+    # the intact file passes
+    assert main(["run", str(config(tmp_path, files, gnss=gnss)), "--quiet", "--out", str(tmp_path / "o")]) == 0
 
 
 def test_numbers_in_messages_are_plain(files, tmp_path, capsys):

@@ -212,3 +212,11 @@ def test_closed_stdout_pipe_exits_quietly(monkeypatch, capsys):
     monkeypatch.setattr("sys.stdout", Closed())
     assert main(["datasets", "--brief"]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_default_out_dirs_of_one_second_are_distinct(sim, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    first = default_out_dir(sim["cfg"])
+    first.mkdir(parents=True)
+    second = default_out_dir(sim["cfg"])
+    assert second != first and second.parent == Path("runs")

@@ -15,6 +15,7 @@ from .. import schema as S
 from ..config import DatasetConfig
 from ..io.checks import check_imu_gnss
 from ..types import Dataset
+from .physics import check_gyro_axes
 from .window import check_truth_overlap, cut_to_window, note_streams_past_imu
 
 #: loader kind -> "module:function"
@@ -68,6 +69,7 @@ def load_dataset(cfg: DatasetConfig) -> Dataset:
     note_streams_past_imu(data)
     # the gyro's turning must match the GNSS course (catches deg/s data, sign errors and clock mix-ups)
     course = check_imu_gnss(data.imu, data.gnss, f"{cfg.name} IMU", f"{cfg.name} GNSS", strict=False)
+    check_gyro_axes(data)
     data.meta["gyro_course_ratio"] = None if course is None else float(course.ratio)
     p = cfg.outages
     if p.duration_s > 0:
