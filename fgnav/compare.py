@@ -17,8 +17,9 @@ Files in the output folder (all written atomically):
 * ``tracks.kml`` / ``tracks.gpx`` — every trajectory (and the reference);
 * ``config.toml`` (the resolved configuration) and ``comparison.json`` (all metrics, timing, the rows, failures).
 
-``comparison.json`` is written last: its presence marks a finished comparison, and a folder holding one (or any
-``<row>/metrics.json``) is not written into again without ``overwrite``. A backend that raises is reported
+``comparison.json`` is written last: its presence marks a finished comparison, and a folder holding one is not
+written into again without ``overwrite``. The folder is staged beside the target and committed whole
+(:mod:`fgnav.outfolder`: manifest, one ``run_id`` in ``comparison.json`` and ``config.toml``, user files kept). A backend that raises is reported
 (``failed`` in ``comparison.json``, a line in the report) and the others still run. A stop request
 (SIGINT/SIGTERM) ends the running backend early (its partial solution is kept) and skips the rest; the report is
 written with ``"partial": true``.
@@ -56,7 +57,7 @@ from .evaluation.metrics import evaluate_with_errors, solution_errors
 from .evaluation.tables import markdown_table
 from .io.export import write_gpx, write_kml
 from .io.solution import write_solution_csv
-from .pipeline import prepare_out_dir
+from .outfolder import Staging, abort, begin, commit
 from .preprocess.apply import prepare
 from .runctl import install_stop_handlers, stop_requested
 from .types import Dataset, Solution
@@ -248,23 +249,6 @@ def _demote(md: str, levels: int) -> str:
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
-    """Refuse a folder holding an earlier comparison (``comparison.json`` or any ``<row>/metrics.json``) unless
-    ``overwrite``; with ``overwrite`` the completion markers go first (a re-run that dies midway must not leave
-    the old ``comparison.json`` vouching for new files), and so do the old figures."""
-    if not out_dir.is_dir():
-        return
-    earlier = [p for p in [out_dir / "comparison.json", *sorted(out_dir.glob("*/metrics.json"))] if p.exists()]
-    if earlier and not overwrite:
-        raise FileExistsError(f"{out_dir} already holds a comparison ({earlier[0].relative_to(out_dir)}); choose "
-                              f"another --out or pass --overwrite")
-    for p in earlier:
-        p.unlink()
-    if earlier:  # figures of the earlier comparison that this one may not draw (e.g. no outages now)
-        for p in [*(out_dir / "figures").glob("*.png"), *(out_dir / "figures").glob("*.pdf")]:
-            p.unlink()
-
-
 def _evaluate(sol: Solution, data: Dataset, cfg: Config, outage_errors: bool):
     m, err = evaluate_with_errors(sol, data, cfg.evaluation)
     full = None
@@ -278,6 +262,10 @@ def _evaluate(sol: Solution, data: Dataset, cfg: Config, outage_errors: bool):
             inside |= (t >= a) & (t < b)
         full = full.loc[inside].reset_index(drop=True)
     return m, err, full
+
+
+#: written last: its presence marks a finished comparison
+COMPLETION_MARKER = "comparison.json"
 
 
 def compare(cfg: Config, backends=DEFAULT_BACKENDS, out_dir: str | Path | None = None, progress: bool = True,
@@ -294,19 +282,33 @@ def compare(cfg: Config, backends=DEFAULT_BACKENDS, out_dir: str | Path | None =
         raise ConfigError(f"backends: {backends} — give distinct names from {list(BACKEND_NAMES)}"
                           + (f"; unknown: {bad}" if bad else ""))
     with install_stop_handlers():
-        if out_dir is not None:
-            out_dir = Path(out_dir)
-            _check_out_dir(out_dir, overwrite)
-            out_dir = prepare_out_dir(out_dir, overwrite)
-            atomic_write_text(out_dir / "config.toml", resolved_toml(cfg))
-        if data is None:
-            data = load_dataset(cfg.dataset)
-        data, preprocess_info = prepare(data, cfg)
-        solutions, failed, partial = _run_backends(data, cfg, backends, progress)
-        result = _evaluate_rows(cfg, data, solutions, preprocess_info)
-        result.failed, result.partial = failed, partial or len(solutions) + len(failed) < len(backends)
-        if out_dir is not None:
-            _write(result, out_dir, backends)
+        # staged beside the target and committed whole (fgnav.outfolder), comparison.json the completion marker
+        staging = None if out_dir is None else begin(out_dir, "compare", overwrite, marker=COMPLETION_MARKER)
+        try:
+            result = _compare_into(cfg, backends, staging, progress, data)
+        except BaseException:
+            if staging is not None:
+                abort(staging)
+            raise
+        if staging is not None:
+            result.out_dir = commit(staging)
+            result.files = [result.out_dir / p.relative_to(staging.path) for p in result.files]
+    return result
+
+
+def _compare_into(cfg: Config, backends: list[str], staging: Staging | None, progress: bool,
+                  data: Dataset | None) -> CompareResult:
+    """The body of :func:`compare`: files go into the staging folder (None: no files)."""
+    if staging is not None:
+        atomic_write_text(staging.path / "config.toml", f"# fgnav compare {staging.run_id}\n" + resolved_toml(cfg))
+    if data is None:
+        data = load_dataset(cfg.dataset)
+    data, preprocess_info = prepare(data, cfg)
+    solutions, failed, partial = _run_backends(data, cfg, backends, progress)
+    result = _evaluate_rows(cfg, data, solutions, preprocess_info)
+    result.failed, result.partial = failed, partial or len(solutions) + len(failed) < len(backends)
+    if staging is not None:
+        _write(result, staging.path, backends, staging.run_id)
     return result
 
 
@@ -435,7 +437,7 @@ def _report_markdown(res: CompareResult, figures, backends: list[str]) -> str:
     return "\n\n".join(parts) + "\n"
 
 
-def _write(res: CompareResult, out_dir: Path, backends: list[str]) -> None:
+def _write(res: CompareResult, out_dir: Path, backends: list[str], run_id: str) -> None:
     from .evaluation.overlay import overlay_figures  # noqa: PLC0415 (defers matplotlib until figures are drawn)
 
     files = []
@@ -463,8 +465,8 @@ def _write(res: CompareResult, out_dir: Path, backends: list[str]) -> None:
     res.files = files
     res.out_dir = out_dir
     # comparison.json last: its presence marks a finished comparison
-    write_json(out_dir / "comparison.json", {
-        "dataset": res.dataset.name, "backends": backends, "rows": rows, "metrics": res.metrics,
+    write_json(out_dir / COMPLETION_MARKER, {
+        "run_id": run_id, "dataset": res.dataset.name, "backends": backends, "rows": rows, "metrics": res.metrics,
         "timing": res.timing, "failed": res.failed, "partial": res.partial,
         "raw_gnss": {k: res.metrics["gnss"].get(k) for k in ("lever_arm_source", "lever_arm_b_m", "span_from",
                                                              "t_start_s")} if "gnss" in res.metrics else None,

@@ -48,6 +48,8 @@ class Staging:
     command: str
     run_id: str
     overwrite: bool
+    #: the completion marker: written last, its presence marks a finished folder
+    marker: str = MARKER
 
 
 def safe_name(name: str) -> str:
@@ -74,7 +76,8 @@ def _files(folder: Path) -> list[str]:
     return out
 
 
-def check_target(target: Path, command: str, overwrite: bool, new_files: list[str] | None = None) -> None:
+def check_target(target: Path, command: str, overwrite: bool, new_files: list[str] | None = None,
+                 marker: str = MARKER) -> None:
     """Raise :class:`FileExistsError` if ``command`` may not write into ``target`` (module docstring)."""
     if target.exists() and not target.is_dir():
         raise FileExistsError(f"--out {target}: exists and is not a folder")
@@ -88,12 +91,13 @@ def check_target(target: Path, command: str, overwrite: bool, new_files: list[st
             raise FileExistsError(f"--out {target}: the folder holds files no fgnav command wrote ({listed}); "
                                   f"choose a new or empty folder")
         return
-    if (target / MARKER).exists():
+    done = [m for m in dict.fromkeys((MARKER, marker, manifest.get("marker", MARKER))) if (target / m).exists()]
+    if done:
         if manifest.get("command") != command:
             raise FileExistsError(f"--out {target}: the folder holds the results of 'fgnav {manifest.get('command')}' "
-                                  f"(metrics.json); 'fgnav {command}' writes only into a new or empty folder")
+                                  f"({done[0]}); 'fgnav {command}' writes only into a new or empty folder")
         if not overwrite:
-            raise FileExistsError(f"{target} already holds results (metrics.json, run "
+            raise FileExistsError(f"{target} already holds results ({done[0]}, run "
                                   f"{manifest.get('run_id')}); choose another --out or pass --overwrite")
     ours = set(manifest["files"])
     clash = sorted(set(new_files or ()) & (set(present) - ours))
@@ -144,16 +148,16 @@ def _locked(folder: Path) -> Iterator[None]:
         os.close(fd)  # closing releases the lock
 
 
-def begin(target: Path | str, command: str, overwrite: bool = False) -> Staging:
+def begin(target: Path | str, command: str, overwrite: bool = False, marker: str = MARKER) -> Staging:
     """Check ``target``, remove leftovers, create the staging folder (raises FileExistsError when refused)."""
     target = Path(os.path.abspath(target))
-    check_target(target, command, overwrite)
+    check_target(target, command, overwrite, marker=marker)
     remove_leftovers(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     run_id = secrets.token_hex(6)
     path = target.parent / f".{target.name}.staging-{os.getpid()}-{run_id}"
     path.mkdir()
-    return Staging(target, path, command, run_id, overwrite)
+    return Staging(target, path, command, run_id, overwrite, marker)
 
 
 def abort(st: Staging) -> None:
@@ -166,7 +170,7 @@ def commit(st: Staging) -> Path:
     new = _files(st.path)
     with _locked(st.target.parent):
         try:
-            check_target(st.target, st.command, st.overwrite, new)
+            check_target(st.target, st.command, st.overwrite, new, st.marker)
         except FileExistsError as e:
             abort(st)  # another command committed into the target while this one ran
             raise FileExistsError(f"{e} (written while this command ran; its results are discarded)") from None
@@ -182,24 +186,28 @@ def commit(st: Staging) -> Path:
 
 
 def _write_manifest(folder: Path, st: Staging, files: list[str]) -> None:
-    atomic_write_text(folder / MANIFEST, dumps_json({"command": st.command, "run_id": st.run_id, "files": files}))
+    atomic_write_text(folder / MANIFEST, dumps_json({"command": st.command, "run_id": st.run_id,
+                                                     "marker": st.marker, "files": files}))
 
 
 def _replace_files(st: Staging, new: list[str]) -> None:
-    """Per-file replacement in an existing result folder: marker first out, last in."""
+    """Per-file replacement in an existing result folder: markers first out, last in."""
     target = st.target
-    (target / MARKER).unlink(missing_ok=True)
-    old = (read_manifest(target) or {}).get("files", [])
+    old_manifest = read_manifest(target) or {}
+    for m in {MARKER, st.marker, old_manifest.get("marker", MARKER)}:
+        (target / m).unlink(missing_ok=True)
+    old = old_manifest.get("files", [])
     # the manifest lists old and new files while both may be present: an interruption leaves nothing unlisted
     _write_manifest(target, st, sorted(set(old) | set(new)))
     for rel in old:
         (target / rel).unlink(missing_ok=True)
-    for rel in [r for r in new if r != MARKER]:
+    last = [st.marker] if st.marker in new else []
+    for rel in [r for r in new if r not in last]:
         (target / rel).parent.mkdir(parents=True, exist_ok=True)
         os.replace(st.path / rel, target / rel)
     _write_manifest(target, st, new)
-    if MARKER in new:
-        os.replace(st.path / MARKER, target / MARKER)
+    for rel in last:
+        os.replace(st.path / rel, target / rel)
     for rel in old:  # folders the earlier run made and this one left empty
         d = (target / rel).parent
         while d != target and d.is_dir() and not any(d.iterdir()):

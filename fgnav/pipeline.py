@@ -26,7 +26,7 @@ from .io.solution import write_solution_csv
 from .preprocess.apply import prepare
 from .runctl import install_stop_handlers, stop_requested
 from .types import Dataset, Solution
-from .outfolder import Staging, abort, begin, commit, remove_leftovers, safe_name
+from .outfolder import Staging, abort, begin, commit, safe_name
 from .util import atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -87,21 +87,6 @@ def default_out_dir(cfg: Config) -> Path:
         n += 1
         out = base.with_name(f"{base.name}-{n}")
     return out
-
-
-def prepare_out_dir(out_dir: Path, overwrite: bool = False) -> Path:
-    """Create an output folder in place (``fgnav compare``; ``fgnav run`` stages and commits, see
-    :mod:`fgnav.outfolder`); refuse a folder holding earlier results unless ``overwrite``."""
-    out_dir = Path(out_dir)
-    marker = out_dir / "metrics.json"
-    if marker.exists():
-        if not overwrite:
-            raise FileExistsError(f"{out_dir} already holds results (metrics.json); choose another --out or pass "
-                                  f"--overwrite")
-        marker.unlink()  # the completion marker first: it must not vouch for a half-rewritten folder
-    remove_leftovers(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    return out_dir
 
 
 def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, figures: bool | None = None,

@@ -16,6 +16,9 @@ from fgnav.datasets import load_dataset
 from fgnav.io import kfgins
 from fgnav.io.solution import write_solution_csv
 
+#: numpy's "Mean of empty slice" / "overflow encountered" must not leak from any case here
+pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
+
 DURATION_S = 200.0   # the simulated drive stands still for 120 s (alignment), then drives
 
 

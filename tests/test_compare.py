@@ -234,7 +234,7 @@ def test_a_second_compare_into_the_folder_refuses_without_overwrite(result, sim,
     cfg, data = sim
     out = result.out_dir
     before = (out / "comparison.json").read_bytes()
-    with pytest.raises(FileExistsError, match="already holds a comparison.*--overwrite"):
+    with pytest.raises(FileExistsError, match=r"already holds results \(comparison.json.*--overwrite"):
         C.compare(cfg, ("gnss",), out, progress=False, data=data)
     assert (out / "comparison.json").read_bytes() == before
     path = tmp_path / "compare-sim.toml"
