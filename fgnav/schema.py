@@ -141,22 +141,24 @@ def _drop_unusable_fixes(df: pd.DataFrame, source: str, row_offset: int) -> pd.D
     """Drop fixes whose sigma is beyond :data:`POS_SIGMA_UNUSABLE_M` / :data:`VEL_SIGMA_UNUSABLE_MPS` (a warning
     names the column and rows); an error if no fix is left."""
     bad = np.zeros(len(df), bool)
-    worst = None
+    hits: dict[str, float] = {}  # column -> its limit
     for cols, limit in ((POS_SIGMA + [HACC], POS_SIGMA_UNUSABLE_M), (VEL_SIGMA, VEL_SIGMA_UNUSABLE_MPS)):
         for col in (c for c in cols if c in df.columns):
             hit = df[col].to_numpy(float) > limit
-            if hit.any() and worst is None:
-                worst = (col, limit)
+            if hit.any():
+                hits[col] = limit
             bad |= hit
     if not bad.any():
         return df
     rows = np.flatnonzero(bad) + row_offset
     listed = ", ".join(str(int(r)) for r in rows[:5]) + (" ..." if rows.size > 5 else "")
+    col0, limit0 = next(iter(hits.items()))
     if bad.all():
-        raise InputError(f"every fix has a standard deviation above {worst[1]:g} (unusable)", source, worst[0],
+        raise InputError(f"every fix has a standard deviation above {limit0:g} (unusable)", source, col0,
                          int(rows[0]))
-    _warn(f"file {source}: {rows.size} fix(es) with a standard deviation above {worst[1]:g} (column "
-          f"'{worst[0]}' and others) are unusable and dropped: rows {listed}")
+    named = ", ".join(f"'{c}' > {v:g}" for c, v in hits.items())
+    _warn(f"file {source}: {rows.size} fix(es) with a standard deviation beyond use ({named}) dropped: "
+          f"rows {listed}")
     return df.loc[~bad].reset_index(drop=True)
 
 

@@ -69,14 +69,14 @@ def edited(src: Path, dst: Path, row: int, field: int, value: str) -> Path:
 def test_a_fix_with_sigma_1e30_is_dropped_with_a_warning_naming_the_row(files, tmp_path):
     """It used to abort the EKF with "2-th leading minor ... not positive definite" (isam2: "Singular matrix")."""
     bad = edited(files["folder"] / "gnss.txt", tmp_path / "gnss.txt", 150, 4, "1e30")
-    with pytest.warns(S.InputWarning, match=r"column 'sigma_north_m'.* dropped: rows 150$"):
+    with pytest.warns(S.InputWarning, match=r"1 fix\(es\) with a standard deviation beyond use \('sigma_north_m' > 10000\) dropped: rows 150$"):
         g = kfgins.read_kfgins_gnss(bad, files["week"])
     assert len(g) == len(files["data"].gnss) - 1
 
 
 def test_ekf_runs_through_a_fix_with_sigma_1e30(files, tmp_path, capsys):
     bad = edited(files["folder"] / "gnss.txt", tmp_path / "gnss.txt", 150, 4, "1e30")
-    with pytest.warns(S.InputWarning, match="unusable and dropped"):
+    with pytest.warns(S.InputWarning, match="beyond use"):
         rc = main(["run", str(config(tmp_path, files, "ekf", gnss=bad)), "--out", str(tmp_path / "o"), "--quiet"])
     assert rc == 0, capsys.readouterr().err
 
