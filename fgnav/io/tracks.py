@@ -58,8 +58,7 @@ def write_nav(traj: pd.DataFrame, path: str | Path) -> Path | None:
     if rows.empty:
         return None
     path = Path(path)
-    with atomic_open(path) as f:
-        write_kfgins_nav(f, rows)
+    write_kfgins_nav(path, rows)     # atomic (a temporary file renamed into place)
     return path
 
 
