@@ -69,16 +69,17 @@ class Driver:
     Iterating yields one :class:`Step` after :meth:`Estimator.start` and one after every pushed epoch;
     ``before_push(epoch)`` (optional) runs before each push (replay uses it to wait for the data to arrive).
     With ``rows=False`` the steps carry no rows (``Step.rows is None``): a batch run does not build per-epoch frames.
-    A stop request (:func:`fgnav.runctl.stop_requested`, polled every ``stop_every`` epochs) ends the iteration and
+    A stop request (:func:`fgnav.runctl.stop_requested`, polled every ``stop_every`` epochs, default
+    :data:`STOP_CHECK_EPOCHS`) ends the iteration and
     marks the run partial.
     """
 
     def __init__(self, est: Estimator, initial: InitialState, progress: bool = False, total_s: float | None = None,
                  before_push: Callable[[Epoch], None] | None = None, rows: bool = True,
-                 stop_every: int = STOP_CHECK_EPOCHS):
+                 stop_every: int | None = None):
         self.est, self.initial = est, initial
         self.rows = rows
-        self.stop_every = int(stop_every)
+        self.stop_every = int(stop_every) if stop_every else STOP_CHECK_EPOCHS
         self.progress, self.total_s = progress, total_s
         self.before_push = before_push
         self.partial = False
