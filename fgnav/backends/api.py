@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Iterator, Protocol, runtime_checkable
 
+import numpy as np
 import pandas as pd
 
 from .. import runctl
@@ -68,20 +69,22 @@ class Driver:
     Iterating yields one :class:`Step` after :meth:`Estimator.start` and one after every pushed epoch;
     ``before_push(epoch)`` (optional) runs before each push (replay uses it to wait for the data to arrive).
     With ``rows=False`` the steps carry no rows (``Step.rows is None``): a batch run does not build per-epoch frames.
-    A stop request (:func:`fgnav.runctl.stop_requested`, polled every ``stop_every`` epochs) ends the iteration and
+    A stop request (:func:`fgnav.runctl.stop_requested`, polled every ``stop_every`` epochs, default
+    :data:`STOP_CHECK_EPOCHS`) ends the iteration and
     marks the run partial.
     """
 
     def __init__(self, est: Estimator, initial: InitialState, progress: bool = False, total_s: float | None = None,
                  before_push: Callable[[Epoch], None] | None = None, rows: bool = True,
-                 stop_every: int = STOP_CHECK_EPOCHS):
+                 stop_every: int | None = None):
         self.est, self.initial = est, initial
         self.rows = rows
-        self.stop_every = int(stop_every)
+        self.stop_every = int(stop_every) if stop_every else STOP_CHECK_EPOCHS
         self.progress, self.total_s = progress, total_s
         self.before_push = before_push
         self.partial = False
         self.n_epochs = 0
+        self.compute_s: list[float] = []     # per pushed epoch: push + estimates [s]
 
     def __iter__(self) -> Iterator[Step]:
         tic = time.perf_counter()
@@ -103,6 +106,7 @@ class Driver:
                 rows = self.est.estimates() if self.rows else None
                 compute = time.perf_counter() - tic
                 self.n_epochs += 1
+                self.compute_s.append(compute)
                 bar.update(float(ep.segment.dt_s.sum()))
                 yield Step(ep, rows, compute)
         finally:
@@ -114,11 +118,18 @@ class Driver:
 
 def drive(est: Estimator, initial: InitialState, progress: bool = False,
           total_s: float | None = None) -> dict[str, Solution]:
-    """Run ``est`` over all its epochs (:class:`Driver`) and return :meth:`Estimator.finish`'s solutions."""
+    """Run ``est`` over all its epochs (:class:`Driver`) and return :meth:`Estimator.finish`'s solutions.
+
+    The causal solution (``est.name``) gets ``info["epoch_latency_s"]``: the compute time of every epoch [s]
+    (:class:`fgnav.results.Latency`), measured the same way for every backend.
+    """
     driver = Driver(est, initial, progress, total_s, rows=False)
     for _ in driver:
         pass
-    return driver.finish()
+    solutions = driver.finish()
+    if est.name in solutions:
+        solutions[est.name].info["epoch_latency_s"] = np.asarray(driver.compute_s, float)
+    return solutions
 
 
 __all__ = ["Estimator", "Step", "Driver", "drive", "STOP_CHECK_EPOCHS"]

@@ -48,6 +48,9 @@ class DatasetConfig:
             value = getattr(self, name)
             check(isinstance(value, dict), f"dataset.{name}",
                   f"must be a table (path = ..., format = ...), got {value!r}")
+        if self.t_start_s is not None and self.t_end_s is not None:
+            check(self.t_end_s > self.t_start_s, "dataset.t_end_s",
+                  f"must be > dataset.t_start_s ({self.t_start_s:g} s), got {self.t_end_s:g} s")
 
 
 #: the stream tables of ``kind = "files"``

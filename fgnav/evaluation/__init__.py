@@ -13,9 +13,11 @@ import pandas as pd
 from .. import schema as S
 from ..config import EvaluationConfig
 from ..io.solution import read_reference_file, solution_from_csv
+from ..outfolder import abort, begin, commit
 from ..types import Dataset
 from ..util import atomic_write_text
 from .errors import ERROR_COLUMNS, EvaluationWarning, compute_errors, interpolate_truth, resample_indices
+from .pairing import check_heading_units, check_height_units, check_overlap
 from .metrics import evaluate, evaluate_with_errors, solution_errors, write_metrics_json
 from .raw_gnss import evaluate_raw_gnss, raw_gnss_row
 from .tables import (
@@ -41,7 +43,7 @@ def evaluate_files(solution_path: str | Path, reference_path: str | Path, out_di
 
     The reference is a solution CSV or a truth CSV in fgnav's schema, at the same point as the solution (no lever
     arm is applied); sections other than ``all``/``converged`` are not known here. With ``out_dir`` the folder
-    receives ``metrics.json`` and ``table.md`` (atomically). Bad files, and a solution with no epoch inside the
+    receives ``metrics.json`` and ``table.md`` (staged and committed whole; never into a run's folder). Bad files, and a solution with no epoch inside the
     reference's time span, raise :class:`fgnav.schema.InputError`.
     """
     solution = solution_from_csv(solution_path)
@@ -52,6 +54,9 @@ def evaluate_files(solution_path: str | Path, reference_path: str | Path, out_di
         raise S.InputError(f"no epoch ({t_sol[0]:.3f} .. {t_sol[-1]:.3f} s) inside the reference's time span "
                          f"({t_ref[0]:.3f} .. {t_ref[-1]:.3f} s, {reference_path}): different clocks or files?",
                          str(solution_path), S.T)
+    check_overlap(t_sol, t_ref, str(solution_path))
+    check_heading_units(solution.traj, truth, str(solution_path), str(reference_path))
+    check_height_units(t_sol, solution.traj[S.H].to_numpy(float), truth, str(solution_path), str(reference_path))
     empty_imu = pd.DataFrame({c: pd.Series(dtype=float) for c in S.IMU_REQUIRED})
     empty_gnss = pd.DataFrame({c: pd.Series(dtype=float) for c in S.GNSS_REQUIRED})
     data = Dataset(name=Path(reference_path).stem, imu=empty_imu, gnss=empty_gnss, truth=truth,
@@ -60,11 +65,22 @@ def evaluate_files(solution_path: str | Path, reference_path: str | Path, out_di
     metrics["solution_file"] = str(solution_path)
     metrics["reference_file"] = str(reference_path)
     if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "table.md", section_table_markdown(metrics) + "\n")
-        write_metrics_json(out / "metrics.json", metrics)
+        _write_evaluation(Path(out_dir), metrics)
     return metrics
+
+
+def _write_evaluation(out: Path, metrics: dict) -> Path:
+    """``table.md`` and ``metrics.json`` staged and committed as one result folder (:mod:`fgnav.outfolder`):
+    a folder holding a run's results, or files no fgnav command wrote, is refused."""
+    st = begin(out, "evaluate")
+    try:
+        metrics["run_id"] = st.run_id
+        atomic_write_text(st.path / "table.md", section_table_markdown(metrics) + "\n")
+        write_metrics_json(st.path / "metrics.json", metrics)
+    except BaseException:
+        abort(st)
+        raise
+    return commit(st)
 
 
 __all__ = [
