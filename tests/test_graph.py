@@ -36,6 +36,10 @@ def _with_gnss(cfg: Config, **kw) -> Config:
     return replace(cfg, aiding=replace(cfg.aiding, gnss=replace(cfg.aiding.gnss, **kw)))
 
 
+def _with_policy(cfg: Config, **kw) -> Config:
+    return replace(cfg, aiding=replace(cfg.aiding, policy=replace(cfg.aiding.policy, **kw)))
+
+
 def _hmax_in(err, t, window):
     sel = (t >= window[0]) & (t < window[1])
     return float(np.max(np.hypot(err["pos_n"].to_numpy()[sel], err["pos_e"].to_numpy()[sel])))
@@ -243,7 +247,7 @@ def test_robust_kernel_rejects_a_gnss_outlier(outlier_drive):
     data, bad_t = outlier_drive, 1080.0
     errs = {}
     for kern in ("none", "cauchy"):
-        cfg = _with_gnss(_cfg(smoothed_output=False), robust_kernel=kern, robust_k=2.0, gate_probability=0.0)
+        cfg = _with_policy(_cfg(smoothed_output=False), robust_kernel=kern, robust_k=2.0, gate_probability=0.0)
         sol = run_isam2(data, cfg, progress=False)
         e = truth_errors(sol.traj, data.truth)
         j = int(np.flatnonzero(np.isclose(sol.traj[S.T].to_numpy(), bad_t))[0])
@@ -254,13 +258,13 @@ def test_robust_kernel_rejects_a_gnss_outlier(outlier_drive):
 
 
 def test_chi_square_gate_rejects_a_gnss_outlier(outlier_drive):
-    """With the shared gate (aiding.gnss.gate_probability) and no kernel the outlier is gated (one more gated fix
-    than on the clean drive) and the solution at that epoch is unaffected."""
-    cfg = _with_gnss(_cfg(smoothed_output=False), robust_kernel="none")
+    """With the shared gate (aiding.policy.gate_probability) and no kernel the outlier is gated (one more rejected
+    fix than on the clean drive) and the solution at that epoch is unaffected."""
+    cfg = _with_policy(_cfg(smoothed_output=False), robust_kernel="none")
     clean = run_isam2(simulate_drive(duration_s=120.0, seed=5), cfg, progress=False)
     sol = run_isam2(outlier_drive, cfg, progress=False)
-    n_clean = clean.info["factor_counts"].get("gnss_pos_gated", 0)
-    assert sol.info["factor_counts"].get("gnss_pos_gated", 0) == n_clean + 1
+    n_clean = clean.info["aiding_counts"]["rejected"].get("gnss_pos", 0)
+    assert sol.info["aiding_counts"]["rejected"].get("gnss_pos", 0) == n_clean + 1
     e = truth_errors(sol.traj, outlier_drive.truth)
     j = int(np.flatnonzero(np.isclose(sol.traj[S.T].to_numpy(), 1080.0))[0])
     assert np.hypot(e["pos_n"][j], e["pos_e"][j]) < 0.5
@@ -268,7 +272,7 @@ def test_chi_square_gate_rejects_a_gnss_outlier(outlier_drive):
     inn = sol.innovations
     rows = inn[np.isclose(inn[S.T], 1080.0) & (inn["kind"] == "gnss_pos")]
     assert len(rows) == 3 and not rows["accepted"].any()
-    assert rows["nis"].iloc[0] > chi2.ppf(cfg.aiding.gnss.gate_probability, 3)
+    assert rows["nis"].iloc[0] > chi2.ppf(cfg.aiding.policy.gate_probability, 3)
     assert np.linalg.norm(rows["innovation"].to_numpy()) == pytest.approx(30.0, abs=2.0)
     assert inn.loc[~np.isclose(inn[S.T], 1080.0), "accepted"].sum() > 0.95 * len(inn) - 3
 
@@ -361,8 +365,8 @@ def test_graph_config_errors_name_the_key():
         config_from_dict({"graph": {"lag_s": 0.0}})
     with pytest.raises(ConfigError, match="graph.nhc_factor"):
         config_from_dict({"graph": {"nhc_factor": "python"}})
-    with pytest.raises(ConfigError, match="graph.robust_kernel_nhc"):
-        config_from_dict({"graph": {"robust_kernel_nhc": "tukey"}})
+    with pytest.raises(ConfigError, match="aiding.policy.robust_kernel_nhc"):
+        config_from_dict({"aiding": {"policy": {"robust_kernel_nhc": "tukey"}}})
     with pytest.raises(ConfigError, match="graph.scale_factors"):
         config_from_dict({"graph": {"scale_factors": "yes"}})
 

@@ -43,6 +43,6 @@ def test_false_stillness_zupts_are_gated_while_creeping():
     isam2 = get_backend("isam2")(data, cfg, False)
     # the drive does produce false stillness ZUPTs, and both backends reject them
     assert ekf.info["update_counts"].get("zupt_imu_still_rejected", 0) > 0
-    assert isam2.info["factor_counts"].get("zupt_gated", 0) > 0
+    assert isam2.info["aiding_counts"]["rejected"].get("zupt_imu_still", 0) > 0
     assert _h_rms(ekf, data) < MAX_H_RMS_M
     assert _h_rms(isam2, data) < MAX_H_RMS_M

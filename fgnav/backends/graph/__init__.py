@@ -31,11 +31,13 @@ Factors
     - NHC (see below), height (a translation prior whose information acts along the local up axis only), external
       heading (a rotation prior whose information acts about the local down axis only).
     - Priors on x_0, v_0, b_0 from :func:`fgnav.ins.alignment.align` (the same initial state as the EKF).
-    - Robust kernels (Huber, Cauchy) per measurement type (``graph.robust_kernel_*``), and the shared chi-square
-      gate (``aiding.gnss.gate_probability``) on GNSS position and velocity against the predicted state (covariance:
-      the previous keyframe's marginals carried over the interval plus the preintegration noise, cross-covariances
-      ignored). After ``graph.gate_reset_count`` consecutive rejections of a kind the next one is accepted: a run
-      of rejections means the state is wrong, and gating it out forever would lock the filter out.
+    - Robust kernels (Huber, Cauchy) per measurement type (``aiding.policy.robust_kernel*``), and the one aiding
+      policy's chi-square gate (:class:`fgnav.aiding.AidingPolicy`, ``aiding.policy.gate_probability``) on GNSS
+      position and velocity and on ZUPTs against the predicted state (covariance: the previous keyframe's marginals
+      carried over the interval plus the preintegration noise, cross-covariances ignored). After
+      ``aiding.policy.readmit_after`` consecutive rejections of a GNSS kind the next one is accepted (as the EKF): a
+      run of rejections means the state is wrong, and gating it out forever would lock the filter out. NHC, height
+      and heading factors are robust-weighted, not gated (the EKF gates them too: a difference left).
 Non-holonomic constraint without Python callbacks
     NHC says the NHC point c (vehicle axes R_v_b) moves along the vehicle's x axis. Between keyframes i and j the
     relative motion of the vehicle frame P = X·T (T = (R_b_v, c_b)) is P_i⁻¹P_j = T⁻¹ (X_i⁻¹ X_j) T, and its SE(3)

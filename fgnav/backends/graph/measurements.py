@@ -9,6 +9,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import G, V, X
 
+from ...aiding.policy import constraint_skip, counter_key
 from ...models.gnss_error import gm_phi, gnss_gm_cov
 from ...models.measurements import Calib, HeightMeas, NavPoint
 from ...models.world import ECEF
@@ -118,25 +119,17 @@ class MeasurementFactors:
         for row in self.res.innov[first:]:
             row[6] = False
 
-    def _gate(self, kind: str, r: np.ndarray, S_cov: np.ndarray) -> bool:
-        """True if the innovation ``r`` passes the chi-square gate (``aiding.gnss.gate_probability``)."""
-        p = self.cfg.aiding.gnss.gate_probability
-        if p <= 0:
+    def _gate(self, kind: str, r: np.ndarray, S_cov: np.ndarray, key: str | None = None) -> bool:
+        """True if the innovation ``r`` (covariance ``S_cov``) is accepted by the aiding policy
+        (:class:`fgnav.aiding.AidingPolicy`: χ² gate, re-admission after a run of GNSS rejections, booked as a
+        gate-run reset). The graph's robust weights are its noise models' kernels, not the policy's weight."""
+        if not self.policy.chi2:
             return True
         nis = float(r @ np.linalg.solve(S_cov, r))
-        if nis > self._chi2[r.size]:
-            n_rej = self._gate_run.get(kind, 0) + 1
-            if n_rej <= self.gc.gate_reset_count:
-                self._gate_run[kind] = n_rej
-                self.res.counts[f"{kind}_gated"] = self.res.counts.get(f"{kind}_gated", 0) + 1
-                return False
-            # a long run of rejections means the state, not the measurements, is wrong: accept again
-            self.res.counts[f"{kind}_gate_reset"] = self.res.counts.get(f"{kind}_gate_reset", 0) + 1
-            self._gate_run_reset(self._t_now)
-        elif kind == "gnss_pos":
-            self._t_gnss_ok = self._t_now
-        self._gate_run[kind] = 0
-        return True
+        d = self.policy.decide(kind, nis, r.size, self._t_now, key)
+        if d.readmitted:       # a long run of rejections: the state, not the measurements, is wrong
+            self.policy.book_reset(self._t_now, self.invalid)
+        return d.accepted
 
     # --- divergence (module docstring) -----------------------------------------------------------------
 
@@ -210,8 +203,7 @@ class MeasurementFactors:
             if not self._gate(m.kind, r, S_gate):
                 self._mark_rejected(g.first)
                 return
-        kern = gg.robust_kernel_gnss_pos if gg.robust_kernel_gnss_pos != "default" else gc.robust_kernel
-        model = _robust(kern, gc.robust_k, gtsam.noiseModel.Gaussian.Covariance(cov))
+        model = _robust(*self.cfg.aiding.policy.kernel_of(m.kind), gtsam.noiseModel.Gaussian.Covariance(cov))
         if gm is not None:
             self._gm_factors(k, c.p.t_s, c.R_hat, c.lever, gm[0], graph)
             graph.add(gtsam.GPSFactorArmCalib(X(k), G(k), z_t, model))
@@ -231,8 +223,7 @@ class MeasurementFactors:
         if c.P_vel is not None and not self._gate(m.kind, v_t - c.p.pred.vel, c.P_vel + cov):
             self._mark_rejected(g.first)
             return
-        kern = gg.robust_kernel_gnss_vel if gg.robust_kernel_gnss_vel != "default" else gc.robust_kernel
-        model = _robust(kern, gc.robust_k, gtsam.noiseModel.Gaussian.Covariance(cov))
+        model = _robust(*self.cfg.aiding.policy.kernel_of(m.kind), gtsam.noiseModel.Gaussian.Covariance(cov))
         if res.lever_key is not None:
             z_ant_t = R_t_ned @ np.asarray(m.vel_ned_mps, float)
             res.vel_meta.append((res.graph.size() + graph.size(), k, z_ant_t, c.omega_eb_b.copy(), model, cov))
@@ -247,21 +238,20 @@ class MeasurementFactors:
         k, pred, dt_prev_s = c.p.k, c.p.pred, c.p.dt_prev_s
         # the shared rule: an IMU-stillness ZUPT only while our own speed is low (a vibration-free steady
         # drive looks still to an IMU)
-        if m.source == "imu_still" and np.linalg.norm(pred.vel) > cc.zupt_imu_max_speed_mps:
-            counts["zupt_rejected_moving"] = counts.get("zupt_rejected_moving", 0) + 1
+        skip = constraint_skip(m, float(np.linalg.norm(pred.vel)), False, cc)
+        if skip is not None:
+            self.policy.count(f"{counter_key(m.kind, m.source)}_{skip}")
             del self.res.innov[g.first:]          # as the EKF: not a measurement at speed
             return False
         # the EKF's chi-square gate on every measurement: a stillness detection while the vehicle creeps
         # (e.g. reversing at 0.4 m/s into a parking space) contradicts the predicted velocity; no gate-run
         # reset for constraints (as the EKF)
-        if c.P_vel is not None and self._chi2:
-            S_z = c.P_vel + np.eye(3) * m.sigma_mps**2
-            if float(pred.vel @ np.linalg.solve(S_z, pred.vel)) > self._chi2[3]:
-                counts["zupt_gated"] = counts.get("zupt_gated", 0) + 1
-                self._mark_rejected(g.first)
-                return False
-        model = _robust(gg.robust_kernel_zupt, gg.robust_k_constraints,
-                        gtsam.noiseModel.Isotropic.Sigma(3, m.sigma_mps))
+        if c.P_vel is not None and not self._gate(m.kind, -pred.vel, c.P_vel + np.eye(3) * m.sigma_mps**2,
+                                                  counter_key(m.kind, m.source)):
+            self._mark_rejected(g.first)
+            return False
+        kern_zupt = self.cfg.aiding.policy.kernel_of("zupt")
+        model = _robust(*kern_zupt, gtsam.noiseModel.Isotropic.Sigma(3, m.sigma_mps))
         graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3), model))
         if self._last_zupt_k == k - 1 and k > 0:
             # zero displacement (velocity sigma · Δt) and, with aiding.constraints.zaru, zero rotation
@@ -272,8 +262,7 @@ class MeasurementFactors:
             else:
                 rows = np.hstack([np.zeros((3, 3)), np.eye(3) / (m.sigma_mps * dt_prev_s)])
                 base = gtsam.noiseModel.Gaussian.SqrtInformation(_partial_sqrt_info(rows))
-            graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(), _robust(
-                gg.robust_kernel_zupt, gg.robust_k_constraints, base)))
+            graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(), _robust(*kern_zupt, base)))
         return True
 
     def _nhc_factor(self, c: _Context, m, g: _Gated, graph) -> None:
@@ -287,12 +276,12 @@ class MeasurementFactors:
                                  m.sigma_vertical_mps))
             if res.install_key is not None:
                 graph.add(nhc_installation_factor(X(k - 1), X(k), res.install_key, m.sigma_lateral_mps,
-                                                  m.sigma_vertical_mps, dt_prev_s, gg.robust_kernel_nhc,
-                                                  gg.robust_k_constraints))
+                                                  m.sigma_vertical_mps, dt_prev_s,
+                                                  *self.cfg.aiding.policy.kernel_of("nhc")))
             else:
                 graph.add(self.nhc_between(k, dt_prev_s, m.sigma_lateral_mps, m.sigma_vertical_mps))
         else:
-            model = _robust(gg.robust_kernel_nhc, gg.robust_k_constraints, gtsam.noiseModel.Diagonal.Sigmas(
+            model = _robust(*self.cfg.aiding.policy.kernel_of("nhc"), gtsam.noiseModel.Diagonal.Sigmas(
                 np.array([m.sigma_lateral_mps, m.sigma_vertical_mps])))
             graph.add(_nhc_custom_factor(X(k), V(k), self.calib.R_v_b, self.calib.nhc_point_b_m, c.omega_eb_b,
                                          model))
@@ -312,7 +301,7 @@ class MeasurementFactors:
         z = p_hat + up_t * (h_ref - h_hat)
         Rsi = _partial_sqrt_info((up_t / sig)[None, :], 3)
         graph.add(gtsam.PoseTranslationPrior3D(X(c.p.k), z, _robust(
-            gg.robust_kernel_height, gg.robust_k_constraints, gtsam.noiseModel.Gaussian.SqrtInformation(Rsi, False))))
+            *self.cfg.aiding.policy.kernel_of("height"), gtsam.noiseModel.Gaussian.SqrtInformation(Rsi, False))))
 
     def _heading_factor(self, c: _Context, m, g: _Gated, graph) -> None:
         """External heading: a rotation prior acting about the local down axis only."""
@@ -326,7 +315,7 @@ class MeasurementFactors:
         R_meas = exp_so3(d_psi * d_t) @ R_hat
         Rsi = _partial_sqrt_info(((R_hat.T @ d_t) / m.sigma_rad)[None, :], 3)
         graph.add(gtsam.PoseRotationPrior3D(X(c.p.k), gtsam.Rot3(R_meas), _robust(
-            gg.robust_kernel_heading, gg.robust_k_constraints,
+            *self.cfg.aiding.policy.kernel_of("heading"),
             gtsam.noiseModel.Gaussian.SqrtInformation(Rsi, False))))
 
     def _R_t_ned0(self) -> np.ndarray:

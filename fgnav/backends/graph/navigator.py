@@ -9,13 +9,11 @@ import warnings
 
 import gtsam
 import numpy as np
-from scipy.stats import chi2
 from gtsam.symbol_shorthand import B, E, G, L, M, V, X
 from gtsam.symbol_shorthand import S as SF
 
 from ... import schema as S
-from ...aiding.policy import (DIVERGED_POS_SIGMA_M, DIVERGED_VEL_SIGMA_MPS, DIVERGENCE_WINDOW_S, REINIT_GAP_S,
-                              DivergenceWarning, book_gate_reset)
+from ...aiding.policy import DIVERGENCE_WINDOW_S, REINIT_GAP_S, AidingPolicy, DivergenceWarning, divergence_reason
 from ...config import Config, ConfigError
 from ...constants import DEG
 from ...ins.alignment import align, realign_after
@@ -80,9 +78,8 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self._params = None
         self._last_zupt_k = -10
         self._last_gnss_height = None
-        p_gate = cfg.aiding.gnss.gate_probability
-        self._chi2 = {d: float(chi2.ppf(p_gate, d)) for d in (1, 2, 3)} if p_gate > 0 else {}
-        self._gate_run: dict[str, int] = {}
+        # the one aiding policy (gate, re-admission, gate-run resets, lock-out; fgnav.aiding.policy)
+        self.policy = AidingPolicy(cfg.aiding.policy, self.init.t_s)
         self._lever_hat = np.asarray(self.calib.lever_arm_b_m, float)
         self._sf_d_prev = None
         self._install_hat = None          # causal estimate of (R_v_b, c_b) when the installation is a variable
@@ -99,9 +96,6 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self._extra_stamps: dict = {}
         # divergence handling (module docstring)
         self._t_now = self.init.t_s
-        self._t_gnss_ok = self.init.t_s       # last GNSS position that passed the gate (no reset)
-        self._reset_times: list[float] = []
-        self._lockout = False
         self._pending: InitialState | None = None
         self._chain_starts = {0}
         self.invalid: list[tuple[float, float]] = []
@@ -234,11 +228,6 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
     # --- measurement factors ---------------------------------------------------------------------------
 
 
-    def _gate_run_reset(self, t_s: float) -> None:
-        """Book a gate-run reset at ``t_s``: the output since the last gated fix was wrong; a second reset within
-        DIVERGENCE_WINDOW_S (at an earlier epoch) means the reset did not hold (as the EKF)."""
-        self._lockout |= book_gate_reset(self._reset_times, self.invalid, self._t_gnss_ok, t_s)
-
     def divergence(self) -> str | None:
         """Why the newest state must be re-initialised, or None (the EKF's tests on the marginals)."""
         res = self.res
@@ -248,17 +237,11 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         d_pos, d_vel = np.diag(Pp)[3:], np.diag(Pv)
         if min(d_pos.min(), d_vel.min()) < 0:
             return "negative variance in the marginal covariance"
-        if d_pos.max() > DIVERGED_POS_SIGMA_M**2 or d_vel.max() > DIVERGED_VEL_SIGMA_MPS**2:
-            return (f"covariance blow-up (position sigma {np.sqrt(d_pos.max()):.3g} m, velocity sigma "
-                    f"{np.sqrt(d_vel.max()):.3g} m/s)")
-        if self._lockout:
-            return (f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s: the reset onto the fixes did "
-                    "not hold")
-        return None
+        return divergence_reason(True, d_pos, d_vel, self.policy.lockout)
 
     def diverged(self, reason: str, t_detected: float, t_from: float) -> bool:
         """Record, warn, and schedule a re-alignment from the data after ``t_from``; True if impossible."""
-        t_bad = min([self._t_gnss_ok] + [a for a, b in self.invalid if b > t_detected - DIVERGENCE_WINDOW_S])
+        t_bad = min([self.policy.t_gnss_ok_s] + [a for a, b in self.invalid if b > t_detected - DIVERGENCE_WINDOW_S])
         self.invalid.append((t_bad, t_detected))
         event = {"t_detected_s": t_detected, "reason": reason, "invalid_from_s": t_bad}
         self.divergences.append(event)
@@ -295,10 +278,7 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self._last_gnss_height = None
         self._gm_last = None
         self._sf_d_prev = None
-        self._gate_run = {}
-        self._reset_times = []
-        self._lockout = False
-        self._t_gnss_ok = float(ini.t_s)
+        self.policy.restart(float(ini.t_s))
         self._t_now = float(ini.t_s)
         res.counts["reinitialisations"] = res.counts.get("reinitialisations", 0) + 1
         return self._estimate(solver, k)

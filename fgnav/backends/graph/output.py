@@ -319,6 +319,8 @@ def _base_info(nav: GraphNavigator, res: _Causal) -> dict:
     info["output"] = "imu" if res.imu_out is not None else "keyframes"
     info["n_factors"] = int(res.graph.size())
     info["factor_counts"] = dict(res.counts)
+    info["aiding_counts"] = nav.policy.summary()
+    info["policy_counts"] = dict(nav.policy.counts)
     info.update(_latency_info(res, np.asarray(res.t_key)))
     if res.lever_key is not None:
         info["lever_arm_estimated_b_m"] = np.asarray(res.departed.atPoint3(res.lever_key)).tolist()

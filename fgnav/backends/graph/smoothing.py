@@ -33,7 +33,7 @@ class SmoothingGraph:
         """The NHC between-factor of keyframes (k-1, k) with the current installation estimate."""
         c = self.nhc_calib
         Rsi = nhc_sqrt_information(c.R_v_b, c.c, sig_lat, sig_vert, dt_s)
-        model = _robust(self.gc.robust_kernel_nhc, self.gc.robust_k_constraints,
+        model = _robust(*self.cfg.aiding.policy.kernel_of("nhc"),
                         gtsam.noiseModel.Gaussian.SqrtInformation(Rsi, False))
         return gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(), model)
 
