@@ -221,6 +221,19 @@ def validate_gnss(df: pd.DataFrame, source: str = "", row_offset: int = 0, check
     return df
 
 
+#: columns of ``Dataset.odometer``: time [s], signed forward speed of the odometer point [m/s]
+ODOMETER_REQUIRED = ("t_s", "speed_mps")
+
+
+def validate_odometer(df: pd.DataFrame, source: str = "odometer", row_offset: int = 0) -> pd.DataFrame:
+    """Validate an odometer DataFrame (:data:`ODOMETER_REQUIRED`: numeric, finite, strictly increasing time);
+    :class:`InputError` naming the column and row otherwise."""
+    df = df.reset_index(drop=True)
+    _check_columns(df, ODOMETER_REQUIRED, (), source, row_offset)
+    _check_time(df[T].to_numpy(float), source, row_offset)
+    return df
+
+
 def validate_truth(df: pd.DataFrame, source: str = "", row_offset: int = 0, check_units: bool = True) -> pd.DataFrame:
     """Validate a truth/reference DataFrame (``check_units``: as :func:`validate_gnss`)."""
     df = df.reset_index(drop=True)

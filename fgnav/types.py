@@ -28,6 +28,8 @@ class Dataset:
     sections : dict name -> (t_start_s, t_end_s) evaluation sections
     t_display0_s : time shown as zero in tables and figures (e.g. the device's system-time zero)
     meta : provenance and facts (source, licence, rates, truth source, sensor grade)
+    odometer : optional wheel-speed DataFrame (``t_s``, ``speed_mps``: signed forward speed of the odometer point,
+        the rear axle = ``aiding.constraints.nhc_point_b_m``) [s], [m/s]; None when the drive has none
     """
 
     name: str
@@ -41,6 +43,7 @@ class Dataset:
     sections: dict[str, tuple[float, float]] = field(default_factory=dict)
     t_display0_s: float = 0.0
     meta: dict = field(default_factory=dict)
+    odometer: pd.DataFrame | None = None
 
     @property
     def imu_rate_hz(self) -> float:

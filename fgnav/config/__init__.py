@@ -17,7 +17,8 @@ from .ekf import EkfConfig
 from .evaluation import EvaluationConfig, SectionConfig
 from .graph import GraphConfig
 from .preprocess import PreprocessConfig
-from .sensors import AidingConfig, AlignmentConfig, ConstraintConfig, GnssAidingConfig, ImuNoiseConfig
+from .sensors import (AidingConfig, AlignmentConfig, ConstraintConfig, GnssAidingConfig, ImuNoiseConfig,
+                      OdometerConfig)
 
 BACKENDS = ("gnss", "ekf", "ekf-rts", "isam2", "batch")
 
@@ -86,6 +87,6 @@ def resolved_toml(cfg: Config) -> str:
 
 __all__ = [
     "BACKENDS", "Config", "ConfigError", "DatasetConfig", "OutageProtocol", "ImuNoiseConfig", "AidingConfig",
-    "GnssAidingConfig", "ConstraintConfig", "AlignmentConfig", "EkfConfig", "GraphConfig", "EvaluationConfig",
+    "GnssAidingConfig", "ConstraintConfig", "OdometerConfig", "AlignmentConfig", "EkfConfig", "GraphConfig", "EvaluationConfig",
     "SectionConfig", "load_config", "config_from_dict", "resolved_toml", "check", "replace",
 ]

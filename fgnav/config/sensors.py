@@ -151,11 +151,32 @@ class ConstraintConfig:
 
 
 @dataclass(frozen=True)
+class OdometerConfig:
+    """Wheel-speed / odometer updates (section ``[aiding.odometer]``; ``Dataset.odometer``): the measured forward
+    speed of the odometer point (the NHC point ``aiding.constraints.nhc_point_b_m``), one update per constraint
+    epoch (:class:`fgnav.models.measurements.OdometerMeas`)."""
+
+    use: bool = False
+    #: standard deviation of one speed update [m/s] (noise, quantisation, wheel-radius error)
+    sigma_mps: float = 0.05
+    #: multiplies the logged speed (wheel-radius calibration) [-]
+    scale: float = 1.0
+    #: no update at an epoch whose nearest odometer samples on either side are further apart than this [s]
+    max_gap_s: float = 0.5
+
+    def __post_init__(self):
+        check(self.sigma_mps > 0, "aiding.odometer.sigma_mps", f"must be > 0, got {self.sigma_mps!r}")
+        check(0.5 <= self.scale <= 2.0, "aiding.odometer.scale", f"must be in [0.5, 2], got {self.scale!r}")
+        check(self.max_gap_s > 0, "aiding.odometer.max_gap_s", f"must be > 0, got {self.max_gap_s!r}")
+
+
+@dataclass(frozen=True)
 class AidingConfig:
     """Section ``[aiding]``."""
 
     gnss: GnssAidingConfig = field(default_factory=GnssAidingConfig)
     constraints: ConstraintConfig = field(default_factory=ConstraintConfig)
+    odometer: OdometerConfig = field(default_factory=OdometerConfig)
 
 
 @dataclass(frozen=True)

@@ -66,7 +66,7 @@ def load_dataset(cfg: DatasetConfig) -> Dataset:
     if cfg.t_start_s is not None or cfg.t_end_s is not None:
         lo = data.t_display0_s + (cfg.t_start_s if cfg.t_start_s is not None else -np.inf)
         hi = data.t_display0_s + (cfg.t_end_s if cfg.t_end_s is not None else np.inf)
-        for attr in ("imu", "gnss", "truth"):
+        for attr in ("imu", "gnss", "truth", "odometer"):
             df = getattr(data, attr)
             if df is not None:
                 t = df[S.T].to_numpy()

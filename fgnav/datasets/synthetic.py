@@ -23,6 +23,7 @@ from ..config import ConfigError, DatasetConfig
 from ..constants import DEG, SECONDS_PER_WEEK
 from ..sim import gnss as simgnss
 from ..sim import imu as simimu
+from ..sim import odometer as simodo
 from ..sim import trajectory as simtraj
 from ..types import Dataset
 from .options import dataset_options as _options
@@ -115,13 +116,16 @@ def load_sim(cfg: DatasetConfig) -> Dataset:
     real Nagoya urban errors, sigmas and gaps from the first fix on), ``gnss_rate_hz`` (1), ``lever_arm_b_m``
     (antenna, FRD, [0.5, 0, -1.2]), ``anchor_lla`` ([deg, deg, m], Calgary), ``t_start_s`` (GPS s),
     ``heading0_deg`` (30), ``truth_rate_hz`` (10), ``first_fix_after_s`` (1: first GNSS fix after the start),
-    ``nagoya_folder``.
+    ``nagoya_folder``; ``odometer_sigma_mps`` (none: no odometer; else a wheel-speed stream ``Dataset.odometer``
+    of the forward speed of ``odometer_point_b_m`` ([0, 0, 0], body FRD [m]) plus white noise of this sigma [m/s],
+    at ``odometer_rate_hz`` (10)).
     """
     opt = _options(cfg, {"seed": 1, "duration_s": 1800.0, "imu_grade": "perfect", "imu_rate_hz": None,
                          "gnss_model": "perfect", "gnss_errors": "model", "gnss_rate_hz": 1.0,
                          "lever_arm_b_m": [0.5, 0.0, -1.2], "anchor_lla": list(SIM_ANCHOR_LLA),
                          "t_start_s": SIM_T0_S, "heading0_deg": 30.0, "truth_rate_hz": 10.0,
-                         "first_fix_after_s": 1.0, "nagoya_folder": None})
+                         "first_fix_after_s": 1.0, "nagoya_folder": None, "odometer_sigma_mps": None,
+                         "odometer_rate_hz": 10.0, "odometer_point_b_m": [0.0, 0.0, 0.0]})
     seed = _int(opt, "seed")
     anchor = _vec3(opt["anchor_lla"], "anchor_lla")
     lever = _vec3(opt["lever_arm_b_m"], "lever_arm_b_m")
@@ -153,8 +157,16 @@ def load_sim(cfg: DatasetConfig) -> Dataset:
         "gnss_source": gnss_source, "gnss_model": gm.name if opt["gnss_errors"] == "model" else "nagoya",
         "seed": seed, **_imu_meta(model, info), **_rates(imu, gnss),
     }
+    odometer = None
+    if opt["odometer_sigma_mps"] is not None:
+        sig_odo = _float(opt, "odometer_sigma_mps")
+        if sig_odo < 0:
+            raise ConfigError(f"config key 'dataset.options.odometer_sigma_mps': must be >= 0, got {sig_odo!r}")
+        odometer = simodo.simulate_odometer(traj, _float(opt, "odometer_rate_hz", positive=True), sig_odo,
+                                            seed + 2000, _vec3(opt["odometer_point_b_m"], "odometer_point_b_m"))
+        meta["odometer_source"] = f"synthesized: forward speed of the odometer point + N(0, {sig_odo} m/s)"
     return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=lever,
-                   truth_lever_arm_b_m=np.zeros(3), R_v_b=np.eye(3), t_display0_s=t0, meta=meta)
+                   truth_lever_arm_b_m=np.zeros(3), R_v_b=np.eye(3), t_display0_s=t0, meta=meta, odometer=odometer)
 
 
 # --- nagoya ---------------------------------------------------------------------------------------------------

@@ -36,6 +36,7 @@ height and external heading. :mod:`fgnav.models.registry` lists every kind.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -221,6 +222,9 @@ class ZaruMeas:
     omega_ib_b_radps: np.ndarray
     sigma_radps: float
     kind: str = "zaru"
+    #: the gyro bias enters through the measured value (corrected by the estimate when the measurement was made),
+    #: not through ``nav.omega_eb_b``: a factor must add J_bg (b_g − b̂_g) itself
+    BIAS_IN_VALUE: ClassVar[bool] = True
 
     def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
         omega_ie_w = world.R_w_ecef @ OMEGA_IE_ECEF

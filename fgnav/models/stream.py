@@ -25,6 +25,9 @@ Measurements at an epoch
       applies NHC at every slot regardless of the policy.
     - External heading (:class:`HeadingMeas`) at GNSS fixes when ``heading`` is on and the GNSS frame has
       ``heading_deg`` and ``sigma_heading_deg`` columns (dual antenna, magnetometer heading ...).
+    - Odometer speed (:class:`OdometerMeas`) at the first epoch of each constraint slot when ``aiding.odometer.use``
+      and the dataset has an odometer: the speed linearly interpolated at the epoch time × ``scale``, sigma
+      ``sigma_mps``; none where the bracketing samples are more than ``max_gap_s`` apart or outside the record.
 
 IMU segments follow the convention that row k holds the mean rate over (t[k-1], t[k]]; an epoch time that falls
 inside a sample interval splits that interval into two sub-steps with the same mean rates (exact for increments).
@@ -41,7 +44,7 @@ from .. import schema as S
 from ..config import Config
 from ..constants import DEG
 from ..types import Dataset
-from .measurements import GnssPosMeas, GnssVelMeas, HeadingMeas, HeightMeas, NhcMeas, ZuptMeas
+from .measurements import GnssPosMeas, GnssVelMeas, HeadingMeas, HeightMeas, NhcMeas, OdometerMeas, ZuptMeas
 from .stillness import detect_stillness
 
 #: time stamps closer than this are the same instant [s]
@@ -226,6 +229,35 @@ def imu_segment(t: np.ndarray, gyro: np.ndarray, acc: np.ndarray, t_a: float, t_
     return ImuSegment(t_a, t_b, end, dt, gyro[rows], acc[rows], rows)
 
 
+def odometer_speed(dataset: Dataset, cfg: Config):
+    """``speed(t_s) -> float | None``: the dataset's odometer speed [m/s] linearly interpolated at ``t_s`` × ``aiding.
+    odometer.scale`` (None: no sample within ``max_gap_s`` on both sides); None when there is no odometer to use."""
+    oc = cfg.aiding.odometer
+    odo = dataset.odometer
+    if not oc.use:
+        return None
+    if odo is None or len(odo) == 0:
+        warnings.warn("aiding.odometer.use is on but the dataset has no odometer (Dataset.odometer): no odometer "
+                      "updates", stacklevel=3)
+        return None
+    odo = S.validate_odometer(odo, source=f"{dataset.name}: odometer")
+    t = odo[S.T].to_numpy(float)
+    v = odo["speed_mps"].to_numpy(float)
+
+    def speed(t_s: float) -> float | None:
+        j = int(np.searchsorted(t, t_s, side="right"))
+        if j == 0:
+            return None
+        if j == t.size:
+            return float(v[-1] * oc.scale) if abs(t_s - t[-1]) < T_EPS_S else None
+        if t[j] - t[j - 1] > oc.max_gap_s:
+            return None
+        u = (t_s - t[j - 1]) / (t[j] - t[j - 1])
+        return float(((1.0 - u) * v[j - 1] + u * v[j]) * oc.scale)
+
+    return speed
+
+
 def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, still: np.ndarray | None = None,
                 force_nhc: bool = False, info: dict | None = None):
     """Yield the :class:`Epoch` sequence from ``t_start_s`` (default: the first IMU time) to the end of the IMU data.
@@ -272,6 +304,7 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
     if cc.heading and not has_heading:
         warnings.warn("aiding.constraints.heading is on but the GNSS data have no heading_deg/sigma_heading_deg "
                       "columns: no heading updates", stacklevel=2)
+    odo_speed = odometer_speed(dataset, cfg)
     counts: dict[str, int] = {}
     last_slot = -1
     t_prev = t0
@@ -311,6 +344,9 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
                 meas.append(NhcMeas(te, cc.nhc_sigma_lateral_mps, cc.nhc_sigma_vertical_mps))
             if cc.height and allowed:
                 meas.append(HeightMeas(te))
+            speed = odo_speed(te) if odo_speed is not None else None
+            if speed is not None and np.isfinite(speed):
+                meas.append(OdometerMeas(te, speed, cfg.aiding.odometer.sigma_mps))
         if info is not None:
             for m in meas:
                 key = m.kind if m.kind != "zupt" else f"zupt_{m.source}"
@@ -323,4 +359,4 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
         info["nhc_forced_for_calibration"] = bool(force_nhc)
 
 
-__all__ = ["ImuSegment", "Epoch", "GnssTable", "gnss_table", "imu_arrays", "imu_segment", "iter_epochs", "T_EPS_S"]
+__all__ = ["ImuSegment", "Epoch", "GnssTable", "gnss_table", "imu_arrays", "imu_segment", "iter_epochs", "odometer_speed", "T_EPS_S"]

@@ -1,11 +1,16 @@
 """Noise models, square-root-information helpers and the custom factors of the graph (NHC, GNSS velocity with
-the lever arm as a variable; :mod:`fgnav.backends.graph`, *Factors*)."""
+the lever arm as a variable, and the generic factor of any registered measurement model; :mod:`fgnav.backends.graph`,
+*Factors*)."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
 
+from ...models.measurements import Calib, NavPoint
+from ...models.world import World
 from ...rotations import skew
 from .state import FREE_ROW_WEIGHT
 
@@ -102,6 +107,93 @@ def _nhc_custom_factor(kx: int, kv: int, R_v_b: np.ndarray, c_b: np.ndarray, ome
         return Sv @ (v_b + wc)
 
     return gtsam.CustomFactor(model, [kx, kv], error)
+
+
+@dataclass(frozen=True)
+class ModelKeys:
+    """The graph variables a :func:`model_factor` acts on (None: held at the build-time value).
+
+    x : Pose3 (R_t_b, p_t) of the IMU; v : velocity in ``t``; b : ``imuBias.ConstantBias`` (tangent [acc, gyro]);
+    lever : Point3 GNSS lever arm, body [m]; install : Pose3 T_b_v = (R_b_v, c_b) (mounting and NHC point).
+    """
+
+    x: int
+    v: int
+    b: int | None = None
+    lever: int | None = None
+    install: int | None = None
+
+
+@dataclass(frozen=True)
+class ModelPoint:
+    """What a :func:`model_factor` holds fixed: the graph's world frame ``t``, the measured rate minus the Earth rate
+    ``omega_ib_b − R̂ᵀ ω_ie`` (bias not removed) [rad/s] (3,), the gyro bias used when there is no bias key [rad/s]
+    (3,), and the calibration (lever arm, R_v_b, NHC point, correlated GNSS error) for the blocks without a key."""
+
+    world: World
+    omega_nb_b: np.ndarray
+    gyro_bias: np.ndarray
+    calib: Calib
+
+
+def model_jacobians(jac: dict, dim: int, R_t_b: np.ndarray, keys: ModelKeys, R_b_v: np.ndarray) -> list:
+    """The model's Jacobians ``∂h/∂δ`` (world-frame perturbations, :mod:`fgnav.models.measurements`) in the tangent
+    spaces of ``keys``, in the order x, v, [b], [lever], [install].
+
+    Pose3 right perturbation R Exp(δθ_b), p + R δp_b: δθ_w = R δθ_b, δp_w = R δp_b, so H_x = [J_att R, J_pos R]
+    (GTSAM order [rotation, translation]); H_v = J_vel; bias tangent [acc, gyro]: H_b = [0, J_bg]; lever Point3:
+    H_l = J_lever; T_b_v right perturbation R_b_v Exp(δr), c + R_b_v δt: R_v_b,true = Exp(−δr) R_v_b (δm_v = −δr)
+    and δc_b = R_b_v δt, so H_T = [−J_mount, J_nhc_point R_b_v].
+    """
+    z3 = np.zeros((dim, 3))
+
+    def J(name):
+        return np.asarray(jac.get(name, z3), float).reshape(dim, 3)
+
+    H = [np.hstack([J("att") @ R_t_b, J("pos") @ R_t_b]), J("vel")]
+    if keys.b is not None:
+        H.append(np.hstack([z3, J("bg")]))
+    if keys.lever is not None:
+        H.append(J("lever"))
+    if keys.install is not None:
+        H.append(np.hstack([-J("mount"), J("nhc_point") @ R_b_v]))
+    return [np.ascontiguousarray(h) for h in H]
+
+
+def model_factor(meas, keys: ModelKeys, fixed: ModelPoint, noise):
+    """The factor of any registered measurement model (a Python ``CustomFactor``; for kinds without a C++ factor).
+
+    error = h(x) − z = −``meas.linearize(nav, calib, t).residual`` at the state the keys hold (``nav.omega_eb_b``
+    = ``fixed.omega_nb_b`` − b_g), Jacobians :func:`model_jacobians`. ``noise`` whitens the model's covariance.
+    A model whose measured value was bias-corrected when it was made (``BIAS_IN_VALUE``, e.g. ZARU) gets the
+    first-order term J_bg (b_g − ``fixed.gyro_bias``) added (exact: such models are linear in the bias).
+    """
+    key_list = [k for k in (keys.x, keys.v, keys.b, keys.lever, keys.install) if k is not None]
+    base = fixed.calib
+    bias_in_value = bool(getattr(meas, "BIAS_IN_VALUE", False))
+
+    def error(this, values, H):
+        pose = values.atPose3(keys.x)
+        R = pose.rotation().matrix()
+        b_g = values.atConstantBias(keys.b).gyroscope() if keys.b is not None else fixed.gyro_bias
+        nav = NavPoint(np.asarray(pose.translation(), float), np.asarray(values.atVector(keys.v), float), R,
+                       fixed.omega_nb_b - b_g)
+        lever = values.atPoint3(keys.lever) if keys.lever is not None else base.lever_arm_b_m
+        R_v_b, c_b = base.R_v_b, base.nhc_point_b_m
+        if keys.install is not None:
+            T = values.atPose3(keys.install)
+            R_v_b, c_b = T.rotation().matrix().T, np.asarray(T.translation(), float)
+        calib = Calib(np.asarray(lever, float), R_v_b, c_b, base.gnss_err_w_m)
+        lin = meas.linearize(nav, calib, fixed.world)
+        if H is not None:
+            for i, h in enumerate(model_jacobians(lin.jac, lin.dim, R, keys, R_v_b.T)):
+                H[i] = h
+        err = -np.asarray(lin.residual, float)
+        if bias_in_value and "bg" in lin.jac:
+            err = err + lin.jac["bg"] @ (b_g - fixed.gyro_bias)
+        return err
+
+    return gtsam.CustomFactor(noise, key_list, error)
 
 
 def _isam2_of(solver):

@@ -1,5 +1,11 @@
 """Measurement factors of the causal pass: gating, innovations, GNSS / ZUPT / NHC / height / heading factors and the
-Gauss-Markov GNSS error variables (:mod:`fgnav.backends.graph`, *Factors*, *Innovations*)."""
+Gauss-Markov GNSS error variables (:mod:`fgnav.backends.graph`, *Factors*, *Innovations*).
+
+Every measurement's factor comes from its entry in :data:`fgnav.models.registry.REGISTRY`: the C++ gtsam factor of
+:data:`_FACTOR_BUILDERS` where the kind has one (fast, no Python callback), otherwise the generic
+:func:`fgnav.backends.graph.factors.model_factor` made from the model's ``linearize`` (e.g. ``odometer``). A kind
+that is not registered raises :class:`fgnav.models.registry.UnregisteredMeasurementError`.
+"""
 
 from __future__ import annotations
 
@@ -7,14 +13,15 @@ from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import G, V, X
+from gtsam.symbol_shorthand import B, G, V, X
 
 from ...models.gnss_error import gm_phi, gnss_gm_cov
 from ...models.measurements import Calib, HeightMeas, NavPoint
+from ...models.registry import check_registered
 from ...models.world import ECEF
 from ...rotations import R_to_euler, exp_so3, skew
-from .factors import (_isam2_of, _nhc_custom_factor, _partial_sqrt_info, _robust, gnss_velocity_lever_factor,
-                      nhc_installation_factor)
+from .factors import (ModelKeys, ModelPoint, _isam2_of, _nhc_custom_factor, _partial_sqrt_info, _robust,
+                      gnss_velocity_lever_factor, model_factor, nhc_installation_factor)
 from .frame import _ned_cov_t
 from .state import _State
 
@@ -94,6 +101,20 @@ class MeasurementFactors:
         first = len(self.res.innov)
         if P_e is None:
             return first
+        y, S_cov = self._innovation_cov(m, nav_e, calib, P_e)
+        try:
+            nis = float(y @ np.linalg.solve(S_cov, y))
+        except np.linalg.LinAlgError:
+            nis = float("inf")
+        sig = np.sqrt(np.diag(S_cov))
+        for i in range(y.size):
+            self.res.innov.append([t_s, m.kind, i, float(y[i]), float(sig[i]), float(y[i] / sig[i]), True, nis])
+        return first
+
+    @staticmethod
+    def _innovation_cov(m, nav_e: NavPoint, calib: Calib, P_e: dict) -> tuple[np.ndarray, np.ndarray]:
+        """The residual ``z − h`` (m,) of ``m`` at the predicted state (ECEF) and S = Σ J P Jᵀ + R (m, m)
+        (:meth:`_record_innovation`)."""
         lin = m.linearize(nav_e, calib, ECEF)
         S_cov = np.array(lin.cov, float)
         for block in ("pos", "vel", "att", "gnss_err"):
@@ -104,15 +125,7 @@ class MeasurementFactors:
             # cross-covariance of the predicted position and GNSS error (_gm_predict)
             Jc = lin.jac["pos"] @ P_e["pos_gnss_err"] @ lin.jac["gnss_err"].T
             S_cov = S_cov + Jc + Jc.T
-        y = lin.residual
-        try:
-            nis = float(y @ np.linalg.solve(S_cov, y))
-        except np.linalg.LinAlgError:
-            nis = float("inf")
-        sig = np.sqrt(np.diag(S_cov))
-        for i in range(y.size):
-            self.res.innov.append([t_s, m.kind, i, float(y[i]), float(sig[i]), float(y[i] / sig[i]), True, nis])
-        return first
+        return lin.residual, S_cov
 
     def _mark_rejected(self, first: int) -> None:
         for row in self.res.innov[first:]:
@@ -148,19 +161,17 @@ class MeasurementFactors:
         counts = self.res.counts
         zupt_here = False
         for m in meas:
+            check_registered(m)      # UnregisteredMeasurementError: never silently ignored
             kind = m.kind
             counts[kind] = counts.get(kind, 0) + 1
             # the predicted Gauss-Markov GNSS error (φ ĝ, its covariance P_g in t) before the innovation, so that
             # the recorded z − h and S are the ones the gate uses: h = p + R l + φ ĝ, S += R_e_t P_g R_e_tᵀ
             gm = (self._gm_predict(p.t_s, self._R_t_ned0(), p.k - 1 if p.k > 0 else None, p.dt_prev_s)
                   if kind == "gnss_pos" and self.cfg.aiding.gnss.correlated_error else None)
+            build = _FACTOR_BUILDERS.get(kind, MeasurementFactors._model_factor)
             first = None
-            if kind in ("gnss_pos", "gnss_vel", "zupt", "heading") or (kind == "nhc" and p.k > 0):
+            if kind not in ("nhc", "height") or (kind == "nhc" and p.k > 0):
                 first = self._innovation(c, m, gm)
-            build = _FACTOR_BUILDERS.get(kind)
-            if build is None:
-                counts[f"ignored_{kind}"] = counts.get(f"ignored_{kind}", 0) + 1
-                continue
             zupt_here |= bool(build(self, c, m, _Gated(first, gm), graph))
         if zupt_here:
             self._last_zupt_k = p.k
@@ -329,6 +340,29 @@ class MeasurementFactors:
             gg.robust_kernel_heading, gg.robust_k_constraints,
             gtsam.noiseModel.Gaussian.SqrtInformation(Rsi, False))))
 
+    def _model_factor(self, c: _Context, m, g: _Gated, graph) -> None:
+        """A registered kind without a C++ factor: :func:`model_factor` on (x_k, v_k[, b_k][, l][, T_b_v]), gated
+        (chi-square, no gate-run reset, as the constraints) on the innovation :meth:`_record_innovation` recorded;
+        Gaussian noise with the model's covariance."""
+        k, fr, res = c.p.k, self.frame, self.res
+        if c.P_e is not None and self._chi2:
+            y, S_cov = self._innovation_cov(m, c.nav_e, c.calib, c.P_e)
+            if float(y @ np.linalg.solve(S_cov, y)) > self._chi2[y.size]:
+                res.counts[f"{m.kind}_gated"] = res.counts.get(f"{m.kind}_gated", 0) + 1
+                self._mark_rejected(g.first)
+                return
+        pred = c.p.pred
+        R_v_b_hat, c_hat = self._install_hat or (self.nhc_calib.R_v_b, self.nhc_calib.c)
+        calib = Calib(np.asarray(c.lever, float), R_v_b_hat, c_hat)
+        nav = NavPoint(np.asarray(pred.pose.translation(), float), np.asarray(pred.vel, float), c.R_hat, c.omega_eb_b)
+        lin = m.linearize(nav, calib, fr.world)
+        bias_g = np.asarray(pred.bias.gyroscope(), float)
+        keys = ModelKeys(X(k), V(k), B(k) if "bg" in lin.jac and not self.sf_on else None,
+                         res.lever_key if "lever" in lin.jac else None,
+                         res.install_key if ("mount" in lin.jac or "nhc_point" in lin.jac) else None)
+        fixed = ModelPoint(fr.world, c.omega_eb_b + bias_g, bias_g, calib)
+        graph.add(model_factor(m, keys, fixed, gtsam.noiseModel.Gaussian.Covariance(np.asarray(lin.cov, float))))
+
     def _R_t_ned0(self) -> np.ndarray:
         """NED axes at the anchor in t (the Gauss-Markov Σ is defined there; over a city they turn by < 1e-3)."""
         return self.frame.R_t_ned(self.frame.lat0_rad, self.frame.lon0_rad)
@@ -400,7 +434,8 @@ class MeasurementFactors:
         self._gm_last = (k, float(t_s), R_hat.copy(), np.asarray(g_pred, float).copy())
 
 
-#: the factor builder of each measurement kind (an unknown kind is counted as ``ignored_<kind>``)
+#: the C++ factor builder of the registered kinds that have one (the other registered kinds get
+#: :meth:`MeasurementFactors._model_factor`; an unregistered kind raises before it gets here)
 _FACTOR_BUILDERS = {
     "gnss_pos": MeasurementFactors._gnss_pos_factor,
     "gnss_vel": MeasurementFactors._gnss_vel_factor,
