@@ -30,6 +30,12 @@ Factors
       ``aiding.constraints.zaru_sigma_radps`` · Δt).
     - NHC (see below), height (a translation prior whose information acts along the local up axis only), external
       heading (a rotation prior whose information acts about the local down axis only).
+    - Every other registered kind (:data:`fgnav.models.registry.REGISTRY`, e.g. ``odometer``): the generic
+      :func:`fgnav.backends.graph.factors.model_factor`, a Python ``CustomFactor`` on (x_k, v_k, b_k and the
+      calibration variables its model depends on) whose error and Jacobians are the model's ``linearize``
+      (error = −residual, world-frame perturbations mapped to the tangent spaces). It costs a Python call per
+      relinearisation (the whole-graph smoothing pass calls it for every factor). An unregistered kind raises
+      :class:`fgnav.models.registry.UnregisteredMeasurementError`.
     - Priors on x_0, v_0, b_0 from :func:`fgnav.ins.alignment.align` (the same initial state as the EKF).
     - Robust kernels (Huber, Cauchy) per measurement type (``graph.robust_kernel_*``), and the shared chi-square
       gate (``aiding.gnss.gate_probability``) on GNSS position and velocity against the predicted state (covariance:
