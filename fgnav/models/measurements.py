@@ -285,7 +285,8 @@ class OdometerMeas:
 
     def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
         R_b_w = nav.R_w_b.T
-        u_b = R_b_w @ nav.vel_w + np.cross(nav.omega_eb_b, calib.nhc_point_b_m)
+        # ω × c as [ω×] c: np.cross costs ~25 µs per call, and the graph's generic factor calls this per relinearisation
+        u_b = R_b_w @ nav.vel_w + _skew(nav.omega_eb_b) @ np.asarray(calib.nhc_point_b_m, float)
         u_v = calib.R_v_b @ u_b
         S = calib.R_v_b[0:1]
         jac = {"vel": S @ R_b_w,
