@@ -359,6 +359,26 @@ def test_nhc_between_factor_error_is_the_model_for_a_constant_twist(state):
     assert np.abs(e_f[:4]).max() < FREE_ROW_TOL
 
 
+def test_nhc_factor_with_the_installation_variable_is_the_model_for_a_constant_twist(state):
+    """With the mounting / NHC point as a variable T_b_v (M0) the NHC between-factor's error is the model's at the
+    installation T holds."""
+    st, w = state
+    host = _Host(_config(), install_key=M(0))
+    m = NhcMeas(1.0, 0.1, 0.15)
+    dt = 0.1
+    graph = _build(host, m, st, w)
+    nav = _nav(host, st, w)
+    xi_b = np.concatenate([nav.omega_eb_b, nav.R_w_b.T @ nav.vel_w])
+    R_v_b = R_V_B @ euler_to_R(0.5 * DEG, 1.0 * DEG, -1.5 * DEG)
+    c_b = NHC_POINT_B + np.array([0.2, -0.05, 0.1])
+    values = _values(st, {X(K - 1): st.pose.compose(gtsam.Pose3.Expmap(-xi_b * dt)),
+                          M(0): gtsam.Pose3(gtsam.Rot3(R_v_b.T), c_b)})
+    e_f, H_f = _factor_whitened(_single(graph), values)
+    assert set(H_f) == {X(K - 1), X(K), M(0)}
+    lin = m.linearize(nav, Calib(LEVER_B, R_v_b, c_b), host.frame.world)
+    np.testing.assert_allclose(e_f, -_whiten(lin.cov) @ lin.residual, atol=TOL, rtol=0)
+
+
 def test_height_factor_equals_the_model(state):
     st, w = state
     host = _Host(_config())
