@@ -17,8 +17,8 @@ biases against the simulated ones, noise densities, clock offset, magnetometer v
 With ``--seeds 1,2,3`` every set is rebuilt with each dataset seed (``dataset.options.seed``: other IMU-error and
 fix-error draws, same configuration): the over-fitting guard of issue 6, one row per set × seed × backend.
 
-Run: ``python bench/bench_phone.py [set ...] [--backends ekf,ekf-rts,isam2,batch] [--seeds 1,2,3]`` (needs
-``../shared``).
+Run: ``python bench/bench_phone.py [set ...] [--backends ekf,ekf-rts,isam2,batch] [--seeds 1,2,3]`` (the Nagoya
+set reads ``data/nagoya_urban``).
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ import common  # noqa: F401  (puts the repository on sys.path)
 from common import md_table
 
 from fgnav import schema as S
+from fgnav.backends import NAVIGATION_BACKENDS, SMOOTHER_BACKENDS
 from fgnav.config import ConfigError
 from fgnav.constants import DEG
 from fgnav.evaluation.errors import interpolate_truth
@@ -44,8 +45,8 @@ from fgnav.evaluation import evaluate
 from fgnav.pipeline import get_config, run
 
 SETS = ("hguide-motox", "nagoya-motox")
-BACKENDS = ("ekf", "ekf-rts", "isam2", "batch")
-SMOOTHERS = {"ekf-rts", "batch", "isam2 (smoothed)"}
+BACKENDS = NAVIGATION_BACKENDS
+SMOOTHERS = {*SMOOTHER_BACKENDS, "isam2 (smoothed)"}
 #: issue 6 targets [deg, m]; None = no target
 TARGETS = {
     "hguide-motox": {"heading_smoother": 3.0, "heading_filter": 5.0, "roll": 1.0, "pitch": 1.0, "horizontal": 2.0},

@@ -1,4 +1,4 @@
-"""Command-line interface: ``fgnav run | compare | replay | datasets | evaluate``.
+"""Command-line interface: ``fgnav run | compare | replay | datasets | evaluate | sweep | tune``.
 
 Bad input and bad configuration end with one line ``fgnav: error: ...`` naming the file, key, column or row,
 and exit status 2 — never a traceback (``--debug`` shows it).
@@ -12,8 +12,11 @@ import sys
 import warnings
 from pathlib import Path
 
-from .config import BACKENDS, ConfigError
+from .backends import BACKEND_NAMES, CATALOGUE, ONLINE_BACKENDS
+from .config import ConfigError
+from .runctl import install_stop_handlers
 from .schema import InputError
+from .util import dumps_json
 
 EXIT_BAD_INPUT = 2
 #: a run stopped by SIGINT/SIGTERM (128 + SIGINT, the shell's convention); its partial results are written
@@ -21,8 +24,8 @@ EXIT_INTERRUPTED = 130
 
 
 def _cmd_run(args) -> int:
-    from .evaluation import comparison_table_markdown
-    from .pipeline import default_out_dir, get_config, run
+    from .evaluation import comparison_table_markdown  # noqa: PLC0415 (pandas-heavy paths load per command)
+    from .pipeline import default_out_dir, get_config, run  # noqa: PLC0415 (as above)
 
     cfg = get_config(args.config, args.backend)
     out = Path(args.out) if args.out else default_out_dir(cfg)
@@ -44,15 +47,15 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_compare(args) -> int:
-    from .compare import compare, row_label, timing_table_markdown
-    from .evaluation import comparison_table_markdown
-    from .pipeline import get_config
+    from .compare import compare, row_label, timing_table_markdown  # noqa: PLC0415 (pandas-heavy, per command)
+    from .evaluation import comparison_table_markdown  # noqa: PLC0415 (as above)
+    from .pipeline import get_config  # noqa: PLC0415 (as above)
 
     cfg = get_config(args.config)
     backends = [b.strip() for b in args.backends.split(",") if b.strip()]
-    bad = [b for b in backends if b not in BACKENDS]
+    bad = [b for b in backends if b not in BACKEND_NAMES]
     if bad or not backends:
-        raise ConfigError(f"--backends: unknown backend(s) {bad}; choose from {list(BACKENDS)}")
+        raise ConfigError(f"--backends: unknown backend(s) {bad}; choose from {list(BACKEND_NAMES)}")
     out = Path(args.out) if args.out else Path("runs") / f"{cfg.dataset.name}-compare"
     res = compare(cfg, backends, out, progress=not args.quiet, overwrite=args.overwrite)
     rows = {row_label(k): m for k, m in res.metrics.items()}
@@ -72,8 +75,8 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_datasets(args) -> int:
-    from .datasets import load_dataset
-    from .pipeline import REPO_CONFIGS, get_config
+    from .datasets import ADD_A_DRIVE, load_dataset  # noqa: PLC0415 (pandas-heavy, per command)
+    from .pipeline import REPO_CONFIGS, get_config  # noqa: PLC0415 (as above)
 
     folders = [Path.cwd() / "configs", REPO_CONFIGS]
     seen = {}
@@ -104,11 +107,18 @@ def _cmd_datasets(args) -> int:
     width = max(len(r[0]) for r in rows) if rows else 0
     for name, text in rows:
         print(f"{name:<{width}}  {text}")
+    print(f"\n{ADD_A_DRIVE}")
     return 0
 
 
+def _cmd_inspect(args) -> int:
+    from .inspect_report import run_inspect
+
+    return run_inspect(args.paths, args.week, args.write_config, args.name)
+
+
 def _cmd_evaluate(args) -> int:
-    from .evaluation import evaluate_files, section_table_markdown
+    from .evaluation import evaluate_files, section_table_markdown  # noqa: PLC0415 (pandas-heavy, per command)
 
     metrics = evaluate_files(args.solution, args.reference, out_dir=args.out)
     print(section_table_markdown(metrics))
@@ -116,10 +126,8 @@ def _cmd_evaluate(args) -> int:
 
 
 def _cmd_replay(args) -> int:
-    from .pipeline import get_config
-    from .replay import LatencyModel, replay
-    from .runctl import install_stop_handlers
-    from .util import dumps_json
+    from .pipeline import get_config  # noqa: PLC0415 (pandas-heavy, per command)
+    from .replay import LatencyModel, replay  # noqa: PLC0415 (as above)
 
     cfg = get_config(args.config)
     latency = LatencyModel(gnss_delay_s=args.gnss_delay_s, gnss_jitter_s=args.gnss_jitter_s,
@@ -151,6 +159,18 @@ def _cmd_replay(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    from .campaigns.cli import sweep_command  # deferred: dask is imported only by the campaign commands
+
+    return sweep_command(args)
+
+
+def _cmd_tune(args) -> int:
+    from .campaigns.cli import tune_command  # deferred: dask and optuna only for the campaign commands
+
+    return tune_command(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fgnav", description="GNSS/INS navigation: EKF and factor-graph backends.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -159,7 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run one backend on a dataset and evaluate it")
     r.add_argument("config", nargs="?", default=None,
                    help="TOML config path or dataset name (default: hguide-hill, the HGuide n380 hill drive)")
-    r.add_argument("--backend", choices=BACKENDS, default=None, help="override the config's backend")
+    r.add_argument("--backend", choices=BACKEND_NAMES, default=None,
+                   help="override the config's backend: " + "; ".join(f"{e.name}: {e.description}" for e in CATALOGUE))
     r.add_argument("--out", default=None, help="output folder (default runs/<dataset>-<backend>-<time>)")
     r.add_argument("--overwrite", action="store_true", help="allow writing into a folder with earlier results")
     r.add_argument("--no-figures", action="store_true", help="skip the figures")
@@ -168,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("compare", help="run several backends on the same data and write one report")
     c.add_argument("config", nargs="?", default=None, help="TOML config path or dataset name")
-    c.add_argument("--backends", default="gnss,ekf,ekf-rts,isam2,batch", help="comma-separated backend names")
+    c.add_argument("--backends", default=",".join(BACKEND_NAMES), help="comma-separated backend names")
     c.add_argument("--out", default=None, help="output folder (default runs/<dataset>-compare)")
     c.add_argument("--overwrite", action="store_true")
     c.add_argument("--quiet", action="store_true")
@@ -176,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("replay", help="replay a drive as a live stream through an online backend (JSON lines)")
     rp.add_argument("config", nargs="?", default=None, help="TOML config path or dataset name")
-    rp.add_argument("--backend", choices=("isam2", "ekf"), default="isam2")
+    rp.add_argument("--backend", choices=ONLINE_BACKENDS, default="isam2")
     pace = rp.add_mutually_exclusive_group()
     pace.add_argument("--speed", type=float, default=1.0, help="× real time (default 1: live)")
     pace.add_argument("--as-fast-as-possible", action="store_true",
@@ -191,6 +212,13 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=_cmd_replay)
 
+    ins = sub.add_parser("inspect", help="report on a drive's files and write a starter config (kind = \"files\")")
+    ins.add_argument("paths", nargs="+", metavar="PATH[=FORMAT]", help="IMU, GNSS (and truth) files")
+    ins.add_argument("--week", type=int, default=None, help="GPS week of KF-GINS seconds of week")
+    ins.add_argument("--write-config", default=None, metavar="FILE", help="write a starter config")
+    ins.add_argument("--name", default=None, help="dataset name in the config (default: the file's stem)")
+    ins.set_defaults(func=_cmd_inspect)
+
     d = sub.add_parser("datasets", help="list the datasets the configs know")
     d.add_argument("--brief", action="store_true", help="names only; do not load the data")
     d.set_defaults(func=_cmd_datasets)
@@ -200,6 +228,30 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("reference")
     e.add_argument("--out", default=None, help="folder for metrics.json and table.md")
     e.set_defaults(func=_cmd_evaluate)
+
+    sw = sub.add_parser("sweep", help="run a campaign (spec TOML, or --monte-carlo N CONFIG) on a dask cluster")
+    sw.add_argument("spec", nargs="?", default=None, help="campaign spec TOML (or the CONFIG with --monte-carlo)")
+    sw.add_argument("--example", action="store_true", help="print a small spec that runs as it is, and exit")
+    sw.add_argument("--monte-carlo", type=int, default=None, metavar="N",
+                    help="N seeds of a simulated set: NEES/NIS consistency with chi-square bounds")
+    sw.add_argument("--backends", default="ekf,isam2", help="backends of --monte-carlo (comma-separated)")
+    tu = sub.add_parser("tune", help="tune noise parameters with Optuna, trials as dask tasks")
+    tu.add_argument("config", help="TOML config path or dataset name")
+    tu.add_argument("--params", required=True,
+                    help="comma-separated dotted keys, each optionally KEY=LOW:HIGH (default: value/10 .. value*10)")
+    tu.add_argument("--trials", type=int, default=40)
+    tu.add_argument("--objective", default=None,
+                    help="nll (innovation likelihood, no truth; default), nis, or a converged-section error "
+                         "column with truth (horiz_rms_m, up_rms_m, heading_rms_deg ...)")
+    tu.add_argument("--backend", choices=BACKENDS, default=None, help="override the config's backend")
+    tu.add_argument("--seed", type=int, default=0, help="seed of the sampler")
+    for q in (sw, tu):
+        q.add_argument("--scheduler", default=None, help="dask scheduler address (default: an embedded LocalCluster)")
+        q.add_argument("--workers", type=int, default=None, help="workers of the embedded cluster (default: CPUs)")
+        q.add_argument("--out", default=None, help="campaign folder (default runs/<name>-campaign)")
+        q.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=_cmd_sweep)
+    tu.set_defaults(func=_cmd_tune)
     return p
 
 

@@ -11,16 +11,24 @@ from fgnav import frames
 from fgnav import schema as S
 from fgnav.config import ConfigError, DatasetConfig, load_config
 from fgnav.constants import DEG
-from fgnav.datasets import load_dataset, shared_dir
+from fgnav.datasets import load_dataset, data_dir
 from fgnav.io import kfgins
 from fgnav.pipeline import REPO_CONFIGS
-from fgnav.sim import generate
 from fgnav.sim import gnss as simgnss
 from fgnav.sim import imu as simimu
 
-NAGOYA = shared_dir() / "data" / "nagoya_urban"
-RTKLIB = shared_dir() / "data" / "rtklib_car"
+NAGOYA = data_dir() / "nagoya_urban"
+RTKLIB = data_dir() / "rtklib_car"
 HAVE_ONAVDATA = importlib.util.find_spec("onavdata") is not None
+
+
+def _bench_generate():
+    """``generate`` of ``bench/generate_sets.py`` (a bench tool, not part of the package)."""
+    path = REPO_CONFIGS.parent / "bench" / "generate_sets.py"
+    spec = importlib.util.spec_from_file_location("bench_generate_sets", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.generate
 META_KEYS = ("source", "truth_source", "imu_grade", "seed")
 ATOL_EXACT_M = 1e-6  # perfect GNSS: fix = antenna truth to 1 µm
 
@@ -93,7 +101,7 @@ def test_generate_writes_kfgins_files_that_read_back(tmp_path):
     cfg_path = tmp_path / "tiny-sim.toml"
     cfg_path.write_text('[dataset]\nname = "tiny-sim"\nkind = "sim"\n'
                         'options = { duration_s = 200.0, imu_grade = "motox", gnss_model = "spp", seed = 5 }\n')
-    paths = generate(str(cfg_path), seed=6, out_dir=tmp_path / "out")
+    paths = _bench_generate()(str(cfg_path), seed=6, out_dir=tmp_path / "out")
     d = _load(DatasetConfig(name="tiny-sim", kind="sim", options={"duration_s": 200.0, "imu_grade": "motox",
                                                                    "gnss_model": "spp", "seed": 6}))
     import json
@@ -125,7 +133,6 @@ def test_hguide_hill_outage_windows():
     assert len(d.gnss_available()) < len(d.gnss) - 170
 
 
-@pytest.mark.skipif(not RTKLIB.is_dir(), reason="needs ../shared/data/rtklib_car")
 def test_rtklib_car_spp_set():
     d = _load("rtklib-car")
     assert d.gnss_rate_hz == pytest.approx(1.0)
@@ -141,7 +148,6 @@ def test_rtklib_car_spp_set():
     assert d.meta["seed"] == 1 and "truth_source" in d.meta
 
 
-@pytest.mark.skipif(not NAGOYA.is_dir(), reason="needs ../shared/data/nagoya_urban")
 def test_nagoya_sets_carry_the_real_fixes_and_a_synthetic_imu():
     from fgnav.io.nagoya import read_nagoya_fixes, read_nagoya_reference
 
@@ -185,7 +191,6 @@ def test_imu_rate_override_and_grade_option():
     assert simimu.grade("hg4930").rate_hz == 100.0
 
 
-@pytest.mark.skipif(not NAGOYA.is_dir(), reason="needs ../shared/data/nagoya_urban")
 def test_sim_with_transplanted_urban_errors():
     d = _load(DatasetConfig(name="urban-sim", kind="sim", options={
         "duration_s": 1200.0, "imu_grade": "perfect", "imu_rate_hz": 10.0, "gnss_errors": "nagoya"}))

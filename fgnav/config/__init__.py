@@ -11,8 +11,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
+from ..backends import BACKEND_NAMES
 from .base import ConfigError, check, dump_toml, from_dict, to_dict
-from .dataset import DatasetConfig, OutageProtocol
+from .dataset import DatasetConfig, OutageProtocol, resolve_stream_paths
 from .ekf import EkfConfig
 from .evaluation import EvaluationConfig, SectionConfig
 from .graph import GraphConfig
@@ -20,14 +21,15 @@ from .preprocess import PreprocessConfig
 from .sensors import (AidingConfig, AlignmentConfig, ConstraintConfig, GnssAidingConfig, ImuNoiseConfig,
                       OdometerConfig)
 
-BACKENDS = ("gnss", "ekf", "ekf-rts", "isam2", "batch")
+#: the backend names (of the catalogue, :data:`fgnav.backends.CATALOGUE`)
+BACKENDS = BACKEND_NAMES
 
 
 @dataclass(frozen=True)
 class Config:
     """A complete run configuration."""
 
-    backend: Literal["gnss", "ekf", "ekf-rts", "isam2", "batch"] = "ekf"
+    backend: Literal[BACKEND_NAMES] = "ekf"
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     imu: ImuNoiseConfig = field(default_factory=ImuNoiseConfig)
     aiding: AidingConfig = field(default_factory=AidingConfig)
@@ -53,7 +55,7 @@ def _deep_merge(base: dict, over: dict) -> dict:
     return out
 
 
-def _read_toml(path: Path, chain: tuple = ()) -> dict:
+def read_toml(path: Path, chain: tuple = ()) -> dict:
     """Parse ``path``; a top-level ``extends = "other.toml"`` (relative to this file) is loaded first and
     overridden key by key, so that a variant config states only what differs."""
     if not path.is_file():
@@ -66,18 +68,19 @@ def _read_toml(path: Path, chain: tuple = ()) -> dict:
         raise ConfigError(f"{path}: not valid TOML: {e}") from None
     except UnicodeDecodeError as e:
         raise ConfigError(f"{path}: not a UTF-8 text file (TOML expected): {e.reason} at byte {e.start}") from None
+    resolve_stream_paths(data, path.parent)
     base = data.pop("extends", None)
     if base is None:
         return data
     if not isinstance(base, str):
         raise ConfigError(f"{path}: config key 'extends' must be a file name")
-    return _deep_merge(_read_toml(path.parent / base, chain + (path.resolve(),)), data)
+    return _deep_merge(read_toml(path.parent / base, chain + (path.resolve(),)), data)
 
 
 def load_config(path: str | Path) -> Config:
     """Read and validate a TOML config file (with ``extends`` resolved)."""
     path = Path(path)
-    return config_from_dict(_read_toml(path), str(path))
+    return config_from_dict(read_toml(path), str(path))
 
 
 def resolved_toml(cfg: Config) -> str:
