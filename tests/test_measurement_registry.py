@@ -203,6 +203,19 @@ def test_an_unregistered_kind_raises_in_the_graph(state):
         model_of("wheel_ticks")
 
 
+def test_an_unregistered_kind_raises_in_the_ekf():
+    from fgnav.backends.ekf.filter import _Filter  # noqa: PLC0415 (the EKF's update step, as test_ekf_constraints)
+    from test_graph_sim import simulate_drive, truth_initial_state  # noqa: PLC0415
+
+    class Wheel:
+        kind, t_s = "wheel_ticks", 1020.0
+
+    data = simulate_drive(duration_s=40.0, seed=1, t_static_s=30.0)
+    f = _Filter(data, Config(), truth_initial_state(data, 1000.0), rts=False)
+    with pytest.raises(UnregisteredMeasurementError, match="wheel_ticks"):
+        f.update(1020.0, [Wheel()])
+
+
 # --- C++ factors -----------------------------------------------------------------------------------------------
 
 def _gnss_pos(host, st):

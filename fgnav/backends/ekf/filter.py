@@ -70,6 +70,7 @@ from ...ins.noise import to_si
 from ...models.gnss_error import gm_phi, gnss_gm_cov
 from ...models.installation import initial_calib
 from ...models.measurements import Calib, HeightMeas, NavPoint, NhcMeas, ZaruMeas, ZuptMeas
+from ...models.registry import check_registered
 from ...models.stream import T_EPS_S, imu_arrays
 from ...models.world import ECEF
 from ...rotations import R_to_quat, exp_so3, quat_from_rotvec, quat_mul, quat_to_R
@@ -356,6 +357,7 @@ class _Filter:
                     self.count("height_no_reference")
                     continue
                 m = m.with_value(*self.last_h)
+            check_registered(m)      # UnregisteredMeasurementError: never silently ignored
             lin = m.linearize(nav, self.nom.calib, ECEF)
             H = _H_of(lin, self.layout)
             S_ = H @ self.P @ H.T + lin.cov
