@@ -34,7 +34,7 @@ def cut_to_window(data: Dataset, cfg: DatasetConfig) -> None:
     lo = data.t_display0_s + (cfg.t_start_s if cfg.t_start_s is not None else -np.inf)
     hi = data.t_display0_s + (cfg.t_end_s if cfg.t_end_s is not None else np.inf)
     span = _span(data)
-    for attr in ("imu", "gnss", "truth"):
+    for attr in ("imu", "gnss", "truth", "odometer"):
         df = getattr(data, attr)
         if df is not None:
             t = df[S.T].to_numpy()
