@@ -19,7 +19,7 @@ from .evaluation import EvaluationConfig, SectionConfig
 from .graph import GraphConfig
 from .preprocess import PreprocessConfig
 from .sensors import (MOVED_KEYS, AidingConfig, AidingPolicyConfig, AlignmentConfig, ConstraintConfig,
-                      GnssAidingConfig, ImuNoiseConfig)
+                      GnssAidingConfig, ImuNoiseConfig, OdometerConfig)
 
 #: the backend names (of the catalogue, :data:`fgnav.backends.CATALOGUE`)
 BACKENDS = BACKEND_NAMES
@@ -108,6 +108,6 @@ def resolved_toml(cfg: Config) -> str:
 
 __all__ = [
     "BACKENDS", "Config", "ConfigError", "DatasetConfig", "OutageProtocol", "ImuNoiseConfig", "AidingConfig",
-    "GnssAidingConfig", "ConstraintConfig", "AlignmentConfig", "EkfConfig", "GraphConfig", "EvaluationConfig",
+    "GnssAidingConfig", "ConstraintConfig", "OdometerConfig", "AlignmentConfig", "EkfConfig", "GraphConfig", "EvaluationConfig",
     "SectionConfig", "load_config", "config_from_dict", "resolved_toml", "check", "replace",
 ]

@@ -36,6 +36,7 @@ height and external heading. :mod:`fgnav.models.registry` lists every kind.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -221,6 +222,9 @@ class ZaruMeas:
     omega_ib_b_radps: np.ndarray
     sigma_radps: float
     kind: str = "zaru"
+    #: the gyro bias enters through the measured value (corrected by the estimate when the measurement was made),
+    #: not through ``nav.omega_eb_b``: a factor must add J_bg (b_g − b̂_g) itself
+    BIAS_IN_VALUE: ClassVar[bool] = True
 
     def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
         omega_ie_w = world.R_w_ecef @ OMEGA_IE_ECEF
@@ -281,7 +285,8 @@ class OdometerMeas:
 
     def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
         R_b_w = nav.R_w_b.T
-        u_b = R_b_w @ nav.vel_w + np.cross(nav.omega_eb_b, calib.nhc_point_b_m)
+        # ω × c as [ω×] c: np.cross costs ~25 µs per call, and the graph's generic factor calls this per relinearisation
+        u_b = R_b_w @ nav.vel_w + _skew(nav.omega_eb_b) @ np.asarray(calib.nhc_point_b_m, float)
         u_v = calib.R_v_b @ u_b
         S = calib.R_v_b[0:1]
         jac = {"vel": S @ R_b_w,

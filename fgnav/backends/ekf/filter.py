@@ -7,12 +7,12 @@ Per epoch of :func:`fgnav.models.stream.iter_epochs` (driven by :class:`fgnav.ba
    covariance with Φ and Q_k of :mod:`fgnav.ins.error_model` (one numba loop per segment,
    :func:`fgnav.backends.ekf.kernel._propagate`);
 2. update: each measurement of the epoch is linearised with the shared models (:mod:`fgnav.models.measurements`,
-   world = ECEF), gated on its own normalised innovation squared against the chi-square quantile of
-   ``aiding.gnss.gate_probability`` (rejections are counted per kind in ``info["rejected_counts"]``; after
-   ``ekf.gate_reset_after`` consecutive rejections of a GNSS kind the measured states' covariance is inflated by
-   the squared innovation and the fix is used), and the accepted rows are applied in one Joseph-form update
-   (P = (I−KH) P (I−KH)ᵀ + K R Kᵀ, symmetrised). Robust GNSS handling inside the gate: with
-   ``aiding.gnss.robust_kernel`` = ``huber`` or ``cauchy`` (width ``aiding.gnss.robust_k``) a GNSS position or
+   world = ECEF), gated by the one aiding policy (:class:`fgnav.aiding.AidingPolicy`, ``[aiding.policy]``) on its
+   own normalised innovation squared against the chi-square quantile of ``gate_probability`` (counted per kind in
+   ``info["aiding_counts"]``; after ``readmit_after`` consecutive rejections of a GNSS kind the measured states'
+   covariance is inflated by the squared innovation and the fix is used), and the accepted rows are applied in one
+   Joseph-form update (P = (I−KH) P (I−KH)ᵀ + K R Kᵀ, symmetrised). Robust handling inside the gate: with
+   ``aiding.policy.robust_kernel`` = ``huber`` or ``cauchy`` (width ``aiding.policy.robust_k``) a GNSS position or
    velocity update that passed the gate has its noise inflated, R̃ = R / w(‖ν‖_S) with ‖ν‖_S = √(νᵀ S⁻¹ ν) and w
    the kernel's weight (:func:`fgnav.aiding.policy.robust_weight`) — one iteratively-reweighted-least-squares step of
    the M-estimator (Huber 1981 ch. 7; the innovation-weighted robust Kalman update of Karlgaard & Schaub 2007,
@@ -68,6 +68,7 @@ from ...ins.noise import to_si
 from ...models.gnss_error import gm_phi, gnss_gm_cov
 from ...models.installation import initial_calib
 from ...models.measurements import Calib, HeightMeas, NavPoint, NhcMeas, ZaruMeas, ZuptMeas
+from ...models.registry import check_registered
 from ...models.stream import T_EPS_S, imu_arrays
 from ...models.world import ECEF
 from ...rotations import R_to_quat, exp_so3, quat_from_rotvec, quat_mul, quat_to_R
@@ -345,6 +346,7 @@ class _Filter:
                     self.count("height_no_reference")
                     continue
                 m = m.with_value(*self.last_h)
+            check_registered(m)      # UnregisteredMeasurementError: never silently ignored
             lin = m.linearize(nav, self.nom.calib, ECEF)
             H = _H_of(lin, self.layout)
             S_ = H @ self.P @ H.T + lin.cov
