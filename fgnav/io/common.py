@@ -126,7 +126,9 @@ def _cut_last_line(path: str | Path, whitespace: bool) -> int | None:
     is empty or has fewer decimals than that field on any of the five lines before (a cut inside an earlier field
     leaves fewer fields; only a cut inside the last field can still read as a valid number). A complete last line
     without a line end (the onavdata files end so) is kept, except in shortest-repr formats where a short last value
-    is indistinguishable from a cut one: it is dropped too (with the warning) rather than risk a cut number.
+    is indistinguishable from a cut one: it is dropped too (with the warning) rather than risk a cut number. A file
+    whose only line has no line end has nothing to compare with: it is treated as cut (a drive log of one line is
+    not a drive; the reader then reports the file as holding no data rows).
     """
     path = Path(path)
     if path.suffix == ".zip":
@@ -138,15 +140,18 @@ def _cut_last_line(path: str | Path, whitespace: bool) -> int | None:
     else:
         with open(path, "rb") as fh:
             data = fh.read()
-    tail = data[data.rfind(b"\n") + 1:]
+    nl = data.rfind(b"\n")
+    tail = data[nl + 1:]
     if not tail.strip():
         return None
-    before = data[:data.rfind(b"\n")].decode("utf-8", "replace").splitlines()[-5:]
+    before = data[:nl].decode("utf-8", "replace").splitlines()[-5:] if nl >= 0 else []
     split = (lambda s: s.split()) if whitespace else (lambda s: [f.strip() for f in s.split(",")])
     last = split(tail.decode("utf-8", "replace"))
     prev = [split(s) for s in before if s.strip()]
-    if not prev or not last:
+    if not last:
         return None
+    if not prev:
+        return data.count(b"\n")
     if len(last) < len(prev[-1]) or (not last[-1] and all(p[-1] for p in prev)):
         return data.count(b"\n")
     if all(len(p) == len(last) for p in prev) and _decimals(last[-1]) < max(_decimals(p[-1]) for p in prev):
