@@ -14,9 +14,8 @@ from pathlib import Path
 
 from .backends import BACKEND_NAMES, CATALOGUE, ONLINE_BACKENDS
 from .config import ConfigError
-from .runctl import install_stop_handlers
-from .schema import InputError
-from .util import dumps_json
+
+# start-up: this module imports no numpy/pandas (``fgnav --help`` stays fast); each command imports what it uses
 
 EXIT_BAD_INPUT = 2
 #: a run stopped by SIGINT/SIGTERM (128 + SIGINT, the shell's convention); its partial results are written
@@ -128,6 +127,8 @@ def _cmd_evaluate(args) -> int:
 def _cmd_replay(args) -> int:
     from .pipeline import get_config  # noqa: PLC0415 (pandas-heavy, per command)
     from .replay import LatencyModel, replay  # noqa: PLC0415 (as above)
+    from .runctl import install_stop_handlers  # noqa: PLC0415 (as above)
+    from .util import dumps_json  # noqa: PLC0415 (numpy: as above)
 
     cfg = get_config(args.config)
     latency = LatencyModel(gnss_delay_s=args.gnss_delay_s, gnss_jitter_s=args.gnss_jitter_s,
@@ -243,7 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--objective", default=None,
                     help="nll (innovation likelihood, no truth; default), nis, or a converged-section error "
                          "column with truth (horiz_rms_m, up_rms_m, heading_rms_deg ...)")
-    tu.add_argument("--backend", choices=BACKENDS, default=None, help="override the config's backend")
+    tu.add_argument("--backend", choices=BACKEND_NAMES, default=None, help="override the config's backend")
     tu.add_argument("--seed", type=int, default=0, help="seed of the sampler")
     for q in (sw, tu):
         q.add_argument("--scheduler", default=None, help="dask scheduler address (default: an embedded LocalCluster)")
@@ -273,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
         warnings.formatwarning = _format_warning  # one line per warning, no source line
     try:
         return args.func(args)
-    except (InputError, ConfigError, OSError, NotImplementedError, ValueError) as e:
+    except (ConfigError, OSError, NotImplementedError, ValueError) as e:  # fgnav.schema.InputError is a ValueError
         # OSError covers FileNotFoundError, FileExistsError, IsADirectoryError, PermissionError (they name the path)
         if args.debug:
             raise

@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from . import schema as S
+from . import timing
 from .backends import BACKEND_NAMES, get_backend
 from .config import Config, ConfigError, load_config, resolved_toml
 from .datasets import load_dataset
@@ -104,40 +105,48 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
     """
     # the stop handlers cover writing, loading, the backend and evaluation: a first SIGINT/SIGTERM never kills the
     # process half-way through a file (a second one aborts, and atomic_open removes its temporary file)
+    timing.reset(keep=("import",))
     with install_stop_handlers():
         if out_dir is not None:
             out_dir = prepare_out_dir(Path(out_dir), overwrite)
             atomic_write_text(out_dir / "config.toml", resolved_toml(cfg))
         if data is None:
-            data = load_dataset(cfg.dataset)
-        data, preprocess_info = prepare(data, cfg)
+            with timing.stage("read"):
+                data = load_dataset(cfg.dataset)
+        with timing.stage("preprocess"):
+            data, preprocess_info = prepare(data, cfg)
         if stop_requested():
             raise KeyboardInterrupt  # stopped before the backend began: there are no results to keep
-        solution = get_backend(cfg.backend)(data, cfg, progress)
+        with timing.stage("estimate"):
+            solution = get_backend(cfg.backend)(data, cfg, progress)
         partial = solution.run_info.partial
-        metrics = evaluate(solution, data, cfg.evaluation)
-        metrics["partial"] = partial
-        if partial:
-            t = solution.traj[S.T].to_numpy(float)
-            metrics["partial_t_end_s"] = float(t[-1]) if t.size else None
-        metrics["preprocess"] = preprocess_info
-        gnss_metrics = metrics if cfg.backend == "gnss" else evaluate_raw_gnss(data, cfg, solution)
+        with timing.stage("evaluate"):
+            metrics = evaluate(solution, data, cfg.evaluation)
+            metrics["partial"] = partial
+            if partial:
+                t = solution.traj[S.T].to_numpy(float)
+                metrics["partial_t_end_s"] = float(t[-1]) if t.size else None
+            metrics["preprocess"] = preprocess_info
+            gnss_metrics = metrics if cfg.backend == "gnss" else evaluate_raw_gnss(data, cfg, solution)
         files: list[Path] = []
         if out_dir is not None:
-            write_solution_csv(solution, out_dir / "solution.csv")
-            files.append(out_dir / "solution.csv")
-            files += write_tracks(solution.traj, out_dir)  # solution.nav (KF-GINS) and solution.tum
-            if solution.smoothed is not None:
-                write_solution_csv(solution.smoothed, out_dir / "solution_smoothed.csv")
-                files.append(out_dir / "solution_smoothed.csv")
-            note = (f"**Partial results**: the run was stopped by a signal; the solution ends at t = "
-                    f"{metrics['partial_t_end_s']} s.\n\n" if partial else "")
-            atomic_write_text(out_dir / "table.md", note + section_table_markdown(metrics) + "\n\n## Raw GNSS\n\n"
-                              + section_table_markdown(gnss_metrics))
-            files.append(out_dir / "table.md")
+            with timing.stage("write"):
+                write_solution_csv(solution, out_dir / "solution.csv")
+                files.append(out_dir / "solution.csv")
+                files += write_tracks(solution.traj, out_dir)  # solution.nav (KF-GINS) and solution.tum
+                if solution.smoothed is not None:
+                    write_solution_csv(solution.smoothed, out_dir / "solution_smoothed.csv")
+                    files.append(out_dir / "solution_smoothed.csv")
+                note = (f"**Partial results**: the run was stopped by a signal; the solution ends at t = "
+                        f"{metrics['partial_t_end_s']} s.\n\n" if partial else "")
+                atomic_write_text(out_dir / "table.md", note + section_table_markdown(metrics)
+                                  + "\n\n## Raw GNSS\n\n" + section_table_markdown(gnss_metrics))
+                files.append(out_dir / "table.md")
             if figures if figures is not None else cfg.evaluation.figures:
-                files += make_figures(solution, data, metrics, out_dir / "figures")
+                with timing.stage("figures"):
+                    files += make_figures(solution, data, metrics, out_dir / "figures")
             # metrics.json last: its presence marks a finished run ("partial": true if it was stopped)
+            metrics["timing"] = {"stages_s": timing.snapshot()}
             write_metrics_json(out_dir / "metrics.json", metrics)
             files.append(out_dir / "metrics.json")
     return RunResult(cfg, data, solution, metrics, out_dir, files, gnss_metrics)

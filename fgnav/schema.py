@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from .constants import STANDARD_GRAVITY_MPS2
+from .timing import timed
 
 T = "t_s"
 
@@ -171,6 +172,7 @@ def check_imu_for_run(imu: pd.DataFrame, source: str = "IMU", max_bridge_s: floa
     return gaps
 
 
+@timed("validate")
 def validate_imu(df: pd.DataFrame, source: str = "", row_offset: int = 0, report_gaps: bool = True,
                  check_units: bool = False) -> pd.DataFrame:
     """Validate an IMU DataFrame in place (numeric, finite, strictly increasing time); warn about gaps.
@@ -198,6 +200,7 @@ def validate_imu(df: pd.DataFrame, source: str = "", row_offset: int = 0, report
     return df
 
 
+@timed("validate")
 def validate_gnss(df: pd.DataFrame, source: str = "", row_offset: int = 0, check_units: bool = True) -> pd.DataFrame:
     """Validate a GNSS-fix DataFrame (position, positive sigmas, optional velocity).
 
@@ -221,6 +224,7 @@ def validate_gnss(df: pd.DataFrame, source: str = "", row_offset: int = 0, check
     return df
 
 
+@timed("validate")
 def validate_truth(df: pd.DataFrame, source: str = "", row_offset: int = 0, check_units: bool = True) -> pd.DataFrame:
     """Validate a truth/reference DataFrame (``check_units``: as :func:`validate_gnss`)."""
     df = df.reset_index(drop=True)

@@ -43,6 +43,7 @@ from ..frames import R_ecef_ned, ecef_to_lla, gravity_ecef, lla_to_ecef
 from ..models.installation import initial_calib
 from ..models.stillness import detect_stillness, still_runs
 from ..models.stream import T_EPS_S, gnss_table, imu_arrays
+from ..timing import timed
 from ..rotations import R_to_euler, euler_to_R, exp_so3, wrap_pi
 from ..types import Dataset, InitialState
 from .noise import to_si
@@ -297,6 +298,7 @@ def _tilt_sigma(x: _Inputs, sig_ba: np.ndarray) -> float:
     return ac.sigma_roll_pitch_deg * DEG
 
 
+@timed("align")
 def align(dataset: Dataset, cfg: Config) -> InitialState:
     """Initial state at the IMU from the data alone (see module docstring); overrides from ``cfg.alignment``."""
     ac = cfg.alignment
@@ -352,6 +354,7 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
                         sigma_gyro_bias_radps=sig_bg, sigma_acc_bias_mps2=sig_ba, info=info)
 
 
+@timed("align")
 def realign_after(dataset: Dataset, cfg: Config, t_s: float) -> InitialState:
     """A new alignment from the data after ``t_s`` only, for re-initialisation after a divergence (used by the EKF
     and the graph). Automatic mode: a configured start time or attitude belongs to the start of the drive."""

@@ -38,11 +38,10 @@ from ..config import Config
 from ..constants import DEG, OMEGA_IE_RADPS
 from ..rotations import wrap_pi
 from ..types import Dataset
-from . import magnetometer as mag
-from . import wavelet as wv
 from .phone_gnss import phone_fixes_to_gnss
-from .static_calibration import coarse_level, detect_static, hold_static, noise_density_1s, turn_on_biases
-from .timebase import estimate_clock_offset, regularize_imu
+
+# the step modules below import scipy.signal / scipy.optimize / pywt (~0.5 s): each step imports its module when it
+# is on, so that a run with every step off (most configs) never loads them
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +89,8 @@ def _trailing_mean(x: np.ndarray, n: int) -> np.ndarray:
 
 
 def _step_timebase(imu, c):
+    from .timebase import regularize_imu  # noqa: PLC0415 (deferred: scipy/pywt, module comment)
+
     out, rep = regularize_imu(imu, c.method)
     return out, {"method": rep.method, "dt_s": rep.dt_s, "n_in": rep.n_in, "n_out": rep.n_out,
                  "n_dropped_filled": rep.n_dropped, "n_duplicate_removed": rep.n_duplicate,
@@ -122,6 +123,8 @@ def _step_phone_gnss(gnss, c, source):
 
 
 def _step_clock(imu, gnss, c):
+    from .timebase import estimate_clock_offset  # noqa: PLC0415 (deferred, as above)
+
     try:
         est = estimate_clock_offset(imu, gnss, c.signal, c.max_offset_s, min_speed_mps=c.min_speed_mps)
     except ValueError as e:
@@ -141,6 +144,9 @@ def _step_clock(imu, gnss, c):
 
 
 def _step_static(imu, gnss, c):
+    from .static_calibration import (  # noqa: PLC0415 (deferred, as above)
+        coarse_level, detect_static, noise_density_1s, turn_on_biases)
+
     det = detect_static(imu, c.window_s, c.min_duration_s, threshold_factor=c.threshold_factor,
                         gnss=gnss if len(gnss) else None, zupt_speed_mps=c.gnss_speed_mps)
     t0 = float(imu[S.T].iloc[0])
@@ -183,6 +189,8 @@ def _step_static(imu, gnss, c):
 
 def _hold(imu, det, c, info):
     """``static.hold_static``: every detected static period held at its mean (after the bias seeding)."""
+    from .static_calibration import hold_static  # noqa: PLC0415 (deferred, as above)
+
     if not c.hold_static:
         return imu
     out, held = hold_static(imu, det.intervals, c.window_s)
@@ -191,6 +199,8 @@ def _hold(imu, det, c, info):
 
 
 def _step_denoise(imu, c):
+    from . import wavelet as wv  # noqa: PLC0415 (deferred, as above)
+
     cols = S.GYRO + S.ACC
     fs = _fs(imu)
     thr = c.threshold_hz or None
@@ -240,6 +250,8 @@ def _vehicle_acc_b(t_s: np.ndarray, gnss: pd.DataFrame, R_v_b) -> np.ndarray:
 
 
 def _step_magnetometer(imu, gnss, c, R_v_b=None):
+    from . import magnetometer as mag  # noqa: PLC0415 (deferred: scipy.linalg, as above)
+
     if not all(col in imu.columns for col in S.MAG):
         return gnss, {"usable": False, "applied": False, "reasons": ["the IMU has no magnetometer columns"]}
     m_raw = imu[S.MAG].to_numpy(float)
