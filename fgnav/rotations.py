@@ -105,21 +105,22 @@ def R_to_quat(R):
     tr = np.trace(flat, axis1=1, axis2=2)
     diag = np.stack([flat[:, 0, 0], flat[:, 1, 1], flat[:, 2, 2]], axis=1)
     choice = np.argmax(np.concatenate([tr[:, None], diag], axis=1), axis=1)
-    for i in range(flat.shape[0]):
-        m = flat[i]
-        c = choice[i]
-        if c == 0:
-            s = 2.0 * np.sqrt(max(1.0 + tr[i], 1e-300))
-            out[i] = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-        elif c == 1:
-            s = 2.0 * np.sqrt(max(1.0 + m[0, 0] - m[1, 1] - m[2, 2], 1e-300))
-            out[i] = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-        elif c == 2:
-            s = 2.0 * np.sqrt(max(1.0 - m[0, 0] + m[1, 1] - m[2, 2], 1e-300))
-            out[i] = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
-        else:
-            s = 2.0 * np.sqrt(max(1.0 - m[0, 0] - m[1, 1] + m[2, 2], 1e-300))
-            out[i] = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
+    m = flat
+    d21, d02, d10 = m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]
+    s01, s02, s12 = m[:, 0, 1] + m[:, 1, 0], m[:, 0, 2] + m[:, 2, 0], m[:, 1, 2] + m[:, 2, 1]
+    # the four branches of Shepperd's method, each on the rows whose largest of (tr, R00, R11, R22) picks it
+    for c, arg in enumerate((1.0 + tr, 1.0 + diag[:, 0] - diag[:, 1] - diag[:, 2],
+                             1.0 - diag[:, 0] + diag[:, 1] - diag[:, 2], 1.0 - diag[:, 0] - diag[:, 1] + diag[:, 2])):
+        k = choice == c
+        if not k.any():
+            continue
+        s = 2.0 * np.sqrt(np.maximum(arg[k], 1e-300))
+        big = 0.25 * s
+        rows = {0: (big, d21[k] / s, d02[k] / s, d10[k] / s),
+                1: (d21[k] / s, big, s01[k] / s, s02[k] / s),
+                2: (d02[k] / s, s01[k] / s, big, s12[k] / s),
+                3: (d10[k] / s, s02[k] / s, s12[k] / s, big)}[c]
+        out[k] = np.stack(rows, axis=1)
     out *= np.where(out[:, :1] < 0, -1.0, 1.0)
     out /= np.linalg.norm(out, axis=1, keepdims=True)
     return out.reshape(R.shape[:-2] + (4,))

@@ -146,16 +146,16 @@ def test_exception_mid_write_of_a_new_file_leaves_nothing(tmp_path):
 def test_solution_writer_failing_mid_frame_leaves_no_half_file(tmp_path, monkeypatch):
     p = write_solution_csv(_solution(n=5), tmp_path / "solution.csv")
     before = p.read_bytes()
-    real = pd.DataFrame.to_csv
+    import fgnav.io.solution as solution_io
 
-    def failing(self, buf, *a, **kw):
+    def failing(buf, *a, **kw):
         buf.write("t_s,lat_deg\n1.0,")
         raise Boom("killed while writing")
 
-    monkeypatch.setattr(pd.DataFrame, "to_csv", failing)
+    monkeypatch.setattr(solution_io, "write_text_table", failing)  # the writer of the table's text
     with pytest.raises(Boom):
         write_solution_csv(_solution(n=50, seed=9), p)
-    monkeypatch.setattr(pd.DataFrame, "to_csv", real)
+    monkeypatch.undo()
     assert p.read_bytes() == before
     assert [q.name for q in tmp_path.iterdir()] == ["solution.csv"]
 

@@ -16,7 +16,8 @@ Truth ``.nav`` (11 columns; 8 without attitude, 5 without velocity are read too)
     ``week  sow  lat lon [deg]  h [m]  vN vE vD [m/s]  roll pitch yaw [deg]`` — yaw is the heading (wrapped to
     [0, 360) on reading, written in (-180, 180]).
 
-Time in fgnav is GPS seconds since 1980-01-06 (``t_s = week · 604800 + sow``). Writers use ``%.17g`` so that a
+Time in fgnav is GPS seconds since 1980-01-06 (``t_s = week · 604800 + sow``). Writers use ``%.17g`` (the IMU and
+GNSS files) or the shortest round-trip form (``.nav``: :mod:`fgnav.io.textout`, the solution's track) so that a
 write -> read round trip reproduces every value to the last bit of the time stamps.
 """
 
@@ -31,6 +32,7 @@ from .. import schema as S
 from ..constants import SECONDS_PER_WEEK
 from ..rotations import wrap_180
 from .common import gps_seconds, gps_week_sow, numeric, read_csv_checked
+from .textout import write_text_table
 
 _FMT = "%.17g"
 
@@ -152,4 +154,10 @@ def write_kfgins_nav(path: str | Path, truth: pd.DataFrame) -> None:
     v = truth[S.VEL].to_numpy(float) * np.array([1.0, 1.0, -1.0])
     att = truth[S.ATT].to_numpy(float).copy()
     att[:, 2] = wrap_180(att[:, 2])
-    np.savetxt(path, np.column_stack([week, sow, truth[[S.LAT, S.LON, S.H]].to_numpy(float), v, att]), fmt=_FMT)
+    pos = truth[[S.LAT, S.LON, S.H]].to_numpy(float)
+    columns = [week, sow, *pos.T, *v.T, *att.T]
+    if isinstance(path, (str, Path)):
+        with open(path, "w", encoding="ascii") as f:
+            write_text_table(f, columns, " ", nan_empty=False)
+    else:
+        write_text_table(path, columns, " ", nan_empty=False)

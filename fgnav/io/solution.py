@@ -2,8 +2,8 @@
 
 The solution file has one header line with the :data:`fgnav.schema.SOLUTION_COLUMNS` names (``t_s``, ``lat_deg``,
 ``lon_deg``, ``h_m``, ``vel_north_mps`` ... ``heading_deg`` and their ``sigma_*`` columns), comma separated, one row
-per epoch. Floats are written with Python's shortest round-trip representation (``repr``), so latitude and
-longitude survive a write/read cycle bit for bit (1e-9 deg ≈ 0.1 mm would need 11 significant digits; repr
+per epoch. Floats are written in the shortest round-trip representation (as Python's ``repr``;
+:mod:`fgnav.io.textout`), so latitude and longitude survive a write/read cycle bit for bit (1e-9 deg ≈ 0.1 mm would need 11 significant digits; repr
 keeps all 17). Unknown values (e.g. the attitude of the ``gnss`` baseline) are empty fields. A last column
 ``valid`` (1 / 0) follows when the solution has one (every navigation backend: 0 on rows inside a divergence's
 invalid interval); reading accepts 1/0 and true/false.
@@ -20,6 +20,7 @@ from .. import schema as S
 from ..schema import InputError
 from ..types import Solution
 from ..util import atomic_open
+from .textout import write_text_table
 
 #: columns a solution file must have (the rest of SOLUTION_COLUMNS is optional and read as NaN when absent)
 SOLUTION_REQUIRED = [S.T, S.LAT, S.LON, S.H]
@@ -33,14 +34,17 @@ def write_solution_csv(solution: Solution | pd.DataFrame, path: str | Path) -> P
     ``valid`` (1 / 0) if the trajectory has it; heading is written in [0, 360) deg. Returns the path.
     """
     traj = solution.traj if isinstance(solution, Solution) else solution
-    out = pd.DataFrame({c: (traj[c].to_numpy(float) if c in traj.columns else np.full(len(traj), np.nan))
-                        for c in S.SOLUTION_COLUMNS})
-    out[S.ATT[2]] = np.mod(out[S.ATT[2]].to_numpy(float), 360.0)
+    n = len(traj)
+    columns = [traj[c].to_numpy(float) if c in traj.columns else np.full(n, np.nan) for c in S.SOLUTION_COLUMNS]
+    k_heading = S.SOLUTION_COLUMNS.index(S.ATT[2])
+    columns[k_heading] = np.mod(columns[k_heading], 360.0)
+    header = list(S.SOLUTION_COLUMNS)
     if S.VALID in traj.columns:
-        out[S.VALID] = traj[S.VALID].to_numpy(bool).astype(int)
+        columns.append(traj[S.VALID].to_numpy(bool))
+        header.append(S.VALID)
     path = Path(path)
     with atomic_open(path, "w", newline="") as f:
-        out.to_csv(f, index=False, na_rep="", lineterminator="\n")
+        write_text_table(f, columns, ",", header)
     return path
 
 

@@ -21,6 +21,7 @@ from ..frames import R_ENU_NED, ecef_to_enu, lla_to_ecef
 from ..rotations import R_to_quat, euler_to_R
 from ..util import atomic_open
 from .kfgins import write_kfgins_nav
+from .textout import write_text_table
 
 #: R_frd_flu: forward-right-down <- forward-left-up
 R_FRD_FLU = np.diag([1.0, -1.0, -1.0])
@@ -48,7 +49,7 @@ def write_tum(traj: pd.DataFrame, path: str | Path) -> Path | None:
     path = Path(path)
     with atomic_open(path) as f:
         f.write(f"# origin lat_deg lon_deg h_m {np.degrees(ref[0])!r} {np.degrees(ref[1])!r} {ref[2]!r}\n")
-        np.savetxt(f, table, fmt="%.17g")
+        write_text_table(f, list(table.T), " ", nan_empty=False)
     return path
 
 

@@ -22,6 +22,7 @@ If no re-alignment is possible the output ends there.
 
 from __future__ import annotations
 
+import logging
 import time
 import warnings
 from dataclasses import replace as replace_dc
@@ -30,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from ... import schema as S
+from ... import timing
 from ...aiding.policy import DIVERGENCE_WINDOW_S, REINIT_GAP_S, DivergenceWarning
 from ...config import Config, ConfigError
 from ...constants import DEG
@@ -40,8 +42,11 @@ from ...rotations import R_to_euler
 from ...types import Dataset, InitialState, Solution
 from ..api import drive
 from .filter import _Filter
+from .kernel import kernel_cached
 from .output import _blocks, _info, _innovations, _mark_invalid, _traj, epoch_rows, imu_rows
 from .rts import smooth
+
+log = logging.getLogger(__name__)
 
 
 def _empty_rows() -> pd.DataFrame:
@@ -81,6 +86,8 @@ class EkfEstimator:
         self._imu_done = 0                           # IMU rows [0, _imu_done) returned by estimates()
         self._imu_last = -1                          # last IMU row that no later segment writes again
         self._imu_live = False                       # the last propagation wrote the IMU rows
+        #: seconds spent compiling the kernel (first run after an install): not part of the reported wall time
+        self.compile_s = 0.0
 
     # --- the step API ---------------------------------------------------------------------------------------
 
@@ -100,6 +107,7 @@ class EkfEstimator:
             n_imu = len(self.dataset.imu)
             self._imu_out = (np.full(n_imu, np.nan), np.full((n_imu, 3), np.nan), np.full((n_imu, 3), np.nan),
                              np.full((n_imu, 4), np.nan), np.full((n_imu, 3, 3, 3), np.nan, np.float32))
+        self.compile_s += _warm_up(f, self._imu_out)
         n = f.layout.n
         f.record(initial.t_s, f.P.copy() if self.rts else None, np.eye(n) if self.rts else None,
                  np.zeros(n) if self.rts else None)
@@ -173,8 +181,9 @@ class EkfEstimator:
     def finish(self, partial: bool = False) -> dict[str, Solution]:
         """``{"ekf": Solution}`` (epochs, or IMU samples with ``ekf.output = "imu"``); with ``rts`` the epoch
         output ``{"ekf": ..., "ekf-rts": ...}``. ``partial``: the run was stopped early (``info["partial"]``)."""
-        wall = time.perf_counter() - self._t_wall
+        wall = time.perf_counter() - self._t_wall - self.compile_s
         info = self._info(partial)
+        info["kernel_compile_s"] = self.compile_s
         if self.rts:
             return self._finish_rts(info, wall)
         f = self.filter
@@ -272,6 +281,18 @@ def _calibration_pass(dataset: Dataset, cfg: Config, init: InitialState) -> tupl
         found["nhc_point_b_m"] = list(changes["nhc_point_b_m"])
     new_cc = replace_dc(cc, **changes)
     return replace_dc(cfg, aiding=replace_dc(cfg.aiding, constraints=new_cc)), found
+
+
+def _warm_up(f: _Filter, store) -> float:
+    """Compile the filter's kernel before the first epoch (:meth:`_Filter.warm_up`): on a first run after an
+    install this is its own phase of the run, announced, with the timing stage ``compile``; afterwards numba loads
+    the code from its disk cache in a fraction of a second. Returns the seconds it took."""
+    t0 = time.perf_counter()
+    with timing.stage("compile"):
+        if not kernel_cached():
+            log.info("compiling the EKF kernels, once (cached on disk for later runs; about half a minute)")
+        f.warm_up(store)
+    return time.perf_counter() - t0
 
 
 def _drive(dataset: Dataset, cfg: Config, progress: bool, init: InitialState | None, rts: bool) -> dict:

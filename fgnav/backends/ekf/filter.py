@@ -284,6 +284,23 @@ class _Filter:
     def count(self, key: str) -> None:
         self.counts[key] = self.counts.get(key, 0) + 1
 
+    def warm_up(self, store=None) -> None:
+        """Compile (or load from numba's disk cache) the propagation kernel with the argument types of
+        :meth:`propagate` (with and without ``store``), on copies: the filter's state is not touched."""
+        nom, cp = self.nom, np.copy
+        dummy2 = np.zeros((1, 3))
+        stores = [(np.zeros(1), dummy2, dummy2, np.zeros((1, 4)), np.zeros((1, 3, 3, 3), np.float32))]
+        if store is not None:
+            stores.append(tuple(a[:1].copy() for a in store))
+        seg = (np.full(1, 1e-3), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1, np.int64), np.zeros(1))
+        for out in stores:
+            par = self.kernel_par.copy()
+            par[kern.PAR_STORE] = float(out is not stores[0])
+            _propagate((cp(nom.r), cp(nom.v), cp(nom.q), nom.bg + nom.bg0, nom.ba + nom.ba0, cp(nom.sg), cp(nom.sa)),
+                       self.P.copy(), self.qc.copy(), par, seg,
+                       (cp(self.prev_dth), cp(self.prev_dv), cp(self.w_ib_b), cp(self.sf_reg), cp(self.sf_acc)),
+                       np.eye(self.layout.n) if self.rts else np.zeros((1, 1)), out)
+
     def propagate(self, seg, store=None, rest: bool = False) -> np.ndarray | None:
         """Mechanize segment ``seg`` and propagate P (and the segment's Φ for the RTS); ``rest``: the segment is a
         standstill between two ZARU epochs (:meth:`rest_segment`), propagated with the known Earth rate.

@@ -23,6 +23,8 @@ The error state is indexed through :class:`fgnav.ins.error_model.Err`.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from numba import njit
 
@@ -178,3 +180,16 @@ def _propagate(nom, P, qc, par, seg, mem, Phi_seg, out):
             _store_row(out, rows[k], t_sub[k], r, v, q, P)
     for i in range(3):
         w_last[i] = prev_dth[i] / dts[m - 1]
+
+
+def kernel_cached() -> bool:
+    """True when :func:`_propagate` needs no compiling: compiled in this process already, or its code is in numba's
+    on-disk cache (``cache=True``: ``__pycache__`` beside this file, or numba's user-wide cache directory when the
+    installed package's folder is not writable; ``NUMBA_CACHE_DIR`` overrides both). A stale cache entry (other
+    numba or CPU) still compiles, so this is a hint for the progress display, not a guarantee."""
+    if _propagate.signatures:
+        return True
+    try:
+        return os.path.exists(_propagate._cache._cache_file._index_path)
+    except AttributeError:  # numba's cache internals changed: assume a compile
+        return False
