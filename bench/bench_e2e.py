@@ -114,7 +114,8 @@ def one_case(name: str, config: str, out: Path, env: dict, profile: Path | None)
         raise RuntimeError(f"{name}: exit {rc}: {err}")
     metrics = json.loads((out / "metrics.json").read_text())
     stages = metrics.get("timing", {}).get("stages_s", {})
-    return {"wall_s": wall, "rss_mb": rss, "stages": stages, "errors": metrics.get("errors")}
+    peaks = metrics.get("timing", {}).get("peak_rss_mb_after", {})
+    return {"wall_s": wall, "rss_mb": rss, "stages": stages, "peaks": peaks, "errors": metrics.get("errors")}
 
 
 def stage_table(results: dict[str, list[dict]], durations: dict[str, float]) -> str:
@@ -133,6 +134,15 @@ def stage_table(results: dict[str, list[dict]], durations: dict[str, float]) -> 
         rows.append([case, f"{wall:.2f}", f"{durations[case] / wall:.0f}", f"{rss:.0f}", f"{startup:.2f}",
                      *[f"{med[k]:.2f}" for k in names]])
     return md_table(header, rows)
+
+
+def memory_table(results: dict[str, list[dict]]) -> str:
+    """Peak RSS [MB] of the child at the end of each stage (last run): where the memory grows."""
+    names = []
+    for runs in results.values():
+        names += [k for k in runs[-1]["peaks"] if k not in names]
+    rows = [[case, *[f"{runs[-1]['peaks'].get(k, float('nan')):.0f}" for k in names]] for case, runs in results.items()]
+    return md_table(["case", *[f"after {k}" for k in names]], rows)
 
 
 def profile_top(path: Path, n: int) -> str:
@@ -185,6 +195,8 @@ def main() -> int:
           f"{load[2]:.1f} on {os.cpu_count()} CPUs)\n")
     print(f"drive: {drive_s:.0f} s at 200 Hz in KF-GINS text formats ({work / 'e2e-sim'})\n")
     print(stage_table(results, durations))
+    print("\npeak RSS [MB] at the end of each stage:\n")
+    print(memory_table(results))
     print(f"\n`fgnav --help`: {time_help(env, args.runs):.2f} s")
     if args.profile:
         for c in cases:

@@ -146,7 +146,7 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
                 with timing.stage("figures"):
                     files += make_figures(solution, data, metrics, out_dir / "figures")
             # metrics.json last: its presence marks a finished run ("partial": true if it was stopped)
-            metrics["timing"] = {"stages_s": timing.snapshot()}
+            metrics["timing"] = {"stages_s": timing.snapshot(), "peak_rss_mb_after": timing.peak_snapshot()}
             write_metrics_json(out_dir / "metrics.json", metrics)
             files.append(out_dir / "metrics.json")
     return RunResult(cfg, data, solution, metrics, out_dir, files, gnss_metrics)

@@ -9,6 +9,7 @@ it (:func:`reset`) and reads it at the end (:func:`snapshot`).
 from __future__ import annotations
 
 import functools
+import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -18,6 +19,8 @@ STAGE_ORDER = ("import", "read", "validate", "preprocess", "compile", "align", "
                "figures")
 
 _totals_s: dict[str, float] = {}
+#: the process's peak resident memory [MB] at the end of each stage's last run (where the memory goes)
+_peak_mb: dict[str, float] = {}
 #: per open stage: the seconds its inner stages took (subtracted from its own time)
 _inner_s: list[float] = []
 
@@ -26,6 +29,7 @@ def reset(keep: tuple[str, ...] = ()) -> None:
     """Forget every stage time except those of ``keep`` (the start of a run keeps the CLI's ``import``)."""
     for k in [k for k in _totals_s if k not in keep]:
         del _totals_s[k]
+        _peak_mb.pop(k, None)
     _inner_s.clear()
 
 
@@ -40,6 +44,7 @@ def stage(name: str) -> Iterator[None]:
         elapsed = time.perf_counter() - t0
         inner = _inner_s.pop()
         _totals_s[name] = _totals_s.get(name, 0.0) + elapsed - inner
+        _peak_mb[name] = peak_rss_mb()
         if _inner_s:
             _inner_s[-1] += elapsed
 
@@ -62,10 +67,25 @@ def add(name: str, seconds: float) -> None:
         _inner_s[-1] += seconds
 
 
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far [MB] (NaN where the platform has no ``resource`` module)."""
+    try:
+        import resource  # noqa: PLC0415 (POSIX only)
+    except ImportError:
+        return float("nan")
+    kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return kb / 1024.0 / (1024.0 if sys.platform == "darwin" else 1.0)  # macOS reports bytes
+
+
+def peak_snapshot() -> dict[str, float]:
+    """Peak resident memory [MB] at the end of each stage so far (same order as :func:`snapshot`)."""
+    return {k: round(_peak_mb[k], 1) for k in snapshot() if k in _peak_mb}
+
+
 def snapshot() -> dict[str, float]:
     """The stage times so far [s], in :data:`STAGE_ORDER` then first-seen order."""
     order = [k for k in STAGE_ORDER if k in _totals_s] + [k for k in _totals_s if k not in STAGE_ORDER]
     return {k: round(_totals_s[k], 6) for k in order}
 
 
-__all__ = ["STAGE_ORDER", "add", "reset", "snapshot", "stage", "timed"]
+__all__ = ["STAGE_ORDER", "add", "peak_rss_mb", "peak_snapshot", "reset", "snapshot", "stage", "timed"]

@@ -136,8 +136,7 @@ def _cut_last_line(path: str | Path, whitespace: bool) -> int | None:
                 return None
             data = z.read(names[0])
     else:
-        with open(path, "rb") as fh:
-            data = fh.read()
+        data = _file_tail(path)
     tail = data[data.rfind(b"\n") + 1:]
     if not tail.strip():
         return None
@@ -148,10 +147,36 @@ def _cut_last_line(path: str | Path, whitespace: bool) -> int | None:
     if not prev or not last:
         return None
     if len(last) < len(prev[-1]) or (not last[-1] and all(p[-1] for p in prev)):
-        return data.count(b"\n")
+        return _count_newlines(path, data)
     if all(len(p) == len(last) for p in prev) and _decimals(last[-1]) < max(_decimals(p[-1]) for p in prev):
-        return data.count(b"\n")
+        return _count_newlines(path, data)
     return None
+
+
+#: bytes read from the end of a file to judge its last line (hundreds of lines of the numeric formats)
+_TAIL_BYTES = 1 << 16
+
+
+def _file_tail(path: Path) -> bytes:
+    """The last :data:`_TAIL_BYTES` of the file (at least its last 7 line ends: else the whole file)."""
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        fh.seek(max(0, size - _TAIL_BYTES))
+        data = fh.read()
+    if len(data) < size and data.count(b"\n") < 7:  # very long lines
+        return path.read_bytes()
+    return data
+
+
+def _count_newlines(path: Path, data: bytes) -> int:
+    """Line ends in the whole file (``data``: the file or its tail, from :func:`_file_tail`)."""
+    if path.suffix == ".zip" or path.stat().st_size == len(data):
+        return data.count(b"\n")
+    n = 0
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 20):
+            n += block.count(b"\n")
+    return n
 
 
 def read_csv_checked(path: str | Path, **kwargs) -> pd.DataFrame:

@@ -39,7 +39,14 @@ _FMT = "%.17g"
 
 def _read_table(path: str | Path, widths: tuple[int, ...] | None = None, min_width: int | None = None):
     source = str(path)
-    raw = read_csv_checked(path, sep=r"\s+", header=None, dtype=str)
+    try:
+        # fast path: pandas' C parser straight to float64 (no string column of every field)
+        raw = read_csv_checked(path, sep=r"\s+", header=None, dtype=float)
+    except S.InputError:
+        raise
+    except ValueError:
+        # a field that is not a number: the text path finds it and names its column and row (numeric())
+        raw = read_csv_checked(path, sep=r"\s+", header=None, dtype=str)
     n = raw.shape[1]
     if widths is not None and n not in widths:
         raise S.InputError(f"expected {' or '.join(map(str, widths))} columns, found {n}", source, None, 0)
