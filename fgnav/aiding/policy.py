@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 #: a position / velocity standard deviation above this means the covariance has blown up [m], [m/s]
 DIVERGED_POS_SIGMA_M = 1e4
@@ -21,6 +21,13 @@ DIVERGENCE_WINDOW_S = 60.0
 #: a bridged step longer than this (attitude σ growth 0.1 rad: the error state stops being small) re-initialises [s]
 REINIT_GAP_S = 0.5
 
+
+
+def chi2_quantile(p: float, dof: int) -> float:
+    """The chi-square quantile of probability ``p`` with ``dof`` degrees of freedom: ``2 · P⁻¹(dof/2, p)``, P the
+    regularised lower incomplete gamma function (the formula of ``scipy.stats.chi2.ppf``, bit for bit, without
+    importing ``scipy.stats``: half a second and tens of MB at start-up)."""
+    return float(2.0 * gammaincinv(dof / 2.0, p))
 
 class DivergenceWarning(UserWarning):
     """The filter diverged (NaN, covariance blow-up, repeated gate-run resets, IMU gap) and was re-initialised."""
@@ -96,7 +103,7 @@ class AidingPolicy:
         self.gate_probability = float(gate_probability)
         self.readmit_after = int(readmit_after)
         self.robust_kernel, self.robust_k = robust_kernel, float(robust_k)
-        self.chi2 = ({d: float(chi2.ppf(self.gate_probability, d)) for d in GATE_DIMS}
+        self.chi2 = ({d: chi2_quantile(self.gate_probability, d) for d in GATE_DIMS}
                      if self.gate_probability > 0 else {})
         self.runs: dict[str, int] = {}
         self.counts: dict[str, int] = {}

@@ -58,10 +58,9 @@ from dataclasses import replace as replace_dc
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
-from scipy.stats import chi2
 
 from ...aiding.policy import (DIVERGED_POS_SIGMA_M, DIVERGED_VEL_SIGMA_MPS, DIVERGENCE_WINDOW_S,
-                              MIN_ROBUST_WEIGHT, book_gate_reset, robust_weight)
+                              MIN_ROBUST_WEIGHT, book_gate_reset, chi2_quantile, robust_weight)
 from ...config import Config
 from ...constants import DEG, OMEGA_IE_RADPS
 from ...frames import R_ecef_ned, ecef_to_lla, lla_to_ecef
@@ -269,7 +268,7 @@ class _Filter:
         self.hold_t = None        # time of the last ZARU epoch (ekf.zaru_hold_attitude: rest_segment)
         self.kernel_par = _kernel_par(cfg, self.layout, self.noise)
         self.gate_p = gc.gate_probability
-        self.chi2 = {m: float(chi2.ppf(self.gate_p, m)) for m in (1, 2, 3)} if self.gate_p > 0 else {}
+        self.chi2 = {m: chi2_quantile(self.gate_p, m) for m in (1, 2, 3)} if self.gate_p > 0 else {}
         self.robust, self.robust_k = gc.robust_kernel, gc.robust_k
         self.counts: dict = {}
         self.innov: list = []

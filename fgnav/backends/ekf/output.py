@@ -45,16 +45,24 @@ def _euler_jacobian(R_n_b: np.ndarray) -> np.ndarray:
 TRAJ_CHUNK = 50_000
 
 
-def _traj(t, r, v, q, Pb) -> pd.DataFrame:
-    """Solution DataFrame from ECEF states (n, 3), quaternions (n, 4) and pos/vel/att blocks (n, 3, 3, 3)."""
-    if len(t) > TRAJ_CHUNK:
-        parts = [_traj_chunk(t[i:i + TRAJ_CHUNK], r[i:i + TRAJ_CHUNK], v[i:i + TRAJ_CHUNK], q[i:i + TRAJ_CHUNK],
-                             np.asarray(Pb[i:i + TRAJ_CHUNK], float)) for i in range(0, len(t), TRAJ_CHUNK)]
-        return pd.concat(parts, ignore_index=True)
-    return _traj_chunk(t, r, v, q, np.asarray(Pb, float))
+def _traj(t, r, v, q, Pb, rows: np.ndarray | None = None) -> pd.DataFrame:
+    """Solution DataFrame from ECEF states (N, 3), quaternions (N, 4) and pos/vel/att blocks (N, 3, 3, 3) float32 or
+    float64; ``rows`` (n,): the rows of those arrays to convert (default all). Converted TRAJ_CHUNK rows at a time
+    into the preallocated columns of the frame: no full-length temporaries, no concatenation."""
+    idx = np.arange(len(t)) if rows is None else np.asarray(rows)
+    n = idx.size
+    cols = {c: np.empty(n) for c in _TRAJ_COLUMNS}
+    for i in range(0, n, TRAJ_CHUNK):
+        k = idx[i:i + TRAJ_CHUNK]
+        contiguous = k.size and k[-1] - k[0] == k.size - 1
+        sel = slice(int(k[0]), int(k[-1]) + 1) if contiguous else k
+        part = _traj_chunk(t[sel], r[sel], v[sel], q[sel], np.asarray(Pb[sel], float))
+        for c, x in part.items():
+            cols[c][i:i + k.size] = x
+    return pd.DataFrame(cols, copy=False)
 
 
-def _traj_chunk(t, r, v, q, Pb) -> pd.DataFrame:
+def _traj_chunk(t, r, v, q, Pb) -> dict[str, np.ndarray]:
     """:func:`_traj` for at most TRAJ_CHUNK rows: LLA, NED velocity (up positive), roll/pitch/heading, sigmas."""
     lat, lon, h = ecef_to_lla(r)
     R_n_e = R_ned_ecef(lat, lon)
@@ -66,17 +74,20 @@ def _traj_chunk(t, r, v, q, Pb) -> pd.DataFrame:
     P_vel = R_n_e @ Pb[:, 1] @ R_e_n
     J = _euler_jacobian(R_n_b) @ R_n_e
     P_att = J @ Pb[:, 2] @ np.swapaxes(J, 1, 2)
-    df = pd.DataFrame({S.T: t, S.LAT: lat / DEG, S.LON: lon / DEG, S.H: h,
-                       S.VEL[0]: vel_ned[:, 0], S.VEL[1]: vel_ned[:, 1], S.VEL[2]: -vel_ned[:, 2],
-                       S.ATT[0]: eul[:, 0] / DEG, S.ATT[1]: eul[:, 1] / DEG,
-                       S.ATT[2]: np.mod(eul[:, 2] / DEG, 360.0)})
+    out = {S.T: t, S.LAT: lat / DEG, S.LON: lon / DEG, S.H: h,
+           S.VEL[0]: vel_ned[:, 0], S.VEL[1]: vel_ned[:, 1], S.VEL[2]: -vel_ned[:, 2],
+           S.ATT[0]: eul[:, 0] / DEG, S.ATT[1]: eul[:, 1] / DEG, S.ATT[2]: np.mod(eul[:, 2] / DEG, 360.0)}
     for i, c in enumerate(S.POS_SIGMA):
-        df[c] = np.sqrt(np.maximum(P_pos[:, i, i], 0.0))
+        out[c] = np.sqrt(np.maximum(P_pos[:, i, i], 0.0))
     for i, c in enumerate(S.VEL_SIGMA):
-        df[c] = np.sqrt(np.maximum(P_vel[:, i, i], 0.0))
+        out[c] = np.sqrt(np.maximum(P_vel[:, i, i], 0.0))
     for i, c in enumerate(S.ATT_SIGMA):
-        df[c] = np.sqrt(np.maximum(P_att[:, i, i], 0.0)) / DEG
-    return df
+        out[c] = np.sqrt(np.maximum(P_att[:, i, i], 0.0)) / DEG
+    return out
+
+
+#: the columns of :func:`_traj`, in order
+_TRAJ_COLUMNS = (S.T, S.LAT, S.LON, S.H, *S.VEL, *S.ATT, *S.POS_SIGMA, *S.VEL_SIGMA, *S.ATT_SIGMA)
 
 
 def _blocks(P9: np.ndarray) -> np.ndarray:
@@ -145,4 +156,4 @@ def imu_rows(imu_out: tuple, a: int, b: int) -> pd.DataFrame:
     """Solution rows of the written IMU samples in ``[a, b)`` of the ``ekf.output = "imu"`` arrays
     (t, r, v, q, P_blocks; rows never written have t = NaN and are skipped)."""
     ok = a + np.flatnonzero(np.isfinite(imu_out[0][a:b]))
-    return _traj(imu_out[0][ok], imu_out[1][ok], imu_out[2][ok], imu_out[3][ok], imu_out[4][ok])
+    return _traj(*imu_out, rows=ok)

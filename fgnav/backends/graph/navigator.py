@@ -9,13 +9,12 @@ import warnings
 
 import gtsam
 import numpy as np
-from scipy.stats import chi2
 from gtsam.symbol_shorthand import B, E, G, L, M, V, X
 from gtsam.symbol_shorthand import S as SF
 
 from ... import schema as S
 from ...aiding.policy import (DIVERGED_POS_SIGMA_M, DIVERGED_VEL_SIGMA_MPS, DIVERGENCE_WINDOW_S, REINIT_GAP_S,
-                              DivergenceWarning, book_gate_reset)
+                              DivergenceWarning, book_gate_reset, chi2_quantile)
 from ...config import Config, ConfigError
 from ...constants import DEG
 from ...ins.alignment import align, realign_after
@@ -81,7 +80,7 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self._last_zupt_k = -10
         self._last_gnss_height = None
         p_gate = cfg.aiding.gnss.gate_probability
-        self._chi2 = {d: float(chi2.ppf(p_gate, d)) for d in (1, 2, 3)} if p_gate > 0 else {}
+        self._chi2 = {d: chi2_quantile(p_gate, d) for d in (1, 2, 3)} if p_gate > 0 else {}
         self._gate_run: dict[str, int] = {}
         self._lever_hat = np.asarray(self.calib.lever_arm_b_m, float)
         self._sf_d_prev = None
