@@ -10,6 +10,7 @@ import argparse
 import logging
 import sys
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 from .backends import BACKEND_NAMES, CATALOGUE, ONLINE_BACKENDS
@@ -27,6 +28,8 @@ def _cmd_run(args) -> int:
     from .pipeline import default_out_dir, get_config, run  # noqa: PLC0415 (as above)
 
     cfg = get_config(args.config, args.backend)
+    if args.format is not None:
+        cfg = replace(cfg, evaluation=replace(cfg.evaluation, solution_format=args.format))
     out = Path(args.out) if args.out else default_out_dir(cfg)
     res = run(cfg, out, progress=not args.quiet, figures=False if args.no_figures else None,
               overwrite=args.overwrite)
@@ -185,6 +188,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="output folder (default runs/<dataset>-<backend>-<time>)")
     r.add_argument("--overwrite", action="store_true", help="allow writing into a folder with earlier results")
     r.add_argument("--no-figures", action="store_true", help="skip the figures")
+    r.add_argument("--format", choices=("csv", "parquet"), default=None,
+                   help="solution file format (default: config evaluation.solution_format, csv)")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.set_defaults(func=_cmd_run)
 

@@ -22,7 +22,7 @@ from .backends import BACKEND_NAMES, get_backend
 from .config import Config, ConfigError, load_config, resolved_toml
 from .datasets import load_dataset
 from .evaluation import evaluate, evaluate_raw_gnss, make_figures, section_table_markdown, write_metrics_json
-from .io.solution import write_solution_csv
+from .io.solution import write_solution
 from .io.tracks import write_tracks
 from .preprocess.apply import prepare
 from .runctl import install_stop_handlers, stop_requested
@@ -131,12 +131,11 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
         files: list[Path] = []
         if out_dir is not None:
             with timing.stage("write"):
-                write_solution_csv(solution, out_dir / "solution.csv")
-                files.append(out_dir / "solution.csv")
+                fmt = cfg.evaluation.solution_format  # solution.csv, or solution.parquet
+                files.append(write_solution(solution, out_dir, "solution", fmt))
                 files += write_tracks(solution.traj, out_dir)  # solution.nav (KF-GINS) and solution.tum
                 if solution.smoothed is not None:
-                    write_solution_csv(solution.smoothed, out_dir / "solution_smoothed.csv")
-                    files.append(out_dir / "solution_smoothed.csv")
+                    files.append(write_solution(solution.smoothed, out_dir, "solution_smoothed", fmt))
                 note = (f"**Partial results**: the run was stopped by a signal; the solution ends at t = "
                         f"{metrics['partial_t_end_s']} s.\n\n" if partial else "")
                 atomic_write_text(out_dir / "table.md", note + section_table_markdown(metrics)

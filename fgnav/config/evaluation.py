@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from .base import check
 
@@ -29,6 +30,9 @@ class EvaluationConfig:
     #: evaluate at this rate [Hz] (solution epochs nearest to a regular grid); 0 = at every solution epoch
     rate_hz: float = 1.0
     figures: bool = True
+    #: file of the run's solution: `csv` (solution.csv) or `parquet` (solution.parquet: columnar, binary, about a
+    #: tenth of the CSV's size and writing time for full-rate output; read with pandas / pyarrow / polars)
+    solution_format: Literal["csv", "parquet"] = "csv"
 
     def __post_init__(self):
         check(self.converged_after_alignment_s >= 0, "evaluation.converged_after_alignment_s", "must be >= 0")

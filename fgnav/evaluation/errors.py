@@ -232,12 +232,16 @@ def compute_errors(traj: pd.DataFrame | Solution, truth: pd.DataFrame, *,
     l_point = np.zeros(3) if point == POINT_IMU else np.asarray(antenna_lever_arm_b_m, float).reshape(3)
     d_b = l_point - l_truth  # evaluated point relative to the truth point, body FRD [m]
 
-    sol = traj.iloc[resample_indices(traj[S.T].to_numpy(float), rate_hz)].reset_index(drop=True)
+    # the (possibly IMU-rate) trajectory is copied only where rows are dropped
+    sol = traj if rate_hz <= 0 else traj.iloc[resample_indices(traj[S.T].to_numpy(float), rate_hz)]
+    sol = sol.reset_index(drop=True)
     ok, k, tau = _bracket(truth[S.T].to_numpy(float), sol[S.T].to_numpy(float), max_gap_s)
     if not ok.any():
         warnings.warn("no solution epoch lies inside the reference's time span (or all fall in reference gaps)",
                       EvaluationWarning, stacklevel=2)
-    sol, k, tau = sol.loc[ok].reset_index(drop=True), k[ok], tau[ok]
+    if not ok.all():
+        sol = sol.loc[ok].reset_index(drop=True)
+    k, tau = k[ok], tau[ok]
     n = k.size
     ref = _reference_at(truth, k, tau)
     pos_ref_ecef = ref["pos_ecef"]

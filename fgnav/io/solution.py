@@ -48,13 +48,42 @@ def write_solution_csv(solution: Solution | pd.DataFrame, path: str | Path) -> P
     return path
 
 
+def write_solution_parquet(solution: Solution | pd.DataFrame, path: str | Path) -> Path:
+    """:func:`write_solution_csv`'s table as a Parquet file (pyarrow; float64 columns, ``valid`` as bool, NaN
+    where unknown), atomically. Returns the path."""
+    import pyarrow as pa  # noqa: PLC0415 (deferred: only for Parquet output)
+    import pyarrow.parquet as pq  # noqa: PLC0415 (as above)
+
+    traj = solution.traj if isinstance(solution, Solution) else solution
+    n = len(traj)
+    cols = {c: traj[c].to_numpy(float) if c in traj.columns else np.full(n, np.nan) for c in S.SOLUTION_COLUMNS}
+    cols[S.ATT[2]] = np.mod(cols[S.ATT[2]], 360.0)
+    if S.VALID in traj.columns:
+        cols[S.VALID] = traj[S.VALID].to_numpy(bool)
+    path = Path(path)
+    with atomic_open(path, "wb") as f:
+        pq.write_table(pa.table(cols), f)
+    return path
+
+
+def write_solution(solution: Solution | pd.DataFrame, out_dir: str | Path, stem: str = "solution",
+                   fmt: str = "csv") -> Path:
+    """``<stem>.csv`` or ``<stem>.parquet`` (``fmt``, config ``evaluation.solution_format``) in ``out_dir``."""
+    if fmt == "parquet":
+        return write_solution_parquet(solution, Path(out_dir) / f"{stem}.parquet")
+    return write_solution_csv(solution, Path(out_dir) / f"{stem}.csv")
+
+
 def _read_csv(path: str | Path) -> tuple[pd.DataFrame, str]:
     path = Path(path)
     src = str(path)
     if not path.is_file():
         raise InputError("file does not exist", src)
     try:
-        df = pd.read_csv(path, skipinitialspace=True)
+        if path.suffix.lower() == ".parquet":
+            df = pd.read_parquet(path)  # a solution written with evaluation.solution_format = "parquet"
+        else:
+            df = pd.read_csv(path, skipinitialspace=True)
     except pd.errors.EmptyDataError:
         raise InputError("empty file", src) from None
     except (pd.errors.ParserError, UnicodeDecodeError) as e:
@@ -149,5 +178,5 @@ def solution_from_csv(path: str | Path, backend: str | None = None) -> Solution:
     return Solution(backend or Path(path).stem, traj)
 
 
-__all__ = ["SOLUTION_REQUIRED", "write_solution_csv", "read_solution_csv", "read_reference_file",
+__all__ = ["SOLUTION_REQUIRED", "write_solution", "write_solution_csv", "write_solution_parquet", "read_solution_csv", "read_reference_file",
            "solution_from_csv"]
