@@ -23,6 +23,7 @@ write -> read round trip reproduces every value to the last bit of the time stam
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +32,7 @@ import pandas as pd
 from .. import schema as S
 from ..constants import SECONDS_PER_WEEK
 from ..rotations import wrap_180
-from .common import gps_seconds, gps_week_sow, numeric, read_csv_checked
+from .common import _cut_last_line, gps_seconds, gps_week_sow, numeric, read_csv_checked
 from .textout import write_text_table
 
 _FMT = "%.17g"
@@ -39,13 +40,10 @@ _FMT = "%.17g"
 
 def _read_table(path: str | Path, widths: tuple[int, ...] | None = None, min_width: int | None = None):
     source = str(path)
-    try:
-        # fast path: pandas' C parser straight to float64 (no string column of every field)
-        raw = read_csv_checked(path, sep=r"\s+", header=None, dtype=float)
-    except S.InputError:
-        raise
-    except ValueError:
-        # a field that is not a number: the text path finds it and names its column and row (numeric())
+    raw = _read_numbers(path)
+    if raw is None:
+        # not a plain table of numbers (or a cut last line): the text path finds what is wrong and names its
+        # column and row (numeric()), or drops the cut line with a warning
         raw = read_csv_checked(path, sep=r"\s+", header=None, dtype=str)
     n = raw.shape[1]
     if widths is not None and n not in widths:
@@ -54,6 +52,24 @@ def _read_table(path: str | Path, widths: tuple[int, ...] | None = None, min_wid
         raise S.InputError(f"expected at least {min_width} columns, found {n}", source, None, 0)
     raw.columns = [f"col{j}" for j in range(n)]
     return raw, source
+
+
+def _read_numbers(path: str | Path) -> pd.DataFrame | None:
+    """The fast path of :func:`_read_table`: numpy's C reader straight to one float64 block (a fifth of the
+    memory of pandas' parser, values correctly rounded); None when the file is anything but a complete
+    whitespace-separated table of numbers (the text path then reads it, with the same messages as always)."""
+    path = Path(path)
+    if path.suffix == ".zip" or not path.is_file():
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # numpy warns on an empty file
+            x = np.loadtxt(path, ndmin=2, comments=None, dtype=float)
+    except Exception:  # noqa: BLE001 (any failure: the text path reports it properly)
+        return None
+    if x.shape[0] == 0 or _cut_last_line(path, whitespace=True) is not None:
+        return None
+    return pd.DataFrame(x, copy=False)
 
 
 def _own_dt(sow_s: np.ndarray, rate_hz: float | None) -> np.ndarray:
@@ -81,9 +97,7 @@ def read_kfgins_imu(path: str | Path, week: int, rate_hz: float | None = None) -
     t = gps_seconds(week, x[:, 0])
     # Δt from the seconds of week: GPS seconds (~1.4e9) as float64 resolve only ~0.24 µs
     rates = x[:, 1:7] / _own_dt(x[:, 0], rate_hz)[:, None]
-    df = pd.DataFrame({S.T: t})
-    for j, c in enumerate(S.GYRO + S.ACC):
-        df[c] = rates[:, j]
+    df = pd.DataFrame({S.T: t, **{c: rates[:, j] for j, c in enumerate(S.GYRO + S.ACC)}})
     return S.validate_imu(df, source=source, check_units=True)
 
 
