@@ -118,12 +118,18 @@ def one_case(name: str, config: str, out: Path, env: dict, profile: Path | None)
     return {"wall_s": wall, "rss_mb": rss, "stages": stages, "peaks": peaks, "errors": metrics.get("errors")}
 
 
+def _stage_names(records) -> list[str]:
+    """Every stage name in the records, in :data:`fgnav.timing.STAGE_ORDER` (then first-seen) order."""
+    from fgnav.timing import STAGE_ORDER  # noqa: PLC0415 (bench: the repository is on sys.path via common)
+
+    seen: list[str] = []
+    for rec in records:
+        seen += [k for k in rec if k not in seen]
+    return [k for k in STAGE_ORDER if k in seen] + [k for k in seen if k not in STAGE_ORDER]
+
+
 def stage_table(results: dict[str, list[dict]], durations: dict[str, float]) -> str:
-    names = []
-    for runs in results.values():
-        for k in runs[0]["stages"]:
-            if k not in names:
-                names.append(k)
+    names = _stage_names(r["stages"] for runs in results.values() for r in runs)
     header = ["case", "wall s", "× real time", "peak RSS MB", "start-up s", *[f"{k} s" for k in names]]
     rows = []
     for case, runs in results.items():
@@ -138,9 +144,7 @@ def stage_table(results: dict[str, list[dict]], durations: dict[str, float]) -> 
 
 def memory_table(results: dict[str, list[dict]]) -> str:
     """Peak RSS [MB] of the child at the end of each stage (last run): where the memory grows."""
-    names = []
-    for runs in results.values():
-        names += [k for k in runs[-1]["peaks"] if k not in names]
+    names = _stage_names(runs[-1]["peaks"] for runs in results.values())
     rows = [[case, *[f"{runs[-1]['peaks'].get(k, float('nan')):.0f}" for k in names]] for case, runs in results.items()]
     return md_table(["case", *[f"after {k}" for k in names]], rows)
 

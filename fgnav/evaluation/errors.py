@@ -193,6 +193,59 @@ def _error_frame(sol: pd.DataFrame, pos_ref_ecef: np.ndarray, v_ref_neu: np.ndar
     return out
 
 
+#: solution rows evaluated at a time by :func:`compute_errors`
+ERROR_CHUNK = 50_000
+
+
+def _errors_chunk(sol: pd.DataFrame, truth: pd.DataFrame, k: np.ndarray, tau: np.ndarray,
+                  d_b: np.ndarray) -> tuple[pd.DataFrame, int, bool]:
+    """The error frame of solution rows ``sol`` (bracketing truth samples ``k``, fractions ``tau``), the reference
+    moved by ``d_b`` (body FRD [m]); returns (frame, rows dropped for lack of reference attitude, lever applied)."""
+    n = k.size
+    ref = _reference_at(truth, k, tau)
+    pos_ref_ecef = ref["pos_ecef"]
+    v_ref_neu = ref["vel_neu"] if ref["vel_neu"] is not None else np.full((n, 3), np.nan)
+    if ref["q_ned_b"] is not None:
+        att_ok = np.isfinite(ref["q_ned_b"]).all(axis=1)
+        R_n_b = quat_to_R(np.where(att_ok[:, None], ref["q_ned_b"], [1.0, 0.0, 0.0, 0.0]))
+        euler_ref_deg = np.where(att_ok[:, None], R_to_euler(R_n_b) / DEG, np.nan)
+    else:
+        att_ok = np.zeros(n, bool)
+        R_n_b = np.broadcast_to(np.eye(3), (n, 3, 3))
+        euler_ref_deg = np.full((n, 3), np.nan)
+    # lever-arm transfer from the truth point to the evaluated point (rigid body)
+    lever_applied, n_no_att = False, 0
+    if np.any(d_b != 0.0) and n and ref["q_ned_b"] is not None:
+        lat0, lon0, _ = ecef_to_lla(pos_ref_ecef)
+        d_ned = R_n_b @ d_b                                                       # R_ned_b l [m]
+        pos_ref_ecef = pos_ref_ecef + np.einsum("nij,nj->ni", R_ecef_ned(lat0, lon0), d_ned)
+        dv_ned = np.einsum("nij,nj->ni", R_n_b, np.cross(ref["omega_nb_b"], d_b))  # R_ned_b (ω × l)
+        v_ref_neu = v_ref_neu + dv_ned * np.array([1.0, 1.0, -1.0])
+        pos_ref_ecef = np.where(att_ok[:, None], pos_ref_ecef, np.nan)
+        v_ref_neu = np.where(att_ok[:, None], v_ref_neu, np.nan)
+        lever_applied = True
+        if not att_ok.all():
+            keep = att_ok
+            n_no_att = int((~keep).sum())
+            sol, pos_ref_ecef, v_ref_neu = sol.loc[keep], pos_ref_ecef[keep], v_ref_neu[keep]
+            euler_ref_deg = euler_ref_deg[keep]
+    return _error_frame(sol, pos_ref_ecef, v_ref_neu, euler_ref_deg), n_no_att, lever_applied
+
+
+def _concat_columns(parts: list[pd.DataFrame]) -> pd.DataFrame:
+    """The chunks' frames as one frame, filled column by column into preallocated arrays (no concat copies)."""
+    if len(parts) == 1:
+        return parts[0]
+    n = sum(len(p) for p in parts)
+    cols = {c: np.empty(n, parts[0][c].dtype) for c in parts[0].columns}
+    i = 0
+    for p in parts:
+        for c in cols:
+            cols[c][i:i + len(p)] = p[c].to_numpy()
+        i += len(p)
+    return pd.DataFrame(cols, copy=False)
+
+
 def compute_errors(traj: pd.DataFrame | Solution, truth: pd.DataFrame, *,
                    truth_lever_arm_b_m=None, point: str = POINT_IMU, antenna_lever_arm_b_m=None,
                    max_gap_s: float | None = None, rate_hz: float = 0.0) -> pd.DataFrame:
@@ -232,56 +285,31 @@ def compute_errors(traj: pd.DataFrame | Solution, truth: pd.DataFrame, *,
     l_point = np.zeros(3) if point == POINT_IMU else np.asarray(antenna_lever_arm_b_m, float).reshape(3)
     d_b = l_point - l_truth  # evaluated point relative to the truth point, body FRD [m]
 
-    # the (possibly IMU-rate) trajectory is copied only where rows are dropped
+    # the (possibly IMU-rate) trajectory is never copied whole
     sol = traj if rate_hz <= 0 else traj.iloc[resample_indices(traj[S.T].to_numpy(float), rate_hz)]
     sol = sol.reset_index(drop=True)
     ok, k, tau = _bracket(truth[S.T].to_numpy(float), sol[S.T].to_numpy(float), max_gap_s)
     if not ok.any():
         warnings.warn("no solution epoch lies inside the reference's time span (or all fall in reference gaps)",
                       EvaluationWarning, stacklevel=2)
-    if not ok.all():
-        sol = sol.loc[ok].reset_index(drop=True)
+    rows = np.flatnonzero(ok)  # the solution rows evaluated (taken chunk by chunk below: no full copy)
     k, tau = k[ok], tau[ok]
-    n = k.size
-    ref = _reference_at(truth, k, tau)
-    pos_ref_ecef = ref["pos_ecef"]
-    v_ref_neu = ref["vel_neu"] if ref["vel_neu"] is not None else np.full((n, 3), np.nan)
-    if ref["q_ned_b"] is not None:
-        att_ok = np.isfinite(ref["q_ned_b"]).all(axis=1)
-        R_n_b = quat_to_R(np.where(att_ok[:, None], ref["q_ned_b"], [1.0, 0.0, 0.0, 0.0]))
-        euler_ref_deg = np.where(att_ok[:, None], R_to_euler(R_n_b) / DEG, np.nan)
-    else:
-        att_ok = np.zeros(n, bool)
-        R_n_b = np.broadcast_to(np.eye(3), (n, 3, 3))
-        euler_ref_deg = np.full((n, 3), np.nan)
-
-    # lever-arm transfer from the truth point to the evaluated point (rigid body)
-    lever_applied = False
-    if np.any(d_b != 0.0) and n:
-        if ref["q_ned_b"] is None:
-            warnings.warn(f"the reference has no attitude: cannot move it by the lever arm {d_b.tolist()} m "
-                          f"(truth point -> {point}); comparing at the truth point", EvaluationWarning,
-                          stacklevel=2)
-        else:
-            lat0, lon0, _ = ecef_to_lla(pos_ref_ecef)
-            d_ned = R_n_b @ d_b                                                       # R_ned_b l [m]
-            pos_ref_ecef = pos_ref_ecef + np.einsum("nij,nj->ni", R_ecef_ned(lat0, lon0), d_ned)
-            dv_ned = np.einsum("nij,nj->ni", R_n_b, np.cross(ref["omega_nb_b"], d_b))  # R_ned_b (ω × l)
-            v_ref_neu = v_ref_neu + dv_ned * np.array([1.0, 1.0, -1.0])
-            pos_ref_ecef = np.where(att_ok[:, None], pos_ref_ecef, np.nan)
-            v_ref_neu = np.where(att_ok[:, None], v_ref_neu, np.nan)
-            lever_applied = True
-            if not att_ok.all():
-                warnings.warn(f"{int((~att_ok).sum())} epoch(s) without reference attitude: the reference "
-                              f"cannot be moved by the lever arm there; they are not evaluated",
-                              EvaluationWarning, stacklevel=2)
-                keep = att_ok
-                sol, pos_ref_ecef, v_ref_neu = sol.loc[keep].reset_index(drop=True), pos_ref_ecef[keep], \
-                    v_ref_neu[keep]
-                euler_ref_deg = euler_ref_deg[keep]
-                n = int(keep.sum())
-
-    out = _error_frame(sol, pos_ref_ecef, v_ref_neu, euler_ref_deg)
+    if np.any(d_b != 0.0) and k.size and _truth_attitude(truth) is None:
+        warnings.warn(f"the reference has no attitude: cannot move it by the lever arm {d_b.tolist()} m "
+                      f"(truth point -> {point}); comparing at the truth point", EvaluationWarning,
+                      stacklevel=2)
+    # row by row: chunks of ERROR_CHUNK rows bound the temporaries of IMU-rate solutions
+    parts, n_no_att, lever_applied = [], 0, False
+    for i in range(0, max(k.size, 1), ERROR_CHUNK):
+        part, no_att, lever_applied = _errors_chunk(sol.iloc[rows[i:i + ERROR_CHUNK]], truth, k[i:i + ERROR_CHUNK],
+                                                    tau[i:i + ERROR_CHUNK], d_b)
+        parts.append(part)
+        n_no_att += no_att
+    if n_no_att:
+        warnings.warn(f"{n_no_att} epoch(s) without reference attitude: the reference "
+                      f"cannot be moved by the lever arm there; they are not evaluated",
+                      EvaluationWarning, stacklevel=2)
+    out = _concat_columns(parts)
     out.attrs["point"] = point
     out.attrs["lever_arm_applied"] = lever_applied
     return out
