@@ -15,6 +15,8 @@ library never touches the global backend or opens a window. Each file is written
 from __future__ import annotations
 
 import logging
+import os
+import sys
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -262,13 +264,7 @@ def make_figures(solutions: Solution | Sequence[Solution] | Mapping[str, Solutio
     sections = _bounds_from_metrics(m0)
     rate = float((m0 or {}).get("evaluation_rate_hz") or EvaluationConfig().rate_hz)
     eval_cfg = EvaluationConfig(rate_hz=rate)
-    written: list[Path] = []
-
-    def save(fig, name):
-        if fig is not None:
-            written.append(save_figure(fig, out_dir / name))
-
-    save(_trajectory_figure(dataset, sols, labels, outages), "trajectory.png")
+    jobs = [("trajectory.png", lambda: _trajectory_figure(dataset, sols, labels, outages))]
     if dataset.truth is not None and len(dataset.truth) > 1:
         errs, elabs = [], []
         for s, lab in zip(sols, labels):
@@ -282,12 +278,58 @@ def make_figures(solutions: Solution | Sequence[Solution] | Mapping[str, Solutio
             for cols, name, title in ((POS_ERR, "position_errors.png", "position difference solution − reference"),
                                       (VEL_ERR, "velocity_errors.png", "velocity difference solution − reference"),
                                       (ATT_ERR, "attitude_errors.png", "attitude difference solution − reference")):
-                save(_error_figure(errs, elabs, cols, f"{dataset.name}: {title}", sections, outages, t0), name)
+                jobs.append((name, lambda cols=cols, title=title: _error_figure(
+                    errs, elabs, cols, f"{dataset.name}: {title}", sections, outages, t0)))
     else:
         log.info("dataset %s has no reference: no difference figures", dataset.name)
-    save(_gnss_sigma_figure(dataset, outages, sections, t0), "gnss_sigmas.png")
-    save(_heading_figure(dataset, sols, labels, outages, sections, t0), "heading.png")
+    jobs.append(("gnss_sigmas.png", lambda: _gnss_sigma_figure(dataset, outages, sections, t0)))
+    jobs.append(("heading.png", lambda: _heading_figure(dataset, sols, labels, outages, sections, t0)))
+    return _draw_jobs(jobs, out_dir)
+
+
+def _draw(jobs, out_dir: Path) -> list[Path]:
+    written = []
+    for name, build in jobs:
+        fig = build()
+        if fig is not None:
+            written.append(save_figure(fig, out_dir / name))
     return written
 
+
+def _draw_jobs(jobs, out_dir: Path) -> list[Path]:
+    """Draw and save the figures ``jobs`` ((file name, builder) pairs), in two processes where the platform
+    forks: a child draws every other figure while this process draws the rest (matplotlib renders in one
+    thread; the figures are half the wall time of a short run). Each PNG is written atomically by whoever draws
+    it; if the child fails, its figures are drawn here. Returns the paths written, in ``jobs`` order."""
+    if not hasattr(os, "fork") or len(jobs) < 2:
+        return _draw(jobs, out_dir)
+    mine, theirs = jobs[1::2], jobs[0::2]
+    sys.stdout.flush()
+    sys.stderr.flush()
+    read_fd, write_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: draw, report the files written, leave at once (no atexit handlers, no cleanup)
+        code = 1
+        try:
+            os.close(read_fd)
+            names = [p.name for p in _draw(theirs, out_dir)]
+            os.write(write_fd, "\n".join(names).encode())
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(write_fd)
+    try:
+        written = _draw(mine, out_dir)
+    finally:
+        with os.fdopen(read_fd, "rb") as pipe:
+            report = pipe.read().decode()
+        _, status = os.waitpid(pid, 0)
+    if os.waitstatus_to_exitcode(status) != 0:
+        log.warning("the figure helper process failed: drawing its figures here")
+        written += _draw(theirs, out_dir)
+    else:
+        written += [out_dir / name for name in report.split("\n") if name]
+    order = {name: i for i, (name, _) in enumerate(jobs)}
+    return sorted(written, key=lambda p: order[p.name])
 
 __all__ = ["DPI", "make_figures", "save_figure"]
