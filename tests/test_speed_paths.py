@@ -1,0 +1,94 @@
+"""The fast paths of issue 15 give the same results as the plain ones: stage timers, the text-table writer, the
+Parquet solution, chunked error computation, the lazy start-up imports."""
+
+from __future__ import annotations
+
+import io
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fgnav import schema as S
+from fgnav import timing
+from fgnav.evaluation import errors as E
+from fgnav.io.solution import read_solution_csv, write_solution
+from fgnav.io.textout import write_text_table
+
+
+def test_stages_are_exclusive_and_add_up():
+    timing.reset()
+    with timing.stage("outer"):
+        time.sleep(0.02)
+        with timing.stage("inner"):
+            time.sleep(0.05)
+    st = timing.snapshot()
+    assert st["inner"] >= 0.05
+    assert 0.02 <= st["outer"] < 0.05  # the inner stage's time is not counted again
+    assert set(timing.peak_snapshot()) == {"outer", "inner"}
+    timing.reset()
+    assert timing.snapshot() == {}
+
+
+def test_text_table_round_trips_every_bit():
+    rng = np.random.default_rng(3)
+    x = np.r_[rng.normal(size=500) * 1e9, 1e-7, 0.1, 3.0, -0.0, 1.4e9 + 0.123456, 1e300, 5e-324]
+    buf = io.StringIO()
+    write_text_table(buf, [x, np.where(x > 0, np.nan, x), x > 0], ",", ["a", "b", "v"])
+    back = pd.read_csv(io.StringIO(buf.getvalue()))
+    assert list(back.columns) == ["a", "b", "v"]
+    assert np.array_equal(back["a"].to_numpy(), x)
+    assert np.array_equal(back["b"].to_numpy(), np.where(x > 0, np.nan, x), equal_nan=True)
+    assert set(back["v"].unique()) <= {0, 1}
+
+
+def test_text_table_whitespace_keeps_nan_as_a_field():
+    buf = io.StringIO()
+    write_text_table(buf, [np.array([1.0, np.nan]), np.array([2.0, 3.0])], " ", nan_empty=False)
+    rows = [ln.split() for ln in buf.getvalue().splitlines()]
+    assert [len(r) for r in rows] == [2, 2] and rows[1][0].lower() == "nan"
+
+
+def _traj(n: int = 300) -> pd.DataFrame:
+    rng = np.random.default_rng(1)
+    t = 1.3e9 + np.arange(n) * 0.005
+    df = pd.DataFrame({S.T: t, S.LAT: 45 + 1e-6 * np.arange(n), S.LON: -93 + 1e-6 * np.arange(n),
+                       S.H: 230 + rng.normal(size=n)})
+    for c in [*S.VEL, *S.ATT]:
+        df[c] = rng.normal(size=n)
+    for c in [*S.POS_SIGMA, *S.VEL_SIGMA, *S.ATT_SIGMA]:
+        df[c] = rng.uniform(0.1, 1.0, size=n)
+    df[S.VALID] = np.arange(n) % 7 != 0
+    return df
+
+
+def test_parquet_solution_reads_back_as_the_csv(tmp_path):
+    traj = _traj()
+    p = write_solution(traj, tmp_path, fmt="parquet")
+    c = write_solution(traj, tmp_path, fmt="csv")
+    assert p.name == "solution.parquet" and c.name == "solution.csv"
+    a, b = read_solution_csv(p), read_solution_csv(c)
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_chunked_errors_equal_the_whole(monkeypatch):
+    traj = _traj(1000)
+    truth = traj.iloc[::20][[S.T, S.LAT, S.LON, S.H, *S.VEL, *S.ATT]].reset_index(drop=True)
+    truth[S.ATT[2]] = np.mod(truth[S.ATT[2]], 360.0)
+    kw = {"truth_lever_arm_b_m": [0.3, -0.1, 0.2]}
+    whole = E.compute_errors(traj, truth, **kw)
+    monkeypatch.setattr(E, "ERROR_CHUNK", 97)
+    chunked = E.compute_errors(traj, truth, **kw)
+    pd.testing.assert_frame_equal(whole, chunked, check_exact=True)
+    assert chunked.attrs == whole.attrs and len(whole) > 900
+
+
+@pytest.mark.parametrize("module", ["fgnav.cli"])
+def test_start_up_imports_no_heavy_library(module):
+    code = (f"import sys, {module}; heavy = [m for m in ('numpy', 'pandas', 'scipy', 'numba', 'gtsam', 'dask', "
+            f"'matplotlib', 'pyarrow') if m in sys.modules]; print(','.join(heavy))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == ""
