@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import os
 import sys
+import threading
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -300,8 +301,11 @@ def _draw_jobs(jobs, out_dir: Path) -> list[Path]:
     """Draw and save the figures ``jobs`` ((file name, builder) pairs), in two processes where the platform
     forks: a child draws every other figure while this process draws the rest (matplotlib renders in one
     thread; the figures are half the wall time of a short run). Each PNG is written atomically by whoever draws
-    it; if the child fails, its figures are drawn here. Returns the paths written, in ``jobs`` order."""
-    if not hasattr(os, "fork") or len(jobs) < 2:
+    it; if the child fails, its figures are drawn here. Returns the paths written, in ``jobs`` order. Serial where
+    there is no fork (Windows) or off the main thread."""
+    # only from the main thread: a fork copies no other thread, and a lock another thread of the caller holds (a
+    # campaign worker's threads drawing at the same time) would stay locked in the child
+    if not hasattr(os, "fork") or len(jobs) < 2 or threading.current_thread() is not threading.main_thread():
         return _draw(jobs, out_dir)
     mine, theirs = jobs[1::2], jobs[0::2]
     sys.stdout.flush()
