@@ -13,15 +13,13 @@ import os
 import re
 import sys
 import warnings
+from dataclasses import replace
 from pathlib import Path
-
-import numpy as np
 
 from .backends import BACKEND_NAMES, CATALOGUE, ONLINE_BACKENDS
 from .config import ConfigError
-from .runctl import install_stop_handlers
-from .schema import InputError
-from .util import atomic_open, dumps_json
+
+# start-up: this module imports no numpy/pandas (``fgnav --help`` stays fast); each command imports what it uses
 
 EXIT_BAD_INPUT = 2
 #: a run stopped by SIGINT/SIGTERM (128 + SIGINT, the shell's convention); its partial results are written
@@ -33,6 +31,8 @@ def _cmd_run(args) -> int:
     from .pipeline import default_out_dir, get_config, run  # noqa: PLC0415 (as above)
 
     cfg = get_config(args.config, args.backend)
+    if args.format is not None:
+        cfg = replace(cfg, evaluation=replace(cfg.evaluation, solution_format=args.format))
     out = Path(args.out) if args.out else default_out_dir(cfg)
     res = run(cfg, out, progress=not args.quiet, figures=False if args.no_figures else None,
               overwrite=args.overwrite)
@@ -133,6 +133,7 @@ def _cmd_evaluate(args) -> int:
 def _cmd_replay(args) -> int:
     from .pipeline import get_config  # noqa: PLC0415 (pandas-heavy, per command)
     from .replay import LatencyModel, replay  # noqa: PLC0415 (as above)
+    from .util import atomic_open  # noqa: PLC0415 (numpy: as above)
 
     cfg = get_config(args.config)
     latency = LatencyModel(gnss_delay_s=args.gnss_delay_s, gnss_jitter_s=args.gnss_jitter_s,
@@ -185,6 +186,9 @@ def _check_replay_out(path: Path) -> None:
 def _stream_replay(stream, out) -> dict | None:
     """Write each replayed message as one JSON line to ``out``; returns the summary (None if none came)."""
     from .replay import ReplayError  # noqa: PLC0415 (per command)
+    from .runctl import install_stop_handlers  # noqa: PLC0415 (tqdm: per command)
+    from .schema import InputError  # noqa: PLC0415 (pandas: per command)
+    from .util import dumps_json  # noqa: PLC0415 (numpy: per command)
 
     summary = None
     # a first SIGINT/SIGTERM ends the replay cleanly with a summary marked partial; a second aborts
@@ -213,6 +217,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="output folder (default runs/<dataset>-<backend>-<time>)")
     r.add_argument("--overwrite", action="store_true", help="allow writing into a folder with earlier results")
     r.add_argument("--no-figures", action="store_true", help="skip the figures")
+    r.add_argument("--format", choices=("csv", "parquet"), default=None,
+                   help="solution file format (default: config evaluation.solution_format, csv)")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.set_defaults(func=_cmd_run)
 
@@ -311,13 +317,13 @@ def main(argv: list[str] | None = None) -> int:
         with contextlib.suppress(OSError, ValueError):
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except (InputError, ConfigError, OSError, NotImplementedError, ValueError) as e:
+    except (ConfigError, OSError, NotImplementedError, ValueError) as e:  # fgnav.schema.InputError is a ValueError
         # OSError covers FileNotFoundError, FileExistsError, IsADirectoryError, PermissionError (they name the path)
         if args.debug:
             raise
         print(f"fgnav: error: {_one_line(e)}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (RuntimeError, ArithmeticError, np.linalg.LinAlgError) as e:
+    except (RuntimeError, ArithmeticError) as e:  # numpy's LinAlgError is a ValueError (above)
         # a backend's numerical failure (solver, factorisation, overflow) on data that passed the checks
         if args.debug:
             raise

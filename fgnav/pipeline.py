@@ -18,11 +18,12 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from . import schema as S
+from . import timing
 from .backends import BACKEND_NAMES, get_backend
 from .config import Config, ConfigError, load_config, resolved_toml
 from .datasets import load_dataset
 from .evaluation import evaluate, evaluate_raw_gnss, make_figures, section_table_markdown, write_metrics_json
-from .io.solution import write_solution_csv
+from .io.solution import write_solution
 from .io.tracks import write_tracks
 from .preprocess.apply import prepare
 from .runctl import install_stop_handlers, stop_requested
@@ -98,6 +99,7 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
     """
     # the stop handlers cover writing, loading, the backend and evaluation: a first SIGINT/SIGTERM never kills the
     # process half-way through a file (a second one aborts, and the staging folder is removed)
+    timing.reset(keep=("import",))
     with install_stop_handlers():
         staging = None if out_dir is None else begin(out_dir, "run", overwrite)
         try:
@@ -119,45 +121,52 @@ def _run_into(cfg: Config, staging: Staging | None, progress: bool, figures: boo
     if out_dir is not None:
         atomic_write_text(out_dir / "config.toml", f"# fgnav run {staging.run_id}\n" + resolved_toml(cfg))
     if data is None:
-        data = load_dataset(cfg.dataset)
-    data, preprocess_info = prepare(data, cfg)
+        with timing.stage("read"):
+            data = load_dataset(cfg.dataset)
+    with timing.stage("preprocess"):
+        data, preprocess_info = prepare(data, cfg)
     if stop_requested():
         raise KeyboardInterrupt  # stopped before the backend began: there are no results to keep
-    solution = get_backend(cfg.backend)(data, cfg, progress)
+    with timing.stage("estimate"):
+        solution = get_backend(cfg.backend)(data, cfg, progress)
     partial = solution.run_info.partial
-    metrics = evaluate(solution, data, cfg.evaluation)
-    metrics["partial"] = partial
-    if partial:
-        t = solution.traj[S.T].to_numpy(float)
-        metrics["partial_t_end_s"] = float(t[-1]) if t.size else None
-    metrics["preprocess"] = preprocess_info
-    if staging is not None:
-        metrics["run_id"] = staging.run_id
-    gnss_metrics = metrics if cfg.backend == "gnss" else evaluate_raw_gnss(data, cfg, solution)
+    with timing.stage("evaluate"):
+        metrics = evaluate(solution, data, cfg.evaluation)
+        metrics["partial"] = partial
+        if partial:
+            t = solution.traj[S.T].to_numpy(float)
+            metrics["partial_t_end_s"] = float(t[-1]) if t.size else None
+        metrics["preprocess"] = preprocess_info
+        if staging is not None:
+            metrics["run_id"] = staging.run_id
+        gnss_metrics = metrics if cfg.backend == "gnss" else evaluate_raw_gnss(data, cfg, solution)
     files: list[Path] = []
     if out_dir is not None:
         files = _write_run_files(out_dir, solution, data, metrics, gnss_metrics,
-                                 figures if figures is not None else cfg.evaluation.figures)
+                                 figures if figures is not None else cfg.evaluation.figures,
+                                 cfg.evaluation.solution_format)
     return RunResult(cfg, data, solution, metrics, out_dir, files, gnss_metrics)
 
 
 def _write_run_files(out_dir: Path, solution: Solution, data: Dataset, metrics: dict, gnss_metrics: dict,
-                     figures: bool) -> list[Path]:
-    """solution CSVs, table.md, figures, and metrics.json last (it marks a finished run); returns the paths."""
+                     figures: bool, fmt: str = "csv") -> list[Path]:
+    """solution files (``fmt``: csv or parquet), tracks, table.md, figures, and metrics.json last (it marks a
+    finished run); returns the paths."""
     files = [out_dir / "config.toml"]
-    write_solution_csv(solution, out_dir / "solution.csv")
-    files.append(out_dir / "solution.csv")
-    files += write_tracks(solution.traj, out_dir)  # solution.nav (KF-GINS) and solution.tum
-    if solution.smoothed is not None:
-        write_solution_csv(solution.smoothed, out_dir / "solution_smoothed.csv")
-        files.append(out_dir / "solution_smoothed.csv")
-    note = (f"**Partial results**: the run was stopped by a signal; the solution ends at t = "
-            f"{metrics['partial_t_end_s']} s.\n\n" if metrics["partial"] else "")
-    atomic_write_text(out_dir / "table.md", note + section_table_markdown(metrics) + "\n\n## Raw GNSS\n\n"
-                      + section_table_markdown(gnss_metrics))
-    files.append(out_dir / "table.md")
+    with timing.stage("write"):
+        files.append(write_solution(solution, out_dir, "solution", fmt))
+        files += write_tracks(solution.traj, out_dir)  # solution.nav (KF-GINS) and solution.tum
+        if solution.smoothed is not None:
+            files.append(write_solution(solution.smoothed, out_dir, "solution_smoothed", fmt))
+        note = (f"**Partial results**: the run was stopped by a signal; the solution ends at t = "
+                f"{metrics['partial_t_end_s']} s.\n\n" if metrics["partial"] else "")
+        atomic_write_text(out_dir / "table.md", note + section_table_markdown(metrics) + "\n\n## Raw GNSS\n\n"
+                          + section_table_markdown(gnss_metrics))
+        files.append(out_dir / "table.md")
     if figures:
-        files += make_figures(solution, data, metrics, out_dir / "figures")
+        with timing.stage("figures"):
+            files += make_figures(solution, data, metrics, out_dir / "figures")
+    metrics["timing"] = {"stages_s": timing.snapshot(), "peak_rss_mb_after": timing.peak_snapshot()}
     write_metrics_json(out_dir / "metrics.json", metrics)
     files.append(out_dir / "metrics.json")
     return files

@@ -2,8 +2,8 @@
 
 The solution file has one header line with the :data:`fgnav.schema.SOLUTION_COLUMNS` names (``t_s``, ``lat_deg``,
 ``lon_deg``, ``h_m``, ``vel_north_mps`` ... ``heading_deg`` and their ``sigma_*`` columns), comma separated, one row
-per epoch. Floats are written with Python's shortest round-trip representation (``repr``), so latitude and
-longitude survive a write/read cycle bit for bit (1e-9 deg ≈ 0.1 mm would need 11 significant digits; repr
+per epoch. Floats are written in the shortest round-trip representation (as Python's ``repr``;
+:mod:`fgnav.io.textout`), so latitude and longitude survive a write/read cycle bit for bit (1e-9 deg ≈ 0.1 mm would need 11 significant digits; repr
 keeps all 17). Unknown values (e.g. the attitude of the ``gnss`` baseline) are empty fields. A last column
 ``valid`` (1 / 0) follows when the solution has one (every navigation backend: 0 on rows inside a divergence's
 invalid interval); reading accepts 1/0 and true/false.
@@ -20,6 +20,7 @@ from .. import schema as S
 from ..schema import InputError
 from ..types import Solution
 from ..util import atomic_open
+from .textout import write_text_table
 
 #: columns a solution file must have (the rest of SOLUTION_COLUMNS is optional and read as NaN when absent)
 SOLUTION_REQUIRED = [S.T, S.LAT, S.LON, S.H]
@@ -33,15 +34,44 @@ def write_solution_csv(solution: Solution | pd.DataFrame, path: str | Path) -> P
     ``valid`` (1 / 0) if the trajectory has it; heading is written in [0, 360) deg. Returns the path.
     """
     traj = solution.traj if isinstance(solution, Solution) else solution
-    out = pd.DataFrame({c: (traj[c].to_numpy(float) if c in traj.columns else np.full(len(traj), np.nan))
-                        for c in S.SOLUTION_COLUMNS})
-    out[S.ATT[2]] = np.mod(out[S.ATT[2]].to_numpy(float), 360.0)
+    n = len(traj)
+    columns = [traj[c].to_numpy(float) if c in traj.columns else np.full(n, np.nan) for c in S.SOLUTION_COLUMNS]
+    k_heading = S.SOLUTION_COLUMNS.index(S.ATT[2])
+    columns[k_heading] = np.mod(columns[k_heading], 360.0)
+    header = list(S.SOLUTION_COLUMNS)
     if S.VALID in traj.columns:
-        out[S.VALID] = traj[S.VALID].to_numpy(bool).astype(int)
+        columns.append(traj[S.VALID].to_numpy(bool))
+        header.append(S.VALID)
     path = Path(path)
     with atomic_open(path, "w", newline="") as f:
-        out.to_csv(f, index=False, na_rep="", lineterminator="\n")
+        write_text_table(f, columns, ",", header)
     return path
+
+
+def write_solution_parquet(solution: Solution | pd.DataFrame, path: str | Path) -> Path:
+    """:func:`write_solution_csv`'s table as a Parquet file (pyarrow; float64 columns, ``valid`` as bool, NaN
+    where unknown), atomically. Returns the path."""
+    import pyarrow as pa  # noqa: PLC0415 (deferred: only for Parquet output)
+    import pyarrow.parquet as pq  # noqa: PLC0415 (as above)
+
+    traj = solution.traj if isinstance(solution, Solution) else solution
+    n = len(traj)
+    cols = {c: traj[c].to_numpy(float) if c in traj.columns else np.full(n, np.nan) for c in S.SOLUTION_COLUMNS}
+    cols[S.ATT[2]] = np.mod(cols[S.ATT[2]], 360.0)
+    if S.VALID in traj.columns:
+        cols[S.VALID] = traj[S.VALID].to_numpy(bool)
+    path = Path(path)
+    with atomic_open(path, "wb") as f:
+        pq.write_table(pa.table(cols), f)
+    return path
+
+
+def write_solution(solution: Solution | pd.DataFrame, out_dir: str | Path, stem: str = "solution",
+                   fmt: str = "csv") -> Path:
+    """``<stem>.csv`` or ``<stem>.parquet`` (``fmt``, config ``evaluation.solution_format``) in ``out_dir``."""
+    if fmt == "parquet":
+        return write_solution_parquet(solution, Path(out_dir) / f"{stem}.parquet")
+    return write_solution_csv(solution, Path(out_dir) / f"{stem}.csv")
 
 
 def _read_csv(path: str | Path) -> tuple[pd.DataFrame, str]:
@@ -50,7 +80,10 @@ def _read_csv(path: str | Path) -> tuple[pd.DataFrame, str]:
     if not path.is_file():
         raise InputError("file does not exist", src)
     try:
-        df = pd.read_csv(path, skipinitialspace=True)
+        if path.suffix.lower() == ".parquet":
+            df = pd.read_parquet(path)  # a solution written with evaluation.solution_format = "parquet"
+        else:
+            df = pd.read_csv(path, skipinitialspace=True)
     except pd.errors.EmptyDataError:
         raise InputError("empty file", src) from None
     except (pd.errors.ParserError, UnicodeDecodeError) as e:
@@ -145,5 +178,5 @@ def solution_from_csv(path: str | Path, backend: str | None = None) -> Solution:
     return Solution(backend or Path(path).stem, traj)
 
 
-__all__ = ["SOLUTION_REQUIRED", "write_solution_csv", "read_solution_csv", "read_reference_file",
+__all__ = ["SOLUTION_REQUIRED", "write_solution", "write_solution_csv", "write_solution_parquet", "read_solution_csv", "read_reference_file",
            "solution_from_csv"]
