@@ -1,6 +1,7 @@
 """The benchmark sets: deterministic for a seed, the documented contents, outage windows, KF-GINS export."""
 
 import importlib.util
+from pathlib import Path
 import warnings
 
 import numpy as np
@@ -24,7 +25,7 @@ HAVE_ONAVDATA = importlib.util.find_spec("onavdata") is not None
 
 def _bench_generate():
     """``generate`` of ``bench/generate_sets.py`` (a bench tool, not part of the package)."""
-    path = REPO_CONFIGS.parent / "bench" / "generate_sets.py"
+    path = Path(__file__).resolve().parents[1] / "bench" / "generate_sets.py"
     spec = importlib.util.spec_from_file_location("bench_generate_sets", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
