@@ -27,6 +27,7 @@ _LOADERS: dict[str, str] = {
     "nagoya": "fgnav.datasets.synthetic:load_nagoya",
     "hguide-motox": "fgnav.datasets.synthetic:load_hguide_motox",
     "sim": "fgnav.datasets.synthetic:load_sim",
+    "scenario": "fgnav.datasets.synthetic:load_scenario",
     "rtklib-car-spp": "fgnav.datasets.synthetic:load_rtklib_car_spp",
     "files": "fgnav.datasets.files:load_files",
 }

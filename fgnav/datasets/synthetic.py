@@ -9,6 +9,7 @@ Kinds
     ``nagoya``         urban canyon: real Nagoya single-point fixes; IMU synthesized from the POS LV reference.
     ``hguide-motox``   open sky at phone grade: phone IMU and phone-style fixes synthesized on the HGuide reference.
     ``rtklib-car-spp`` real MEMS IMU; GNSS = the RTK track decimated to 1 Hz with single-point errors added.
+    ``scenario``       one randomized scenario of the issue-13 campaign (:mod:`fgnav.sim.scenarios`), by seed.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from ..io import hguide
 from ..io.nagoya import read_nagoya_fixes, read_nagoya_reference
 from ..sim import gnss as simgnss
 from ..sim import imu as simimu
+from ..sim import scenarios as simscen
 from ..sim import trajectory as simtraj
 from ..types import Dataset
 from . import data_dir
@@ -155,6 +157,18 @@ def load_sim(cfg: DatasetConfig) -> Dataset:
     }
     return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=lever,
                    truth_lever_arm_b_m=np.zeros(3), R_v_b=np.eye(3), t_display0_s=t0, meta=meta)
+
+
+# --- scenario -------------------------------------------------------------------------------------------------
+
+def load_scenario(cfg: DatasetConfig) -> Dataset:
+    """Scenario ``options.seed`` of the randomized campaign (:func:`fgnav.sim.scenarios.scenario`); its drawn
+    spec is in ``meta["scenario"]``."""
+    opt = _options(cfg, {"seed": 1})
+    seed = _int(opt, "seed")
+    if seed < 0:
+        raise ConfigError(f"config key 'dataset.options.seed': must be >= 0, got {seed}")
+    return simscen.build(simscen.draw_spec(seed), name=cfg.name)
 
 
 # --- nagoya ---------------------------------------------------------------------------------------------------
