@@ -306,18 +306,22 @@ def apply_faults(ds: Dataset, f: GnssFaults, seed: int) -> Dataset:
     """``ds`` with the faults ``f`` (times after its first fix) injected by :mod:`fgnav.sim.faults`."""
     t_fix0 = float(ds.gnss[S.T].iloc[0])
     rng = np.random.default_rng([seed, _SALT, 2])
-    if f.cluster is not None or f.jump is not None:
-        t = ds.gnss[S.T].to_numpy(float)
-        g = ds.gnss
-        if f.cluster is not None:
-            rows = np.flatnonzero(t >= t_fix0 + f.cluster[0])[:f.cluster[1]]
-            u = rng.standard_normal((rows.size, 3))
-            off = u / np.linalg.norm(u, axis=1, keepdims=True) * rng.uniform(20.0, 80.0, (rows.size, 1))
-            g = simfaults.displace_fixes(g, rows, off)
-        if f.jump is not None:
-            rows = np.flatnonzero(t >= t_fix0 + f.jump[0])[:f.jump[1]]
-            g = simfaults.displace_fixes(g, rows, np.tile(np.asarray(f.jump[2:5], float), (rows.size, 1)))
-        ds = replace(ds, gnss=g.reset_index(drop=True), meta=dict(ds.meta))
+    t = ds.gnss[S.T].to_numpy(float)
+    moved = []
+    if f.cluster is not None:
+        rows = np.flatnonzero(t >= t_fix0 + f.cluster[0])[:f.cluster[1]]
+        u = rng.standard_normal((rows.size, 3))
+        moved.append(("gnss_outlier_cluster", rows, u / np.linalg.norm(u, axis=1, keepdims=True)
+                      * rng.uniform(20.0, 80.0, (rows.size, 1))))
+    if f.jump is not None:
+        rows = np.flatnonzero(t >= t_fix0 + f.jump[0])[:f.jump[1]]
+        moved.append(("gnss_jump", rows, np.tile(np.asarray(f.jump[2:5], float), (rows.size, 1))))
+    for kind, rows, off in moved:
+        if rows.size:
+            ds = replace(ds, gnss=simfaults.displace_fixes(ds.gnss, rows, off),
+                         meta={**ds.meta, "faults": [*ds.meta.get("faults", []), {
+                             "kind": kind, "t_start_s": float(t[rows[0]]), "t_end_s": float(t[rows[-1]]),
+                             "n": int(rows.size)}]})
     if f.outlier_fraction > 0:
         ds, _ = simfaults.gnss_outliers(ds, f.outlier_fraction, seed + 2000, t_from_s=t_fix0 + 30.0)
     for start, dur in f.outages:
