@@ -7,6 +7,9 @@
 - :mod:`fgnav.sim.gnss` — fixes at the antenna (:func:`simulate_fixes`), phone mode, :func:`degrade_fixes`, the
   real-error transplant (:func:`error_series`, :func:`transplant_errors`) and :func:`fix_error_stats`.
 
+- :mod:`fgnav.sim.faults` — fault injectors; :mod:`fgnav.sim.motion` — walking step cycle and a mounted sensor;
+  :mod:`fgnav.sim.scenarios` — the randomized scenarios of the issue-13 campaign (``scenario(seed)``).
+
 The benchmark sets themselves are loaded by :mod:`fgnav.datasets.synthetic` from ``configs/<name>.toml``;
 ``bench/generate_sets.py`` writes them in KF-GINS text formats.
 """
