@@ -210,7 +210,8 @@ def _table(df: pd.DataFrame, pairs: pd.DataFrame) -> str:
 
 def summarize(rows: list[dict]) -> Summary:
     """The campaign's shares over all runs (see the module docstring) and the table by platform and grade."""
-    df = _runs(rows).merge(_facts(_runs(rows)), on="seed_")
+    df = _runs(rows)
+    df = df.merge(_facts(df), on="seed_")
     pairs = _smoother_pairs(df)
     filt = df[df["backend"].isin(FILTERS)]
     return Summary(int(df["seed_"].nunique()), _pct(df["div_free"]), _pct(filt["filter_le_raw"]),
