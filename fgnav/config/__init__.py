@@ -18,6 +18,7 @@ from .ekf import EkfConfig
 from .evaluation import EvaluationConfig, SectionConfig
 from .graph import GraphConfig
 from .preprocess import PreprocessConfig
+from .profiles import GRADES, PLATFORMS, apply_presets
 from .sensors import (MOVED_KEYS, AidingConfig, AidingPolicyConfig, AlignmentConfig, ConstraintConfig,
                       GnssAidingConfig, ImuNoiseConfig, OdometerConfig)
 
@@ -26,10 +27,19 @@ BACKENDS = BACKEND_NAMES
 
 
 @dataclass(frozen=True)
+class ProfileConfig:
+    """Section ``[profile]``: the platform whose constraints and detector thresholds fill the defaults
+    (:data:`fgnav.config.profiles.PLATFORMS`; keys the config states override them)."""
+
+    platform: Literal["none", "car", "pedestrian", "phone-in-car"] = "none"
+
+
+@dataclass(frozen=True)
 class Config:
     """A complete run configuration."""
 
     backend: Literal[BACKEND_NAMES] = "ekf"
+    profile: ProfileConfig = field(default_factory=ProfileConfig)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     imu: ImuNoiseConfig = field(default_factory=ImuNoiseConfig)
     aiding: AidingConfig = field(default_factory=AidingConfig)
@@ -56,7 +66,7 @@ def config_from_dict(data: dict, source: str = "") -> Config:
     """Build a :class:`Config` from a parsed TOML dict; errors name the key (and ``source``)."""
     try:
         _check_moved(data)
-        return from_dict(Config, data)
+        return from_dict(Config, apply_presets(data))
     except ConfigError as e:
         raise ConfigError(f"{source}: {e}" if source else str(e)) from None
 
@@ -109,5 +119,5 @@ def resolved_toml(cfg: Config) -> str:
 __all__ = [
     "BACKENDS", "Config", "ConfigError", "DatasetConfig", "OutageProtocol", "ImuNoiseConfig", "AidingConfig",
     "GnssAidingConfig", "ConstraintConfig", "OdometerConfig", "AlignmentConfig", "EkfConfig", "GraphConfig", "EvaluationConfig",
-    "SectionConfig", "load_config", "config_from_dict", "resolved_toml", "check", "replace",
+    "SectionConfig", "ProfileConfig", "PLATFORMS", "GRADES", "load_config", "config_from_dict", "resolved_toml", "check", "replace",
 ]

@@ -15,8 +15,12 @@ from .base import check
 
 @dataclass(frozen=True)
 class ImuNoiseConfig:
-    """IMU error model in datasheet units (section ``[imu]``)."""
+    """IMU error model in datasheet units (section ``[imu]``).
 
+    ``grade`` fills every other key from a datasheet class (:data:`fgnav.config.profiles.GRADES`); keys the
+    config states override it."""
+
+    grade: Literal["none", "consumer", "industrial", "tactical", "navigation"] = "none"
     gyro_arw_deg_rthr: float = 0.15
     acc_vrw_mps_rthr: float = 0.06
     #: first-order Gauss-Markov bias: steady-state sigma and correlation time

@@ -1,0 +1,138 @@
+"""Platform profiles (``[profile] platform``) and IMU grade presets (``[imu] grade``).
+
+Each is a partial config (a nested dict of config keys) merged under the file's own keys. Precedence, lowest first:
+the dataclass defaults < the platform profile < the IMU grade < the keys the config file states (an explicit key
+always wins). The resolved ``config.toml`` of a run shows every resulting value.
+
+Values come from physical reasoning or datasheet classes, each with its reason; none is fitted to a dataset's score.
+"""
+
+from __future__ import annotations
+
+from .base import ConfigError
+
+#: platform name -> partial config. ``none`` = the dataclass defaults (a car with a standstill start, NHC only in
+#: GNSS outages: the thesis's policy)
+PLATFORMS: dict[str, dict] = {
+    "none": {},
+    "car": {
+        "aiding": {"constraints": {
+            # a car's body does not move sideways or vertically at its rear axle: the NHC at every epoch
+            "policy": "always",
+            "nhc": True,
+            # lateral: rear-axle sideslip of a passenger car in turns (slip angle 1-2 deg at 0.3 g lateral
+            # acceleration, Gillespie 1992 ch. 6) is 0.2-0.35 m/s at 10 m/s; vertical: suspension travel over road
+            # unevenness (the Nagoya POS LV reference shows 0.22 m/s RMS body-vertical velocity,
+            # shared/notes/urban-calibration.md). 0.1 m/s rejected 182 of 459 KITTI NHC updates in turns
+            "nhc_sigma_lateral_mps": 0.3,
+            "nhc_sigma_vertical_mps": 0.3,
+            # the IMU is rarely at the rear axle and rarely aligned to better than a few degrees with the car's
+            # axis: both are estimated from the NHC itself (prior sigmas 2 m per axis, 3 deg)
+            "estimate_nhc_point": True,
+            "estimate_mounting": True,
+        }},
+    },
+    "pedestrian": {
+        "aiding": {"constraints": {
+            # a walking person has no non-holonomic constraint (side steps, turning on the spot)
+            "nhc": False,
+            # standing still, a body-worn or hand-held IMU sways: gyro spread ~0.02-0.05 rad/s and specific-force
+            # spread ~0.1-0.3 m/s² (postural sway, hand tremor); the window mean changes correspondingly more
+            "zupt_gyro_std_radps": 0.05,
+            "zupt_acc_std_mps2": 0.3,
+            "zupt_gyro_change_radps": 0.02,
+            "zupt_acc_change_mps2": 0.1,
+            # walking is 1.2-1.5 m/s: a GNSS-speed ZUPT needs a speed well below it; a receiver's speed noise at
+            # rest is 0.05-0.1 m/s
+            "zupt_gnss_speed_mps": 0.2,
+            "zupt_imu_max_speed_mps": 0.5,
+        }},
+        "alignment": {
+            # walking speed 1.2-1.5 m/s: the course of the GNSS velocity is usable from ~0.8 m/s (0.1 m/s velocity
+            # noise -> ~7 deg heading sigma); a pedestrian's start rarely has 10 s of stillness
+            "min_speed_mps": 0.8,
+            "static_min_s": 4.0,
+            # a walker's heading wobbles with each step (±5-10 deg at ~1 Hz)
+            "max_yaw_rate_radps": 0.2,
+        },
+    },
+    "phone-in-car": {
+        "aiding": {"constraints": {
+            # a car (see "car"), seen by a phone in a holder or a pocket: its mounting is unknown up to tens of
+            # degrees and it sits far from the rear axle, so both are estimated with wide priors
+            "policy": "always",
+            "nhc": True,
+            "nhc_sigma_lateral_mps": 0.3,
+            "nhc_sigma_vertical_mps": 0.3,
+            "estimate_nhc_point": True,
+            "estimate_mounting": True,
+            "mounting_sigma_deg": 10.0,
+        }},
+    },
+}
+
+#: IMU grade -> ``[imu]`` keys. Class figures from Groves, *Principles of GNSS, Inertial, and Multisensor
+#: Integrated Navigation Systems*, 2nd ed. 2013, Tables 4.1 (biases) and 4.2-4.3 (scale factor, noise), and
+#: typical datasheets named per grade. ``tactical`` and ``industrial`` are the simulator's LN200 and HG4930 presets
+#: (:mod:`fgnav.sim.imu`, ``to_noise_config()``), so a simulated drive and its filter agree.
+GRADES: dict[str, dict] = {
+    "none": {},
+    # MEMS in phones and automotive ECUs (Bosch BMI160, TDK ICM-42688 class): noise density 0.007 deg/s/√Hz
+    # (0.4 deg/√h) and 180 µg/√Hz (0.1 m/s/√h); in-run bias 5-20 deg/h, 0.05-0.2 mg; zero-rate offset ±0.5-3 deg/s
+    # (1 deg/s = 3600 deg/h as the turn-on sigma), accel offset ±20-40 mg; sensitivity tolerance 1-3 % (Groves:
+    # automotive/consumer gyro bias > 100 deg/h, accel > 10 mg)
+    "consumer": {
+        "gyro_arw_deg_rthr": 0.4, "acc_vrw_mps_rthr": 0.1,
+        "gyro_bias_sigma_deg_per_h": 10.0, "acc_bias_sigma_mg": 0.1, "bias_tau_s": 3600.0,
+        "gyro_turn_on_sigma_deg_per_h": 3600.0, "acc_turn_on_sigma_mg": 30.0,
+        "gyro_sf_sigma_ppm": 20000.0, "acc_sf_sigma_ppm": 10000.0,
+    },
+    # industrial MEMS (Honeywell HG4930, ADIS16465 class): ARW 0.04 deg/√h, VRW 0.03 m/s/√h, in-run bias
+    # 0.25 deg/h and 0.025 mg; turn-on 10 deg/h, 1 mg; SF 300/500 ppm (= fgnav.sim.imu.HG4930)
+    "industrial": {
+        "gyro_arw_deg_rthr": 0.04, "acc_vrw_mps_rthr": 0.03,
+        "gyro_bias_sigma_deg_per_h": 0.25, "acc_bias_sigma_mg": 0.025, "bias_tau_s": 3600.0,
+        "gyro_turn_on_sigma_deg_per_h": 10.0, "acc_turn_on_sigma_mg": 1.0,
+        "gyro_sf_sigma_ppm": 300.0, "acc_sf_sigma_ppm": 500.0,
+    },
+    # tactical FOG/RLG (Northrop Grumman LN-200 class; Groves: tactical gyro bias 1-100 deg/h, accel 1-10 mg):
+    # ARW 0.07 deg/√h, 50 µg/√Hz, turn-on 1 deg/h and 0.3 mg, SF 100/300 ppm (= fgnav.sim.imu.LN200)
+    "tactical": {
+        "gyro_arw_deg_rthr": 0.07, "acc_vrw_mps_rthr": 0.02942,
+        "gyro_bias_sigma_deg_per_h": 0.1, "acc_bias_sigma_mg": 0.03, "bias_tau_s": 3600.0,
+        "gyro_turn_on_sigma_deg_per_h": 1.0, "acc_turn_on_sigma_mg": 0.3,
+        "gyro_sf_sigma_ppm": 100.0, "acc_sf_sigma_ppm": 300.0,
+    },
+    # navigation-grade RLG (Honeywell HG9900 class; Groves: aviation gyro bias 0.01 deg/h, accel 0.03-0.1 mg,
+    # ARW ~0.002 deg/√h): VRW 10 µg/√Hz (0.006 m/s/√h); SF 5/100 ppm
+    "navigation": {
+        "gyro_arw_deg_rthr": 0.002, "acc_vrw_mps_rthr": 0.006,
+        "gyro_bias_sigma_deg_per_h": 0.003, "acc_bias_sigma_mg": 0.01, "bias_tau_s": 3600.0,
+        "gyro_turn_on_sigma_deg_per_h": 0.01, "acc_turn_on_sigma_mg": 0.05,
+        "gyro_sf_sigma_ppm": 5.0, "acc_sf_sigma_ppm": 100.0,
+    },
+}
+
+
+def _deep_merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _choice(data: dict, section: str, key: str, table: dict) -> str:
+    sec = data.get(section)
+    value = sec.get(key, "none") if isinstance(sec, dict) else "none"
+    if value not in table:
+        raise ConfigError(f"config key '{section}.{key}': must be one of {sorted(table)}, got {value!r}")
+    return value
+
+
+def apply_presets(data: dict) -> dict:
+    """``data`` (a parsed config dict) with the platform profile and the IMU grade filled in under its own keys:
+    defaults < profile < grade < explicit keys. Unknown names raise :class:`ConfigError` naming the key."""
+    platform = _choice(data, "profile", "platform", PLATFORMS)
+    grade = _choice(data, "imu", "grade", GRADES)
+    presets = _deep_merge(PLATFORMS[platform], {"imu": GRADES[grade]})
+    return _deep_merge(presets, data)
