@@ -54,7 +54,7 @@ from .evaluation import (comparison_table_markdown, consistency_comparison_markd
                          raw_gnss_row, section_table_markdown, write_metrics_json)
 from .evaluation.errors import EvaluationWarning
 from .evaluation.metrics import evaluate_with_errors, solution_errors
-from .evaluation.tables import markdown_table
+from .evaluation.tables import INNOVATION_NOTE, innovation_table_markdown, markdown_table
 from .io.export import write_gpx, write_kml
 from .io.solution import write_solution_csv
 from .outfolder import Staging, abort, begin, commit
@@ -125,6 +125,17 @@ def timing_figures(solution: Solution, data_duration_s: float, key: str | None =
             out.update(latency_p50_ms=lat.p50_ms, latency_p95_ms=lat.p95_ms, latency_max_ms=lat.max_ms,
                        latency_source=lat.source)
     return out
+
+
+def _innovation_parts(labelled: dict[str, dict]) -> list[str]:
+    """The report's innovation-consistency section (every backend's kinds, then the warnings), or nothing."""
+    blocks = {k: m.get("innovation_consistency") or {} for k, m in labelled.items()}
+    blocks = {k: b for k, b in blocks.items() if b}
+    if not blocks:
+        return []
+    msgs = [f"- {k}: {msg}" for k, b in blocks.items() for msg in b.get("messages", [])]
+    return ["## Innovation consistency", INNOVATION_NOTE, innovation_table_markdown(blocks), *(["\n".join(msgs)]
+                                                                                            if msgs else [])]
 
 
 def timing_table_markdown(timing: dict[str, dict]) -> str:
@@ -423,6 +434,7 @@ def _report_markdown(res: CompareResult, figures, backends: list[str]) -> str:
               "rms(error/σ) per quantity and NEES per degree of freedom (diagonal covariance); both ≈ 1 when the "
               "reported sigmas match the errors, > 1 over-confident, < 1 pessimistic.",
               consistency_comparison_markdown(labelled, "converged"),
+              *_innovation_parts(labelled),
               "## Timing",
               "Wall time of each output on this machine; × real time = data duration / wall time; latency = wall "
               "time per epoch of the causal backends where they record it (— : not recorded; offline outputs "

@@ -32,6 +32,7 @@ from .. import schema as S
 from ..config import EvaluationConfig
 from ..types import Dataset, Solution
 from ..util import json_clean, write_json
+from .innovations import innovation_consistency, warn_inconsistent
 from .errors import (
     ATT_ERR,
     ERROR_COLUMNS,
@@ -221,7 +222,9 @@ def evaluate_with_errors(solution: Solution, dataset: Dataset, eval_cfg: Evaluat
         "evaluation_rate_hz": float(eval_cfg.rate_hz),
         "n_solution_epochs": int(t_sol.size),
         "run": solution.run_info.summary_json(),
+        "innovation_consistency": innovation_consistency(solution.innovations),
     }
+    warn_inconsistent(head["innovation_consistency"], f"{solution.backend} on {dataset.name}")
     if dataset.truth is None or len(dataset.truth) < 2 or t_sol.size == 0:
         warnings.warn(f"dataset {dataset.name!r}: no reference trajectory (or empty solution), nothing to "
                       f"evaluate", EvaluationWarning, stacklevel=2)
@@ -260,7 +263,9 @@ def evaluate(solution: Solution, dataset: Dataset, eval_cfg: EvaluationConfig | 
     duration_s, n_epochs, max_horizontal_m, max_abs_up_m}``, ``mean_max_horizontal_m``,
     ``rms_max_horizontal_m``, ``worst_max_horizontal_m``), and ``run``: the solution's typed metadata
     (:meth:`fgnav.results.RunInfo.summary_json`: ``counts``, ``timing``, ``alignment``, ``installation``,
-    ``reinitialisations``, ``divergences``, ``invalid_rows`` ...). NaN never appears: missing values are None.
+    ``reinitialisations``, ``divergences``, ``invalid_rows`` ...), ``innovation_consistency`` (measurement kind ->
+    NIS per dof, rms of the normalised innovations, suggested sigma scale, verdict, and ``messages``:
+    :func:`fgnav.evaluation.innovations.innovation_consistency`). NaN never appears: missing values are None.
     """
     return evaluate_with_errors(solution, dataset, eval_cfg)[0]
 

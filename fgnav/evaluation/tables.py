@@ -64,6 +64,11 @@ def _section_title(metrics: Mapping, name: str) -> str:
     return f"{name} ({b['t_start_s'] - t0:.1f} s – {b['t_end_s'] - t0:.1f} s)"
 
 
+#: what the innovation table shows (table.md and the compare report)
+INNOVATION_NOTE = ("Normalised innovations of the accepted measurements per kind: NIS per degree of freedom and "
+                   "rms(ν/σ) are ≈ 1 when the reported sigmas match; sigma scale = √(NIS/dof).")
+
+
 def section_table_markdown(metrics: Mapping) -> str:
     """All sections of one run as Table 5-4 tables, then the outage and consistency summaries (Markdown)."""
     parts = [f"# {metrics.get('backend', '?')} on {metrics.get('dataset', '?')}",
@@ -78,7 +83,26 @@ def section_table_markdown(metrics: Mapping) -> str:
     cons = (metrics.get("consistency") or {}).get("all")
     if cons and any(v is not None for v in cons.get("nees_per_dof", {}).values()):
         parts += ["## Consistency", consistency_table_markdown(metrics)]
+    inn = metrics.get("innovation_consistency") or {}
+    if inn:
+        parts += ["## Innovation consistency", INNOVATION_NOTE,
+                  innovation_table_markdown({metrics.get("backend", "?"): inn}), *inn.get("messages", [])]
     return "\n\n".join(parts)
+
+
+def innovation_table_markdown(rows: dict[str, dict]) -> str:
+    """One row per (run label, kind): dof, epochs, rejected %, NIS/dof, rms(ν/σ), suggested scale, verdict."""
+    body = []
+    for label, block in rows.items():
+        for kind, st in block.items():
+            if kind == "messages":
+                continue
+            rej = st.get("rejected_fraction")
+            body.append([label, kind, str(st["dof"]), str(st["n_epochs"]), _fmt(None if rej is None else 100 * rej, 1),
+                         _fmt(st.get("nis_per_dof"), 2), _fmt(st.get("rms_normalized"), 2),
+                         _fmt(st.get("suggested_sigma_scale"), 2), st["verdict"]])
+    return markdown_table(["run", "kind", "dof", "epochs", "rejected %", "NIS/dof", "rms(ν/σ)", "sigma scale",
+                           "verdict"], body)
 
 
 def consistency_table_markdown(metrics: Mapping) -> str:
@@ -169,5 +193,5 @@ def outage_table_markdown(rows: Mapping[str, Mapping] | Sequence[Mapping]) -> st
 
 
 __all__ = ["ROW_LABELS", "markdown_table", "error_table_markdown", "section_table_markdown",
-           "consistency_table_markdown", "comparison_table_markdown", "consistency_comparison_markdown",
+           "consistency_table_markdown", "innovation_table_markdown", "comparison_table_markdown", "consistency_comparison_markdown",
            "outage_table_markdown"]

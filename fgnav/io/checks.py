@@ -35,7 +35,8 @@ IMU against GNSS (:func:`check_imu_gnss`)
     * The gyro's rotation about the local vertical (gravity direction from the mean specific force), integrated
       between GNSS epochs, against the change of the GNSS course over ground while moving: the least-squares ratio
       is 1 for rad/s, ≈ 57.3 for deg/s given as rad/s, negative for a sign (handedness) error. Outside
-      [:data:`COURSE_RATIO_MIN`, :data:`COURSE_RATIO_MAX`] is an error; the check needs at least
+      [:data:`COURSE_RATIO_MIN`, :data:`COURSE_RATIO_MAX`] (widened by the course noise's standard error,
+      :meth:`CourseCheck.accepted`) is an error; the check needs at least
       :data:`COURSE_MIN_TURN_RAD` of total turning.
 """
 
@@ -63,6 +64,12 @@ COURSE_MIN_SPEED_MPS = 5.0
 COURSE_MIN_TURN_RAD = np.pi
 COURSE_RATIO_MIN = 0.8
 COURSE_RATIO_MAX = 1.25
+#: the accepted slope (course change per gyro rotation) range is widened by this many standard errors of the
+#: slope, never beyond [COURSE_SLOPE_FLOOR, COURSE_SLOPE_CEIL]: a slope of 1/57 (gyro in deg/s read as rad/s)
+#: or 57 (rad/s read as deg/s) or below 0 (sign error) is always caught
+COURSE_SE_K = 3.0
+COURSE_SLOPE_FLOOR = 0.1
+COURSE_SLOPE_CEIL = 10.0
 #: GNSS intervals longer than this multiple of the median are skipped by the course check
 COURSE_MAX_GAP_FACTOR = 2.5
 
@@ -76,10 +83,24 @@ class CourseCheck:
     ratio : least-squares ratio (gyro rotation about the vertical) / (GNSS course change); 1 for rad/s
     total_turn_rad : total absolute course change used [rad]
     n_intervals : GNSS intervals used
+    inverse_se : standard error of 1 / ratio (the slope of the course change on the gyro rotation) from the
+        residual scatter of the course changes (noisy fixes: a course differenced from positions)
     """
     ratio: float
     total_turn_rad: float
     n_intervals: int
+    inverse_se: float = 0.0
+
+    def accepted(self) -> bool:
+        """Ratio inside [COURSE_RATIO_MIN, COURSE_RATIO_MAX], widened for the course noise: the slope 1 / ratio
+        may lie up to COURSE_SE_K standard errors outside [1 / MAX, 1 / MIN], but never beyond
+        [COURSE_SLOPE_FLOOR, COURSE_SLOPE_CEIL], so a negative slope (sign error), 1/57 (deg/s read as rad/s) and
+        57 (rad/s read as deg/s) stay outside."""
+        widen = COURSE_SE_K * self.inverse_se
+        slope = 1.0 / self.ratio if self.ratio != 0 else np.inf
+        lo = max(1.0 / COURSE_RATIO_MAX - widen, COURSE_SLOPE_FLOOR)
+        hi = min(1.0 / COURSE_RATIO_MIN + widen, COURSE_SLOPE_CEIL)
+        return lo <= slope <= hi
 
 
 def _moving_mean(x: np.ndarray, n: int) -> np.ndarray:
@@ -150,7 +171,12 @@ def gyro_course_ratio(imu: pd.DataFrame, gnss: pd.DataFrame) -> CourseCheck | No
     den = float(np.sum(d_psi * d_chi))
     if total < COURSE_MIN_TURN_RAD or den == 0.0:
         return None
-    return CourseCheck(float(np.sum(d_psi**2)) / den, total, int(i0.size))
+    ss_psi = float(np.sum(d_psi**2))
+    slope = den / ss_psi  # least-squares d_chi = slope · d_psi + e
+    resid = d_chi - slope * d_psi
+    dof = max(i0.size - 1, 1)
+    slope_se = float(np.sqrt(np.sum(resid**2) / dof / ss_psi)) if ss_psi > 0 else np.inf
+    return CourseCheck(ss_psi / den, total, int(i0.size), slope_se)
 
 
 def check_imu_gnss(imu: pd.DataFrame, gnss: pd.DataFrame, imu_source: str = "", gnss_source: str = "",
@@ -172,7 +198,7 @@ def check_imu_gnss(imu: pd.DataFrame, gnss: pd.DataFrame, imu_source: str = "", 
                              f"files use different clocks (GPS seconds vs seconds of week or device time?)",
                              gnss_source, S.T)
     res = gyro_course_ratio(imu, gnss)
-    if res is not None and not COURSE_RATIO_MIN <= res.ratio <= COURSE_RATIO_MAX:
+    if res is not None and not res.accepted():
         if res.ratio < 0:
             why = "opposite sign: a left-handed body frame or a sign error in the gyro or accelerometer axes?"
         elif 0.5 * _DEG_PER_RAD < res.ratio < 2.0 * _DEG_PER_RAD:
