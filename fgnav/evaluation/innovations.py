@@ -32,6 +32,10 @@ KIND_LABELS = {
     "heading": ("heading", "the heading sigmas"),
     "odometer": ("odometer", "aiding.odometer.sigma_mps"),
 }
+#: kinds that are sensor measurements (their sigmas are reported by the sensor or stated by its datasheet); the
+#: others are pseudo-measurements (ZUPT, ZARU, NHC, height) whose sigmas are conservative on purpose: that they
+#: look too large is recorded in the verdict but not reported as a message
+SENSOR_KINDS = frozenset({"gnss_pos", "gnss_vel", "heading", "odometer"})
 #: mean NIS per dof outside [1 / NIS_RATIO_WARN, NIS_RATIO_WARN] (sigmas off by more than √2) is reported, if it is
 #: also statistically significant (more than NIS_SIGNIFICANCE standard errors from 1)
 NIS_RATIO_WARN = 2.0
@@ -77,14 +81,20 @@ def _kind_stats(g: pd.DataFrame) -> dict:
 def innovation_consistency(innovations: pd.DataFrame | None) -> dict:
     """kind -> statistics (``dof``, ``n_epochs``, ``n_rejected``, ``rejected_fraction``, ``nis_mean``,
     ``nis_per_dof``, ``rms_normalized``, ``suggested_sigma_scale`` = √(NIS/dof), ``verdict``), plus ``messages``:
-    one line per kind whose sigmas do not match. Empty without innovations."""
+    one line per kind whose sigmas look too small, or, for a sensor (:data:`SENSOR_KINDS`), too large. Empty
+    without innovations."""
     if innovations is None or len(innovations) == 0 or "nis" not in innovations:
         return {}
     out: dict = {}
     for kind, g in innovations.groupby("kind", sort=True):
         out[str(kind)] = _kind_stats(g)
-    out["messages"] = [consistency_message(k, v) for k, v in out.items() if v["verdict"].startswith("sigmas")]
+    out["messages"] = [consistency_message(k, v) for k, v in out.items() if _worth_a_message(k, v["verdict"])]
     return out
+
+
+def _worth_a_message(kind: str, verdict: str) -> bool:
+    """Over-confidence of any kind, pessimism only of a sensor (a constraint's sigma is a deliberate margin)."""
+    return verdict == "sigmas too small" or (verdict == "sigmas too large" and kind in SENSOR_KINDS)
 
 
 def consistency_message(kind: str, stats: dict) -> str:
