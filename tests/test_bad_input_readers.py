@@ -704,3 +704,37 @@ def test_hguide_bad_meta_names_the_meta_file(tmp_path, text):
     with pytest.raises(S.InputError, match=rf"file {tmp_path / 'n380-meta.toml'}"):
         hguide.read_hguide(folder.name, root=tmp_path)
     _count("n380-meta.toml", "error")
+
+
+#: white noise added to the RTK positions for the noisy-course test [m] (KITTI with position_noise_m = 1.5)
+NOISY_FIX_SIGMA_M = 1.5
+
+
+def test_course_check_allows_for_noisy_fixes_but_still_catches_unit_and_sign_errors(car):
+    """A course differenced from 1.5 m-noise 1 Hz fixes scatters by tens of degrees per interval: the ratio of
+    correct data may leave [0.8, 1.25]; the accepted range widens by the slope's standard error, never so far
+    that deg/s or a sign error pass."""
+    imu, gnss = car
+    rng = np.random.default_rng(1)
+    noisy = gnss.iloc[::4].reset_index(drop=True).copy()  # 4 Hz RTK -> 1 Hz
+    noisy[S.VEL] = np.nan  # no velocity: the course comes from the positions
+    lat = np.radians(noisy[S.LAT].to_numpy())
+    noisy[S.LAT] += np.degrees(rng.normal(0.0, NOISY_FIX_SIGMA_M, len(noisy)) / 6.378e6)
+    noisy[S.LON] += np.degrees(rng.normal(0.0, NOISY_FIX_SIGMA_M, len(noisy)) / (6.378e6 * np.cos(lat)))
+    res = checks.gyro_course_ratio(imu, noisy)
+    assert res is not None and res.inverse_se > 0.01  # the course noise is visible in the slope's error
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", S.InputWarning)
+        checks.check_imu_gnss(imu, noisy, "imu.csv", "gnss.pos")
+    slow = imu.copy()
+    slow[S.GYRO] *= math.pi / 180.0
+    with pytest.raises(S.InputError, match="× the GNSS course"):
+        checks.check_imu_gnss(slow, noisy, "imu.csv", "gnss.pos")
+    fast = imu.copy()
+    fast[S.GYRO] *= DEG_PER_RAD
+    with pytest.raises(S.InputError, match=r"≈ 57.3: the gyro is in deg/s"):
+        checks.check_imu_gnss(fast, noisy, "imu.csv", "gnss.pos")
+    flipped = imu.copy()
+    flipped[S.GYRO[2]] *= -1.0
+    with pytest.raises(S.InputError, match="opposite sign"):
+        checks.check_imu_gnss(flipped, noisy, "imu.csv", "gnss.pos")
