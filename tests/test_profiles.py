@@ -25,13 +25,11 @@ def test_profile_sets_its_keys_and_an_explicit_key_wins():
     car = config_from_dict({"profile": {"platform": "car"}})
     cc = car.aiding.constraints
     assert cc.policy == "always" and cc.nhc and cc.estimate_mounting and cc.estimate_nhc_point
-    assert cc.nhc_sigma_lateral_mps == PLATFORMS["car"]["aiding"]["constraints"]["nhc_sigma_lateral_mps"]
-    assert cc.nhc_sigma_lateral_mps > DEFAULT.aiding.constraints.nhc_sigma_lateral_mps  # sideslip in turns
     # untouched keys keep the defaults
     assert cc.zupt_sigma_mps == DEFAULT.aiding.constraints.zupt_sigma_mps and car.imu == DEFAULT.imu
-    own = config_from_dict({"profile": {"platform": "car"}, "aiding": {"constraints": {"nhc_sigma_lateral_mps": 0.05,
+    own = config_from_dict({"profile": {"platform": "car"}, "aiding": {"constraints": {"estimate_nhc_point": False,
                                                                                       "policy": "thesis"}}})
-    assert own.aiding.constraints.nhc_sigma_lateral_mps == 0.05 and own.aiding.constraints.policy == "thesis"
+    assert not own.aiding.constraints.estimate_nhc_point and own.aiding.constraints.policy == "thesis"
     assert own.aiding.constraints.estimate_mounting  # the rest of the profile still applies
 
 

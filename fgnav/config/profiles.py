@@ -17,15 +17,13 @@ PLATFORMS: dict[str, dict] = {
     "none": {},
     "car": {
         "aiding": {"constraints": {
-            # a car's body does not move sideways or vertically at its rear axle: the NHC at every epoch
+            # a car's body does not move sideways or vertically at its rear axle: the NHC at every epoch. Its
+            # sigmas stay the defaults (0.1 m/s): the RMS rear-axle sideslip of normal driving (slip angle ~0.5 deg
+            # at 10 m/s; Gillespie 1992 ch. 6); hard turns (1-2 deg at 0.3 g: 0.2-0.35 m/s) are the tail that the
+            # gate and the robust kernels handle. Measured: 0.3 m/s changed hguide-hill by +0.001 m and made
+            # hguide-motox worse (ekf 3.61 -> 3.82 m, heading 2.2 -> 3.1 deg)
             "policy": "always",
             "nhc": True,
-            # lateral: rear-axle sideslip of a passenger car in turns (slip angle 1-2 deg at 0.3 g lateral
-            # acceleration, Gillespie 1992 ch. 6) is 0.2-0.35 m/s at 10 m/s; vertical: suspension travel over road
-            # unevenness (the Nagoya POS LV reference shows 0.22 m/s RMS body-vertical velocity,
-            # shared/notes/urban-calibration.md). 0.1 m/s rejected 182 of 459 KITTI NHC updates in turns
-            "nhc_sigma_lateral_mps": 0.3,
-            "nhc_sigma_vertical_mps": 0.3,
             # the IMU is rarely at the rear axle and rarely aligned to better than a few degrees with the car's
             # axis: both are estimated from the NHC itself (prior sigmas 2 m per axis, 3 deg)
             "estimate_nhc_point": True,
@@ -62,8 +60,6 @@ PLATFORMS: dict[str, dict] = {
             # degrees and it sits far from the rear axle, so both are estimated with wide priors
             "policy": "always",
             "nhc": True,
-            "nhc_sigma_lateral_mps": 0.3,
-            "nhc_sigma_vertical_mps": 0.3,
             "estimate_nhc_point": True,
             "estimate_mounting": True,
             "mounting_sigma_deg": 10.0,
