@@ -1,6 +1,7 @@
 """The run configuration: one frozen dataclass per TOML section, loaded with ``tomllib``.
 
-Unknown keys and bad values raise :class:`ConfigError` naming the key. ``resolved_toml(cfg)`` gives the
+Unknown keys and bad values raise :class:`ConfigError` naming the key. ``[profile] platform`` and ``[imu] grade``
+fill defaults from :mod:`.profiles` (defaults < profile < grade < the keys the file states). ``resolved_toml(cfg)`` gives the
 complete configuration (defaults filled in) that every run writes next to its results.
 """
 

@@ -1,5 +1,6 @@
 """Evaluation against a reference: alignment and differences (:mod:`.errors`), thesis-style statistics and the
-``metrics.json`` contract (:mod:`.metrics`), Markdown tables (:mod:`.tables`) and figures (:mod:`.plots`).
+``metrics.json`` contract (:mod:`.metrics`), innovation consistency per measurement kind (:mod:`.innovations`),
+Markdown tables (:mod:`.tables`) and figures (:mod:`.plots`).
 
 Only this package imports matplotlib (lazily, in :func:`make_figures`).
 """
@@ -18,6 +19,7 @@ from ..types import Dataset
 from ..util import atomic_write_text
 from .errors import ERROR_COLUMNS, EvaluationWarning, compute_errors, interpolate_truth, resample_indices
 from .pairing import check_heading_units, check_height_units, check_overlap
+from .innovations import ConsistencyWarning, innovation_consistency
 from .metrics import evaluate, evaluate_with_errors, solution_errors, write_metrics_json
 from .raw_gnss import evaluate_raw_gnss, raw_gnss_row
 from .tables import (
@@ -25,6 +27,7 @@ from .tables import (
     consistency_comparison_markdown,
     consistency_table_markdown,
     error_table_markdown,
+    innovation_table_markdown,
     outage_table_markdown,
     section_table_markdown,
 )
@@ -87,6 +90,6 @@ __all__ = [
     "ERROR_COLUMNS", "EvaluationWarning", "compute_errors", "interpolate_truth", "resample_indices", "evaluate",
     "evaluate_with_errors", "solution_errors", "write_metrics_json", "evaluate_raw_gnss", "raw_gnss_row",
     "make_figures", "evaluate_files", "comparison_table_markdown",
-    "consistency_comparison_markdown",
+    "consistency_comparison_markdown", "innovation_consistency", "innovation_table_markdown", "ConsistencyWarning",
     "consistency_table_markdown", "error_table_markdown", "outage_table_markdown", "section_table_markdown",
 ]
