@@ -133,9 +133,9 @@ def _innovation_parts(labelled: dict[str, dict]) -> list[str]:
     blocks = {k: b for k, b in blocks.items() if b}
     if not blocks:
         return []
+    parts = ["## Innovation consistency", INNOVATION_NOTE, innovation_table_markdown(blocks)]
     msgs = [f"- {k}: {msg}" for k, b in blocks.items() for msg in b.get("messages", [])]
-    return ["## Innovation consistency", INNOVATION_NOTE, innovation_table_markdown(blocks), *(["\n".join(msgs)]
-                                                                                            if msgs else [])]
+    return parts + ["\n".join(msgs)] if msgs else parts
 
 
 def timing_table_markdown(timing: dict[str, dict]) -> str:

@@ -3,6 +3,7 @@ on synthetic innovations and on a simulated drive whose fix sigmas are stated wr
 
 from __future__ import annotations
 
+import re
 import warnings
 from dataclasses import replace
 
@@ -73,6 +74,21 @@ def test_rejections_are_counted_and_few_epochs_give_no_verdict():
     few = innovation_consistency(_innovations(5.0, n=5))["gnss_pos"]
     assert few["verdict"] == "too few epochs" and few["suggested_sigma_scale"] is None
     assert innovation_consistency(None) == {}
+
+
+def test_compare_report_lists_every_backend_and_its_messages():
+    from fgnav.compare import _innovation_parts
+
+    blocks = {"ekf": {"innovation_consistency": innovation_consistency(_innovations(2.9))},
+              "isam2": {"innovation_consistency": innovation_consistency(_innovations(1.0, seed=1))},
+              "gnss": {}}
+    parts = _innovation_parts(blocks)
+    assert parts[0] == "## Innovation consistency"
+    table = parts[2]
+    assert re.search(r"\| ekf +\| +gnss_pos \|", table) and re.search(r"\| isam2 +\| +gnss_pos \|", table)
+    assert not re.search(r"\| gnss +\|", table)
+    assert parts[-1].startswith("- ekf: GNSS position NIS") and "isam2:" not in parts[-1]
+    assert _innovation_parts({"gnss": {}}) == []
 
 
 @pytest.fixture(scope="module")
