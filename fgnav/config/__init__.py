@@ -19,7 +19,7 @@ from .ekf import EkfConfig
 from .evaluation import EvaluationConfig, SectionConfig
 from .graph import GraphConfig
 from .preprocess import PreprocessConfig
-from .profiles import GRADES, PLATFORMS, apply_presets
+from .profiles import GRADES, PLATFORMS, apply_presets, deep_merge
 from .sensors import (MOVED_KEYS, AidingConfig, AidingPolicyConfig, AlignmentConfig, ConstraintConfig,
                       GnssAidingConfig, ImuNoiseConfig, OdometerConfig)
 
@@ -72,13 +72,6 @@ def config_from_dict(data: dict, source: str = "") -> Config:
         raise ConfigError(f"{source}: {e}" if source else str(e)) from None
 
 
-def _deep_merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
 def read_toml(path: Path, chain: tuple = ()) -> dict:
     """Parse ``path``; a top-level ``extends = "other.toml"`` (relative to this file) is loaded first and
     overridden key by key, so that a variant config states only what differs."""
@@ -98,7 +91,7 @@ def read_toml(path: Path, chain: tuple = ()) -> dict:
         return data
     if not isinstance(base, str):
         raise ConfigError(f"{path}: config key 'extends' must be a file name")
-    return _deep_merge(read_toml(path.parent / base, chain + (path.resolve(),)), data)
+    return deep_merge(read_toml(path.parent / base, chain + (path.resolve(),)), data)
 
 
 def load_config(path: str | Path) -> Config:

@@ -110,10 +110,11 @@ GRADES: dict[str, dict] = {
 }
 
 
-def _deep_merge(base: dict, over: dict) -> dict:
+def deep_merge(base: dict, over: dict) -> dict:
+    """``base`` with ``over``'s keys replacing its own, table by table (neither is modified)."""
     out = dict(base)
     for k, v in over.items():
-        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        out[k] = deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 
@@ -130,5 +131,5 @@ def apply_presets(data: dict) -> dict:
     defaults < profile < grade < explicit keys. Unknown names raise :class:`ConfigError` naming the key."""
     platform = _choice(data, "profile", "platform", PLATFORMS)
     grade = _choice(data, "imu", "grade", GRADES)
-    presets = _deep_merge(PLATFORMS[platform], {"imu": GRADES[grade]})
-    return _deep_merge(presets, data)
+    presets = deep_merge(PLATFORMS[platform], {"imu": GRADES[grade]})
+    return deep_merge(presets, data)
