@@ -1,6 +1,7 @@
 """The run configuration: one frozen dataclass per TOML section, loaded with ``tomllib``.
 
-Unknown keys and bad values raise :class:`ConfigError` naming the key. ``resolved_toml(cfg)`` gives the
+Unknown keys and bad values raise :class:`ConfigError` naming the key. ``[profile] platform`` and ``[imu] grade``
+fill defaults from :mod:`.profiles` (defaults < profile < grade < the keys the file states). ``resolved_toml(cfg)`` gives the
 complete configuration (defaults filled in) that every run writes next to its results.
 """
 
@@ -18,6 +19,7 @@ from .ekf import EkfConfig
 from .evaluation import EvaluationConfig, SectionConfig
 from .graph import GraphConfig
 from .preprocess import PreprocessConfig
+from .profiles import GRADES, PLATFORMS, apply_presets, deep_merge
 from .sensors import (MOVED_KEYS, AidingConfig, AidingPolicyConfig, AlignmentConfig, ConstraintConfig,
                       GnssAidingConfig, ImuNoiseConfig, OdometerConfig)
 
@@ -26,10 +28,19 @@ BACKENDS = BACKEND_NAMES
 
 
 @dataclass(frozen=True)
+class ProfileConfig:
+    """Section ``[profile]``: the platform whose constraints and detector thresholds fill the defaults
+    (:data:`fgnav.config.profiles.PLATFORMS`; keys the config states override them)."""
+
+    platform: Literal["none", "car", "pedestrian", "phone-in-car"] = "none"
+
+
+@dataclass(frozen=True)
 class Config:
     """A complete run configuration."""
 
     backend: Literal[BACKEND_NAMES] = "ekf"
+    profile: ProfileConfig = field(default_factory=ProfileConfig)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     imu: ImuNoiseConfig = field(default_factory=ImuNoiseConfig)
     aiding: AidingConfig = field(default_factory=AidingConfig)
@@ -56,16 +67,9 @@ def config_from_dict(data: dict, source: str = "") -> Config:
     """Build a :class:`Config` from a parsed TOML dict; errors name the key (and ``source``)."""
     try:
         _check_moved(data)
-        return from_dict(Config, data)
+        return from_dict(Config, apply_presets(data))
     except ConfigError as e:
         raise ConfigError(f"{source}: {e}" if source else str(e)) from None
-
-
-def _deep_merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
 
 
 def read_toml(path: Path, chain: tuple = ()) -> dict:
@@ -87,7 +91,7 @@ def read_toml(path: Path, chain: tuple = ()) -> dict:
         return data
     if not isinstance(base, str):
         raise ConfigError(f"{path}: config key 'extends' must be a file name")
-    return _deep_merge(read_toml(path.parent / base, chain + (path.resolve(),)), data)
+    return deep_merge(read_toml(path.parent / base, chain + (path.resolve(),)), data)
 
 
 def load_config(path: str | Path) -> Config:
@@ -109,5 +113,5 @@ def resolved_toml(cfg: Config) -> str:
 __all__ = [
     "BACKENDS", "Config", "ConfigError", "DatasetConfig", "OutageProtocol", "ImuNoiseConfig", "AidingConfig",
     "GnssAidingConfig", "ConstraintConfig", "OdometerConfig", "AlignmentConfig", "EkfConfig", "GraphConfig", "EvaluationConfig",
-    "SectionConfig", "load_config", "config_from_dict", "resolved_toml", "check", "replace",
+    "SectionConfig", "ProfileConfig", "PLATFORMS", "GRADES", "load_config", "config_from_dict", "resolved_toml", "check", "replace",
 ]
