@@ -57,7 +57,7 @@ from .evaluation.metrics import evaluate_with_errors, solution_errors
 from .evaluation.tables import INNOVATION_NOTE, innovation_table_markdown, markdown_table
 from .io.export import write_gpx, write_kml
 from .io.solution import write_solution_csv
-from .outfolder import Staging, abort, begin, commit
+from .outfolder import Staging, staged
 from .preprocess.apply import prepare
 from .runctl import install_stop_handlers, stop_requested
 from .types import Dataset, Solution
@@ -294,17 +294,8 @@ def compare(cfg: Config, backends=DEFAULT_BACKENDS, out_dir: str | Path | None =
                           + (f"; unknown: {bad}" if bad else ""))
     with install_stop_handlers():
         # staged beside the target and committed whole (fgnav.outfolder), comparison.json the completion marker
-        staging = None if out_dir is None else begin(out_dir, "compare", overwrite, marker=COMPLETION_MARKER)
-        try:
-            result = _compare_into(cfg, backends, staging, progress, data)
-        except BaseException:
-            if staging is not None:
-                abort(staging)
-            raise
-        if staging is not None:
-            result.out_dir = commit(staging)
-            result.files = [result.out_dir / p.relative_to(staging.path) for p in result.files]
-    return result
+        return staged(out_dir, "compare", overwrite, lambda st: _compare_into(cfg, backends, st, progress, data),
+                      marker=COMPLETION_MARKER)
 
 
 def _compare_into(cfg: Config, backends: list[str], staging: Staging | None, progress: bool,

@@ -160,6 +160,23 @@ def begin(target: Path | str, command: str, overwrite: bool = False, marker: str
     return Staging(target, path, command, run_id, overwrite, marker)
 
 
+def staged(target, command: str, overwrite: bool, write, marker: str = MARKER):
+    """Run ``write(staging)`` into a staging folder for ``target`` and commit it whole (``target=None``:
+    ``write(None)``, nothing on disk). ``write`` returns a result with ``out_dir`` and ``files`` (paths inside the
+    staging folder), which are moved to the target's paths. A failure (or a stop) removes the staging folder."""
+    st = None if target is None else begin(target, command, overwrite, marker=marker)
+    try:
+        res = write(st)
+    except BaseException:
+        if st is not None:
+            abort(st)
+        raise
+    if st is not None:
+        res.out_dir = commit(st)
+        res.files = [res.out_dir / p.relative_to(st.path) for p in res.files]
+    return res
+
+
 def abort(st: Staging) -> None:
     """Remove the staging folder (the target is untouched)."""
     shutil.rmtree(st.path, ignore_errors=True)

@@ -28,7 +28,7 @@ from .io.tracks import write_tracks
 from .preprocess.apply import prepare
 from .runctl import install_stop_handlers, stop_requested
 from .types import Dataset, Solution
-from .outfolder import Staging, abort, begin, commit, safe_name
+from .outfolder import Staging, safe_name, staged
 from .util import atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -101,17 +101,7 @@ def run(cfg: Config, out_dir: Path | str | None = None, progress: bool = True, f
     # process half-way through a file (a second one aborts, and the staging folder is removed)
     timing.reset(keep=("import",))
     with install_stop_handlers():
-        staging = None if out_dir is None else begin(out_dir, "run", overwrite)
-        try:
-            res = _run_into(cfg, staging, progress, figures, data)
-        except BaseException:
-            if staging is not None:
-                abort(staging)
-            raise
-        if staging is not None:
-            res.out_dir = commit(staging)
-            res.files = [res.out_dir / p.relative_to(staging.path) for p in res.files]
-    return res
+        return staged(out_dir, "run", overwrite, lambda st: _run_into(cfg, st, progress, figures, data))
 
 
 def _run_into(cfg: Config, staging: Staging | None, progress: bool, figures: bool | None,
