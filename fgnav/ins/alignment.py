@@ -45,7 +45,18 @@ from ..models.stillness import detect_stillness, still_runs
 from ..models.stream import T_EPS_S, gnss_table, imu_arrays
 from ..rotations import R_to_euler, euler_to_R, exp_so3, wrap_pi
 from ..types import Dataset, InitialState
+from .motion_alignment import (WINDOW_CANDIDATES_S, ImuSigmas, MotionData, WindowResult, body_rotations,
+                               velocity_sigma, windowed_heading, windowed_tilt)
 from .noise import to_si
+
+#: alignment sigmas above which the alignment is reported poor (``AlignmentWarning``) [deg]
+POOR_TILT_SIGMA_DEG = 3.0
+POOR_HEADING_SIGMA_DEG = 10.0
+
+
+class AlignmentWarning(S.InputWarning):
+    """The initial attitude is poorly known (its sigma above ``POOR_TILT_SIGMA_DEG`` / ``POOR_HEADING_SIGMA_DEG``)."""
+
 
 #: longest time the attitude is carried by gyro integration from a static period to the alignment epoch [s]
 MAX_BRIDGE_S = 120.0
@@ -197,8 +208,11 @@ def _kinematic_heading(x: _Inputs, k_fix: int) -> tuple[float, float]:
         return ac.heading_deg * DEG, ac.sigma_heading_deg * DEG
     if x.speed_h[k_fix] > ac.min_speed_mps or ac.t_start_s is not None:
         heading = float(np.arctan2(x.v_ned[k_fix, 1], x.v_ned[k_fix, 0]))
-        sv = g.sigma_vel_ned_mps[k_fix, :2]
-        sv_h = float(np.max(sv)) if np.all(np.isfinite(sv)) else x.cfg.aiding.gnss.vel_sigma_default_mps
+        if np.all(np.isfinite(g.vel_ned_mps[k_fix])):
+            sv = g.sigma_vel_ned_mps[k_fix, :2]
+            sv_h = float(np.max(sv)) if np.all(np.isfinite(sv)) else x.cfg.aiding.gnss.vel_sigma_default_mps
+        else:  # differenced from the fixes: the differencing's own sigma (module motion_alignment)
+            sv_h = float(np.max(velocity_sigma(_motion_data(x), k_fix)[:2]))
         info["heading_source"] = "kinematic (GNSS course)"
         return heading, max(sv_h / max(x.speed_h[k_fix], 1e-3), ac.sigma_heading_deg * DEG)
     info["heading_source"] = "unknown (0, sigma 180 deg)"
@@ -293,8 +307,91 @@ def _tilt_sigma(x: _Inputs, sig_ba: np.ndarray) -> float:
         info["tilt_sigma_source"] = "static: accelerometer turn-on sigma / g and the noise of the mean"
         return float(np.hypot(np.max(sig_ba[:2]) / tb["gravity_mps2"], tb["tilt_noise_sigma_rad"]))
     info.pop("tilt_bias_correlated", None)
+    predicted = info.get("tilt_sigma_predicted_deg")
+    if predicted is not None and ac.roll_deg is None and ac.pitch_deg is None:
+        floor = _explicit(ac, "sigma_roll_pitch_deg")
+        info["tilt_sigma_source"] = ("in-motion prediction over the tilt window" +
+                                     ("" if floor is None else ", floored at the configured sigma_roll_pitch_deg"))
+        return max(predicted * DEG, 0.0 if floor is None else floor * DEG)
     info["tilt_sigma_source"] = "config sigma_roll_pitch_deg"
     return ac.sigma_roll_pitch_deg * DEG
+
+
+def _explicit(ac, name: str) -> float | None:
+    """``ac.<name>`` when the config sets it (differs from the field default), else None."""
+    value = getattr(ac, name)
+    return None if value == type(ac).__dataclass_fields__[name].default else value
+
+
+def _motion_data(x: _Inputs) -> MotionData:
+    reported = np.all(np.isfinite(x.g.vel_ned_mps), axis=1)
+    return MotionData(x.t, x.gyro, x.acc, x.g, x.v_ned, x.speed_h, reported, x.cfg.alignment.min_speed_mps,
+                      x.cfg.aiding.gnss.vel_sigma_default_mps)
+
+
+def _in_motion(x: _Inputs, k_fix: int, k_imu: int, heading: float, sig_heading: float, noise):
+    """Windowed heading (when kinematic) and tilt without a static period; returns (heading, σ, (roll, pitch))."""
+    g, info = x.g, x.info
+    roll_q, pitch_q = _kinematic_tilt(x.t, x.acc, g, x.v_ned, k_fix, heading, grav_fn=gravity_ecef)
+    d = _motion_data(x)
+    t1 = float(g.t_s[k_fix])
+    R_n_b1 = euler_to_R(roll_q, pitch_q, heading)
+    span = max(WINDOW_CANDIDATES_S)
+    rot = body_rotations(d, (t1 - span, t1 + span), k_imu, R_n_b1, float(g.lat_rad[k_fix]))
+    sig = ImuSigmas(noise.gyro_turn_on_sigma_radps, noise.acc_turn_on_sigma_mps2, noise.gyro_wn_radps_rthz)
+    hw = None
+    if info.get("heading_source") == "kinematic (GNSS course)":
+        hw = windowed_heading(d, k_fix, rot, R_n_b1, sig, x.cfg.alignment.sigma_heading_deg * DEG)
+    if hw is not None:
+        heading, sig_heading = hw.value[0], hw.sigma_rad
+        info["heading_source"] = "kinematic (GNSS course of the fixes in the heading window, carried by the gyros)"
+        info["heading_window_s"] = hw.window_s
+        info["heading_sigma_parts_deg"] = {k: float(v / DEG) for k, v in hw.parts_rad.items()}
+    hr = WindowResult((heading,), sig_heading, (t1, t1), {})
+    tw = windowed_tilt(d, k_fix, rot, hr, _gamma_n(g, k_fix), sig)
+    if tw is None:  # no IMU samples in any window: the quasi-static tilt of the second before the epoch
+        info["tilt_source"] = "mean specific force over the second before the alignment epoch (no static period)"
+        return heading, sig_heading, (roll_q, pitch_q)
+    info["tilt_source"] = ("mean specific force over the tilt window rotated to the alignment epoch by the gyros, "
+                           "matched to the GNSS acceleration minus gravity (no static period)")
+    info["tilt_window_s"] = tw.window_s
+    info["tilt_sigma_predicted_deg"] = float(tw.sigma_rad / DEG)
+    info["tilt_sigma_parts_deg"] = {k: float(v / DEG) for k, v in tw.parts_rad.items()}
+    return heading, sig_heading, tw.value
+
+
+def _gamma_n(g, k: int) -> np.ndarray:
+    """Gravity of the mechanization's model in NED at fix ``k`` [m/s²]."""
+    r_e = lla_to_ecef(g.lat_rad[k], g.lon_rad[k], g.h_m[k])
+    return R_ecef_ned(g.lat_rad[k], g.lon_rad[k]).T @ gravity_ecef(r_e)
+
+
+def _velocity_sigma(x: _Inputs, k_fix: int) -> np.ndarray:
+    """Initial velocity sigma (3,): ``sigma_vel_mps`` for a reported velocity; for one differenced from the fixes
+    the differencing's own sigma (floored at ``sigma_vel_mps`` only where the config sets it)."""
+    ac = x.cfg.alignment
+    if np.all(np.isfinite(x.g.vel_ned_mps[k_fix])):
+        return np.full(3, ac.sigma_vel_mps)
+    floor = _explicit(ac, "sigma_vel_mps")
+    sv = velocity_sigma(_motion_data(x), k_fix)
+    x.info["sigma_vel_source"] = "differenced fixes: sqrt(sigma_p[k+1]^2 + sigma_p[k-1]^2) / (t[k+1] - t[k-1])"
+    return np.maximum(sv, 0.0 if floor is None else floor)
+
+
+def _quality_warning(info: dict) -> None:
+    """``info["alignment_quality"]`` and an :class:`AlignmentWarning` when the initial attitude is poorly known."""
+    sig_t, sig_h = info["sigma_roll_pitch_deg"], info["sigma_heading_deg"]
+    poor = []
+    if sig_t > POOR_TILT_SIGMA_DEG:
+        poor.append(f"roll/pitch sigma {sig_t:.1f} deg")
+    if sig_h > POOR_HEADING_SIGMA_DEG:
+        poor.append(f"heading sigma {sig_h:.1f} deg")
+    info["alignment_quality"] = "poor" if poor else "good"
+    if poor:
+        warnings.warn(f"alignment at t = {info['state_time_s']:.2f} s is poor ({', '.join(poor)}): start the "
+                      "recording with a standstill of [alignment] static_min_s or more, give GNSS velocities or "
+                      "fix sigmas that match the data, or set [alignment] roll_deg / pitch_deg / heading_deg",
+                      AlignmentWarning, stacklevel=3)
 
 
 def align(dataset: Dataset, cfg: Config) -> InitialState:
@@ -330,9 +427,7 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
         (roll_a, pitch_a), bg, sig_bg, ba = st.roll_pitch, st.bg, st.sig_bg, st.ba
     else:
         bg, ba, sig_bg = np.zeros(3), np.zeros(3), np.full(3, noise.gyro_turn_on_sigma_radps)
-        roll_a, pitch_a = _kinematic_tilt(t, acc, g, v_ned, k_fix, heading, grav_fn=gravity_ecef)
-        info["tilt_source"] = ("mean specific force over the second before the alignment epoch matched to the GNSS "
-                               "acceleration minus gravity (no static period)")
+        heading, sig_heading, (roll_a, pitch_a) = _in_motion(x, k_fix, k_imu, heading, sig_heading, noise)
         info["gyro_bias_source"] = "zero (no static period)"
         info["acc_bias_source"] = "zero (no static period)"
     roll_a, pitch_a, bg, ba = _apply_overrides(x, roll_a, pitch_a, bg, ba)
@@ -346,9 +441,11 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     sig_tilt = _tilt_sigma(x, sig_ba)
     sig_att = np.array([sig_tilt, sig_tilt, sig_heading])
     info["sigma_heading_deg"] = float(sig_heading / DEG)
+    info["sigma_roll_pitch_deg"] = float(sig_tilt / DEG)
+    _quality_warning(info)
     return InitialState(t_s=t_state, lat_rad=float(lat), lon_rad=float(lon), h_m=float(h), vel_ned_mps=v_imu,
                         R_ned_b=R_n_b, gyro_bias_radps=bg, acc_bias_mps2=ba, sigma_pos_ned_m=sig_pos,
-                        sigma_vel_ned_mps=np.full(3, ac.sigma_vel_mps), sigma_att_rad=sig_att,
+                        sigma_vel_ned_mps=_velocity_sigma(x, k_fix), sigma_att_rad=sig_att,
                         sigma_gyro_bias_radps=sig_bg, sigma_acc_bias_mps2=sig_ba, info=info)
 
 
