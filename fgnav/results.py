@@ -134,6 +134,11 @@ class AlignmentSummary:
     tilt_source: str | None = None
     sigma_heading_deg: float | None = None
     static_period_s: tuple[float, ...] | None = None
+    #: roll/pitch sigma [deg]; "good" or "poor" (an ``AlignmentWarning`` was issued); in-motion windows [s]
+    sigma_roll_pitch_deg: float | None = None
+    quality: str | None = None
+    tilt_window_s: tuple[float, ...] | None = None
+    heading_window_s: tuple[float, ...] | None = None
 
     @classmethod
     def from_info(cls, a: dict | None) -> AlignmentSummary | None:
@@ -143,7 +148,9 @@ class AlignmentSummary:
         return cls(None if t is None else float(t), _floats(a.get("roll_pitch_heading_deg")),
                    a.get("heading_source"), a.get("tilt_source"),
                    None if a.get("sigma_heading_deg") is None else float(a["sigma_heading_deg"]),
-                   _floats(a.get("static_period_s")))
+                   _floats(a.get("static_period_s")),
+                   None if a.get("sigma_roll_pitch_deg") is None else float(a["sigma_roll_pitch_deg"]),
+                   a.get("alignment_quality"), _floats(a.get("tilt_window_s")), _floats(a.get("heading_window_s")))
 
 
 @dataclass(frozen=True)

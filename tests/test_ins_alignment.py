@@ -156,3 +156,62 @@ def test_static_tilt_error_is_horizontal_acc_bias_over_g():
     np.testing.assert_allclose(d_theta[:2], [d_b_n[1] / g, -d_b_n[0] / g], atol=2e-3 * DEG)
     assert abs(d_theta[0]) > 0.05 * DEG      # the bias is visible as tilt
     assert init.sigma_att_rad[0] < Config().alignment.sigma_roll_pitch_deg * DEG
+
+
+#: in-motion alignment sigmas: every |error| inside this many sigma, and the predicted sigma within this factor
+#: of the empirical spread over the seeds
+N_SIGMA_INSIDE = 3.0
+SIGMA_SPREAD_FACTOR = 2.0
+#: white position noise of the simulated fixes (KITTI-like, no GNSS velocity) [m]
+FIX_NOISE_M = 1.5
+
+
+def _moving_start_dataset(seed: int):
+    """A drive moving from its first sample (accelerating, turning), HG4930-class IMU with random turn-on
+    biases, 1 Hz fixes with 1.5 m white noise and no velocity (velocities differenced from the fixes)."""
+    from fgnav.sim import trajectory as simt
+    traj = simt.from_segments([simt.Straight(25.0, speed_mps=14.0), simt.Turn(60.0, 12.0), simt.Straight(30.0)],
+                              (0.8, 0.2, 50.0), t_start_s=0.0, heading0_deg=40.0, speed0_mps=8.0)
+    imu_model = simi.grade("hg4930").replace(gyro_turn_on_mean_radps=(0.0, 0.0, 0.0),
+                                            acc_turn_on_mean_mps2=(0.0, 0.0, 0.0))
+    gnss_model = simg.GnssErrorModel(white_sigma_h_m=FIX_NOISE_M, white_sigma_u_m=2 * FIX_NOISE_M)
+    ds, _ = make_dataset(traj, imu_model, gnss_model, seed=seed)
+    for c in (*S.VEL, *S.VEL_SIGMA):
+        if c in ds.gnss:
+            ds.gnss[c] = np.nan
+    return ds, replace(Config(), imu=imu_model.to_noise_config())
+
+
+def test_in_motion_alignment_sigmas_are_honest():
+    """No standstill, noisy fixes without velocity: the tilt/heading errors are inside 3 sigma over several seeds
+    and the predicted sigmas match the empirical spread within a factor 2 (the 1-s window of the old method gave
+    about 8 deg tilt errors here while reporting 0.5 deg)."""
+    errs, sigs = [], []
+    for seed in range(10, 18):
+        ds, cfg = _moving_start_dataset(seed)
+        init = align(ds, cfg)
+        tr = _truth_at(ds, init.t_s)
+        eul = R_to_euler(init.R_ned_b)
+        err = np.array([eul[0] - tr[S.ATT[0]] * DEG, eul[1] - tr[S.ATT[1]] * DEG,
+                        wrap_pi(eul[2] - tr[S.ATT[2]] * DEG)])
+        errs.append(err)
+        sigs.append(init.sigma_att_rad)
+        assert "static_period_s" not in init.info and "tilt_window_s" in init.info
+    errs, sigs = np.array(errs), np.array(sigs)
+    assert np.all(np.abs(errs) < N_SIGMA_INSIDE * sigs), (errs / DEG, sigs / DEG)
+    # the tilt's noise part: RMS error of roll and pitch vs the mean reported sigma
+    spread = np.sqrt(np.mean(errs[:, :2] ** 2))
+    assert 1 / SIGMA_SPREAD_FACTOR < spread / sigs[:, 0].mean() < SIGMA_SPREAD_FACTOR, (spread / DEG, sigs[:, 0] / DEG)
+    # the heading sigma is floored at sigma_heading_deg (course vs heading model error): only an upper bound
+    assert np.sqrt(np.mean(errs[:, 2] ** 2)) < SIGMA_SPREAD_FACTOR * sigs[:, 2].mean()
+
+
+def test_differenced_velocity_sigma_from_fix_sigmas():
+    """σ_v = √(σ_p[k+1]² + σ_p[k−1]²) / (t[k+1] − t[k−1]) per axis, used for the initial velocity sigma."""
+    ds, cfg = _moving_start_dataset(20)
+    init = align(ds, cfg)
+    sp = ds.gnss[[c for c in ds.gnss.columns if c.startswith("sigma_north")][0]].to_numpy()
+    t_g = ds.gnss[S.T].to_numpy()
+    k = int(np.argmin(np.abs(t_g - init.info["alignment_fix_time_s"])))
+    expected = np.hypot(sp[k + 1], sp[k - 1]) / (t_g[k + 1] - t_g[k - 1])
+    assert init.sigma_vel_ned_mps[0] == pytest.approx(expected, rel=1e-9)
