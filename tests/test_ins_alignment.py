@@ -215,3 +215,26 @@ def test_differenced_velocity_sigma_from_fix_sigmas():
     k = int(np.argmin(np.abs(t_g - init.info["alignment_fix_time_s"])))
     expected = np.hypot(sp[k + 1], sp[k - 1]) / (t_g[k + 1] - t_g[k - 1])
     assert init.sigma_vel_ned_mps[0] == pytest.approx(expected, rel=1e-9)
+
+
+def test_poor_in_motion_alignment_warns_and_is_summarised():
+    """A gyro turn-on sigma of a consumer part (5 deg/s) makes the gyro-carried windows useless: the predicted
+    tilt sigma exceeds the poor threshold, an AlignmentWarning says so, and the summary for metrics.json has it."""
+    from fgnav.ins.alignment import POOR_TILT_SIGMA_DEG, AlignmentWarning
+    from fgnav.results import AlignmentSummary
+    ds, cfg = _moving_start_dataset(21)
+    cfg = replace(cfg, imu=replace(cfg.imu, gyro_turn_on_sigma_deg_per_h=18000.0, acc_turn_on_sigma_mg=60.0))
+    with pytest.warns(AlignmentWarning, match="poor"):
+        init = align(ds, cfg)
+    assert init.sigma_att_rad[0] > POOR_TILT_SIGMA_DEG * DEG
+    summary = AlignmentSummary.from_info(init.info)
+    assert summary.quality == "poor"
+    assert summary.sigma_roll_pitch_deg == pytest.approx(init.sigma_att_rad[0] / DEG)
+    assert summary.tilt_window_s is not None and len(summary.tilt_window_s) == 2
+
+
+def test_good_static_alignment_summary():
+    from fgnav.results import AlignmentSummary
+    ds, _ = make_dataset(short_drive(), simi.PERFECT, simg.PERFECT, seed=2)
+    summary = AlignmentSummary.from_info(align(ds, Config()).info)
+    assert summary.quality == "good" and summary.tilt_window_s is None

@@ -19,9 +19,21 @@
    - The attitude is carried from the end of the static period to the alignment epoch by integrating the
      bias-corrected gyros (Earth rate removed); the heading at the static period follows from the one at the
      alignment epoch, and the Earth-rate part of the gyro bias is recomputed with it (two passes).
-   Without a static period: roll/pitch from the mean specific force over the second before the alignment epoch
-   (quasi-static assumption), biases zero (or configured) with the turn-on sigmas.
-3. Kinematic heading: course of the GNSS velocity, atan2(v_E, v_N); σ_ψ = max(σ_v / v_h, ``sigma_heading_deg``).
+   Without a static period (:mod:`fgnav.ins.motion_alignment`): the heading from the courses of the fixes of a
+   window around the alignment epoch, carried to it by the gyros and weighted by (v/σ_v)²; roll/pitch from the
+   window's mean specific force rotated to the alignment epoch by the gyros, matched to the GNSS acceleration
+   across the window minus gravity; the window length (1–20 s) minimises the predicted variance, which is the
+   reported sigma (``info["tilt_sigma_parts_deg"]``, ``info["heading_sigma_parts_deg"]``). Biases zero (or
+   configured) with the turn-on sigmas.
+3. Kinematic heading: course of the GNSS velocity, atan2(v_E, v_N); σ_ψ = max(σ_v / v_h, ``sigma_heading_deg``),
+   σ_v the reported velocity sigma, or for a velocity differenced from the fixes
+   √(σ_p[k+1]² + σ_p[k−1]²) / (t[k+1] − t[k−1]) (never the default velocity sigma).
+   Floors: ``sigma_heading_deg`` (default 2°) always bounds the heading sigma from below: it stands for the
+   course-vs-heading model error (mounting yaw, sideslip), which no velocity noise shows. ``sigma_roll_pitch_deg``
+   and ``sigma_vel_mps`` floor the in-motion tilt and a differenced velocity's sigma only when the config sets them
+   (a value different from the default); a static alignment does not use them, so it is unchanged.
+   Alignment quality: ``info["alignment_quality"]`` "poor" and an :class:`AlignmentWarning` when the roll/pitch
+   sigma exceeds ``POOR_TILT_SIGMA_DEG`` or the heading sigma ``POOR_HEADING_SIGMA_DEG``.
 4. Position and velocity moved from the antenna to the IMU with the lever arm (:func:`initial_calib`):
    p_imu = p_ant − R_n_b l_b, v_imu = v_ant − R_n_b (ω_nb × l_b), and extrapolated to the IMU sample time.
 
@@ -325,8 +337,7 @@ def _explicit(ac, name: str) -> float | None:
 
 def _motion_data(x: _Inputs) -> MotionData:
     reported = np.all(np.isfinite(x.g.vel_ned_mps), axis=1)
-    return MotionData(x.t, x.gyro, x.acc, x.g, x.v_ned, x.speed_h, reported, x.cfg.alignment.min_speed_mps,
-                      x.cfg.aiding.gnss.vel_sigma_default_mps)
+    return MotionData(x.t, x.gyro, x.acc, x.g, x.v_ned, x.speed_h, reported, x.cfg.aiding.gnss.vel_sigma_default_mps)
 
 
 def _in_motion(x: _Inputs, k_fix: int, k_imu: int, heading: float, sig_heading: float, noise):

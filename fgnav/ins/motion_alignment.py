@@ -46,7 +46,6 @@ class MotionData:
     v_ned: np.ndarray          # (m, 3) GNSS NED velocity [m/s]
     speed_h: np.ndarray        # (m,) [m/s]
     reported: np.ndarray       # (m,) bool: velocity reported (else differenced from positions)
-    min_speed_mps: float
     vel_sigma_default_mps: float
 
 
