@@ -17,7 +17,10 @@ after; no per-fix speed test, see :func:`_run_bounds`):
   m = mean |t − t₁| over the window (T/2 for a window ending at t₁), σ_bg, σ_ba the IMU turn-on sigmas,
   N_g the gyro white-noise density, σ_vib the sample-to-sample specific-force noise of the window;
 - heading: courses χ_k = atan2(v_E, v_N) of the window's fixes, each carried to t₁ by the gyro heading change,
-  weighted by (v_k / σ_v,cross,k)²; σ² = var(weighted course noise) + (σ_bg Σŵ_k |t_k − t₁|)².
+  weighted by 1 / ((σ_v,cross,k / v_k)² + (|ω_yaw,k| L / v_k)²), the second term the course-vs-heading error of a
+  turning vehicle (lateral velocity ω_yaw L at an IMU L = :data:`SIDESLIP_ARM_M` from the non-holonomic point);
+  σ² = var(weighted course noise) + (Σŵ_k |ω_yaw,k| L / v_k)² + (σ_bg Σŵ_k |t_k − t₁|)² (the turn term taken as
+  fully correlated between fixes).
 T is the candidate of :data:`WINDOW_CANDIDATES_S` with the smallest predicted variance. A window that reaches past
 t₁ uses fixes the estimator processes again (a small correlation between the initial attitude and those fixes).
 """
@@ -31,6 +34,9 @@ import numpy as np
 from ..constants import OMEGA_IE_RADPS
 from ..rotations import R_to_euler, euler_to_R, exp_so3, wrap_pi
 
+#: distance from the IMU to the vehicle's non-holonomic point assumed for the course-vs-heading error in turns
+#: (not known at alignment: a car's IMU is at most about 3 m from its rear axle) [m]
+SIDESLIP_ARM_M = 3.0
 #: window lengths tried for the in-motion tilt and heading [s]
 WINDOW_CANDIDATES_S = (1.0, 2.0, 4.0, 8.0, 12.0, 16.0, 20.0)
 
@@ -158,6 +164,18 @@ def _imu_rows(d: MotionData, t0: float, t1: float) -> np.ndarray:
     return np.flatnonzero((d.t > t0) & (d.t <= t1))
 
 
+def _yaw_rates(d: MotionData, rot: _BodyRotations, R_n_b1: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """Yaw rate [rad/s] at times ``t_s``: gyro mean over ±0.5 s projected on the down axis of the body."""
+    out = np.zeros(len(t_s))
+    for j, tk in enumerate(t_s):
+        rows = np.flatnonzero((d.t > tk - 0.5) & (d.t <= tk + 0.5))
+        rows = rows[(rows >= rot.i0) & (rows < rot.i0 + len(rot.R_b1_b))]
+        if rows.size:
+            down_b = (R_n_b1 @ rot.at(rows[rows.size // 2:rows.size // 2 + 1])[0]).T @ np.array([0.0, 0.0, 1.0])
+            out[j] = float(d.gyro[rows].mean(axis=0) @ down_b)
+    return out
+
+
 def windowed_heading(d: MotionData, k1: int, rot: _BodyRotations, R_n_b1: np.ndarray, s: ImuSigmas,
                      floor_rad: float) -> WindowResult | None:
     """Course of several fixes carried to t₁ by the gyros, weighted by (v/σ_v,cross)² (module docstring)."""
@@ -172,13 +190,15 @@ def windowed_heading(d: MotionData, k1: int, rot: _BodyRotations, R_n_b1: np.nda
         carried = wrap_pi(chi - yaw_k)  # χ_k + (ψ(t₁) − ψ(t_k)) − ψ_ref, ψ(t₁) = ψ_ref
         cross = np.stack([-np.sin(chi), np.cos(chi), np.zeros_like(chi)], axis=1)
         sv_cross = np.array([np.sqrt(functional_variance(d, {k: c})) for k, c in zip(ks, cross)])
-        w = (d.speed_h[ks] / sv_cross) ** 2
+        v = np.maximum(d.speed_h[ks], 1e-3)
+        # course-vs-heading model error of a turning vehicle: lateral velocity ω_yaw · L at the IMU [rad]
+        model = np.abs(_yaw_rates(d, rot, R_n_b1, g.t_s[ks])) * SIDESLIP_ARM_M / v
+        w = 1.0 / ((sv_cross / v) ** 2 + model**2)
         w_hat = w / w.sum()
-        var_noise = functional_variance(d, {int(k): wh * c / v for k, wh, c, v in
-                                            zip(ks, w_hat, cross, d.speed_h[ks])})
+        var_noise = functional_variance(d, {int(k): wh * c / vk for k, wh, c, vk in zip(ks, w_hat, cross, v)})
         m = float(np.sum(w_hat * np.abs(g.t_s[ks] - t1)))
-        parts = {"noise": float(np.sqrt(var_noise)), "gyro_bias": s.bg_radps * m,
-                 "gyro_noise": s.gyro_wn_radps_rthz * float(np.sqrt(m))}
+        parts = {"noise": float(np.sqrt(var_noise)), "turn_sideslip": float(np.sum(w_hat * model)),
+                 "gyro_bias": s.bg_radps * m, "gyro_noise": s.gyro_wn_radps_rthz * float(np.sqrt(m))}
         sig = float(np.sqrt(sum(p**2 for p in parts.values())))
         if best is None or sig < best.sigma_rad:
             best = WindowResult((float(wrap_pi(psi_ref + np.sum(w_hat * carried))),), sig,
