@@ -238,3 +238,19 @@ def test_good_static_alignment_summary():
     ds, _ = make_dataset(short_drive(), simi.PERFECT, simg.PERFECT, seed=2)
     summary = AlignmentSummary.from_info(align(ds, Config()).info)
     assert summary.quality == "good" and summary.tilt_window_s is None
+
+
+def test_static_alignment_keeps_its_sigmas():
+    """With a standstill the in-motion windows are not used: heading sigma max(σ_v / v, sigma_heading_deg) from
+    the alignment fix, the configured velocity sigma, the static tilt marginal (below the in-motion values)."""
+    ds, _ = make_dataset(short_drive(), simi.grade("hg4930"), simg.SPP, seed=6)
+    cfg = Config()
+    init = align(ds, cfg)
+    assert "static_period_s" in init.info and "tilt_window_s" not in init.info
+    assert "heading_window_s" not in init.info
+    k = int(np.argmin(np.abs(ds.gnss[S.T].to_numpy() - init.info["alignment_fix_time_s"])))
+    sv = float(np.max(ds.gnss[list(S.VEL_SIGMA)].to_numpy()[k, :2]))
+    expected = max(sv / init.info["alignment_speed_mps"], cfg.alignment.sigma_heading_deg * DEG)
+    assert init.sigma_att_rad[2] == pytest.approx(expected, rel=1e-12)
+    np.testing.assert_array_equal(init.sigma_vel_ned_mps, np.full(3, cfg.alignment.sigma_vel_mps))
+    assert init.info["tilt_sigma_source"].startswith("static")
