@@ -156,6 +156,10 @@ class AidingPolicyConfig:
     next one is accepted (the state, not the fixes, is wrong: the EKF first inflates the measured states'
     covariance by the squared innovation). Robust kernels (M-estimator weights, Huber / Cauchy of width
     ``robust_k`` sigmas): ``robust_kernel`` on GNSS, one per constraint kind with width ``robust_k_constraints``.
+    Fix screening (:mod:`fgnav.aiding.fix_screen`, before any estimator or re-alignment sees the fixes): a fix
+    whose displacement from the last plausible fix implies a horizontal speed above ``max_fix_speed_mps``, a
+    vertical speed above ``max_fix_vspeed_mps`` or an acceleration above ``max_fix_acc_mps2`` (beyond 5 combined
+    fix sigmas) is rejected (``max_fix_speed_mps = 0``: no screening). The defaults bound any land vehicle.
     """
 
     gate_probability: float = 0.9999
@@ -167,8 +171,13 @@ class AidingPolicyConfig:
     robust_kernel_height: Kernel = "none"
     robust_kernel_heading: Kernel = "none"
     robust_k_constraints: float = 1.345
+    max_fix_speed_mps: float = 150.0
+    max_fix_vspeed_mps: float = 50.0
+    max_fix_acc_mps2: float = 50.0
 
     def __post_init__(self):
+        for name in ("max_fix_speed_mps", "max_fix_vspeed_mps", "max_fix_acc_mps2"):
+            check(getattr(self, name) >= 0, f"aiding.policy.{name}", f"must be >= 0, got {getattr(self, name)!r}")
         check(0 <= self.gate_probability < 1, "aiding.policy.gate_probability", "must be in [0, 1)")
         check(self.readmit_after >= 1, "aiding.policy.readmit_after", "must be >= 1")
         for name in ("robust_k", "robust_k_constraints"):

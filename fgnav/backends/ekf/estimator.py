@@ -30,6 +30,7 @@ import numpy as np
 import pandas as pd
 
 from ... import schema as S
+from ...aiding.fix_screen import screen_dataset
 from ...aiding.policy import DIVERGENCE_WINDOW_S, REINIT_GAP_S, DivergenceWarning
 from ...config import Config, ConfigError
 from ...constants import DEG
@@ -63,6 +64,8 @@ class EkfEstimator:
     def __init__(self, dataset: Dataset, cfg: Config, rts: bool = False, calibration_pass: bool = True):
         self._t_wall = time.perf_counter()
         S.check_imu_for_run(dataset.imu, source=f"{dataset.name}: IMU")
+        self.screen_info: dict = {}     # implausible fixes rejected before fusion (fgnav.aiding.fix_screen)
+        dataset = screen_dataset(dataset, cfg.aiding.policy, self.screen_info)
         self.dataset, self.cfg, self.rts = dataset, cfg, rts
         self._allow_pass = calibration_pass
         self.stream_info: dict = {}
@@ -130,10 +133,12 @@ class EkfEstimator:
             boundary = True
         rest = not boundary and f.rest_segment(ep.t_s, ep.measurements, seg, self._still)
         Phi = self._propagate(seg, self._imu_out, rest=rest)
-        gap = float(seg.dt_s.max()) if seg.n else 0.0
+        # the longest IMU row interval touching this segment: a gap spanning several epochs is split over their
+        # segments, so the sub-step length is not the gap's (the graph's rule, navigator.push)
+        gap, t_gap_end = self._row_gap(seg)
         if gap > REINIT_GAP_S:
-            t_gap_end = float(self.dataset.imu[S.T].iat[int(seg.rows[int(np.argmax(seg.dt_s))])])
-            self._diverged(f"IMU gap of {gap:.2f} s: too long to bridge", ep.t_s, max(t_gap_end, ep.t_s))
+            self._diverged(f"IMU gap of {gap:.2f} s (t = {t_gap_end - gap:.3f} to {t_gap_end:.3f} s): too long to "
+                           f"bridge", ep.t_s, max(t_gap_end, ep.t_s))
             return
         if gap > S.IMU_BRIDGE_MAX_S:
             f.inflate_for_gap(gap)
@@ -198,6 +203,15 @@ class EkfEstimator:
             self._imu_last = j if seg.t_s[-1] >= self._t_imu[j] - T_EPS_S else j - 1
         return self.filter.propagate(seg, store, rest=rest)
 
+    def _row_gap(self, seg) -> tuple[float, float]:
+        """(longest interval between consecutive IMU rows of ``seg`` [s], the time of the row ending it [s])."""
+        if not seg.n:
+            return 0.0, float(seg.t_end_s)
+        t = self._t_imu
+        row_dt = t[seg.rows] - t[np.maximum(seg.rows - 1, 0)]
+        i = int(np.argmax(row_dt))
+        return float(row_dt[i]), float(t[seg.rows[i]])
+
     def _diverged(self, reason: str, t_detected: float, t_from: float) -> None:
         """Record, warn, and schedule a re-alignment from the data after ``t_from``; if none is possible the
         estimator ends (:meth:`next_epoch` returns None)."""
@@ -225,6 +239,7 @@ class EkfEstimator:
         info["reinitialisations"] = sum("t_realigned_s" in d for d in self.divergences)
         info["divergences"] = self.divergences
         info["invalid_intervals_s"] = [tuple(iv) for iv in f.invalid]
+        info.update(self.screen_info)
         if calib_pass is not None:
             info["installation_calibration_pass"] = calib_pass
             info["estimated_installation"] = info["estimated_installation"] + [
@@ -276,7 +291,7 @@ def _calibration_pass(dataset: Dataset, cfg: Config, init: InitialState) -> tupl
 
 def _drive(dataset: Dataset, cfg: Config, progress: bool, init: InitialState | None, rts: bool) -> dict:
     est = EkfEstimator(dataset, cfg, rts=rts)
-    initial = init if init is not None else align(dataset, cfg)
+    initial = init if init is not None else align(est.dataset, cfg)   # the screened fixes
     total_s = float(dataset.imu[S.T].iloc[-1] - initial.t_s)
     return drive(est, initial, progress, total_s=total_s)
 

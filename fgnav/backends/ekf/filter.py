@@ -488,20 +488,20 @@ class _Filter:
         """Re-initialise from a new alignment at the filter's current time (calibration states kept).
 
         If the filter's attitude agrees with the new alignment within ``REALIGN_KEEP_ATT_DEG`` the attitude, the
-        IMU error states and their covariance are kept (a converged attitude is better than a kinematic one);
-        after an IMU gap (``after_gap``: the attitude was bridged) its variance grows by the squared disagreement.
-        Returns True if the attitude was kept.
+        IMU error states and their covariance are kept (a converged attitude is better than a kinematic one).
+        After an IMU gap (``after_gap``) the filter's attitude was bridged with a held sample: its error bound is
+        BRIDGE_RATE_RADPS × gap (0.2 rad per second of gap), so its agreement with the alignment is chance and
+        its pre-gap covariance is no measure of it (a 10 s gap once kept a heading 25–33° wrong reporting 2.9°):
+        the new alignment's attitude and sigmas are taken. Returns True if the attitude was kept.
         """
         nom, P = _initial(init, self.nom.calib, self.cfg, self.layout, self.noise)
         d_att = R_to_quat(nom.R_e_b.T @ self.nom.R_e_b)
         angle = 2.0 * np.arccos(np.clip(abs(d_att[0]), 0.0, 1.0)) if np.all(np.isfinite(d_att)) else np.inf
-        keep = bool(angle < REALIGN_KEEP_ATT_DEG * DEG and np.all(np.isfinite(self.P)))
+        keep = bool(angle < REALIGN_KEEP_ATT_DEG * DEG and np.all(np.isfinite(self.P)) and not after_gap)
         if keep:
             nom = replace_dc(self.nom.copy(), r=nom.r, v=nom.v)
             rest = slice(Err.ATT.start, self.layout.n)
             P[rest, rest] = self.P[rest, rest]
-            if after_gap:
-                P[Err.ATT, Err.ATT] += np.eye(3) * angle**2    # the two estimates disagree by this much
         self.nom, self.P = nom, P
         self.prev_dth = np.zeros(3)
         self.prev_dv = np.zeros(3)

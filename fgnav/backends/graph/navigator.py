@@ -13,6 +13,7 @@ from gtsam.symbol_shorthand import B, E, G, L, M, V, X
 from gtsam.symbol_shorthand import S as SF
 
 from ... import schema as S
+from ...aiding.fix_screen import screen_dataset
 from ...aiding.policy import DIVERGENCE_WINDOW_S, REINIT_GAP_S, AidingPolicy, DivergenceWarning, divergence_reason
 from ...config import Config, ConfigError
 from ...constants import DEG
@@ -50,6 +51,8 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
     def __init__(self, dataset: Dataset, cfg: Config, initial: InitialState | None = None):
         # non-finite IMU values: InputError naming column and row; gaps over schema.IMU_BRIDGE_MAX_S: InputWarning
         S.check_imu_for_run(dataset.imu, source=f"{dataset.name}: IMU")
+        screen_info: dict = {}          # implausible fixes rejected before fusion (fgnav.aiding.fix_screen)
+        dataset = screen_dataset(dataset, cfg.aiding.policy, screen_info)
         self.data = dataset
         self.cfg = cfg
         self.gc = cfg.graph
@@ -66,7 +69,7 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
                            "earth_rate": bool(self.gc.use_earth_rate), "nhc_factor": self.gc.nhc_factor,
                            "smoother": self.gc.smoother, "lag_s": self.gc.lag_s,
                            "factorization": self.gc.factorization, "scale_factors": self.sf_on,
-                           **self.calib_info}
+                           **self.calib_info, **screen_info}
         cc = cfg.aiding.constraints
         self.nhc_calib = NhcCalibration(self.calib.R_v_b, self.calib.nhc_point_b_m, cc, cc.estimate_mounting,
                                         getattr(cc, "estimate_nhc_point", False))
