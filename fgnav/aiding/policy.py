@@ -143,10 +143,13 @@ class AidingPolicy:
         self.count(f"{key}_accepted")
         return GateDecision(True, weight=w)
 
-    def book_reset(self, t_s: float, invalid: list) -> None:
+    def book_reset(self, t_s: float, invalid: list, explained: bool = False) -> None:
         """A re-admission at ``t_s``: the output since :attr:`t_gnss_ok_s` was wrong (appended to ``invalid``);
-        sets :attr:`lockout` when an earlier reset lies within DIVERGENCE_WINDOW_S (:func:`book_gate_reset`)."""
-        self.lockout |= book_gate_reset(self.reset_times, invalid, self.t_gnss_ok_s, t_s)
+        sets :attr:`lockout` when an earlier reset lies within DIVERGENCE_WINDOW_S (:func:`book_gate_reset`),
+        unless ``explained``: the backend inflated its own uncertainty until the innovation was plausible (the
+        EKF's covariance scaling), so the state is uncertain, not inconsistent, and keeps running."""
+        lockout = book_gate_reset(self.reset_times, invalid, self.t_gnss_ok_s, t_s)
+        self.lockout |= lockout and not explained
 
     def summary(self) -> dict:
         """``accepted`` / ``rejected`` / ``readmitted`` / ``downweighted`` counts per key (the metrics' naming)."""

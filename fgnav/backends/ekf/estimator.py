@@ -240,6 +240,7 @@ class EkfEstimator:
         info["divergences"] = self.divergences
         info["invalid_intervals_s"] = [tuple(iv) for iv in f.invalid]
         info.update(self.screen_info)
+        info["readmission_inflations"] = [float(x) for x in f.inflations]
         if calib_pass is not None:
             info["installation_calibration_pass"] = calib_pass
             info["estimated_installation"] = info["estimated_installation"] + [

@@ -82,6 +82,8 @@ OMEGA_IE_E = np.array([0.0, 0.0, OMEGA_IE_RADPS])
 #: (½ a g²)² in position and (ω g)² in attitude
 BRIDGE_ACC_MPS2 = 2.0
 BRIDGE_RATE_RADPS = 0.2
+#: largest covariance scale of one re-admission (inflate_to_match): σ × 1000
+INFLATE_MAX = 1e6
 #: at a re-initialisation the filter keeps its own attitude if it is within this of the new alignment's [deg]
 REALIGN_KEEP_ATT_DEG = 3.0
 #: ekf.zaru_hold_attitude: a segment is a rest segment only if the previous ZARU epoch lies this close [s]: the
@@ -273,6 +275,7 @@ class _Filter:
         self.rec = _Record()
         self.last_h = None
         self.invalid: list = []            # (t_from, t_to] intervals of output known to be wrong
+        self.inflations: list = []         # λ of every re-admission's covariance inflation (inflate_to_match)
 
     def count(self, key: str) -> None:
         self.policy.count(key)
@@ -358,11 +361,10 @@ class _Filter:
             d = self.policy.decide(m.kind, nis, lin.dim, t, counter_key(m.kind, getattr(m, "source", None)))
             cov = lin.cov
             if d.readmitted:
-                # the state, not the fixes, is wrong: inflate the covariance of the measured states by the squared
-                # innovation, so that the update moves the state to the measurement
-                blk = Err.POS if m.kind == "gnss_pos" else Err.VEL
-                self.P[blk, blk] += np.diag(y**2)
-                self.policy.book_reset(t, self.invalid)
+                # the state, not the fixes, is wrong: inflate the navigation covariance until the innovation is
+                # plausible (inflate_to_match), then use the measurement
+                explained = self.inflate_to_match(H, y, lin.cov, m.kind, lin.dim)
+                self.policy.book_reset(t, self.invalid, explained)
             elif d.weight < 1.0:
                 cov = cov / d.weight      # one IRLS step of the M-estimator: R̃ = R / w(‖ν‖_S) (module docstring)
             accepted = d.accepted
@@ -388,6 +390,48 @@ class _Filter:
             up = -R_ecef_ned(lat, lon)[:, 2]
             self.last_h = (float(h), float(np.sqrt(up @ self.P[Err.POS, Err.POS] @ up)))
         return dx
+
+    def inflate_to_match(self, H: np.ndarray, y: np.ndarray, R: np.ndarray, kind: str, dim: int) -> bool:
+        """Adaptive covariance inflation at a re-admission (Groves 2013 §17.3.2, covariance scaling on an
+        innovation sequence the filter's P cannot explain): the position / velocity / attitude block (9 states)
+        and its cross-covariances are scaled, P ← D P D with D = diag(√λ I₉, I), the smallest λ ≥ 1 for which the
+        normalised innovation squared νᵀ (λ H P Hᵀ + R)⁻¹ ν equals its expectation ``dim`` (bisection on λ; a
+        PSD-preserving scaling: tilt and heading errors that made the position drift are opened as well, not
+        only the measured block). If the innovation still fails the gate at the largest λ (the error lies where
+        H P Hᵀ has no room, e.g. a mis-modelled lever arm), the measured block also gets ν² on its diagonal
+        (the former re-admission). ``H`` (m, n), ``y`` (m,), ``R`` (m, m); λ is kept in
+        :attr:`inflations` (counted as ``<kind>_inflated``). Returns True if the scaling alone explained ν
+        (then a repeated re-admission is no lock-out: :meth:`fgnav.aiding.AidingPolicy.book_reset`)."""
+        n9 = 9        # Err.POS, Err.VEL, Err.ATT
+
+        def nis(lam: float) -> float:
+            D = H.copy()
+            D[:, :n9] *= np.sqrt(lam)
+            S_ = D @ self.P @ D.T + R
+            try:
+                return float(y @ np.linalg.solve(S_, y))
+            except np.linalg.LinAlgError:
+                return np.inf
+
+        lo, hi = 1.0, INFLATE_MAX
+        if nis(hi) > dim:
+            lam = hi
+        else:
+            for _ in range(40):       # bisection in log λ
+                mid = np.sqrt(lo * hi)
+                lo, hi = (mid, hi) if nis(mid) > dim else (lo, mid)
+            lam = hi
+        d = np.ones(self.layout.n)
+        d[:n9] = np.sqrt(lam)
+        self.P = self.P * np.outer(d, d)
+        explained = self.policy.passes(nis(1.0), dim)
+        if not explained:
+            blk = Err.POS if kind == "gnss_pos" else Err.VEL
+            self.P[blk, blk] += np.diag(y**2)
+            self.count(f"{kind}_inflation_fallback")
+        self.count(f"{kind}_inflated")
+        self.inflations.append(lam)
+        return explained
 
     def _joseph_update(self, rows_H: list, rows_y: list, rows_R: list) -> np.ndarray:
         """One Kalman update with the stacked accepted rows (H (m, n), y (m,), R block-diagonal), Joseph form

@@ -1,0 +1,103 @@
+"""Safe recovery and gating without lock-out (issue 13), on the fault-matrix drive of :mod:`test_faults`:
+fix runs that jump to another continent or 5 km up never enter the solution (both backends), the EKF's
+re-admission inflates its navigation covariance until the innovation is plausible, and after a 10 s IMU gap the
+re-initialised heading is inside its 3σ with a message giving the real gap length.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace as replace_dc
+
+import numpy as np
+import pytest
+from test_faults import DROPOUT_START_S, GNSS_LEVEL_H_M, SCORE_AFTER_ALIGN_S, T0_S, errors_h, make_drive, \
+    run_backend
+
+from fgnav import schema as S
+from fgnav.aiding.fix_screen import implausible_fixes
+from fgnav.config import AidingPolicyConfig
+from fgnav.sim import faults as F
+
+RECOVERY_BACKENDS = ["ekf", "isam2"]
+#: the displaced run: 20 consecutive fixes from this long after the start
+RUN_START_S = T0_S + 120.0
+RUN_N = 20
+
+
+@pytest.fixture(scope="module")
+def fault_drive():
+    return make_drive(n_blocks=1, seed=3)
+
+
+def _displaced(drive, offset_ned_m):
+    g = drive.data.gnss
+    t = g[S.T].to_numpy()
+    rows = np.flatnonzero(t > RUN_START_S)[:RUN_N]
+    gnss = F.displace_fixes(g, rows, np.tile(offset_ned_m, (rows.size, 1)))
+    return replace_dc(drive.data, gnss=gnss), (float(t[rows[0]]), float(t[rows[-1]]))
+
+
+@pytest.mark.parametrize("backend", RECOVERY_BACKENDS)
+@pytest.mark.parametrize("case, offset", [("continent", (3.0e6, 4.0e6, 0.0)), ("up-5km", (0.0, 0.0, -5000.0))])
+def test_jumped_fix_run_never_enters_the_solution(fault_drive, backend, case, offset):
+    """Every output row stays at GNSS level (no row on the other continent or 5 km up), no re-initialisation,
+    and one warning names the run's time span."""
+    data, (t_a, t_b) = _displaced(fault_drive, offset)
+    run = run_backend(backend, data, fault_drive.cfg)
+    assert run.exc is None, run.exc
+    t, eh, _, _ = errors_h(fault_drive.traj, run.sol.traj)
+    keep = t >= run.sol.alignment_time_s + SCORE_AFTER_ALIGN_S
+    assert eh[keep].max() < GNSS_LEVEL_H_M, f"{backend}/{case}: {eh[keep].max():.1f} m"
+    up = np.abs(run.sol.traj[S.H].to_numpy() - fault_drive.traj.truth(t)[S.H].to_numpy())
+    assert up[keep].max() < 3.0 * GNSS_LEVEL_H_M
+    assert run.sol.run_info.reinitialisations == 0
+    span = [str(w.message) for w in run.warnings if f"t = {t_a:.3f} s to {t_b:.3f} s" in str(w.message)]
+    assert len(span) == 1, [str(w.message)[:160] for w in run.warnings]
+    assert run.sol.info["implausible_fixes"] == RUN_N
+
+
+def test_persistent_30m_step_is_reachable_by_the_screen(fault_drive):
+    """A 30 m step of every later fix (a real datum change) passes the screen: it is followed, not rejected."""
+    g = fault_drive.data.gnss
+    rows = np.flatnonzero(g[S.T].to_numpy() > RUN_START_S)
+    gnss = F.displace_fixes(g, rows, np.tile((30.0, 0.0, 0.0), (rows.size, 1)))
+    bad, spans = implausible_fixes(gnss, AidingPolicyConfig())
+    assert not bad.any(), spans
+
+
+@pytest.mark.parametrize("backend", RECOVERY_BACKENDS)
+def test_isolated_outlier_still_rejected(fault_drive, backend):
+    """One fix 15 m off (σ_h 0.5 m: 30σ, but reachable at a car's speed, so the screen passes it): the χ² gate
+    rejects it, nothing is re-admitted and the solution stays at GNSS level."""
+    g = fault_drive.data.gnss
+    row = np.flatnonzero(g[S.T].to_numpy() > RUN_START_S)[:1]
+    gnss = F.displace_fixes(g, row, np.array([[15.0, 0.0, 0.0]]))
+    assert not implausible_fixes(gnss, AidingPolicyConfig())[0].any()
+    run = run_backend(backend, replace_dc(fault_drive.data, gnss=gnss), fault_drive.cfg)
+    assert run.exc is None, run.exc
+    counts = run.sol.run_info.counts
+    assert counts.rejected.get("gnss_pos", 0) >= 1
+    assert counts.gate_resets.get("gnss_pos", 0) == 0
+    t, eh, _, _ = errors_h(fault_drive.traj, run.sol.traj)
+    assert eh[t >= run.sol.alignment_time_s + SCORE_AFTER_ALIGN_S].max() < GNSS_LEVEL_H_M
+
+
+@pytest.mark.parametrize("backend", RECOVERY_BACKENDS)
+def test_heading_inside_3_sigma_after_a_10s_imu_gap(fault_drive, backend):
+    """After a 10 s IMU gap the re-initialised heading error stays inside 3σ (valid rows after the gap), the
+    re-initialisation is counted and its message gives the gap's real length."""
+    data, fault = F.imu_dropout(fault_drive.data, DROPOUT_START_S, duration_s=10.0)
+    run = run_backend(backend, data, fault_drive.cfg)
+    assert run.exc is None, run.exc
+    df = run.sol.traj
+    t = df[S.T].to_numpy()
+    err = (df[S.ATT[2]].to_numpy() - fault_drive.traj.truth(t)[S.ATT[2]].to_numpy() + 180.0) % 360.0 - 180.0
+    valid = df["valid"].to_numpy(bool) if "valid" in df else np.ones(t.size, bool)
+    after = valid & (t > fault.t_end_s)
+    assert after.sum() > 100
+    ratio = np.abs(err[after]) / df[S.ATT_SIGMA[2]].to_numpy()[after]
+    assert ratio.max() < 3.0, f"{backend}: heading error {ratio.max():.2f} sigma after the gap"
+    assert run.sol.run_info.reinitialisations == 1
+    gap = f"{fault.params['gap_s']:.2f} s"
+    assert any(f"IMU gap of {gap}" in str(w.message) for w in run.warnings), \
+        [str(w.message)[:160] for w in run.warnings]
