@@ -67,8 +67,8 @@ def test_persistent_30m_step_is_reachable_by_the_screen(fault_drive):
 
 @pytest.mark.parametrize("backend", RECOVERY_BACKENDS)
 def test_isolated_outlier_still_rejected(fault_drive, backend):
-    """One fix 15 m off (σ_h 0.5 m: 30σ, but reachable at a car's speed, so the screen passes it): the χ² gate
-    rejects it, nothing is re-admitted and the solution stays at GNSS level."""
+    """One fix 15 m off (σ_h 0.5 m: 30σ; a single fix is left to the gate by the screen): the χ² gate rejects
+    it, nothing is re-admitted and the solution stays at GNSS level."""
     g = fault_drive.data.gnss
     row = np.flatnonzero(g[S.T].to_numpy() > RUN_START_S)[:1]
     gnss = F.displace_fixes(g, row, np.array([[15.0, 0.0, 0.0]]))

@@ -9,7 +9,8 @@ plausible intervals — a change of the implied velocity beyond ``max_fix_acc_mp
 k σ_Δv, σ_Δv from the fix sigmas of the three fixes). The reference is the last *plausible* fix, so a run of
 mutually consistent fixes far from the track stays rejected for as long as it cannot be reached at v_max
 (another continent: hours), while a moderate real jump (a 30 m step of the fixes) is reachable within a second
-and is followed. The implausible runs are reported with their time span (one warning per run).
+and is followed. Only runs of at least ``MIN_RUN`` fixes are removed (an isolated outlier is left to the
+χ² gate, which rejects and counts it). The implausible runs are reported with their time span (one warning per run).
 """
 
 from __future__ import annotations
@@ -22,6 +23,9 @@ import numpy as np
 from .. import schema as S
 from ..frames import R_ned_ecef, lla_to_ecef
 
+#: runs shorter than this stay with the estimators' χ² gate (an isolated outlier is its job, counted there); a
+#: run is what a gate re-admission or a re-alignment could lock onto
+MIN_RUN = 2
 #: combined-sigma margin of every plausibility test (fix noise never trips the screen)
 FIX_SCREEN_SIGMAS = 5.0
 
@@ -89,7 +93,11 @@ def implausible_fixes(gnss, pc) -> tuple[np.ndarray, list[FixSpan]]:
             continue
         v_ref, t_vref, sv_ref = v, 0.5 * (t[i] + t[ref]), s_h
         ref = i
-    return bad, _spans(t, bad, jump, why)
+    spans = [s for s in _spans(t, bad, jump, why) if s.n >= MIN_RUN]
+    bad[:] = False
+    for s in spans:
+        bad[(t >= s.t_start_s) & (t <= s.t_end_s)] = True
+    return bad, spans
 
 
 def _spans(t: np.ndarray, bad: np.ndarray, jump: np.ndarray, why: list) -> list[FixSpan]:
