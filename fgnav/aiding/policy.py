@@ -18,6 +18,9 @@ DIVERGED_VEL_SIGMA_MPS = 1e3
 MIN_ROBUST_WEIGHT = 1e-6
 #: a second gate-run reset this soon after the first is a divergence [s]
 DIVERGENCE_WINDOW_S = 60.0
+#: largest covariance scale λ of one re-admission (σ × 100): a state whose innovation needs more is inconsistent,
+#: not uncertain (noisy KITTI needs up to 680, an IMU spike burst or saturation 10⁶)
+INFLATE_MAX = 1e4
 #: a bridged step longer than this (attitude σ growth 0.1 rad: the error state stops being small) re-initialises [s]
 REINIT_GAP_S = 0.5
 
@@ -36,6 +39,28 @@ def book_gate_reset(reset_times: list, invalid: list, t_gnss_ok_s: float, t_s: f
     reset_times.append(t_s)
     invalid.append((t_gnss_ok_s, t_s))
     return lockout
+
+
+def nis_matching_scale(r: np.ndarray, P: np.ndarray, R: np.ndarray) -> float | None:
+    """The smallest λ in [1, INFLATE_MAX] with rᵀ (λ P + R)⁻¹ r ≤ dim (bisection in log λ; Groves 2013 §17.3.2,
+    covariance scaling on an innovation the filter cannot explain): the scale of the state covariance ``P``
+    (m, m, in measurement space) that makes innovation ``r`` (m,) plausible with the measurement covariance ``R``
+    (m, m); None if even INFLATE_MAX does not (the state is inconsistent)."""
+    def nis(lam: float) -> float:
+        try:
+            return float(r @ np.linalg.solve(lam * P + R, r))
+        except np.linalg.LinAlgError:
+            return np.inf
+
+    lo, hi = 1.0, INFLATE_MAX
+    if nis(lo) <= r.size:
+        return lo
+    if nis(hi) > r.size:
+        return None
+    for _ in range(40):
+        mid = float(np.sqrt(lo * hi))
+        lo, hi = (mid, hi) if nis(mid) > r.size else (lo, mid)
+    return hi
 
 
 def robust_weight(kernel: str, r: float, k: float) -> float:
@@ -143,13 +168,16 @@ class AidingPolicy:
         self.count(f"{key}_accepted")
         return GateDecision(True, weight=w)
 
-    def book_reset(self, t_s: float, invalid: list, explained: bool = False) -> None:
-        """A re-admission at ``t_s``: the output since :attr:`t_gnss_ok_s` was wrong (appended to ``invalid``);
-        sets :attr:`lockout` when an earlier reset lies within DIVERGENCE_WINDOW_S (:func:`book_gate_reset`),
-        unless ``explained``: the backend inflated its own uncertainty until the innovation was plausible (the
-        EKF's covariance scaling), so the state is uncertain, not inconsistent, and keeps running."""
+    def book_reset(self, t_s: float, invalid: list, explained: bool | None = None) -> None:
+        """A re-admission at ``t_s``: the output since :attr:`t_gnss_ok_s` was wrong (appended to ``invalid``).
+
+        ``explained``: whether the backend's covariance scaling (EKF P ← λ P, graph: weakened link) found a scale
+        below :data:`INFLATE_MAX` that makes the innovation plausible. True: the state is uncertain, not
+        inconsistent, and keeps running; False: still inconsistent after the largest inflation — a divergence
+        (:attr:`lockout`) at once; None (no scaling possible): :attr:`lockout` when an earlier reset lies within
+        DIVERGENCE_WINDOW_S (:func:`book_gate_reset`)."""
         lockout = book_gate_reset(self.reset_times, invalid, self.t_gnss_ok_s, t_s)
-        self.lockout |= lockout and not explained
+        self.lockout |= (lockout if explained is None else not explained)
 
     def summary(self) -> dict:
         """``accepted`` / ``rejected`` / ``readmitted`` / ``downweighted`` counts per key (the metrics' naming)."""

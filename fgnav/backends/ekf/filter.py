@@ -59,7 +59,7 @@ from dataclasses import replace as replace_dc
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from ...aiding.policy import AidingPolicy, constraint_skip, counter_key, divergence_reason
+from ...aiding.policy import INFLATE_MAX, AidingPolicy, constraint_skip, counter_key, divergence_reason
 from ...config import Config
 from ...constants import DEG, OMEGA_IE_RADPS
 from ...frames import R_ecef_ned, ecef_to_lla, lla_to_ecef
@@ -82,8 +82,6 @@ OMEGA_IE_E = np.array([0.0, 0.0, OMEGA_IE_RADPS])
 #: (½ a g²)² in position and (ω g)² in attitude
 BRIDGE_ACC_MPS2 = 2.0
 BRIDGE_RATE_RADPS = 0.2
-#: largest covariance scale of one re-admission (inflate_to_match): σ × 1000
-INFLATE_MAX = 1e6
 #: at a re-initialisation the filter keeps its own attitude if it is within this of the new alignment's [deg]
 REALIGN_KEEP_ATT_DEG = 3.0
 #: ekf.zaru_hold_attitude: a segment is a rest segment only if the previous ZARU epoch lies this close [s]: the
@@ -394,43 +392,38 @@ class _Filter:
     def inflate_to_match(self, H: np.ndarray, y: np.ndarray, R: np.ndarray, kind: str, dim: int) -> bool:
         """Adaptive covariance inflation at a re-admission (Groves 2013 §17.3.2, covariance scaling on an
         innovation sequence the filter's P cannot explain): the position / velocity / attitude block (9 states)
-        and its cross-covariances are scaled, P ← D P D with D = diag(√λ I₉, I), the smallest λ ≥ 1 for which the
-        normalised innovation squared νᵀ (λ H P Hᵀ + R)⁻¹ ν equals its expectation ``dim`` (bisection on λ; a
-        PSD-preserving scaling: tilt and heading errors that made the position drift are opened as well, not
-        only the measured block). If the innovation still fails the gate at the largest λ (the error lies where
-        H P Hᵀ has no room, e.g. a mis-modelled lever arm), the measured block also gets ν² on its diagonal
-        (the former re-admission). ``H`` (m, n), ``y`` (m,), ``R`` (m, m); λ is kept in
-        :attr:`inflations` (counted as ``<kind>_inflated``). Returns True if the scaling alone explained ν
-        (then a repeated re-admission is no lock-out: :meth:`fgnav.aiding.AidingPolicy.book_reset`)."""
+        and its cross-covariances are scaled, P ← D P D with D = diag(√λ I₉, I), the smallest λ in
+        [1, INFLATE_MAX] for which the normalised innovation squared νᵀ (H P Hᵀ + R)⁻¹ ν equals its expectation
+        ``dim`` (bisection in log λ; PSD-preserving: the tilt and heading errors that made the position drift are
+        opened as well, not only the measured block). If no λ up to INFLATE_MAX explains ν the state is
+        inconsistent: P is scaled by INFLATE_MAX and the measured block gets ν² on its diagonal so that the fix
+        is followed, and False is returned (a divergence: :meth:`fgnav.aiding.AidingPolicy.book_reset`).
+        ``H`` (m, n), ``y`` (m,), ``R`` (m, m); λ is kept in :attr:`inflations` (``<kind>_inflated``)."""
         n9 = 9        # Err.POS, Err.VEL, Err.ATT
 
         def nis(lam: float) -> float:
             D = H.copy()
             D[:, :n9] *= np.sqrt(lam)
-            S_ = D @ self.P @ D.T + R
             try:
-                return float(y @ np.linalg.solve(S_, y))
+                return float(y @ np.linalg.solve(D @ self.P @ D.T + R, y))
             except np.linalg.LinAlgError:
                 return np.inf
 
         lo, hi = 1.0, INFLATE_MAX
-        if nis(hi) > dim:
-            lam = hi
-        else:
-            for _ in range(40):       # bisection in log λ
-                mid = np.sqrt(lo * hi)
+        explained = nis(hi) <= dim
+        if explained:
+            for _ in range(40):
+                mid = float(np.sqrt(lo * hi))
                 lo, hi = (mid, hi) if nis(mid) > dim else (lo, mid)
-            lam = hi
         d = np.ones(self.layout.n)
-        d[:n9] = np.sqrt(lam)
+        d[:n9] = np.sqrt(hi)
         self.P = self.P * np.outer(d, d)
-        explained = self.policy.passes(nis(1.0), dim)
         if not explained:
             blk = Err.POS if kind == "gnss_pos" else Err.VEL
             self.P[blk, blk] += np.diag(y**2)
-            self.count(f"{kind}_inflation_fallback")
+            self.count(f"{kind}_inflation_unexplained")
         self.count(f"{kind}_inflated")
-        self.inflations.append(lam)
+        self.inflations.append(hi)
         return explained
 
     def _joseph_update(self, rows_H: list, rows_y: list, rows_R: list) -> np.ndarray:

@@ -15,7 +15,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, G, V, X
 
-from ...aiding.policy import constraint_skip, counter_key
+from ...aiding.policy import constraint_skip, counter_key, nis_matching_scale
 from ...models.gnss_error import gm_phi, gnss_gm_cov
 from ...models.measurements import Calib, HeightMeas, NavPoint
 from ...models.registry import check_registered
@@ -23,7 +23,7 @@ from ...models.world import ECEF
 from ...rotations import R_to_euler, exp_so3, skew
 from .factors import (ModelKeys, ModelPoint, _isam2_of, _nhc_custom_factor, _partial_sqrt_info, _robust,
                       gnss_velocity_lever_factor, model_factor, nhc_installation_factor)
-from .frame import _ned_cov_t
+from .frame import _ned_cov_t, _pose_cov_to_tangent
 from .state import _State
 
 
@@ -55,6 +55,7 @@ class _Context:
     P_pos: np.ndarray | None = None
     P_vel: np.ndarray | None = None
     P_e: dict | None = None
+    P_att: np.ndarray | None = None
     nav_e: NavPoint | None = None
     calib: Calib | None = None
 
@@ -132,17 +133,60 @@ class MeasurementFactors:
         for row in self.res.innov[first:]:
             row[6] = False
 
-    def _gate(self, kind: str, r: np.ndarray, S_cov: np.ndarray, key: str | None = None) -> bool:
+    def _gate(self, kind: str, r: np.ndarray, S_cov: np.ndarray, key: str | None = None,
+              c: _Context | None = None, R_cov: np.ndarray | None = None) -> bool:
         """True if the innovation ``r`` (covariance ``S_cov``) is accepted by the aiding policy
         (:class:`fgnav.aiding.AidingPolicy`: χ² gate, re-admission after a run of GNSS rejections, booked as a
-        gate-run reset). The graph's robust weights are its noise models' kernels, not the policy's weight."""
+        gate-run reset). The graph's robust weights are its noise models' kernels, not the policy's weight.
+
+        Re-admission with the context ``c`` and the measurement covariance ``R_cov`` (GNSS position / velocity):
+        the analogue of the EKF's covariance scaling — λ ≥ 1 with rᵀ (λ (S − R) + R)⁻¹ r = dim
+        (:func:`nis_matching_scale`) is kept for :meth:`_weaken_link`, which replaces the keyframe's IMU link by
+        priors on the predicted state with λ × its predicted covariance; such a re-admission is explained (no
+        lock-out)."""
         if not self.policy.chi2:
             return True
         nis = float(r @ np.linalg.solve(S_cov, r))
         d = self.policy.decide(kind, nis, r.size, self._t_now, key)
         if d.readmitted:       # a long run of rejections: the state, not the measurements, is wrong
-            self.policy.book_reset(self._t_now, self.invalid)
+            explained = None
+            # (the lever-arm velocity factors keep their graph slot: no re-ordering of the new factors then)
+            if c is not None and R_cov is not None and c.P_att is not None and self.res.lever_key is None:
+                lam = nis_matching_scale(r, S_cov - R_cov, R_cov)
+                explained = lam is not None
+                if explained:
+                    self._readmit_scale = max(self._readmit_scale or 1.0, lam)
+                    self.res.counts[f"{kind}_inflated"] = self.res.counts.get(f"{kind}_inflated", 0) + 1
+            self.policy.book_reset(self._t_now, self.invalid, explained)
         return d.accepted
+
+    def _weaken_link(self, c: _Context, graph: gtsam.NonlinearFactorGraph, lam: float) -> gtsam.NonlinearFactorGraph:
+        """The new factors ``graph`` of keyframe k with its IMU link to k − 1 (every factor on both X(k−1) and
+        X(k)) replaced by priors on the predicted pose and velocity with λ × the predicted covariances (the graph's
+        form of the EKF's P ← λ P on position/velocity/attitude, :meth:`_gate`); a CombinedImuFactor's bias link
+        is kept as a bias random-walk between-factor (q Δt, q = 2σ²/τ)."""
+        k, pred, n = c.p.k, c.p.pred, self.noise
+        out = gtsam.NonlinearFactorGraph()
+        bias_link = False
+        for i in range(graph.size()):
+            f = graph.at(i)
+            keys = set(f.keys())
+            if X(k - 1) in keys and X(k) in keys:
+                bias_link |= B(k - 1) in keys and B(k) in keys
+                continue
+            out.add(f)
+        P0 = _pose_cov_to_tangent(c.R_hat, lam * c.P_att, lam * c.P_pos)
+        out.add(gtsam.PriorFactorPose3(X(k), pred.pose, gtsam.noiseModel.Gaussian.Covariance(P0)))
+        out.add(gtsam.PriorFactorVector(V(k), pred.vel, gtsam.noiseModel.Gaussian.Covariance(lam * c.P_vel)))
+        if bias_link:
+            dt = max(c.p.dt_prev_s, 1e-3)
+            q_a = 2.0 * n.acc_bias_sigma_mps2**2 / n.bias_tau_s
+            q_g = 2.0 * n.gyro_bias_sigma_radps**2 / n.bias_tau_s
+            sig = np.sqrt(np.r_[np.full(3, q_a * dt), np.full(3, q_g * dt)])
+            out.add(gtsam.BetweenFactorConstantBias(B(k - 1), B(k), gtsam.imuBias.ConstantBias(),
+                                                    gtsam.noiseModel.Diagonal.Sigmas(np.maximum(sig, 1e-9))))
+        self.res.counts["readmission_links_weakened"] = self.res.counts.get("readmission_links_weakened", 0) + 1
+        return out
 
     # --- divergence (module docstring) -----------------------------------------------------------------
 
@@ -179,6 +223,7 @@ class MeasurementFactors:
         c = _Context(p, R_hat, omega_eb_b, self._lever_hat)
         if p.pim is not None and self.res.filt_P_pose:
             c.P_pos, c.P_vel, P_att_pred = self._predicted_cov(p.pim, p.dt_prev_s)
+            c.P_att = P_att_pred
             R_e_t = fr.world.R_ecef_w
             c.P_e = {"pos": R_e_t @ c.P_pos @ R_e_t.T, "vel": R_e_t @ c.P_vel @ R_e_t.T,
                      "att": R_e_t @ P_att_pred @ R_e_t.T}
@@ -211,7 +256,7 @@ class MeasurementFactors:
             if gm is not None:
                 r = r - gm[0]
                 S_gate = S_gate + gm[1] + gm[2] + gm[2].T
-            if not self._gate(m.kind, r, S_gate):
+            if not self._gate(m.kind, r, S_gate, c=c, R_cov=S_gate - c.P_pos):
                 self._mark_rejected(g.first)
                 return
         model = _robust(*self.cfg.aiding.policy.kernel_of(m.kind), gtsam.noiseModel.Gaussian.Covariance(cov))
@@ -231,7 +276,7 @@ class MeasurementFactors:
         R_t_ned = fr.R_t_ned(m.lat_rad, m.lon_rad)
         v_t = R_t_ned @ np.asarray(m.vel_ned_mps, float) - c.R_hat @ np.cross(c.omega_eb_b, c.lever)
         cov = _ned_cov_t(R_t_ned, m.sigma_ned_mps, m.cov_ned_mps2)
-        if c.P_vel is not None and not self._gate(m.kind, v_t - c.p.pred.vel, c.P_vel + cov):
+        if c.P_vel is not None and not self._gate(m.kind, v_t - c.p.pred.vel, c.P_vel + cov, c=c, R_cov=cov):
             self._mark_rejected(g.first)
             return
         model = _robust(*self.cfg.aiding.policy.kernel_of(m.kind), gtsam.noiseModel.Gaussian.Covariance(cov))

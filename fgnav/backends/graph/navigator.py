@@ -101,6 +101,7 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self._t_now = self.init.t_s
         self._pending: InitialState | None = None
         self._chain_starts = {0}
+        self._readmit_scale: float | None = None    # covariance scale of this keyframe's re-admission (_gate)
         self.invalid: list[tuple[float, float]] = []
         self.divergences: list[dict] = []
         # the causal pass (begin / next_epoch / push / end)
@@ -454,8 +455,11 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
                 stamps[static_key] = tb     # never marginalize the static calibration variables
         self._t_now = tb
         if last and ep.measurements:
-            self._measurement_factors(_Prediction(k, tb, pred, iv.steps.w[-1], iv.tb - iv.ta, iv.pim), graph,
-                                      ep.measurements)
+            self._readmit_scale = None
+            p = _Prediction(k, tb, pred, iv.steps.w[-1], iv.tb - iv.ta, iv.pim)
+            self._measurement_factors(p, graph, ep.measurements)
+            if self._readmit_scale is not None:      # an explained re-admission (MeasurementFactors._gate)
+                graph = self._weaken_link(self._context(p), graph, self._readmit_scale)
         if self._fixed_lag:
             self._save_departing(solver, self._window, tb - gg.lag_s)
         self._window.append(k)
