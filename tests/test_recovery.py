@@ -6,6 +6,7 @@ re-initialised heading is inside its 3σ with a message giving the real gap leng
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import replace as replace_dc
 
 import numpy as np
@@ -15,7 +16,10 @@ from test_faults import DROPOUT_START_S, GNSS_LEVEL_H_M, SCORE_AFTER_ALIGN_S, T0
 
 from fgnav import schema as S
 from fgnav.aiding.fix_screen import implausible_fixes
-from fgnav.config import AidingPolicyConfig
+from fgnav.aiding.policy import INFLATE_MAX, AidingPolicy, nis_matching_scale
+from fgnav.backends import get_backend
+from fgnav.config import AidingPolicyConfig, Config, DatasetConfig
+from fgnav.datasets import load_dataset
 from fgnav.sim import faults as F
 
 RECOVERY_BACKENDS = ["ekf", "isam2"]
@@ -101,3 +105,65 @@ def test_heading_inside_3_sigma_after_a_10s_imu_gap(fault_drive, backend):
     gap = f"{fault.params['gap_s']:.2f} s"
     assert any(f"IMU gap of {gap}" in str(w.message) for w in run.warnings), \
         [str(w.message)[:160] for w in run.warnings]
+
+
+# --- the policy's scaling and lock-out rules (unit level) ------------------------------------------------------
+
+def test_nis_matching_scale_makes_the_innovation_plausible():
+    """λ from the bisection gives NIS = dim within the bisection's tolerance; a plausible innovation needs
+    λ = 1; one beyond INFLATE_MAX gives None (inconsistent)."""
+    P, R = np.diag([1.0, 4.0, 9.0]), np.eye(3) * 0.25
+    r = np.array([30.0, -20.0, 10.0])
+    lam = nis_matching_scale(r, P, R)
+    assert lam is not None and lam > 1.0
+    np.testing.assert_allclose(r @ np.linalg.solve(lam * P + R, r), 3.0, rtol=1e-6)
+    assert nis_matching_scale(np.array([0.5, 0.5, 0.5]), P, R) == 1.0
+    assert nis_matching_scale(r * 1e3, P, R) is None and INFLATE_MAX < (r[0] * 1e3) ** 2 / 3
+
+
+def test_explained_readmissions_never_lock_out_unexplained_do_at_once():
+    pol = AidingPolicy(AidingPolicyConfig(), 0.0)
+    invalid: list = []
+    for t in (10.0, 20.0, 30.0):
+        pol.book_reset(t, invalid, explained=True)
+    assert not pol.lockout and len(invalid) == 3
+    pol.book_reset(40.0, invalid, explained=False)
+    assert pol.lockout
+    legacy = AidingPolicy(AidingPolicyConfig(), 0.0)
+    legacy.book_reset(10.0, [])
+    assert not legacy.lockout
+    legacy.book_reset(20.0, [])
+    assert legacy.lockout       # no scaling possible: the second within 60 s is a divergence
+
+
+@pytest.mark.parametrize("backend", RECOVERY_BACKENDS)
+def test_persistent_30m_jump_is_followed_without_reinitialisation(fault_drive, backend):
+    """Every fix after RUN_START_S moved 30 m north (a datum change): the run of rejections re-admits the fixes
+    with the covariance scaled (EKF: P, graph: the weakened link), the solution follows them (error ≈ 30 m north)
+    and nothing is re-initialised."""
+    g = fault_drive.data.gnss
+    rows = np.flatnonzero(g[S.T].to_numpy() > RUN_START_S)
+    gnss = F.displace_fixes(g, rows, np.tile((30.0, 0.0, 0.0), (rows.size, 1)))
+    run = run_backend(backend, replace_dc(fault_drive.data, gnss=gnss), fault_drive.cfg)
+    assert run.exc is None, run.exc
+    assert run.sol.run_info.reinitialisations == 0
+    assert run.sol.run_info.counts.gate_resets.get("gnss_pos", 0) >= 1
+    df = run.sol.traj
+    t = df[S.T].to_numpy()
+    late = t > RUN_START_S + 60.0
+    _, eh, _, _ = errors_h(fault_drive.traj, df)
+    np.testing.assert_allclose(np.median(eh[late]), 30.0, atol=GNSS_LEVEL_H_M)
+
+
+@pytest.mark.parametrize("backend", RECOVERY_BACKENDS)
+def test_noisy_kitti_without_reinitialisation(backend):
+    """KITTI (gtsam wheel) with σ = 1.5 m white noise on the fixes, out of the box: no re-initialisation (it was
+    9-15 from gate-run lock-outs). The accuracy (about 14 m converged RMS, target 1.5 m) is the alignment's part
+    of issue 13."""
+    cfg = Config(backend=backend, dataset=DatasetConfig(name="kitti", kind="kitti",
+                                                        options={"position_noise_m": 1.5, "seed": 1}))
+    data = load_dataset(cfg.dataset)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sol = get_backend(backend)(data, cfg, False)
+    assert sol.run_info.reinitialisations == 0
