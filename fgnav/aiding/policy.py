@@ -133,6 +133,7 @@ class AidingPolicy:
         self.runs: dict[str, int] = {}
         self.reset_times: list[float] = []
         self.lockout = False
+        self.lockout_reason = ""
         self.t_gnss_ok_s = float(t0_s)
 
     def count(self, key: str, n: int = 1) -> None:
@@ -176,8 +177,20 @@ class AidingPolicy:
         inconsistent, and keeps running; False: still inconsistent after the largest inflation — a divergence
         (:attr:`lockout`) at once; None (no scaling possible): :attr:`lockout` when an earlier reset lies within
         DIVERGENCE_WINDOW_S (:func:`book_gate_reset`)."""
-        lockout = book_gate_reset(self.reset_times, invalid, self.t_gnss_ok_s, t_s)
+        t_ok = self.t_gnss_ok_s
+        lockout = book_gate_reset(self.reset_times, invalid, t_ok, t_s)
+        if explained is False and not self.lockout:
+            self.lockout_reason = (f"GNSS re-admitted at t = {t_s:.3f} s after {self.readmit_after} rejections "
+                                   f"(last accepted fix t = {t_ok:.3f} s) inconsistent even with the covariance "
+                                   f"scaled by {INFLATE_MAX:g}")
+        elif explained is None and lockout and not self.lockout:
+            self.lockout_reason = (f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s (t = {t_s:.3f} "
+                                   f"s): the reset onto the fixes did not hold")
         self.lockout |= (lockout if explained is None else not explained)
+
+    def lockout_cause(self) -> bool | str:
+        """False, or the one-line reason of the lock-out (for :func:`divergence_reason`)."""
+        return (self.lockout_reason or True) if self.lockout else False
 
     def summary(self) -> dict:
         """``accepted`` / ``rejected`` / ``readmitted`` / ``downweighted`` counts per key (the metrics' naming)."""
@@ -189,12 +202,12 @@ class AidingPolicy:
         return out
 
 
-def divergence_reason(finite: bool, var_pos: np.ndarray, var_vel: np.ndarray, lockout: bool) -> str | None:
+def divergence_reason(finite: bool, var_pos: np.ndarray, var_vel: np.ndarray, lockout: bool | str) -> str | None:
     """Why an estimator must be re-initialised, or None (the same tests for every backend).
 
     finite : state and covariance free of NaN/inf
     var_pos, var_vel : (3,) position / velocity variances [m²], [(m/s)²]
-    lockout : a second gate-run re-admission within DIVERGENCE_WINDOW_S (:func:`book_gate_reset`)
+    lockout : a lock-out (:meth:`AidingPolicy.book_reset`): True, or its one-line reason
     """
     if not finite:
         return "NaN/inf in the state or its covariance"
@@ -204,7 +217,8 @@ def divergence_reason(finite: bool, var_pos: np.ndarray, var_vel: np.ndarray, lo
         return (f"covariance blow-up (position sigma {np.sqrt(np.max(var_pos)):.3g} m, velocity sigma "
                 f"{np.sqrt(np.max(var_vel)):.3g} m/s)")
     if lockout:
-        return f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s: the reset onto the fixes did not hold"
+        return (lockout if isinstance(lockout, str) else
+                f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s: the reset onto the fixes did not hold")
     return None
 
 

@@ -9,8 +9,9 @@ Per epoch of :func:`fgnav.models.stream.iter_epochs` (driven by :class:`fgnav.ba
 2. update: each measurement of the epoch is linearised with the shared models (:mod:`fgnav.models.measurements`,
    world = ECEF), gated by the one aiding policy (:class:`fgnav.aiding.AidingPolicy`, ``[aiding.policy]``) on its
    own normalised innovation squared against the chi-square quantile of ``gate_probability`` (counted per kind in
-   ``info["aiding_counts"]``; after ``readmit_after`` consecutive rejections of a GNSS kind the measured states'
-   covariance is inflated by the squared innovation and the fix is used), and the accepted rows are applied in one
+   ``info["aiding_counts"]``; after ``readmit_after`` consecutive rejections of a GNSS kind the position /
+   velocity / attitude covariance is scaled until the innovation is plausible, :meth:`_Filter.inflate_to_match`,
+   and the fix is used), and the accepted rows are applied in one
    Joseph-form update (P = (I−KH) P (I−KH)ᵀ + K R Kᵀ, symmetrised). Robust handling inside the gate: with
    ``aiding.policy.robust_kernel`` = ``huber`` or ``cauchy`` (width ``aiding.policy.robust_k``) a GNSS position or
    velocity update that passed the gate has its noise inflated, R̃ = R / w(‖ν‖_S) with ‖ν‖_S = √(νᵀ S⁻¹ ν) and w
@@ -45,9 +46,9 @@ the final estimate is ``info["gnss_err_final_ned_m"]``.
 Faults (issue 8): an IMU gap longer than ``schema.IMU_BRIDGE_MAX_S`` is bridged with the next row's mean rate and
 the covariance grows by the bridge's error bound (``BRIDGE_ACC_MPS2``, ``BRIDGE_RATE_RADPS``;
 :meth:`_Filter.inflate_for_gap`). Divergence (:meth:`_Filter.divergence`) = NaN/inf in the state or covariance, a
-covariance blow-up (position σ > ``DIVERGED_POS_SIGMA_M`` or velocity σ > ``DIVERGED_VEL_SIGMA_MPS``), or a second
-gate-run reset within ``DIVERGENCE_WINDOW_S`` of the first (the reset onto the fixes did not hold: the attitude is
-wrong too). After a re-alignment :meth:`_Filter.restart` keeps the filter's own attitude if it agrees with the new
+covariance blow-up (position σ > ``DIVERGED_POS_SIGMA_M`` or velocity σ > ``DIVERGED_VEL_SIGMA_MPS``), or a
+re-admission whose innovation no covariance scale up to ``INFLATE_MAX`` explains (an explained one is no lock-out,
+:meth:`fgnav.aiding.AidingPolicy.book_reset`). After a re-alignment :meth:`_Filter.restart` keeps the filter's own attitude if it agrees with the new
 alignment within ``REALIGN_KEEP_ATT_DEG``.
 """
 
@@ -519,7 +520,7 @@ class _Filter:
         d = np.diag(P)
         if np.any(d < 0):
             return "negative variance in the covariance"
-        return divergence_reason(True, d[Err.POS], d[Err.VEL], self.policy.lockout)
+        return divergence_reason(True, d[Err.POS], d[Err.VEL], self.policy.lockout_cause())
 
     def restart(self, init: InitialState, after_gap: bool = False) -> bool:
         """Re-initialise from a new alignment at the filter's current time (calibration states kept).

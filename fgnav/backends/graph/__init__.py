@@ -127,7 +127,11 @@ Failures
 Divergence and re-initialisation (the EKF's rules and constants, :mod:`fgnav.aiding.policy`)
     Divergence = an IMU step longer than ``REINIT_GAP_S`` (too long to bridge), a non-finite or exploding marginal
     covariance of the newest state (position σ > ``DIVERGED_POS_SIGMA_M``, velocity σ > ``DIVERGED_VEL_SIGMA_MPS``)
-    or a second gate-run reset within ``DIVERGENCE_WINDOW_S`` of the first. Then the backend warns
+    or a GNSS re-admission that no covariance scale up to ``INFLATE_MAX`` explains (an explained re-admission
+    replaces the keyframe's IMU link by priors on the predicted state with λ × its predicted covariance,
+    :meth:`~fgnav.backends.graph.measurements.MeasurementFactors._weaken_link`, and is no lock-out; with the
+    lever-arm variable, where no scaling is done, a second gate-run reset within ``DIVERGENCE_WINDOW_S`` of the
+    first). Runs of implausible fixes never reach the graph (:mod:`fgnav.aiding.fix_screen`). Then the backend warns
     (:class:`fgnav.aiding.DivergenceWarning`), re-aligns with :func:`fgnav.ins.alignment.align` on the data
     after the event only, and starts a new chain: the next keyframe sits at the new alignment time with priors on
     x, v, b (and s) from it and no IMU/NHC/ZUPT factor to the old chain (the installation and lever-arm variables

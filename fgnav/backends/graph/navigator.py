@@ -241,7 +241,7 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         d_pos, d_vel = np.diag(Pp)[3:], np.diag(Pv)
         if min(d_pos.min(), d_vel.min()) < 0:
             return "negative variance in the marginal covariance"
-        return divergence_reason(True, d_pos, d_vel, self.policy.lockout)
+        return divergence_reason(True, d_pos, d_vel, self.policy.lockout_cause())
 
     def diverged(self, reason: str, t_detected: float, t_from: float) -> bool:
         """Record, warn, and schedule a re-alignment from the data after ``t_from``; True if impossible."""
