@@ -18,6 +18,9 @@ DIVERGED_VEL_SIGMA_MPS = 1e3
 MIN_ROBUST_WEIGHT = 1e-6
 #: a second gate-run reset this soon after the first is a divergence [s]
 DIVERGENCE_WINDOW_S = 60.0
+#: largest covariance scale λ of one re-admission (σ × 100): a state whose innovation needs more is inconsistent,
+#: not uncertain (noisy KITTI needs up to 680, an IMU spike burst or saturation 10⁶)
+INFLATE_MAX = 1e4
 #: a bridged step longer than this (attitude σ growth 0.1 rad: the error state stops being small) re-initialises [s]
 REINIT_GAP_S = 0.5
 
@@ -44,6 +47,28 @@ def book_gate_reset(reset_times: list, invalid: list, t_gnss_ok_s: float, t_s: f
     reset_times.append(t_s)
     invalid.append((t_gnss_ok_s, t_s))
     return lockout
+
+
+def nis_matching_scale(r: np.ndarray, P: np.ndarray, R: np.ndarray) -> float | None:
+    """The smallest λ in [1, INFLATE_MAX] with rᵀ (λ P + R)⁻¹ r ≤ dim (bisection in log λ; Groves 2013 §17.3.2,
+    covariance scaling on an innovation the filter cannot explain): the scale of the state covariance ``P``
+    (m, m, in measurement space) that makes innovation ``r`` (m,) plausible with the measurement covariance ``R``
+    (m, m); None if even INFLATE_MAX does not (the state is inconsistent)."""
+    def nis(lam: float) -> float:
+        try:
+            return float(r @ np.linalg.solve(lam * P + R, r))
+        except np.linalg.LinAlgError:
+            return np.inf
+
+    lo, hi = 1.0, INFLATE_MAX
+    if nis(lo) <= r.size:
+        return lo
+    if nis(hi) > r.size:
+        return None
+    for _ in range(40):
+        mid = float(np.sqrt(lo * hi))
+        lo, hi = (mid, hi) if nis(mid) > r.size else (lo, mid)
+    return hi
 
 
 def robust_weight(kernel: str, r: float, k: float) -> float:
@@ -116,6 +141,7 @@ class AidingPolicy:
         self.runs: dict[str, int] = {}
         self.reset_times: list[float] = []
         self.lockout = False
+        self.lockout_reason = ""
         self.t_gnss_ok_s = float(t0_s)
 
     def count(self, key: str, n: int = 1) -> None:
@@ -151,10 +177,28 @@ class AidingPolicy:
         self.count(f"{key}_accepted")
         return GateDecision(True, weight=w)
 
-    def book_reset(self, t_s: float, invalid: list) -> None:
-        """A re-admission at ``t_s``: the output since :attr:`t_gnss_ok_s` was wrong (appended to ``invalid``);
-        sets :attr:`lockout` when an earlier reset lies within DIVERGENCE_WINDOW_S (:func:`book_gate_reset`)."""
-        self.lockout |= book_gate_reset(self.reset_times, invalid, self.t_gnss_ok_s, t_s)
+    def book_reset(self, t_s: float, invalid: list, explained: bool | None = None) -> None:
+        """A re-admission at ``t_s``: the output since :attr:`t_gnss_ok_s` was wrong (appended to ``invalid``).
+
+        ``explained``: whether the backend's covariance scaling (EKF P ← λ P, graph: weakened link) found a scale
+        below :data:`INFLATE_MAX` that makes the innovation plausible. True: the state is uncertain, not
+        inconsistent, and keeps running; False: still inconsistent after the largest inflation — a divergence
+        (:attr:`lockout`) at once; None (no scaling possible): :attr:`lockout` when an earlier reset lies within
+        DIVERGENCE_WINDOW_S (:func:`book_gate_reset`)."""
+        t_ok = self.t_gnss_ok_s
+        lockout = book_gate_reset(self.reset_times, invalid, t_ok, t_s)
+        if explained is False and not self.lockout:
+            self.lockout_reason = (f"GNSS re-admitted at t = {t_s:.3f} s after {self.readmit_after} rejections "
+                                   f"(last accepted fix t = {t_ok:.3f} s) inconsistent even with the covariance "
+                                   f"scaled by {INFLATE_MAX:g}")
+        elif explained is None and lockout and not self.lockout:
+            self.lockout_reason = (f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s (t = {t_s:.3f} "
+                                   f"s): the reset onto the fixes did not hold")
+        self.lockout |= (lockout if explained is None else not explained)
+
+    def lockout_cause(self) -> bool | str:
+        """False, or the one-line reason of the lock-out (for :func:`divergence_reason`)."""
+        return (self.lockout_reason or True) if self.lockout else False
 
     def summary(self) -> dict:
         """``accepted`` / ``rejected`` / ``readmitted`` / ``downweighted`` counts per key (the metrics' naming)."""
@@ -166,12 +210,12 @@ class AidingPolicy:
         return out
 
 
-def divergence_reason(finite: bool, var_pos: np.ndarray, var_vel: np.ndarray, lockout: bool) -> str | None:
+def divergence_reason(finite: bool, var_pos: np.ndarray, var_vel: np.ndarray, lockout: bool | str) -> str | None:
     """Why an estimator must be re-initialised, or None (the same tests for every backend).
 
     finite : state and covariance free of NaN/inf
     var_pos, var_vel : (3,) position / velocity variances [m²], [(m/s)²]
-    lockout : a second gate-run re-admission within DIVERGENCE_WINDOW_S (:func:`book_gate_reset`)
+    lockout : a lock-out (:meth:`AidingPolicy.book_reset`): True, or its one-line reason
     """
     if not finite:
         return "NaN/inf in the state or its covariance"
@@ -181,7 +225,8 @@ def divergence_reason(finite: bool, var_pos: np.ndarray, var_vel: np.ndarray, lo
         return (f"covariance blow-up (position sigma {np.sqrt(np.max(var_pos)):.3g} m, velocity sigma "
                 f"{np.sqrt(np.max(var_vel)):.3g} m/s)")
     if lockout:
-        return f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s: the reset onto the fixes did not hold"
+        return (lockout if isinstance(lockout, str) else
+                f"a second GNSS gate-run reset within {DIVERGENCE_WINDOW_S:g} s: the reset onto the fixes did not hold")
     return None
 
 

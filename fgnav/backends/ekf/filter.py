@@ -9,8 +9,9 @@ Per epoch of :func:`fgnav.models.stream.iter_epochs` (driven by :class:`fgnav.ba
 2. update: each measurement of the epoch is linearised with the shared models (:mod:`fgnav.models.measurements`,
    world = ECEF), gated by the one aiding policy (:class:`fgnav.aiding.AidingPolicy`, ``[aiding.policy]``) on its
    own normalised innovation squared against the chi-square quantile of ``gate_probability`` (counted per kind in
-   ``info["aiding_counts"]``; after ``readmit_after`` consecutive rejections of a GNSS kind the measured states'
-   covariance is inflated by the squared innovation and the fix is used), and the accepted rows are applied in one
+   ``info["aiding_counts"]``; after ``readmit_after`` consecutive rejections of a GNSS kind the position /
+   velocity / attitude covariance is scaled until the innovation is plausible, :meth:`_Filter.inflate_to_match`,
+   and the fix is used), and the accepted rows are applied in one
    Joseph-form update (P = (I−KH) P (I−KH)ᵀ + K R Kᵀ, symmetrised). Robust handling inside the gate: with
    ``aiding.policy.robust_kernel`` = ``huber`` or ``cauchy`` (width ``aiding.policy.robust_k``) a GNSS position or
    velocity update that passed the gate has its noise inflated, R̃ = R / w(‖ν‖_S) with ‖ν‖_S = √(νᵀ S⁻¹ ν) and w
@@ -45,9 +46,9 @@ the final estimate is ``info["gnss_err_final_ned_m"]``.
 Faults (issue 8): an IMU gap longer than ``schema.IMU_BRIDGE_MAX_S`` is bridged with the next row's mean rate and
 the covariance grows by the bridge's error bound (``BRIDGE_ACC_MPS2``, ``BRIDGE_RATE_RADPS``;
 :meth:`_Filter.inflate_for_gap`). Divergence (:meth:`_Filter.divergence`) = NaN/inf in the state or covariance, a
-covariance blow-up (position σ > ``DIVERGED_POS_SIGMA_M`` or velocity σ > ``DIVERGED_VEL_SIGMA_MPS``), or a second
-gate-run reset within ``DIVERGENCE_WINDOW_S`` of the first (the reset onto the fixes did not hold: the attitude is
-wrong too). After a re-alignment :meth:`_Filter.restart` keeps the filter's own attitude if it agrees with the new
+covariance blow-up (position σ > ``DIVERGED_POS_SIGMA_M`` or velocity σ > ``DIVERGED_VEL_SIGMA_MPS``), or a
+re-admission whose innovation no covariance scale up to ``INFLATE_MAX`` explains (an explained one is no lock-out,
+:meth:`fgnav.aiding.AidingPolicy.book_reset`). After a re-alignment :meth:`_Filter.restart` keeps the filter's own attitude if it agrees with the new
 alignment within ``REALIGN_KEEP_ATT_DEG``.
 """
 
@@ -59,7 +60,7 @@ from dataclasses import replace as replace_dc
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from ...aiding.policy import AidingPolicy, constraint_skip, counter_key, divergence_reason
+from ...aiding.policy import INFLATE_MAX, AidingPolicy, constraint_skip, counter_key, divergence_reason
 from ...config import Config
 from ...constants import DEG, OMEGA_IE_RADPS
 from ...frames import R_ecef_ned, ecef_to_lla, lla_to_ecef
@@ -273,6 +274,7 @@ class _Filter:
         self.rec = _Record()
         self.last_h = None
         self.invalid: list = []            # (t_from, t_to] intervals of output known to be wrong
+        self.inflations: list = []         # λ of every re-admission's covariance inflation (inflate_to_match)
 
     def count(self, key: str) -> None:
         self.policy.count(key)
@@ -375,11 +377,10 @@ class _Filter:
             d = self.policy.decide(m.kind, nis, lin.dim, t, counter_key(m.kind, getattr(m, "source", None)))
             cov = lin.cov
             if d.readmitted:
-                # the state, not the fixes, is wrong: inflate the covariance of the measured states by the squared
-                # innovation, so that the update moves the state to the measurement
-                blk = Err.POS if m.kind == "gnss_pos" else Err.VEL
-                self.P[blk, blk] += np.diag(y**2)
-                self.policy.book_reset(t, self.invalid)
+                # the state, not the fixes, is wrong: inflate the navigation covariance until the innovation is
+                # plausible (inflate_to_match), then use the measurement
+                explained = self.inflate_to_match(H, y, lin.cov, m.kind, lin.dim)
+                self.policy.book_reset(t, self.invalid, explained)
             elif d.weight < 1.0:
                 cov = cov / d.weight      # one IRLS step of the M-estimator: R̃ = R / w(‖ν‖_S) (module docstring)
             accepted = d.accepted
@@ -405,6 +406,43 @@ class _Filter:
             up = -R_ecef_ned(lat, lon)[:, 2]
             self.last_h = (float(h), float(np.sqrt(up @ self.P[Err.POS, Err.POS] @ up)))
         return dx
+
+    def inflate_to_match(self, H: np.ndarray, y: np.ndarray, R: np.ndarray, kind: str, dim: int) -> bool:
+        """Adaptive covariance inflation at a re-admission (Groves 2013 §17.3.2, covariance scaling on an
+        innovation sequence the filter's P cannot explain): the position / velocity / attitude block (9 states)
+        and its cross-covariances are scaled, P ← D P D with D = diag(√λ I₉, I), the smallest λ in
+        [1, INFLATE_MAX] for which the normalised innovation squared νᵀ (H P Hᵀ + R)⁻¹ ν equals its expectation
+        ``dim`` (bisection in log λ; PSD-preserving: the tilt and heading errors that made the position drift are
+        opened as well, not only the measured block). If no λ up to INFLATE_MAX explains ν the state is
+        inconsistent: P is scaled by INFLATE_MAX and the measured block gets ν² on its diagonal so that the fix
+        is followed, and False is returned (a divergence: :meth:`fgnav.aiding.AidingPolicy.book_reset`).
+        ``H`` (m, n), ``y`` (m,), ``R`` (m, m); λ is kept in :attr:`inflations` (``<kind>_inflated``)."""
+        n9 = 9        # Err.POS, Err.VEL, Err.ATT
+
+        def nis(lam: float) -> float:
+            D = H.copy()
+            D[:, :n9] *= np.sqrt(lam)
+            try:
+                return float(y @ np.linalg.solve(D @ self.P @ D.T + R, y))
+            except np.linalg.LinAlgError:
+                return np.inf
+
+        lo, hi = 1.0, INFLATE_MAX
+        explained = nis(hi) <= dim
+        if explained:
+            for _ in range(40):
+                mid = float(np.sqrt(lo * hi))
+                lo, hi = (mid, hi) if nis(mid) > dim else (lo, mid)
+        d = np.ones(self.layout.n)
+        d[:n9] = np.sqrt(hi)
+        self.P = self.P * np.outer(d, d)
+        if not explained:
+            blk = Err.POS if kind == "gnss_pos" else Err.VEL
+            self.P[blk, blk] += np.diag(y**2)
+            self.count(f"{kind}_inflation_unexplained")
+        self.count(f"{kind}_inflated")
+        self.inflations.append(hi)
+        return explained
 
     def _joseph_update(self, rows_H: list, rows_y: list, rows_R: list) -> np.ndarray:
         """One Kalman update with the stacked accepted rows (H (m, n), y (m,), R block-diagonal), Joseph form
@@ -499,26 +537,26 @@ class _Filter:
         d = np.diag(P)
         if np.any(d < 0):
             return "negative variance in the covariance"
-        return divergence_reason(True, d[Err.POS], d[Err.VEL], self.policy.lockout)
+        return divergence_reason(True, d[Err.POS], d[Err.VEL], self.policy.lockout_cause())
 
     def restart(self, init: InitialState, after_gap: bool = False) -> bool:
         """Re-initialise from a new alignment at the filter's current time (calibration states kept).
 
         If the filter's attitude agrees with the new alignment within ``REALIGN_KEEP_ATT_DEG`` the attitude, the
-        IMU error states and their covariance are kept (a converged attitude is better than a kinematic one);
-        after an IMU gap (``after_gap``: the attitude was bridged) its variance grows by the squared disagreement.
-        Returns True if the attitude was kept.
+        IMU error states and their covariance are kept (a converged attitude is better than a kinematic one).
+        After an IMU gap (``after_gap``) the filter's attitude was bridged with a held sample: its error bound is
+        BRIDGE_RATE_RADPS × gap (0.2 rad per second of gap), so its agreement with the alignment is chance and
+        its pre-gap covariance is no measure of it (a 10 s gap once kept a heading 25–33° wrong reporting 2.9°):
+        the new alignment's attitude and sigmas are taken. Returns True if the attitude was kept.
         """
         nom, P = _initial(init, self.nom.calib, self.cfg, self.layout, self.noise)
         d_att = R_to_quat(nom.R_e_b.T @ self.nom.R_e_b)
         angle = 2.0 * np.arccos(np.clip(abs(d_att[0]), 0.0, 1.0)) if np.all(np.isfinite(d_att)) else np.inf
-        keep = bool(angle < REALIGN_KEEP_ATT_DEG * DEG and np.all(np.isfinite(self.P)))
+        keep = bool(angle < REALIGN_KEEP_ATT_DEG * DEG and np.all(np.isfinite(self.P)) and not after_gap)
         if keep:
             nom = replace_dc(self.nom.copy(), r=nom.r, v=nom.v)
             rest = slice(Err.ATT.start, self.layout.n)
             P[rest, rest] = self.P[rest, rest]
-            if after_gap:
-                P[Err.ATT, Err.ATT] += np.eye(3) * angle**2    # the two estimates disagree by this much
         self.nom, self.P = nom, P
         self.prev_dth = np.zeros(3)
         self.prev_dv = np.zeros(3)

@@ -13,6 +13,7 @@ from gtsam.symbol_shorthand import B, E, G, L, M, V, X
 from gtsam.symbol_shorthand import S as SF
 
 from ... import schema as S
+from ...aiding.fix_screen import screen_dataset
 from ...aiding.policy import DIVERGENCE_WINDOW_S, REINIT_GAP_S, AidingPolicy, DivergenceWarning, divergence_reason
 from ...config import Config, ConfigError
 from ...constants import DEG
@@ -50,6 +51,8 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
     def __init__(self, dataset: Dataset, cfg: Config, initial: InitialState | None = None):
         # non-finite IMU values: InputError naming column and row; gaps over schema.IMU_BRIDGE_MAX_S: InputWarning
         S.check_imu_for_run(dataset.imu, source=f"{dataset.name}: IMU")
+        screen_info: dict = {}          # implausible fixes rejected before fusion (fgnav.aiding.fix_screen)
+        dataset = screen_dataset(dataset, cfg.aiding.policy, screen_info)
         self.data = dataset
         self.cfg = cfg
         self.gc = cfg.graph
@@ -66,7 +69,7 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
                            "earth_rate": bool(self.gc.use_earth_rate), "nhc_factor": self.gc.nhc_factor,
                            "smoother": self.gc.smoother, "lag_s": self.gc.lag_s,
                            "factorization": self.gc.factorization, "scale_factors": self.sf_on,
-                           **self.calib_info}
+                           **self.calib_info, **screen_info}
         cc = cfg.aiding.constraints
         self.nhc_calib = NhcCalibration(self.calib.R_v_b, self.calib.nhc_point_b_m, cc, cc.estimate_mounting,
                                         getattr(cc, "estimate_nhc_point", False))
@@ -98,6 +101,7 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self._t_now = self.init.t_s
         self._pending: InitialState | None = None
         self._chain_starts = {0}
+        self._readmit_scale: float | None = None    # covariance scale of this keyframe's re-admission (_gate)
         self.invalid: list[tuple[float, float]] = []
         self.divergences: list[dict] = []
         # the causal pass (begin / next_epoch / push / end)
@@ -237,7 +241,7 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         d_pos, d_vel = np.diag(Pp)[3:], np.diag(Pv)
         if min(d_pos.min(), d_vel.min()) < 0:
             return "negative variance in the marginal covariance"
-        return divergence_reason(True, d_pos, d_vel, self.policy.lockout)
+        return divergence_reason(True, d_pos, d_vel, self.policy.lockout_cause())
 
     def diverged(self, reason: str, t_detected: float, t_from: float) -> bool:
         """Record, warn, and schedule a re-alignment from the data after ``t_from``; True if impossible."""
@@ -451,8 +455,11 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
                 stamps[static_key] = tb     # never marginalize the static calibration variables
         self._t_now = tb
         if last and ep.measurements:
-            self._measurement_factors(_Prediction(k, tb, pred, iv.steps.w[-1], iv.tb - iv.ta, iv.pim), graph,
-                                      ep.measurements)
+            self._readmit_scale = None
+            p = _Prediction(k, tb, pred, iv.steps.w[-1], iv.tb - iv.ta, iv.pim)
+            self._measurement_factors(p, graph, ep.measurements)
+            if self._readmit_scale is not None:      # an explained re-admission (MeasurementFactors._gate)
+                graph = self._weaken_link(self._context(p), graph, self._readmit_scale)
         if self._fixed_lag:
             self._save_departing(solver, self._window, tb - gg.lag_s)
         self._window.append(k)
