@@ -102,9 +102,26 @@ def _messages(ts, car):
             linear=V3(x=r[S.VEL[1]], y=r[S.VEL[0]], z=r[S.VEL[2]]), angular=V3(x=0.0, y=0.0, z=0.0)))
 
 
-def write_bag(car, path, ros1: bool):
+def _odometry_messages(ts, odometer):
+    """``nav_msgs/Odometry`` on /odom from an odometer DataFrame (``t_s`` GPS s, ``speed_mps``): the forward speed
+    as ``twist.twist.linear.x`` of the child frame base_link (FLU); the pose is left at the origin (unknown)."""
+    T = ts.types
+    ros1 = "seq" in T["std_msgs/msg/Header"].__dataclass_fields__
+    V3, Q, P = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Point"]
+    z36 = np.zeros(36)
+    for t, v in zip(odometer[S.T].to_numpy(), odometer["speed_mps"].to_numpy()):
+        hdr = T["std_msgs/msg/Header"](**({"seq": 0} if ros1 else {}), stamp=_stamp(ts, t), frame_id="odom")
+        pose = T["geometry_msgs/msg/PoseWithCovariance"](pose=T["geometry_msgs/msg/Pose"](
+            position=P(x=0.0, y=0.0, z=0.0), orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0)), covariance=z36)
+        twist = T["geometry_msgs/msg/TwistWithCovariance"](twist=T["geometry_msgs/msg/Twist"](
+            linear=V3(x=float(v), y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=0.0)), covariance=z36)
+        yield "/odom", "nav_msgs/msg/Odometry", t, T["nav_msgs/msg/Odometry"](
+            header=hdr, child_frame_id="base_link", pose=pose, twist=twist)
+
+
+def write_bag(car, path, ros1: bool, odometer=None):
     """The first SPAN_S of the drive as a ROS 1 ``.bag`` file or a ROS 2 bag folder (topics /imu/data, /fix,
-    /fix_velocity)."""
+    /fix_velocity; with an ``odometer`` DataFrame (``t_s``, ``speed_mps``) also /odom, ``nav_msgs/Odometry``)."""
     from rosbags.rosbag1 import Writer as Writer1  # noqa: PLC0415 (rosbags only for bags)
     from rosbags.rosbag2 import Writer as Writer2  # noqa: PLC0415
     from rosbags.typesys import Stores, get_typestore  # noqa: PLC0415
@@ -113,7 +130,8 @@ def write_bag(car, path, ros1: bool):
     w = Writer1(path) if ros1 else Writer2(path, version=8)
     conns = {}
     with w:
-        for topic, mtype, t, msg in sorted(_messages(ts, car), key=lambda m: m[2]):
+        msgs = list(_messages(ts, car)) + ([] if odometer is None else list(_odometry_messages(ts, odometer)))
+        for topic, mtype, t, msg in sorted(msgs, key=lambda m: m[2]):
             if topic not in conns:
                 conns[topic] = w.add_connection(topic, mtype, typestore=ts)
             data = ts.serialize_ros1(msg, mtype) if ros1 else ts.serialize_cdr(msg, mtype)

@@ -42,6 +42,8 @@ class DatasetConfig:
     imu: dict = field(default_factory=dict)
     gnss: dict = field(default_factory=dict)
     truth: dict = field(default_factory=dict)
+    #: optional wheel-speed stream (``Dataset.odometer``, used when ``aiding.odometer.use``)
+    odometer: dict = field(default_factory=dict)
 
     def __post_init__(self):
         for name in STREAMS:
@@ -54,7 +56,7 @@ class DatasetConfig:
 
 
 #: the stream tables of ``kind = "files"``
-STREAMS = ("imu", "gnss", "truth")
+STREAMS = ("imu", "gnss", "truth", "odometer")
 
 
 def resolve_stream_paths(data: dict, folder: Path) -> dict:

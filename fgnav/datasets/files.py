@@ -21,6 +21,11 @@ lever_arm_b_m = [0.0, -0.05, 0.0]
 [dataset.truth]                  # optional; rtklib-pos | kfgins-nav | nmea | csv | rosbag | hguide
 path = "fixes.pos"
 format = "rtklib-pos"
+[dataset.odometer]               # optional wheel speed (used when aiding.odometer.use); csv | rosbag
+path = "wheels.csv"
+format = "csv"
+columns = { t = "time", speed = "v_fwd" }   # signed forward speed [m/s]
+time = "gpst-unix"
 ```
 
 Rotation convention: ``R_b_sensor`` takes sensor axes to the body frame FRD (``v_b = R_b_sensor @ v_sensor``);
@@ -28,6 +33,8 @@ Rotation convention: ``R_b_sensor`` takes sensor axes to the body frame FRD (``v
 the attitude: ``R_b_sensor = Rz(yaw) Ry(pitch) Rx(roll)``). Formats already in body axes default to the identity;
 ``rosbag`` defaults to ``diag(1, -1, -1)`` (ROS forward-left-up) and to ``time = "unix-utc"`` (header stamps);
 ``topic`` picks the bag topic (default: the only one of the message type), ``velocity_topic`` a TwistStamped.
+An odometer from a bag is a ``nav_msgs/Odometry`` topic (``twist.twist.linear.x``) or, stated by ``topic``, a
+``geometry_msgs/TwistStamped`` in the vehicle frame (``twist.linear.x``); see :mod:`fgnav.io.rosbag`.
 GNSS without sigmas (csv without ``sigma_*`` columns, NMEA without GST) gets ``sigma_h_m`` / ``sigma_v_m`` (defaults
 :data:`DEFAULT_SIGMA_H_M`, :data:`DEFAULT_SIGMA_V_M`) and a warning unless they are stated.
 """
@@ -56,6 +63,7 @@ FORMATS = {
     "imu": ("kfgins", "csv", "rosbag", "gnsslogger", "hguide", "kitti"),
     "gnss": ("rtklib-pos", "kfgins", "nmea", "csv", "rosbag", "gnsslogger", "hguide", "kitti"),
     "truth": ("rtklib-pos", "kfgins-nav", "nmea", "csv", "rosbag", "hguide"),
+    "odometer": ("csv", "rosbag"),
 }
 _COMMON = {"path": None, "format": None, "columns": {}, "topic": None, "time": "gps", "week": None, "date": None,
            "clock_offset_s": 0.0, "time_scale": 1.0, "time_offset_s": 0.0}
@@ -64,6 +72,7 @@ _ALLOWED = {
             "euler_b_sensor_deg": None, "rate_hz": None},
     "gnss": {**_COMMON, "lever_arm_b_m": None, "sigma_h_m": None, "sigma_v_m": None, "velocity_topic": None},
     "truth": {**_COMMON, "lever_arm_b_m": None},
+    "odometer": dict(_COMMON),
 }
 
 
@@ -277,14 +286,25 @@ def _read_truth(opt: dict):
     return _hguide(path).truth
 
 
+def _read_odometer(opt: dict):
+    path = Path(opt["path"])
+    if opt["format"] == "csv":
+        return csvmap.read_csv_odometer(path, opt["columns"], _time_base(opt, "odometer"))
+    from ..io.rosbag import read_rosbag_speed  # noqa: PLC0415 (rosbags only for bags)
+
+    df = read_rosbag_speed(path, opt["topic"])
+    df[S.T] = to_gps_seconds(df[S.T].to_numpy(), _time_base(opt, "odometer"))
+    return S.validate_odometer(df, source=str(path))
+
+
 #: formats whose reader applies the time base and offset itself (the others are shifted after reading)
 _OWN_TIME = ("csv", "nmea", "rosbag")
 
 
 def read_stream(stream: str, table: dict):
-    """One stream (``imu``, ``gnss`` or ``truth``) from its table, as :func:`load_files` reads it."""
+    """One stream (``imu``, ``gnss``, ``truth`` or ``odometer``) from its table, as :func:`load_files` reads it."""
     opt = _stream_options(stream, table)
-    df = {"imu": _read_imu, "gnss": _read_gnss, "truth": _read_truth}[stream](opt)
+    df = {"imu": _read_imu, "gnss": _read_gnss, "truth": _read_truth, "odometer": _read_odometer}[stream](opt)
     if opt["format"] not in _OWN_TIME:
         df = _shift(df, _number(opt, "time_offset_s", stream) or 0.0)
     return df
@@ -296,7 +316,8 @@ def _rates(df) -> float:
 
 
 def load_files(cfg: DatasetConfig) -> Dataset:
-    """Read the ``[dataset.imu]``, ``[dataset.gnss]`` and optional ``[dataset.truth]`` streams."""
+    """Read the ``[dataset.imu]``, ``[dataset.gnss]`` and optional ``[dataset.truth]``, ``[dataset.odometer]``
+    streams."""
     if cfg.options:
         raise ConfigError("config key 'dataset.options': not used by kind 'files' (one table per stream: "
                           "[dataset.imu], [dataset.gnss], [dataset.truth])")
@@ -306,19 +327,23 @@ def load_files(cfg: DatasetConfig) -> Dataset:
     o_imu = _stream_options("imu", cfg.imu)
     o_gnss = _stream_options("gnss", cfg.gnss)
     o_truth = _stream_options("truth", cfg.truth) if cfg.truth else None
+    o_odo = _stream_options("odometer", cfg.odometer) if cfg.odometer else None
     try:
         imu, gnss = read_stream("imu", cfg.imu), read_stream("gnss", cfg.gnss)
         truth = read_stream("truth", cfg.truth) if o_truth else None
+        odometer = read_stream("odometer", cfg.odometer) if o_odo else None
     except ValueError as e:
         if isinstance(e, (S.InputError, ConfigError)):
             raise
         raise ConfigError(f"config table 'dataset': {e}") from None
     lever = _vector(o_gnss, "lever_arm_b_m", "gnss", (3,))
     truth_lever = None if o_truth is None else _vector(o_truth, "lever_arm_b_m", "truth", (3,))
-    meta = {"source": {k: o["path"] for k, o in (("imu", o_imu), ("gnss", o_gnss), ("truth", o_truth)) if o},
-            "formats": {k: o["format"] for k, o in (("imu", o_imu), ("gnss", o_gnss), ("truth", o_truth)) if o},
+    opts = (("imu", o_imu), ("gnss", o_gnss), ("truth", o_truth), ("odometer", o_odo))
+    meta = {"source": {k: o["path"] for k, o in opts if o}, "formats": {k: o["format"] for k, o in opts if o},
             "licence": "the user's own data", "truth_source": o_truth["path"] if o_truth else "none",
             "imu_rate_hz": _rates(imu), "gnss_rate_hz": _rates(gnss)}
+    if odometer is not None:
+        meta.update(odometer_source=o_odo["path"], odometer_rate_hz=_rates(odometer))
     return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=lever,
                    truth_lever_arm_b_m=np.zeros(3) if truth_lever is None else truth_lever, R_v_b=None,
-                   t_display0_s=float(imu[S.T].iloc[0]), meta=meta)
+                   t_display0_s=float(imu[S.T].iloc[0]), meta=meta, odometer=odometer)

@@ -6,7 +6,8 @@
   same axes], ``week``;
 - GNSS: ``t``, ``lat lon`` [deg], ``h`` [m ellipsoidal], optional ``sigma_north sigma_east sigma_up`` [m] (or
   ``sigma_h`` horizontal, ``sigma_v``), ``vel_north vel_east vel_up`` [m/s], ``week``;
-- truth: ``t``, ``lat lon h``, optional ``vel_north vel_east vel_up``, ``roll pitch heading`` [deg], ``week``.
+- truth: ``t``, ``lat lon h``, optional ``vel_north vel_east vel_up``, ``roll pitch heading`` [deg], ``week``;
+- odometer: ``t``, ``speed`` [m/s, signed forward speed of the odometer point], optional ``week``.
 
 Units (explicit, see :class:`ImuUnits`): gyro ``rad/s`` or ``deg/s``, accelerometer ``m/s2`` or ``g``, values
 ``rates`` or ``increments`` (Δθ [rad or deg], Δv [m/s or g·s] over (t[k-1], t[k]], each row's own Δt). After the
@@ -126,3 +127,10 @@ def read_csv_truth(path: str | Path, columns: dict, base: TimeBase) -> pd.DataFr
     if S.ATT[2] in df:
         df[S.ATT[2]] = np.mod(df[S.ATT[2]], 360.0)
     return S.validate_truth(df, source=source, row_offset=1)
+
+
+def read_csv_odometer(path: str | Path, columns: dict, base: TimeBase) -> pd.DataFrame:
+    """A CSV of wheel speeds -> validated odometer DataFrame (``t_s`` GPS seconds, ``speed_mps`` signed forward)."""
+    v, source = _read(path, columns, ["t", "speed"], ["week"])
+    df = pd.DataFrame({S.T: _time(v, base), S.ODOMETER_REQUIRED[1]: v["speed"]})
+    return S.validate_odometer(df, source=source, row_offset=1)

@@ -8,6 +8,11 @@
   ``status.status < 0`` (no fix) are dropped.
 - ``geometry_msgs/TwistStamped`` (``velocity_topic``): ENU linear velocity [m/s], joined to the fix of the same
   stamp (within 1 ms).
+- ``nav_msgs/Odometry`` (odometer stream): the forward speed is ``twist.twist.linear.x`` [m/s], the velocity of the
+  ``child_frame_id`` frame in its own axes (REP 105: x forward), signed (negative in reverse). A
+  ``geometry_msgs/TwistStamped`` topic can be the odometer instead when it is stated by name (``topic``): its
+  ``twist.linear.x`` is then taken as the forward speed in the vehicle frame (the GNSS ``velocity_topic`` is ENU:
+  never an odometer by default).
 
 Time stamps are the messages' ``header.stamp`` (seconds + nanoseconds), returned as they are: the caller's time base
 maps them (``unix-utc`` by default for bags). A topic is chosen by name, or is the only one of its message type.
@@ -26,6 +31,7 @@ from .common import warn
 IMU_TYPES = ("sensor_msgs/msg/Imu", "sensor_msgs/Imu")
 FIX_TYPES = ("sensor_msgs/msg/NavSatFix", "sensor_msgs/NavSatFix")
 TWIST_TYPES = ("geometry_msgs/msg/TwistStamped", "geometry_msgs/TwistStamped")
+ODOMETRY_TYPES = ("nav_msgs/msg/Odometry", "nav_msgs/Odometry")
 #: R_frd_flu: ROS body axes (forward-left-up) -> fgnav's FRD
 R_FRD_FLU = np.diag([1.0, -1.0, -1.0])
 
@@ -69,6 +75,17 @@ def read_rosbag_imu(path: str | Path, topic: str | None = None) -> tuple[np.ndar
     w = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for _, m in msgs])
     f = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z] for _, m in msgs])
     return t, w, f
+
+
+def read_rosbag_speed(path: str | Path, topic: str | None = None) -> pd.DataFrame:
+    """Odometry (or a named TwistStamped topic) -> ``t_s`` = the stamp in seconds (not yet on GPS time),
+    ``speed_mps`` = ``linear.x`` (signed forward speed of the child frame) [m/s]."""
+    path = Path(path)
+    types = ODOMETRY_TYPES + (TWIST_TYPES if topic is not None else ())
+    msgs = _messages(path, types, topic)
+    # Odometry nests the twist with its covariance (twist.twist); TwistStamped holds it directly (twist)
+    v = [(m.twist.twist if hasattr(m.twist, "twist") else m.twist).linear.x for _, m in msgs]
+    return pd.DataFrame({S.T: np.array([t for t, _ in msgs], float), S.ODOMETER_REQUIRED[1]: np.array(v, float)})
 
 
 def read_rosbag_fixes(path: str | Path, topic: str | None = None,
