@@ -320,7 +320,7 @@ def load_files(cfg: DatasetConfig) -> Dataset:
     streams."""
     if cfg.options:
         raise ConfigError("config key 'dataset.options': not used by kind 'files' (one table per stream: "
-                          "[dataset.imu], [dataset.gnss], [dataset.truth])")
+                          "[dataset.imu], [dataset.gnss], [dataset.truth], [dataset.odometer])")
     for name in ("imu", "gnss"):
         if not cfg.__dict__[name]:
             raise ConfigError(f"config key 'dataset.{name}': required for dataset kind 'files' (path and format)")
