@@ -103,16 +103,20 @@ def _messages(ts, car):
 
 
 def _odometry_messages(ts, odometer):
-    """``nav_msgs/Odometry`` on /odom from an odometer DataFrame (``t_s`` GPS s, ``speed_mps``): the forward speed
-    as ``twist.twist.linear.x`` of the child frame base_link (FLU); the pose is left at the origin (unknown)."""
+    """``nav_msgs/Odometry`` on /odom from an odometer DataFrame (``t_s`` GPS s, ``speed_mps``, optional ``east_m
+    north_m up_m``): the forward speed as ``twist.twist.linear.x`` of the child frame base_link (FLU); the pose
+    position = the ENU columns in the odom frame (else the origin), its orientation the identity (not written)."""
     T = ts.types
     ros1 = "seq" in T["std_msgs/msg/Header"].__dataclass_fields__
     V3, Q, P = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Point"]
     z36 = np.zeros(36)
-    for t, v in zip(odometer[S.T].to_numpy(), odometer["speed_mps"].to_numpy()):
+    n = len(odometer)
+    enu = odometer[["east_m", "north_m", "up_m"]].to_numpy() if "east_m" in odometer else np.zeros((n, 3))
+    for k, (t, v) in enumerate(zip(odometer[S.T].to_numpy(), odometer["speed_mps"].to_numpy())):
         hdr = T["std_msgs/msg/Header"](**({"seq": 0} if ros1 else {}), stamp=_stamp(ts, t), frame_id="odom")
         pose = T["geometry_msgs/msg/PoseWithCovariance"](pose=T["geometry_msgs/msg/Pose"](
-            position=P(x=0.0, y=0.0, z=0.0), orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0)), covariance=z36)
+            position=P(x=enu[k, 0], y=enu[k, 1], z=enu[k, 2]), orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0)),
+            covariance=z36)
         twist = T["geometry_msgs/msg/TwistWithCovariance"](twist=T["geometry_msgs/msg/Twist"](
             linear=V3(x=float(v), y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=0.0)), covariance=z36)
         yield "/odom", "nav_msgs/msg/Odometry", t, T["nav_msgs/msg/Odometry"](

@@ -12,6 +12,7 @@ import pytest
 from fgnav import schema as S
 from fgnav.config import ConfigError, DatasetConfig, load_config, replace
 from fgnav.datasets import load_dataset
+from fgnav.frames import lla_to_ned
 from fgnav.examples import LEAP_S, UNIX_GPS0_S, write_bag
 from fgnav.pipeline import REPO_CONFIGS, run
 
@@ -31,6 +32,8 @@ STILL_SPEED_MPS = 0.05
 #: the bag stamps go through (sec, nanosec) integers and float64 Unix seconds (0.24 µs at 1.4e9 s) [s]
 ATOL_TIME_S = 1e-6
 MAX_HORIZONTAL_RMS_M = 0.5
+#: ENU -> ECEF -> geodetic -> NED round trip of the pose positions (float64 at 6.4e6 m: ~1e-9 m; ecef_to_lla < 1 µm)
+ATOL_POSE_M = 1e-5
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +53,23 @@ def wheel(car):
     t0 = float(car.gnss[S.T].iloc[0])
     t = t0 + 0.05 + np.arange(0.0, SPAN_S, 1.0 / ODO_RATE_HZ)
     rng = np.random.default_rng(14)
-    return pd.DataFrame({S.T: t, "speed_mps": _gnss_speed(car.gnss, t) + rng.normal(0.0, ODO_SIGMA_MPS, t.size)})
+    df = pd.DataFrame({S.T: t, "speed_mps": _gnss_speed(car.gnss, t) + rng.normal(0.0, ODO_SIGMA_MPS, t.size)})
+    ned = _track_ned(car.gnss, t)       # the pose: the track in ENU about the first fix
+    df["east_m"], df["north_m"], df["up_m"] = ned[:, 1], ned[:, 0], -ned[:, 2]
+    return df
+
+
+def _origin(gnss):
+    r = gnss.iloc[0]
+    return [float(r[S.LAT]), float(r[S.LON]), float(r[S.H])]
+
+
+def _track_ned(gnss, t):
+    """(n, 3) NED [m] of the fixes about the first fix, linearly interpolated at ``t``."""
+    o = np.radians(_origin(gnss)[:2])
+    ned = lla_to_ned(np.radians(gnss[S.LAT].to_numpy()), np.radians(gnss[S.LON].to_numpy()), gnss[S.H].to_numpy(),
+                     (o[0], o[1], _origin(gnss)[2]))
+    return np.column_stack([np.interp(t, gnss[S.T].to_numpy(), ned[:, j]) for j in range(3)])
 
 
 @pytest.fixture(scope="module")
@@ -67,9 +86,13 @@ def bag(car, wheel, tmp_path_factory):
     return write_bag(car, tmp_path_factory.mktemp("odo_bag") / "drive", ros1=False, odometer=wheel)
 
 
+def _car_cfg():
+    return load_config(REPO_CONFIGS / "rtklib-car-files.toml").dataset
+
+
 def _with_odometer(car, table):
-    base = load_config(REPO_CONFIGS / "rtklib-car-files.toml").dataset
-    return load_dataset(replace(base, odometer=table))
+    """The car drive (IMU CSV, .pos fixes and truth) with this odometer table."""
+    return load_dataset(replace(_car_cfg(), odometer=table))
 
 
 def _best_lag_and_rms(odo, gnss):
@@ -133,6 +156,24 @@ def test_odometer_path_in_a_config_is_relative_to_it(tmp_path, csv_table):
     cfg = load_config(tmp_path / "c.toml")
     assert cfg.dataset.odometer["path"] == str((tmp_path / "w.csv").resolve())
     assert isinstance(cfg.dataset, DatasetConfig)
+
+
+def test_the_odometry_pose_as_a_truth_is_the_track(car, bag):
+    """origin_llh: the pose positions are ENU about it; read back as geodetic they lie on the track (the same
+    points, through ENU and back)."""
+    d = _with_odometer(car, {"path": str(bag), "format": "rosbag"})
+    truth = load_dataset(replace(_car_cfg(), truth={"path": str(bag), "format": "rosbag",
+                                                 "origin_llh": _origin(car.gnss)})).truth
+    assert S.ATT[0] not in truth and S.VEL[0] not in truth
+    np.testing.assert_allclose(truth[S.T], d.odometer[S.T], rtol=0, atol=ATOL_TIME_S)
+    o = np.radians(_origin(car.gnss)[:2])
+    ned = lla_to_ned(np.radians(truth[S.LAT].to_numpy()), np.radians(truth[S.LON].to_numpy()), truth[S.H].to_numpy(),
+                     (o[0], o[1], _origin(car.gnss)[2]))
+    ref = _track_ned(car.gnss, truth[S.T].to_numpy())
+    assert np.abs(ned - ref).max() < ATOL_POSE_M
+    assert np.hypot(ref[:, 0], ref[:, 1]).max() > 100.0     # the car went somewhere
+    with pytest.raises(ConfigError, match="dataset.truth.origin_llh"):
+        load_dataset(replace(_car_cfg(), truth={"path": str(bag), "format": "rosbag", "origin_llh": [40.0, -105.0]}))
 
 
 @pytest.mark.slow

@@ -21,6 +21,8 @@ lever_arm_b_m = [0.0, -0.05, 0.0]
 [dataset.truth]                  # optional; rtklib-pos | kfgins-nav | nmea | csv | rosbag | hguide
 path = "fixes.pos"
 format = "rtklib-pos"
+# (a truth from a bag's nav_msgs/Odometry pose: format = "rosbag", origin_llh = [lat_deg, lon_deg, h_m] of its
+#  ENU frame; positions only)
 [dataset.odometer]               # optional wheel speed (used when aiding.odometer.use); csv | rosbag
 path = "wheels.csv"
 format = "csv"
@@ -71,7 +73,7 @@ _ALLOWED = {
     "imu": {**_COMMON, "gyro_unit": "rad/s", "acc_unit": "m/s2", "values": "rates", "R_b_sensor": None,
             "euler_b_sensor_deg": None, "rate_hz": None},
     "gnss": {**_COMMON, "lever_arm_b_m": None, "sigma_h_m": None, "sigma_v_m": None, "velocity_topic": None},
-    "truth": {**_COMMON, "lever_arm_b_m": None},
+    "truth": {**_COMMON, "lever_arm_b_m": None, "origin_llh": None},
     "odometer": dict(_COMMON),
 }
 
@@ -213,6 +215,19 @@ def _rosbag_fixes(opt: dict, path: Path, stream: str):
     return df
 
 
+def _rosbag_odometry_truth(opt: dict, path: Path):
+    """An Odometry topic's pose positions, ENU about ``origin_llh = [lat_deg, lon_deg, h_m]``, as a truth."""
+    from ..frames import ecef_to_lla, enu_to_ecef  # noqa: PLC0415 (with the bag reader, below)
+    from ..io.rosbag import read_rosbag_odometry_enu  # noqa: PLC0415 (rosbags only for bags)
+
+    o = _vector(opt, "origin_llh", "truth", (3,))
+    t, p_enu = read_rosbag_odometry_enu(path, opt["topic"])
+    lat, lon, h = ecef_to_lla(enu_to_ecef(p_enu, (np.radians(o[0]), np.radians(o[1]), o[2])))
+    df = pd.DataFrame({S.T: to_gps_seconds(t, _time_base(opt, "truth")), S.LAT: np.degrees(lat),
+                       S.LON: np.degrees(lon), S.H: h})
+    return S.validate_truth(df, source=str(path))
+
+
 def _hguide(folder: Path):
     from ..io import hguide  # noqa: PLC0415
 
@@ -276,6 +291,8 @@ def _read_truth(opt: dict):
     if fmt == "csv":
         return csvmap.read_csv_truth(path, opt["columns"], _time_base(opt, "truth"))
     if fmt == "rosbag":
+        if opt["origin_llh"] is not None:
+            return _rosbag_odometry_truth(opt, path)
         df = _rosbag_fixes(opt, path, "truth")
         return S.validate_truth(df[[S.T, S.LAT, S.LON, S.H]].copy(), source=str(path))
     if fmt == "nmea":

@@ -12,7 +12,9 @@
   ``child_frame_id`` frame in its own axes (REP 105: x forward), signed (negative in reverse). A
   ``geometry_msgs/TwistStamped`` topic can be the odometer instead when it is stated by name (``topic``): its
   ``twist.linear.x`` is then taken as the forward speed in the vehicle frame (the GNSS ``velocity_topic`` is ENU:
-  never an odometer by default).
+  never an odometer by default). As a truth (``origin_llh`` stated), its ``pose.pose.position`` is taken as ENU
+  metres about that origin (the ``header.frame_id`` frame must be a local ENU frame, REP 105 ``map``/``odom``
+  anchored there); the orientation is not read (the truth then has positions only).
 
 Time stamps are the messages' ``header.stamp`` (seconds + nanoseconds), returned as they are: the caller's time base
 maps them (``unix-utc`` by default for bags). A topic is chosen by name, or is the only one of its message type.
@@ -86,6 +88,13 @@ def read_rosbag_speed(path: str | Path, topic: str | None = None) -> pd.DataFram
     # Odometry nests the twist with its covariance (twist.twist); TwistStamped holds it directly (twist)
     v = [(m.twist.twist if hasattr(m.twist, "twist") else m.twist).linear.x for _, m in msgs]
     return pd.DataFrame({S.T: np.array([t for t, _ in msgs], float), S.ODOMETER_REQUIRED[1]: np.array(v, float)})
+
+
+def read_rosbag_odometry_enu(path: str | Path, topic: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(t_stamp_s (n,), pos_enu_m (n, 3))``: the Odometry pose positions in their (local ENU) frame."""
+    msgs = _messages(Path(path), ODOMETRY_TYPES, topic)
+    p = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z] for _, m in msgs])
+    return np.array([t for t, _ in msgs], float), p.reshape(-1, 3)
 
 
 def read_rosbag_fixes(path: str | Path, topic: str | None = None,
