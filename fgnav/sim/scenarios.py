@@ -380,7 +380,7 @@ def scenario_overrides(spec: ScenarioSpec) -> dict:
     (the documented facts); the mounting is not stated."""
     noise = imu_model(spec).to_noise_config()
     out = {"dataset.kind": "scenario", "dataset.name": f"scenario-{spec.seed}", "dataset.options.seed": spec.seed}
-    out.update({f"imu.{k}": float(v) for k, v in asdict(noise).items()})
+    out.update({f"imu.{k}": float(v) for k, v in asdict(noise).items() if k != "grade"})   # numbers, not the name
     return out
 
 
