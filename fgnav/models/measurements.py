@@ -27,7 +27,7 @@ Error (perturbation) conventions, identical for every model:
 With these, a filter row is ``H = [jac[k] placed in its state columns]``, ``y = residual``, ``R = cov``; a factor's
 error is ``h - z = -residual`` with the same Jacobians.
 
-The models implement the thesis's loosely-coupled update (``../shared/notes/thesis.md``, "Error-state EKF"):
+The models implement the thesis's loosely-coupled update (thesis, "Error-state EKF"):
 antenna position ``p + R_w_b l_b``, antenna velocity ``v + R_w_b (ω_eb^b × l_b)``, ZUPT ``v = 0``, NHC
 (lateral and vertical velocity of the NHC point in the vehicle frame = 0), odometer speed (its forward velocity),
 height and external heading. :mod:`fgnav.models.registry` lists every kind.
