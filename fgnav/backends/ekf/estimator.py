@@ -33,10 +33,11 @@ import pandas as pd
 from ... import schema as S
 from ... import timing
 from ...aiding.fix_screen import screen_dataset
-from ...aiding.policy import DIVERGENCE_WINDOW_S, REINIT_GAP_S, DivergenceWarning
-from ...config import Config, ConfigError
+from ...aiding.policy import REINIT_GAP_S
+from ...aiding.recovery import record_divergence
+from ...config import Config
 from ...constants import DEG
-from ...ins.alignment import align, realign_after
+from ...ins.alignment import align
 from ...models.stillness import detect_stillness
 from ...models.stream import T_EPS_S, Epoch, imu_arrays, imu_segment, iter_epochs
 from ...rotations import R_to_euler
@@ -225,21 +226,9 @@ class EkfEstimator:
         """Record, warn, and schedule a re-alignment from the data after ``t_from``; if none is possible the
         estimator ends (:meth:`next_epoch` returns None)."""
         f = self.filter
-        t_bad = min([f.policy.t_gnss_ok_s] + [a for a, b in f.invalid if b > t_detected - DIVERGENCE_WINDOW_S])
-        f.invalid.append((t_bad, t_detected))
-        event = {"t_detected_s": t_detected, "reason": reason, "invalid_from_s": t_bad}
-        self.divergences.append(event)
-        try:
-            self._pending = realign_after(self.dataset, self.run_cfg, t_from)
-        except (ValueError, ConfigError) as e:
-            event["realigned"] = f"impossible ({e}); output ends here"
-            warnings.warn(f"ekf: filter diverged at t = {t_detected:.3f} s ({reason}); re-alignment impossible "
-                          f"({e}): the solution ends there", DivergenceWarning, stacklevel=4)
-            self._ended = True
-            return
-        event["t_realigned_s"] = self._pending.t_s
-        warnings.warn(f"ekf: filter diverged at t = {t_detected:.3f} s ({reason}); re-initialised from the GNSS "
-                      f"fixes at t = {self._pending.t_s:.3f} s", DivergenceWarning, stacklevel=4)
+        self._pending = record_divergence("ekf: filter", reason, t_detected, t_from, f.policy.t_gnss_ok_s, f.invalid,
+                                          self.divergences, self.dataset, self.run_cfg)
+        self._ended = self._pending is None
 
     def _info(self, partial: bool) -> dict:
         """``Solution.info`` of the forward pass (:func:`fgnav.backends.ekf.output._info` + divergences, pass)."""

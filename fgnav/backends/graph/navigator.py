@@ -14,10 +14,11 @@ from gtsam.symbol_shorthand import S as SF
 
 from ... import schema as S
 from ...aiding.fix_screen import screen_dataset
-from ...aiding.policy import DIVERGENCE_WINDOW_S, REINIT_GAP_S, AidingPolicy, DivergenceWarning, divergence_reason
+from ...aiding.policy import REINIT_GAP_S, AidingPolicy, divergence_reason
+from ...aiding.recovery import record_divergence
 from ...config import Config, ConfigError
 from ...constants import DEG
-from ...ins.alignment import align, realign_after
+from ...ins.alignment import align
 from ...ins.noise import to_si
 from ...models.installation import initial_calib
 from ...models.stream import T_EPS_S, Epoch, imu_arrays, imu_segment, iter_epochs
@@ -245,22 +246,10 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
 
     def diverged(self, reason: str, t_detected: float, t_from: float) -> bool:
         """Record, warn, and schedule a re-alignment from the data after ``t_from``; True if impossible."""
-        t_bad = min([self.policy.t_gnss_ok_s] + [a for a, b in self.invalid if b > t_detected - DIVERGENCE_WINDOW_S])
-        self.invalid.append((t_bad, t_detected))
-        event = {"t_detected_s": t_detected, "reason": reason, "invalid_from_s": t_bad}
-        self.divergences.append(event)
-        try:
-            self._pending = realign_after(self.data, self.cfg, t_from)
-        except (ValueError, ConfigError) as e:
-            event["realigned"] = f"impossible ({e}); output ends here"
-            warnings.warn(f"{self.cfg.backend}: graph diverged at t = {t_detected:.3f} s ({reason}); re-alignment "
-                          f"impossible ({e}): the solution ends there", DivergenceWarning, stacklevel=4)
-            return True
-        event["t_realigned_s"] = self._pending.t_s
-        warnings.warn(f"{self.cfg.backend}: graph diverged at t = {t_detected:.3f} s ({reason}); re-initialised "
-                      f"from the GNSS fixes at t = {self._pending.t_s:.3f} s (new chain)", DivergenceWarning,
-                      stacklevel=4)
-        return False
+        self._pending = record_divergence(f"{self.cfg.backend}: graph", reason, t_detected, t_from,
+                                          self.policy.t_gnss_ok_s, self.invalid, self.divergences, self.data, self.cfg,
+                                          " (new chain)")
+        return self._pending is None
 
     def _new_chain(self, k: int, solver, window: list, fixed_lag: bool) -> _State:
         """Keyframe ``k`` at the pending alignment's time with its priors and no link to keyframe k - 1."""
