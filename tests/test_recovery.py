@@ -155,6 +155,27 @@ def test_persistent_30m_jump_is_followed_without_reinitialisation(fault_drive, b
     np.testing.assert_allclose(np.median(eh[late]), 30.0, atol=GNSS_LEVEL_H_M)
 
 
+#: converged horizontal RMS bound of the filters on configs/kitti.toml, seed 1 [m]: measured 2.0 (ekf) and 2.1
+#: (isam2), 2.0-2.8 over seeds 1-5; 9.1 and 7.1 before the adaptive IMU noise scale and the drift re-admission
+#: (fgnav.aiding.noise_scale); the issue's target of 1.5 m is not met
+KITTI_FILTER_RMS_MAX_M = 3.0
+
+
+@pytest.mark.parametrize("backend", RECOVERY_BACKENDS)
+def test_kitti_config_learns_that_its_imu_is_worse_than_stated(backend):
+    """configs/kitti.toml (kitti kind + car profile + the metadata's stated noise): the gyro under-reports some
+    sharp turns by ~10 deg, the stated noise cannot explain it; the adaptive scale must grow and the filter stay
+    within KITTI_FILTER_RMS_MAX_M without a re-initialisation."""
+    from fgnav.pipeline import get_config, run
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run(get_config("kitti", backend), None, progress=False, figures=False)
+    assert res.solution.info["imu_noise_scale"]["max"] > 1.0
+    assert res.metrics["run"]["reinitialisations"] == 0
+    assert res.metrics["errors"]["converged"]["horizontal_m"]["rms"] <= KITTI_FILTER_RMS_MAX_M
+
+
 @pytest.mark.parametrize("backend", RECOVERY_BACKENDS)
 def test_noisy_kitti_without_reinitialisation(backend):
     """KITTI (gtsam wheel) with σ = 1.5 m white noise on the fixes, out of the box: no re-initialisation (it was

@@ -134,11 +134,15 @@ class AidingPolicy:
         p = float(cfg.gate_probability)
         self.chi2 = {d: chi2_quantile(p, d) for d in GATE_DIMS} if p > 0 else {}
         self.counts: dict[str, int] = {}
+        #: the backend's current adaptive IMU noise scale (:mod:`fgnav.aiding.noise_scale`): > 1 once the GNSS
+        #: innovations have shown the IMU to be worse than stated, which enables the drift re-admission
+        self.imu_noise_scale = 1.0
         self.restart(t0_s)
 
     def restart(self, t0_s: float) -> None:
         """Forget runs and resets (a re-initialisation at ``t0_s``); the counters stay."""
         self.runs: dict[str, int] = {}
+        self._rejected: dict[str, list] = {}     # kind -> [(t, ν, R)] of its current run of rejections
         self.reset_times: list[float] = []
         self.lockout = False
         self.lockout_reason = ""
@@ -151,14 +155,20 @@ class AidingPolicy:
         """True if ``nis`` passes the χ²(``dim``) gate (always without a gate)."""
         return not self.chi2 or nis <= self.chi2[dim]
 
-    def decide(self, kind: str, nis: float, dim: int, t_s: float, key: str | None = None) -> GateDecision:
+    def decide(self, kind: str, nis: float, dim: int, t_s: float, key: str | None = None,
+               innovation: tuple | None = None) -> GateDecision:
         """Gate, re-admit and weight one measurement of ``kind`` at ``t_s`` (counted under ``key``, default
-        ``kind``)."""
+        ``kind``). ``innovation``: (ν (m,), R (m, m)) of a GNSS kind, for the drift test of a run of rejections
+        (:meth:`_run_drifts`)."""
         key = key or kind
         if not self.passes(nis, dim):
             run = self.runs.get(kind, 0) + 1
-            if kind in READMIT_KINDS and run > self.readmit_after:
+            drifts = self._run_drifts(kind, t_s, innovation)
+            if kind in READMIT_KINDS and (run > self.readmit_after or drifts):
                 self.runs[kind] = 0
+                self._rejected.pop(kind, None)
+                if drifts:
+                    self.count(f"{key}_readmitted_drift")
                 self.count(f"{key}_readmitted")
                 self.count(f"{key}_accepted")
                 return GateDecision(True, readmitted=True)
@@ -166,6 +176,7 @@ class AidingPolicy:
             self.count(f"{key}_rejected")
             return GateDecision(False)
         self.runs[kind] = 0
+        self._rejected.pop(kind, None)
         if kind in READMIT_KINDS:
             self.t_gnss_ok_s = float(t_s)
         kernel, k = self.cfg.kernel_of(kind)
@@ -176,6 +187,40 @@ class AidingPolicy:
                 self.count(f"{key}_downweighted")
         self.count(f"{key}_accepted")
         return GateDecision(True, weight=w)
+
+    def _run_drifts(self, kind: str, t_s: float, innovation: tuple | None) -> bool:
+        """Whether the run of rejected innovations of ``kind`` (this one included) grows like an estimator error.
+
+        A fix plateau (multipath, a jump) leaves the rejected innovations ν_j ≈ constant: the estimator follows the
+        true motion, the fixes stay offset; a wrong propagation (a heading or velocity error) makes them grow,
+        ν_j ≈ a + b t_j. With at least ``readmit_drift_after`` rejections (0: never), the least-squares slope
+        b = Σ (t_j − t̄) ν_j / S_tt, S_tt = Σ (t_j − t̄)², has covariance R̄ / S_tt under fix noise R̄ (the run's
+        mean fix covariance); the run drifts when S_tt bᵀ R̄⁻¹ b exceeds the gate's χ²(m) quantile and the
+        innovations grow away from the estimate (b · ν̄ > 0).
+        """
+        n_min = self.cfg.readmit_drift_after
+        if not n_min or innovation is None or kind not in READMIT_KINDS or not self.chi2 or self.imu_noise_scale <= 1:
+            return False
+        nu, R_ = (np.asarray(a, float) for a in innovation)
+        run = self._rejected.setdefault(kind, [])
+        if run and run[-1][1].shape != nu.shape:
+            run.clear()
+        run.append((float(t_s), nu, R_))
+        if len(run) < n_min:
+            return False
+        t = np.array([r[0] for r in run])
+        V = np.vstack([r[1] for r in run])
+        R_mean = np.mean([r[2] for r in run], axis=0)
+        dt = t - t.mean()
+        s_tt = float(dt @ dt)
+        if s_tt <= 0:
+            return False
+        b = dt @ V / s_tt
+        try:
+            stat = s_tt * float(b @ np.linalg.solve(R_mean, b))
+        except np.linalg.LinAlgError:
+            return False
+        return stat > self.chi2[nu.size] and float(b @ V.mean(axis=0)) > 0
 
     def book_reset(self, t_s: float, invalid: list, explained: bool | None = None) -> None:
         """A re-admission at ``t_s``: the output since :attr:`t_gnss_ok_s` was wrong (appended to ``invalid``).

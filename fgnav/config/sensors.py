@@ -158,16 +158,22 @@ class AidingPolicyConfig:
     A measurement whose normalised innovation squared exceeds the χ² quantile of ``gate_probability`` is rejected
     (0 disables the gate); after ``readmit_after`` consecutive rejections of a GNSS kind (position or velocity) the
     next one is accepted (the state, not the fixes, is wrong: the EKF first inflates the measured states'
-    covariance by the squared innovation). Robust kernels (M-estimator weights, Huber / Cauchy of width
+    covariance by the squared innovation); already after ``readmit_drift_after`` rejections (0: never) when the
+    rejected innovations grow with time beyond the fix noise (a drifting estimate, not a fix plateau:
+    :meth:`fgnav.aiding.policy.AidingPolicy._run_drifts`). Robust kernels (M-estimator weights, Huber / Cauchy of width
     ``robust_k`` sigmas): ``robust_kernel`` on GNSS, one per constraint kind with width ``robust_k_constraints``.
     Fix screening (:mod:`fgnav.aiding.fix_screen`, before any estimator or re-alignment sees the fixes): a fix
     whose displacement from the last plausible fix implies a horizontal speed above ``max_fix_speed_mps``, a
     vertical speed above ``max_fix_vspeed_mps`` or an acceleration above ``max_fix_acc_mps2`` (beyond 5 combined
     fix sigmas) is rejected (``max_fix_speed_mps = 0``: no screening). The defaults bound any land vehicle.
+    Adaptive IMU noise (:mod:`fgnav.aiding.noise_scale`): blocks of ``adapt_imu_noise_block`` GNSS position epochs
+    whose innovations are too large and correlated in time scale the IMU process noise up (0: the stated noise
+    only).
     """
 
     gate_probability: float = 0.9999
     readmit_after: int = 10
+    readmit_drift_after: int = 3
     robust_kernel: Kernel = "none"
     robust_k: float = 1.345
     robust_kernel_nhc: Kernel = "none"
@@ -178,12 +184,15 @@ class AidingPolicyConfig:
     max_fix_speed_mps: float = 150.0
     max_fix_vspeed_mps: float = 50.0
     max_fix_acc_mps2: float = 50.0
+    adapt_imu_noise_block: int = 10
 
     def __post_init__(self):
+        check(self.adapt_imu_noise_block >= 0, "aiding.policy.adapt_imu_noise_block", "must be >= 0")
         for name in ("max_fix_speed_mps", "max_fix_vspeed_mps", "max_fix_acc_mps2"):
             check(getattr(self, name) >= 0, f"aiding.policy.{name}", f"must be >= 0, got {getattr(self, name)!r}")
         check(0 <= self.gate_probability < 1, "aiding.policy.gate_probability", "must be in [0, 1)")
         check(self.readmit_after >= 1, "aiding.policy.readmit_after", "must be >= 1")
+        check(self.readmit_drift_after >= 0, "aiding.policy.readmit_drift_after", "must be >= 0")
         for name in ("robust_k", "robust_k_constraints"):
             check(getattr(self, name) > 0, f"aiding.policy.{name}", f"must be > 0, got {getattr(self, name)!r}")
 

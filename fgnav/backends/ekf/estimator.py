@@ -239,6 +239,8 @@ class EkfEstimator:
         info["invalid_intervals_s"] = [tuple(iv) for iv in f.invalid]
         info.update(self.screen_info)
         info["readmission_inflations"] = [float(x) for x in f.inflations]
+        info["imu_noise_scale"] = f.noise_scale.summary()
+        info["imu_noise_scale_history"] = [list(x) for x in f.noise_scale.history]
         if calib_pass is not None:
             info["installation_calibration_pass"] = calib_pass
             info["estimated_installation"] = info["estimated_installation"] + [

@@ -60,7 +60,8 @@ from dataclasses import replace as replace_dc
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from ...aiding.policy import INFLATE_MAX, AidingPolicy, constraint_skip, counter_key, divergence_reason
+from ...aiding.noise_scale import ImuNoiseScale, interval_nis
+from ...aiding.policy import INFLATE_MAX, READMIT_KINDS, AidingPolicy, constraint_skip, counter_key, divergence_reason
 from ...config import Config
 from ...constants import DEG, OMEGA_IE_RADPS
 from ...frames import R_ecef_ned, ecef_to_lla, lla_to_ecef
@@ -249,6 +250,11 @@ class _Filter:
                                    gc.correlated_error)
         self.nom, self.P = _initial(init, calib, cfg, self.layout, self.noise)
         self.qc = qc_diagonal(self.layout, self.noise)
+        # the IMU part of Q, scaled by the adaptive noise scale (fgnav.aiding.noise_scale)
+        self.qc_imu = np.zeros(self.layout.n, bool)
+        self.qc_imu[: self.layout.n_core] = self.qc[: self.layout.n_core] > 0
+        self.noise_scale = ImuNoiseScale(cfg.aiding.policy.adapt_imu_noise_block)
+        self._fix_prev = None      # (t, post-fit residual, R) of the last GNSS position epoch
         for sl in (self.layout.lever, self.layout.mount, self.layout.nhc_point):
             if sl is not None:
                 self.qc[sl] = ec.calib_random_walk**2
@@ -350,6 +356,7 @@ class _Filter:
         zupt_used = False
         rest_ok = {"zupt": False, "zaru": False}   # this epoch's IMU-still ZUPT and ZARU passed the gate
         gnss_pos_ok = False
+        fix_now = None
         ordered = sorted(measurements, key=lambda m: isinstance(m, NhcMeas))  # ZUPT decisions before NHC
         if cc.zaru and any(self._imu_still_zupt(m) for m in ordered):
             z = self.zaru(t)
@@ -374,7 +381,14 @@ class _Filter:
                 nis = float(y @ np.linalg.solve(S_, y))
             except np.linalg.LinAlgError:
                 nis = np.inf
-            d = self.policy.decide(m.kind, nis, lin.dim, t, counter_key(m.kind, getattr(m, "source", None)))
+            if m.kind in READMIT_KINDS:
+                if m.kind == "gnss_pos":
+                    fix_now = (t, H, y, lin.cov)
+                if self.noise_scale.observe(t, m.kind, y / np.sqrt(np.diag(S_)), nis, lin.dim,
+                                            interval_nis(self._fix_prev, t, y, lin.cov) if m.kind == "gnss_pos" else None):
+                    self._scale_imu_noise()
+            d = self.policy.decide(m.kind, nis, lin.dim, t, counter_key(m.kind, getattr(m, "source", None)),
+                                   innovation=(y, lin.cov))
             cov = lin.cov
             if d.readmitted:
                 # the state, not the fixes, is wrong: inflate the navigation covariance until the innovation is
@@ -398,6 +412,8 @@ class _Filter:
             for i in range(lin.dim):
                 self.innov.append((t, m.kind, i, float(y[i]), float(sig[i]), float(y[i] / sig[i]), accepted, nis))
         dx = self._joseph_update(rows_H, rows_y, rows_R) if rows_H else np.zeros(self.layout.n)
+        if fix_now is not None:        # post-fit residual of the fix, for the next fix's interval test
+            self._fix_prev = (fix_now[0], fix_now[2] - fix_now[1] @ dx, fix_now[3])
         # a rest segment may follow only an epoch whose standstill the gate confirmed: a detector-flagged "still"
         # window whose ZUPT/ZARU the gate rejected is a vehicle creeping smoothly, not at rest
         self.hold_t = t if hold and rest_ok["zupt"] and rest_ok["zaru"] else None
@@ -406,6 +422,17 @@ class _Filter:
             up = -R_ecef_ned(lat, lon)[:, 2]
             self.last_h = (float(h), float(np.sqrt(up @ self.P[Err.POS, Err.POS] @ up)))
         return dx
+
+    def _scale_imu_noise(self) -> None:
+        """Q's IMU entries (white noise and bias/scale-factor random walks) × the adaptive scale; the rest
+        (installation random walks, the rest-segment attitude) unchanged."""
+        f = np.where(self.qc_imu, self.noise_scale.scale, 1.0)
+        base = qc_diagonal(self.layout, self.noise)
+        self.qc = np.where(self.qc_imu, base * f, self.qc)
+        self.qc_rest = np.where(self.qc_imu, base * f, self.qc_rest)
+        self.qc_rest[Err.ATT] = 0.0
+        self.policy.imu_noise_scale = self.noise_scale.scale
+        self.count("imu_noise_rescaled")
 
     def inflate_to_match(self, H: np.ndarray, y: np.ndarray, R: np.ndarray, kind: str, dim: int) -> bool:
         """Adaptive covariance inflation at a re-admission (Groves 2013 §17.3.2, covariance scaling on an

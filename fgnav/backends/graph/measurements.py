@@ -15,7 +15,8 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, G, V, X
 
-from ...aiding.policy import constraint_skip, counter_key, nis_matching_scale
+from ...aiding.noise_scale import interval_nis, scaled_process_noise
+from ...aiding.policy import READMIT_KINDS, constraint_skip, counter_key, nis_matching_scale
 from ...models.gnss_error import gm_phi, gnss_gm_cov
 from ...models.measurements import Calib, HeightMeas, NavPoint
 from ...models.registry import check_registered
@@ -134,7 +135,7 @@ class MeasurementFactors:
             row[6] = False
 
     def _gate(self, kind: str, r: np.ndarray, S_cov: np.ndarray, key: str | None = None,
-              c: _Context | None = None, R_cov: np.ndarray | None = None) -> bool:
+              c: _Context | None = None, R_cov: np.ndarray | None = None, interval: float | None = None) -> bool:
         """True if the innovation ``r`` (covariance ``S_cov``) is accepted by the aiding policy
         (:class:`fgnav.aiding.AidingPolicy`: χ² gate, re-admission after a run of GNSS rejections, booked as a
         gate-run reset). The graph's robust weights are its noise models' kernels, not the policy's weight.
@@ -143,11 +144,17 @@ class MeasurementFactors:
         the analogue of the EKF's covariance scaling — λ ≥ 1 with rᵀ (λ (S − R) + R)⁻¹ r = dim
         (:func:`nis_matching_scale`) is kept for :meth:`_weaken_link`, which replaces the keyframe's IMU link by
         priors on the predicted state with λ × its predicted covariance; such a re-admission is explained (no
-        lock-out)."""
+        lock-out). ``interval``: a position fix's interval-test NIS for the adaptive IMU noise scale
+        (:func:`fgnav.aiding.noise_scale.interval_nis`)."""
+        nis = float(r @ np.linalg.solve(S_cov, r))
+        if kind in READMIT_KINDS and self.noise_scale.observe(self._t_now, kind, r / np.sqrt(np.diag(S_cov)), nis,
+                                                               r.size, interval):
+            self.noise_q = scaled_process_noise(self.noise, self.noise_scale.scale)
+            self.policy.imu_noise_scale = self.noise_scale.scale
         if not self.policy.chi2:
             return True
-        nis = float(r @ np.linalg.solve(S_cov, r))
-        d = self.policy.decide(kind, nis, r.size, self._t_now, key)
+        d = self.policy.decide(kind, nis, r.size, self._t_now, key,
+                               innovation=None if R_cov is None else (r, R_cov))
         if d.readmitted:       # a long run of rejections: the state, not the measurements, is wrong
             explained = None
             # (the lever-arm velocity factors keep their graph slot: no re-ordering of the new factors then)
@@ -165,7 +172,7 @@ class MeasurementFactors:
         X(k)) replaced by priors on the predicted pose and velocity with λ × the predicted covariances (the graph's
         form of the EKF's P ← λ P on position/velocity/attitude, :meth:`_gate`); a CombinedImuFactor's bias link
         is kept as a bias random-walk between-factor (q Δt, q = 2σ²/τ)."""
-        k, pred, n = c.p.k, c.p.pred, self.noise
+        k, pred, n = c.p.k, c.p.pred, self.noise_q
         out = gtsam.NonlinearFactorGraph()
         bias_link = False
         for i in range(graph.size()):
@@ -253,10 +260,12 @@ class MeasurementFactors:
         if c.P_pos is not None:
             r = z_t - (pred.pose.translation() + c.R_hat @ c.lever)
             S_gate = c.P_pos + cov
+            self._fix_pending = (c.p.t_s, z_t, cov)
+            interval = interval_nis(self._fix_prev, c.p.t_s, r, cov)
             if gm is not None:
                 r = r - gm[0]
                 S_gate = S_gate + gm[1] + gm[2] + gm[2].T
-            if not self._gate(m.kind, r, S_gate, c=c, R_cov=S_gate - c.P_pos):
+            if not self._gate(m.kind, r, S_gate, c=c, R_cov=S_gate - c.P_pos, interval=interval):
                 self._mark_rejected(g.first)
                 return
         model = _robust(*self.cfg.aiding.policy.kernel_of(m.kind), gtsam.noiseModel.Gaussian.Covariance(cov))

@@ -14,6 +14,7 @@ from gtsam.symbol_shorthand import S as SF
 
 from ... import schema as S
 from ...aiding.fix_screen import screen_dataset
+from ...aiding.noise_scale import ImuNoiseScale
 from ...aiding.policy import REINIT_GAP_S, AidingPolicy, divergence_reason
 from ...aiding.recovery import record_divergence
 from ...config import Config, ConfigError
@@ -80,6 +81,14 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
             self.nhc_calib.est_m = self.nhc_calib.est_c = False
         self._gravity_pos = None
         self._params = None
+        # adaptive IMU process-noise scale (fgnav.aiding.noise_scale): noise_q is the scaled noise of the factors
+        self.noise_scale = ImuNoiseScale(cfg.aiding.policy.adapt_imu_noise_block)
+        self.noise_q = self.noise
+        # the interval test of the noise scale: (t, z_t, cov) of this keyframe's position fix, and (t, post-fit
+        # residual, cov) of the previous one (fgnav.aiding.noise_scale.interval_nis)
+        self._fix_pending = None
+        self._fix_prev = None
+        self._params_scale = 1.0
         self._last_zupt_k = -10
         self._last_gnss_height = None
         # the one aiding policy (gate, re-admission, gate-run resets, lock-out; fgnav.aiding.policy)
@@ -112,9 +121,11 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
 
     # --- parameters ------------------------------------------------------------------------------------
     def _imu_params(self, pos_t: np.ndarray):
-        if self._params is not None and np.linalg.norm(pos_t - self._gravity_pos) < GRAVITY_UPDATE_M:
+        if (self._params is not None and np.linalg.norm(pos_t - self._gravity_pos) < GRAVITY_UPDATE_M
+                and self._params_scale == self.noise_scale.scale):
             return self._params
-        n = self.noise
+        n = self.noise_q
+        self._params_scale = self.noise_scale.scale
         p = gtsam.PreintegrationCombinedParams(self.frame.gravity_t(pos_t))
         p.setGyroscopeCovariance(np.eye(3) * n.gyro_wn_radps_rthz**2)
         p.setAccelerometerCovariance(np.eye(3) * n.acc_wn_mps2_rthz**2)
@@ -455,6 +466,10 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self._update(solver, graph, values, stamps, self._fixed_lag, k)
         self._store_output(k, solver)
         self._state = self._estimate(solver, k)
+        if self._fix_pending is not None:
+            t_fix, z_t, cov = self._fix_pending
+            ant = self._state.pose.translation() + self._state.pose.rotation().matrix() @ np.asarray(self._lever_hat, float)
+            self._fix_prev, self._fix_pending = (t_fix, z_t - ant, cov), None
         if res.lever_key is not None and last and ep.gnss:
             self._lever_hat = np.asarray(solver.calculateEstimatePoint3(res.lever_key), float)
         if res.install_key is not None and last:
@@ -508,7 +523,7 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         - ``BetweenFactorVector(s_{k-1}, s_k)``: scale-factor random walk of density 2σ_sf²/τ_sf (``imu.sf_tau_s``;
           the Gauss-Markov process approximated like the biases).
         """
-        n = self.noise
+        n = self.noise_q
         pim, dts, state = iv.pim, iv.steps.dts, iv.state
         w_radps, f_mps2 = iv.steps.w, iv.steps.f_c
         graph, values, stamps, t_s = new.graph, new.values, new.stamps, float(iv.tb)

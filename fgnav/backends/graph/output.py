@@ -321,6 +321,8 @@ def _base_info(nav: GraphNavigator, res: _Causal) -> dict:
     info["factor_counts"] = dict(res.counts)
     info["aiding_counts"] = nav.policy.summary()
     info["policy_counts"] = dict(nav.policy.counts)
+    info["imu_noise_scale"] = nav.noise_scale.summary()
+    info["imu_noise_scale_history"] = [list(x) for x in nav.noise_scale.history]
     info.update(_latency_info(res, np.asarray(res.t_key)))
     if res.lever_key is not None:
         info["lever_arm_estimated_b_m"] = np.asarray(res.departed.atPoint3(res.lever_key)).tolist()
