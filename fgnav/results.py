@@ -29,7 +29,8 @@ _TYPED_KEYS = frozenset({
     "forward_wall_time_s", "epoch_latency_s", "latency_epoch_ms", "alignment", "estimated_installation",
     "lever_arm_estimated_b_m", "lever_arm_sigma_b_m", "lever_arm_smoothed_b_m", "mounting_estimated_rpy_deg",
     "mounting_sigma_deg", "nhc_point_estimated_b_m", "nhc_point_sigma_b_m", "reinitialisations", "divergences",
-    "invalid_intervals_s", "invalid_rows", "partial", "partial_output", "output", "point",
+    "invalid_intervals_s", "invalid_rows", "partial", "partial_output", "output", "point", "imu_noise_scale",
+    "imu_noise_scale_history",
 })
 
 
@@ -179,6 +180,24 @@ class Installation:
 
 
 @dataclass(frozen=True)
+class ImuNoiseScaleInfo:
+    """The adaptive IMU process-noise scale (:mod:`fgnav.aiding.noise_scale`): its ``final`` and ``max`` value
+    (1: the stated noise), the ``window`` in GNSS position epochs (0: off) and ``history`` ((t_s, scale) after
+    every change)."""
+
+    final: float = 1.0
+    max: float = 1.0
+    window: int = 0
+    history: tuple[tuple[float, float], ...] = ()
+
+    @classmethod
+    def from_info(cls, info: dict) -> ImuNoiseScaleInfo:
+        d = info.get("imu_noise_scale") or {}
+        return cls(float(d.get("final", 1.0)), float(d.get("max", 1.0)), int(d.get("block", 0)),
+                   tuple((float(t), float(s)) for t, s in info.get("imu_noise_scale_history") or ()))
+
+
+@dataclass(frozen=True)
 class Divergence:
     """One divergence event: detected at ``t_detected_s`` for ``reason``; rows (``invalid_from_s``,
     ``t_detected_s``] are marked invalid; ``t_realigned_s``: where the re-initialisation started (None: none)."""
@@ -212,6 +231,7 @@ class RunInfo:
     partial : the run was stopped by a signal (results so far); ``partial_output`` says which output
     output : row type (``epochs``, ``keyframes``, ``imu``), None where the backend does not say
     point : where the trajectory refers to (``imu``; ``antenna`` for the raw fixes)
+    imu_noise_scale : the adaptive IMU noise scale (:class:`ImuNoiseScaleInfo`)
     extra : every other ``info`` key, backend-specific
     """
 
@@ -227,6 +247,7 @@ class RunInfo:
     partial_output: str | None = None
     output: str | None = None
     point: str = POINT_IMU
+    imu_noise_scale: ImuNoiseScaleInfo = field(default_factory=ImuNoiseScaleInfo)
     extra: dict = field(default_factory=dict, repr=False)
 
     @classmethod
@@ -242,7 +263,7 @@ class RunInfo:
                    invalid_intervals_s=tuple((float(a), float(b)) for a, b in info.get("invalid_intervals_s") or ()),
                    invalid_rows=int(info.get("invalid_rows", 0)), partial=bool(info.get("partial", False)),
                    partial_output=info.get("partial_output"), output=info.get("output"),
-                   point=info.get("point", POINT_IMU),
+                   point=info.get("point", POINT_IMU), imu_noise_scale=ImuNoiseScaleInfo.from_info(info),
                    extra={k: v for k, v in info.items() if k not in _TYPED_KEYS})
 
     def summary_json(self) -> dict:
@@ -252,4 +273,4 @@ class RunInfo:
         return d
 
 
-__all__ = ["POINT_ANTENNA", "POINT_IMU", "AlignmentSummary", "Counts", "Divergence", "Installation", "Latency", "RunInfo", "Timing"]
+__all__ = ["POINT_ANTENNA", "POINT_IMU", "AlignmentSummary", "Counts", "Divergence", "ImuNoiseScaleInfo", "Installation", "Latency", "RunInfo", "Timing"]

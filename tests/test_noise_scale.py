@@ -158,3 +158,12 @@ def test_no_drift_readmission_while_the_imu_noise_is_as_stated():
     p = _policy()
     out = _rejected_run(p, np.outer(np.arange(11), [4.0, -3.0, 0.0]))
     assert out == [False] * 10 + [True]
+
+
+def test_the_run_says_when_the_imu_looked_noisier_than_stated():
+    from fgnav.evaluation.innovations import imu_noise_message
+
+    assert imu_noise_message(1.0, 1.0) is None
+    assert imu_noise_message(1.0, 7.5) is None          # relaxed back to the stated noise: a transient
+    msg = imu_noise_message(16.0, 100.0)
+    assert "10× too small" in msg and "noise_inflation 4" in msg

@@ -109,6 +109,16 @@ def consistency_message(kind: str, stats: dict) -> str:
             f"{what} look {size} (suggested scale {s:.2f}){caveat}")
 
 
+def imu_noise_message(final: float, peak: float) -> str | None:
+    """One line when the adaptive IMU noise scale (:mod:`fgnav.aiding.noise_scale`) ended above 1 (``final``,
+    ``peak``: its last and largest value), else None (a scale that relaxed back to 1 was a transient)."""
+    if final <= 1.0:
+        return None
+    return (f"IMU noise: the GNSS innovations showed the IMU noisier than stated (process-noise scale up to "
+            f"{peak:.3g}, {final:.3g} at the end): the stated densities look {np.sqrt(peak):.2g}× too small "
+            f"at worst (suggested [imu] noise_inflation {np.sqrt(max(final, 1.0)):.2g})")
+
+
 def warn_inconsistent(block: dict, source: str = "") -> None:
     """One :class:`ConsistencyWarning` per message of an :func:`innovation_consistency` block."""
     for msg in block.get("messages", []):

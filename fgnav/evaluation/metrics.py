@@ -32,7 +32,7 @@ from .. import schema as S
 from ..config import EvaluationConfig
 from ..types import Dataset, Solution
 from ..util import json_clean, write_json
-from .innovations import innovation_consistency, warn_inconsistent
+from .innovations import imu_noise_message, innovation_consistency, warn_inconsistent
 from .errors import (
     ATT_ERR,
     ERROR_COLUMNS,
@@ -224,6 +224,10 @@ def evaluate_with_errors(solution: Solution, dataset: Dataset, eval_cfg: Evaluat
         "run": solution.run_info.summary_json(),
         "innovation_consistency": innovation_consistency(solution.innovations),
     }
+    scale = solution.run_info.imu_noise_scale
+    msg = imu_noise_message(scale.final, scale.max)
+    if msg is not None:
+        head["innovation_consistency"].setdefault("messages", []).append(msg)
     warn_inconsistent(head["innovation_consistency"], f"{solution.backend} on {dataset.name}")
     if dataset.truth is None or len(dataset.truth) < 2 or t_sol.size == 0:
         warnings.warn(f"dataset {dataset.name!r}: no reference trajectory (or empty solution), nothing to "
