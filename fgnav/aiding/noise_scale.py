@@ -23,7 +23,8 @@ continuous-time IMU noise (white noise and bias random walk densities) is multip
 
 False alarms (``tests/test_noise_scale.py``): on a pure fix plateau with exactly stated fix sigmas the three tests
 pass together in about 2 % of 10-s windows (12 % of 60-s plateaus see at least one); receivers' sigmas are
-usually pessimistic, which lowers it (on the Nagoya, HGuide and Boulder drives the scale never leaves 1).
+usually pessimistic, which lowers it (on the HGuide, Boulder and Nagoya-phone drives the scale stays 1; on
+nagoya-ln200 it reaches 7.5 for a while and relaxes back to 1).
 ``s > 1`` also enables the aiding policy's drift re-admission (:meth:`fgnav.aiding.policy.AidingPolicy._run_drifts`).
 
 The EKF multiplies the IMU part of its Q by ``s`` (:class:`fgnav.backends.ekf.filter._Filter`), the factor graph its
