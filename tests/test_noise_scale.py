@@ -167,3 +167,42 @@ def test_the_run_says_when_the_imu_looked_noisier_than_stated():
     assert imu_noise_message(1.0, 7.5) is None          # relaxed back to the stated noise: a transient
     msg = imu_noise_message(16.0, 100.0)
     assert "10× too small" in msg and "noise_inflation 4" in msg
+
+
+#: a phone-grade IMU (the simulator's MOTOX) declared industrial-grade (ARW 860x, VRW 20x too small), 600 s car
+#: drive with single-point fixes, seed 21 (never used while designing the scale): converged horizontal RMS bound
+#: with the adaptive noise [m] (measured 5.2 m and 2 re-initialisations; without it 151 m and 16)
+WRONG_GRADE_RMS_MAX_M = 12.0
+#: ... and the bound of the run without it, below which the case would not show anything [m]
+WRONG_GRADE_OFF_RMS_MIN_M = 30.0
+
+
+def _wrong_grade_run(block: int, truth_grade: str = "motox"):
+    import warnings
+
+    from fgnav.config import config_from_dict
+    from fgnav.pipeline import run
+
+    cfg = config_from_dict({
+        "backend": "ekf", "profile": {"platform": "car"},
+        "dataset": {"name": "sim-phone", "kind": "sim",
+                    "options": {"seed": 21, "duration_s": 600.0, "imu_grade": truth_grade,
+                                "gnss_model": "spp"}},
+        "imu": {"grade": "industrial"}, "aiding": {"policy": {"adapt_imu_noise_block": block}}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return run(cfg, None, progress=False, figures=False)
+
+
+def test_a_phone_imu_declared_industrial_is_rescued_by_the_adaptive_noise():
+    on, off = _wrong_grade_run(BLOCK), _wrong_grade_run(0)
+    rms = {k: r.metrics["errors"]["converged"]["horizontal_m"]["rms"] for k, r in (("on", on), ("off", off))}
+    assert rms["off"] >= WRONG_GRADE_OFF_RMS_MIN_M
+    assert rms["on"] <= WRONG_GRADE_RMS_MAX_M
+    assert on.solution.run_info.imu_noise_scale.max >= 1e4          # ~ARW ratio² of the two grades, capped
+    assert on.solution.run_info.reinitialisations < off.solution.run_info.reinitialisations
+
+
+def test_the_right_grade_keeps_the_stated_noise():
+    """The same drive with an HG4930 (the industrial preset's own datasheet values): the scale stays 1."""
+    assert _wrong_grade_run(BLOCK, "hg4930").solution.run_info.imu_noise_scale.max == 1.0

@@ -55,8 +55,8 @@ TRIM_FRACTION = 0.2
 MAX_INTERVAL_S = 2.0
 #: largest factor of one change of the scale
 GROWTH_MAX = 10.0
-#: largest scale (noise densities × 100)
-SCALE_MAX = 1e4
+#: largest scale (noise densities × 1000: a phone IMU declared industrial-grade is 860× off in ARW)
+SCALE_MAX = 1e6
 
 
 class ImuNoiseScale:
