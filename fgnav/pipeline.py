@@ -22,7 +22,7 @@ from . import timing
 from .backends import BACKEND_NAMES, get_backend
 from .config import Config, ConfigError, load_config, resolved_toml
 from .datasets import load_dataset
-from .evaluation import evaluate, evaluate_raw_gnss, make_figures, section_table_markdown, write_metrics_json
+from .evaluation import evaluate, evaluate_raw_gnss, section_table_markdown, start_figures, write_metrics_json
 from .io.solution import write_solution
 from .io.tracks import write_tracks
 from .preprocess.apply import prepare
@@ -141,22 +141,35 @@ def _run_into(cfg: Config, staging: Staging | None, progress: bool, figures: boo
 def _write_run_files(out_dir: Path, solution: Solution, data: Dataset, metrics: dict, gnss_metrics: dict,
                      figures: bool, fmt: str = "csv") -> list[Path]:
     """solution files (``fmt``: csv or parquet), tracks, table.md, figures, and metrics.json last (it marks a
-    finished run); returns the paths."""
+    finished run); returns the paths. The figures are drawn by helper processes while the solution files are
+    written (:func:`fgnav.evaluation.start_figures`); the stage ``figures`` is the wait for them after writing."""
     files = [out_dir / "config.toml"]
-    with timing.stage("write"):
-        files.append(write_solution(solution, out_dir, "solution", fmt))
-        files += write_tracks(solution.traj, out_dir)  # solution.nav (KF-GINS) and solution.tum
-        if solution.smoothed is not None:
-            files.append(write_solution(solution.smoothed, out_dir, "solution_smoothed", fmt))
-        note = (f"**Partial results**: the run was stopped by a signal; the solution ends at t = "
-                f"{metrics['partial_t_end_s']} s.\n\n" if metrics["partial"] else "")
-        atomic_write_text(out_dir / "table.md", note + section_table_markdown(metrics) + "\n\n## Raw GNSS\n\n"
-                          + section_table_markdown(gnss_metrics))
-        files.append(out_dir / "table.md")
-    if figures:
-        with timing.stage("figures"):
-            files += make_figures(solution, data, metrics, out_dir / "figures")
+    drawing = start_figures(solution, data, metrics, out_dir / "figures") if figures else None
+    try:
+        with timing.stage("write"):
+            files += _write_solution_files(out_dir, solution, metrics, gnss_metrics, fmt)
+        if drawing is not None:
+            with timing.stage("figures"):
+                files += drawing.wait()
+    finally:
+        if drawing is not None:
+            drawing.cancel()   # after wait() there is nothing left to end; on an error the helpers stop here
     metrics["timing"] = {"stages_s": timing.snapshot(), "peak_rss_mb_after": timing.peak_snapshot()}
     write_metrics_json(out_dir / "metrics.json", metrics)
     files.append(out_dir / "metrics.json")
+    return files
+
+
+def _write_solution_files(out_dir: Path, solution: Solution, metrics: dict, gnss_metrics: dict,
+                          fmt: str) -> list[Path]:
+    """solution (and smoothed solution) file, tracks, table.md; returns the paths."""
+    files = [write_solution(solution, out_dir, "solution", fmt)]
+    files += write_tracks(solution.traj, out_dir)  # solution.nav (KF-GINS) and solution.tum
+    if solution.smoothed is not None:
+        files.append(write_solution(solution.smoothed, out_dir, "solution_smoothed", fmt))
+    note = (f"**Partial results**: the run was stopped by a signal; the solution ends at t = "
+            f"{metrics['partial_t_end_s']} s.\n\n" if metrics["partial"] else "")
+    atomic_write_text(out_dir / "table.md", note + section_table_markdown(metrics) + "\n\n## Raw GNSS\n\n"
+                      + section_table_markdown(gnss_metrics))
+    files.append(out_dir / "table.md")
     return files

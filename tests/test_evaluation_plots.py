@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -72,3 +74,30 @@ def test_make_figures_leaves_no_open_pyplot_figures(tmp_path, run_data):
     before = list(plt.get_fignums())
     make_figures(ekf, data, None, tmp_path)
     assert plt.get_fignums() == before
+
+
+def test_figure_helpers_draw_the_serial_pngs_byte_for_byte(tmp_path, run_data, monkeypatch):
+    # the forked helpers (fgnav.evaluation.drawing) write the same files as drawing every figure in this process
+    from fgnav.evaluation import drawing, plots
+
+    assert drawing.FIGURE_NAMES == plots.FIGURE_NAMES
+    data, ekf, _ = run_data
+    forked = drawing.start_figures(ekf, data, None, tmp_path / "forked")
+    assert len(forked.children) == min(drawing.MAX_HELPERS, os.cpu_count() or 1) or not hasattr(os, "fork")
+    a = forked.wait()
+    b = plots.make_figures(ekf, data, None, tmp_path / "serial")
+    assert [p.name for p in a] == [p.name for p in b]
+    assert all(p.read_bytes() == q.read_bytes() for p, q in zip(a, b))
+
+
+def test_cancelled_figure_helpers_are_reaped(tmp_path, run_data):
+    from fgnav.evaluation import drawing
+
+    data, ekf, _ = run_data
+    d = drawing.start_figures(ekf, data, None, tmp_path)
+    pids = [pid for pid, _, _ in d.children]
+    d.cancel()
+    for pid in pids:  # reaped: no such child any more
+        with pytest.raises(ChildProcessError):
+            os.waitpid(pid, os.WNOHANG)
+    assert d.children == []

@@ -2,7 +2,7 @@
 ``metrics.json`` contract (:mod:`.metrics`), innovation consistency per measurement kind (:mod:`.innovations`),
 Markdown tables (:mod:`.tables`) and figures (:mod:`.plots`).
 
-Only this package imports matplotlib (lazily, in :func:`make_figures`).
+Only this package imports matplotlib (lazily, where a figure is drawn: :mod:`.drawing`).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from ..io.solution import read_reference_file, solution_from_csv
 from ..outfolder import abort, begin, commit
 from ..types import Dataset
 from ..util import atomic_write_text
+from .drawing import FigureDrawing, start_figures
 from .errors import ERROR_COLUMNS, EvaluationWarning, compute_errors, interpolate_truth, resample_indices
 from .pairing import check_heading_units, check_height_units, check_overlap
 from .innovations import ConsistencyWarning, innovation_consistency
@@ -34,10 +35,9 @@ from .tables import (
 
 
 def make_figures(solutions, dataset: Dataset, metrics, out_dir) -> list[Path]:
-    """See :func:`fgnav.evaluation.plots.make_figures` (imported lazily: matplotlib loads only when drawing)."""
-    from .plots import make_figures as _make_figures  # noqa: PLC0415 (defers matplotlib until a figure is drawn)
-
-    return _make_figures(solutions, dataset, metrics, out_dir)
+    """See :func:`fgnav.evaluation.plots.make_figures`; drawn by helper processes where the platform forks
+    (:mod:`.drawing`: matplotlib loads only where a figure is drawn). Returns the PNG paths when all are written."""
+    return start_figures(solutions, dataset, metrics, out_dir).wait()
 
 
 def evaluate_files(solution_path: str | Path, reference_path: str | Path, out_dir: str | Path | None = None,
@@ -89,7 +89,7 @@ def _write_evaluation(out: Path, metrics: dict) -> Path:
 __all__ = [
     "ERROR_COLUMNS", "EvaluationWarning", "compute_errors", "interpolate_truth", "resample_indices", "evaluate",
     "evaluate_with_errors", "solution_errors", "write_metrics_json", "evaluate_raw_gnss", "raw_gnss_row",
-    "make_figures", "evaluate_files", "comparison_table_markdown",
+    "make_figures", "start_figures", "FigureDrawing", "evaluate_files", "comparison_table_markdown",
     "consistency_comparison_markdown", "innovation_consistency", "innovation_table_markdown", "ConsistencyWarning",
     "consistency_table_markdown", "error_table_markdown", "outage_table_markdown", "section_table_markdown",
 ]

@@ -15,11 +15,8 @@ library never touches the global backend or opens a window. Each file is written
 from __future__ import annotations
 
 import logging
-import os
-import sys
-import threading
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -243,9 +240,15 @@ def _heading_figure(dataset, sols, labels, outages, sections, t0) -> Figure | No
     return fig
 
 
+#: the figure files, in drawing order (:mod:`fgnav.evaluation.drawing` splits them between its helper processes)
+FIGURE_NAMES = ("trajectory.png", "position_errors.png", "velocity_errors.png", "attitude_errors.png",
+                "gnss_sigmas.png", "heading.png")
+
+
 def make_figures(solutions: Solution | Sequence[Solution] | Mapping[str, Solution], dataset: Dataset,
-                 metrics: Mapping | Sequence[Mapping] | None, out_dir: str | Path) -> list[Path]:
-    """Draw the run's figures into ``out_dir`` (created if needed); returns the PNG paths written.
+                 metrics: Mapping | Sequence[Mapping] | None, out_dir: str | Path,
+                 only: Collection[str] | None = None) -> list[Path]:
+    """Draw the run's figures into ``out_dir`` (created if needed), in this process; returns the PNG paths written.
 
     Parameters
     ----------
@@ -253,6 +256,7 @@ def make_figures(solutions: Solution | Sequence[Solution] | Mapping[str, Solutio
     dataset : the dataset the solutions ran on (reference, GNSS fixes, outages, display zero)
     metrics : the ``metrics.json`` dict(s) of the solutions (section bounds, evaluation rate); None = defaults
     out_dir : folder for the PNG files
+    only : draw only these file names of :data:`FIGURE_NAMES` (None: all)
     """
     labels = list(solutions.keys()) if isinstance(solutions, Mapping) else None
     sols, mets = _as_lists(solutions, metrics)
@@ -264,76 +268,44 @@ def make_figures(solutions: Solution | Sequence[Solution] | Mapping[str, Solutio
     m0 = next((m for m in mets if m), None)
     sections = _bounds_from_metrics(m0)
     rate = float((m0 or {}).get("evaluation_rate_hz") or EvaluationConfig().rate_hz)
-    eval_cfg = EvaluationConfig(rate_hz=rate)
     jobs = [("trajectory.png", lambda: _trajectory_figure(dataset, sols, labels, outages))]
     if dataset.truth is not None and len(dataset.truth) > 1:
-        errs, elabs = [], []
-        for s, lab in zip(sols, labels):
-            if len(s.traj) == 0:
-                continue
-            with warnings.catch_warnings():  # evaluate() has already reported what the alignment could not do
-                warnings.simplefilter("ignore", EvaluationWarning)
-                errs.append(solution_errors(s, dataset, eval_cfg))
-            elabs.append(lab)
-        if errs:
-            for cols, name, title in ((POS_ERR, "position_errors.png", "position difference solution − reference"),
-                                      (VEL_ERR, "velocity_errors.png", "velocity difference solution − reference"),
-                                      (ATT_ERR, "attitude_errors.png", "attitude difference solution − reference")):
-                jobs.append((name, lambda cols=cols, title=title: _error_figure(
-                    errs, elabs, cols, f"{dataset.name}: {title}", sections, outages, t0)))
+        errors = _lazy_errors(sols, labels, dataset, EvaluationConfig(rate_hz=rate))
+        for cols, name, title in ((POS_ERR, "position_errors.png", "position difference solution − reference"),
+                                  (VEL_ERR, "velocity_errors.png", "velocity difference solution − reference"),
+                                  (ATT_ERR, "attitude_errors.png", "attitude difference solution − reference")):
+            jobs.append((name, lambda cols=cols, title=title: _error_figure(
+                *errors(), cols, f"{dataset.name}: {title}", sections, outages, t0) if errors()[0] else None))
     else:
         log.info("dataset %s has no reference: no difference figures", dataset.name)
     jobs.append(("gnss_sigmas.png", lambda: _gnss_sigma_figure(dataset, outages, sections, t0)))
     jobs.append(("heading.png", lambda: _heading_figure(dataset, sols, labels, outages, sections, t0)))
-    return _draw_jobs(jobs, out_dir)
-
-
-def _draw(jobs, out_dir: Path) -> list[Path]:
     written = []
     for name, build in jobs:
-        fig = build()
+        fig = build() if only is None or name in only else None
         if fig is not None:
             written.append(save_figure(fig, out_dir / name))
     return written
 
 
-def _draw_jobs(jobs, out_dir: Path) -> list[Path]:
-    """Draw and save the figures ``jobs`` ((file name, builder) pairs), in two processes where the platform
-    forks: a child draws every other figure while this process draws the rest (matplotlib renders in one
-    thread; the figures are half the wall time of a short run). Each PNG is written atomically by whoever draws
-    it; if the child fails, its figures are drawn here. Returns the paths written, in ``jobs`` order. Serial where
-    there is no fork (Windows) or off the main thread."""
-    # only from the main thread: a fork copies no other thread, and a lock another thread of the caller holds (a
-    # campaign worker's threads drawing at the same time) would stay locked in the child
-    if not hasattr(os, "fork") or len(jobs) < 2 or threading.current_thread() is not threading.main_thread():
-        return _draw(jobs, out_dir)
-    mine, theirs = jobs[1::2], jobs[0::2]
-    sys.stdout.flush()
-    sys.stderr.flush()
-    read_fd, write_fd = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: draw, report the files written, leave at once (no atexit handlers, no cleanup)
-        code = 1
-        try:
-            os.close(read_fd)
-            names = [p.name for p in _draw(theirs, out_dir)]
-            os.write(write_fd, "\n".join(names).encode())
-            code = 0
-        finally:
-            os._exit(code)
-    os.close(write_fd)
-    try:
-        written = _draw(mine, out_dir)
-    finally:
-        with os.fdopen(read_fd, "rb") as pipe:
-            report = pipe.read().decode()
-        _, status = os.waitpid(pid, 0)
-    if os.waitstatus_to_exitcode(status) != 0:
-        log.warning("the figure helper process failed: drawing its figures here")
-        written += _draw(theirs, out_dir)
-    else:
-        written += [out_dir / name for name in report.split("\n") if name]
-    order = {name: i for i, (name, _) in enumerate(jobs)}
-    return sorted(written, key=lambda p: order[p.name])
+def _lazy_errors(sols, labels, dataset: Dataset, eval_cfg: EvaluationConfig):
+    """A function returning (difference frames, their labels) of the solutions with rows, computed at its first
+    call (a process drawing no difference figure never computes them)."""
+    cache: list = []
 
-__all__ = ["DPI", "make_figures", "save_figure"]
+    def errors():
+        if not cache:
+            errs, elabs = [], []
+            for s, lab in zip(sols, labels):
+                if len(s.traj) == 0:
+                    continue
+                with warnings.catch_warnings():  # evaluate() has already reported what the alignment could not do
+                    warnings.simplefilter("ignore", EvaluationWarning)
+                    errs.append(solution_errors(s, dataset, eval_cfg))
+                elabs.append(lab)
+            cache.append((errs, elabs))
+        return cache[0]
+    return errors
+
+
+__all__ = ["DPI", "FIGURE_NAMES", "make_figures", "save_figure"]

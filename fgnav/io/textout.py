@@ -3,12 +3,16 @@
 Floats are written in the shortest representation that reads back to the same double (as Python's ``repr``, e.g.
 ``0.1``, ``1e-7``, ``1400000000.123456``; integral values without a decimal point: ``3``), so a write -> read round
 trip reproduces every value to the last bit, at about ten times the speed of ``DataFrame.to_csv`` or
-``numpy.savetxt("%.17g")``. Rows are formatted in chunks, so the text of a long table never sits in memory whole.
+``numpy.savetxt("%.17g")``. Rows are formatted in chunks of :data:`CHUNK_ROWS`, by up to :data:`MAX_THREADS`
+threads at once (pyarrow formats without holding the GIL; the chunks are written in order), so the text of a long
+table never sits in memory whole: at most ``2 × threads`` chunks are in flight.
 """
 
 from __future__ import annotations
 
 import io
+import os
+from collections import deque
 from collections.abc import Sequence
 from typing import IO
 
@@ -16,6 +20,8 @@ import numpy as np
 
 #: rows formatted per chunk (≈ 4 MB of text for a 20-column solution)
 CHUNK_ROWS = 1 << 14
+#: formatting threads at most (fewer on a machine with fewer CPUs)
+MAX_THREADS = 4
 
 
 def write_text_table(f: IO[str], columns: Sequence[np.ndarray], sep: str = ",", header: Sequence[str] | None = None,
@@ -32,21 +38,52 @@ def write_text_table(f: IO[str], columns: Sequence[np.ndarray], sep: str = ",", 
         would shift the columns)
     """
     import pyarrow as pa  # noqa: PLC0415 (deferred: pyarrow loads only when a table is written)
-    import pyarrow.csv as pacsv  # noqa: PLC0415 (as above)
 
     arrays = [_arrow_column(np.asarray(c), nan_empty, pa) for c in columns]
-    names = [f"c{j}" for j in range(len(arrays))]
     if header is not None:
         f.write(sep.join(header) + "\n")
     n = len(arrays[0]) if arrays else 0
     if n == 0:
         return
-    table = pa.table(dict(zip(names, arrays)))
-    options = pacsv.WriteOptions(include_header=False, delimiter=sep, quoting_style="none")
-    for start in range(0, n, CHUNK_ROWS):
-        buf = io.BytesIO()
-        pacsv.write_csv(table.slice(start, CHUNK_ROWS), buf, options)
-        f.write(buf.getvalue().decode("ascii"))
+    table = pa.table({f"c{j}": a for j, a in enumerate(arrays)})
+    put = _sink(f)
+    starts = range(0, n, CHUNK_ROWS)
+    threads = min(MAX_THREADS, os.cpu_count() or 1, len(starts))
+    if threads < 2:
+        for start in starts:
+            put(_format_rows(table, start, sep))
+        return
+    from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415 (deferred: only for long tables)
+
+    with ThreadPoolExecutor(threads, thread_name_prefix="fgnav-text") as pool:
+        pending: deque = deque()
+        for start in starts:
+            pending.append(pool.submit(_format_rows, table, start, sep))
+            if len(pending) >= 2 * threads:   # bounded: the chunks are written in order as they complete
+                put(pending.popleft().result())
+        while pending:
+            put(pending.popleft().result())
+
+
+def _format_rows(table, start: int, sep: str) -> bytes:
+    """The CSV text (ASCII bytes, ``\\n`` line ends) of rows ``[start, start + CHUNK_ROWS)`` of ``table``."""
+    import pyarrow.csv as pacsv  # noqa: PLC0415 (deferred, as in write_text_table)
+
+    buf = io.BytesIO()
+    pacsv.write_csv(table.slice(start, CHUNK_ROWS), buf,
+                    pacsv.WriteOptions(include_header=False, delimiter=sep, quoting_style="none"))
+    return buf.getvalue()
+
+
+def _sink(f: IO[str]):
+    """A writer of ASCII chunks into the text file ``f``: straight into its byte buffer where the text layer would
+    not change the bytes (ASCII, ``\\n`` kept as is), else decoded through ``f``."""
+    raw = getattr(f, "buffer", None)
+    ascii_safe = str(getattr(f, "encoding", "")).lower().replace("-", "") in ("utf8", "ascii")
+    if raw is None or not ascii_safe or os.linesep != "\n":
+        return lambda chunk: f.write(chunk.decode("ascii"))
+    f.flush()
+    return raw.write
 
 
 def _arrow_column(x: np.ndarray, nan_empty: bool, pa):
@@ -58,4 +95,4 @@ def _arrow_column(x: np.ndarray, nan_empty: bool, pa):
     return pa.array(x, from_pandas=nan_empty)  # from_pandas: NaN -> null -> empty field
 
 
-__all__ = ["CHUNK_ROWS", "write_text_table"]
+__all__ = ["CHUNK_ROWS", "MAX_THREADS", "write_text_table"]
