@@ -92,15 +92,16 @@ def case_config(folder: Path, base_text: str, name: str) -> str:
     return str(path)
 
 
-def run_child(argv: list[str], env: dict) -> tuple[float, float, int, str]:
-    """Run ``argv``; returns (wall [s], peak RSS [MB], exit status, stderr tail)."""
+def run_child(argv: list[str], env: dict) -> tuple[float, float, int, str, float]:
+    """Run ``argv``; returns (wall [s], peak RSS [MB], exit status, stderr tail, CPU [s]: user + system of the
+    child and the helper processes it waited for)."""
     t0 = time.perf_counter()
     p = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     err = p.stderr.read().decode(errors="replace")
     _, status, usage = os.wait4(p.pid, 0)
     wall = time.perf_counter() - t0
     p.returncode = os.waitstatus_to_exitcode(status)
-    return wall, usage.ru_maxrss / 1024.0, p.returncode, err[-2000:]
+    return wall, usage.ru_maxrss / 1024.0, p.returncode, err[-2000:], usage.ru_utime + usage.ru_stime
 
 
 def one_case(name: str, config: str, out: Path, env: dict, profile: Path | None) -> dict:
@@ -109,13 +110,14 @@ def one_case(name: str, config: str, out: Path, env: dict, profile: Path | None)
         shutil.rmtree(out)
     prefix = [sys.executable] + (["-m", "cProfile", "-o", str(profile)] if profile else [])
     argv = prefix + ["-m", "fgnav", "run", config, "--backend", backend, "--out", str(out), "--quiet"]
-    wall, rss, rc, err = run_child(argv, env)
+    wall, rss, rc, err, cpu = run_child(argv, env)
     if rc != 0:
         raise RuntimeError(f"{name}: exit {rc}: {err}")
     metrics = json.loads((out / "metrics.json").read_text())
     stages = metrics.get("timing", {}).get("stages_s", {})
     peaks = metrics.get("timing", {}).get("peak_rss_mb_after", {})
-    return {"wall_s": wall, "rss_mb": rss, "stages": stages, "peaks": peaks, "errors": metrics.get("errors")}
+    return {"wall_s": wall, "rss_mb": rss, "cpu_s": cpu, "stages": stages, "peaks": peaks,
+            "cpu_stages": metrics.get("timing", {}).get("stages_cpu_s", {}), "errors": metrics.get("errors")}
 
 
 def _stage_names(records) -> list[str]:
@@ -140,6 +142,17 @@ def stage_table(results: dict[str, list[dict]], durations: dict[str, float]) -> 
         rows.append([case, f"{wall:.2f}", f"{durations[case] / wall:.0f}", f"{rss:.0f}", f"{startup:.2f}",
                      *[f"{med[k]:.2f}" for k in names]])
     return md_table(header, rows)
+
+
+def cpu_table(results: dict[str, list[dict]]) -> str:
+    """CPU seconds per stage (medians; the main process's threads, not the figure helpers) and of the whole
+    process tree: what each stage costs whatever the load (the wall times above grow with the machine's load)."""
+    names = _stage_names(r["cpu_stages"] for runs in results.values() for r in runs)
+    rows = []
+    for case, runs in results.items():
+        med = {k: statistics.median(r["cpu_stages"].get(k, 0.0) for r in runs) for k in names}
+        rows.append([case, f"{statistics.median(r['cpu_s'] for r in runs):.2f}", *[f"{med[k]:.2f}" for k in names]])
+    return md_table(["case", "CPU s (all processes)", *[f"{k} s" for k in names]], rows)
 
 
 def memory_table(results: dict[str, list[dict]]) -> str:
@@ -199,6 +212,8 @@ def main() -> int:
           f"{load[2]:.1f} on {os.cpu_count()} CPUs)\n")
     print(f"drive: {drive_s:.0f} s at 200 Hz in KF-GINS text formats ({work / 'e2e-sim'})\n")
     print(stage_table(results, durations))
+    print("\nCPU seconds per stage (medians):\n")
+    print(cpu_table(results))
     print("\npeak RSS [MB] at the end of each stage:\n")
     print(memory_table(results))
     print(f"\n`fgnav --help`: {time_help(env, args.runs):.2f} s")

@@ -154,7 +154,8 @@ def _write_run_files(out_dir: Path, solution: Solution, data: Dataset, metrics: 
     finally:
         if drawing is not None:
             drawing.cancel()   # after wait() there is nothing left to end; on an error the helpers stop here
-    metrics["timing"] = {"stages_s": timing.snapshot(), "peak_rss_mb_after": timing.peak_snapshot()}
+    metrics["timing"] = {"stages_s": timing.snapshot(), "stages_cpu_s": timing.cpu_snapshot(),
+                         "peak_rss_mb_after": timing.peak_snapshot()}
     write_metrics_json(out_dir / "metrics.json", metrics)
     files.append(out_dir / "metrics.json")
     return files

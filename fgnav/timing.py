@@ -19,10 +19,14 @@ STAGE_ORDER = ("import", "read", "validate", "preprocess", "compile", "align", "
                "figures")
 
 _totals_s: dict[str, float] = {}
+#: CPU seconds of this process (all its threads; not its child processes) per stage, exclusive as the wall times:
+#: under load the wall times grow, the CPU times much less (what the stage costs, not what it waited for)
+_cpu_s: dict[str, float] = {}
 #: the process's peak resident memory [MB] at the end of each stage's last run (where the memory goes)
 _peak_mb: dict[str, float] = {}
 #: per open stage: the seconds its inner stages took (subtracted from its own time)
 _inner_s: list[float] = []
+_inner_cpu_s: list[float] = []
 
 
 def reset(keep: tuple[str, ...] = ()) -> None:
@@ -30,23 +34,28 @@ def reset(keep: tuple[str, ...] = ()) -> None:
     for k in [k for k in _totals_s if k not in keep]:
         del _totals_s[k]
         _peak_mb.pop(k, None)
+        _cpu_s.pop(k, None)
     _inner_s.clear()
+    _inner_cpu_s.clear()
 
 
 @contextmanager
 def stage(name: str) -> Iterator[None]:
     """Add the wall time of the ``with`` block to stage ``name``, minus the inner stages' time."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     _inner_s.append(0.0)
+    _inner_cpu_s.append(0.0)
     try:
         yield
     finally:
-        elapsed = time.perf_counter() - t0
-        inner = _inner_s.pop()
+        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+        inner, inner_cpu = _inner_s.pop(), _inner_cpu_s.pop()
         _totals_s[name] = _totals_s.get(name, 0.0) + elapsed - inner
+        _cpu_s[name] = _cpu_s.get(name, 0.0) + cpu - inner_cpu
         _peak_mb[name] = peak_rss_mb()
         if _inner_s:
             _inner_s[-1] += elapsed
+            _inner_cpu_s[-1] += cpu
 
 
 def timed(name: str) -> Callable:
@@ -82,10 +91,16 @@ def peak_snapshot() -> dict[str, float]:
     return {k: round(_peak_mb[k], 1) for k in snapshot() if k in _peak_mb}
 
 
+def cpu_snapshot() -> dict[str, float]:
+    """CPU seconds of this process per stage so far (same order as :func:`snapshot`; stages timed only by
+    :func:`add` have none)."""
+    return {k: round(_cpu_s[k], 6) for k in snapshot() if k in _cpu_s}
+
+
 def snapshot() -> dict[str, float]:
     """The stage times so far [s], in :data:`STAGE_ORDER` then first-seen order."""
     order = [k for k in STAGE_ORDER if k in _totals_s] + [k for k in _totals_s if k not in STAGE_ORDER]
     return {k: round(_totals_s[k], 6) for k in order}
 
 
-__all__ = ["STAGE_ORDER", "add", "peak_rss_mb", "peak_snapshot", "reset", "snapshot", "stage", "timed"]
+__all__ = ["STAGE_ORDER", "add", "cpu_snapshot", "peak_rss_mb", "peak_snapshot", "reset", "snapshot", "stage", "timed"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 
 import numpy as np
@@ -80,7 +81,6 @@ def test_figure_helpers_draw_the_serial_pngs_byte_for_byte(tmp_path, run_data, m
     # the forked helpers (fgnav.evaluation.drawing) write the same files as drawing every figure in this process
     from fgnav.evaluation import drawing, plots
 
-    assert drawing.FIGURE_NAMES == plots.FIGURE_NAMES
     data, ekf, _ = run_data
     forked = drawing.start_figures(ekf, data, None, tmp_path / "forked")
     assert len(forked.children) == min(drawing.MAX_HELPERS, os.cpu_count() or 1) or not hasattr(os, "fork")
@@ -101,3 +101,44 @@ def test_cancelled_figure_helpers_are_reaped(tmp_path, run_data):
         with pytest.raises(ChildProcessError):
             os.waitpid(pid, os.WNOHANG)
     assert d.children == []
+
+
+def test_make_figures_writes_exactly_the_names_the_helpers_split(tmp_path, run_data):
+    # drawing.FIGURE_NAMES (what the helpers split and wait() orders by) is what make_figures draws, in order
+    from fgnav.evaluation import drawing, plots
+
+    data, ekf, _ = run_data
+    written = plots.make_figures(ekf, data, None, tmp_path / "all")
+    assert tuple(p.name for p in written) == drawing.FIGURE_NAMES
+    some = drawing.FIGURE_NAMES[1::2]
+    assert tuple(p.name for p in plots.make_figures(ekf, data, None, tmp_path / "some", only=some)) == some
+    assert sorted(p.name for p in (tmp_path / "some").iterdir()) == sorted(some)
+
+
+def test_a_failed_helper_leaves_a_whole_folder(tmp_path, run_data, monkeypatch, caplog):
+    # a helper that dies after writing part of its figures: the caller draws its share; every figure is then
+    # whole (as drawn serially) and no temporary file is left in the folder
+    from fgnav.evaluation import drawing, plots
+
+    if not hasattr(os, "fork") or (os.cpu_count() or 1) < 2:
+        pytest.skip("no helper processes on this platform")
+    data, ekf, _ = run_data
+    parent, real_draw = os.getpid(), drawing._draw
+
+    def dying_draw(args, only):
+        if os.getpid() != parent and only is not None:
+            real_draw(args, only[:1])
+            raise RuntimeError("helper failure")
+        return real_draw(args, only)
+
+    monkeypatch.setattr(drawing, "_draw", dying_draw)
+    d = drawing.start_figures(ekf, data, None, tmp_path / "forked")
+    d_children = list(d.children)
+    assert d_children
+    with caplog.at_level(logging.WARNING, logger="fgnav.evaluation.drawing"):
+        got = d.wait()
+    assert len([r for r in caplog.records if "helper process failed" in r.message]) == len(d_children)
+    serial = plots.make_figures(ekf, data, None, tmp_path / "serial")
+    assert [p.name for p in got] == [p.name for p in serial]
+    assert sorted(p.name for p in (tmp_path / "forked").iterdir()) == sorted(p.name for p in serial)
+    assert all(p.read_bytes() == q.read_bytes() for p, q in zip(got, serial))

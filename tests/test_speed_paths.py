@@ -33,6 +33,26 @@ def test_stages_are_exclusive_and_add_up():
     assert timing.snapshot() == {}
 
 
+def test_stage_cpu_seconds_are_exclusive():
+    # the inner stage burns CPU, the outer one only sleeps: the inner CPU is not counted again in the outer one;
+    # a stage timed only by add() has wall seconds and no CPU seconds
+    busy_s, sleep_s = 0.05, 0.05
+    timing.reset()
+    with timing.stage("outer"):
+        time.sleep(sleep_s)
+        with timing.stage("inner"):
+            c0 = time.process_time()
+            while time.process_time() - c0 < busy_s:
+                pass
+    timing.add("elsewhere", 0.01)
+    cpu, wall = timing.cpu_snapshot(), timing.snapshot()
+    assert set(cpu) == {"outer", "inner"} and wall["elsewhere"] == 0.01
+    assert cpu["inner"] >= busy_s
+    assert wall["outer"] >= sleep_s and cpu["outer"] < busy_s  # slept: wall time, next to no CPU
+    timing.reset()
+    assert timing.cpu_snapshot() == {}
+
+
 def test_text_table_round_trips_every_bit():
     rng = np.random.default_rng(3)
     x = np.r_[rng.normal(size=500) * 1e9, 1e-7, 0.1, 3.0, -0.0, 1.4e9 + 0.123456, 1e300, 5e-324]

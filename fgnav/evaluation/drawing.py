@@ -3,7 +3,7 @@ PNGs (:func:`fgnav.evaluation.plots.make_figures`) while the caller goes on (wri
 :meth:`FigureDrawing.wait` collects them.
 
 matplotlib renders in one thread, and on a long drive the figures cost as much as writing the solution files, so
-the two overlap. The helpers split :data:`~fgnav.evaluation.plots.FIGURE_NAMES` between them (every other name),
+the two overlap. The helpers split :data:`FIGURE_NAMES` between them (every other name),
 import matplotlib themselves (the caller never loads it) and each PNG is written atomically by the process that
 draws it. A result folder stays atomic: the caller commits it only after :meth:`~FigureDrawing.wait` (or
 :meth:`~FigureDrawing.cancel`, which ends the helpers) has returned, so no figure is being written when the folder
@@ -24,8 +24,8 @@ log = logging.getLogger(__name__)
 
 #: helper processes at most (fewer on a machine with fewer CPUs)
 MAX_HELPERS = 2
-#: the figure names, in drawing order (:data:`fgnav.evaluation.plots.FIGURE_NAMES`; repeated here so that the
-#: caller needs no matplotlib import; a test keeps them equal)
+#: the figure files :func:`fgnav.evaluation.plots.make_figures` draws, in its drawing order (defined here, where no
+#: matplotlib is imported; the helpers split them; a test checks that make_figures writes exactly these)
 FIGURE_NAMES = ("trajectory.png", "position_errors.png", "velocity_errors.png", "attitude_errors.png",
                 "gnss_sigmas.png", "heading.png")
 

@@ -28,6 +28,7 @@ from ..config import EvaluationConfig
 from ..frames import lla_to_ned
 from ..types import Dataset, Solution
 from ..util import atomic_open
+from .drawing import FIGURE_NAMES
 from .errors import ATT_ERR, POS_ERR, SIGMA_OF, VEL_ERR, EvaluationWarning
 from .metrics import ALL, CONVERGED, solution_errors
 
@@ -238,11 +239,6 @@ def _heading_figure(dataset, sols, labels, outages, sections, t0) -> Figure | No
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.legend(loc="upper right", fontsize=7, ncol=3)
     return fig
-
-
-#: the figure files, in drawing order (:mod:`fgnav.evaluation.drawing` splits them between its helper processes)
-FIGURE_NAMES = ("trajectory.png", "position_errors.png", "velocity_errors.png", "attitude_errors.png",
-                "gnss_sigmas.png", "heading.png")
 
 
 def make_figures(solutions: Solution | Sequence[Solution] | Mapping[str, Solution], dataset: Dataset,
