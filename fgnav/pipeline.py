@@ -22,7 +22,8 @@ from . import timing
 from .backends import BACKEND_NAMES, get_backend
 from .config import Config, ConfigError, load_config, resolved_toml
 from .datasets import load_dataset
-from .evaluation import evaluate, evaluate_raw_gnss, section_table_markdown, start_figures, write_metrics_json
+from .evaluation import (evaluate_raw_gnss, evaluate_with_errors, section_table_markdown, start_figures,
+                         write_metrics_json)
 from .io.solution import write_solution
 from .io.tracks import write_tracks
 from .preprocess.apply import prepare
@@ -121,7 +122,7 @@ def _run_into(cfg: Config, staging: Staging | None, progress: bool, figures: boo
         solution = get_backend(cfg.backend)(data, cfg, progress)
     partial = solution.run_info.partial
     with timing.stage("evaluate"):
-        metrics = evaluate(solution, data, cfg.evaluation)
+        metrics, errors = evaluate_with_errors(solution, data, cfg.evaluation)
         metrics["partial"] = partial
         if partial:
             t = solution.traj[S.T].to_numpy(float)
@@ -134,17 +135,19 @@ def _run_into(cfg: Config, staging: Staging | None, progress: bool, figures: boo
     if out_dir is not None:
         files = _write_run_files(out_dir, solution, data, metrics, gnss_metrics,
                                  figures if figures is not None else cfg.evaluation.figures,
-                                 cfg.evaluation.solution_format)
+                                 cfg.evaluation.solution_format, errors)
     return RunResult(cfg, data, solution, metrics, out_dir, files, gnss_metrics)
 
 
 def _write_run_files(out_dir: Path, solution: Solution, data: Dataset, metrics: dict, gnss_metrics: dict,
-                     figures: bool, fmt: str = "csv") -> list[Path]:
+                     figures: bool, fmt: str = "csv", errors=None) -> list[Path]:
     """solution files (``fmt``: csv or parquet), tracks, table.md, figures, and metrics.json last (it marks a
     finished run); returns the paths. The figures are drawn by helper processes while the solution files are
-    written (:func:`fgnav.evaluation.start_figures`); the stage ``figures`` is the wait for them after writing."""
+    written (:func:`fgnav.evaluation.start_figures`; ``errors``: the evaluation's difference frame, plotted as it
+    is); the stage ``figures`` is the wait for them after writing."""
     files = [out_dir / "config.toml"]
-    drawing = start_figures(solution, data, metrics, out_dir / "figures") if figures else None
+    drawing = (start_figures(solution, data, metrics, out_dir / "figures", errors=[errors]) if figures
+               else None)
     try:
         with timing.stage("write"):
             files += _write_solution_files(out_dir, solution, metrics, gnss_metrics, fmt)

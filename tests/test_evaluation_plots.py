@@ -142,3 +142,22 @@ def test_a_failed_helper_leaves_a_whole_folder(tmp_path, run_data, monkeypatch, 
     assert [p.name for p in got] == [p.name for p in serial]
     assert sorted(p.name for p in (tmp_path / "forked").iterdir()) == sorted(p.name for p in serial)
     assert all(p.read_bytes() == q.read_bytes() for p, q in zip(got, serial))
+
+
+def test_figures_from_the_evaluation_frame_equal_the_recomputed_ones(tmp_path, run_data, monkeypatch):
+    # the pipeline hands evaluate_with_errors' frame to the figures: same PNGs as computing it again, and the
+    # difference frames are then not computed in make_figures at all
+    from fgnav.evaluation import plots
+    from fgnav.evaluation.metrics import evaluate_with_errors
+
+    data, ekf, _ = run_data
+    metrics, err = evaluate_with_errors(ekf, data, EvaluationConfig())
+    computed = plots.make_figures(ekf, data, metrics, tmp_path / "computed")
+
+    def no_recompute(*args, **kwargs):
+        raise AssertionError("difference frame computed again")
+
+    monkeypatch.setattr(plots, "solution_errors", no_recompute)
+    given = plots.make_figures(ekf, data, metrics, tmp_path / "given", errors=[err])
+    assert [p.name for p in given] == [p.name for p in computed]
+    assert all(p.read_bytes() == q.read_bytes() for p, q in zip(given, computed))

@@ -30,18 +30,18 @@ FIGURE_NAMES = ("trajectory.png", "position_errors.png", "velocity_errors.png", 
                 "gnss_sigmas.png", "heading.png")
 
 
-def _draw(args: tuple, only) -> list[Path]:
+def _draw(kwargs: dict, only) -> list[Path]:
     from .plots import make_figures  # noqa: PLC0415 (deferred: matplotlib loads only where a figure is drawn)
 
-    return make_figures(*args, only=only)
+    return make_figures(**kwargs, only=only)
 
 
 class FigureDrawing:
     """Figures being drawn by helper processes (module docstring); :meth:`wait` returns the PNG paths."""
 
-    def __init__(self, args: tuple, helpers: int):
-        self.args = args
-        self.out_dir = Path(args[3])
+    def __init__(self, kwargs: dict, helpers: int):
+        self.kwargs = kwargs   # the arguments of make_figures
+        self.out_dir = Path(kwargs["out_dir"])
         self.children: list[tuple[int, int, tuple[str, ...]]] = []   # (pid, read fd, names)
         for k in range(helpers):
             self._fork(FIGURE_NAMES[k::helpers])
@@ -56,7 +56,7 @@ class FigureDrawing:
             try:
                 os.close(read_fd)
                 signal.signal(signal.SIGINT, signal.SIG_IGN)   # the caller decides about a stop (cancel)
-                written = [p.name for p in _draw(self.args, names)]
+                written = [p.name for p in _draw(self.kwargs, names)]
                 os.write(write_fd, "\n".join(written).encode())
                 code = 0
             finally:
@@ -68,7 +68,7 @@ class FigureDrawing:
         """Wait for the helpers; returns the PNG paths written, in :data:`FIGURE_NAMES` order. A helper that failed
         has its figures drawn here; with no helpers every figure is drawn here."""
         if not self.children:
-            return _draw(self.args, None)
+            return _draw(self.kwargs, None)
         written: list[Path] = []
         children, self.children = self.children, []
         for pid, read_fd, names in children:
@@ -77,7 +77,7 @@ class FigureDrawing:
             _, status = os.waitpid(pid, 0)
             if os.waitstatus_to_exitcode(status) != 0:
                 log.warning("a figure helper process failed: drawing its figures here")
-                written += _draw(self.args, names)
+                written += _draw(self.kwargs, names)
             else:
                 written += [self.out_dir / name for name in report.split("\n") if name]
         order = {name: i for i, name in enumerate(FIGURE_NAMES)}
@@ -96,16 +96,18 @@ class FigureDrawing:
             os.waitpid(pid, 0)
 
 
-def start_figures(solutions, dataset, metrics, out_dir) -> FigureDrawing:
-    """Start drawing the figures of :func:`fgnav.evaluation.plots.make_figures` (same arguments) into ``out_dir``;
-    call :meth:`FigureDrawing.wait` for the paths (or :meth:`FigureDrawing.cancel`)."""
+def start_figures(solutions, dataset, metrics, out_dir, errors=None) -> FigureDrawing:
+    """Start drawing the figures of :func:`fgnav.evaluation.plots.make_figures` (same arguments; ``errors``: the
+    difference frames already computed) into ``out_dir``; call :meth:`FigureDrawing.wait` for the paths (or
+    :meth:`FigureDrawing.cancel`)."""
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     helpers = min(MAX_HELPERS, os.cpu_count() or 1)
     # only from the main thread: a fork copies no other thread, and a lock another thread of the caller holds (a
     # campaign worker's threads drawing at the same time) would stay locked in the child
     if not hasattr(os, "fork") or helpers < 2 or threading.current_thread() is not threading.main_thread():
         helpers = 0
-    return FigureDrawing((solutions, dataset, metrics, out_dir), helpers)
+    kwargs = {"solutions": solutions, "dataset": dataset, "metrics": metrics, "out_dir": out_dir, "errors": errors}
+    return FigureDrawing(kwargs, helpers)
 
 
 __all__ = ["FIGURE_NAMES", "FigureDrawing", "MAX_HELPERS", "start_figures"]

@@ -20,6 +20,7 @@ from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -243,7 +244,8 @@ def _heading_figure(dataset, sols, labels, outages, sections, t0) -> Figure | No
 
 def make_figures(solutions: Solution | Sequence[Solution] | Mapping[str, Solution], dataset: Dataset,
                  metrics: Mapping | Sequence[Mapping] | None, out_dir: str | Path,
-                 only: Collection[str] | None = None) -> list[Path]:
+                 only: Collection[str] | None = None,
+                 errors: Sequence[pd.DataFrame | None] | None = None) -> list[Path]:
     """Draw the run's figures into ``out_dir`` (created if needed), in this process; returns the PNG paths written.
 
     Parameters
@@ -253,6 +255,9 @@ def make_figures(solutions: Solution | Sequence[Solution] | Mapping[str, Solutio
     metrics : the ``metrics.json`` dict(s) of the solutions (section bounds, evaluation rate); None = defaults
     out_dir : folder for the PNG files
     only : draw only these file names of :data:`FIGURE_NAMES` (None: all)
+    errors : per solution, its difference frame at the evaluation rate (the frame
+        :func:`fgnav.evaluation.metrics.evaluate_with_errors` returns: not computed again); None (or a None
+        entry): computed here
     """
     labels = list(solutions.keys()) if isinstance(solutions, Mapping) else None
     sols, mets = _as_lists(solutions, metrics)
@@ -266,7 +271,7 @@ def make_figures(solutions: Solution | Sequence[Solution] | Mapping[str, Solutio
     rate = float((m0 or {}).get("evaluation_rate_hz") or EvaluationConfig().rate_hz)
     jobs = [("trajectory.png", lambda: _trajectory_figure(dataset, sols, labels, outages))]
     if dataset.truth is not None and len(dataset.truth) > 1:
-        errors = _lazy_errors(sols, labels, dataset, EvaluationConfig(rate_hz=rate))
+        errors = _lazy_errors(sols, labels, dataset, EvaluationConfig(rate_hz=rate), errors)
         for cols, name, title in ((POS_ERR, "position_errors.png", "position difference solution − reference"),
                                   (VEL_ERR, "velocity_errors.png", "velocity difference solution − reference"),
                                   (ATT_ERR, "attitude_errors.png", "attitude difference solution − reference")):
@@ -284,20 +289,24 @@ def make_figures(solutions: Solution | Sequence[Solution] | Mapping[str, Solutio
     return written
 
 
-def _lazy_errors(sols, labels, dataset: Dataset, eval_cfg: EvaluationConfig):
+def _lazy_errors(sols, labels, dataset: Dataset, eval_cfg: EvaluationConfig, known):
     """A function returning (difference frames, their labels) of the solutions with rows, computed at its first
-    call (a process drawing no difference figure never computes them)."""
+    call (a process drawing no difference figure never computes them) unless ``known`` (per solution, or None)
+    has them."""
     cache: list = []
+    known = list(known) if known is not None else [None] * len(sols)
 
     def errors():
         if not cache:
             errs, elabs = [], []
-            for s, lab in zip(sols, labels):
+            for s, lab, e in zip(sols, labels, known):
                 if len(s.traj) == 0:
                     continue
-                with warnings.catch_warnings():  # evaluate() has already reported what the alignment could not do
-                    warnings.simplefilter("ignore", EvaluationWarning)
-                    errs.append(solution_errors(s, dataset, eval_cfg))
+                if e is None:
+                    with warnings.catch_warnings():  # evaluate() has already reported what the alignment could not do
+                        warnings.simplefilter("ignore", EvaluationWarning)
+                        e = solution_errors(s, dataset, eval_cfg)
+                errs.append(e)
                 elabs.append(lab)
             cache.append((errs, elabs))
         return cache[0]
