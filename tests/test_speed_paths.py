@@ -112,3 +112,52 @@ def test_start_up_imports_no_heavy_library(module):
             f"'matplotlib', 'pyarrow') if m in sys.modules]; print(','.join(heavy))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == ""
+
+
+def _imu_rate_run(truth_nan_attitude: bool = False):
+    """A 50 Hz solution (jittered epochs, beyond the 10 Hz reference at both ends) on a dataset with outages."""
+    from test_evaluation_fixtures import T0_S, circle_truth, make_dataset, make_solution, offset_positions
+
+    rng = np.random.default_rng(5)
+    sol = circle_truth(rate_hz=50.0, duration_s=120.0)
+    sol[S.T] = sol[S.T] + rng.uniform(-2e-3, 2e-3, len(sol))
+    sol = offset_positions(sol, rng.normal(0.0, 0.3, size=(len(sol), 3)))
+    for c, s in zip([*S.POS_SIGMA, *S.VEL_SIGMA, *S.ATT_SIGMA], [0.2, 0.2, 0.3, 0.05, 0.05, 0.05, 0.1, 0.1, 0.5]):
+        sol[c] = s
+    truth = circle_truth(rate_hz=10.0, duration_s=120.0)
+    truth = truth[(truth[S.T] > T0_S + 2.05) & (truth[S.T] < T0_S + 117.95)].reset_index(drop=True)
+    if truth_nan_attitude:
+        truth.loc[300:310, S.ATT] = np.nan
+    data = make_dataset(truth, outages=[(T0_S + 30.0, T0_S + 45.5), (T0_S + 80.2, T0_S + 90.0)],
+                        truth_lever_arm_b_m=np.array([0.4, -0.2, 0.9]))
+    return make_solution(sol, alignment_time_s=T0_S + 5.0), data
+
+
+@pytest.mark.parametrize("truth_nan_attitude", [False, True])
+def test_evaluation_of_only_the_needed_rows_equals_evaluating_all(monkeypatch, truth_nan_attitude):
+    # evaluate_with_errors evaluates the resampled epochs and those inside outages only: the metrics and the
+    # resampled frame are exactly those of evaluating every epoch (the path taken where evaluation_rows is None)
+    from fgnav.config import EvaluationConfig
+    from fgnav.evaluation import metrics as M
+
+    solution, data = _imu_rate_run(truth_nan_attitude)
+    cfg = EvaluationConfig(rate_hz=2.0)
+    evaluated = []
+    real = M.solution_errors
+
+    def counting(*args, **kwargs):
+        out = real(*args, **kwargs)
+        evaluated.append(len(out))
+        return out
+
+    monkeypatch.setattr(M, "solution_errors", counting)
+    fast, err_fast = M.evaluate_with_errors(solution, data, cfg)
+    monkeypatch.setattr(M, "evaluation_rows", lambda *a, **k: None)
+    whole, err_whole = M.evaluate_with_errors(solution, data, cfg)
+    assert fast == whole and fast["outages"]["n_evaluated"] == 2
+    pd.testing.assert_frame_equal(err_fast, err_whole, check_exact=True)
+    assert err_fast.attrs == err_whole.attrs
+    if truth_nan_attitude:  # attitude gaps: every epoch evaluated on both paths
+        assert evaluated[0] == evaluated[1]
+    else:  # 2 Hz + the outages' 50 Hz epochs, not all 6000
+        assert evaluated[0] < 0.3 * evaluated[1]

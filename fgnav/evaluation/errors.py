@@ -315,6 +315,45 @@ def compute_errors(traj: pd.DataFrame | Solution, truth: pd.DataFrame, *,
     return out
 
 
+def evaluation_rows(t_s: np.ndarray, truth: pd.DataFrame, rate_hz: float, windows=()
+                    ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The solution rows whose errors the metrics use, so that an IMU-rate solution is not evaluated whole.
+
+    The metrics take the errors at every epoch :func:`compute_errors` evaluates, resampled to ``rate_hz``
+    (:func:`resample_indices`), and at every such epoch inside ``windows`` (the outage maxima). Those are the
+    epochs the truth covers (:func:`_bracket`) unless the reference attitude has gaps (then a lever-arm move also
+    drops epochs, known only once they are evaluated).
+
+    Parameters
+    ----------
+    t_s : (n,) solution epoch times [s], increasing
+    truth : the reference trajectory
+    rate_hz : evaluation rate [Hz]
+    windows : (t_start_s, t_end_s) intervals, end excluded, whose every epoch is needed
+
+    Returns
+    -------
+    (rows, pick): increasing solution row indices to evaluate, and the positions in ``rows`` of the resampled
+    epochs; None where every row must be evaluated (``rate_hz`` <= 0, reference attitude with gaps, no epoch
+    inside the truth).
+    """
+    q = _truth_attitude(truth)
+    if rate_hz <= 0 or (q is not None and not np.isfinite(q).all()):
+        return None
+    t_s = np.asarray(t_s, float)
+    ok = _bracket(truth[S.T].to_numpy(float), t_s, None)[0]
+    covered = np.flatnonzero(ok)
+    if covered.size == 0:
+        return None
+    resampled = covered[resample_indices(t_s[covered], rate_hz)]
+    need = np.zeros(t_s.size, bool)
+    need[resampled] = True
+    for t0, t1 in windows:
+        need |= ok & (t_s >= t0) & (t_s < t1)
+    rows = np.flatnonzero(need)
+    return rows, np.searchsorted(rows, resampled)
+
+
 def interpolate_truth(truth: pd.DataFrame, t_s, max_gap_s: float | None = None) -> pd.DataFrame:
     """The truth interpolated at times ``t_s`` [s] (ECEF-linear position, linear velocity, slerped attitude).
 
@@ -349,6 +388,6 @@ def interpolate_truth(truth: pd.DataFrame, t_s, max_gap_s: float | None = None) 
 
 __all__ = [
     "ERROR_COLUMNS", "POS_ERR", "VEL_ERR", "ATT_ERR", "SIGMA_OF", "REF_COLUMNS", "TRUTH_GAP_FACTOR",
-    "POINT_IMU", "POINT_ANTENNA", "EvaluationWarning", "compute_errors", "interpolate_truth", "quat_from_euler",
-    "quat_slerp", "resample_indices",
+    "POINT_IMU", "POINT_ANTENNA", "EvaluationWarning", "compute_errors", "evaluation_rows", "interpolate_truth",
+    "quat_from_euler", "quat_slerp", "resample_indices",
 ]

@@ -41,6 +41,7 @@ from .errors import (
     VEL_ERR,
     EvaluationWarning,
     compute_errors,
+    evaluation_rows,
     resample_indices,
 )
 
@@ -183,17 +184,18 @@ def metrics_from_errors(err: pd.DataFrame, bounds: dict[str, tuple[float, float]
 
 
 def solution_errors(solution: Solution, dataset: Dataset, eval_cfg: EvaluationConfig | None = None,
-                    resample: bool = True) -> pd.DataFrame:
+                    resample: bool = True, rows: np.ndarray | None = None) -> pd.DataFrame:
     """Error frame of ``solution`` against ``dataset.truth`` at the point the solution describes.
 
     ``solution.info["point"] == "antenna"`` (the ``gnss`` baseline) moves the reference to the antenna with
     ``dataset.lever_arm_b_m``; otherwise the IMU is evaluated. With ``resample`` the epochs nearest to the
-    ``eval_cfg.rate_hz`` grid are kept.
+    ``eval_cfg.rate_hz`` grid are kept. ``rows``: only these solution rows (indices) are evaluated.
     """
     eval_cfg = eval_cfg or EvaluationConfig()
     if dataset.truth is None:
         raise ValueError(f"dataset {dataset.name!r} has no reference trajectory")
-    return compute_errors(solution.traj, dataset.truth, truth_lever_arm_b_m=dataset.truth_lever_arm_b_m,
+    traj = solution.traj if rows is None else solution.traj.iloc[rows]
+    return compute_errors(traj, dataset.truth, truth_lever_arm_b_m=dataset.truth_lever_arm_b_m,
                           point=solution.run_info.point, antenna_lever_arm_b_m=dataset.lever_arm_b_m,
                           rate_hz=eval_cfg.rate_hz if resample else 0.0)
 
@@ -204,6 +206,21 @@ def _data_duration_s(solution: Solution, dataset: Dataset) -> float:
             t = df[S.T].to_numpy(float)
             return float(t[-1] - t[0])
     return 0.0
+
+
+def _needed_errors(solution: Solution, dataset: Dataset, eval_cfg: EvaluationConfig
+                   ) -> tuple[pd.DataFrame, np.ndarray | None]:
+    """(error frame of every evaluated epoch the metrics use, positions of the resampled epochs in it or None
+    without resampling): only those epochs are evaluated (:func:`fgnav.evaluation.errors.evaluation_rows`),
+    as if every epoch were evaluated then resampled (outage maxima: every epoch inside an outage)."""
+    plan = evaluation_rows(solution.traj[S.T].to_numpy(float), dataset.truth, eval_cfg.rate_hz, dataset.outages)
+    if plan is not None:
+        err = solution_errors(solution, dataset, eval_cfg, resample=False, rows=plan[0])
+        if len(err) == len(plan[0]):
+            return err, plan[1]
+    err = solution_errors(solution, dataset, eval_cfg, resample=False)
+    rate = eval_cfg.rate_hz
+    return err, (resample_indices(err[S.T].to_numpy(float), rate) if rate > 0 else None)
 
 
 def evaluate_with_errors(solution: Solution, dataset: Dataset, eval_cfg: EvaluationConfig | None = None
@@ -236,17 +253,16 @@ def evaluate_with_errors(solution: Solution, dataset: Dataset, eval_cfg: Evaluat
         head["reference_point"] = None
         head["sections"] = {k: {"t_start_s": v[0], "t_end_s": v[1]} for k, v in bounds.items()}
         return json_clean({**head, **body}), None
-    err_full = solution_errors(solution, dataset, eval_cfg, resample=False)
-    head["reference_point"] = err_full.attrs.get("point", head["reference_point"])
-    err = err_full
-    if eval_cfg.rate_hz > 0:
-        err = err_full.iloc[resample_indices(err_full[S.T].to_numpy(float), eval_cfg.rate_hz)]
-        err = err.reset_index(drop=True)
-        err.attrs.update(err_full.attrs)
+    err_needed, pick = _needed_errors(solution, dataset, eval_cfg)
+    head["reference_point"] = err_needed.attrs.get("point", head["reference_point"])
+    err = err_needed
+    if pick is not None:
+        err = err_needed.iloc[pick].reset_index(drop=True)
+        err.attrs.update(err_needed.attrs)
     te = err[S.T].to_numpy(float)
     t0, t1 = (float(te[0]), float(te[-1])) if te.size else (float(t_sol[0]), float(t_sol[-1]))
     bounds = section_bounds(dataset, eval_cfg, solution.alignment_time_s, t0, t1)
-    body = metrics_from_errors(err, bounds, dataset.outages, err_outage=err_full)
+    body = metrics_from_errors(err, bounds, dataset.outages, err_outage=err_needed)
     head["sections"] = {k: {"t_start_s": v[0], "t_end_s": v[1]} for k, v in bounds.items()}
     return json_clean({**head, **body}), err
 
