@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +19,7 @@ from test_evaluation_fixtures import T0_S, circle_truth, make_dataset, make_solu
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 MIN_PNG_BYTES = 5000  # a 150 dpi figure with axes and lines is far larger
+WAIT_S = 30.0  # generous bound for a helper to start or to end on a loaded machine
 
 
 @pytest.fixture(scope="module")
@@ -77,30 +81,74 @@ def test_make_figures_leaves_no_open_pyplot_figures(tmp_path, run_data):
     assert plt.get_fignums() == before
 
 
+def _helpers_expected() -> bool:
+    return hasattr(os, "fork") and (os.cpu_count() or 1) >= 2
+
+
 def test_figure_helpers_draw_the_serial_pngs_byte_for_byte(tmp_path, run_data, monkeypatch):
-    # the forked helpers (fgnav.evaluation.drawing) write the same files as drawing every figure in this process
+    # the forked helpers (fgnav.evaluation.drawing) write the same files as drawing every figure in this process;
+    # on Linux the figures are shared between MAX_HELPERS processes, none of them this one
     from fgnav.evaluation import drawing, plots
 
     data, ekf, _ = run_data
+    log_path, real_save = tmp_path / "drawn-by.txt", plots.save_figure
+
+    def logging_save(fig, path):
+        with open(log_path, "a") as f:
+            f.write(f"{os.getpid()} {Path(path).name}\n")
+        return real_save(fig, path)
+
+    monkeypatch.setattr(plots, "save_figure", logging_save)
     forked = drawing.start_figures(ekf, data, None, tmp_path / "forked")
-    assert len(forked.children) == min(drawing.MAX_HELPERS, os.cpu_count() or 1) or not hasattr(os, "fork")
+    assert len(forked.children) == (1 if _helpers_expected() else 0)
     a = forked.wait()
+    drawn_by = dict(reversed(line.split()) for line in log_path.read_text().splitlines())
+    monkeypatch.setattr(plots, "save_figure", real_save)
     b = plots.make_figures(ekf, data, None, tmp_path / "serial")
-    assert [p.name for p in a] == [p.name for p in b]
+    assert [p.name for p in a] == [p.name for p in b] == sorted(drawn_by, key=drawing.FIGURE_NAMES.index)
     assert all(p.read_bytes() == q.read_bytes() for p, q in zip(a, b))
+    if _helpers_expected() and sys.platform.startswith("linux"):
+        assert str(os.getpid()) not in drawn_by.values()
+        assert len(set(drawn_by.values())) == min(drawing.MAX_HELPERS, os.cpu_count())
 
 
-def test_cancelled_figure_helpers_are_reaped(tmp_path, run_data):
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie (Linux /proc)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state != "Z"
+
+
+def test_cancelled_figure_helpers_are_reaped_and_the_others_end_with_them(tmp_path, run_data, monkeypatch):
     from fgnav.evaluation import drawing
 
     data, ekf, _ = run_data
-    d = drawing.start_figures(ekf, data, None, tmp_path)
+    pid_file, real_tie = tmp_path / "other-helpers.txt", drawing._die_with_parent
+
+    def recording_tie():
+        with open(pid_file, "a") as f:
+            f.write(f"{os.getpid()}\n")
+        return real_tie()
+
+    monkeypatch.setattr(drawing, "_die_with_parent", recording_tie)
+    d = drawing.start_figures(ekf, data, None, tmp_path / "figures")
     pids = [pid for pid, _, _ in d.children]
+    linux = _helpers_expected() and sys.platform.startswith("linux")
+    deadline = time.monotonic() + WAIT_S
+    while linux and not pid_file.exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    others = [int(x) for x in pid_file.read_text().split()] if linux else []
     d.cancel()
     for pid in pids:  # reaped: no such child any more
         with pytest.raises(ChildProcessError):
             os.waitpid(pid, os.WNOHANG)
     assert d.children == []
+    assert len(others) == (min(drawing.MAX_HELPERS, os.cpu_count()) - 1 if linux else 0)
+    while any(_running(p) for p in others) and time.monotonic() < deadline + WAIT_S:
+        time.sleep(0.01)
+    assert not any(_running(p) for p in others)
 
 
 def test_make_figures_writes_exactly_the_names_the_helpers_split(tmp_path, run_data):
@@ -115,29 +163,35 @@ def test_make_figures_writes_exactly_the_names_the_helpers_split(tmp_path, run_d
     assert sorted(p.name for p in (tmp_path / "some").iterdir()) == sorted(some)
 
 
-def test_a_failed_helper_leaves_a_whole_folder(tmp_path, run_data, monkeypatch, caplog):
-    # a helper that dies after writing part of its figures: the caller draws its share; every figure is then
-    # whole (as drawn serially) and no temporary file is left in the folder
+@pytest.mark.parametrize("failing", ["first", "other"])
+def test_a_failed_helper_leaves_a_whole_folder(tmp_path, run_data, monkeypatch, caplog, failing):
+    # a helper that dies after writing part of its figures: its share is drawn again (by the first helper for
+    # another one, by the caller for the first); every figure is then whole (as drawn serially) and no temporary
+    # file is left in the folder
     from fgnav.evaluation import drawing, plots
 
-    if not hasattr(os, "fork") or (os.cpu_count() or 1) < 2:
-        pytest.skip("no helper processes on this platform")
+    if not _helpers_expected() or (failing == "other" and not sys.platform.startswith("linux")):
+        pytest.skip("no such helper process on this platform")
     data, ekf, _ = run_data
     parent, real_draw = os.getpid(), drawing._draw
 
+    def fails_here() -> bool:
+        first = os.getppid() == parent
+        return os.getpid() != parent and (first if failing == "first" else not first)
+
     def dying_draw(args, only):
-        if os.getpid() != parent and only is not None:
+        if fails_here() and only is not None:
             real_draw(args, only[:1])
             raise RuntimeError("helper failure")
         return real_draw(args, only)
 
     monkeypatch.setattr(drawing, "_draw", dying_draw)
     d = drawing.start_figures(ekf, data, None, tmp_path / "forked")
-    d_children = list(d.children)
-    assert d_children
+    assert len(d.children) == 1
     with caplog.at_level(logging.WARNING, logger="fgnav.evaluation.drawing"):
         got = d.wait()
-    assert len([r for r in caplog.records if "helper process failed" in r.message]) == len(d_children)
+    warned = [r for r in caplog.records if "helper process failed" in r.message]
+    assert len(warned) == (1 if failing == "first" else 0)
     serial = plots.make_figures(ekf, data, None, tmp_path / "serial")
     assert [p.name for p in got] == [p.name for p in serial]
     assert sorted(p.name for p in (tmp_path / "forked").iterdir()) == sorted(p.name for p in serial)
