@@ -10,12 +10,12 @@
         ratio 1.55; 8 whole-drive tasks (4.1 s each) 1.47 — a warm worker runs a task in about 1.3x the
         in-process time, the rest is cluster start-up and the other sessions' load. Not a measurement of the
         target; run the full 40 tasks on a quiet machine.
-    python bench/bench_campaign.py tune-sim [--trials 40]
-        fgnav tune without truth (innovation likelihood) on sim-matched-motox (phone-grade IMU with only the
-        modelled errors), searching a 10x range around the truth: gyro ARW and accelerometer VRW must come
-        within 30 % of the simulator's values. Small run (40 trials, December 2026): gyro ARW -18 %, accel VRW
-        +743 % (NOT met: the likelihood prefers more accelerometer noise than simulated at phone grade and
-        25.5 Hz; at HG4930 grade the IMU white noise does not show in the innovations between 1 Hz fixes).
+    python bench/bench_campaign.py tune-sim [--trials 40] [--grades motox,hg4930] [--seeds 2,3]
+        fgnav tune without truth (innovation likelihood) on the tuning drive of each IMU grade
+        (fgnav.campaigns.tune_drive: sim-matched-<grade> with RTK-class fixes, zero lever arm, outages at
+        HG4930 grade), searching truth / 10 .. x 10: gyro ARW and accelerometer VRW must come within 30 % of the
+        simulator's values for every grade and simulator seed. Seed 1 was used while designing the drives; the
+        reported seeds are others.
     python bench/bench_campaign.py tune-rtklib [--trials 40]
         rtklib-car started from the datasheet noise (0.228 deg/sqrt(h), 0.0412 m/s/sqrt(h), with which the EKF
         diverged): tuning without truth must reach a converged horizontal RMS within 10 % of the hand-measured
@@ -47,7 +47,9 @@ from fgnav.campaigns.tune import Param, TuneSpec, run_tune  # noqa: E402
 RUN_ALL_ARGS = {"full": ["all"], "quick": ["speed", "--overrides", "2", "--t-end-s", "120"]}
 SPEED_TARGET = 0.65
 TUNE_SIM_TOL = 0.30
-SIM_GRADE = "motox"
+#: a phone-class and a tactical/industrial-class IMU; seed 1 was used while designing the drives, 2 and 3 not
+TUNE_SIM_GRADES = ("motox", "hg4930")
+TUNE_SIM_SEEDS = (2, 3)
 TUNE_RTKLIB_TOL = 0.10
 
 
@@ -84,24 +86,28 @@ def bench_speed(n_overrides: int, t_end_s: float | None) -> None:
           f"{'met' if ratio <= SPEED_TARGET else 'NOT met'})")
 
 
-def bench_tune_sim(n_trials: int) -> None:
+def bench_tune_sim(n_trials: int, grades: tuple[str, ...], seeds: tuple[int, ...]) -> None:
     from fgnav.campaigns.montecarlo import _matched_models
+    from fgnav.campaigns.tune_drive import tuning_drive
 
-    # a phone-grade IMU: at HG4930 grade the white noise between 1 Hz fixes of 0.3 m is far below the GNSS
-    # noise and the innovations cannot see it (12 trials on sim-matched: +41 % / -65 %, the likelihood is flat)
-    true = _matched_models(SIM_GRADE)[0].to_noise_config()
-    keys = {"imu.gyro_arw_deg_rthr": true.gyro_arw_deg_rthr, "imu.acc_vrw_mps_rthr": true.acc_vrw_mps_rthr}
-    spec = TuneSpec(f"sim-matched-{SIM_GRADE}", tuple(Param(k, v / 10.0, v * 10.0) for k, v in keys.items()),
-                    n_trials=n_trials, overrides={"dataset.options.duration_s": 900.0})
-    out = Path(tempfile.mkdtemp(prefix="bench-tune-sim-"))
-    t0 = time.perf_counter()
-    res = run_tune(spec, out, EngineOptions(workers=2, progress=False))
-    rows = [[k, f"{v:.4g}", f"{res.best_params[k]:.4g}", f"{res.best_params[k] / v - 1:+.0%}"] for k, v in keys.items()]
-    ok = all(abs(res.best_params[k] / v - 1) <= TUNE_SIM_TOL for k, v in keys.items())
-    print(f"## tune without truth on sim-matched-{SIM_GRADE} (900 s, {n_trials} trials, {time.perf_counter() - t0:.0f} s); "
-          f"results in {out}")
-    print(md_table(["parameter", "true", "tuned", "error"], rows))
-    print(f"\nwithin {TUNE_SIM_TOL:.0%} of the truth: {'met' if ok else 'NOT met'}")
+    rows, ok, t0 = [], True, time.perf_counter()
+    for grade in grades:
+        true = _matched_models(grade)[0].to_noise_config()
+        keys = {"imu.gyro_arw_deg_rthr": true.gyro_arw_deg_rthr, "imu.acc_vrw_mps_rthr": true.acc_vrw_mps_rthr}
+        for seed in seeds:
+            drive = {**tuning_drive(grade), "seed": seed}
+            spec = TuneSpec(f"sim-matched-{grade}", tuple(Param(k, v / 10.0, v * 10.0) for k, v in keys.items()),
+                            n_trials=n_trials, overrides={f"dataset.options.{k}": v for k, v in drive.items()})
+            out = Path(tempfile.mkdtemp(prefix=f"bench-tune-sim-{grade}-{seed}-"))
+            res = run_tune(spec, out, EngineOptions(workers=2, progress=False))
+            for k, v in keys.items():
+                err = res.best_params[k] / v - 1
+                ok &= abs(err) <= TUNE_SIM_TOL
+                rows.append([grade, str(seed), k, f"{v:.4g}", f"{res.best_params[k]:.4g}", f"{err:+.0%}"])
+    print(f"## tune without truth (innovation likelihood) on the tuning drives of fgnav.campaigns.tune_drive, "
+          f"{n_trials} trials each, searched over truth / 10 .. x 10 ({time.perf_counter() - t0:.0f} s)")
+    print(md_table(["grade", "sim seed", "parameter", "true", "tuned", "error"], rows))
+    print(f"\nevery density within {TUNE_SIM_TOL:.0%} of the truth: {'met' if ok else 'NOT met'}")
 
 
 def bench_tune_rtklib(n_trials: int) -> None:
@@ -130,11 +136,13 @@ def main(argv=None) -> int:
     ap.add_argument("--overrides", type=int, default=20, help="overrides per backend (speed)")
     ap.add_argument("--t-end-s", type=float, default=None, help="hguide-hill display-clock end (speed; default all)")
     ap.add_argument("--trials", type=int, default=40)
+    ap.add_argument("--grades", default=",".join(TUNE_SIM_GRADES), help="tune-sim: IMU grades")
+    ap.add_argument("--seeds", default=",".join(map(str, TUNE_SIM_SEEDS)), help="tune-sim: simulator seeds")
     a = ap.parse_args(argv)
     if a.what in ("speed", "all"):
         bench_speed(a.overrides, a.t_end_s)
     if a.what in ("tune-sim", "all"):
-        bench_tune_sim(a.trials)
+        bench_tune_sim(a.trials, tuple(a.grades.split(",")), tuple(int(x) for x in a.seeds.split(",")))
     if a.what in ("tune-rtklib", "all"):
         bench_tune_rtklib(a.trials)
     return 0

@@ -36,6 +36,8 @@ CONFIDENCE = 0.95
 #: white GNSS errors of the matched set (per horizontal axis / vertical) [m], [m/s]
 MATCHED_GNSS_SIGMA_M = (0.3, 0.6)
 MATCHED_GNSS_VEL_SIGMA_MPS = (0.03, 0.06)
+#: antenna lever arm of the matched set, body FRD [m]
+MATCHED_LEVER_ARM_B_M = (0.5, 0.0, -1.2)
 
 
 @dataclass(frozen=True)
@@ -112,13 +114,32 @@ def matched_config_text(duration_s: float, seed: int = 1, reported_sigma_factor:
             + resolved_toml(cfg))
 
 
+def _matched_fixes(traj, opt: dict, gnss_model, seed: int, lever, t0_s: float):
+    """The matched drive's fixes: white errors (``gnss_sigma_m`` [h, u], ``gnss_vel_sigma_mps`` [h, u], default
+    :data:`MATCHED_GNSS_SIGMA_M`, :data:`MATCHED_GNSS_VEL_SIGMA_MPS`) every 1 / ``gnss_rate_hz`` s from
+    ``t0_s`` + 1 s, none inside the outages (``outages_s``, ``outage_gap_s``, ``outage_first_s``:
+    :func:`fgnav.campaigns.tune_drive.outage_windows`)."""
+    from ..sim import gnss as simgnss
+    from .tune_drive import outage_windows
+
+    sh, su = (float(x) for x in opt.get("gnss_sigma_m", MATCHED_GNSS_SIGMA_M))
+    vh, vu = (float(x) for x in opt.get("gnss_vel_sigma_mps", MATCHED_GNSS_VEL_SIGMA_MPS))
+    model = gnss_model.replace(white_sigma_h_m=sh, white_sigma_u_m=su, vel_sigma_h_mps=vh, vel_sigma_u_mps=vu,
+                               sigma_floor_m=min(gnss_model.sigma_floor_m, sh),
+                               vel_sigma_floor_mps=min(gnss_model.vel_sigma_floor_mps, vh))
+    rate = float(opt.get("gnss_rate_hz", 1.0))
+    t_fix = t0_s + 1.0 + np.arange(int(np.floor((traj.t_end_s - t0_s - 1.0) * rate + 1e-6)) + 1) / rate
+    windows = outage_windows(t0_s, traj.t_end_s, opt.get("outages_s", ()), float(opt.get("outage_gap_s", 60.0)),
+                             float(opt.get("outage_first_s", 200.0)))
+    return simgnss.simulate_fixes(traj, t_fix, model, seed + 1000, lever_arm_b_m=lever, outages=windows)
+
+
 def matched_dataset(cfg):
-    """Data factory: the matched drive for ``cfg.dataset.options`` (seed, duration_s, reported_sigma_factor);
-    None for any other dataset (its own loader is used)."""
+    """Data factory: the matched drive for ``cfg.dataset.options`` (seed, duration_s, reported_sigma_factor,
+    lever_arm_b_m and the fix options of :func:`_matched_fixes`); None for any other dataset (its own loader)."""
     from .. import schema as S
     from ..constants import DEG
     from ..datasets.synthetic import SIM_ANCHOR_LLA, SIM_T0_S
-    from ..sim import gnss as simgnss
     from ..sim import imu as simimu
     from ..sim import trajectory as simtraj
     from ..types import Dataset
@@ -132,9 +153,8 @@ def matched_dataset(cfg):
     a = SIM_ANCHOR_LLA
     traj = simtraj.car_drive((a[0] * DEG, a[1] * DEG, a[2]), t_start_s=SIM_T0_S, duration_s=duration_s)
     imu, _ = simimu.simulate_imu(traj, imu_model, seed)
-    lever = np.array([0.5, 0.0, -1.2])
-    t_fix = np.arange(SIM_T0_S + 1.0, traj.t_end_s + 1e-9, 1.0)
-    fixes = simgnss.simulate_fixes(traj, t_fix, gnss_model, seed + 1000, lever_arm_b_m=lever)
+    lever = np.array(opt.get("lever_arm_b_m", MATCHED_LEVER_ARM_B_M), float)
+    fixes = _matched_fixes(traj, opt, gnss_model, seed, lever, SIM_T0_S)
     k = float(opt.get("reported_sigma_factor", 1.0))
     fixes[S.POS_SIGMA] = fixes[S.POS_SIGMA] * k
     truth = S.validate_truth(traj.truth(np.arange(traj.t_start_s, traj.t_end_s + 1e-9, 0.1)), source="sim truth")

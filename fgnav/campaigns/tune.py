@@ -6,9 +6,10 @@ value as it arrives and asks the next. Parameters are searched in log space (noi
 instabilities, sigma scales and constraint sigmas are all positive scale quantities).
 
 Objectives (minimised):
-- ``nll`` (default, no truth needed): the innovation negative log-likelihood of the causal run, per innovation
-  component, 0.5 (ν_j² / s_j² + ln 2π s_j²) averaged over every GNSS/constraint innovation (accepted or gated, so
-  that a trial cannot win by rejecting measurements); the diagonal of S, as the innovations table carries it;
+- ``nll`` (default, no truth needed): the innovation negative log-likelihood of the causal run (Mehra 1970,
+  1972), averaged per scalar innovation over every GNSS/constraint innovation, accepted or gated
+  (:func:`innovation_nll`). On a drive designed for it (:mod:`fgnav.campaigns.tune_drive`) it recovers the IMU
+  white-noise densities;
 - ``nis``: Σ over measurement kinds of |ln(mean NIS per dof)| (0 when every kind is consistent on average);
 - any error column of the campaign table (with truth), e.g. ``horiz_rms_m``, ``heading_rms_deg``.
 
@@ -116,18 +117,38 @@ def parse_params(config: str, text: str, backend: str | None = None, out_dir: Pa
     return tuple(params)
 
 
-def innovation_objectives(res, folder: Path) -> dict:
-    """TaskHooks.after_run: ``obj_nll`` and ``obj_nis`` of the run's innovations (see the module docstring)."""
-    inn = res.solution.innovations
+def innovation_nll(inn) -> tuple[float | None, int]:
+    """Innovation negative log-likelihood of a causal run, per scalar innovation, and the number of them.
+
+    Mehra (1970, 1972), the prediction-error / maximum-likelihood estimator of Q and R: with ν_k the one-step
+    innovation and S_k = H P⁻ Hᵀ + R its covariance, −ln L = ½ Σ_k (ln det 2π S_k + ν_kᵀ S_k⁻¹ ν_k). The
+    innovations table carries only the diagonal s_j² of S, so each component counts as its own Gaussian,
+    ½ Σ_j (ν_j² / s_j² + ln 2π s_j²): a composite (marginal) likelihood. Every term is a proper score of the
+    one-step predicted density of that component, so its expected minimum is still at the true (Q, R); dropping
+    the cross-component correlation costs efficiency, not consistency. Gated innovations count too, with the
+    prior S, so that a trial cannot win by rejecting measurements.
+    """
     if inn is None or len(inn) == 0:
-        return {"obj_nll": None, "obj_nis": None, "n_innovations": 0}
+        return None, 0
     z = inn["normalized"].to_numpy(float)
     s = inn["sigma"].to_numpy(float)
     ok = np.isfinite(z) & np.isfinite(s) & (s > 0)
-    nll = 0.5 * (z[ok] ** 2 + LOG_2PI + 2.0 * np.log(s[ok]))  # -ln N(ν; 0, s²) per component
+    n = int(ok.sum())
+    if n == 0:
+        return None, 0
+    total = 0.5 * float(np.sum(z[ok] ** 2 + LOG_2PI + 2.0 * np.log(s[ok])))  # −ln N(ν_j; 0, s_j²)
+    return total / n, n
+
+
+def innovation_objectives(res, folder: Path) -> dict:
+    """TaskHooks.after_run: ``obj_nll`` (:func:`innovation_nll`) and ``obj_nis`` of the run's innovations."""
+    inn = res.solution.innovations
+    nll, n = innovation_nll(inn)
+    if n == 0:
+        return {"obj_nll": None, "obj_nis": None, "n_innovations": 0}
     acc = inn[inn["accepted"].astype(bool)]
     nis = sum(abs(math.log(max(float((g["normalized"] ** 2).mean()), 1e-12))) for _, g in acc.groupby("kind"))
-    return {"obj_nll": float(nll.mean()) if nll.size else None, "obj_nis": float(nis), "n_innovations": int(ok.sum())}
+    return {"obj_nll": nll, "obj_nis": float(nis), "n_innovations": n}
 
 
 TUNE_HOOKS = TaskHooks(data_factory=matched_dataset, after_run=innovation_objectives)
@@ -136,6 +157,19 @@ TUNE_HOOKS = TaskHooks(data_factory=matched_dataset, after_run=innovation_object
 def trial_task(task: Task, out_dir: str) -> dict:
     """One trial on a worker (module level: it pickles by reference)."""
     return run_task(task, out_dir, TUNE_HOOKS)
+
+
+def likelihood_scan(config: str, key: str, values, out_dir: str | Path, overrides: dict | None = None,
+                    backend: str | None = None) -> list[float | None]:
+    """``obj_nll`` (:func:`innovation_nll`) of the causal run for each value of config key ``key``, one run
+    after another in this process (no dask); ``overrides`` (dotted keys) apply to every run."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    config_path = _config_path(config, out_dir)
+    backend = backend or config_from_dict(_read_toml_path(config_path)).backend
+    rows = [trial_task(Task(str(config_path), backend, None, {**(overrides or {}), key: float(v)}),
+                       str(out_dir / "scan")) for v in values]
+    return [r.get("obj_nll") if r.get("status") == "ok" else None for r in rows]
 
 
 def objective_column(objective: str) -> str:
