@@ -20,8 +20,8 @@ therefore needs T with σ_IMU(T) ≳ σ, i.e. T ≈ (3 σ² / q_a)^⅓ for the V
 On every drive the antenna sits at the IMU (zero lever arm): the EKF predicts the antenna velocity with the
 last raw gyro sample, v + R (ω × l), whose white noise (per sample N_g / √Δt) it does not carry in R; with a
 phone gyro and the 1.3 m arm of the matched set that is 6 cm/s of unmodelled velocity noise, which the
-likelihood absorbs as extra gyro noise (measured: mean squared normalised velocity innovation 1.4-2.6 per
-component at the true densities, the likelihood's minimum at twice the true ARW).
+likelihood absorbs as extra gyro noise (measured on the phone drive with that arm, 240 s, seed 5: the NLL per
+innovation falls from 1.70 at the true ARW to 0.22 at twice it, against −2.29 at the truth with zero arm).
 
 Held at the simulator's truth (not tuned; they confound the white noise otherwise): the Gauss-Markov bias
 sigmas and correlation time, the turn-on bias sigmas, the GNSS sigmas (reported honestly).
