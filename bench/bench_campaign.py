@@ -13,7 +13,7 @@
     python bench/bench_campaign.py tune-sim [--trials 40] [--grades motox,hg4930] [--seeds 2,3]
         fgnav tune without truth (innovation likelihood) on the tuning drive of each IMU grade
         (fgnav.campaigns.tune_drive: sim-matched-<grade> with RTK-class fixes, zero lever arm, outages at
-        HG4930 grade), searching truth / 10 .. x 10: gyro ARW and accelerometer VRW must come within 30 % of the
+        HG4930 grade), searching truth / 10 .. x 10 (cut at the config's physical bound, 100 deg/sqrt(h)): gyro ARW and accelerometer VRW must come within 30 % of the
         simulator's values for every grade and simulator seed. Seed 1 was used while designing the drives; the
         reported seeds are others.
     python bench/bench_campaign.py tune-rtklib [--trials 40]
@@ -88,6 +88,7 @@ def bench_speed(n_overrides: int, t_end_s: float | None) -> None:
 
 def bench_tune_sim(n_trials: int, grades: tuple[str, ...], seeds: tuple[int, ...]) -> None:
     from fgnav.campaigns.montecarlo import _matched_models
+    from fgnav.campaigns.tune import parse_params
     from fgnav.campaigns.tune_drive import tuning_drive
 
     rows, ok, t0 = [], True, time.perf_counter()
@@ -95,18 +96,23 @@ def bench_tune_sim(n_trials: int, grades: tuple[str, ...], seeds: tuple[int, ...
         true = _matched_models(grade)[0].to_noise_config()
         keys = {"imu.gyro_arw_deg_rthr": true.gyro_arw_deg_rthr, "imu.acc_vrw_mps_rthr": true.acc_vrw_mps_rthr}
         for seed in seeds:
-            drive = {**tuning_drive(grade), "seed": seed}
-            spec = TuneSpec(f"sim-matched-{grade}", tuple(Param(k, v / 10.0, v * 10.0) for k, v in keys.items()),
-                            n_trials=n_trials, overrides={f"dataset.options.{k}": v for k, v in drive.items()})
             out = Path(tempfile.mkdtemp(prefix=f"bench-tune-sim-{grade}-{seed}-"))
+            params = parse_params(f"sim-matched-{grade}", ",".join(keys), out_dir=out)  # truth / 10 .. x 10
+            drive = {**tuning_drive(grade), "seed": seed}
+            spec = TuneSpec(f"sim-matched-{grade}", params, n_trials=n_trials,
+                            overrides={f"dataset.options.{k}": v for k, v in drive.items()})
+            t1 = time.perf_counter()
             res = run_tune(spec, out, EngineOptions(workers=2, progress=False))
-            for k, v in keys.items():
-                err = res.best_params[k] / v - 1
+            n_ok = sum(r.get("status") == "ok" for r in res.rows)
+            for p in params:
+                err = res.best_params[p.key] / keys[p.key] - 1
                 ok &= abs(err) <= TUNE_SIM_TOL
-                rows.append([grade, str(seed), k, f"{v:.4g}", f"{res.best_params[k]:.4g}", f"{err:+.0%}"])
+                rows.append([grade, str(seed), p.key, f"{keys[p.key]:.4g}", f"{p.low:.4g} .. {p.high:.4g}",
+                             f"{res.best_params[p.key]:.4g}", f"{err:+.0%}",
+                             f"{n_ok}/{len(res.rows)}, {time.perf_counter() - t1:.0f} s"])
     print(f"## tune without truth (innovation likelihood) on the tuning drives of fgnav.campaigns.tune_drive, "
-          f"{n_trials} trials each, searched over truth / 10 .. x 10 ({time.perf_counter() - t0:.0f} s)")
-    print(md_table(["grade", "sim seed", "parameter", "true", "tuned", "error"], rows))
+          f"{n_trials} trials each ({time.perf_counter() - t0:.0f} s)")
+    print(md_table(["grade", "sim seed", "parameter", "true", "searched", "tuned", "error", "trials ok, time"], rows))
     print(f"\nevery density within {TUNE_SIM_TOL:.0%} of the truth: {'met' if ok else 'NOT met'}")
 
 

@@ -94,3 +94,14 @@ def test_likelihood_minimum_at_the_true_white_noise(tmp_path, key):
     assert a > 0, nll  # a minimum, not a maximum
     rel_tol = 0.30  # the target for the tuned densities
     assert abs(math.exp(-b / (2 * a)) - 1.0) <= rel_tol, (nll, math.exp(-b / (2 * a)))
+
+
+def test_default_ranges_stop_at_the_physical_bound():
+    from fgnav.campaigns.tune import parse_params
+    from fgnav.config import ConfigError
+
+    gyro, acc = parse_params("sim-matched-motox", "imu.gyro_arw_deg_rthr,imu.acc_vrw_mps_rthr")
+    assert gyro.high == 100.0 and gyro.low == pytest.approx(3.4377, rel=1e-4)  # 34.38 deg/√h / 10, cut at 100
+    assert (acc.low, acc.high) == pytest.approx((0.06, 6.0))  # 0.6 m/s/√h / 10 .. × 10
+    with pytest.raises(ConfigError, match="must be <= 100"):
+        parse_params("sim-matched-motox", "imu.gyro_arw_deg_rthr=1:300")

@@ -85,9 +85,12 @@ def _config_path(config: str, out_dir: Path | None = None) -> Path:
 
 def parse_params(config: str, text: str, backend: str | None = None, out_dir: Path | None = None
                  ) -> tuple[Param, ...]:
-    """``KEY[=LOW:HIGH],...`` -> params; without a range, the config's value / 10 .. × 10 (resolved config).
-    ``out_dir`` receives the config of a matched set (a temporary folder without it)."""
+    """``KEY[=LOW:HIGH],...`` -> params; without a range, the config's value / 10 .. × 10 (resolved config), the
+    upper end cut at the key's physical bound (:data:`fgnav.config.base.UNIT_BOUNDS`: a phone's 34 deg/√h gyro
+    noise × 10 is beyond 100 deg/√h, and trials there would fail). Both ends must load. ``out_dir`` receives the
+    config of a matched set (a temporary folder without it)."""
     from ..config import read_toml, to_dict  # the typed loader's first step (TOML with ``extends`` resolved)
+    from ..config.base import _bound_of
 
     data = read_toml(_config_path(config, out_dir))
     cfg = config_from_dict(data)
@@ -102,15 +105,16 @@ def parse_params(config: str, text: str, backend: str | None = None, out_dir: Pa
             except ValueError:
                 raise ConfigError(f"--params {item!r}: the range must be LOW:HIGH") from None
         elif isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0:
-            lo, hi = value / 10.0, value * 10.0
+            lo, hi = value / 10.0, min(value * 10.0, _bound_of(key)[0])
         else:
             raise ConfigError(f"--params: config key '{key}' has no positive number to search around "
                               f"(value {value!r}); give a range KEY=LOW:HIGH")
         if not 0 < lo < hi:
             raise ConfigError(f"--params: config key '{key}': need 0 < LOW < HIGH, got {lo}:{hi}")
-        trial = copy.deepcopy(data)
-        set_dotted(trial, key, lo)
-        config_from_dict(trial, "--params")  # a key the config does not have fails here, naming it
+        for end in (lo, hi):
+            trial = copy.deepcopy(data)
+            set_dotted(trial, key, end)
+            config_from_dict(trial, "--params")  # a key the config does not have or a bad end fails here
         params.append(Param(key, lo, hi))
     if not params:
         raise ConfigError("--params: name at least one config key")
