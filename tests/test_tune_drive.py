@@ -1,7 +1,7 @@
 """Tuning without truth (issue 16): the innovation likelihood of :func:`fgnav.campaigns.tune.innovation_nll`,
 the outage windows of the tuning drives, and the likelihood's minimum at the simulator's IMU white noise on the
-phone-class tuning drive of :mod:`fgnav.campaigns.tune_drive` (a short drive, seed 5: neither the seed the drives
-were designed on, 1, nor the benchmark's, 2 and 3)."""
+phone-class tuning drive of :mod:`fgnav.campaigns.tune_drive` and a small seeded tune on it (a short drive, seed 5:
+neither the seed the drives were designed on, 1, nor the benchmark's, 2 and 3)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 from scipy.stats import norm
+
+from fgnav.campaigns.engine import EngineOptions
 
 
 def _table(nu, sigma) -> pd.DataFrame:
@@ -105,3 +107,22 @@ def test_default_ranges_stop_at_the_physical_bound():
     assert (acc.low, acc.high) == pytest.approx((0.06, 6.0))  # 0.6 m/s/√h / 10 .. × 10
     with pytest.raises(ConfigError, match="must be <= 100"):
         parse_params("sim-matched-motox", "imu.gyro_arw_deg_rthr=1:300")
+
+
+def test_seeded_tune_recovers_the_phone_white_noise(tmp_path):
+    """``fgnav tune`` (TPE, 2 workers, objective ``nll``, no truth) on the phone tuning drive, 240 s, seed 5, over
+    truth / 3 .. × 3 of both densities: the best trial within ``rel_tol`` of the simulator's values."""
+    from fgnav.campaigns.montecarlo import _matched_models
+    from fgnav.campaigns.tune import Param, TuneSpec, run_tune
+    from fgnav.campaigns.tune_drive import tuning_drive
+
+    true = _matched_models("motox")[0].to_noise_config()
+    values = {"imu.gyro_arw_deg_rthr": true.gyro_arw_deg_rthr, "imu.acc_vrw_mps_rthr": true.acc_vrw_mps_rthr}
+    drive = {**tuning_drive("motox"), "seed": 5, "duration_s": 240.0}
+    spec = TuneSpec("sim-matched-motox", tuple(Param(k, v / 3.0, v * 3.0) for k, v in values.items()),
+                    n_trials=20, overrides={f"dataset.options.{k}": v for k, v in drive.items()})
+    res = run_tune(spec, tmp_path / "tune", EngineOptions(workers=2, progress=False))
+    assert sum(r["status"] == "ok" for r in res.rows) == 20
+    rel_tol = 0.30  # the issue's target
+    for key, value in values.items():
+        assert abs(res.best_params[key] / value - 1.0) <= rel_tol, (key, res.best_params)
