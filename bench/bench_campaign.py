@@ -12,15 +12,17 @@
         target; run the full 40 tasks on a quiet machine.
     python bench/bench_campaign.py tune-sim [--trials 40] [--grades motox,hg4930] [--seeds 2,3]
         fgnav tune without truth (innovation likelihood) on the tuning drive of each IMU grade
-        (fgnav.campaigns.tune_drive: sim-matched-<grade> with RTK-class fixes, zero lever arm, outages at
-        HG4930 grade), searching truth / 10 .. x 10 (cut at the config's physical bound, 100 deg/sqrt(h)): gyro ARW and accelerometer VRW must come within 30 % of the
-        simulator's values for every grade and simulator seed. Seed 1 was used while designing the drives; the
-        reported seeds are others.
+        (fgnav.campaigns.tune_drive: sim-matched-<grade> with RTK-class fixes, zero lever arm, outages at HG4930
+        grade), searching truth / 10 .. x 10 (cut at the config's physical bound, 100 deg/sqrt(h)): gyro ARW and
+        accelerometer VRW must come within 30 % of the simulator's values for every grade and simulator seed. Seed 1
+        was used while designing the drives; the reported seeds are others. Measured (40 trials, seeds 2 and 3,
+        December 2026, loaded machine, 16-25 min per study): motox ARW / VRW +8 / +3 % and -8 / +13 %, hg4930 +1 /
+        +20 % and -10 / +13 % (met).
     python bench/bench_campaign.py tune-rtklib [--trials 40]
-        rtklib-car started from the datasheet noise (0.228 deg/sqrt(h), 0.0412 m/s/sqrt(h), with which the EKF
-        diverged): tuning without truth must reach a converged horizontal RMS within 10 % of the hand-measured
-        config's (needs ../shared/data). Small run (12 trials, December 2026): datasheet first trial 9.01 m with
-        14 re-initialisations; best 1.50 m against the hand config's 1.54 m (met).
+        rtklib-car started from the datasheet noise (0.228 deg/sqrt(h), 0.0412 m/s/sqrt(h)): tuning without truth
+        must reach a converged horizontal RMS within 10 % of the hand-measured config's. Run of 20 trials (December
+        2026): the datasheet start trial 2.43 m horizontal RMS (no re-initialisation); best 1.50 m against the hand
+        config's 1.50 m (met).
     python bench/bench_campaign.py all
 """
 

@@ -12,8 +12,8 @@ therefore needs T with σ_IMU(T) ≳ σ, i.e. T ≈ (3 σ² / q_a)^⅓ for the V
   (2 / 4 cm, GNSS velocity 1 / 2 cm/s) at 5 Hz: each 0.2 s interval already moves velocity by 4.5 mm/s (VRW)
   and 5 mm/s (ARW through tilt) against 1 cm/s; no outages (a 30 s outage grows a 100 m error, beyond the
   linear regime).
-- **tactical / industrial class** (HG4930 matched: 0.03 m/s/√h, 0.04 deg/√h): T ≈ 17 s for a 2 cm fix. 1 Hz RTK fixes
-  (1 / 2 cm, 1 / 2 cm/s) with outages of 20, 40 and 60 s, 20 s of fixes between them to re-converge: after a
+- **tactical / industrial class** (HG4930 matched: 0.03 m/s/√h, 0.04 deg/√h): T ≈ 17 s for a 2 cm fix. 1 Hz RTK
+  fixes (1 / 2 cm, 1 / 2 cm/s) with outages of 20, 40 and 60 s, 20 s of fixes between them to re-converge: after a
   60 s outage the VRW alone is 0.13 m vertically (where tilt does not enter) and the ARW 0.7 m horizontally;
   the mixture of lengths separates them (horizontal ARW/VRW ratio grows as T).
 
