@@ -4,13 +4,16 @@
     python bench/bench_ekf.py consistency    NEES/dof and rms(err/sigma) over N seeds of a noisy simulated drive
     python bench/bench_ekf.py hguide         hguide-hill accuracy from alignment + 60 s (ekf and ekf-rts)
     python bench/bench_ekf.py outage         hguide-hill-outage per-outage max horizontal error, with/without NHC
+    python bench/bench_ekf.py outage-exact   error-free IMU + GNSS, 60 s outages: per-outage max horizontal drift
+                                             [mm] of the EKF, of a free INS from the true state and from the EKF's
     python bench/bench_ekf.py speed          one hour of 200 Hz IMU + 1 Hz GNSS: × real time, peak memory
     python bench/bench_ekf.py all
 
 Targets (issue 4): exactness < 1 cm / 0.001 deg with GNSS and < 5 cm after 300 s without; NEES/dof in [0.5, 2]
 and rms(err/sigma) in [0.5, 1.5] over >= 20 seeds; hguide-hill horizontal RMS <= 0.25 m, up <= 0.6 m, velocity
 <= 0.05 m/s, roll/pitch <= 0.03 deg, heading <= 0.2 deg; hguide-hill-outage mean of per-outage max horizontal
-error <= 2 m (worst <= 3 m) with NHC; speed >= 120x real time (<= 30 s per hour), peak memory <= 1 GB.
+error <= 2 m (worst <= 3 m) with NHC; error-free data with 60 s outages (issue 13): per-outage max horizontal drift
+<= ~2 mm; speed >= 120x real time (<= 30 s per hour), peak memory <= 1 GB.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "bench"))
 
 from fgnav.backends.ekf import run, run_rts  # noqa: E402
 from fgnav.config import Config, DatasetConfig, load_config, replace  # noqa: E402
@@ -71,19 +75,24 @@ def _fmt(d: dict) -> str:
 
 # --- exactness ---------------------------------------------------------------------------------------------------
 
+def _sim_traj(cfg: Config):
+    """The continuous trajectory a ``sim`` set (default anchor and start) was synthesized from."""
+    from fgnav.constants import DEG  # noqa: PLC0415
+    from fgnav.datasets.synthetic import SIM_ANCHOR_LLA, SIM_T0_S  # noqa: PLC0415
+    from fgnav.sim import trajectory as simt  # noqa: PLC0415
+    opt = {"duration_s": 1800.0, "heading0_deg": 30.0, **cfg.dataset.options}
+    a = SIM_ANCHOR_LLA
+    return simt.car_drive((a[0] * DEG, a[1] * DEG, a[2]), t_start_s=SIM_T0_S, duration_s=opt["duration_s"],
+                          heading0_deg=opt["heading0_deg"])
+
+
 def bench_exact() -> None:
     from test_ekf import _errors  # noqa: PLC0415
     cfg = load_config(CONFIGS / "sim-noise-free.toml")
     ds = load_dataset(cfg.dataset)
     print(f"## exactness: sim-noise-free ({ds.duration_s:.0f} s, {ds.imu_rate_hz:.0f} Hz perfect IMU, "
           f"perfect GNSS)")
-    from fgnav.sim import trajectory as simt  # noqa: PLC0415
-    opt = {"duration_s": 1800.0, "heading0_deg": 30.0, **cfg.dataset.options}
-    from fgnav.datasets.synthetic import SIM_ANCHOR_LLA, SIM_T0_S  # noqa: PLC0415
-    from fgnav.constants import DEG  # noqa: PLC0415
-    a = SIM_ANCHOR_LLA
-    traj = simt.car_drive((a[0] * DEG, a[1] * DEG, a[2]), t_start_s=SIM_T0_S, duration_s=opt["duration_s"],
-                          heading0_deg=opt["heading0_deg"])
+    traj = _sim_traj(cfg)
     sol = run(ds, cfg, progress=False)
     t, ep, ev, ea, _ = _errors(sol, traj, sol.alignment_time_s + 60.0)
     print(f"with GNSS, from alignment + 60 s ({t.size} epochs): max |pos err| {np.abs(ep).max() * 100:.3f} cm "
@@ -230,7 +239,8 @@ def bench_speed(hours: float, repeats: int) -> None:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=["exact", "consistency", "hguide", "outage", "speed", "all", "_speed_child"])
+    ap.add_argument("what", choices=["exact", "consistency", "hguide", "outage", "outage-exact", "speed", "all",
+                                     "_speed_child"])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--hours", type=float, default=1.0)
@@ -251,6 +261,9 @@ def main(argv=None) -> None:
         bench_hguide()
     if a.what in ("outage", "all"):
         bench_outage()
+    if a.what in ("outage-exact", "all"):
+        from outage_exact import bench_outage_exact  # noqa: PLC0415
+        bench_outage_exact(_sim_traj)
     if a.what in ("speed", "all"):
         bench_speed(a.hours, a.repeats)
 

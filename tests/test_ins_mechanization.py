@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from fgnav import schema as S
 from fgnav.constants import DEG, OMEGA_IE_RADPS
 from fgnav.frames import R_ecef_ned, gravitation_ecef, gravity_ecef, lla_to_ecef, radii_of_curvature
 from fgnav.ins.mechanization import mechanize, outputs
@@ -88,3 +89,56 @@ def test_outputs_round_trip():
     np.testing.assert_allclose([la[0], lo[0], hh[0]], [lat, lon, h], atol=1e-9)
     np.testing.assert_allclose(vn[0], v_ned, atol=1e-12)
     np.testing.assert_allclose(eul[0], [0.1, -0.2, 2.5], atol=1e-12)
+
+
+# --- rotation compensation of the specific force (step 4) ---------------------------------------------------------
+
+#: a fast constant rotation for one step (10 rad/s at 200 Hz: |Δθ| = 0.05 rad) and a large specific force
+STEP_RATE_RADPS = np.array([6.0, -3.0, 7.5])
+STEP_FORCE_MPS2 = np.array([4.0, 12.0, -9.0])
+#: Gauss-Legendre nodes of the reference integral ∫ R_e_b(τ) f dτ over the step
+N_NODES_REFERENCE = 12
+#: free INS over a figure-8 from exact increments: max horizontal drift [m] in 58 s (second-order form: 0.32 mm)
+ATOL_FIGURE8_DRIFT_M = 1e-4
+
+
+def test_specific_force_increment_third_order():
+    """Step 4 against the exact integral of the rotating attitude over one step with constant body rate and
+    specific force: R_e_b(τ) = exp(−[ω_ie τ ×]) R_e_b,0 exp([ω_ib τ ×]) (e-frame rotating with the Earth).
+
+    The first term the mechanization omits is ([Δθ ×]³ / 24) Δv, of size |Δθ|³ |Δv| / 24; the second-order form
+    (without ⅙ [Δθ ×]²) would leave |Δθ|² |Δv| / 6, 9 times the tolerance of twice the omitted term.
+    """
+    from fgnav.ins.mechanization import mech_step, mech_workspace  # noqa: PLC0415
+    from fgnav.rotations import exp_so3  # noqa: PLC0415
+    pos = lla_to_ecef(40 * DEG, 20 * DEG, 100.0)
+    R0 = R_ecef_ned(40 * DEG, 20 * DEG) @ euler_to_R(5 * DEG, -10 * DEG, 60 * DEG)
+    dth, dv = STEP_RATE_RADPS * DT_S, STEP_FORCE_MPS2 * DT_S
+    x, w = np.polynomial.legendre.leggauss(N_NODES_REFERENCE)
+    tau = 0.5 * DT_S * (x + 1.0)
+    w_ie = np.array([0.0, 0.0, OMEGA_IE_RADPS])
+    ref = sum(0.5 * DT_S * wk * exp_so3(-w_ie * tk) @ R0 @ exp_so3(STEP_RATE_RADPS * tk) @ STEP_FORCE_MPS2
+              for tk, wk in zip(tau, w))
+    R, t4a, t4b, fe, _, _ = mech_workspace()
+    mech_step(pos.copy(), np.zeros(3), R_to_quat(R0), dth, dv, DT_S, R, t4a, t4b, fe)
+    omitted = np.linalg.norm(dth) ** 3 * np.linalg.norm(dv) / 24.0
+    assert np.linalg.norm(fe * DT_S - ref) < 2.0 * omitted
+
+
+def test_free_ins_figure8_drift_from_exact_increments():
+    """A free INS from the true state over a 15 m figure-8 at 5 m/s (1.7 m/s² centripetal, 0.33 rad/s) and 20 s
+    straight, on the simulator's exact 200 Hz increments, stays within 0.1 mm horizontally (measured 0.008 mm; 0.32 mm
+    with the second-order rotation compensation)."""
+    from fgnav.frames import R_ned_ecef, ecef_to_lla  # noqa: PLC0415
+    from fgnav.sim import perfect_imu  # noqa: PLC0415
+    from fgnav.sim.trajectory import Figure8, Straight, from_segments  # noqa: PLC0415
+    traj = from_segments([Figure8(15.0, 5.0), Straight(20.0)], (51.0 * DEG, -114.0 * DEG, 1100.0), speed0_mps=5.0)
+    imu = perfect_imu(traj, 1.0 / DT_S)
+    t = np.concatenate([[traj.t_start_s], imu[S.T].to_numpy()])
+    t0 = t[:1]
+    r, _, _ = mechanize(traj.pos_ecef(t0)[0], traj.vel_ecef(t0)[0], R_to_quat(traj.R_ecef_b(t0)[0]), np.diff(t),
+                        imu[S.GYRO].to_numpy(), imu[S.ACC].to_numpy())
+    r_true = traj.pos_ecef(t[1:])
+    lat, lon, _ = ecef_to_lla(r_true)
+    e = np.einsum("nij,nj->ni", R_ned_ecef(lat, lon), r - r_true)
+    assert np.hypot(e[:, 0], e[:, 1]).max() < ATOL_FIGURE8_DRIFT_M

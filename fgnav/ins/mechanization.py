@@ -9,7 +9,11 @@ State: position ``r_e`` [m], velocity ``v_e`` [m/s] relative to the Earth in ECE
 2. Earth rate: Δθ_eb = Δθ_ib − R_e_bᵀ ω_ie^e Δt;
 3. attitude, exact form of steps 2-3: q_e_b ← q(−ω_ie^e Δt) ⊗ q_e_b ⊗ q(Δθ_ib) with the sin/cos quaternion of a
    rotation vector (the left factor is the Earth's rotation over Δt, so no small-angle split of steps 2-3 is made);
-4. specific force to e with rotation compensation: Δv_f^e = R_e_b,k−1 (I + ½[Δθ_eb ×]) Δv_f;
+4. specific force to e with rotation compensation to third order:
+   Δv_f^e = R_e_b,k−1 (I + ½[Δθ_eb ×] + ⅙[Δθ_eb ×]²) Δv_f: with R_e_b(τ) = R_e_b,k−1 exp([ω_eb τ ×]) and
+   constant ω_eb, f over the step, ∫_0^Δt R_e_b f dτ = R_e_b,k−1 Σ_n [Δθ_eb ×]^n / (n+1)! Δv_f, kept to n = 2
+   (the n = 2 term is the third-order one; without it a free INS from the true state drifts by up to 1 mm in 60 s
+   of turns at 200 Hz on exact increments, ``bench/bench_ekf.py outage-exact``);
 5. Coriolis and gravity: Δv^e = Δv_f^e − 2 Ω_ie v_mid Δt + γ^e(r_mid) Δt, with γ^e = gravitation + centrifugal
    (:func:`fgnav.frames.gravity_ecef`), evaluated at the predicted mid-step position/velocity (second order);
 6. v_k = v_k−1 + Δv^e;  r_k = r_k−1 + ½ (v_k + v_k−1) Δt;
@@ -105,10 +109,13 @@ def mech_step(r, v, q, dth, dv, dt, R, tmp4a, tmp4b, fe_out):
     e0 = dth[0] - R[2, 0] * we
     e1 = dth[1] - R[2, 1] * we
     e2 = dth[2] - R[2, 2] * we
-    # step 4: rotation compensation (I + ½[Δθ_eb ×]) Δv_f, then to e
-    c0 = dv[0] + 0.5 * (e1 * dv[2] - e2 * dv[1])
-    c1 = dv[1] + 0.5 * (e2 * dv[0] - e0 * dv[2])
-    c2 = dv[2] + 0.5 * (e0 * dv[1] - e1 * dv[0])
+    # step 4: rotation compensation (I + ½[Δθ_eb ×] + ⅙[Δθ_eb ×]²) Δv_f, then to e
+    x0 = e1 * dv[2] - e2 * dv[1]
+    x1 = e2 * dv[0] - e0 * dv[2]
+    x2 = e0 * dv[1] - e1 * dv[0]
+    c0 = dv[0] + 0.5 * x0 + (e1 * x2 - e2 * x1) / 6.0
+    c1 = dv[1] + 0.5 * x1 + (e2 * x0 - e0 * x2) / 6.0
+    c2 = dv[2] + 0.5 * x2 + (e0 * x1 - e1 * x0) / 6.0
     f0 = R[0, 0] * c0 + R[0, 1] * c1 + R[0, 2] * c2
     f1 = R[1, 0] * c0 + R[1, 1] * c1 + R[1, 2] * c2
     f2 = R[2, 0] * c0 + R[2, 1] * c1 + R[2, 2] * c2
