@@ -95,8 +95,8 @@ def _outage_row(ds, traj, sol, t0: float, t1: float) -> dict:
     return {"ekf": float(_horizontal_mm(pos, traj.pos_ecef(inside[S.T].to_numpy())).max()),
             "ins/truth": _free_ins_mm(ds, traj, k, j, truth_state),
             "ins/ekf": _free_ins_mm(ds, traj, k, j, _sol_state(row)),
-            "vel0_mm_s": (np.array([row[c] - tr[c] for c in S.VEL]) * MM).round(2).tolist(),
-            "att0_arcsec": (wrap_180(np.array([row[c] - tr[c] for c in S.ATT])) * ARCSEC).round(2).tolist()}
+            "vel0_mm_s": (np.array([row[c] - tr[c] for c in S.VEL]) * MM).round(4).tolist(),
+            "att0_arcsec": (wrap_180(np.array([row[c] - tr[c] for c in S.ATT])) * ARCSEC).round(3).tolist()}
 
 
 def _report(label: str, ds, traj, cfg) -> None:
@@ -114,6 +114,13 @@ def _report(label: str, ds, traj, cfg) -> None:
     summary = ", ".join(f"{c} {np.mean([r[c] for r in rows]):.3f} / {np.max([r[c] for r in rows]):.3f}"
                         for c in ("ekf", "eval", "ins/truth", "ins/ekf"))
     print(f"{label}: mean / worst per-outage max horizontal [mm]: {summary}")
+    parts = (("mechanization + simulator (ins/truth)", lambda r: r["ins/truth"]),
+             ("filter state at outage start (ins/ekf - ins/truth)", lambda r: r["ins/ekf"] - r["ins/truth"]),
+             ("filter vs free INS: bias estimates (ekf - ins/ekf)", lambda r: r["ekf"] - r["ins/ekf"]),
+             ("truth interpolation of evaluate (eval - ekf)", lambda r: r["eval"] - r["ekf"]))
+    print("  parts, mean / largest |.| over outages [mm]: " + "; ".join(
+        f"{name} {np.mean([f(r) for r in rows]):+.3f} / {np.max([abs(f(r)) for r in rows]):.3f}"
+        for name, f in parts))
 
 
 def _off(cfg, **alignment):
