@@ -10,7 +10,9 @@ GNSS, reported sigmas 0.01 m, 0.01 m/s):
   ZUPT on these data is wrong by construction of the data: the filter starts from the true attitude at the first
   fix + 5 s (``alignment.mode = "given"``, as an outside EKF is started from the truth), constraints off.
 - ``sim-noise-free``: the segment car drive of ``configs/sim-noise-free.toml`` (automatic alignment), 60 s outages
-  every 180 s from 150 s after the first fix (9 outages), constraints off (as the ``exact`` case's outage).
+  every 180 s from 150 s after the first fix (9 outages), constraints off (as the ``exact`` case's outage); and the
+  same from the true attitude at the first fix + 5 s (the difference is the automatic alignment's initial error
+  still left at the outages).
 
 Per outage [t0, t1) (data clock), the maximum horizontal error [mm] of:
 
@@ -49,8 +51,8 @@ MM = 1e3
 ARCSEC = 3600.0
 #: outage protocol of the issue: 60 s outages
 OUTAGE_S = 60.0
-#: hguide drive: first fix + this = the given alignment epoch (in the first standstill) [s]
-HGUIDE_ALIGN_AFTER_FIX_S = 5.0
+#: first fix + this = the epoch of a given (true) initial attitude, in the first standstill [s]
+ALIGN_AFTER_FIX_S = 5.0
 
 
 def _horizontal_mm(pos_ecef: np.ndarray, pos_true_ecef: np.ndarray) -> np.ndarray:
@@ -123,11 +125,19 @@ def _report(label: str, ds, traj, cfg) -> None:
         for name, f in parts))
 
 
-def _off(cfg, **alignment):
-    """Constraints off, output at every IMU sample, optional alignment overrides."""
+def _off(cfg):
+    """Constraints off, output at every IMU sample."""
     ac = replace(cfg.aiding.constraints, policy="off", zupt=False)
-    cfg = replace(cfg, aiding=replace(cfg.aiding, constraints=ac), ekf=replace(cfg.ekf, output="imu"))
-    return replace(cfg, alignment=replace(cfg.alignment, **alignment)) if alignment else cfg
+    return replace(cfg, aiding=replace(cfg.aiding, constraints=ac), ekf=replace(cfg.ekf, output="imu"))
+
+
+def _given_truth(cfg, traj, ds):
+    """``cfg`` started from the true attitude at the first fix + :data:`ALIGN_AFTER_FIX_S` (no static bias)."""
+    t_a = float(ds.gnss[S.T].iloc[0]) + ALIGN_AFTER_FIX_S
+    tr = traj.truth(np.array([t_a])).iloc[0]
+    ac = replace(cfg.alignment, mode="given", t_start_s=t_a, roll_deg=float(tr[S.ATT[0]]),
+                 pitch_deg=float(tr[S.ATT[1]]), heading_deg=float(tr[S.ATT[2]]), estimate_gyro_bias_from_static=False)
+    return replace(cfg, alignment=ac)
 
 
 def hguide_case():
@@ -139,13 +149,9 @@ def hguide_case():
     ds = load_dataset(dcfg)
     # the trajectory the loader synthesized the IMU from (same reference, same default knot spacing)
     traj = simt.from_reference(hguide.read_hguide("hill", None).truth)
-    base = load_config(SIM_CONFIG)
-    t_a = float(ds.gnss[S.T].iloc[0]) + HGUIDE_ALIGN_AFTER_FIX_S
-    tr = traj.truth(np.array([t_a])).iloc[0]
-    cfg = _off(replace(base, dataset=dcfg, imu=simi.PERFECT.to_noise_config()), mode="given", t_start_s=t_a,
-               roll_deg=float(tr[S.ATT[0]]), pitch_deg=float(tr[S.ATT[1]]), heading_deg=float(tr[S.ATT[2]]),
-               estimate_gyro_bias_from_static=False)
-    return ds, traj, cfg
+    # the sim-noise-free config for its perfect-IMU noise and 0.01 m / 0.01 m/s fix sigma floors
+    cfg = _off(replace(load_config(SIM_CONFIG), dataset=dcfg, imu=simi.PERFECT.to_noise_config()))
+    return ds, traj, _given_truth(cfg, traj, ds)
 
 
 def sim_case(sim_traj):
@@ -159,8 +165,12 @@ def bench_outage_exact(sim_traj) -> None:
     """Print the per-outage figures of both drives; ``sim_traj(cfg)`` rebuilds the sim set's trajectory."""
     warnings.simplefilter("ignore")
     print("## outage-exact: error-free 200 Hz IMU and 1 Hz GNSS, 60 s outages; per-outage max horizontal [mm]")
-    for label, case in (("hguide-hill, perfect IMU (real dynamics, given initial attitude)", hguide_case),
-                        ("sim-noise-free (segment drive, automatic alignment)", lambda: sim_case(sim_traj))):
+    ds, traj, cfg = hguide_case()
+    cases = [("hguide-hill, perfect IMU (real dynamics, given initial attitude)", ds, traj, cfg)]
+    ds, traj, cfg = sim_case(sim_traj)
+    cases += [("sim-noise-free (segment drive, automatic alignment)", ds, traj, cfg),
+              ("sim-noise-free, given initial attitude", ds, traj, _given_truth(cfg, traj, ds))]
+    for label, ds, traj, cfg in cases:
         print(label)
-        _report(label, *case())
+        _report(label, ds, traj, cfg)
     print("target (issue 13): ekf <= ~2 mm per outage")
