@@ -55,6 +55,33 @@ def test_alignment_from_unknown_heading_noise_free(heading0_deg):
     assert np.linalg.norm(np.hypot(*init.vel_ned_mps[:2])) > Config().alignment.min_speed_mps
 
 
+#: static alignment on a perfect IMU, anchor at 1110 m, 51 deg N (where the J2 + centrifugal plumb line is 0.92
+#: arcsec off the ellipsoidal normal) and 27 s of motion at 10 m/s before the alignment epoch (NED turn 9 arcsec)
+ATOL_TILT_EXACT_RAD = 0.01 / 3600 * DEG
+
+
+@pytest.mark.parametrize("heading0_deg", [30.0, 237.0])
+def test_static_alignment_tilt_is_exact_on_a_perfect_imu(heading0_deg):
+    """The static tilt, carried to the alignment epoch, matches the truth to 0.01 arcsec and the accelerometer
+    bias is zero: the tilt is taken against the gravity model's own plumb line and carried across the NED frame's
+    turn (both were ~0.5-0.9 arcsec errors before)."""
+    from fgnav.sim import trajectory as simt
+    # a brisk start (3 s to 10 m/s): the first fix after the stop already shows motion, so the static period
+    # (which ends 1 s before that fix) holds no acceleration
+    segs = [simt.Stop(30.0), simt.Straight(3.0, 10.0), simt.Straight(40.0)]
+    traj = simt.from_segments(segs, (51.0789 * DEG, -114.1339 * DEG, 1110.0), t_start_s=1000.0,
+                              heading0_deg=heading0_deg)
+    ds, _ = make_dataset(traj, simi.PERFECT, simg.PERFECT, seed=3)
+    cfg = replace(Config(), alignment=replace(Config().alignment, t_start_s=1000.0 + 30.0 + 30.0))
+    init = align(ds, cfg)
+    assert init.info["tilt_source"] == "static coarse alignment"
+    R_true = traj.R_ned_b(np.array([init.t_s]))[0]
+    from fgnav.rotations import log_so3
+    d_theta = log_so3(R_true @ init.R_ned_b.T)
+    assert np.all(np.abs(d_theta[:2]) < ATOL_TILT_EXACT_RAD)
+    assert np.all(np.abs(init.acc_bias_mps2) < 1e-8)
+
+
 def test_alignment_overrides_are_honoured():
     ds, _ = make_dataset(short_drive(), simi.PERFECT, simg.PERFECT, seed=2)
     cfg = Config()

@@ -8,8 +8,11 @@
 2. Static period: the last run of IMU stillness (:func:`fgnav.models.stillness.detect_stillness`) of at least
    ``alignment.static_min_s`` ending before the alignment epoch (and at most ``MAX_BRIDGE_S`` before it).
    - Coarse roll/pitch from its mean specific force: pitch = atan2(f_x, √(f_y²+f_z²)), roll = atan2(−f_y, −f_z)
-     (body FRD; thesis: f_y = g sin pitch, f_x = −g sin roll in its right-forward-up frame).
-   - Turn-on biases (thesis): b_g = mean(ω̃) − R_b_n ω_ie^n, b_a = mean(f̃) − R_b_n (0, 0, −g) (only the component
+     (body FRD; thesis: f_y = g sin pitch, f_x = −g sin roll in its right-forward-up frame). This levels the body
+     on the plumb line of the mechanization's gravity model γ^n (J2 + centrifugal), which is deflected from the
+     ellipsoidal normal by up to about 1 arcsec; the rotation from that plumb line to NED down is applied
+     (:func:`_plumb_rotation`), so that a perfect IMU gives the exact tilt (a 0.9 arcsec tilt error otherwise).
+   - Turn-on biases (thesis): b_g = mean(ω̃) − R_b_n ω_ie^n, b_a = mean(f̃) + R_b_n γ^n (only the component
      along gravity is observable; the horizontal part is absorbed by the tilt, whose error is then the horizontal
      bias / g: ``info["tilt_bias_correlated"]`` holds what a backend needs to build that correlation into its
      initial covariance, and the tilt sigma is that of the bias / g plus the noise of the mean instead of
@@ -17,7 +20,8 @@
      drives it changed nothing measurable or made the first minutes worse, and it would set ekf apart from the
      graph backends, which start from the same marginal sigmas.
    - The attitude is carried from the end of the static period to the alignment epoch by integrating the
-     bias-corrected gyros (Earth rate removed); the heading at the static period follows from the one at the
+     bias-corrected gyros in the e-frame (Earth rate removed; the NED frame's turn between the two points
+     included); the heading at the static period follows from the one at the
      alignment epoch, and the Earth-rate part of the gyro bias is recomputed with it (two passes).
    Without a static period (:mod:`fgnav.ins.motion_alignment`): the heading from the courses of the fixes of a
    window around the alignment epoch, carried to it by the gyros and weighted by (v/σ_v)²; roll/pitch from the
@@ -90,6 +94,22 @@ def _tilt_from_f(f_b: np.ndarray) -> tuple[float, float]:
     return roll, pitch
 
 
+def _plumb_rotation(gamma_n: np.ndarray) -> np.ndarray:
+    """C (3, 3) with C e_D = γ^n / |γ^n|: from the frame whose down axis is the model's plumb line to NED.
+
+    :func:`_tilt_from_f` levels the body on the specific force at rest, −γ: the plumb line of the mechanization's
+    gravity model (J2 gravitation + centrifugal, :func:`fgnav.frames.gravity_ecef`), which is deflected from the
+    ellipsoidal normal (NED down) by up to about 1 arcsec (0.92 arcsec north at 51° N, 1110 m). R_ned_b = C R'
+    with R' from :func:`_tilt_from_f`; C is the smallest rotation from e_D to γ̂^n (axis e_D × γ̂^n).
+    """
+    g_hat = gamma_n / np.linalg.norm(gamma_n)
+    axis = np.cross([0.0, 0.0, 1.0], g_hat)
+    s = float(np.linalg.norm(axis))
+    if s == 0.0:
+        return np.eye(3)
+    return exp_so3(axis / s * np.arctan2(s, g_hat[2]))
+
+
 def _velocities(g) -> np.ndarray:
     """GNSS NED velocity (n, 3): reported, or central differences of the positions where absent."""
     v = g.vel_ned_mps.copy()
@@ -105,13 +125,15 @@ def _velocities(g) -> np.ndarray:
     return v
 
 
-def _integrate(R_n_b: np.ndarray, gyro: np.ndarray, dt: np.ndarray, bias: np.ndarray, lat_rad: float) -> np.ndarray:
-    """Carry R_ned_b through gyro samples (bias and Earth rate removed; transport rate neglected)."""
-    w_ie_n = _omega_ie_ned(lat_rad)
-    R = R_n_b.copy()
+def _integrate(R_n_b: np.ndarray, gyro: np.ndarray, dt: np.ndarray, bias: np.ndarray, ll_start, ll_end) -> np.ndarray:
+    """Carry R_ned_b through gyro samples (bias removed) from the NED at ``ll_start`` to the NED at ``ll_end``
+    ((lat, lon) [rad]): in the e-frame, R_e_b ← R_e_b Exp((ω̃ − b − R_e_bᵀ ω_ie^e) Δt), then R_ned_b = R_ned_e R_e_b
+    at the end point, so the turn of the NED frame between the two points (transport rate) is included."""
+    w_ie_e = np.array([0.0, 0.0, OMEGA_IE_RADPS])
+    R = R_ecef_ned(*ll_start) @ R_n_b
     for w, d in zip(gyro, dt):
-        R = R @ exp_so3((w - bias - R.T @ w_ie_n) * d)
-    return R
+        R = R @ exp_so3((w - bias - R.T @ w_ie_e) * d)
+    return R_ecef_ned(*ll_end).T @ R
 
 
 def _kinematic_tilt(t, acc, g, v_ned, k_fix, heading, grav_fn):
@@ -246,17 +268,22 @@ def _static_alignment(x: _Inputs, static: tuple[int, int], k_imu: int, heading: 
     # R_n_b l, which does not depend on the heading), so that a perfect IMU gives a zero bias
     k_g = int(np.clip(np.searchsorted(g.t_s, 0.5 * (t[a] + t[b])), 0, g.n - 1))
     h_imu = float(g.h_m[k_g]) + float(euler_to_R(roll, pitch, 0.0)[2] @ lever)
-    grav = float(np.linalg.norm(gravity_ecef(lla_to_ecef(float(g.lat_rad[k_g]), float(g.lon_rad[k_g]), h_imu))))
+    lat_g, lon_g = float(g.lat_rad[k_g]), float(g.lon_rad[k_g])
+    gamma_n = R_ecef_ned(lat_g, lon_g).T @ gravity_ecef(lla_to_ecef(lat_g, lon_g, h_imu))
+    grav = float(np.linalg.norm(gamma_n))
+    C_plumb = _plumb_rotation(gamma_n)
     info["static_period_s"] = (float(t[a]), float(t[b]))
     info["tilt_source"] = "static coarse alignment"
     seg = slice(b + 1, k_imu + 1)
     dt_seg = np.diff(t[b:k_imu + 1])
     w_ie_n = _omega_ie_ned(lat0)
+    k_end = int(np.argmin(np.abs(g.t_s - t[k_imu])))  # the alignment fix
+    ll_end = (float(g.lat_rad[k_end]), float(g.lon_rad[k_end]))
     heading_static = 0.0
     for _ in range(2):  # pass 1: vertical Earth rate only; pass 2: full Earth rate with the derived heading
-        R_s = euler_to_R(roll, pitch, heading_static)
+        R_s = C_plumb @ euler_to_R(roll, pitch, heading_static)
         bg_s = w_mean - R_s.T @ w_ie_n
-        R_a = _integrate(R_s, gyro[seg], dt_seg, bg_s, lat0)
+        R_a = _integrate(R_s, gyro[seg], dt_seg, bg_s, (lat_g, lon_g), ll_end)
         heading_static = float(wrap_pi(heading_static + heading - R_to_euler(R_a)[2]))
     bg, sig_bg = np.zeros(3), np.full(3, noise.gyro_turn_on_sigma_radps)
     if ac.estimate_gyro_bias_from_static:
@@ -266,7 +293,8 @@ def _static_alignment(x: _Inputs, static: tuple[int, int], k_imu: int, heading: 
         info["gyro_bias_source"] = "static mean minus Earth rate"
     else:
         info["gyro_bias_source"] = "zero (estimate_gyro_bias_from_static = false)"
-    ba = f_mean - R_s.T @ np.array([0.0, 0.0, -grav])
+    # at rest f = −R_b_n γ^n: the bias is what remains (along γ only, the tilt absorbs the rest)
+    ba = f_mean + R_s.T @ gamma_n
     info["acc_bias_source"] = "static mean minus gravity (component along gravity only)"
     # the static tilt absorbs the horizontal accelerometer bias: tilt error = bias / g (perfectly correlated),
     # plus the noise of the mean; a backend can build the correlated initial covariance from these
