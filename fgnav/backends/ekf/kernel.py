@@ -12,8 +12,8 @@ The kernel's arguments are grouped (numba takes tuples of arrays at no cost):
   accelerometer biases [rad/s], [m/s²] (3,) and scale factors [-] (3,); r, v, q are updated in place;
 - ``seg`` = (dt_s (m,), gyro_radps (m, 3), acc_mps2 (m, 3), rows (m,) int, t_s (m,)): the segment's sub-steps;
 - ``mem`` = (prev_dth (3,), prev_dv (3,), w_last (3,), sf_reg (6,), sf_acc (7,)): what the kernel carries from one
-  segment to the next (previous increments for coning/sculling, the last corrected rate ω_ib^b, the scale-factor
-  regressor and its accumulator), updated in place;
+  segment to the next (previous increments for coning/sculling, the corrected rate ω_ib^b at the segment's end,
+  the scale-factor regressor and its accumulator), updated in place;
 - ``par`` (:data:`N_PAR`,) float64: the scalar settings, indexed by the ``PAR_*`` constants below;
 - ``out`` = (t (N,), r (N, 3), v (N, 3), q (N, 4), P_blocks (N, 3, 3, 3) float32): with ``par[PAR_STORE]`` the state
   after each sub-step goes to row ``rows[k]`` (``ekf.output = "imu"``).
@@ -116,6 +116,20 @@ def _store_row(out, j, t, r, v, q, P):
 
 
 @njit(cache=True)
+def _rate_at_end(w_out, dth_last, w_prev, dts):
+    """ω_ib^b [rad/s] at the END of a segment into ``w_out`` (3,): the last sub-step's mean rate ω̄_m = Δθ_m / Δt_m
+    (a mid-interval value) extrapolated linearly through the previous sub-step's mean ``w_prev``:
+    ω(t_m) = ω̄_m + (ω̄_m − ω̄_m−1) Δt_m / (Δt_m + Δt_m−1) (the two means sit Δt_m/2 and Δt_m/2 + Δt_m−1/2 before
+    t_m). A one-step segment keeps its mean. The epoch's lever-arm velocity R (ω_eb × l) takes this rate: the mean
+    alone lags by Δt/2 (2.5 ms at 200 Hz, 0.5 mm/s for a 1.3 m lever arm at 0.14 rad/s² in a figure-8), which the
+    first updates after an alignment map into heading (bench/bench_ekf.py outage-exact, sim-noise-free)."""
+    m = dts.size
+    for i in range(3):
+        w_m = dth_last[i] / dts[m - 1]
+        w_out[i] = w_m + (w_m - w_prev[i]) * dts[m - 1] / (dts[m - 1] + dts[m - 2]) if m > 1 else w_m
+
+
+@njit(cache=True)
 def _propagate(nom, P, qc, par, seg, mem, Phi_seg, out):
     """Mechanize the segment's sub-steps and propagate P (module docstring for the argument groups). In place.
 
@@ -126,10 +140,10 @@ def _propagate(nom, P, qc, par, seg, mem, Phi_seg, out):
     attitude is constant in the e-frame and its error obeys δθ̇ = −Ω_ie δθ (the gyro-error columns of the
     attitude rows of F are zero; the caller passes ``qc`` without gyro white noise on the attitude).
 
-    ``mem`` w_last receives the corrected angular rate ω_ib^b of the last sub-step. Scale-factor regressor (columns
-    SA, SG of F; :func:`_sf_regressor_add`): ``par[PAR_SF_MODE]`` 0 = the covariance step's own mean specific force /
-    rate; 1 = ``sf_reg`` (6,) [f (3), ω (3)], the thresholded mean of the last completed window, accumulated in
-    ``sf_acc`` (7,) [Σ Δv, Σ Δθ, Σ Δt] across segments.
+    ``mem`` w_last receives the corrected angular rate ω_ib^b at the end of the segment (:func:`_rate_at_end`).
+    Scale-factor regressor (columns SA, SG of F; :func:`_sf_regressor_add`): ``par[PAR_SF_MODE]`` 0 = the
+    covariance step's own mean specific force / rate; 1 = ``sf_reg`` (6,) [f (3), ω (3)], the thresholded mean of
+    the last completed window, accumulated in ``sf_acc`` (7,) [Σ Δv, Σ Δθ, Σ Δt] across segments.
     """
     r, v, q, bg, ba, sg, sa = nom
     dts, gyro, acc, rows, t_sub = seg
@@ -148,9 +162,13 @@ def _propagate(nom, P, qc, par, seg, mem, Phi_seg, out):
     acc_dt = 0.0
     n_acc = 0
     m = dts.size
+    w_prev = np.zeros(3)
     for k in range(m):
         dt = dts[k]
         correct_increments(gyro[k], acc[k], dt, bg, ba, sg, sa, prev_dth, prev_dv, coning, dth, dv)
+        if k == m - 2:
+            for i in range(3):
+                w_prev[i] = prev_dth[i] / dt
         if rest:
             # Δθ_ib^b = R_e_bᵀ ω_ie^e Δt (ω_ie^e = (0, 0, Ω)): zero rotation relative to the Earth
             quat_to_R_nb(q, R)
@@ -183,8 +201,7 @@ def _propagate(nom, P, qc, par, seg, mem, Phi_seg, out):
             _sf_regressor_add(sf_reg, sf_acc, prev_dv, prev_dth, dt, par)
         if store:
             _store_row(out, rows[k], t_sub[k], r, v, q, P)
-    for i in range(3):
-        w_last[i] = prev_dth[i] / dts[m - 1]
+    _rate_at_end(w_last, prev_dth, w_prev, dts)
 
 
 def kernel_cached() -> bool:
