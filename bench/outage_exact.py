@@ -22,7 +22,7 @@ Per outage [t0, t1) (data clock), the maximum horizontal error [mm] of:
   last GNSS epoch before t0: the mechanization and the simulator alone;
 - ``ins/ekf``: the same free INS from the EKF's state at that epoch: ``ins/ekf - ins/truth`` is the part of the
   filter's state error at the start of the outage, ``ekf - ins/ekf`` the part of its bias estimates;
-plus the EKF's velocity [mm/s] and attitude [arcsec] errors at that epoch (NED, roll/pitch/heading).
+plus the EKF's velocity [mm/s] (north, east, up) and attitude [arcsec] (roll, pitch, heading) errors at that epoch.
 """
 
 from __future__ import annotations
