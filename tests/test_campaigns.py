@@ -160,8 +160,13 @@ def test_sweep_on_a_separate_scheduler_and_worker(tmp_path):
         _stop(sched)
 
 
+#: tasks of the interrupted campaign: enough that a Ctrl-C after the first one cannot let the single worker finish
+#: them all while the cluster shuts down (with 4, a machine at load 8-15 finished every one)
+RESUME_TASKS = 8
+
+
 def test_resume_after_interrupting_a_campaign_midway(tmp_path):
-    spec = _write_spec(tmp_path, ["ekf"], {"imu.gyro_arw_deg_rthr": [0.1, 0.2, 0.3, 0.4]})
+    spec = _write_spec(tmp_path, ["ekf"], {"imu.gyro_arw_deg_rthr": [round(0.1 * (k + 1), 1) for k in range(RESUME_TASKS)]})
     out = tmp_path / "resume"
     cmd = [sys.executable, "-m", "fgnav", "sweep", str(spec), "--workers", "1", "--out", str(out), "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV,
@@ -175,7 +180,7 @@ def test_resume_after_interrupting_a_campaign_midway(tmp_path):
     finally:
         _stop(proc)
     done_before = {p.parent.name: p.stat().st_mtime_ns for p in (out / "tasks").glob("*/task.json")}
-    assert 1 <= len(done_before) < 4
+    assert 1 <= len(done_before) < RESUME_TASKS
     t = _table(out)
     assert set(t["status"]) <= {"ok", "pending", "failed"} and (t["status"] == "ok").sum() >= 1
     rerun = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=300)
@@ -184,7 +189,7 @@ def test_resume_after_interrupting_a_campaign_midway(tmp_path):
     for tid, mtime in done_before.items():  # finished tasks were not run again
         assert (out / "tasks" / tid / "task.json").stat().st_mtime_ns == mtime
     t = _table(out)
-    assert len(t) == 4 and (t["status"] == "ok").all()
+    assert len(t) == RESUME_TASKS and (t["status"] == "ok").all()
 
 
 def test_chi2_bounds_are_the_textbook_ones():

@@ -136,16 +136,23 @@ def test_cancelled_figure_helpers_are_reaped_and_the_others_end_with_them(tmp_pa
     d = drawing.start_figures(ekf, data, None, tmp_path / "figures")
     pids = [pid for pid, _, _ in d.children]
     linux = _helpers_expected() and sys.platform.startswith("linux")
+    n_others = min(drawing.MAX_HELPERS, os.cpu_count()) - 1 if linux else 0
     deadline = time.monotonic() + WAIT_S
-    while linux and not pid_file.exists() and time.monotonic() < deadline:
+
+    def recorded() -> list[int]:
+        # the helper opens the file before it writes its pid: wait for whole lines, not for the file
+        text = pid_file.read_text() if pid_file.exists() else ""
+        return [int(x) for x in text.splitlines() if x.strip()] if text.endswith("\n") else []
+
+    while linux and len(recorded()) < n_others and time.monotonic() < deadline:
         time.sleep(0.01)
-    others = [int(x) for x in pid_file.read_text().split()] if linux else []
+    others = recorded() if linux else []
     d.cancel()
     for pid in pids:  # reaped: no such child any more
         with pytest.raises(ChildProcessError):
             os.waitpid(pid, os.WNOHANG)
     assert d.children == []
-    assert len(others) == (min(drawing.MAX_HELPERS, os.cpu_count()) - 1 if linux else 0)
+    assert len(others) == n_others
     while any(_running(p) for p in others) and time.monotonic() < deadline + WAIT_S:
         time.sleep(0.01)
     assert not any(_running(p) for p in others)
