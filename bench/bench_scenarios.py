@@ -1,16 +1,17 @@
 """The randomized scenario campaign of issue 13 ("any drive, out of the box").
 
-    python bench/bench_scenarios.py [--quick] [--n N] [--seed-set K] [--backends ekf,ekf-rts,isam2,batch]
-                                    [--workers W] [--out runs/scenarios]
+    python bench/bench_scenarios.py [--quick] [--n N] [--seed-set K | --seed-base B]
+                                    [--backends ekf,ekf-rts,isam2,batch] [--workers W] [--out runs/scenarios]
 
 Draws N scenarios (default 300; ``--quick`` 50) from seed set K (seeds K*100000 + 1 ... + N; a new K draws a
-fresh set) with :func:`fgnav.sim.scenarios.scenario` — city car with and without a standstill start, highway,
+fresh set; ``--seed-base B``: seeds B + 1 ... B + N) with :func:`fgnav.sim.scenarios.scenario` — city car with and without a standstill start, highway,
 pedestrian with steps, phone in a car at a random mounting; consumer, industrial and tactical IMUs; open sky or
 the Nagoya urban errors, outages, outliers, jumps, a time offset — and runs each backend on each through the
 ``fgnav sweep`` engine (one task = one ``fgnav run``; ``<out>/spec.toml`` reruns them with ``fgnav sweep``;
 finished tasks are skipped on a rerun into the same folder). Every run's config is
-:func:`fgnav.sim.scenarios.scenario_config`: only what a user would state. Prints the table by platform and grade
-and, as its last line,
+:func:`fgnav.sim.scenarios.scenario_config`: only what a user would state. Prints the tables by platform and grade and by GNSS
+condition and fault, the failure classes (``<out>/failures.csv`` lists every failing run and criterion) and, as
+its last line,
 ``scenarios N, divergence-free P %, filter <= raw P %, smoother <= filter P %, inside 3 sigma P %``
 (definitions: :mod:`fgnav.campaigns.scenarios`). Issue-13 targets: 99, 99, 95, 95 %.
 """
@@ -27,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import ROOT  # noqa: E402
 
 from fgnav.campaigns.engine import EngineOptions  # noqa: E402
-from fgnav.campaigns.scenarios import run_scenarios, scenario_seeds, summarize  # noqa: E402
+from fgnav.campaigns.scenarios import failure_classes, run_scenarios, scenario_seeds, summarize  # noqa: E402
 
 BACKENDS = "ekf,ekf-rts,isam2,batch"
 
@@ -36,7 +37,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="50 scenarios instead of 300")
     ap.add_argument("--n", type=int, default=None, help="number of scenarios (overrides --quick)")
-    ap.add_argument("--seed-set", type=int, default=0, help="seed set K: seeds K*100000 + 1 ... (default 0)")
+    seeds = ap.add_mutually_exclusive_group()
+    seeds.add_argument("--seed-set", type=int, default=0, help="seed set K: seeds K*100000 + 1 ... (default 0)")
+    seeds.add_argument("--seed-base", type=int, default=None, help="seeds B + 1 ... B + N (a fresh set)")
     ap.add_argument("--backends", default=BACKENDS, help=f"comma-separated (default {BACKENDS})")
     ap.add_argument("--workers", type=int, default=None, help="worker processes (default: one per CPU)")
     ap.add_argument("--scheduler", default=None, help="a running dask scheduler tcp://HOST:PORT")
@@ -44,15 +47,26 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     n = args.n if args.n is not None else (50 if args.quick else 300)
     backends = [b.strip() for b in args.backends.split(",") if b.strip()]
-    out = Path(args.out) if args.out else ROOT / "runs" / f"scenarios-{args.seed_set}-{n}"
+    if args.seed_base is not None:
+        seed_list, label = [args.seed_base + i for i in range(1, n + 1)], f"base{args.seed_base}"
+    else:
+        seed_list, label = scenario_seeds(n, args.seed_set), str(args.seed_set)
+    out = Path(args.out) if args.out else ROOT / "runs" / f"scenarios-{label}-{n}"
     t0 = time.perf_counter()
-    run = run_scenarios(out, scenario_seeds(n, args.seed_set), backends,
+    run = run_scenarios(out, seed_list, backends,
                         EngineOptions(scheduler=args.scheduler, workers=args.workers, progress=False))
     s = summarize(run.sweep.rows)
-    print(f"# scenario campaign: {n} scenarios x {', '.join(backends)}, seed set {args.seed_set}, "
+    print(f"# scenario campaign: {n} scenarios x {', '.join(backends)}, seeds {seed_list[0]}..{seed_list[-1]}, "
           f"{run.sweep.n_run} runs now, {run.sweep.n_skipped} finished before, {time.perf_counter() - t0:.0f} s; "
           f"table {out / 'campaign.csv'}, spec {run.spec_path}")
     print(s.table_md)
+    s.failures.to_csv(out / "failures.csv", index=False)
+    classes = failure_classes(s.failures)
+    if len(classes):
+        print(f"\nfailure classes (runs / scenarios; every failing run and criterion: {out / 'failures.csv'}):")
+        for _, c in classes.iterrows():
+            print(f"- {c['platform_']} {c['grade_']} {c['gnss_']}: {c['criterion']} — {c['runs']} runs, "
+                  f"{c['scenarios']} scenarios ({c['backends']})")
     if s.n_failed:
         print(f"\n{s.n_failed} failed run(s); first errors:")
         for r in [r for r in run.sweep.rows if r.get("status") != "ok"][:5]:

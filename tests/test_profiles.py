@@ -67,7 +67,8 @@ def test_grades_are_ordered_by_class():
         assert all(a > b for a, b in zip(vals, vals[1:])), k
 
 
-@pytest.mark.parametrize("grade, model", [("tactical", sim_imu.LN200), ("industrial", sim_imu.HG4930)])
+@pytest.mark.parametrize("grade, model", [("tactical", sim_imu.LN200), ("industrial", sim_imu.HG4930),
+                                          ("consumer", sim_imu.CONSUMER)])
 def test_grades_match_the_simulator_presets(grade, model):
     ref = model.to_noise_config()
     for k, v in GRADES[grade].items():

@@ -20,8 +20,9 @@ from fgnav.frames import lla_to_ecef
 from fgnav.rotations import R_to_quat, euler_to_R, log_so3, quat_to_R
 from fgnav.sim import imu as simimu
 from fgnav.sim.gnss import antenna_truth
-from fgnav.sim.scenarios import (GRADES_OF, PLATFORMS, PROFILE_OF, build, draw_spec, imu_model, scenario,
-                                 scenario_config, trajectory)
+from fgnav.config.profiles import GRADES
+from fgnav.sim.scenarios import (GRADE_PRESETS, GRADES_OF, PLATFORMS, PROFILE_OF, build, draw_spec, imu_model,
+                                 scenario, scenario_config, scenario_overrides, trajectory)
 
 #: seeds whose specs are drawn for the distribution checks (drawing is cheap, nothing is built)
 DRAW_SEEDS = range(1, 201)
@@ -37,6 +38,8 @@ ATOL_PHONE_DIRECTION = 0.05
 #: step-cycle peak of the walker's vertical acceleration against the drawn step frequency [Hz]
 ATOL_STEP_HZ = 0.05
 SPEED_STILL_MPS = 1e-6
+#: relative tolerance of a grade figure against the simulator preset (the table rounds to 4 digits)
+RTOL_GRADE = 1e-3
 
 
 def _first_seed(platform: str) -> int:
@@ -159,12 +162,23 @@ def test_noise_free_fixes_lie_on_the_antenna_truth_and_faults_are_injected():
 
 def test_the_dataset_kind_and_the_config_state_only_what_a_user_would():
     spec = draw_spec(3)
+    assert set(scenario_overrides(spec)) == {"dataset.kind", "dataset.name", "dataset.options.seed",
+                                             "profile.platform", "imu.grade"}
     cfg = scenario_config(spec)
     assert cfg.dataset.kind == "scenario" and cfg.dataset.options["seed"] == 3
-    assert cfg.imu == imu_model(spec).to_noise_config()
+    assert cfg.imu.grade == spec.grade and cfg.aiding.constraints.nhc == (spec.profile != "pedestrian")
     assert cfg.aiding.gnss.lever_arm_b_m == () and cfg.aiding.constraints.mounting_rpy_deg == ()
     with pytest.raises(ConfigError, match="dataset.options.colour"):
         load_dataset(DatasetConfig(name="x", kind="scenario", options={"seed": 3, "colour": 1}))
+
+
+@pytest.mark.parametrize("grade", sorted(GRADE_PRESETS))
+def test_the_simulated_imu_is_the_grade_the_filter_is_told(grade):
+    """Every quantity of the config's grade preset equals the simulator preset's (same units via
+    ``to_noise_config``): a scenario's IMU is the IMU its grade name describes."""
+    ref = simimu.grade(GRADE_PRESETS[grade]).to_noise_config()
+    for k, v in GRADES[grade].items():
+        assert v == pytest.approx(getattr(ref, k), rel=RTOL_GRADE), (grade, k)
 
 
 def test_a_seeded_subset_runs_and_reports_the_campaign_metrics(tmp_path):

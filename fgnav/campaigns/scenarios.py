@@ -12,7 +12,8 @@ Shares (percent; a failed run counts as a miss everywhere it takes part):
     divergence-free   runs without a divergence event or re-initialisation
     filter <= raw     filter runs (ekf, isam2) whose converged horizontal RMS ≤ the raw fixes' over the same span
     smoother <= filter  pairs ekf-rts vs ekf, batch vs isam2 and isam2-smoothed vs isam2 on one scenario
-    inside 3 sigma    runs with ≥ 95 % of converged epochs inside 3σ on north, east and up
+    inside 3 sigma    runs with ≥ 95 % of converged epochs inside 3σ on each of north, east and up (σ the
+                      estimator's own sigma at the evaluated solution row, :func:`_inside_3sigma`)
 """
 
 from __future__ import annotations
@@ -82,11 +83,15 @@ def _toml_value(v) -> str:
 
 
 def _inside_3sigma(res) -> dict:
-    """Share of converged epochs with |error| ≤ 3σ per position axis (NaN-sigma epochs left out)."""
+    """Per position axis over the converged section: the share of epochs with |error| ≤ 3σ (``inside3s_*``) and
+    the RMS of error / σ (``nrms_*``, 1 for honest sigmas), σ being the estimator's own reported sigma at the
+    same solution row as the error (no interpolation: :func:`fgnav.evaluation.solution_errors` evaluates the
+    solution rows nearest to the evaluation grid and interpolates only the 10 Hz truth). NaN-sigma epochs are
+    left out."""
     from ..evaluation import solution_errors
 
     sec = (res.metrics.get("sections") or {}).get("converged") or {}
-    out = {f"inside3s_{a}": None for a in AXES}
+    out = {f"{k}_{a}": None for k in ("inside3s", "nrms") for a in AXES}
     if res.dataset.truth is None or not sec:
         return out
     err = solution_errors(res.solution, res.dataset, res.config.evaluation)
@@ -94,19 +99,24 @@ def _inside_3sigma(res) -> dict:
     sel = (t >= sec["t_start_s"]) & (t <= sec["t_end_s"])
     for a, sig in zip(AXES, ("sigma_north_m", "sigma_east_m", "sigma_up_m")):
         e, s = err[a].to_numpy(float)[sel], err[sig].to_numpy(float)[sel]
-        ok = np.isfinite(e) & np.isfinite(s)
-        out[f"inside3s_{a}"] = float(np.mean(np.abs(e[ok]) <= 3.0 * s[ok])) if ok.any() else None
+        ok = np.isfinite(e) & np.isfinite(s) & (s > 0)
+        if ok.any():
+            out[f"inside3s_{a}"] = float(np.mean(np.abs(e[ok]) <= 3.0 * s[ok]))
+            out[f"nrms_{a}"] = float(np.sqrt(np.mean((e[ok] / s[ok]) ** 2)))
     return out
 
 
 def scenario_columns(res, folder) -> dict:
-    """The ``after_run`` hook: the scenario's facts and the campaign metrics of one run (table columns)."""
+    """The ``after_run`` hook: the scenario's facts and the campaign metrics of one run (table columns);
+    ``divergence_reasons``: the first divergence's time after the first fix and reason (for the diagnosis)."""
     spec = res.dataset.meta.get("scenario", {})
     raw = ((res.gnss_metrics or {}).get("errors", {}).get("converged") or {}).get("horizontal_m") or {}
     info = res.solution.run_info
+    t0 = float(res.dataset.gnss["t_s"].iloc[0]) if len(res.dataset.gnss) else 0.0
+    why = "; ".join(f"{d.t_detected_s - t0:.0f} s: {d.reason}" for d in info.divergences[:2])
     return {"scenario_seed": spec.get("seed"), "platform": spec.get("platform"), "grade": spec.get("grade"),
             "gnss_condition": spec.get("gnss_condition"), "raw_horiz_rms_m": raw.get("rms"),
-            "n_divergences": len(info.divergences), **_inside_3sigma(res)}
+            "n_divergences": len(info.divergences), "divergence_reasons": why[:300], **_inside_3sigma(res)}
 
 
 @dataclass(frozen=True)
@@ -143,12 +153,26 @@ def _runs(rows: list[dict]) -> pd.DataFrame:
     return df
 
 
+def _fault_labels(spec) -> str:
+    """The scenario's GNSS faults as short labels (``outage>=60s``, ``outage``, ``cluster``, ``jump``,
+    ``offset``, ``outliers``), comma-separated; ``none`` without any."""
+    f = spec.faults
+    out = []
+    if f.outages:
+        out.append("outage>=60s" if max(d for _, d in f.outages) >= 60.0 else "outage")
+    out += [name for name, on in (("cluster", f.cluster is not None), ("jump", f.jump is not None),
+                                  ("offset", f.time_offset_s != 0.0), ("outliers", f.outlier_fraction > 0))
+            if on]
+    return ",".join(out) or "none"
+
+
 def _facts(df: pd.DataFrame) -> pd.DataFrame:
-    """Platform, grade and GNSS condition per scenario seed (from the generator, also for failed runs)."""
+    """Platform, grade, GNSS condition and faults per scenario seed (from the generator, also for failed runs)."""
     seeds = sorted(df["seed_"].unique())
     specs = [draw_spec(int(s)) for s in seeds]
     return pd.DataFrame({"seed_": seeds, "platform_": [s.platform for s in specs],
-                         "grade_": [s.grade for s in specs], "gnss_": [s.gnss_condition for s in specs]})
+                         "grade_": [s.grade for s in specs], "gnss_": [s.gnss_condition for s in specs],
+                         "faults_": [_fault_labels(s) for s in specs]})
 
 
 def _smoother_pairs(df: pd.DataFrame) -> pd.DataFrame:
@@ -185,34 +209,95 @@ class Summary:
     table_md: str
     n_failed: int
 
+    failures: pd.DataFrame | None = None
+
     def last_line(self) -> str:
         return (f"scenarios {self.n_scenarios}, divergence-free {self.divergence_free_pct:.1f} %, filter <= raw "
                 f"{self.filter_le_raw_pct:.1f} %, smoother <= filter {self.smoother_le_filter_pct:.1f} %, inside "
                 f"3 sigma {self.inside_3sigma_pct:.1f} %")
 
 
+TABLE_HEAD = ("| {key} | scenarios | runs | failed | divergence-free % | filter <= raw % | smoother <= filter % "
+              "| inside 3σ % | median filter RMS m | median raw RMS m |")
+
+
+def _row(label: str, g: pd.DataFrame, pairs: pd.DataFrame) -> str:
+    p = pairs[pairs["seed_"].isin(g["seed_"])]
+    f = g[g["backend"].isin(FILTERS)]
+    med_f = pd.to_numeric(f["horiz_rms_m"], errors="coerce").median() if "horiz_rms_m" in f else np.nan
+    med_r = pd.to_numeric(f["raw_horiz_rms_m"], errors="coerce").median() if "raw_horiz_rms_m" in f else np.nan
+    return (f"| {label} | {g['seed_'].nunique()} | {len(g)} | {int((~g['ok']).sum())} | "
+            f"{_pct(g['div_free']):.0f} | {_pct(f['filter_le_raw']):.0f} | {_pct(p['le']):.0f} | "
+            f"{_pct(g['inside3s']):.0f} | {med_f:.2f} | {med_r:.2f} |")
+
+
 def _table(df: pd.DataFrame, pairs: pd.DataFrame) -> str:
-    head = ("| platform | grade | scenarios | runs | failed | divergence-free % | filter <= raw % | smoother <= filter % "
-            "| inside 3σ % | median filter RMS m | median raw RMS m |")
-    lines = [head, "|" + "---|" * 11]
-    keys = sorted(set(zip(df["platform_"], df["grade_"]))) + [("all", "all")]
-    for plat, grade in keys:
-        g = df if plat == "all" else df[(df["platform_"] == plat) & (df["grade_"] == grade)]
-        p = pairs[pairs["seed_"].isin(g["seed_"])]
-        f = g[g["backend"].isin(FILTERS)]
-        med_f = pd.to_numeric(f["horiz_rms_m"], errors="coerce").median() if "horiz_rms_m" in f else np.nan
-        med_r = pd.to_numeric(f["raw_horiz_rms_m"], errors="coerce").median() if "raw_horiz_rms_m" in f else np.nan
-        lines.append(f"| {plat} | {grade} | {g['seed_'].nunique()} | {len(g)} | {int((~g['ok']).sum())} | "
-                     f"{_pct(g['div_free']):.0f} | {_pct(f['filter_le_raw']):.0f} | {_pct(p['le']):.0f} | "
-                     f"{_pct(g['inside3s']):.0f} | {med_f:.2f} | {med_r:.2f} |")
+    """Markdown tables: by platform and grade, then by GNSS condition and by fault (a scenario with several
+    faults counts under each)."""
+    lines = [TABLE_HEAD.format(key="platform | grade"), "|" + "---|" * 11]
+    for plat, grade in sorted(set(zip(df["platform_"], df["grade_"]))):
+        lines.append(_row(f"{plat} | {grade}", df[(df["platform_"] == plat) & (df["grade_"] == grade)], pairs))
+    lines += [_row("all | all", df, pairs), "", TABLE_HEAD.format(key="GNSS condition"), "|" + "---|" * 10]
+    for cond in sorted(df["gnss_"].unique()):
+        lines.append(_row(cond, df[df["gnss_"] == cond], pairs))
+    labels = df["faults_"].str.split(",")
+    for fault in ("none", "outage", "outage>=60s", "outliers", "cluster", "jump", "offset"):
+        g = df[labels.apply(lambda x, f=fault: f in x)]
+        if len(g):
+            lines.append(_row(f"fault: {fault}", g, pairs))
     return "\n".join(lines)
 
 
+def failures(df: pd.DataFrame, pairs: pd.DataFrame) -> pd.DataFrame:
+    """One row per (scenario, backend, criterion missed): ``divergence``, ``filter>raw``, ``smoother>filter``
+    (the smoother's row), ``outside 3σ``, ``failed``; with the run's figures for the diagnosis."""
+    cols = ["seed_", "backend", "platform_", "grade_", "gnss_", "faults_", "criterion", "horiz_rms_m",
+            "raw_horiz_rms_m", "nrms", "inside3s", "detail"]
+    out = []
+    for _, r in df.iterrows():
+        base = {k: r.get(k) for k in cols if k in r}
+        nrms = "/".join(f"{float(r.get(f'nrms_{a}')):.1f}" if pd.notna(r.get(f"nrms_{a}")) else "-" for a in AXES)
+        ins = "/".join(f"{float(r.get(f'inside3s_{a}')):.2f}" if pd.notna(r.get(f"inside3s_{a}")) else "-"
+                       for a in AXES)
+        base.update(nrms=nrms, inside3s=ins)
+        miss = []
+        if not r["ok"]:
+            miss.append(("failed", str(r.get("error", ""))[:200]))
+        else:
+            if not r["div_free"]:
+                miss.append(("divergence", str(r.get("divergence_reasons", "") or "")[:200]))
+            if r["backend"] in FILTERS and not r["filter_le_raw"]:
+                miss.append(("filter>raw", ""))
+            if not r["inside3s"]:
+                miss.append(("outside 3σ", ""))
+        out += [{**base, "criterion": c, "detail": d} for c, d in miss]
+    for _, p in pairs[~pairs["le"]].iterrows():
+        g = df[(df["seed_"] == p["seed_"]) & (df["backend"] == p["pair"].split(":")[0])]
+        if len(g):
+            r = g.iloc[0]
+            out.append({**{k: r.get(k) for k in cols if k in r}, "backend": p["pair"], "criterion": "smoother>filter",
+                        "detail": ""})
+    return pd.DataFrame(out, columns=cols)
+
+
+def failure_classes(fail: pd.DataFrame, top: int = 10) -> pd.DataFrame:
+    """Counts of (platform, grade, GNSS condition, criterion) among the failures, largest first: the
+    failure classes (scenarios and runs)."""
+    if fail.empty:
+        return pd.DataFrame(columns=["platform_", "grade_", "gnss_", "criterion", "runs", "scenarios", "backends"])
+    g = fail.groupby(["platform_", "grade_", "gnss_", "criterion"])
+    out = g.agg(runs=("seed_", "size"), scenarios=("seed_", "nunique"),
+                backends=("backend", lambda b: ",".join(sorted(set(b))))).reset_index()
+    return out.sort_values(["runs", "scenarios"], ascending=False).head(top).reset_index(drop=True)
+
+
 def summarize(rows: list[dict]) -> Summary:
-    """The campaign's shares over all runs (see the module docstring) and the table by platform and grade."""
+    """The campaign's shares over all runs (see the module docstring), the tables by platform and grade and by
+    GNSS condition, and the failures (:func:`failures`)."""
     df = _runs(rows)
     df = df.merge(_facts(df), on="seed_")
     pairs = _smoother_pairs(df)
     filt = df[df["backend"].isin(FILTERS)]
     return Summary(int(df["seed_"].nunique()), _pct(df["div_free"]), _pct(filt["filter_le_raw"]),
-                   _pct(pairs["le"]), _pct(df["inside3s"]), _table(df, pairs), int((~df["ok"]).sum()))
+                   _pct(pairs["le"]), _pct(df["inside3s"]), _table(df, pairs), int((~df["ok"]).sum()),
+                   failures(df, pairs))

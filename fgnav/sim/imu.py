@@ -200,11 +200,33 @@ MOTOX = ImuErrorModel(
             "was noisy), no dropped samples (the thesis's 'UI' sensor delay gave no gaps)."),
 )
 
-GRADES: dict[str, ImuErrorModel] = {m.name: m for m in (PERFECT, LN200, HG4930, MOTOX)}
+CONSUMER = ImuErrorModel(
+    name="consumer", rate_hz=100.0,
+    gyro_wn_radps_rthz=0.4 * DEG / 60.0,
+    acc_wn_mps2_rthz=0.1 / 60.0,
+    gyro_bias_instability_radps=10.0 * DEG_PER_H,
+    acc_bias_instability_mps2=0.1 * MG,
+    bias_tau_s=3600.0,
+    gyro_turn_on_sigma_radps=3600.0 * DEG_PER_H,
+    acc_turn_on_sigma_mps2=30.0 * MG,
+    gyro_sf_sigma=0.02, acc_sf_sigma=0.01,
+    gyro_misalign_sigma_rad=0.01, acc_misalign_sigma_rad=0.01,
+    gyro_lsb_radps=2000.0 * DEG / 32768.0, acc_lsb_mps2=8.0 * STANDARD_GRAVITY_MPS2 / 32768.0,
+    dt_jitter_s=0.0005, stamp_noise_s=0.00025,
+    source=("Consumer MEMS datasheet class (Bosch BMI160, TDK ICM-42688), the same IMU as the 'consumer' grade of "
+            "fgnav.config.profiles.GRADES: ARW 0.4 deg/sqrt(h), VRW 0.1 m/s/sqrt(h), in-run bias 10 deg/h and "
+            "0.1 mg (tau 3600 s), zero-rate offset 1 deg/s and accel offset 30 mg (turn-on sigmas, zero mean), "
+            "sensitivity tolerance 2 % / 1 %. Assumed as MOTOX: 1 % cross-axis misalignment, 16-bit registers at "
+            "+-2000 deg/s and +-8 g, and its jitter-to-interval ratio (5 % / 2.5 %: 0.5 ms and 0.25 ms at 100 Hz). "
+            "MOTOX is one phone's thesis filter tuning (ARW 34 deg/sqrt(h), offsets to 4 deg/s), far outside this "
+            "class."),
+)
+
+GRADES: dict[str, ImuErrorModel] = {m.name: m for m in (PERFECT, LN200, HG4930, MOTOX, CONSUMER)}
 
 
 def grade(name: str) -> ImuErrorModel:
-    """The preset ``name`` (``perfect``, ``ln200``, ``hg4930``, ``motox``)."""
+    """The preset ``name`` (``perfect``, ``ln200``, ``hg4930``, ``motox``, ``consumer``)."""
     if name not in GRADES:
         raise ValueError(f"unknown IMU grade {name!r}; choose one of {sorted(GRADES)}")
     return GRADES[name]

@@ -17,8 +17,9 @@ Platforms (profile a user would name in brackets)
                          neither stated to the estimator
 Cars carry their IMU within ±1° of the vehicle axes (not stated either); the pedestrian's IMU is the body frame.
 
-IMU grades (:data:`GRADE_PRESETS`: the grade name a user states -> the simulator preset): ``consumer`` (``motox``;
-25.5 Hz in a phone, 100 Hz otherwise), ``industrial`` (``hg4930``), ``tactical`` (``ln200``).
+IMU grades (:data:`GRADE_PRESETS`: the grade name a user states -> the simulator preset that describes the same IMU
+as :data:`fgnav.config.profiles.GRADES`): ``consumer`` (``consumer``, the MEMS datasheet class; 25.5 Hz in a phone
+as the Moto-X logs, 100 Hz otherwise), ``industrial`` (``hg4930``), ``tactical`` (``ln200``).
 GNSS: ``open-sky`` (receiver ``spp`` model with velocity; phone model for phones and walkers) or ``urban`` (the
 real Nagoya single-point errors transplanted from a random point of that drive); faults from
 :mod:`fgnav.sim.faults`: outages of 10-120 s, isolated outliers (10-200 m), a cluster of 3-8 outliers, a
@@ -48,14 +49,14 @@ PLATFORMS = ("city-car", "city-car-moving", "highway-car", "pedestrian", "phone-
 PROFILE_OF = {"city-car": "car", "city-car-moving": "car", "highway-car": "car", "pedestrian": "pedestrian",
               "phone-in-car": "phone-in-car"}
 #: IMU grade name -> simulator preset (:data:`fgnav.sim.imu.GRADES`)
-GRADE_PRESETS = {"consumer": "motox", "industrial": "hg4930", "tactical": "ln200"}
+GRADE_PRESETS = {"consumer": "consumer", "industrial": "hg4930", "tactical": "ln200"}
 #: the grades each platform is drawn from
 GRADES_OF = {"city-car": ("consumer", "industrial", "tactical"),
              "city-car-moving": ("consumer", "industrial", "tactical"),
              "highway-car": ("consumer", "industrial", "tactical"),
              "pedestrian": ("consumer", "industrial"), "phone-in-car": ("consumer",)}
-#: IMU rate of a consumer-grade IMU that is not a phone [Hz]
-CONSUMER_NON_PHONE_RATE_HZ = 100.0
+#: IMU rate of a phone (the Moto-X's 0.0392 s interval, :data:`fgnav.sim.imu.MOTOX`) [Hz]
+PHONE_RATE_HZ = 1.0 / 0.0392
 #: start of every scenario: GPS week 2300, TOW 345600 s (as the ``sim`` kind)
 T0_S = 2300 * 604800.0 + 345600.0
 #: first fix after the record start [s]
@@ -177,9 +178,7 @@ def draw_spec(seed: int) -> ScenarioSpec:
     grade = str(rng.choice(GRADES_OF[platform]))
     model = GRADE_PRESETS[grade]
     phone_like = platform in ("pedestrian", "phone-in-car")
-    rate = simimu.grade(model).rate_hz
-    if grade == "consumer" and platform != "phone-in-car":
-        rate = CONSUMER_NON_PHONE_RATE_HZ
+    rate = PHONE_RATE_HZ if platform == "phone-in-car" else simimu.grade(model).rate_hz
     duration = _u(rng, 300.0, 480.0)
     speed = {"highway-car": _u(rng, 22.0, 32.0), "pedestrian": _u(rng, 1.0, 1.5)}.get(platform, _u(rng, 8.0, 15.0))
     standstill = {"city-car": _u(rng, 15.0, 60.0), "pedestrian": _u(rng, 5.0, 20.0),
@@ -373,15 +372,12 @@ def scenario(seed: int) -> tuple[Dataset, ScenarioSpec]:
 # --- the configuration a user would write -------------------------------------------------------------------------
 
 def scenario_overrides(spec: ScenarioSpec) -> dict:
-    """Dotted config keys of the scenario's run: the ``scenario`` dataset kind with the seed, and only what a
-    user would state: the IMU grade. Until the config has ``[profile]`` / grade presets, the grade's noise is the
-    datasheet class of the simulator preset (:meth:`fgnav.sim.imu.ImuErrorModel.to_noise_config`); the profile
-    (``spec.profile``) is not stated (Config() defaults: a car). The lever arm and GNSS rate come from the dataset
-    (the documented facts); the mounting is not stated."""
-    noise = imu_model(spec).to_noise_config()
-    out = {"dataset.kind": "scenario", "dataset.name": f"scenario-{spec.seed}", "dataset.options.seed": spec.seed}
-    out.update({f"imu.{k}": float(v) for k, v in asdict(noise).items() if k != "grade"})   # numbers, not the name
-    return out
+    """Dotted config keys of the scenario's run: what a user would state and nothing else — the ``scenario``
+    dataset kind with the seed, the platform's default profile (``[profile] platform``) and the IMU grade
+    (``[imu] grade``). The documented facts come with the dataset: the lever arm (``Dataset.lever_arm_b_m``) and
+    the GNSS rate; the mounting (±1° in a car, anywhere for a phone) is not stated."""
+    return {"dataset.kind": "scenario", "dataset.name": f"scenario-{spec.seed}", "dataset.options.seed": spec.seed,
+            "profile.platform": spec.profile, "imu.grade": spec.grade}
 
 
 def scenario_config(spec: ScenarioSpec, backend: str = "ekf"):
