@@ -121,6 +121,19 @@ class CourseCheck:
         precise = slope - widen >= COURSE_SLOPE_FLOOR and slope + widen <= COURSE_SLOPE_CEIL
         return self.n_intervals >= COURSE_MIN_PAIRS and (outside or precise)
 
+    def diagnosis(self) -> str:
+        """What a rejected ratio points to: ``deg`` (the gyro in deg/s: ratio within a factor 2 of 57.3, or a slope
+        nearer 1/57.3 than -1 and within its interval of it — noisy courses leave the slope of a 57× gyro near 0,
+        of either sign), ``sign`` (a negative slope nearer -1), else ``other``."""
+        widen = COURSE_SE_K * self.inverse_se
+        slope = 1.0 / self.ratio if self.ratio != 0 else np.inf
+        if 0.5 * _DEG_PER_RAD < self.ratio < 2.0 * _DEG_PER_RAD:
+            return "deg"
+        d_deg, d_sign = abs(slope - 1.0 / _DEG_PER_RAD), abs(slope + 1.0)
+        if d_deg < d_sign and d_deg <= widen:
+            return "deg"
+        return "sign" if slope < 0 else "other"
+
     def accepted(self) -> bool:
         """Ratio inside [COURSE_RATIO_MIN, COURSE_RATIO_MAX], widened for the course noise: the slope 1 / ratio
         may lie up to COURSE_SE_K standard errors outside [1 / MAX, 1 / MIN], but never beyond
@@ -293,9 +306,10 @@ def check_imu_gnss(imu: pd.DataFrame, gnss: pd.DataFrame, imu_source: str = "", 
                              gnss_source, S.T)
     res = gyro_course_ratio(imu, gnss)
     if res is not None and res.conclusive() and not res.accepted():
-        if res.ratio < 0:
+        kind = res.diagnosis()
+        if kind == "sign":
             why = "opposite sign: a left-handed body frame or a sign error in the gyro or accelerometer axes?"
-        elif 0.5 * _DEG_PER_RAD < res.ratio < 2.0 * _DEG_PER_RAD:
+        elif kind == "deg":
             why = f"≈ {_DEG_PER_RAD:.1f}: the gyro is in deg/s, not rad/s"
         else:
             why = "wrong units or a wrong column?"
