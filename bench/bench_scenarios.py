@@ -28,7 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import ROOT  # noqa: E402
 
 from fgnav.campaigns.engine import EngineOptions  # noqa: E402
-from fgnav.campaigns.scenarios import failure_classes, run_scenarios, scenario_seeds, summarize  # noqa: E402
+from fgnav.campaigns.scenarios import (failure_classes, failure_table, run_scenarios, scenario_seeds,  # noqa: E402
+                                      summarize)
 
 BACKENDS = "ekf,ekf-rts,isam2,batch"
 
@@ -63,10 +64,9 @@ def main(argv=None) -> int:
     s.failures.to_csv(out / "failures.csv", index=False)
     classes = failure_classes(s.failures)
     if len(classes):
-        print(f"\nfailure classes (runs / scenarios; every failing run and criterion: {out / 'failures.csv'}):")
-        for _, c in classes.iterrows():
-            print(f"- {c['platform_']} {c['grade_']} {c['gnss_']}: {c['criterion']} — {c['runs']} runs, "
-                  f"{c['scenarios']} scenarios ({c['backends']})")
+        print(f"\nfailure classes (largest first; every failing run, criterion and diagnostic column: "
+              f"{out / 'failures.csv'}):")
+        print(failure_table(classes))
     if s.n_failed:
         print(f"\n{s.n_failed} failed run(s); first errors:")
         for r in [r for r in run.sweep.rows if r.get("status") != "ok"][:5]:

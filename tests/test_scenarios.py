@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from fgnav import schema as S
-from fgnav.campaigns.scenarios import scenario_columns, summarize, write_campaign
+from fgnav.campaigns.scenarios import (SEED_COLUMN, failure_classes, failure_table, scenario_columns, summarize,
+                                      write_campaign)
 from fgnav.campaigns.spec import load_spec
 from fgnav.campaigns.tasks import TaskHooks, run_task
 from fgnav.config import ConfigError, DatasetConfig
@@ -196,8 +197,36 @@ def test_a_seeded_subset_runs_and_reports_the_campaign_metrics(tmp_path):
         for a in ("north_m", "east_m", "up_m"):
             assert 0.0 <= r[f"inside3s_{a}"] <= 1.0
         assert r["n_divergences"] >= 0 and r["reinitialisations"] >= 0
+        assert r["worst_horiz_m"] >= 0 and r["t_worst_s"] >= 0 and r["nrms_heading_deg"] >= 0
+        assert abs(r["heading_err0_deg"]) <= 180 and r["sigma_heading0_deg"] > 0
+        assert 0.0 <= r["gnss_rejected_frac"] <= 1.0 and r["gate_resets"] >= 0
     assert sum(r["status"] == "ok" for r in rows) >= 3
     s = summarize(rows)
     assert s.n_scenarios == len(seeds)
     assert re.fullmatch(r"scenarios 5, divergence-free [\d.]+ %, filter <= raw [\d.]+ %, smoother <= filter "
                         r"(nan|[\d.]+) %, inside 3 sigma [\d.]+ %", s.last_line())
+
+
+AXES = ("north_m", "east_m", "up_m")
+
+
+def _row(seed: int, backend: str, rms: float, raw: float = 2.0, inside: float = 0.99, div: int = 0, **kw) -> dict:
+    return {SEED_COLUMN: seed, "backend": backend, "status": "ok", "horiz_rms_m": rms, "raw_horiz_rms_m": raw,
+            "n_divergences": div, "reinitialisations": 0, **{f"inside3s_{a}": inside for a in AXES}, **kw}
+
+
+def test_the_summary_counts_each_criterion_and_names_the_failing_seeds():
+    """Four scenarios of ekf + ekf-rts with one miss of each criterion: the shares and the failure classes
+    (criterion, runs, example seeds) follow from the rows."""
+    rows = [_row(1, "ekf", 1.0), _row(1, "ekf-rts", 0.5),
+            _row(2, "ekf", 3.0), _row(2, "ekf-rts", 2.0),            # filter > raw
+            _row(3, "ekf", 1.0, div=1), _row(3, "ekf-rts", 1.5),     # divergence; smoother > filter
+            _row(4, "ekf", 1.0, inside=0.5), _row(4, "ekf-rts", 0.5)]  # outside 3 sigma
+    s = summarize(rows)
+    assert (s.n_scenarios, s.divergence_free_pct, s.filter_le_raw_pct) == (4, 87.5, 75.0)
+    assert (s.smoother_le_filter_pct, s.inside_3sigma_pct) == (75.0, 87.5)
+    by = {c: set(g["seed_"]) for c, g in s.failures.groupby("criterion")}
+    assert by == {"filter>raw": {2}, "divergence": {3}, "smoother>filter": {3}, "outside 3σ": {4}}
+    classes = failure_classes(s.failures)
+    assert classes["runs"].sum() == 4 and set(classes["seeds"]) == {"2", "3", "4"}
+    assert len(failure_table(classes).splitlines()) == 2 + len(classes)

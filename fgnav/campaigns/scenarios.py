@@ -39,6 +39,9 @@ SMOOTHER_PAIRS = (("ekf-rts", "ekf"), ("batch", "isam2"), ("isam2:smoothed", "is
 INSIDE_3SIGMA_SHARE = 0.95
 AXES = ("north_m", "east_m", "up_m")
 SEED_COLUMN = "set.dataset.options.seed"
+#: per-run diagnostic columns of :func:`scenario_columns` carried into the failure list
+DIAGNOSTIC_COLUMNS = ("worst_horiz_m", "t_worst_s", "heading_err0_deg", "sigma_heading0_deg", "nrms_heading_deg",
+                      "align_quality", "gnss_rejected_frac", "gate_resets", "reinitialisations")
 BASE_CONFIG = """# the randomized scenario campaign (issue 13): every value comes from the scenario's [[cases]] entry
 backend = "ekf"
 
@@ -82,33 +85,66 @@ def _toml_value(v) -> str:
     return repr(v)
 
 
-def _inside_3sigma(res) -> dict:
-    """Per position axis over the converged section: the share of epochs with |error| ≤ 3σ (``inside3s_*``) and
-    the RMS of error / σ (``nrms_*``, 1 for honest sigmas), σ being the estimator's own reported sigma at the
-    same solution row as the error (no interpolation: :func:`fgnav.evaluation.solution_errors` evaluates the
-    solution rows nearest to the evaluation grid and interpolates only the 10 Hz truth). NaN-sigma epochs are
-    left out."""
-    from ..evaluation import solution_errors
-
-    sec = (res.metrics.get("sections") or {}).get("converged") or {}
+def _inside_3sigma(err: pd.DataFrame, sel: np.ndarray) -> dict:
+    """Per position axis over the selected (converged) epochs: the share with |error| ≤ 3σ (``inside3s_*``)
+    and the RMS of error / σ (``nrms_*``, 1 for honest sigmas; also ``nrms_heading_deg``), σ being the
+    estimator's own reported sigma at the same solution row as the error (no interpolation:
+    :func:`fgnav.evaluation.solution_errors` evaluates the solution rows nearest to the evaluation grid and
+    interpolates only the 10 Hz truth). NaN-sigma epochs are left out."""
     out = {f"{k}_{a}": None for k in ("inside3s", "nrms") for a in AXES}
-    if res.dataset.truth is None or not sec:
-        return out
-    err = solution_errors(res.solution, res.dataset, res.config.evaluation)
-    t = err["t_s"].to_numpy(float)
-    sel = (t >= sec["t_start_s"]) & (t <= sec["t_end_s"])
-    for a, sig in zip(AXES, ("sigma_north_m", "sigma_east_m", "sigma_up_m")):
-        e, s = err[a].to_numpy(float)[sel], err[sig].to_numpy(float)[sel]
+    out["nrms_heading_deg"] = None
+    for a in (*AXES, "heading_deg"):
+        e, s = err[a].to_numpy(float)[sel], err[f"sigma_{a}"].to_numpy(float)[sel]
         ok = np.isfinite(e) & np.isfinite(s) & (s > 0)
         if ok.any():
-            out[f"inside3s_{a}"] = float(np.mean(np.abs(e[ok]) <= 3.0 * s[ok]))
+            if a in AXES:
+                out[f"inside3s_{a}"] = float(np.mean(np.abs(e[ok]) <= 3.0 * s[ok]))
             out[f"nrms_{a}"] = float(np.sqrt(np.mean((e[ok] / s[ok]) ** 2)))
     return out
 
 
+def _error_columns(res, t0: float) -> dict:
+    """The 3σ columns (:func:`_inside_3sigma`) and, for the diagnosis: the largest converged horizontal error
+    and its time after the first fix (``worst_horiz_m``, ``t_worst_s``), and the heading error and sigma at
+    the first evaluated epoch (``heading_err0_deg``, ``sigma_heading0_deg``: the alignment's honesty)."""
+    from ..evaluation import solution_errors
+
+    sec = (res.metrics.get("sections") or {}).get("converged") or {}
+    out = {"worst_horiz_m": None, "t_worst_s": None, "heading_err0_deg": None, "sigma_heading0_deg": None}
+    if res.dataset.truth is None or not sec:
+        return {**out, **_inside_3sigma(pd.DataFrame(columns=[*AXES, "heading_deg"]), np.zeros(0, bool))}
+    err = solution_errors(res.solution, res.dataset, res.config.evaluation).reindex(
+        columns=["t_s", *AXES, "heading_deg", *(f"sigma_{a}" for a in (*AXES, "heading_deg"))])
+    t = err["t_s"].to_numpy(float)
+    sel = (t >= sec["t_start_s"]) & (t <= sec["t_end_s"])
+    if len(err):
+        out.update(heading_err0_deg=_num(err["heading_deg"].iloc[0]),
+                   sigma_heading0_deg=_num(err["sigma_heading_deg"].iloc[0]))
+    horiz = np.hypot(err["north_m"].to_numpy(float), err["east_m"].to_numpy(float))[sel]
+    if np.isfinite(horiz).any():
+        k = int(np.nanargmax(horiz))
+        out.update(worst_horiz_m=float(horiz[k]), t_worst_s=float(t[sel][k] - t0))
+    return {**out, **_inside_3sigma(err, sel)}
+
+
+def _num(x) -> float | None:
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def _gnss_counts(info) -> dict:
+    """GNSS position fixes rejected by the gate (``gnss_rejected``, and the share of all fixes offered) and the
+    re-admissions after a run of rejections (``gate_resets``, every kind)."""
+    c = info.counts
+    rej, used = int(c.rejected.get("gnss_pos", 0)), int(c.updates.get("gnss_pos", 0))
+    return {"gnss_rejected": rej, "gnss_rejected_frac": rej / (rej + used) if rej + used else None,
+            "gate_resets": int(sum(c.gate_resets.values()))}
+
+
 def scenario_columns(res, folder) -> dict:
-    """The ``after_run`` hook: the scenario's facts and the campaign metrics of one run (table columns);
-    ``divergence_reasons``: the first divergence's time after the first fix and reason (for the diagnosis)."""
+    """The ``after_run`` hook: the scenario's facts and the campaign metrics of one run (table columns), and
+    diagnostic columns: ``divergence_reasons`` (the first two divergences' times after the first fix and
+    reasons), ``align_quality`` and :func:`_error_columns`, :func:`_gnss_counts`."""
     spec = res.dataset.meta.get("scenario", {})
     raw = ((res.gnss_metrics or {}).get("errors", {}).get("converged") or {}).get("horizontal_m") or {}
     info = res.solution.run_info
@@ -116,7 +152,9 @@ def scenario_columns(res, folder) -> dict:
     why = "; ".join(f"{d.t_detected_s - t0:.0f} s: {d.reason}" for d in info.divergences[:2])
     return {"scenario_seed": spec.get("seed"), "platform": spec.get("platform"), "grade": spec.get("grade"),
             "gnss_condition": spec.get("gnss_condition"), "raw_horiz_rms_m": raw.get("rms"),
-            "n_divergences": len(info.divergences), "divergence_reasons": why[:300], **_inside_3sigma(res)}
+            "n_divergences": len(info.divergences), "divergence_reasons": why[:300],
+            "align_quality": info.alignment.quality if info.alignment is not None else None,
+            **_gnss_counts(info), **_error_columns(res, t0)}
 
 
 @dataclass(frozen=True)
@@ -252,7 +290,7 @@ def failures(df: pd.DataFrame, pairs: pd.DataFrame) -> pd.DataFrame:
     """One row per (scenario, backend, criterion missed): ``divergence``, ``filter>raw``, ``smoother>filter``
     (the smoother's row), ``outside 3σ``, ``failed``; with the run's figures for the diagnosis."""
     cols = ["seed_", "backend", "platform_", "grade_", "gnss_", "faults_", "criterion", "horiz_rms_m",
-            "raw_horiz_rms_m", "nrms", "inside3s", "detail"]
+            "raw_horiz_rms_m", *DIAGNOSTIC_COLUMNS, "nrms", "inside3s", "detail"]
     out = []
     for _, r in df.iterrows():
         base = {k: r.get(k) for k in cols if k in r}
@@ -280,15 +318,37 @@ def failures(df: pd.DataFrame, pairs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out, columns=cols)
 
 
-def failure_classes(fail: pd.DataFrame, top: int = 10) -> pd.DataFrame:
+CLASS_KEYS = ["platform_", "grade_", "gnss_", "criterion"]
+CLASS_COLUMNS = [*CLASS_KEYS, "runs", "scenarios", "backends", "seeds", "faults", "median_rms_m", "median_raw_m"]
+
+
+def failure_classes(fail: pd.DataFrame, top: int = 10, n_seeds: int = 4) -> pd.DataFrame:
     """Counts of (platform, grade, GNSS condition, criterion) among the failures, largest first: the
-    failure classes (scenarios and runs)."""
+    failure classes (runs, scenarios, backends, up to ``n_seeds`` example seeds, the faults of those
+    scenarios, median RMS of the failing runs and of their raw fixes)."""
     if fail.empty:
-        return pd.DataFrame(columns=["platform_", "grade_", "gnss_", "criterion", "runs", "scenarios", "backends"])
-    g = fail.groupby(["platform_", "grade_", "gnss_", "criterion"])
+        return pd.DataFrame(columns=CLASS_COLUMNS)
+    g = fail.groupby(CLASS_KEYS)
     out = g.agg(runs=("seed_", "size"), scenarios=("seed_", "nunique"),
-                backends=("backend", lambda b: ",".join(sorted(set(b))))).reset_index()
+                backends=("backend", lambda b: ",".join(sorted(set(b)))),
+                seeds=("seed_", lambda x: ",".join(str(int(v)) for v in sorted(set(x))[:n_seeds])),
+                faults=("faults_", lambda x: ",".join(sorted(set(",".join(x).split(","))))),
+                median_rms_m=("horiz_rms_m", lambda x: pd.to_numeric(x, errors="coerce").median()),
+                median_raw_m=("raw_horiz_rms_m", lambda x: pd.to_numeric(x, errors="coerce").median()))
+    out = out.reset_index()[CLASS_COLUMNS]
     return out.sort_values(["runs", "scenarios"], ascending=False).head(top).reset_index(drop=True)
+
+
+def failure_table(classes: pd.DataFrame) -> str:
+    """The failure classes as a Markdown table."""
+    head = ("| platform | grade | GNSS | criterion | runs | scenarios | backends | example seeds | faults "
+            "| median RMS m | median raw m |")
+    lines = [head, "|" + "---|" * 11]
+    for _, c in classes.iterrows():
+        lines.append(f"| {c['platform_']} | {c['grade_']} | {c['gnss_']} | {c['criterion']} | {c['runs']} | "
+                     f"{c['scenarios']} | {c['backends']} | {c['seeds']} | {c['faults']} | "
+                     f"{c['median_rms_m']:.2f} | {c['median_raw_m']:.2f} |")
+    return "\n".join(lines)
 
 
 def summarize(rows: list[dict]) -> Summary:
