@@ -220,13 +220,20 @@ def test_the_summary_counts_each_criterion_and_names_the_failing_seeds():
     (criterion, runs, example seeds) follow from the rows."""
     rows = [_row(1, "ekf", 1.0), _row(1, "ekf-rts", 0.5),
             _row(2, "ekf", 3.0), _row(2, "ekf-rts", 2.0),            # filter > raw
-            _row(3, "ekf", 1.0, div=1), _row(3, "ekf-rts", 1.5),     # divergence; smoother > filter
-            _row(4, "ekf", 1.0, inside=0.5), _row(4, "ekf-rts", 0.5)]  # outside 3 sigma
+            _row(3, "ekf", 1.0, div=1, divergence_reasons="40 s: covariance blow-up (position sigma 12 m)",
+                 heading_err0_deg=2.0, sigma_heading0_deg=1.0), _row(3, "ekf-rts", 1.5),  # smoother > filter
+            _row(4, "ekf", 1.0, inside=0.5, **{f"nrms_{a}": 3.0 for a in AXES}),           # outside 3 sigma
+            _row(4, "ekf-rts", 0.5, heading_err0_deg=50.0, sigma_heading0_deg=2.0)]
     s = summarize(rows)
     assert (s.n_scenarios, s.divergence_free_pct, s.filter_le_raw_pct) == (4, 87.5, 75.0)
     assert (s.smoother_le_filter_pct, s.inside_3sigma_pct) == (75.0, 87.5)
-    by = {c: set(g["seed_"]) for c, g in s.failures.groupby("criterion")}
-    assert by == {"filter>raw": {2}, "divergence": {3}, "smoother>filter": {3}, "outside 3σ": {4}}
+    by = {(c, k): set(g["seed_"]) for (c, k), g in s.failures.groupby(["criterion", "cause"])}
+    assert by == {("filter>raw", "large error"): {2}, ("divergence", "divergence: covariance blow-up"): {3},
+                  ("smoother>filter", "large error"): {3}, ("outside 3σ", "sigmas over-confident"): {4}}
     classes = failure_classes(s.failures)
     assert classes["runs"].sum() == 4 and set(classes["seeds"]) == {"2", "3", "4"}
+    rows[-1]["inside3s_up_m"] = 0.5  # a smoother that starts 50 deg off (3 sigma: 6 deg) misses 3 sigma too
+    fail = summarize(rows).failures
+    assert fail[fail["seed_"] == 4].set_index("backend")["cause"].to_dict() == {
+        "ekf": "sigmas over-confident", "ekf-rts": "initial heading wrong"}
     assert len(failure_table(classes).splitlines()) == 2 + len(classes)

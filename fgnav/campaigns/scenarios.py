@@ -18,6 +18,7 @@ Shares (percent; a failed run counts as a miss everywhere it takes part):
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -106,7 +107,8 @@ def _inside_3sigma(err: pd.DataFrame, sel: np.ndarray) -> dict:
 def _error_columns(res, t0: float) -> dict:
     """The 3σ columns (:func:`_inside_3sigma`) and, for the diagnosis: the largest converged horizontal error
     and its time after the first fix (``worst_horiz_m``, ``t_worst_s``), and the heading error and sigma at
-    the first evaluated epoch (``heading_err0_deg``, ``sigma_heading0_deg``: the alignment's honesty)."""
+    the first evaluated epoch (``heading_err0_deg``, ``sigma_heading0_deg``: for a filter, the alignment's
+    honesty; for a smoother, the smoothed start)."""
     from ..evaluation import solution_errors
 
     sec = (res.metrics.get("sections") or {}).get("converged") or {}
@@ -286,53 +288,88 @@ def _table(df: pd.DataFrame, pairs: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
+#: an initial heading error above this [deg] and above 3 × its reported sigma is a wrong, over-confident start
+HEADING_WRONG_DEG = 10.0
+#: a run whose position errors are this many of its own sigmas (RMS over the three axes) is over-confident
+NRMS_OVERCONFIDENT = 1.5
+
+
+def cause(r, criterion: str) -> str:
+    """The likely cause of a missed criterion, from the run's diagnostic columns (first match):
+    ``error: <type>`` (the run failed), ``initial heading wrong`` (|heading error| at the first epoch above
+    :data:`HEADING_WRONG_DEG` and 3σ), ``divergence: <reason>`` (the first divergence's reason, without its
+    numbers), ``sigmas over-confident`` (outside 3σ with the errors at most the raw fixes' and the position
+    NRMS above :data:`NRMS_OVERCONFIDENT`), else ``large error``."""
+    if criterion == "failed":
+        return "error: " + str(r.get("error") or "").split(":")[0]
+    h, sig = pd.to_numeric(pd.Series([r.get("heading_err0_deg"), r.get("sigma_heading0_deg")]), errors="coerce")
+    if np.isfinite(h) and abs(h) > max(HEADING_WRONG_DEG, 3.0 * (sig if np.isfinite(sig) else 0.0)):
+        return "initial heading wrong"
+    if criterion == "divergence":
+        reason = re.sub(r"^\d+ s: ", "", str(r.get("divergence_reasons") or ""))
+        return "divergence: " + re.split(r" at t| \(|;", reason)[0]
+    nrms = pd.to_numeric(pd.Series([r.get(f"nrms_{a}") for a in AXES]), errors="coerce").dropna().to_numpy()
+    h_rms, raw = pd.to_numeric(pd.Series([r.get("horiz_rms_m"), r.get("raw_horiz_rms_m")]), errors="coerce")
+    over = nrms.size > 0 and np.sqrt(np.mean(nrms**2)) > NRMS_OVERCONFIDENT
+    if criterion == "outside 3σ" and h_rms <= raw and over:
+        return "sigmas over-confident"
+    return "large error"
+
+
+def _missed(r) -> list[tuple[str, str]]:
+    """The criteria one run misses, with a detail: [(criterion, detail)]."""
+    if not r["ok"]:
+        return [("failed", str(r.get("error", ""))[:200])]
+    miss = []
+    if not r["div_free"]:
+        miss.append(("divergence", str(r.get("divergence_reasons", "") or "")[:200]))
+    if r["backend"] in FILTERS and not r["filter_le_raw"]:
+        miss.append(("filter>raw", ""))
+    if not r["inside3s"]:
+        miss.append(("outside 3σ", ""))
+    return miss
+
+
+def _fmt_axes(r, prefix: str, fmt: str) -> str:
+    return "/".join(format(float(r.get(f"{prefix}_{a}")), fmt) if pd.notna(r.get(f"{prefix}_{a}")) else "-"
+                    for a in AXES)
+
+
 def failures(df: pd.DataFrame, pairs: pd.DataFrame) -> pd.DataFrame:
     """One row per (scenario, backend, criterion missed): ``divergence``, ``filter>raw``, ``smoother>filter``
-    (the smoother's row), ``outside 3σ``, ``failed``; with the run's figures for the diagnosis."""
-    cols = ["seed_", "backend", "platform_", "grade_", "gnss_", "faults_", "criterion", "horiz_rms_m",
+    (the smoother's row), ``outside 3σ``, ``failed``; with the run's figures and its :func:`cause`."""
+    cols = ["seed_", "backend", "platform_", "grade_", "gnss_", "faults_", "criterion", "cause", "horiz_rms_m",
             "raw_horiz_rms_m", *DIAGNOSTIC_COLUMNS, "nrms", "inside3s", "detail"]
-    out = []
-    for _, r in df.iterrows():
-        base = {k: r.get(k) for k in cols if k in r}
-        nrms = "/".join(f"{float(r.get(f'nrms_{a}')):.1f}" if pd.notna(r.get(f"nrms_{a}")) else "-" for a in AXES)
-        ins = "/".join(f"{float(r.get(f'inside3s_{a}')):.2f}" if pd.notna(r.get(f"inside3s_{a}")) else "-"
-                       for a in AXES)
-        base.update(nrms=nrms, inside3s=ins)
-        miss = []
-        if not r["ok"]:
-            miss.append(("failed", str(r.get("error", ""))[:200]))
-        else:
-            if not r["div_free"]:
-                miss.append(("divergence", str(r.get("divergence_reasons", "") or "")[:200]))
-            if r["backend"] in FILTERS and not r["filter_le_raw"]:
-                miss.append(("filter>raw", ""))
-            if not r["inside3s"]:
-                miss.append(("outside 3σ", ""))
-        out += [{**base, "criterion": c, "detail": d} for c, d in miss]
-    for _, p in pairs[~pairs["le"]].iterrows():
-        g = df[(df["seed_"] == p["seed_"]) & (df["backend"] == p["pair"].split(":")[0])]
-        if len(g):
-            r = g.iloc[0]
-            out.append({**{k: r.get(k) for k in cols if k in r}, "backend": p["pair"], "criterion": "smoother>filter",
-                        "detail": ""})
+    smoothers = [(p["seed_"], p["pair"]) for _, p in pairs[~pairs["le"]].iterrows()]
+    todo = [(r, c, d, r["backend"]) for _, r in df.iterrows() for c, d in _missed(r)]
+    for seed, pair in smoothers:
+        g = df[(df["seed_"] == seed) & (df["backend"] == pair.split(":")[0])]
+        todo += [(g.iloc[0], "smoother>filter", "", pair)] if len(g) else []
+    out = [{**{k: r.get(k) for k in cols if k in r}, "backend": b, "criterion": c, "cause": cause(r, c),
+            "nrms": _fmt_axes(r, "nrms", ".1f"), "inside3s": _fmt_axes(r, "inside3s", ".2f"), "detail": d}
+           for r, c, d, b in todo]
     return pd.DataFrame(out, columns=cols)
 
 
-CLASS_KEYS = ["platform_", "grade_", "gnss_", "criterion"]
-CLASS_COLUMNS = [*CLASS_KEYS, "runs", "scenarios", "backends", "seeds", "faults", "median_rms_m", "median_raw_m"]
+CLASS_KEYS = ["criterion", "cause", "platform_"]
+CLASS_COLUMNS = [*CLASS_KEYS, "runs", "scenarios", "backends", "grades", "gnss", "seeds", "median_rms_m",
+                 "median_raw_m"]
 
 
-def failure_classes(fail: pd.DataFrame, top: int = 10, n_seeds: int = 4) -> pd.DataFrame:
-    """Counts of (platform, grade, GNSS condition, criterion) among the failures, largest first: the
-    failure classes (runs, scenarios, backends, up to ``n_seeds`` example seeds, the faults of those
-    scenarios, median RMS of the failing runs and of their raw fixes)."""
+def _joined(x) -> str:
+    return ",".join(sorted(set(str(v) for v in x)))
+
+
+def failure_classes(fail: pd.DataFrame, top: int = 12, n_seeds: int = 4) -> pd.DataFrame:
+    """Counts of (criterion, cause, platform) among the failures, largest first: the failure classes (runs,
+    scenarios, backends, grades, GNSS conditions, up to ``n_seeds`` example seeds, median RMS of the failing
+    runs and of their raw fixes)."""
     if fail.empty:
         return pd.DataFrame(columns=CLASS_COLUMNS)
     g = fail.groupby(CLASS_KEYS)
-    out = g.agg(runs=("seed_", "size"), scenarios=("seed_", "nunique"),
-                backends=("backend", lambda b: ",".join(sorted(set(b)))),
+    out = g.agg(runs=("seed_", "size"), scenarios=("seed_", "nunique"), backends=("backend", _joined),
+                grades=("grade_", _joined), gnss=("gnss_", _joined),
                 seeds=("seed_", lambda x: ",".join(str(int(v)) for v in sorted(set(x))[:n_seeds])),
-                faults=("faults_", lambda x: ",".join(sorted(set(",".join(x).split(","))))),
                 median_rms_m=("horiz_rms_m", lambda x: pd.to_numeric(x, errors="coerce").median()),
                 median_raw_m=("raw_horiz_rms_m", lambda x: pd.to_numeric(x, errors="coerce").median()))
     out = out.reset_index()[CLASS_COLUMNS]
@@ -341,13 +378,13 @@ def failure_classes(fail: pd.DataFrame, top: int = 10, n_seeds: int = 4) -> pd.D
 
 def failure_table(classes: pd.DataFrame) -> str:
     """The failure classes as a Markdown table."""
-    head = ("| platform | grade | GNSS | criterion | runs | scenarios | backends | example seeds | faults "
+    head = ("| criterion | cause | platform | runs | scenarios | backends | grades | GNSS | example seeds "
             "| median RMS m | median raw m |")
     lines = [head, "|" + "---|" * 11]
     for _, c in classes.iterrows():
-        lines.append(f"| {c['platform_']} | {c['grade_']} | {c['gnss_']} | {c['criterion']} | {c['runs']} | "
-                     f"{c['scenarios']} | {c['backends']} | {c['seeds']} | {c['faults']} | "
-                     f"{c['median_rms_m']:.2f} | {c['median_raw_m']:.2f} |")
+        lines.append(f"| {c['criterion']} | {c['cause']} | {c['platform_']} | {c['runs']} | {c['scenarios']} | "
+                     f"{c['backends']} | {c['grades']} | {c['gnss']} | {c['seeds']} | {c['median_rms_m']:.2f} | "
+                     f"{c['median_raw_m']:.2f} |")
     return "\n".join(lines)
 
 
