@@ -232,8 +232,20 @@ def test_the_summary_counts_each_criterion_and_names_the_failing_seeds():
                   ("smoother>filter", "large error"): {3}, ("outside 3σ", "sigmas over-confident"): {4}}
     classes = failure_classes(s.failures)
     assert classes["runs"].sum() == 4 and set(classes["seeds"]) == {"2", "3", "4"}
+    assert len(failure_table(classes).splitlines()) == 2 + len(classes)
     rows[-1]["inside3s_up_m"] = 0.5  # a smoother that starts 50 deg off (3 sigma: 6 deg) misses 3 sigma too
     fail = summarize(rows).failures
     assert fail[fail["seed_"] == 4].set_index("backend")["cause"].to_dict() == {
         "ekf": "sigmas over-confident", "ekf-rts": "initial heading wrong"}
-    assert len(failure_table(classes).splitlines()) == 2 + len(classes)
+
+
+def test_the_worst_error_inside_an_outage_is_outage_drift():
+    """Filter RMS above the raw fixes' with the largest error inside one of the scenario's outages (or 10 s
+    after it): ``outage drift``; the same run with its largest error elsewhere: ``large error``."""
+    seed = next(s for s in DRAW_SEEDS if draw_spec(s).faults.outages)
+    start, dur = draw_spec(seed).faults.outages[0]
+    causes = []
+    for t_worst in (start + dur + 5.0, start - 20.0):
+        fail = summarize([_row(seed, "ekf", 9.0, t_worst_s=t_worst)]).failures
+        causes.append(fail.loc[fail["criterion"] == "filter>raw", "cause"].item())
+    assert causes == ["outage drift", "large error"]

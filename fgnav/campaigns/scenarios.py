@@ -212,7 +212,8 @@ def _facts(df: pd.DataFrame) -> pd.DataFrame:
     specs = [draw_spec(int(s)) for s in seeds]
     return pd.DataFrame({"seed_": seeds, "platform_": [s.platform for s in specs],
                          "grade_": [s.grade for s in specs], "gnss_": [s.gnss_condition for s in specs],
-                         "faults_": [_fault_labels(s) for s in specs]})
+                         "faults_": [_fault_labels(s) for s in specs],
+                         "outages_": [tuple(s.faults.outages) for s in specs]})
 
 
 def _smoother_pairs(df: pd.DataFrame) -> pd.DataFrame:
@@ -292,14 +293,23 @@ def _table(df: pd.DataFrame, pairs: pd.DataFrame) -> str:
 HEADING_WRONG_DEG = 10.0
 #: a run whose position errors are this many of its own sigmas (RMS over the three axes) is over-confident
 NRMS_OVERCONFIDENT = 1.5
+#: the largest error counts as an outage's drift up to this long after the outage ends [s]
+OUTAGE_TAIL_S = 10.0
+
+
+def _in_outage(r) -> bool:
+    """The run's largest converged error lies inside a GNSS outage of its scenario (or ≤ OUTAGE_TAIL_S after)."""
+    t = pd.to_numeric(pd.Series([r.get("t_worst_s")]), errors="coerce").iloc[0]
+    return bool(np.isfinite(t)) and any(a <= t <= a + d + OUTAGE_TAIL_S for a, d in r.get("outages_") or ())
 
 
 def cause(r, criterion: str) -> str:
     """The likely cause of a missed criterion, from the run's diagnostic columns (first match):
     ``error: <type>`` (the run failed), ``initial heading wrong`` (|heading error| at the first epoch above
     :data:`HEADING_WRONG_DEG` and 3σ), ``divergence: <reason>`` (the first divergence's reason, without its
-    numbers), ``sigmas over-confident`` (outside 3σ with the errors at most the raw fixes' and the position
-    NRMS above :data:`NRMS_OVERCONFIDENT`), else ``large error``."""
+    numbers), ``outage drift`` (RMS above the raw fixes', whose RMS has no epoch in the outages, and the largest
+    error inside an outage: :func:`_in_outage`), ``sigmas over-confident`` (outside 3σ with the errors at most
+    the raw fixes' and the position NRMS above :data:`NRMS_OVERCONFIDENT`), else ``large error``."""
     if criterion == "failed":
         return "error: " + str(r.get("error") or "").split(":")[0]
     h, sig = pd.to_numeric(pd.Series([r.get("heading_err0_deg"), r.get("sigma_heading0_deg")]), errors="coerce")
@@ -311,6 +321,8 @@ def cause(r, criterion: str) -> str:
     nrms = pd.to_numeric(pd.Series([r.get(f"nrms_{a}") for a in AXES]), errors="coerce").dropna().to_numpy()
     h_rms, raw = pd.to_numeric(pd.Series([r.get("horiz_rms_m"), r.get("raw_horiz_rms_m")]), errors="coerce")
     over = nrms.size > 0 and np.sqrt(np.mean(nrms**2)) > NRMS_OVERCONFIDENT
+    if h_rms > raw and _in_outage(r):
+        return "outage drift"
     if criterion == "outside 3σ" and h_rms <= raw and over:
         return "sigmas over-confident"
     return "large error"
