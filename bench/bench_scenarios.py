@@ -4,14 +4,14 @@
                                     [--backends ekf,ekf-rts,isam2,batch] [--workers W] [--out runs/scenarios]
 
 Draws N scenarios (default 300; ``--quick`` 50) from seed set K (seeds K*100000 + 1 ... + N; a new K draws a
-fresh set; ``--seed-base B``: seeds B + 1 ... B + N) with :func:`fgnav.sim.scenarios.scenario` — city car with and without a standstill start, highway,
-pedestrian with steps, phone in a car at a random mounting; consumer, industrial and tactical IMUs; open sky or
-the Nagoya urban errors, outages, outliers, jumps, a time offset — and runs each backend on each through the
-``fgnav sweep`` engine (one task = one ``fgnav run``; ``<out>/spec.toml`` reruns them with ``fgnav sweep``;
-finished tasks are skipped on a rerun into the same folder). Every run's config is
-:func:`fgnav.sim.scenarios.scenario_config`: only what a user would state. Prints the tables by platform and grade and by GNSS
-condition and fault, the failure classes (``<out>/failures.csv`` lists every failing run and criterion) and, as
-its last line,
+fresh set; ``--seed-base B``: seeds B + 1 ... B + N) with :func:`fgnav.sim.scenarios.scenario` — city car with
+and without a standstill start, highway, pedestrian with steps, phone in a car at a random mounting; consumer,
+industrial and tactical IMUs; open sky or the Nagoya urban errors, outages, outliers, jumps, a time offset — and
+runs each backend on each through the ``fgnav sweep`` engine (one task = one ``fgnav run``; ``<out>/spec.toml``
+reruns them with ``fgnav sweep``; finished tasks are skipped on a rerun into the same folder). Every run's config
+is :func:`fgnav.sim.scenarios.scenario_config`: only what a user would state. Prints the tables by platform and
+grade and by GNSS condition and fault, the failure classes by criterion, likely cause and platform with example
+seeds (``<out>/failures.csv`` lists every failing run, criterion and diagnostic column) and, as its last line,
 ``scenarios N, divergence-free P %, filter <= raw P %, smoother <= filter P %, inside 3 sigma P %``
 (definitions: :mod:`fgnav.campaigns.scenarios`). Issue-13 targets: 99, 99, 95, 95 %.
 """
