@@ -249,3 +249,9 @@ def test_the_worst_error_inside_an_outage_is_outage_drift():
         fail = summarize([_row(seed, "ekf", 9.0, t_worst_s=t_worst)]).failures
         causes.append(fail.loc[fail["criterion"] == "filter>raw", "cause"].item())
     assert causes == ["outage drift", "large error"]
+
+
+def test_a_worse_isam2_smoothed_trajectory_is_listed_with_its_own_rms():
+    fail = summarize([_row(1, "isam2", 1.0, smoothed_horiz_rms_m=1.4)]).failures
+    row = fail[fail["criterion"] == "smoother>filter"].iloc[0]
+    assert row["backend"] == "isam2:smoothed" and row["horiz_rms_m"] == 1.4

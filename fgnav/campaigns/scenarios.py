@@ -354,9 +354,12 @@ def failures(df: pd.DataFrame, pairs: pd.DataFrame) -> pd.DataFrame:
             "raw_horiz_rms_m", *DIAGNOSTIC_COLUMNS, "nrms", "inside3s", "detail"]
     smoothers = [(p["seed_"], p["pair"]) for _, p in pairs[~pairs["le"]].iterrows()]
     todo = [(r, c, d, r["backend"]) for _, r in df.iterrows() for c, d in _missed(r)]
-    for seed, pair in smoothers:
+    for seed, pair in smoothers:  # isam2:smoothed: the row's RMS is its smoothed trajectory's
         g = df[(df["seed_"] == seed) & (df["backend"] == pair.split(":")[0])]
-        todo += [(g.iloc[0], "smoother>filter", "", pair)] if len(g) else []
+        r = g.iloc[0].copy() if len(g) else None
+        if r is not None and ":" in pair:
+            r["horiz_rms_m"] = r.get("smoothed_horiz_rms_m")
+        todo += [(r, "smoother>filter", "", pair)] if r is not None else []
     out = [{**{k: r.get(k) for k in cols if k in r}, "backend": b, "criterion": c, "cause": cause(r, c),
             "nrms": _fmt_axes(r, "nrms", ".1f"), "inside3s": _fmt_axes(r, "inside3s", ".2f"), "detail": d}
            for r, c, d, b in todo]
