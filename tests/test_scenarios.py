@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from fgnav import schema as S
-from fgnav.campaigns.scenarios import scenario_columns, summarize, write_campaign
+from fgnav.campaigns.scenarios import (SEED_COLUMN, failure_classes, failure_table, scenario_columns, summarize,
+                                      write_campaign)
 from fgnav.campaigns.spec import load_spec
 from fgnav.campaigns.tasks import TaskHooks, run_task
 from fgnav.config import ConfigError, DatasetConfig
@@ -20,8 +21,9 @@ from fgnav.frames import lla_to_ecef
 from fgnav.rotations import R_to_quat, euler_to_R, log_so3, quat_to_R
 from fgnav.sim import imu as simimu
 from fgnav.sim.gnss import antenna_truth
-from fgnav.sim.scenarios import (GRADES_OF, PLATFORMS, PROFILE_OF, build, draw_spec, imu_model, scenario,
-                                 scenario_config, trajectory)
+from fgnav.config.profiles import GRADES
+from fgnav.sim.scenarios import (GRADE_PRESETS, GRADES_OF, PLATFORMS, PROFILE_OF, build, draw_spec, imu_model,
+                                 scenario, scenario_config, scenario_overrides, trajectory)
 
 #: seeds whose specs are drawn for the distribution checks (drawing is cheap, nothing is built)
 DRAW_SEEDS = range(1, 201)
@@ -37,6 +39,8 @@ ATOL_PHONE_DIRECTION = 0.05
 #: step-cycle peak of the walker's vertical acceleration against the drawn step frequency [Hz]
 ATOL_STEP_HZ = 0.05
 SPEED_STILL_MPS = 1e-6
+#: relative tolerance of a grade figure against the simulator preset (the table rounds to 4 digits)
+RTOL_GRADE = 1e-3
 
 
 def _first_seed(platform: str) -> int:
@@ -159,12 +163,23 @@ def test_noise_free_fixes_lie_on_the_antenna_truth_and_faults_are_injected():
 
 def test_the_dataset_kind_and_the_config_state_only_what_a_user_would():
     spec = draw_spec(3)
+    assert set(scenario_overrides(spec)) == {"dataset.kind", "dataset.name", "dataset.options.seed",
+                                             "profile.platform", "imu.grade"}
     cfg = scenario_config(spec)
     assert cfg.dataset.kind == "scenario" and cfg.dataset.options["seed"] == 3
-    assert cfg.imu == imu_model(spec).to_noise_config()
+    assert cfg.imu.grade == spec.grade and cfg.aiding.constraints.nhc == (spec.profile != "pedestrian")
     assert cfg.aiding.gnss.lever_arm_b_m == () and cfg.aiding.constraints.mounting_rpy_deg == ()
     with pytest.raises(ConfigError, match="dataset.options.colour"):
         load_dataset(DatasetConfig(name="x", kind="scenario", options={"seed": 3, "colour": 1}))
+
+
+@pytest.mark.parametrize("grade", sorted(GRADE_PRESETS))
+def test_the_simulated_imu_is_the_grade_the_filter_is_told(grade):
+    """Every quantity of the config's grade preset equals the simulator preset's (same units via
+    ``to_noise_config``): a scenario's IMU is the IMU its grade name describes."""
+    ref = simimu.grade(GRADE_PRESETS[grade]).to_noise_config()
+    for k, v in GRADES[grade].items():
+        assert v == pytest.approx(getattr(ref, k), rel=RTOL_GRADE), (grade, k)
 
 
 def test_a_seeded_subset_runs_and_reports_the_campaign_metrics(tmp_path):
@@ -182,8 +197,61 @@ def test_a_seeded_subset_runs_and_reports_the_campaign_metrics(tmp_path):
         for a in ("north_m", "east_m", "up_m"):
             assert 0.0 <= r[f"inside3s_{a}"] <= 1.0
         assert r["n_divergences"] >= 0 and r["reinitialisations"] >= 0
+        assert r["worst_horiz_m"] >= 0 and r["t_worst_s"] >= 0 and r["nrms_heading_deg"] >= 0
+        assert abs(r["heading_err0_deg"]) <= 180 and r["sigma_heading0_deg"] > 0
+        assert 0.0 <= r["gnss_rejected_frac"] <= 1.0 and r["gate_resets"] >= 0
     assert sum(r["status"] == "ok" for r in rows) >= 3
     s = summarize(rows)
     assert s.n_scenarios == len(seeds)
     assert re.fullmatch(r"scenarios 5, divergence-free [\d.]+ %, filter <= raw [\d.]+ %, smoother <= filter "
                         r"(nan|[\d.]+) %, inside 3 sigma [\d.]+ %", s.last_line())
+
+
+AXES = ("north_m", "east_m", "up_m")
+
+
+def _row(seed: int, backend: str, rms: float, raw: float = 2.0, inside: float = 0.99, div: int = 0, **kw) -> dict:
+    return {SEED_COLUMN: seed, "backend": backend, "status": "ok", "horiz_rms_m": rms, "raw_horiz_rms_m": raw,
+            "n_divergences": div, "reinitialisations": 0, **{f"inside3s_{a}": inside for a in AXES}, **kw}
+
+
+def test_the_summary_counts_each_criterion_and_names_the_failing_seeds():
+    """Four scenarios of ekf + ekf-rts with one miss of each criterion: the shares and the failure classes
+    (criterion, runs, example seeds) follow from the rows."""
+    rows = [_row(1, "ekf", 1.0), _row(1, "ekf-rts", 0.5),
+            _row(2, "ekf", 3.0), _row(2, "ekf-rts", 2.0),            # filter > raw
+            _row(3, "ekf", 1.0, div=1, divergence_reasons="40 s: covariance blow-up (position sigma 12 m)",
+                 heading_err0_deg=2.0, sigma_heading0_deg=1.0), _row(3, "ekf-rts", 1.5),  # smoother > filter
+            _row(4, "ekf", 1.0, inside=0.5, **{f"nrms_{a}": 3.0 for a in AXES}),           # outside 3 sigma
+            _row(4, "ekf-rts", 0.5, heading_err0_deg=50.0, sigma_heading0_deg=2.0)]
+    s = summarize(rows)
+    assert (s.n_scenarios, s.divergence_free_pct, s.filter_le_raw_pct) == (4, 87.5, 75.0)
+    assert (s.smoother_le_filter_pct, s.inside_3sigma_pct) == (75.0, 87.5)
+    by = {(c, k): set(g["seed_"]) for (c, k), g in s.failures.groupby(["criterion", "cause"])}
+    assert by == {("filter>raw", "large error"): {2}, ("divergence", "divergence: covariance blow-up"): {3},
+                  ("smoother>filter", "large error"): {3}, ("outside 3σ", "sigmas over-confident"): {4}}
+    classes = failure_classes(s.failures)
+    assert classes["runs"].sum() == 4 and set(classes["seeds"]) == {"2", "3", "4"}
+    assert len(failure_table(classes).splitlines()) == 2 + len(classes)
+    rows[-1]["inside3s_up_m"] = 0.5  # a smoother that starts 50 deg off (3 sigma: 6 deg) misses 3 sigma too
+    fail = summarize(rows).failures
+    assert fail[fail["seed_"] == 4].set_index("backend")["cause"].to_dict() == {
+        "ekf": "sigmas over-confident", "ekf-rts": "initial heading wrong"}
+
+
+def test_the_worst_error_inside_an_outage_is_outage_drift():
+    """Filter RMS above the raw fixes' with the largest error inside one of the scenario's outages (or 10 s
+    after it): ``outage drift``; the same run with its largest error elsewhere: ``large error``."""
+    seed = next(s for s in DRAW_SEEDS if draw_spec(s).faults.outages)
+    start, dur = draw_spec(seed).faults.outages[0]
+    causes = []
+    for t_worst in (start + dur + 5.0, start - 20.0):
+        fail = summarize([_row(seed, "ekf", 9.0, t_worst_s=t_worst)]).failures
+        causes.append(fail.loc[fail["criterion"] == "filter>raw", "cause"].item())
+    assert causes == ["outage drift", "large error"]
+
+
+def test_a_worse_isam2_smoothed_trajectory_is_listed_with_its_own_rms():
+    fail = summarize([_row(1, "isam2", 1.0, smoothed_horiz_rms_m=1.4)]).failures
+    row = fail[fail["criterion"] == "smoother>filter"].iloc[0]
+    assert row["backend"] == "isam2:smoothed" and row["horiz_rms_m"] == 1.4
