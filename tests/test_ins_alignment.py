@@ -281,3 +281,17 @@ def test_static_alignment_keeps_its_sigmas():
     assert init.sigma_att_rad[2] == pytest.approx(expected, rel=1e-12)
     np.testing.assert_array_equal(init.sigma_vel_ned_mps, np.full(3, cfg.alignment.sigma_vel_mps))
     assert init.info["tilt_sigma_source"].startswith("static")
+
+
+def test_a_single_fix_cannot_give_a_differenced_velocity():
+    """A re-alignment near the end of a drive may see one fix: a clear error (the recovery then ends the output),
+    not a division by zero (scenario seed 1197)."""
+    from types import SimpleNamespace
+
+    from fgnav.ins.motion_alignment import MotionData, velocity_terms
+
+    g = SimpleNamespace(n=1, t_s=np.array([100.0]), sigma_ned_m=np.ones((1, 3)))
+    d = MotionData(np.zeros(1), np.zeros((1, 3)), np.zeros((1, 3)), g, np.full((1, 3), np.nan), np.zeros(1),
+                   np.array([False]), 0.1)
+    with pytest.raises(ValueError, match="two fixes"):
+        velocity_terms(d, 0)

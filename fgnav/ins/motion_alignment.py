@@ -74,6 +74,8 @@ def velocity_terms(d: MotionData, k: int) -> list[tuple[tuple[str, int], float, 
         return [(("v", k), 1.0, sv)]
     lo, hi = max(k - 1, 0), min(k + 1, g.n - 1)
     dt = float(g.t_s[hi] - g.t_s[lo])
+    if not dt > 0.0:
+        raise ValueError(f"{g.n} GNSS fix(es) from t = {g.t_s[lo]:.3f} s: a velocity needs two fixes to difference")
     return [(("p", hi), 1.0 / dt, g.sigma_ned_m[hi]), (("p", lo), -1.0 / dt, g.sigma_ned_m[lo])]
 
 

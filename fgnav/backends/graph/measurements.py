@@ -146,7 +146,10 @@ class MeasurementFactors:
         priors on the predicted state with λ × its predicted covariance; such a re-admission is explained (no
         lock-out). ``interval``: a position fix's interval-test NIS for the adaptive IMU noise scale
         (:func:`fgnav.aiding.noise_scale.interval_nis`)."""
-        nis = float(r @ np.linalg.solve(S_cov, r))
+        try:
+            nis = float(r @ np.linalg.solve(S_cov, r))
+        except np.linalg.LinAlgError:      # a singular predicted covariance: nothing is consistent with it
+            nis = np.inf
         if kind in READMIT_KINDS and self.noise_scale.observe(self._t_now, kind, r / np.sqrt(np.diag(S_cov)), nis,
                                                                r.size, interval):
             self.noise_q = scaled_process_noise(self.noise, self.noise_scale.scale)
