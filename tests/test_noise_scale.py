@@ -130,7 +130,7 @@ def _policy(**kw) -> AidingPolicy:
 
 def test_a_drifting_rejected_run_is_readmitted_early_once_the_imu_is_suspect():
     p = _policy()
-    p.imu_noise_scale = 10.0
+    p.noise_scale.scale = 10.0
     nu = np.array([30.0, 0.0, 0.0]) + np.outer(np.arange(10), [4.0, -3.0, 0.0])
     out = _rejected_run(p, nu)
     assert out == [False, False, True] * 3 + [False]       # each re-admission starts a new run
@@ -140,14 +140,14 @@ def test_a_drifting_rejected_run_is_readmitted_early_once_the_imu_is_suspect():
 def test_a_plateau_run_waits_for_readmit_after():
     rng = np.random.default_rng(4)
     p = _policy()
-    p.imu_noise_scale = 10.0
+    p.noise_scale.scale = 10.0
     out = _rejected_run(p, np.array([30.0, -20.0, 5.0]) + rng.normal(0.0, SIGMA_M, (11, 3)))
     assert out == [False] * 10 + [True]
 
 
 def test_a_drift_back_towards_the_estimate_is_not_a_drift():
     p = _policy()
-    p.imu_noise_scale = 10.0
+    p.noise_scale.scale = 10.0
     out = _rejected_run(p, np.outer(np.arange(10, 0, -1), [4.0, -3.0, 0.0]))
     assert not any(out[:10])
 

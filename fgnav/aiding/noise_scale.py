@@ -37,8 +37,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from .policy import chi2_quantile
-
 #: robust NIS ratio above which a window says "the state is over-confident"
 RHO_HIGH = 2.0
 #: robust NIS ratio below which a window says "the state is over-pessimistic" (between the two: keep the scale)
@@ -69,6 +67,8 @@ class ImuNoiseScale:
         self.block = int(block)
         self.scale = 1.0
         self.history: list[tuple[float, float]] = []     # (t_s, s) after every change
+        from .policy import chi2_quantile  # noqa: PLC0415 (policy owns the scale: imported here, not at the top)
+
         self._median_chi2 = {d: chi2_quantile(0.5, d) for d in range(1, 7)}
         self.restart()
 

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import gammaincinv
 
+from .noise_scale import ImuNoiseScale
+
 #: a position / velocity standard deviation above this means the covariance has blown up [m], [m/s]
 DIVERGED_POS_SIGMA_M = 1e4
 DIVERGED_VEL_SIGMA_MPS = 1e3
@@ -134,9 +136,9 @@ class AidingPolicy:
         p = float(cfg.gate_probability)
         self.chi2 = {d: chi2_quantile(p, d) for d in GATE_DIMS} if p > 0 else {}
         self.counts: dict[str, int] = {}
-        #: the backend's current adaptive IMU noise scale (:mod:`fgnav.aiding.noise_scale`): > 1 once the GNSS
-        #: innovations have shown the IMU to be worse than stated, which enables the drift re-admission
-        self.imu_noise_scale = 1.0
+        #: the adaptive IMU noise scale (:mod:`fgnav.aiding.noise_scale`) the backend feeds with its GNSS
+        #: innovations: above 1 once they have shown the IMU worse than stated, which enables the drift re-admission
+        self.noise_scale = ImuNoiseScale(cfg.adapt_imu_noise_block)
         self.restart(t0_s)
 
     def restart(self, t0_s: float) -> None:
@@ -199,7 +201,7 @@ class AidingPolicy:
         innovations grow away from the estimate (b · ν̄ > 0).
         """
         n_min = self.cfg.readmit_drift_after
-        if not n_min or innovation is None or kind not in READMIT_KINDS or not self.chi2 or self.imu_noise_scale <= 1:
+        if not n_min or innovation is None or kind not in READMIT_KINDS or not self.chi2 or self.noise_scale.scale <= 1:
             return False
         nu, R_ = (np.asarray(a, float) for a in innovation)
         run = self._rejected.setdefault(kind, [])

@@ -60,7 +60,7 @@ from dataclasses import replace as replace_dc
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from ...aiding.noise_scale import ImuNoiseScale, interval_nis
+from ...aiding.noise_scale import interval_nis
 from ...aiding.policy import INFLATE_MAX, READMIT_KINDS, AidingPolicy, constraint_skip, counter_key, divergence_reason
 from ...config import Config
 from ...constants import DEG, OMEGA_IE_RADPS
@@ -253,7 +253,6 @@ class _Filter:
         # the IMU part of Q, scaled by the adaptive noise scale (fgnav.aiding.noise_scale)
         self.qc_imu = np.zeros(self.layout.n, bool)
         self.qc_imu[: self.layout.n_core] = self.qc[: self.layout.n_core] > 0
-        self.noise_scale = ImuNoiseScale(cfg.aiding.policy.adapt_imu_noise_block)
         self._fix_prev = None      # (t, post-fit residual, R) of the last GNSS position epoch
         for sl in (self.layout.lever, self.layout.mount, self.layout.nhc_point):
             if sl is not None:
@@ -275,6 +274,7 @@ class _Filter:
         self.hold_t = None        # time of the last ZARU epoch (ekf.zaru_hold_attitude: rest_segment)
         self.kernel_par = _kernel_par(cfg, self.layout, self.noise)
         self.policy = AidingPolicy(cfg.aiding.policy, init.t_s)   # gate, re-admission, robust weights, counters
+        self.noise_scale = self.policy.noise_scale                 # the adaptive IMU noise (fgnav.aiding)
         self.counts = self.policy.counts
         self.innov: list = []
         self.rec = _Record()
@@ -431,7 +431,6 @@ class _Filter:
         self.qc = np.where(self.qc_imu, base * f, self.qc)
         self.qc_rest = np.where(self.qc_imu, base * f, self.qc_rest)
         self.qc_rest[Err.ATT] = 0.0
-        self.policy.imu_noise_scale = self.noise_scale.scale
         self.count("imu_noise_rescaled")
 
     def inflate_to_match(self, H: np.ndarray, y: np.ndarray, R: np.ndarray, kind: str, dim: int) -> bool:

@@ -153,7 +153,6 @@ class MeasurementFactors:
         if kind in READMIT_KINDS and self.noise_scale.observe(self._t_now, kind, r / np.sqrt(np.diag(S_cov)), nis,
                                                                r.size, interval):
             self.noise_q = scaled_process_noise(self.noise, self.noise_scale.scale)
-            self.policy.imu_noise_scale = self.noise_scale.scale
         if not self.policy.chi2:
             return True
         d = self.policy.decide(kind, nis, r.size, self._t_now, key,

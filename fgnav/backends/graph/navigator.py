@@ -14,7 +14,6 @@ from gtsam.symbol_shorthand import S as SF
 
 from ... import schema as S
 from ...aiding.fix_screen import screen_dataset
-from ...aiding.noise_scale import ImuNoiseScale
 from ...aiding.policy import REINIT_GAP_S, AidingPolicy, divergence_reason
 from ...aiding.recovery import record_divergence
 from ...config import Config, ConfigError
@@ -82,7 +81,6 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self._gravity_pos = None
         self._params = None
         # adaptive IMU process-noise scale (fgnav.aiding.noise_scale): noise_q is the scaled noise of the factors
-        self.noise_scale = ImuNoiseScale(cfg.aiding.policy.adapt_imu_noise_block)
         self.noise_q = self.noise
         # the interval test of the noise scale: (t, z_t, cov) of this keyframe's position fix, and (t, post-fit
         # residual, cov) of the previous one (fgnav.aiding.noise_scale.interval_nis)
@@ -93,6 +91,7 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self._last_gnss_height = None
         # the one aiding policy (gate, re-admission, gate-run resets, lock-out; fgnav.aiding.policy)
         self.policy = AidingPolicy(cfg.aiding.policy, self.init.t_s)
+        self.noise_scale = self.policy.noise_scale
         self._lever_hat = np.asarray(self.calib.lever_arm_b_m, float)
         self._sf_d_prev = None
         self._install_hat = None          # causal estimate of (R_v_b, c_b) when the installation is a variable
