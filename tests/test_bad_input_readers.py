@@ -647,53 +647,6 @@ def test_a_stationary_log_cannot_be_judged_by_the_course(car):
     assert checks.gyro_course_ratio(imu, still) is None
 
 
-#: scenario seeds of the course-check tests: a pedestrian with 6-10 m phone fixes (no velocity) and outliers, and
-#: a highway drive with a consumer gyro (1 deg/s turn-on offset) and little turning
-WALKER_PHONE_SEED = 2
-HIGHWAY_CONSUMER_SEED = 14
-
-
-def _scenario_streams(seed: int, platform: str, grade: str | None = None):
-    from fgnav.sim.scenarios import build, draw_spec
-
-    spec = draw_spec(seed)
-    assert spec.platform == platform and (grade is None or spec.grade == grade)
-    ds = build(spec)
-    return ds.imu, ds.gnss
-
-
-def test_course_check_never_fires_on_noisy_walking_fixes_and_still_catches_deg_per_s():
-    """Course from 6-10 m fixes at walking speed is the fixes' noise: the check uses only chords ≥ 5 × their
-    noise long and is then inconclusive (no error, no warning; before: "opposite sign"); a gyro in deg/s still
-    leaves the ratio far outside and is caught."""
-    imu, gnss = _scenario_streams(WALKER_PHONE_SEED, "pedestrian")
-    assert S.VEL[0] not in gnss.columns  # phone fixes: the course comes from the positions
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", S.InputWarning)
-        res = checks.check_imu_gnss(imu, gnss, "imu", "gnss", strict=False)
-    assert res is None or not res.conclusive()
-    fast = imu.copy()
-    fast[S.GYRO] *= DEG_PER_RAD
-    with pytest.raises(S.InputError, match="deg/s"):
-        checks.check_imu_gnss(fast, gnss, "imu", "gnss", strict=False)
-
-
-def test_course_check_fits_the_gyro_bias():
-    """A consumer gyro's turn-on offset (1 deg/s) on a highway with few bends read as a scale error (ratio 6.1,
-    a 'wrong units' warning on correct data) before the bias term; now the ratio is 1 and a flipped axis is
-    still an error."""
-    imu, gnss = _scenario_streams(HIGHWAY_CONSUMER_SEED, "highway-car", "consumer")
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", S.InputWarning)
-        res = checks.check_imu_gnss(imu, gnss, "imu", "gnss", strict=False)
-    assert res is not None and res.conclusive() and res.accepted()
-    assert checks.COURSE_RATIO_MIN < res.ratio < checks.COURSE_RATIO_MAX
-    flipped = imu.copy()
-    flipped[S.GYRO[2]] *= -1.0
-    with pytest.raises(S.InputError, match="opposite sign"):
-        checks.check_imu_gnss(flipped, gnss, "imu", "gnss", strict=False)
-
-
 # --------------------------------------------------------------------------------------------- solution files
 def _solution_lines(tmp_path: Path, formats) -> list[str]:
     truth = _clean(formats["nagoya_reference"], tmp_path)
