@@ -160,6 +160,10 @@ def test_sweep_on_a_separate_scheduler_and_worker(tmp_path):
         _stop(sched)
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 #: tasks of the interrupted campaign: enough that a Ctrl-C after the first one cannot let the single worker finish
 #: them all while the cluster shuts down (with 4, a machine at load 8-15 finished every one)
 RESUME_TASKS = 8
@@ -169,8 +173,10 @@ def test_resume_after_interrupting_a_campaign_midway(tmp_path):
     spec = _write_spec(tmp_path, ["ekf"], {"imu.gyro_arw_deg_rthr": [round(0.1 * (k + 1), 1) for k in range(RESUME_TASKS)]})
     out = tmp_path / "resume"
     cmd = [sys.executable, "-m", "fgnav", "sweep", str(spec), "--workers", "1", "--out", str(out), "--quiet"]
+    # the campaign gets SIGINT's default disposition, as from a terminal: an ignored SIGINT in this process (one
+    # that a library or a forked helper of an earlier test left) would otherwise be inherited
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_default_sigint)
     try:
         t_end = time.monotonic() + 240.0
         while time.monotonic() < t_end and len(list((out / "tasks").glob("*/task.json"))) < 1:
