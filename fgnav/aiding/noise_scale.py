@@ -118,7 +118,8 @@ class ImuNoiseScale:
         return False
 
     def restart(self) -> None:
-        """Forget the current window (a re-initialisation); the scale learned so far stays: it describes the IMU."""
+        """Forget the current window (after a change of the scale: its evidence is used once). A re-initialisation
+        keeps both the window and the scale: a divergence is itself evidence of an IMU worse than stated."""
         self._window: list[tuple[list[float], np.ndarray, float | None]] = []
         self._pending_nis: list[float] = []
 
