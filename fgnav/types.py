@@ -122,6 +122,9 @@ class InitialState:
         (attitude: roll/pitch/heading-like small angles about N, E, D)
     sigma_gyro_bias_radps, sigma_acc_bias_mps2 : (3,) initial bias standard deviations
     info : every automatic choice made (static period used, heading source, speed, ...)
+    att_per_acc_bias : (3, 3) or None — A [rad per m/s²]: the initial attitude error (NED small angles) is
+        A δb_a + ν for an accelerometer-bias error δb_a (body), because a static tilt absorbed the horizontal
+        bias (see :meth:`att_acc_bias_cov`); None: attitude and bias errors are independent
     """
 
     t_s: float
@@ -138,3 +141,20 @@ class InitialState:
     sigma_gyro_bias_radps: np.ndarray
     sigma_acc_bias_mps2: np.ndarray
     info: dict = field(default_factory=dict)
+    att_per_acc_bias: np.ndarray | None = None
+
+    def att_acc_bias_cov(self, cov_ba_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The joint initial prior of attitude and accelerometer bias for a bias prior ``cov_ba_b`` (3, 3) [(m/s²)²]:
+        (P_att (3, 3) NED [rad²], C_att_ba (3, 3) [rad·m/s²]).
+
+        With δθ = A δb_a + ν (``att_per_acc_bias``): C = A Σ_b, P_att = A Σ_b Aᵀ + diag(σ_att² − diag(A Σ_b Aᵀ))₊,
+        whose diagonal is the reported σ_att² wherever that exceeds the bias part (the noise-of-the-mean ν and the
+        heading keep their own variance). Without A: diag(σ_att²) and zeros.
+        """
+        P = np.diag(np.asarray(self.sigma_att_rad, float) ** 2)
+        if self.att_per_acc_bias is None:
+            return P, np.zeros((3, 3))
+        A = np.asarray(self.att_per_acc_bias, float)
+        C = A @ np.asarray(cov_ba_b, float)
+        ABA = C @ A.T
+        return ABA + np.diag(np.maximum(np.diag(P) - np.diag(ABA), 0.0)), C

@@ -182,6 +182,9 @@ def test_static_tilt_error_is_horizontal_acc_bias_over_g():
     g = tb["gravity_mps2"]
     np.testing.assert_allclose(d_theta[:2], [d_b_n[1] / g, -d_b_n[0] / g], atol=2e-3 * DEG)
     assert abs(d_theta[0]) > 0.05 * DEG      # the bias is visible as tilt
+    # the map the backends' joint prior uses gives the same tilt error from the body-frame bias error
+    A = init.att_per_acc_bias
+    np.testing.assert_allclose(A @ (np.asarray(b_acc) - init.acc_bias_mps2), [*d_theta[:2], 0.0], atol=2e-3 * DEG)
     assert init.sigma_att_rad[0] < Config().alignment.sigma_roll_pitch_deg * DEG
 
 
@@ -295,3 +298,28 @@ def test_a_single_fix_cannot_give_a_differenced_velocity():
                    np.array([False]), 0.1)
     with pytest.raises(ValueError, match="two fixes"):
         velocity_terms(d, 0)
+
+
+#: relative tolerance of the joint prior's marginals against the reported sigmas
+REL_MARGINAL = 1e-9
+
+
+def test_joint_attitude_bias_prior_is_a_valid_covariance_with_the_reported_marginals():
+    """InitialState.att_acc_bias_cov: PSD, the attitude marginals are the reported sigmas, and the combination the
+    static levelling leaves (δθ − A δb) has only the noise-of-the-mean variance; the ekf's P0 carries it in e."""
+    from fgnav.backends.ekf.filter import _Filter
+    from fgnav.ins.error_model import Err
+    ds, _ = make_dataset(short_drive(), simi.grade("hg4930"), simg.SPP, seed=6)
+    init = align(ds, Config())
+    cov_ba = np.diag(init.sigma_acc_bias_mps2 ** 2)
+    P_att, C = init.att_acc_bias_cov(cov_ba)
+    J = np.block([[P_att, C], [C.T, cov_ba]])
+    assert np.linalg.eigvalsh(J).min() > -1e-18
+    np.testing.assert_allclose(np.sqrt(np.diag(P_att)), init.sigma_att_rad, rtol=REL_MARGINAL)
+    A = init.att_per_acc_bias
+    T = np.hstack([np.eye(3), -A])               # δθ − A δb
+    resid = T @ J @ T.T
+    noise = init.info["tilt_bias_correlated"]["tilt_noise_sigma_rad"]
+    assert np.sqrt(resid[0, 0]) < 1.01 * noise < 0.2 * init.sigma_att_rad[0]
+    P0 = _Filter(ds, Config(), init, False).P
+    assert np.abs(P0[Err.ATT, Err.BA]).max() > 0.5 * init.sigma_att_rad[0] * init.sigma_acc_bias_mps2[0]

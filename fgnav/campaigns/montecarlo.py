@@ -11,7 +11,8 @@ position, velocity and attitude, with the solution's diagonal sigmas (the conven
 The built-in set ``sim-matched`` (``sim-matched-<grade>`` for the ln200 or motox grade) is a simulated car drive (:func:`fgnav.sim.trajectory.car_drive`) whose IMU is
 the HG4930 grade without scale-factor and misalignment errors (white noise, Gauss-Markov bias, turn-on bias —
 exactly the 15-state model) and whose GNSS fixes have white errors with honestly reported sigmas; its config
-carries the simulator's noise (``ImuErrorModel.to_noise_config``), no constraints. Any other config runs with
+carries the simulator's noise (``ImuErrorModel.to_noise_config``), no constraints, and no deflection of the
+vertical (``alignment.vertical_deflection_arcsec = 0``: the simulator's gravity is the mechanization's model). Any other config runs with
 its own loader, seed by seed (``dataset.options.seed``); it is consistent only if its noise is the true one.
 """
 
@@ -93,7 +94,8 @@ def matched_config_text(duration_s: float, seed: int = 1, reported_sigma_factor:
     ``reported_sigma_factor`` multiplies the position sigmas the fixes report (1 = honest; a tuning test sets it
     wrong so that ``aiding.gnss.pos_sigma_scale`` = 1 / factor is the truth to recover).
     """
-    from ..config import AidingConfig, Config, ConstraintConfig, DatasetConfig, GnssAidingConfig, replace, resolved_toml
+    from ..config import (AidingConfig, AlignmentConfig, Config, ConstraintConfig, DatasetConfig, GnssAidingConfig,
+                          replace, resolved_toml)
 
     grade = matched_grade(name)
     if grade is None:
@@ -107,6 +109,8 @@ def matched_config_text(duration_s: float, seed: int = 1, reported_sigma_factor:
         imu=imu.to_noise_config(),
         aiding=AidingConfig(gnss=GnssAidingConfig(pos_sigma_floor_m=0.01, vel_sigma_floor_mps=0.005),
                             constraints=ConstraintConfig(policy="off", zupt=False, nhc=False)),
+        # the simulator makes its specific force with the mechanization's own gravity: no deflection of the vertical
+        alignment=AlignmentConfig(vertical_deflection_arcsec=0.0),
     )
     cfg = replace(cfg, evaluation=replace(cfg.evaluation, figures=False, converged_after_alignment_s=0.0))
     return (f"# {name}: {grade} IMU with only the modelled errors, white GNSS {MATCHED_GNSS_SIGMA_M} m; config "

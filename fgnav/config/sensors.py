@@ -275,9 +275,13 @@ class AlignmentConfig:
     sigma_vel_mps: float = 0.1
     sigma_roll_pitch_deg: float = 0.5
     sigma_heading_deg: float = 2.0
+    #: deflection of the vertical (true plumb line vs the normal gravity model) in the static tilt's sigma
+    #: [arcsec]: of the order of 10 outside mountains; 0 for simulated data made with the model's own gravity
+    vertical_deflection_arcsec: float = 10.0
 
     def __post_init__(self):
         check(self.min_speed_mps > 0, "alignment.min_speed_mps", "must be > 0")
+        check(self.vertical_deflection_arcsec >= 0, "alignment.vertical_deflection_arcsec", "must be >= 0")
         check(self.max_yaw_rate_radps > 0, "alignment.max_yaw_rate_radps", "must be > 0")
         check(self.static_min_s >= 0, "alignment.static_min_s", "must be >= 0")
         check(len(self.gyro_bias_radps) in (0, 3), "alignment.gyro_bias_radps", "3 elements or empty")

@@ -14,11 +14,16 @@
      (:func:`_plumb_rotation`), so that a perfect IMU gives the exact tilt (a 0.9 arcsec tilt error otherwise).
    - Turn-on biases (thesis): b_g = mean(ω̃) − R_b_n ω_ie^n, b_a = mean(f̃) + R_b_n γ^n (only the component
      along gravity is observable; the horizontal part is absorbed by the tilt, whose error is then the horizontal
-     bias / g: ``info["tilt_bias_correlated"]`` holds what a backend needs to build that correlation into its
-     initial covariance, and the tilt sigma is that of the bias / g plus the noise of the mean instead of
-     ``sigma_roll_pitch_deg``). The ekf backend does not use the correlation: on the HGuide drive and on simulated
-     drives it changed nothing measurable or made the first minutes worse, and it would set ekf apart from the
-     graph backends, which start from the same marginal sigmas.
+     bias / g, and the tilt sigma is that of the bias / g and of a residual ν instead of
+     ``sigma_roll_pitch_deg``). ``InitialState.att_per_acc_bias`` carries that correlation, δθ = A δb_a + ν
+     (:func:`_tilt_bias_map`), and every backend builds it into its joint initial prior of attitude and bias
+     (:meth:`fgnav.types.InitialState.att_acc_bias_cov`): with independent priors the first manoeuvre separates
+     tilt and bias as if both were free, and the attitude sigmas shrink faster than the errors. The residual ν
+     (:func:`_static_tilt_noise`) is what the data say: the standard error of the static mean (block means, so
+     that sway and vibration count), the gyros' carry to the alignment epoch, and the deflection of the vertical
+     (``alignment.vertical_deflection_arcsec``). Measured on ``sim-matched`` (100 runs, ekf): time steps with
+     the average attitude NEES inside the 95 % bounds 88.7 % (independent priors) → 78 % (correlated, the earlier
+     fixed 0.005° residual: pessimistic while straight driving leaves the split unobserved) → 94.7 %.
    - The attitude is carried from the end of the static period to the alignment epoch by integrating the
      bias-corrected gyros in the e-frame (Earth rate removed; the NED frame's turn between the two points
      included); the heading at the static period follows from the one at the
@@ -79,8 +84,9 @@ class AlignmentWarning(S.InputWarning):
 MAX_BRIDGE_S = 120.0
 #: window before the alignment epoch for the yaw-rate check and the quasi-static tilt [s]
 YAW_WINDOW_S = 1.0
-#: smallest tilt sigma beyond the accelerometer-bias part after a static alignment [rad] (0.005 deg)
-TILT_NOISE_FLOOR_RAD = 0.005 * DEG
+#: blocks of a static period whose means give the standard error of its mean specific force when the noise is
+#: not white (sway, vibration)
+STATIC_BLOCKS = 10
 
 
 def _omega_ie_ned(lat_rad: float) -> np.ndarray:
@@ -298,12 +304,29 @@ def _static_alignment(x: _Inputs, static: tuple[int, int], k_imu: int, heading: 
     info["acc_bias_source"] = "static mean minus gravity (component along gravity only)"
     # the static tilt absorbs the horizontal accelerometer bias: tilt error = bias / g (perfectly correlated),
     # plus the noise of the mean; a backend can build the correlated initial covariance from these
-    tilt_noise = float(np.max(acc[a:b + 1].std(axis=0)) / np.sqrt(n_s) / grav)
-    info["tilt_bias_correlated"] = {"R_ned_b_static": R_s.tolist(), "gravity_mps2": grav,
-                                    "tilt_noise_sigma_rad": max(3.0 * tilt_noise, TILT_NOISE_FLOOR_RAD)}
+    info["tilt_bias_correlated"] = {"R_ned_b_static": R_s.tolist(), "gravity_mps2": grav, "tilt_noise_sigma_rad":
+                                    _static_tilt_noise(acc[a:b + 1], grav, float(t[k_imu] - t[b]), noise, sig_bg,
+                                                       ac.vertical_deflection_arcsec / 3600.0 * DEG)}
     info["heading_at_static_deg"] = heading_static / DEG
     roll_a, pitch_a = R_to_euler(R_a)[:2]
     return _Static((roll_a, pitch_a), bg, sig_bg, ba)
+
+
+def _static_tilt_noise(acc_static: np.ndarray, grav: float, carry_s: float, noise, sig_bg: np.ndarray,
+                       deflection_rad: float) -> float:
+    """Sigma [rad] of the static tilt beyond the accelerometer-bias part, at the alignment epoch: the standard
+    error of the static mean specific force / g (the larger of the white-noise value σ/√n and the spread of
+    ``STATIC_BLOCKS`` block means / √blocks, which also holds for correlated noise), and the gyros' carry to the
+    alignment epoch over ``carry_s``: ARW·√T and σ_bg·T (random walk and bias of the horizontal axes); and the
+    deflection of the vertical ``deflection_rad`` (the accelerometers level on the true plumb line, the
+    mechanization's normal gravity does not know its deflection), root-sum-squared."""
+    n = acc_static.shape[0]
+    se = float(np.max(acc_static.std(axis=0)) / np.sqrt(n))
+    if n >= 10 * STATIC_BLOCKS:
+        blocks = acc_static[: n - n % STATIC_BLOCKS].reshape(STATIC_BLOCKS, -1, 3).mean(axis=1)
+        se = max(se, float(np.max(blocks.std(axis=0, ddof=1)) / np.sqrt(STATIC_BLOCKS)))
+    carry = np.hypot(noise.gyro_wn_radps_rthz * np.sqrt(max(carry_s, 0.0)), float(np.max(sig_bg[:2])) * carry_s)
+    return float(np.sqrt((se / grav) ** 2 + carry**2 + deflection_rad**2))
 
 
 def _apply_overrides(x: _Inputs, roll_a: float, pitch_a: float, bg: np.ndarray, ba: np.ndarray):
@@ -356,6 +379,20 @@ def _tilt_sigma(x: _Inputs, sig_ba: np.ndarray) -> float:
         return max(predicted * DEG, 0.0 if floor is None else floor * DEG)
     info["tilt_sigma_source"] = "config sigma_roll_pitch_deg"
     return ac.sigma_roll_pitch_deg * DEG
+
+
+def _tilt_bias_map(info: dict) -> np.ndarray | None:
+    """A (3, 3) [rad per m/s²] with δθ^n = A δb_a when the tilt came from a static period, else None.
+
+    At rest the error model's δv̇ = −[f^n×] δθ − R_n_b δb_a (module :mod:`fgnav.ins.error_model`, f^n = (0, 0, −g))
+    vanishes in the horizontal for the combination the static levelling leaves: θ_N = (R_n_b δb_a)_E / g,
+    θ_E = −(R_n_b δb_a)_N / g; the heading is not involved.
+    """
+    tb = info.get("tilt_bias_correlated")
+    if tb is None or not str(info.get("tilt_sigma_source", "")).startswith("static"):
+        return None
+    M = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]) / tb["gravity_mps2"]
+    return M @ np.asarray(tb["R_ned_b_static"], float)
 
 
 def _explicit(ac, name: str) -> float | None:
@@ -487,7 +524,8 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     return InitialState(t_s=t_state, lat_rad=float(lat), lon_rad=float(lon), h_m=float(h), vel_ned_mps=v_imu,
                         R_ned_b=R_n_b, gyro_bias_radps=bg, acc_bias_mps2=ba, sigma_pos_ned_m=sig_pos,
                         sigma_vel_ned_mps=_velocity_sigma(x, k_fix), sigma_att_rad=sig_att,
-                        sigma_gyro_bias_radps=sig_bg, sigma_acc_bias_mps2=sig_ba, info=info)
+                        sigma_gyro_bias_radps=sig_bg, sigma_acc_bias_mps2=sig_ba, info=info,
+                        att_per_acc_bias=_tilt_bias_map(info))
 
 
 @timed("align")

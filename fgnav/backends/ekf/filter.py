@@ -164,16 +164,21 @@ def _initial(init: InitialState, calib: Calib, cfg: Config, layout: Layout, nois
 
     P[Err.POS, Err.POS] = ned_block(init.sigma_pos_ned_m)
     P[Err.VEL, Err.VEL] = ned_block(init.sigma_vel_ned_mps)
-    P[Err.ATT, Err.ATT] = ned_block(init.sigma_att_rad)
+    cov_ba = [(Err.BA, np.diag(np.asarray(init.sigma_acc_bias_mps2, float) ** 2))]
     if layout.n_core == 27:
         # Gauss-Markov part at its steady state, the turn-on part carries the alignment's uncertainty
-        P[Err.BA, Err.BA] = np.eye(3) * noise.acc_bias_sigma_mps2**2
+        cov_ba = [(Err.BA, np.eye(3) * noise.acc_bias_sigma_mps2**2), (Err.BA0, cov_ba[0][1])]
         P[Err.BG, Err.BG] = np.eye(3) * noise.gyro_bias_sigma_radps**2
-        P[Err.BA0, Err.BA0] = np.diag(np.asarray(init.sigma_acc_bias_mps2, float) ** 2)
         P[Err.BG0, Err.BG0] = np.diag(np.asarray(init.sigma_gyro_bias_radps, float) ** 2)
     else:
-        P[Err.BA, Err.BA] = np.diag(np.asarray(init.sigma_acc_bias_mps2, float) ** 2)
         P[Err.BG, Err.BG] = np.diag(np.asarray(init.sigma_gyro_bias_radps, float) ** 2)
+    # attitude and the accelerometer bias(es) it absorbed at a static start: one joint prior (InitialState)
+    P_att, _ = init.att_acc_bias_cov(sum(cov for _, cov in cov_ba))
+    P[Err.ATT, Err.ATT] = R_e_n @ P_att @ R_e_n.T
+    for blk, cov in cov_ba:
+        P[blk, blk] = cov
+        C_e = R_e_n @ init.att_acc_bias_cov(cov)[1]
+        P[Err.ATT, blk], P[blk, Err.ATT] = C_e, C_e.T
     if layout.n_core >= 21:
         P[Err.SA, Err.SA] = np.eye(3) * noise.acc_sf_sigma**2
         P[Err.SG, Err.SG] = np.eye(3) * noise.gyro_sf_sigma**2

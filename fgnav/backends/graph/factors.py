@@ -22,6 +22,30 @@ def _robust(kind: str, k: float, base):
     return gtsam.noiseModel.Robust.Create(est, base)
 
 
+def joint_prior_factor(key_pose: int, pose: gtsam.Pose3, key_bias: int, bias: gtsam.imuBias.ConstantBias,
+                       cov12: np.ndarray) -> gtsam.CustomFactor:
+    """One Gaussian prior on a pose and a bias together (Python CustomFactor), with the (12, 12) covariance
+    ``cov12`` of their tangent vectors [rot_b, trans_b | acc, gyro] (GTSAM order): the two prior factors it
+    replaces, plus their correlation.
+
+    error = [Log(P⁻¹ X); b − b̄] (P, b̄ the prior means); Jacobians (right perturbations): ∂/∂X = J_r⁻¹(ξ) =
+    ``Pose3.LogmapDerivative``, ∂/∂b = I. One factor per run: the deep copy of the Values handed to each Python
+    callback (``gtsam-4.3`` notes) is paid once per linearisation of the first state only.
+    """
+    model = gtsam.noiseModel.Gaussian.Covariance(np.asarray(cov12, float))
+    p_inv = pose.inverse()
+    b_mean = np.asarray(bias.vector(), float).copy()
+
+    def error(this, values, H):
+        D = p_inv.compose(values.atPose3(key_pose))
+        if H is not None:
+            H[0] = np.vstack([gtsam.Pose3.LogmapDerivative(D), np.zeros((6, 6))])
+            H[1] = np.vstack([np.zeros((6, 6)), np.eye(6)])
+        return np.concatenate([gtsam.Pose3.Logmap(D), values.atConstantBias(key_bias).vector() - b_mean])
+
+    return gtsam.CustomFactor(model, [key_pose, key_bias], error)
+
+
 def nhc_sqrt_information(R_v_b: np.ndarray, nhc_point_b_m: np.ndarray, sigma_lat_mps: float, sigma_vert_mps: float,
                          dt_s: float) -> np.ndarray:
     """Square-root information (6, 6) of the NHC between-factor on Log(X_i⁻¹ X_j) = [ω; ρ] (GTSAM order).

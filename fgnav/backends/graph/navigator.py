@@ -25,7 +25,7 @@ from ...models.stream import T_EPS_S, Epoch, imu_arrays, imu_segment, iter_epoch
 from ...rotations import R_to_euler
 from ...types import Dataset, InitialState
 from .covariance import integrate_interval, joint_tangent_cov
-from .factors import _isam2_of
+from .factors import _isam2_of, joint_prior_factor
 from .frame import LocalFrame, _pose_cov_to_tangent
 from .installation import NhcCalibration
 from .measurements import MeasurementFactors, _Prediction
@@ -198,15 +198,22 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         p_t = fr.pos_t(ini.lat_rad, ini.lon_rad, ini.h_m)
         v_t = R_t_ned @ ini.vel_ned_mps
         pose = gtsam.Pose3(gtsam.Rot3(R_t_b), p_t)
-        cov_att = R_t_ned @ np.diag(ini.sigma_att_rad**2) @ R_t_ned.T
+        cov_ba = np.diag(np.asarray(ini.sigma_acc_bias_mps2, float) ** 2)
+        P_att_ned, C_att_ba = ini.att_acc_bias_cov(cov_ba)  # the tilt's share of a static start's bias
         cov_pos = R_t_ned @ np.diag(ini.sigma_pos_ned_m**2) @ R_t_ned.T
-        P0 = _pose_cov_to_tangent(R_t_b, cov_att, cov_pos)
+        P0 = _pose_cov_to_tangent(R_t_b, R_t_ned @ P_att_ned @ R_t_ned.T, cov_pos)
         bias = gtsam.imuBias.ConstantBias(np.asarray(ini.acc_bias_mps2, float), np.asarray(ini.gyro_bias_radps, float))
-        graph.add(gtsam.PriorFactorPose3(X(k), pose, gtsam.noiseModel.Gaussian.Covariance(P0)))
+        cov_b = np.diag(np.concatenate([ini.sigma_acc_bias_mps2, ini.sigma_gyro_bias_radps]) ** 2)
+        if ini.att_per_acc_bias is None:
+            graph.add(gtsam.PriorFactorPose3(X(k), pose, gtsam.noiseModel.Gaussian.Covariance(P0)))
+            graph.add(gtsam.PriorFactorConstantBias(B(k), bias, gtsam.noiseModel.Gaussian.Covariance(cov_b)))
+        else:
+            cov12 = np.block([[P0, np.zeros((6, 6))], [np.zeros((6, 6)), cov_b]])
+            cov12[:3, 6:9] = R_t_b.T @ R_t_ned @ C_att_ba  # body-frame rotation tangent ξ = R_b_t δθ^t
+            cov12[6:9, :3] = cov12[:3, 6:9].T
+            graph.add(joint_prior_factor(X(k), pose, B(k), bias, cov12))
         graph.add(gtsam.PriorFactorVector(V(k), v_t, gtsam.noiseModel.Gaussian.Covariance(
             R_t_ned @ np.diag(ini.sigma_vel_ned_mps**2) @ R_t_ned.T)))
-        graph.add(gtsam.PriorFactorConstantBias(B(k), bias, gtsam.noiseModel.Diagonal.Sigmas(
-            np.concatenate([ini.sigma_acc_bias_mps2, ini.sigma_gyro_bias_radps]))))
         values.insert(X(k), pose)
         values.insert(V(k), v_t)
         values.insert(B(k), bias)
