@@ -80,35 +80,26 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_datasets(args) -> int:
-    from .datasets import ADD_A_DRIVE, load_dataset  # noqa: PLC0415 (pandas-heavy, per command)
-    from .pipeline import REPO_CONFIGS, get_config  # noqa: PLC0415 (as above)
+    from .catalog import ADD_A_DRIVE, catalogue_lines  # noqa: PLC0415 (loads data only on a cache miss)
+    from .config import load_config  # noqa: PLC0415
 
-    folders = [Path.cwd() / "configs", REPO_CONFIGS]
+    folders = [Path.cwd() / "configs", Path(__file__).resolve().parent / "configs"]
     seen = {}
     for folder in folders:
         for p in sorted(folder.glob("*.toml")) if folder.is_dir() else []:
             seen.setdefault(p.stem, p)
-    rows = []
+    rows, loadable = [], []
     for name, path in sorted(seen.items()):
         try:
-            cfg = get_config(str(path))
+            cfg = load_config(path)
         except ConfigError as e:
             rows.append((name, f"bad config: {e}"))
             continue
         if args.brief:
             rows.append((name, f"kind={cfg.dataset.kind} ({path})"))
-            continue
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            try:
-                d = load_dataset(cfg.dataset)
-            except Exception as e:  # report and go on: one broken set must not hide the others
-                rows.append((name, f"cannot load: {type(e).__name__}: {e}"))
-                continue
-        truth = d.meta.get("truth_source", "none" if d.truth is None else "yes")
-        rows.append((name, f"{d.duration_s / 60:.1f} min, IMU {len(d.imu)} rows @ {d.imu_rate_hz:.1f} Hz, "
-                           f"GNSS {len(d.gnss)} fixes @ {d.gnss_rate_hz:.2f} Hz, outages {len(d.outages)}, "
-                           f"truth: {truth}"))
+        else:
+            loadable.append((name, cfg))
+    rows = sorted(rows + catalogue_lines(loadable, refresh=args.refresh))
     width = max(len(r[0]) for r in rows) if rows else 0
     for name, text in rows:
         print(f"{name:<{width}}  {text}")
@@ -256,6 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("datasets", help="list the datasets the configs know")
     d.add_argument("--brief", action="store_true", help="names only; do not load the data")
+    d.add_argument("--refresh", action="store_true",
+                   help="load every set again instead of the cached lines (see fgnav.catalog)")
     d.set_defaults(func=_cmd_datasets)
 
     e = sub.add_parser("evaluate", help="evaluate a solution CSV against a reference")

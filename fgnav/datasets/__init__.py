@@ -12,6 +12,7 @@ import os
 from pathlib import Path
 
 from .. import schema as S
+from ..catalog import ADD_A_DRIVE  # noqa: F401 (re-exported: the text of fgnav datasets)
 from ..config import DatasetConfig
 from ..io.checks import check_imu_gnss
 from ..types import Dataset
@@ -79,14 +80,6 @@ def load_dataset(cfg: DatasetConfig) -> Dataset:
         data.outages = sorted(data.outages + outage_windows(t_fix, t_end, p.start_after_first_fix_s, p.duration_s,
                                                            p.period_s, p.count))
     return data
-
-
-#: printed by ``fgnav datasets`` after the list
-ADD_A_DRIVE = """Your own drive: point fgnav at its files and let it write a starter config,
-    fgnav inspect imu.csv gnss.pos --write-config mydrive.toml && fgnav run mydrive.toml
-or write [dataset] kind = "files" with one table per stream ([dataset.imu], [dataset.gnss], optional
-[dataset.truth]), each with path and format (kfgins, rtklib-pos, gnsslogger, nmea, rosbag, csv, hguide, kitti);
-README.md, section "Your own drive". Configs are found by name in ./configs and in the package."""
 
 
 def known_kinds() -> list[str]:
