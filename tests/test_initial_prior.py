@@ -64,3 +64,21 @@ def test_joint_prior_factor_jacobians_are_numerical():
         num[:, 6 + i] = (err(x, gtsam.imuBias.ConstantBias(b.vector()[:3] + d[:3], b.vector()[3:] + d[3:]))
                          - e0) / EPS
     np.testing.assert_allclose(A, num, atol=ATOL_JAC * 10)
+
+
+#: exactness of the end-of-interval rate for a rate linear in time [rad/s]
+ATOL_RATE = 1e-12
+
+
+def test_graph_rate_at_interval_end_is_exact_for_a_linear_rate():
+    """The lever-arm velocity's rate at a keyframe: the sub-steps' mean rates (mid-step values) extrapolated to the
+    interval's end, also with unequal sub-steps (the last mean alone lags by Δt/2)."""
+    from fgnav.backends.graph.state import _SubSteps
+    a, b = np.array([0.1, -0.2, 0.3]), np.array([0.5, 0.25, -1.0])
+    dts = np.array([0.005, 0.005, 0.003, 0.004])
+    t_ends = np.cumsum(dts)
+    t_mid = t_ends - dts / 2.0
+    w = a + np.outer(t_mid, b)                     # mean of a linear rate over a step = its mid-step value
+    st = _SubSteps(f_c=np.zeros_like(w), w=w, dts=dts, t_ends=t_ends)
+    np.testing.assert_allclose(st.rate_at_end(), a + b * t_ends[-1], atol=ATOL_RATE)
+    assert np.abs(w[-1] - (a + b * t_ends[-1])).max() > 1e-3    # the mean alone is off

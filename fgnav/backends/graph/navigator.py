@@ -462,7 +462,7 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self._t_now = tb
         if last and ep.measurements:
             self._readmit_scale = None
-            p = _Prediction(k, tb, pred, iv.steps.w[-1], iv.tb - iv.ta, iv.pim)
+            p = _Prediction(k, tb, pred, iv.steps.rate_at_end(), iv.tb - iv.ta, iv.pim)
             self._measurement_factors(p, graph, ep.measurements)
             if self._readmit_scale is not None:      # an explained re-admission (MeasurementFactors._gate)
                 graph = self._weaken_link(self._context(p), graph, self._readmit_scale)

@@ -130,6 +130,15 @@ class _SubSteps:
     dts: np.ndarray
     t_ends: np.ndarray
 
+    def rate_at_end(self) -> np.ndarray:
+        """ω_ib^b (3,) [rad/s] at the interval's end: the last sub-step's mean rate (a mid-step value) extrapolated
+        linearly through the previous one's, ω(t_m) = ω̄_m + (ω̄_m − ω̄_m−1) Δt_m / (Δt_m + Δt_m−1) — the EKF
+        kernel's ``_rate_at_end``; the mean alone lags by Δt/2 in the lever-arm velocity R (ω_eb × l)."""
+        w_m = self.w[-1]
+        if self.dts.size < 2:
+            return w_m.copy()
+        return w_m + (w_m - self.w[-2]) * self.dts[-1] / (self.dts[-1] + self.dts[-2])
+
 
 @dataclass
 class _Interval:
