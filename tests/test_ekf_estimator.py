@@ -68,3 +68,38 @@ def test_rts_estimator_finishes_with_both_solutions(drives):
     pd.testing.assert_frame_equal(sols["ekf"].traj, fwd.traj, check_exact=True)
     pd.testing.assert_frame_equal(sols["ekf-rts"].traj, smoothed.traj, check_exact=True)
     assert est.stream_info["measurement_counts"] == fwd.info["measurement_counts"]
+
+
+#: a store window far shorter than the drive and than one GNSS interval of IMU rows (moves and grows often)
+SMALL_WINDOW_ROWS = 37
+#: estimates() is asked for rows only every this many epochs (its rows are then partly converted already)
+ROWS_EVERY_EPOCHS = 7
+
+
+@pytest.mark.parametrize("case", ["clean", "imu-gap"])
+def test_imu_output_window_does_not_change_the_rows(drives, case, monkeypatch):
+    """``ekf.output = "imu"`` keeps a moving window of store rows (fgnav.backends.ekf.imu_output): with a tiny
+    window, and rows asked for only now and then, the rows are bit for bit those of the default window."""
+    from fgnav.backends.ekf import imu_output
+
+    cfg = Config(backend="ekf", imu=TACTICAL)
+    cfg = replace(cfg, ekf=replace(cfg.ekf, output="imu"))
+    data = drives[case]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DivergenceWarning)
+        batch = run(data, cfg, False)
+        monkeypatch.setattr(imu_output, "WINDOW_ROWS", SMALL_WINDOW_ROWS)
+        est = EkfEstimator(data, cfg)
+        est.start(align(data, cfg))
+        parts, k = [est.estimates()], 0
+        while (ep := est.next_epoch()) is not None:
+            est.push(ep)
+            k += 1
+            if k % ROWS_EVERY_EPOCHS == 0:
+                parts.append(est.estimates())
+        parts.append(est.estimates())
+        small = est.finish()["ekf"]
+    assert est._imu_out.window > SMALL_WINDOW_ROWS                 # a segment longer than the window grew it
+    rows = pd.concat([p for p in parts if len(p)], ignore_index=True)
+    pd.testing.assert_frame_equal(small.traj, batch.traj, check_exact=True)
+    pd.testing.assert_frame_equal(rows[S.SOLUTION_COLUMNS], batch.traj[S.SOLUTION_COLUMNS], check_exact=True)

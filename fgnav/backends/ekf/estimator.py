@@ -45,7 +45,8 @@ from ...types import Dataset, InitialState, Solution
 from ..api import drive
 from .filter import _Filter
 from .kernel import kernel_cached
-from .output import _blocks, _info, _innovations, _mark_invalid, _traj, epoch_rows, imu_rows
+from .imu_output import ImuOutput
+from .output import _blocks, _info, _innovations, _mark_invalid, _traj, epoch_rows
 from .rts import smooth
 
 log = logging.getLogger(__name__)
@@ -85,7 +86,7 @@ class EkfEstimator:
         self._epochs = None
         self._still: np.ndarray | None = None        # stillness detector flags per IMU row
         self._t_imu = dataset.imu[S.T].to_numpy(float)
-        self._imu_out = None
+        self._imu_out: ImuOutput | None = None     # ekf.output = "imu": the IMU-rate solution so far
         self._rows_done = 0                          # epoch records returned by estimates()
         self._imu_done = 0                           # IMU rows [0, _imu_done) returned by estimates()
         self._imu_last = -1                          # last IMU row that no later segment writes again
@@ -108,10 +109,8 @@ class EkfEstimator:
         force_nhc = cc.nhc and (cc.estimate_mounting or cc.estimate_nhc_point)
         self._still = detect_stillness(self.dataset.imu, cc, initial.lat_rad, initial.h_m)
         if cfg.ekf.output == "imu":
-            n_imu = len(self.dataset.imu)
-            self._imu_out = (np.full(n_imu, np.nan), np.full((n_imu, 3), np.nan), np.full((n_imu, 3), np.nan),
-                             np.full((n_imu, 4), np.nan), np.full((n_imu, 3, 3, 3), np.nan, np.float32))
-        self.compile_s += _warm_up(f, self._imu_out)
+            self._imu_out = ImuOutput(len(self.dataset.imu))
+        self.compile_s += _warm_up(f, None if self._imu_out is None else self._imu_out.store)
         n = f.layout.n
         f.record(initial.t_s, f.P.copy() if self.rts else None, np.eye(n) if self.rts else None,
                  np.zeros(n) if self.rts else None)
@@ -141,7 +140,7 @@ class EkfEstimator:
             self._pending = None
             boundary = True
         rest = not boundary and f.rest_segment(ep.t_s, ep.measurements, seg, self._still)
-        Phi = self._propagate(seg, self._imu_out, rest=rest)
+        Phi = self._propagate(seg, store=True, rest=rest)
         # the longest IMU row interval touching this segment: a gap spanning several epochs is split over their
         # segments, so the sub-step length is not the gap's (the graph's rule, navigator.push)
         gap, t_gap_end = self._row_gap(seg)
@@ -158,9 +157,7 @@ class EkfEstimator:
         if rts and f.policy.reset_times and f.policy.reset_times[-1] == ep.t_s:
             Phi = np.zeros((n, n))   # gate-run reset: no smoothing back into the wrong state
         if self._imu_out is not None and seg.n:
-            io, j = self._imu_out, seg.rows[-1]
-            io[1][j], io[2][j], io[3][j] = f.nom.r, f.nom.v, f.nom.q
-            io[4][j] = _blocks(f.P[None, :9, :9])[0]
+            self._imu_out.set_row(int(seg.rows[-1]), f.nom.r, f.nom.v, f.nom.q, _blocks(f.P[None, :9, :9])[0])
         f.record(ep.t_s, P_pred, Phi if Phi is not None else (np.eye(n) if rts else None), dx)
         reason = f.divergence()
         if reason is not None:
@@ -176,7 +173,7 @@ class EkfEstimator:
             if not self._imu_live or b <= a:
                 return _empty_rows()
             self._imu_done = b
-            rows = imu_rows(self._imu_out, a, b)
+            rows = self._imu_out.rows(a, b)
             return rows if len(rows) else _empty_rows()
         rec, a = self.filter.rec, self._rows_done
         b = self._rows_done = len(rec.Pb)
@@ -194,7 +191,7 @@ class EkfEstimator:
             return self._finish_rts(info, wall)
         f = self.filter
         if self._imu_out is not None:
-            traj = imu_rows(self._imu_out, 0, len(self._imu_out[0]))
+            traj = self._imu_out.finish()
             info["output"] = "imu"
         else:
             traj = epoch_rows(f.rec, 0, len(f.rec.t))
@@ -205,13 +202,17 @@ class EkfEstimator:
 
     # --- internals ------------------------------------------------------------------------------------------
 
-    def _propagate(self, seg, store=None, rest: bool = False) -> np.ndarray | None:
-        """:meth:`_Filter.propagate`, keeping track of the IMU rows that are final (:meth:`estimates`)."""
-        self._imu_live = store is not None
+    def _propagate(self, seg, store: bool = False, rest: bool = False) -> np.ndarray | None:
+        """:meth:`_Filter.propagate`, keeping track of the IMU rows that are final (:meth:`estimates`); ``store``:
+        write the sub-steps to the IMU-rate output (with ``ekf.output = "imu"``)."""
+        out = self._imu_out if store else None
+        self._imu_live = out is not None
         if self._imu_out is not None and seg.n:
             j = int(seg.rows[-1])
             self._imu_last = j if seg.t_s[-1] >= self._t_imu[j] - T_EPS_S else j - 1
-        return self.filter.propagate(seg, store, rest=rest)
+        if out is None:
+            return self.filter.propagate(seg, None, rest=rest)
+        return self.filter.propagate(out.local(seg), out.store, rest=rest)
 
     def _row_gap(self, seg) -> tuple[float, float]:
         """(longest interval between consecutive IMU rows of ``seg`` [s], the time of the row ending it [s])."""

@@ -41,25 +41,33 @@ def _euler_jacobian(R_n_b: np.ndarray) -> np.ndarray:
     return M @ np.swapaxes(R_n_b, 1, 2)
 
 
-#: rows converted at a time by :func:`_traj` (bounds the temporaries of IMU-rate output)
-TRAJ_CHUNK = 50_000
+#: rows converted at a time by :func:`traj_into` (bounds the temporaries of IMU-rate output: ≈ 0.8 kB a row)
+TRAJ_CHUNK = 16_384
 
 
 def _traj(t, r, v, q, Pb, rows: np.ndarray | None = None) -> pd.DataFrame:
     """Solution DataFrame from ECEF states (N, 3), quaternions (N, 4) and pos/vel/att blocks (N, 3, 3, 3) float32 or
-    float64; ``rows`` (n,): the rows of those arrays to convert (default all). Converted TRAJ_CHUNK rows at a time
-    into the preallocated columns of the frame: no full-length temporaries, no concatenation."""
+    float64; ``rows`` (n,): the rows of those arrays to convert (default all). Converted by :func:`traj_into` into
+    the preallocated columns of the frame: no full-length temporaries, no concatenation."""
+    n = len(t) if rows is None else len(rows)
+    cols = {c: np.empty(n) for c in _TRAJ_COLUMNS}
+    traj_into(cols, 0, t, r, v, q, Pb, rows)
+    return pd.DataFrame(cols, copy=False)
+
+
+def traj_into(cols: dict[str, np.ndarray], at: int, t, r, v, q, Pb, rows: np.ndarray | None = None) -> int:
+    """Convert the ``rows`` (default all) of the state arrays (as :func:`_traj`) into ``cols[c][at:at + n]`` for
+    every column of :data:`_TRAJ_COLUMNS`, TRAJ_CHUNK rows at a time; returns n."""
     idx = np.arange(len(t)) if rows is None else np.asarray(rows)
     n = idx.size
-    cols = {c: np.empty(n) for c in _TRAJ_COLUMNS}
     for i in range(0, n, TRAJ_CHUNK):
         k = idx[i:i + TRAJ_CHUNK]
         contiguous = k.size and k[-1] - k[0] == k.size - 1
         sel = slice(int(k[0]), int(k[-1]) + 1) if contiguous else k
         part = _traj_chunk(t[sel], r[sel], v[sel], q[sel], np.asarray(Pb[sel], float))
         for c, x in part.items():
-            cols[c][i:i + k.size] = x
-    return pd.DataFrame(cols, copy=False)
+            cols[c][at + i:at + i + k.size] = x
+    return n
 
 
 def _traj_chunk(t, r, v, q, Pb) -> dict[str, np.ndarray]:
@@ -152,10 +160,3 @@ def epoch_rows(rec, a: int, b: int) -> pd.DataFrame:
     """Solution rows of the recorded epochs ``[a, b)`` of ``rec`` (:class:`fgnav.backends.ekf.filter._Record`)."""
     return _traj(np.array(rec.t[a:b]), np.array(rec.r[a:b]), np.array(rec.v[a:b]), np.array(rec.q[a:b]),
                  _blocks(np.array(rec.Pb[a:b])))
-
-
-def imu_rows(imu_out: tuple, a: int, b: int) -> pd.DataFrame:
-    """Solution rows of the written IMU samples in ``[a, b)`` of the ``ekf.output = "imu"`` arrays
-    (t, r, v, q, P_blocks; rows never written have t = NaN and are skipped)."""
-    ok = a + np.flatnonzero(np.isfinite(imu_out[0][a:b]))
-    return _traj(*imu_out, rows=ok)
