@@ -61,3 +61,23 @@ def test_reference_nav_with_a_wrong_width_names_the_file(tmp_path):
     p.write_text("2300 1000 40 -105 1600 1 2\n")
     with pytest.raises(S.InputError, match="bad.nav.*11 or 8 or 5 columns"):
         read_reference_file(p)
+
+
+#: rows per chunk in the chunked-writing test: smaller than the track, not a divisor of its length
+SMALL_TRACK_CHUNK = 7
+
+
+@pytest.mark.parametrize("writer", ["write_tum", "write_nav"])
+def test_tracks_written_in_chunks_are_the_same_bytes(tmp_path, monkeypatch, writer):
+    """The track files are converted and written TRACK_CHUNK rows at a time: with tiny chunks, and rows without
+    attitude in the middle and at the start (skipped), the file is byte for byte the one-chunk file."""
+    traj = _traj(50)
+    traj["heading_deg"] = np.linspace(0.0, 359.0, 50)
+    traj["roll_deg"] = np.linspace(-3.0, 3.0, 50)
+    traj.loc[[0, 20, 21, 33], "pitch_deg"] = np.nan
+    one = getattr(tracks, writer)(traj, tmp_path / "one")
+    monkeypatch.setattr(tracks, "TRACK_CHUNK", SMALL_TRACK_CHUNK)
+    many = getattr(tracks, writer)(traj, tmp_path / "many")
+    assert one.read_bytes() == many.read_bytes()
+    body = [ln for ln in one.read_text().splitlines() if not ln.startswith("#")]
+    assert len(body) == 50 - 4

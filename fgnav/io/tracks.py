@@ -11,6 +11,7 @@ Only rows with attitude are written (the ``gnss`` baseline has none: no file).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -27,39 +28,68 @@ from .textout import write_text_table
 R_FRD_FLU = np.diag([1.0, -1.0, -1.0])
 
 
-def _with_attitude(traj: pd.DataFrame) -> pd.DataFrame:
-    cols = [S.T, S.LAT, S.LON, S.H, *S.VEL, *S.ATT]
-    if any(c not in traj for c in cols):
-        return traj.iloc[:0]
-    return traj.loc[traj[cols].notna().all(axis=1), cols].reset_index(drop=True)
+#: rows converted and written at a time (bounds the temporaries of a full-rate solution: ≈ 1 kB a row)
+TRACK_CHUNK = 1 << 16
+#: the columns a track row needs
+_TRACK_COLUMNS = (S.T, S.LAT, S.LON, S.H, *S.VEL, *S.ATT)
 
 
-def write_tum(traj: pd.DataFrame, path: str | Path) -> Path | None:
-    """Write ``traj`` (solution/truth schema with attitude) as a TUM file; None (nothing written) without rows."""
-    rows = _with_attitude(traj)
-    if rows.empty:
-        return None
+def _attitude_rows(traj: pd.DataFrame) -> np.ndarray:
+    """(k,) indices of the rows of ``traj`` with time, position, velocity and attitude (none when a column is
+    missing)."""
+    if any(c not in traj for c in _TRACK_COLUMNS):
+        return np.zeros(0, np.int64)
+    ok = np.ones(len(traj), bool)
+    for c in _TRACK_COLUMNS:
+        ok &= traj[c].notna().to_numpy()
+    return np.flatnonzero(ok)
+
+
+def _chunks(traj: pd.DataFrame, rows: np.ndarray) -> Iterator[pd.DataFrame]:
+    """The track columns of ``traj`` at ``rows``, TRACK_CHUNK rows at a time, as frames indexed from 0."""
+    for i in range(0, rows.size, TRACK_CHUNK):
+        k = rows[i:i + TRACK_CHUNK]
+        sel = slice(int(k[0]), int(k[-1]) + 1) if k[-1] - k[0] == k.size - 1 else k
+        yield pd.DataFrame({c: traj[c].to_numpy()[sel] for c in _TRACK_COLUMNS}, copy=False)
+
+
+def _tum_table(rows: pd.DataFrame, ref: tuple[float, float, float]) -> list[np.ndarray]:
+    """The TUM columns ``t x y z qx qy qz qw`` of ``rows`` (ENU about ``ref`` = (lat, lon [rad], h [m]))."""
     lat, lon, h = (np.radians(rows[S.LAT].to_numpy()), np.radians(rows[S.LON].to_numpy()), rows[S.H].to_numpy())
-    ref = (float(lat[0]), float(lon[0]), float(h[0]))
     enu = ecef_to_enu(lla_to_ecef(lat, lon, h), ref)
     att = np.radians(rows[S.ATT].to_numpy())
     R_enu_flu = R_ENU_NED @ euler_to_R(att[:, 0], att[:, 1], att[:, 2]) @ R_FRD_FLU
     q = R_to_quat(R_enu_flu)                                   # (n, 4) w, x, y, z
-    table = np.column_stack([rows[S.T].to_numpy(), enu, q[:, 1:], q[:, :1]])
+    return [rows[S.T].to_numpy(), *enu.T, q[:, 1], q[:, 2], q[:, 3], q[:, 0]]
+
+
+def write_tum(traj: pd.DataFrame, path: str | Path) -> Path | None:
+    """Write ``traj`` (solution/truth schema with attitude) as a TUM file; None (nothing written) without rows.
+    Converted and written TRACK_CHUNK rows at a time."""
+    rows = _attitude_rows(traj)
+    if rows.size == 0:
+        return None
+    first = rows[0]
+    ref = (float(np.radians(traj[S.LAT].to_numpy()[first])), float(np.radians(traj[S.LON].to_numpy()[first])),
+           float(traj[S.H].to_numpy()[first]))
     path = Path(path)
     with atomic_open(path) as f:
         f.write(f"# origin lat_deg lon_deg h_m {np.degrees(ref[0])!r} {np.degrees(ref[1])!r} {ref[2]!r}\n")
-        write_text_table(f, list(table.T), " ", nan_empty=False)
+        for part in _chunks(traj, rows):
+            write_text_table(f, _tum_table(part, ref), " ", nan_empty=False)
     return path
 
 
 def write_nav(traj: pd.DataFrame, path: str | Path) -> Path | None:
-    """Write ``traj`` as a KF-GINS ``.nav`` file; None (nothing written) without rows that have attitude."""
-    rows = _with_attitude(traj)
-    if rows.empty:
+    """Write ``traj`` as a KF-GINS ``.nav`` file; None (nothing written) without rows that have attitude.
+    Written TRACK_CHUNK rows at a time, atomically (a temporary file renamed into place)."""
+    rows = _attitude_rows(traj)
+    if rows.size == 0:
         return None
     path = Path(path)
-    write_kfgins_nav(path, rows)     # atomic (a temporary file renamed into place)
+    with atomic_open(path) as f:
+        for part in _chunks(traj, rows):
+            write_kfgins_nav(f, part)
     return path
 
 
