@@ -23,60 +23,67 @@ from ..config.sensors import ConstraintConfig
 from ..frames import normal_gravity
 
 
-#: rows evaluated at a time (bounds the temporaries: a few (BLOCK_ROWS, 3) arrays, not whole-record ones)
-BLOCK_ROWS = 1 << 15
+#: rows evaluated at a time (bounds the temporaries: a few (BLOCK_ROWS, 3) arrays, no whole-record ones)
+BLOCK_ROWS = 1 << 14
 
 
-def _shifted_cumsums(x_cols: list[np.ndarray], x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Cumulative sums of ``x - x0`` and ``(x - x0)²`` with a leading zero row, each (m + 1, k), from the k column
-    arrays ``x_cols`` (m,) and the shift ``x0`` (k,). Summed block by block, each block continuing from the last
-    row of the one before: the same sequential sums as one ``np.cumsum`` over the whole record."""
-    m, k = x_cols[0].size, len(x_cols)
-    c1, c2 = np.empty((m + 1, k)), np.empty((m + 1, k))
-    c1[0] = c2[0] = 0.0
-    for a in range(0, m, BLOCK_ROWS):
-        b = min(a + BLOCK_ROWS, m)
-        d = np.column_stack([c[a:b] for c in x_cols]) - x0
-        c1[a + 1:b + 1] = np.cumsum(np.vstack([c1[a:a + 1], d]), axis=0)[1:]
-        c2[a + 1:b + 1] = np.cumsum(np.vstack([c2[a:a + 1], d * d]), axis=0)[1:]
-    return c1, c2
-
-
-def _window_mean_std(c1: np.ndarray, c2: np.ndarray, rows: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Trailing-window mean and std over ``n`` samples (fewer at the start) ending at each of ``rows``, from the
-    cumulative sums of :func:`_shifted_cumsums`; shapes (len(rows), k)."""
+def _window_mean_std(c1: np.ndarray, c2: np.ndarray, s: int, rows: np.ndarray,
+                     n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Trailing-window mean and std over ``n`` samples (fewer at the start) ending at each of ``rows``, shapes
+    (len(rows), k), from the cumulative sums ``c1`` of x and ``c2`` of x² (leading zero row: ``c[i]`` is the sum
+    of rows ``< i``), of which the arrays hold rows ``s, s + 1, ...`` (k columns)."""
     idx = rows + 1
     lo = np.maximum(idx - n, 0)
     cnt = (idx - lo)[:, None].astype(float)
-    mean = (c1[idx] - c1[lo]) / cnt
-    var = np.maximum((c2[idx] - c2[lo]) / cnt - mean**2, 0.0)
+    mean = (c1[idx - s] - c1[lo - s]) / cnt
+    var = np.maximum((c2[idx - s] - c2[lo - s]) / cnt - mean**2, 0.0)
     return mean, np.sqrt(var)
 
 
 def _sensor_flags(x_cols: list[np.ndarray], n: int, std_max: float, mean_ok, change_max: float) -> np.ndarray:
     """(m,) bool: the window std of every axis below ``std_max``, ``mean_ok(window mean (b, 3))`` true, and the window
-    mean changed from the window before by less than ``change_max`` on every axis (module docstring)."""
-    m = x_cols[0].size
+    mean changed from the window before by less than ``change_max`` on every axis (module docstring); ``x_cols``:
+    the k column arrays (m,) of one sensor.
+
+    Block by block: the cumulative sums of the block continue from the last row of those before (the same
+    sequential sums as one ``np.cumsum`` over the record), and only the last 2n rows of them are kept for the next
+    block's windows (a window and the window before it)."""
+    m, k = x_cols[0].size, len(x_cols)
     # a constant shift before the cumulative sums avoids cancellation in var = E[x²] − E[x]²
     x0 = np.median(np.column_stack([c[: min(n, m)] for c in x_cols]), axis=0)
-    c1, c2 = _shifted_cumsums(x_cols, x0)
     ok = np.empty(m, bool)
+    h1, h2, s = np.zeros((1, k)), np.zeros((1, k)), 0     # cumulative sums of rows [s, a]
     for a in range(0, m, BLOCK_ROWS):
-        rows = np.arange(a, min(a + BLOCK_ROWS, m))
-        mean, std = _window_mean_std(c1, c2, rows, n)
-        mean_before = _window_mean_std(c1, c2, np.maximum(rows - n, 0), n)[0]
+        b = min(a + BLOCK_ROWS, m)
+        d = np.column_stack([c[a:b] for c in x_cols]) - x0
+        c1 = np.vstack([h1, np.cumsum(np.vstack([h1[-1:], d]), axis=0)[1:]])
+        c2 = np.vstack([h2, np.cumsum(np.vstack([h2[-1:], d * d]), axis=0)[1:]])
+        rows = np.arange(a, b)
+        mean, std = _window_mean_std(c1, c2, s, rows, n)
+        mean_before = _window_mean_std(c1, c2, s, np.maximum(rows - n, 0), n)[0]
         mean += x0
         mean_before += x0
-        ok[rows] = ((std.max(axis=1) < std_max) & mean_ok(mean)
-                    & (np.abs(mean - mean_before).max(axis=1) < change_max))
+        ok[a:b] = ((std.max(axis=1) < std_max) & mean_ok(mean)
+                   & (np.abs(mean - mean_before).max(axis=1) < change_max))
+        s_next = max(b - 2 * n, 0)
+        h1, h2, s = c1[s_next - s:].copy(), c2[s_next - s:].copy(), s_next
     return ok
+
+
+def _full_windows(t: np.ndarray, n: int, min_span_s: float) -> np.ndarray:
+    """(m,) bool: the window of ``n`` samples ending at each row spans at least ``min_span_s`` [s]."""
+    full = np.empty(t.size, bool)
+    for a in range(0, t.size, BLOCK_ROWS):
+        idx = np.arange(a, min(a + BLOCK_ROWS, t.size))
+        full[idx] = (t[idx] - t[np.maximum(idx - n + 1, 0)]) >= min_span_s
+    return full
 
 
 def detect_stillness(imu, cons: ConstraintConfig, lat_rad: float = 0.0, h_m: float = 0.0) -> np.ndarray:
     """Boolean stillness flag per IMU row, shape (n,), using the causal window rule in the module docstring.
 
-    Evaluated in blocks of :data:`BLOCK_ROWS` rows from the frame's columns: besides the flags, the only
-    whole-record arrays are the two (n + 1, 3) cumulative sums of one sensor at a time.
+    Evaluated in blocks of :data:`BLOCK_ROWS` rows from the frame's columns: the only whole-record arrays are the
+    flags.
 
     Parameters
     ----------
@@ -98,8 +105,7 @@ def detect_stillness(imu, cons: ConstraintConfig, lat_rad: float = 0.0, h_m: flo
     still &= _sensor_flags(acc_cols, n, cons.zupt_acc_vibration_max_mps2,
                            lambda mean: np.abs(np.linalg.norm(mean, axis=1) - g) < cons.zupt_acc_std_mps2,
                            cons.zupt_acc_change_mps2)
-    idx = np.arange(t.size)
-    still &= (t - t[np.maximum(idx - n + 1, 0)]) >= 0.5 * cons.zupt_window_s  # a full-enough window
+    still &= _full_windows(t, n, 0.5 * cons.zupt_window_s)  # a full-enough window
     return still
 
 
