@@ -10,7 +10,6 @@ table never sits in memory whole: at most ``2 × threads`` chunks are in flight.
 
 from __future__ import annotations
 
-import io
 import os
 from collections import deque
 from collections.abc import Sequence
@@ -18,8 +17,8 @@ from typing import IO
 
 import numpy as np
 
-#: rows formatted per chunk (≈ 4 MB of text for a 20-column solution)
-CHUNK_ROWS = 1 << 14
+#: rows formatted per chunk (≈ 3 MB of text for a 20-column solution)
+CHUNK_ROWS = 1 << 13
 #: formatting threads at most (fewer on a machine with fewer CPUs)
 MAX_THREADS = 4
 
@@ -65,25 +64,27 @@ def write_text_table(f: IO[str], columns: Sequence[np.ndarray], sep: str = ",", 
             put(pending.popleft().result())
 
 
-def _format_rows(table, start: int, sep: str) -> bytes:
-    """The CSV text (ASCII bytes, ``\\n`` line ends) of rows ``[start, start + CHUNK_ROWS)`` of ``table``."""
-    import pyarrow.csv as pacsv  # noqa: PLC0415 (deferred, as in write_text_table)
+def _format_rows(table, start: int, sep: str):
+    """The CSV text (an Arrow buffer of ASCII, ``\\n`` line ends) of rows ``[start, start + CHUNK_ROWS)`` of
+    ``table``: formatted into Arrow memory and handed on as it is (no copy into a Python object)."""
+    import pyarrow as pa  # noqa: PLC0415 (deferred, as in write_text_table)
+    import pyarrow.csv as pacsv  # noqa: PLC0415 (as above)
 
-    buf = io.BytesIO()
-    pacsv.write_csv(table.slice(start, CHUNK_ROWS), buf,
+    sink = pa.BufferOutputStream()
+    pacsv.write_csv(table.slice(start, CHUNK_ROWS), sink,
                     pacsv.WriteOptions(include_header=False, delimiter=sep, quoting_style="none"))
-    return buf.getvalue()
+    return sink.getvalue()
 
 
 def _sink(f: IO[str]):
-    """A writer of ASCII chunks into the text file ``f``: straight into its byte buffer where the text layer would
-    not change the bytes (ASCII, ``\\n`` kept as is), else decoded through ``f``."""
+    """A writer of ASCII chunks (Arrow buffers) into the text file ``f``: straight into its byte buffer where the
+    text layer would not change the bytes (ASCII, ``\\n`` kept as is), else decoded through ``f``."""
     raw = getattr(f, "buffer", None)
     ascii_safe = str(getattr(f, "encoding", "")).lower().replace("-", "") in ("utf8", "ascii")
     if raw is None or not ascii_safe or os.linesep != "\n":
-        return lambda chunk: f.write(chunk.decode("ascii"))
+        return lambda chunk: f.write(memoryview(chunk).tobytes().decode("ascii"))
     f.flush()
-    return raw.write
+    return lambda chunk: raw.write(memoryview(chunk))
 
 
 def _arrow_column(x: np.ndarray, nan_empty: bool, pa):

@@ -259,7 +259,7 @@ def odometer_speed(dataset: Dataset, cfg: Config):
 
 
 def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, still: np.ndarray | None = None,
-                force_nhc: bool = False, info: dict | None = None):
+                force_nhc: bool = False, info: dict | None = None, arrays: tuple | None = None):
     """Yield the :class:`Epoch` sequence from ``t_start_s`` (default: the first IMU time) to the end of the IMU data.
 
     Parameters
@@ -269,8 +269,9 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
     still : (n_imu,) precomputed stillness flags (default: :func:`detect_stillness`)
     force_nhc : apply NHC at every constraint slot regardless of the policy (mounting calibration)
     info : if given, filled with counts per measurement kind and the stream choices
+    arrays : :func:`imu_arrays` of the dataset, if the caller has them already (one copy of the IMU, not two)
     """
-    t, gyro, acc = imu_arrays(dataset)
+    t, gyro, acc = imu_arrays(dataset) if arrays is None else arrays
     g = gnss_table(dataset, cfg)
     gc, cc = cfg.aiding.gnss, cfg.aiding.constraints
     t0 = float(t[0]) if t_start_s is None else float(t_start_s)

@@ -84,6 +84,7 @@ class EkfEstimator:
         self._pending: InitialState | None = None    # the new alignment after a divergence, not reached yet
         self._ended = False                          # a divergence without a possible re-alignment
         self._epochs = None
+        self._arrays: tuple | None = None            # imu_arrays(dataset), from start()
         self._still: np.ndarray | None = None        # stillness detector flags per IMU row
         self._t_imu = dataset.imu[S.T].to_numpy(float)
         self._imu_out: ImuOutput | None = None     # ekf.output = "imu": the IMU-rate solution so far
@@ -104,7 +105,8 @@ class EkfEstimator:
                 and (cc.estimate_mounting or cc.estimate_nhc_point)):
             cfg, self.calib_pass = _calibration_pass(self.dataset, cfg, initial)
         self.run_cfg = cfg
-        f = self.filter = _Filter(self.dataset, cfg, initial, self.rts)
+        self._arrays = imu_arrays(self.dataset)      # one contiguous copy of the IMU for the filter and the stream
+        f = self.filter = _Filter(self.dataset, cfg, initial, self.rts, self._arrays)
         cc = cfg.aiding.constraints
         force_nhc = cc.nhc and (cc.estimate_mounting or cc.estimate_nhc_point)
         self._still = detect_stillness(self.dataset.imu, cc, initial.lat_rad, initial.h_m)
@@ -115,7 +117,7 @@ class EkfEstimator:
         f.record(initial.t_s, f.P.copy() if self.rts else None, np.eye(n) if self.rts else None,
                  np.zeros(n) if self.rts else None)
         self._epochs = iter_epochs(self.dataset, cfg, initial.t_s, still=self._still, force_nhc=force_nhc,
-                                   info=self.stream_info)
+                                   info=self.stream_info, arrays=self._arrays)
 
     def next_epoch(self) -> Epoch | None:
         if self._ended:
@@ -132,7 +134,7 @@ class EkfEstimator:
             if ep.t_s < pending.t_s - T_EPS_S:      # waiting for the new alignment: propagate only, no output
                 self._propagate(seg)
                 return
-            arrays = imu_arrays(self.dataset)
+            arrays = self._arrays
             self._propagate(imu_segment(*arrays, seg.t_start_s, pending.t_s))
             self.divergences[-1]["attitude_kept"] = f.restart(pending,
                                                               self.divergences[-1]["reason"].startswith("IMU gap"))

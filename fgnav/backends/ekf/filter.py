@@ -241,7 +241,8 @@ class _Record:
 
 
 class _Filter:
-    def __init__(self, dataset: Dataset, cfg: Config, init: InitialState, rts: bool):
+    def __init__(self, dataset: Dataset, cfg: Config, init: InitialState, rts: bool, arrays: tuple | None = None):
+        """``arrays``: :func:`fgnav.models.stream.imu_arrays` of ``dataset`` if the caller has them already."""
         self.cfg = cfg
         ec, gc, cc = cfg.ekf, cfg.aiding.gnss, cfg.aiding.constraints
         self.noise = to_si(cfg.imu)
@@ -264,7 +265,8 @@ class _Filter:
         self.gm_cov = (gnss_err_cov_ecef(gc, init.lat_rad, init.lon_rad) if self.layout.gnss_err is not None
                        else None)
         self.rts = rts
-        self.imu_t, self.imu_w, _ = imu_arrays(dataset)     # for the ZARU's window-mean gyro rate
+        # for the ZARU's window-mean gyro rate
+        self.imu_t, self.imu_w, _ = imu_arrays(dataset) if arrays is None else arrays
         self.prev_dth = np.zeros(3)
         self.prev_dv = np.zeros(3)
         self.w_ib_b = np.zeros(3)
