@@ -22,6 +22,10 @@ from .config import ConfigError
 # start-up: this module imports no numpy/pandas (``fgnav --help`` stays fast); each command imports what it uses
 
 EXIT_BAD_INPUT = 2
+#: Arrow's allocator in a command's process unless the environment names one (``ARROW_DEFAULT_MEMORY_POOL``, read
+#: when pyarrow loads: pandas loads it): the system allocator hands the text writer's freed chunks back to the heap
+#: the rest of the run reuses; with pyarrow's default (mimalloc) a full-rate run's peak was ≈ 40 MB higher
+ARROW_MEMORY_POOL = "system"
 #: a run stopped by SIGINT/SIGTERM (128 + SIGINT, the shell's convention); its partial results are written
 EXIT_INTERRUPTED = 130
 
@@ -303,6 +307,7 @@ def _format_warning(message, category, filename, lineno, line=None) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", ARROW_MEMORY_POOL)
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if not getattr(args, "quiet", False) else logging.WARNING,

@@ -84,7 +84,7 @@ class EkfEstimator:
         self._pending: InitialState | None = None    # the new alignment after a divergence, not reached yet
         self._ended = False                          # a divergence without a possible re-alignment
         self._epochs = None
-        self._arrays: tuple | None = None            # imu_arrays(dataset), from start()
+        self._arrays: tuple | None = None            # imu_views(dataset), from start()
         self._still: np.ndarray | None = None        # stillness detector flags per IMU row
         self._t_imu = dataset.imu[S.T].to_numpy(float)
         self._imu_out: ImuOutput | None = None     # ekf.output = "imu": the IMU-rate solution so far
@@ -105,7 +105,7 @@ class EkfEstimator:
                 and (cc.estimate_mounting or cc.estimate_nhc_point)):
             cfg, self.calib_pass = _calibration_pass(self.dataset, cfg, initial)
         self.run_cfg = cfg
-        self._arrays = imu_arrays(self.dataset)      # one contiguous copy of the IMU for the filter and the stream
+        self._arrays = imu_views(self.dataset)    # the IMU for the filter and the stream (no copy if possible)
         f = self.filter = _Filter(self.dataset, cfg, initial, self.rts, self._arrays)
         cc = cfg.aiding.constraints
         force_nhc = cc.nhc and (cc.estimate_mounting or cc.estimate_nhc_point)
@@ -271,6 +271,24 @@ class EkfEstimator:
                    "forward_wall_time_s": wall_f}
         return {"ekf": fwd, "ekf-rts": Solution("ekf-rts", traj, alignment_time_s=t_align, innovations=innovations,
                                                 wall_time_s=wall, info=sm_info)}
+
+
+def imu_views(dataset: Dataset) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t_s (n,), gyro_radps (n, 3), acc_mps2 (n, 3)) as read-only views of the IMU frame's memory where it holds
+    its columns as one float64 block with the gyro and accelerometer axes side by side (as the readers build it),
+    else :func:`fgnav.models.stream.imu_arrays`' copies. The views are column-major: the filter and the epoch
+    stream index rows out of them (row-major copies of the segment), never reduce over them whole."""
+    imu, cols = dataset.imu, [S.T, *S.GYRO, *S.ACC]
+    if (any(c not in imu.columns for c in cols) or not imu.columns.is_unique
+            or any(dt != np.float64 for dt in imu.dtypes)):
+        return imu_arrays(dataset)
+    vals = imu.to_numpy()
+    t = imu[S.T].to_numpy()
+    j = [imu.columns.get_loc(c) for c in cols]
+    side_by_side = j[1:4] == list(range(j[1], j[1] + 3)) and j[4:] == list(range(j[4], j[4] + 3))
+    if not (side_by_side and np.shares_memory(vals, t)):
+        return imu_arrays(dataset)
+    return t, vals[:, j[1]:j[1] + 3], vals[:, j[4]:j[4] + 3]
 
 
 def _calibration_pass(dataset: Dataset, cfg: Config, init: InitialState) -> tuple[Config, dict]:

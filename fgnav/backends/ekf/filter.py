@@ -544,7 +544,8 @@ class _Filter:
             return None
         dt = self.imu_t[a:b] - self.imu_t[a - 1:b - 1]
         T = float(dt.sum())
-        w = (self.imu_w[a:b] * dt[:, None]).sum(axis=0) / T
+        # row-major rows (the IMU may be a column-major view of the frame): the sum's order is that of the rows
+        w = (np.ascontiguousarray(self.imu_w[a:b]) * dt[:, None]).sum(axis=0) / T
         w = (w - (nom.bg + nom.bg0)) / (1.0 + nom.sg)
         overlap = max(1.0, T * cc.rate_hz)
         return ZaruMeas(t, w, float(np.sqrt(cc.zaru_sigma_radps**2 + overlap * self.noise.gyro_wn_radps_rthz**2 / T)))
