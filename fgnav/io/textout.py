@@ -17,8 +17,8 @@ from typing import IO
 
 import numpy as np
 
-#: rows formatted per chunk (≈ 3 MB of text for a 20-column solution)
-CHUNK_ROWS = 1 << 13
+#: rows formatted per chunk (≈ 1.5 MB of text for a 20-column solution)
+CHUNK_ROWS = 1 << 12
 #: formatting threads at most (fewer on a machine with fewer CPUs)
 MAX_THREADS = 4
 

@@ -29,7 +29,7 @@ R_FRD_FLU = np.diag([1.0, -1.0, -1.0])
 
 
 #: rows converted and written at a time (bounds the temporaries of a full-rate solution: ≈ 1 kB a row)
-TRACK_CHUNK = 1 << 16
+TRACK_CHUNK = 1 << 14
 #: the columns a track row needs
 _TRACK_COLUMNS = (S.T, S.LAT, S.LON, S.H, *S.VEL, *S.ATT)
 
