@@ -31,12 +31,19 @@ def _window_mean_std(c1: np.ndarray, c2: np.ndarray, s: int, rows: np.ndarray,
                      n: int) -> tuple[np.ndarray, np.ndarray]:
     """Trailing-window mean and std over ``n`` samples (fewer at the start) ending at each of ``rows``, shapes
     (len(rows), k), from the cumulative sums ``c1`` of x and ``c2`` of x² (leading zero row: ``c[i]`` is the sum
-    of rows ``< i``), of which the arrays hold rows ``s, s + 1, ...`` (k columns)."""
-    idx = rows + 1
-    lo = np.maximum(idx - n, 0)
-    cnt = (idx - lo)[:, None].astype(float)
-    mean = (c1[idx - s] - c1[lo - s]) / cnt
-    var = np.maximum((c2[idx - s] - c2[lo - s]) / cnt - mean**2, 0.0)
+    of rows ``< i``), of which the arrays hold rows ``s, s + 1, ...`` (k columns). Consecutive ``rows`` whose
+    windows are all full are read as slices (the same values as the gathered rows, without the gather)."""
+    if rows.size and rows[0] >= n and rows[-1] - rows[0] == rows.size - 1:
+        i0, i1 = int(rows[0]) + 1 - s, int(rows[-1]) + 2 - s
+        hi1, lo1, hi2, lo2 = c1[i0:i1], c1[i0 - n:i1 - n], c2[i0:i1], c2[i0 - n:i1 - n]
+        cnt = np.full((rows.size, 1), float(n))
+    else:
+        idx = rows + 1
+        lo = np.maximum(idx - n, 0)
+        cnt = (idx - lo)[:, None].astype(float)
+        hi1, lo1, hi2, lo2 = c1[idx - s], c1[lo - s], c2[idx - s], c2[lo - s]
+    mean = (hi1 - lo1) / cnt
+    var = np.maximum((hi2 - lo2) / cnt - mean**2, 0.0)
     return mean, np.sqrt(var)
 
 
