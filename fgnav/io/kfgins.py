@@ -95,10 +95,16 @@ def read_kfgins_imu(path: str | Path, week: int, rate_hz: float | None = None) -
     if x.shape[0] < 2 and not rate_hz:
         raise S.InputError(f"{x.shape[0]} data row(s): increments need two rows (or rate_hz) to give the interval",
                            source, "col0")
-    t = gps_seconds(week, x[:, 0])
-    # Δt from the seconds of week: GPS seconds (~1.4e9) as float64 resolve only ~0.24 µs
-    rates = x[:, 1:7] / _own_dt(x[:, 0], rate_hz)[:, None]
-    df = pd.DataFrame({S.T: t, **{c: rates[:, j] for j, c in enumerate(S.GYRO + S.ACC)}})
+    del raw
+    # one (7, n) block, a row per column (the frame's own layout: no consolidation copy); Δt from the seconds of
+    # week: GPS seconds (~1.4e9) as float64 resolve only ~0.24 µs
+    cols = np.empty((7, x.shape[0]))
+    cols[0] = gps_seconds(week, x[:, 0])
+    dt = _own_dt(x[:, 0], rate_hz)
+    for j in range(6):
+        cols[1 + j] = x[:, 1 + j] / dt
+    del x
+    df = pd.DataFrame(cols.T, columns=[S.T, *S.GYRO, *S.ACC], copy=False)
     return S.validate_imu(df, source=source, check_units=True)
 
 
