@@ -17,8 +17,8 @@ import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from . import heap, timing
 from . import schema as S
-from . import timing
 from .backends import BACKEND_NAMES, get_backend
 from .config import Config, ConfigError, load_config, resolved_toml
 from .datasets import load_dataset
@@ -114,12 +114,14 @@ def _run_into(cfg: Config, staging: Staging | None, progress: bool, figures: boo
     if data is None:
         with timing.stage("read"):
             data = load_dataset(cfg.dataset)
+        heap.release()     # the readers' temporaries (each stage's below too: fgnav.heap)
     with timing.stage("preprocess"):
         data, preprocess_info = prepare(data, cfg)
     if stop_requested():
         raise KeyboardInterrupt  # stopped before the backend began: there are no results to keep
     with timing.stage("estimate"):
         solution = get_backend(cfg.backend)(data, cfg, progress)
+    heap.release()
     partial = solution.run_info.partial
     with timing.stage("evaluate"):
         metrics, errors = evaluate_with_errors(solution, data, cfg.evaluation)
@@ -131,6 +133,7 @@ def _run_into(cfg: Config, staging: Staging | None, progress: bool, figures: boo
         if staging is not None:
             metrics["run_id"] = staging.run_id
         gnss_metrics = metrics if cfg.backend == "gnss" else evaluate_raw_gnss(data, cfg, solution)
+    heap.release()
     files: list[Path] = []
     if out_dir is not None:
         files = _write_run_files(out_dir, solution, data, metrics, gnss_metrics,

@@ -81,3 +81,28 @@ def test_tracks_written_in_chunks_are_the_same_bytes(tmp_path, monkeypatch, writ
     assert one.read_bytes() == many.read_bytes()
     body = [ln for ln in one.read_text().splitlines() if not ln.startswith("#")]
     assert len(body) == 50 - 4
+
+
+def test_text_tables_written_again_in_a_forked_child(tmp_path):
+    """The formatting threads of fgnav.io.textout are kept between tables: a child forked after a long table was
+    written (a campaign worker, a figure helper) makes its own and writes the same bytes (no wait on the parent's
+    threads, which do not exist in the child: its alarm would end it)."""
+    import os
+    import signal
+
+    from fgnav.io import textout
+
+    cols = [np.arange(3 * textout.CHUNK_ROWS + 5) * 0.1, np.arange(3 * textout.CHUNK_ROWS + 5)]
+    with open(tmp_path / "parent.txt", "w") as f:
+        textout.write_text_table(f, cols, " ")
+    pid = os.fork()
+    if pid == 0:   # the child: write, then leave without running the parent's test machinery
+        signal.alarm(60)
+        try:
+            with open(tmp_path / "child.txt", "w") as f:
+                textout.write_text_table(f, cols, " ")
+        finally:
+            os._exit(0)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
+    assert (tmp_path / "child.txt").read_bytes() == (tmp_path / "parent.txt").read_bytes()

@@ -52,16 +52,42 @@ def write_text_table(f: IO[str], columns: Sequence[np.ndarray], sep: str = ",", 
         for start in starts:
             put(_format_rows(table, start, sep))
         return
-    from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415 (deferred: only for long tables)
-
-    with ThreadPoolExecutor(threads, thread_name_prefix="fgnav-text") as pool:
-        pending: deque = deque()
+    pool, pending = _pool(), deque()
+    try:
         for start in starts:
             pending.append(pool.submit(_format_rows, table, start, sep))
             if len(pending) >= 2 * threads:   # bounded: the chunks are written in order as they complete
                 put(pending.popleft().result())
         while pending:
             put(pending.popleft().result())
+    finally:
+        for fut in pending:                   # after an error: the chunks not written yet are not formatted
+            fut.cancel()
+
+
+#: the formatting threads, made at the first long table and kept for the next ones (a writer of many chunked
+#: tables, e.g. the track files, starts no threads per table; its threads' heaps are reused); None in a forked child
+_POOL = None
+
+
+def _pool():
+    """The process's formatting thread pool (:data:`MAX_THREADS` threads at most)."""
+    global _POOL
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415 (deferred: only for long tables)
+
+        _POOL = ThreadPoolExecutor(min(MAX_THREADS, os.cpu_count() or 1), thread_name_prefix="fgnav-text")
+    return _POOL
+
+
+def _forget_pool() -> None:
+    """In a forked child the parent's threads do not exist: the child makes its own pool when it needs one."""
+    global _POOL
+    _POOL = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
 
 
 def _format_rows(table, start: int, sep: str):

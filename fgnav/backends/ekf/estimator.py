@@ -30,8 +30,8 @@ from dataclasses import replace as replace_dc
 import numpy as np
 import pandas as pd
 
+from ... import heap, timing
 from ... import schema as S
-from ... import timing
 from ...aiding.fix_screen import screen_dataset
 from ...aiding.policy import REINIT_GAP_S
 from ...aiding.recovery import record_divergence
@@ -100,6 +100,7 @@ class EkfEstimator:
     def start(self, initial: InitialState) -> None:
         """Calibration pass (if configured), the filter at ``initial``, the stillness detector and the epochs."""
         self.initial = initial
+        heap.release()                               # the alignment's temporaries, before the kernels load
         cfg, cc = self.cfg, self.cfg.aiding.constraints
         if (self._allow_pass and cfg.ekf.installation_calibration == "pass" and cc.nhc
                 and (cc.estimate_mounting or cc.estimate_nhc_point)):

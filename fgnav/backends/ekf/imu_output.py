@@ -16,6 +16,7 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
+from ... import heap
 from .output import _TRAJ_COLUMNS, traj_into
 
 #: IMU rows of the store window (≈ 200 B each: 32768 rows ≈ 6.4 MB)
@@ -93,6 +94,7 @@ class ImuOutput:
             x[self.window - k:] = np.nan
         self.base += k
         self.flushed = self.base
+        heap.release()                               # the conversion's temporaries
 
     def _grow(self, rows: int) -> None:
         """A window of at least ``rows`` rows (a segment longer than the window), keeping the rows in it."""
