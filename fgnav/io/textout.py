@@ -10,7 +10,6 @@ table never sits in memory whole: at most ``2 × threads`` chunks are in flight.
 
 from __future__ import annotations
 
-import io
 import os
 from collections import deque
 from collections.abc import Sequence
@@ -18,8 +17,8 @@ from typing import IO
 
 import numpy as np
 
-#: rows formatted per chunk (≈ 4 MB of text for a 20-column solution)
-CHUNK_ROWS = 1 << 14
+#: rows formatted per chunk (≈ 1.5 MB of text for a 20-column solution)
+CHUNK_ROWS = 1 << 12
 #: formatting threads at most (fewer on a machine with fewer CPUs)
 MAX_THREADS = 4
 
@@ -53,37 +52,65 @@ def write_text_table(f: IO[str], columns: Sequence[np.ndarray], sep: str = ",", 
         for start in starts:
             put(_format_rows(table, start, sep))
         return
-    from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415 (deferred: only for long tables)
-
-    with ThreadPoolExecutor(threads, thread_name_prefix="fgnav-text") as pool:
-        pending: deque = deque()
+    pool, pending = _pool(), deque()
+    try:
         for start in starts:
             pending.append(pool.submit(_format_rows, table, start, sep))
             if len(pending) >= 2 * threads:   # bounded: the chunks are written in order as they complete
                 put(pending.popleft().result())
         while pending:
             put(pending.popleft().result())
+    finally:
+        for fut in pending:                   # after an error: the chunks not written yet are not formatted
+            fut.cancel()
 
 
-def _format_rows(table, start: int, sep: str) -> bytes:
-    """The CSV text (ASCII bytes, ``\\n`` line ends) of rows ``[start, start + CHUNK_ROWS)`` of ``table``."""
-    import pyarrow.csv as pacsv  # noqa: PLC0415 (deferred, as in write_text_table)
+#: the formatting threads, made at the first long table and kept for the next ones (a writer of many chunked
+#: tables, e.g. the track files, starts no threads per table; its threads' heaps are reused); None in a forked child
+_POOL = None
 
-    buf = io.BytesIO()
-    pacsv.write_csv(table.slice(start, CHUNK_ROWS), buf,
+
+def _pool():
+    """The process's formatting thread pool (:data:`MAX_THREADS` threads at most)."""
+    global _POOL
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415 (deferred: only for long tables)
+
+        _POOL = ThreadPoolExecutor(min(MAX_THREADS, os.cpu_count() or 1), thread_name_prefix="fgnav-text")
+    return _POOL
+
+
+def _forget_pool() -> None:
+    """In a forked child the parent's threads do not exist: the child makes its own pool when it needs one."""
+    global _POOL
+    _POOL = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
+
+
+def _format_rows(table, start: int, sep: str):
+    """The CSV text (an Arrow buffer of ASCII, ``\\n`` line ends) of rows ``[start, start + CHUNK_ROWS)`` of
+    ``table``: formatted into Arrow memory and handed on as it is (no copy into a Python object)."""
+    import pyarrow as pa  # noqa: PLC0415 (deferred, as in write_text_table)
+    import pyarrow.csv as pacsv  # noqa: PLC0415 (as above)
+
+    sink = pa.BufferOutputStream()
+    pacsv.write_csv(table.slice(start, CHUNK_ROWS), sink,
                     pacsv.WriteOptions(include_header=False, delimiter=sep, quoting_style="none"))
-    return buf.getvalue()
+    return sink.getvalue()
 
 
 def _sink(f: IO[str]):
-    """A writer of ASCII chunks into the text file ``f``: straight into its byte buffer where the text layer would
-    not change the bytes (ASCII, ``\\n`` kept as is), else decoded through ``f``."""
+    """A writer of ASCII chunks (Arrow buffers) into the text file ``f``: straight into its byte buffer where the
+    text layer would not change the bytes (ASCII, ``\\n`` kept as is), else decoded through ``f``."""
     raw = getattr(f, "buffer", None)
     ascii_safe = str(getattr(f, "encoding", "")).lower().replace("-", "") in ("utf8", "ascii")
     if raw is None or not ascii_safe or os.linesep != "\n":
-        return lambda chunk: f.write(chunk.decode("ascii"))
+        return lambda chunk: f.write(memoryview(chunk).tobytes().decode("ascii"))
     f.flush()
-    return raw.write
+    return lambda chunk: raw.write(memoryview(chunk))
 
 
 def _arrow_column(x: np.ndarray, nan_empty: bool, pa):

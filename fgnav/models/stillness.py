@@ -23,20 +23,74 @@ from ..config.sensors import ConstraintConfig
 from ..frames import normal_gravity
 
 
-def _trailing_mean_std(x: np.ndarray, n: int):
-    """Trailing-window mean and std of each column of x (m, k) over n samples (shorter at the start)."""
-    c1 = np.cumsum(np.vstack([np.zeros((1, x.shape[1])), x]), axis=0)
-    c2 = np.cumsum(np.vstack([np.zeros((1, x.shape[1])), x * x]), axis=0)
-    idx = np.arange(1, x.shape[0] + 1)
-    lo = np.maximum(idx - n, 0)
-    cnt = (idx - lo)[:, None].astype(float)
-    mean = (c1[idx] - c1[lo]) / cnt
-    var = np.maximum((c2[idx] - c2[lo]) / cnt - mean**2, 0.0)
+#: rows evaluated at a time (bounds the temporaries: a few (BLOCK_ROWS, 3) arrays, no whole-record ones)
+BLOCK_ROWS = 1 << 14
+
+
+def _window_mean_std(c1: np.ndarray, c2: np.ndarray, s: int, rows: np.ndarray,
+                     n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Trailing-window mean and std over ``n`` samples (fewer at the start) ending at each of ``rows``, shapes
+    (len(rows), k), from the cumulative sums ``c1`` of x and ``c2`` of x² (leading zero row: ``c[i]`` is the sum
+    of rows ``< i``), of which the arrays hold rows ``s, s + 1, ...`` (k columns). Consecutive ``rows`` whose
+    windows are all full are read as slices (the same values as the gathered rows, without the gather)."""
+    if rows.size and rows[0] >= n and rows[-1] - rows[0] == rows.size - 1:
+        i0, i1 = int(rows[0]) + 1 - s, int(rows[-1]) + 2 - s
+        hi1, lo1, hi2, lo2 = c1[i0:i1], c1[i0 - n:i1 - n], c2[i0:i1], c2[i0 - n:i1 - n]
+        cnt = np.full((rows.size, 1), float(n))
+    else:
+        idx = rows + 1
+        lo = np.maximum(idx - n, 0)
+        cnt = (idx - lo)[:, None].astype(float)
+        hi1, lo1, hi2, lo2 = c1[idx - s], c1[lo - s], c2[idx - s], c2[lo - s]
+    mean = (hi1 - lo1) / cnt
+    var = np.maximum((hi2 - lo2) / cnt - mean**2, 0.0)
     return mean, np.sqrt(var)
+
+
+def _sensor_flags(x_cols: list[np.ndarray], n: int, std_max: float, mean_ok, change_max: float) -> np.ndarray:
+    """(m,) bool: the window std of every axis below ``std_max``, ``mean_ok(window mean (b, 3))`` true, and the window
+    mean changed from the window before by less than ``change_max`` on every axis (module docstring); ``x_cols``:
+    the k column arrays (m,) of one sensor.
+
+    Block by block: the cumulative sums of the block continue from the last row of those before (the same
+    sequential sums as one ``np.cumsum`` over the record), and only the last 2n rows of them are kept for the next
+    block's windows (a window and the window before it)."""
+    m, k = x_cols[0].size, len(x_cols)
+    # a constant shift before the cumulative sums avoids cancellation in var = E[x²] − E[x]²
+    x0 = np.median(np.column_stack([c[: min(n, m)] for c in x_cols]), axis=0)
+    ok = np.empty(m, bool)
+    h1, h2, s = np.zeros((1, k)), np.zeros((1, k)), 0     # cumulative sums of rows [s, a]
+    for a in range(0, m, BLOCK_ROWS):
+        b = min(a + BLOCK_ROWS, m)
+        d = np.column_stack([c[a:b] for c in x_cols]) - x0
+        c1 = np.vstack([h1, np.cumsum(np.vstack([h1[-1:], d]), axis=0)[1:]])
+        c2 = np.vstack([h2, np.cumsum(np.vstack([h2[-1:], d * d]), axis=0)[1:]])
+        rows = np.arange(a, b)
+        mean, std = _window_mean_std(c1, c2, s, rows, n)
+        mean_before = _window_mean_std(c1, c2, s, np.maximum(rows - n, 0), n)[0]
+        mean += x0
+        mean_before += x0
+        ok[a:b] = ((std.max(axis=1) < std_max) & mean_ok(mean)
+                   & (np.abs(mean - mean_before).max(axis=1) < change_max))
+        s_next = max(b - 2 * n, 0)
+        h1, h2, s = c1[s_next - s:].copy(), c2[s_next - s:].copy(), s_next
+    return ok
+
+
+def _full_windows(t: np.ndarray, n: int, min_span_s: float) -> np.ndarray:
+    """(m,) bool: the window of ``n`` samples ending at each row spans at least ``min_span_s`` [s]."""
+    full = np.empty(t.size, bool)
+    for a in range(0, t.size, BLOCK_ROWS):
+        idx = np.arange(a, min(a + BLOCK_ROWS, t.size))
+        full[idx] = (t[idx] - t[np.maximum(idx - n + 1, 0)]) >= min_span_s
+    return full
 
 
 def detect_stillness(imu, cons: ConstraintConfig, lat_rad: float = 0.0, h_m: float = 0.0) -> np.ndarray:
     """Boolean stillness flag per IMU row, shape (n,), using the causal window rule in the module docstring.
+
+    Evaluated in blocks of :data:`BLOCK_ROWS` rows from the frame's columns: the only whole-record arrays are the
+    flags.
 
     Parameters
     ----------
@@ -45,29 +99,20 @@ def detect_stillness(imu, cons: ConstraintConfig, lat_rad: float = 0.0, h_m: flo
     lat_rad, h_m : approximate position for normal gravity
     """
     t = imu[S.T].to_numpy(float)
-    w = imu[S.GYRO].to_numpy(float)
-    f = imu[S.ACC].to_numpy(float)
     if t.size < 2:
         return np.zeros(t.size, bool)
     dt = float(np.median(np.diff(t)))
     n = max(int(round(cons.zupt_window_s / dt)), 2)
-    # a constant shift before the cumulative sums avoids cancellation in var = E[x²] − E[x]²
-    w0 = np.median(w[: min(n, w.shape[0])], axis=0)
-    f0 = np.median(f[: min(n, f.shape[0])], axis=0)
-    w_mean, w_std = _trailing_mean_std(w - w0, n)
-    f_mean, f_std = _trailing_mean_std(f - f0, n)
-    w_mean += w0
-    f_mean += f0
-    idx = np.arange(t.size)
-    before = np.maximum(idx - n, 0)
     g = float(normal_gravity(lat_rad, h_m))
-    still = ((w_std.max(axis=1) < cons.zupt_gyro_std_radps)
-             & (np.linalg.norm(w_mean, axis=1) < cons.zupt_gyro_std_radps)
-             & (f_std.max(axis=1) < cons.zupt_acc_vibration_max_mps2)
-             & (np.abs(np.linalg.norm(f_mean, axis=1) - g) < cons.zupt_acc_std_mps2)
-             & (np.abs(w_mean - w_mean[before]).max(axis=1) < cons.zupt_gyro_change_radps)
-             & (np.abs(f_mean - f_mean[before]).max(axis=1) < cons.zupt_acc_change_mps2))
-    still &= (t - t[np.maximum(idx - n + 1, 0)]) >= 0.5 * cons.zupt_window_s  # a full-enough window
+    gyro_cols = [imu[c].to_numpy(float) for c in S.GYRO]
+    acc_cols = [imu[c].to_numpy(float) for c in S.ACC]
+    still = _sensor_flags(gyro_cols, n, cons.zupt_gyro_std_radps,
+                          lambda mean: np.linalg.norm(mean, axis=1) < cons.zupt_gyro_std_radps,
+                          cons.zupt_gyro_change_radps)
+    still &= _sensor_flags(acc_cols, n, cons.zupt_acc_vibration_max_mps2,
+                           lambda mean: np.abs(np.linalg.norm(mean, axis=1) - g) < cons.zupt_acc_std_mps2,
+                           cons.zupt_acc_change_mps2)
+    still &= _full_windows(t, n, 0.5 * cons.zupt_window_s)  # a full-enough window
     return still
 
 

@@ -30,8 +30,8 @@ from dataclasses import replace as replace_dc
 import numpy as np
 import pandas as pd
 
+from ... import heap, timing
 from ... import schema as S
-from ... import timing
 from ...aiding.fix_screen import screen_dataset
 from ...aiding.policy import REINIT_GAP_S
 from ...aiding.recovery import record_divergence
@@ -45,7 +45,8 @@ from ...types import Dataset, InitialState, Solution
 from ..api import drive
 from .filter import _Filter
 from .kernel import kernel_cached
-from .output import _blocks, _info, _innovations, _mark_invalid, _traj, epoch_rows, imu_rows
+from .imu_output import ImuOutput
+from .output import _blocks, _info, _innovations, _mark_invalid, _traj, epoch_rows
 from .rts import smooth
 
 log = logging.getLogger(__name__)
@@ -83,9 +84,10 @@ class EkfEstimator:
         self._pending: InitialState | None = None    # the new alignment after a divergence, not reached yet
         self._ended = False                          # a divergence without a possible re-alignment
         self._epochs = None
+        self._arrays: tuple | None = None            # imu_views(dataset), from start()
         self._still: np.ndarray | None = None        # stillness detector flags per IMU row
         self._t_imu = dataset.imu[S.T].to_numpy(float)
-        self._imu_out = None
+        self._imu_out: ImuOutput | None = None     # ekf.output = "imu": the IMU-rate solution so far
         self._rows_done = 0                          # epoch records returned by estimates()
         self._imu_done = 0                           # IMU rows [0, _imu_done) returned by estimates()
         self._imu_last = -1                          # last IMU row that no later segment writes again
@@ -98,25 +100,25 @@ class EkfEstimator:
     def start(self, initial: InitialState) -> None:
         """Calibration pass (if configured), the filter at ``initial``, the stillness detector and the epochs."""
         self.initial = initial
+        heap.release()                               # the alignment's temporaries, before the kernels load
         cfg, cc = self.cfg, self.cfg.aiding.constraints
         if (self._allow_pass and cfg.ekf.installation_calibration == "pass" and cc.nhc
                 and (cc.estimate_mounting or cc.estimate_nhc_point)):
             cfg, self.calib_pass = _calibration_pass(self.dataset, cfg, initial)
         self.run_cfg = cfg
-        f = self.filter = _Filter(self.dataset, cfg, initial, self.rts)
+        self._arrays = imu_views(self.dataset)    # the IMU for the filter and the stream (no copy if possible)
+        f = self.filter = _Filter(self.dataset, cfg, initial, self.rts, self._arrays)
         cc = cfg.aiding.constraints
         force_nhc = cc.nhc and (cc.estimate_mounting or cc.estimate_nhc_point)
         self._still = detect_stillness(self.dataset.imu, cc, initial.lat_rad, initial.h_m)
         if cfg.ekf.output == "imu":
-            n_imu = len(self.dataset.imu)
-            self._imu_out = (np.full(n_imu, np.nan), np.full((n_imu, 3), np.nan), np.full((n_imu, 3), np.nan),
-                             np.full((n_imu, 4), np.nan), np.full((n_imu, 3, 3, 3), np.nan, np.float32))
-        self.compile_s += _warm_up(f, self._imu_out)
+            self._imu_out = ImuOutput(len(self.dataset.imu))
+        self.compile_s += _warm_up(f, None if self._imu_out is None else self._imu_out.store)
         n = f.layout.n
         f.record(initial.t_s, f.P.copy() if self.rts else None, np.eye(n) if self.rts else None,
                  np.zeros(n) if self.rts else None)
         self._epochs = iter_epochs(self.dataset, cfg, initial.t_s, still=self._still, force_nhc=force_nhc,
-                                   info=self.stream_info)
+                                   info=self.stream_info, arrays=self._arrays)
 
     def next_epoch(self) -> Epoch | None:
         if self._ended:
@@ -133,7 +135,7 @@ class EkfEstimator:
             if ep.t_s < pending.t_s - T_EPS_S:      # waiting for the new alignment: propagate only, no output
                 self._propagate(seg)
                 return
-            arrays = imu_arrays(self.dataset)
+            arrays = self._arrays
             self._propagate(imu_segment(*arrays, seg.t_start_s, pending.t_s))
             self.divergences[-1]["attitude_kept"] = f.restart(pending,
                                                               self.divergences[-1]["reason"].startswith("IMU gap"))
@@ -141,7 +143,7 @@ class EkfEstimator:
             self._pending = None
             boundary = True
         rest = not boundary and f.rest_segment(ep.t_s, ep.measurements, seg, self._still)
-        Phi = self._propagate(seg, self._imu_out, rest=rest)
+        Phi = self._propagate(seg, store=True, rest=rest)
         # the longest IMU row interval touching this segment: a gap spanning several epochs is split over their
         # segments, so the sub-step length is not the gap's (the graph's rule, navigator.push)
         gap, t_gap_end = self._row_gap(seg)
@@ -158,9 +160,7 @@ class EkfEstimator:
         if rts and f.policy.reset_times and f.policy.reset_times[-1] == ep.t_s:
             Phi = np.zeros((n, n))   # gate-run reset: no smoothing back into the wrong state
         if self._imu_out is not None and seg.n:
-            io, j = self._imu_out, seg.rows[-1]
-            io[1][j], io[2][j], io[3][j] = f.nom.r, f.nom.v, f.nom.q
-            io[4][j] = _blocks(f.P[None, :9, :9])[0]
+            self._imu_out.set_row(int(seg.rows[-1]), f.nom.r, f.nom.v, f.nom.q, _blocks(f.P[None, :9, :9])[0])
         f.record(ep.t_s, P_pred, Phi if Phi is not None else (np.eye(n) if rts else None), dx)
         reason = f.divergence()
         if reason is not None:
@@ -176,7 +176,7 @@ class EkfEstimator:
             if not self._imu_live or b <= a:
                 return _empty_rows()
             self._imu_done = b
-            rows = imu_rows(self._imu_out, a, b)
+            rows = self._imu_out.rows(a, b)
             return rows if len(rows) else _empty_rows()
         rec, a = self.filter.rec, self._rows_done
         b = self._rows_done = len(rec.Pb)
@@ -194,7 +194,7 @@ class EkfEstimator:
             return self._finish_rts(info, wall)
         f = self.filter
         if self._imu_out is not None:
-            traj = imu_rows(self._imu_out, 0, len(self._imu_out[0]))
+            traj = self._imu_out.finish()
             info["output"] = "imu"
         else:
             traj = epoch_rows(f.rec, 0, len(f.rec.t))
@@ -205,13 +205,17 @@ class EkfEstimator:
 
     # --- internals ------------------------------------------------------------------------------------------
 
-    def _propagate(self, seg, store=None, rest: bool = False) -> np.ndarray | None:
-        """:meth:`_Filter.propagate`, keeping track of the IMU rows that are final (:meth:`estimates`)."""
-        self._imu_live = store is not None
+    def _propagate(self, seg, store: bool = False, rest: bool = False) -> np.ndarray | None:
+        """:meth:`_Filter.propagate`, keeping track of the IMU rows that are final (:meth:`estimates`); ``store``:
+        write the sub-steps to the IMU-rate output (with ``ekf.output = "imu"``)."""
+        out = self._imu_out if store else None
+        self._imu_live = out is not None
         if self._imu_out is not None and seg.n:
             j = int(seg.rows[-1])
             self._imu_last = j if seg.t_s[-1] >= self._t_imu[j] - T_EPS_S else j - 1
-        return self.filter.propagate(seg, store, rest=rest)
+        if out is None:
+            return self.filter.propagate(seg, None, rest=rest)
+        return self.filter.propagate(out.local(seg), out.store, rest=rest)
 
     def _row_gap(self, seg) -> tuple[float, float]:
         """(longest interval between consecutive IMU rows of ``seg`` [s], the time of the row ending it [s])."""
@@ -268,6 +272,24 @@ class EkfEstimator:
                    "forward_wall_time_s": wall_f}
         return {"ekf": fwd, "ekf-rts": Solution("ekf-rts", traj, alignment_time_s=t_align, innovations=innovations,
                                                 wall_time_s=wall, info=sm_info)}
+
+
+def imu_views(dataset: Dataset) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t_s (n,), gyro_radps (n, 3), acc_mps2 (n, 3)) as read-only views of the IMU frame's memory where it holds
+    its columns as one float64 block with the gyro and accelerometer axes side by side (as the readers build it),
+    else :func:`fgnav.models.stream.imu_arrays`' copies. The views are column-major: the filter and the epoch
+    stream index rows out of them (row-major copies of the segment), never reduce over them whole."""
+    imu, cols = dataset.imu, [S.T, *S.GYRO, *S.ACC]
+    if (any(c not in imu.columns for c in cols) or not imu.columns.is_unique
+            or any(dt != np.float64 for dt in imu.dtypes)):
+        return imu_arrays(dataset)
+    vals = imu.to_numpy()
+    t = imu[S.T].to_numpy()
+    j = [imu.columns.get_loc(c) for c in cols]
+    side_by_side = j[1:4] == list(range(j[1], j[1] + 3)) and j[4:] == list(range(j[4], j[4] + 3))
+    if not (side_by_side and np.shares_memory(vals, t)):
+        return imu_arrays(dataset)
+    return t, vals[:, j[1]:j[1] + 3], vals[:, j[4]:j[4] + 3]
 
 
 def _calibration_pass(dataset: Dataset, cfg: Config, init: InitialState) -> tuple[Config, dict]:

@@ -246,7 +246,8 @@ class _Record:
 
 
 class _Filter:
-    def __init__(self, dataset: Dataset, cfg: Config, init: InitialState, rts: bool):
+    def __init__(self, dataset: Dataset, cfg: Config, init: InitialState, rts: bool, arrays: tuple | None = None):
+        """``arrays``: :func:`fgnav.models.stream.imu_arrays` of ``dataset`` if the caller has them already."""
         self.cfg = cfg
         ec, gc, cc = cfg.ekf, cfg.aiding.gnss, cfg.aiding.constraints
         self.noise = to_si(cfg.imu)
@@ -269,7 +270,8 @@ class _Filter:
         self.gm_cov = (gnss_err_cov_ecef(gc, init.lat_rad, init.lon_rad) if self.layout.gnss_err is not None
                        else None)
         self.rts = rts
-        self.imu_t, self.imu_w, _ = imu_arrays(dataset)     # for the ZARU's window-mean gyro rate
+        # for the ZARU's window-mean gyro rate
+        self.imu_t, self.imu_w, _ = imu_arrays(dataset) if arrays is None else arrays
         self.prev_dth = np.zeros(3)
         self.prev_dv = np.zeros(3)
         self.w_ib_b = np.zeros(3)
@@ -547,7 +549,8 @@ class _Filter:
             return None
         dt = self.imu_t[a:b] - self.imu_t[a - 1:b - 1]
         T = float(dt.sum())
-        w = (self.imu_w[a:b] * dt[:, None]).sum(axis=0) / T
+        # row-major rows (the IMU may be a column-major view of the frame): the sum's order is that of the rows
+        w = (np.ascontiguousarray(self.imu_w[a:b]) * dt[:, None]).sum(axis=0) / T
         w = (w - (nom.bg + nom.bg0)) / (1.0 + nom.sg)
         overlap = max(1.0, T * cc.rate_hz)
         return ZaruMeas(t, w, float(np.sqrt(cc.zaru_sigma_radps**2 + overlap * self.noise.gyro_wn_radps_rthz**2 / T)))
