@@ -64,6 +64,9 @@ PLATFORMS: dict[str, dict] = {
             "estimate_mounting": True,
             "mounting_sigma_deg": 10.0,
         }},
+        # a phone lies at any yaw in the cabin: the heading is the GNSS course plus a mounting yaw that nothing
+        # states, estimated by matching the phone's specific force to the GNSS acceleration (fgnav.ins.course_offset)
+        "alignment": {"course_offset": "estimate"},
     },
 }
 

@@ -263,6 +263,11 @@ class AlignmentConfig:
     #: minimum standstill before the start for turn-on bias estimation [s]
     static_min_s: float = 10.0
     estimate_gyro_bias_from_static: bool = True
+    #: the kinematic heading's offset from the GNSS course (the IMU's mounting yaw): `assume` = the stated mounting
+    #: (identity if none), replaced by the acceleration-matching estimate only when the data contradict it;
+    #: `estimate` = always the acceleration-matching estimate (fgnav.ins.course_offset), for a body whose
+    #: mounting is unknown (the `phone-in-car` profile)
+    course_offset: Literal["assume", "estimate"] = "assume"
     #: overrides (NaN/empty = automatic)
     t_start_s: float | None = None
     roll_deg: float | None = None

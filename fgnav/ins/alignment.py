@@ -62,6 +62,7 @@ from ..models.stream import T_EPS_S, gnss_table, imu_arrays
 from ..timing import timed
 from ..rotations import R_to_euler, euler_to_R, exp_so3, wrap_pi
 from ..types import Dataset, InitialState
+from .course_offset import SIGMA_UNKNOWN_RAD, OffsetResult, contradicts, course_offset, with_speed_course
 from .motion_alignment import (WINDOW_CANDIDATES_S, ImuSigmas, MotionData, WindowResult, body_rotations,
                                velocity_sigma, windowed_heading, windowed_tilt)
 from .noise import to_si
@@ -369,8 +370,10 @@ def _motion_data(x: _Inputs) -> MotionData:
     return MotionData(x.t, x.gyro, x.acc, x.g, x.v_ned, x.speed_h, reported, x.cfg.aiding.gnss.vel_sigma_default_mps)
 
 
-def _in_motion(x: _Inputs, k_fix: int, k_imu: int, heading: float, sig_heading: float, noise):
-    """Windowed heading (when kinematic) and tilt without a static period; returns (heading, σ, (roll, pitch))."""
+def _in_motion(x: _Inputs, k_fix: int, k_imu: int, heading: float, sig_heading: float, noise,
+               offset: tuple[float, float] | None = None):
+    """Windowed heading (when kinematic) and tilt without a static period; returns (heading, σ, (roll, pitch)).
+    ``offset`` (μ, σ_μ) [rad]: the course offset added to the windowed course (:func:`_course_offset`)."""
     g, info = x.g, x.info
     roll_q, pitch_q = _kinematic_tilt(x.t, x.acc, g, x.v_ned, k_fix, heading, grav_fn=gravity_ecef)
     d = _motion_data(x)
@@ -381,9 +384,13 @@ def _in_motion(x: _Inputs, k_fix: int, k_imu: int, heading: float, sig_heading: 
     sig = ImuSigmas(noise.gyro_turn_on_sigma_radps, noise.acc_turn_on_sigma_mps2, noise.gyro_wn_radps_rthz)
     hw = None
     if info.get("heading_source") == "kinematic (GNSS course)":
-        hw = windowed_heading(d, k_fix, rot, R_n_b1, sig, x.cfg.alignment.sigma_heading_deg * DEG)
+        # the windowed course needs the body's yaw at t1 equal to the course there (ψ(t₁) = ψ_ref): heading − μ
+        R_course = R_n_b1 if offset is None else euler_to_R(roll_q, pitch_q, heading - offset[0])
+        hw = windowed_heading(d, k_fix, rot, R_course, sig, x.cfg.alignment.sigma_heading_deg * DEG)
     if hw is not None:
         heading, sig_heading = hw.value[0], hw.sigma_rad
+        if offset is not None:
+            heading, sig_heading = float(wrap_pi(heading + offset[0])), float(np.hypot(sig_heading, offset[1]))
         info["heading_source"] = "kinematic (GNSS course of the fixes in the heading window, carried by the gyros)"
         info["heading_window_s"] = hw.window_s
         info["heading_sigma_parts_deg"] = {k: float(v / DEG) for k, v in hw.parts_rad.items()}
@@ -398,6 +405,57 @@ def _in_motion(x: _Inputs, k_fix: int, k_imu: int, heading: float, sig_heading: 
     info["tilt_sigma_predicted_deg"] = float(tw.sigma_rad / DEG)
     info["tilt_sigma_parts_deg"] = {k: float(v / DEG) for k, v in tw.parts_rad.items()}
     return heading, sig_heading, tw.value
+
+
+def _offset_result(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, noise) -> OffsetResult | None:
+    """:func:`fgnav.ins.course_offset.course_offset` at the alignment fix, with the fixes' speed and course where
+    they have no velocity."""
+    ga = dataset.gnss_available()
+    speed = ga[S.SPEED].to_numpy(float) if S.SPEED in ga.columns else None
+    course = ga[S.COURSE].to_numpy(float) * DEG if S.COURSE in ga.columns else None
+    d, free = with_speed_course(_motion_data(x), speed, course)
+    return course_offset(d, k_fix, _gamma_n(x.g, k_fix), lever, noise.acc_sf_sigma, free)
+
+
+def _course_offset(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, noise) -> tuple[float, float] | None:
+    """(μ, σ_μ) [rad] to add to the kinematic heading, or None to keep the course plus the stated mounting.
+
+    Only for a heading from the GNSS course and a mounting the config does not state. ``alignment.course_offset``
+    ``estimate``: always the acceleration-matching offset (unknown, σ = π, without usable intervals); ``assume``:
+    only when it contradicts the stated mounting yaw (dataset R_v_b, else 0) by more than
+    :data:`fgnav.ins.course_offset.CONTRADICTION_K` sigmas with the mounting's own sigma
+    (``aiding.constraints.mounting_sigma_deg``). When used, its mounting R_P_b goes into
+    ``info["mounting_from_alignment"]`` (the NHC's initial mounting, :func:`fgnav.models.installation.initial_calib`).
+    """
+    ac, cc, info = x.cfg.alignment, x.cfg.aiding.constraints, x.info
+    if not str(info.get("heading_source", "")).startswith("kinematic") or info.get("mounting_source") == "config":
+        return None
+    res = _offset_result(x, dataset, k_fix, lever, noise)
+    assumed = float(np.radians(info.get("mounting_initial_rpy_deg", [0.0, 0.0, 0.0])[2]))
+    out = {"mode": ac.course_offset, "assumed_deg": float(assumed / DEG)}
+    if res is not None:
+        out.update(offset_deg=float(res.offset_rad / DEG), sigma_deg=float(res.sigma_rad / DEG),
+                   window_s=res.window_s, n_intervals=res.n_intervals, excitation=res.excitation_mps2,
+                   parts=res.parts_rad,
+                   contradicts_assumed=contradicts(res, assumed, cc.mounting_sigma_deg * DEG))
+    use = ac.course_offset == "estimate" or bool(out.get("contradicts_assumed"))
+    out["used"] = use
+    info["course_offset"] = out
+    if not use:
+        return None
+    if res is None:
+        info["heading_offset_source"] = "unknown mounting yaw (no fix intervals to match accelerations)"
+        return 0.0, SIGMA_UNKNOWN_RAD
+    info["heading_offset_source"] = "course offset by acceleration matching (fgnav.ins.course_offset)"
+    tilt = max(res.tilt_sigma_rad, cc.mounting_sigma_deg * DEG)
+    info["mounting_from_alignment"] = {"rpy_deg": (R_to_euler(res.R_P_b) / DEG).tolist(),
+                                       "sigma_rpy_deg": [tilt / DEG, tilt / DEG,
+                                                         max(res.sigma_rad, cc.mounting_sigma_deg * DEG) / DEG]}
+    if ac.course_offset == "assume":
+        warnings.warn(f"alignment: the course offset from acceleration matching, {res.offset_rad / DEG:.1f} ± "
+                      f"{res.sigma_rad / DEG:.1f} deg, contradicts the assumed mounting yaw {assumed / DEG:.1f} deg: "
+                      "the heading and the NHC mounting take the estimate", AlignmentWarning, stacklevel=4)
+    return res.offset_rad, res.sigma_rad
 
 
 def _gamma_n(g, k: int) -> np.ndarray:
@@ -462,13 +520,17 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     t_state = float(t[k_imu])
     static = _static_period(x, still, t_fix)
     heading, sig_heading = _kinematic_heading(x, k_fix)
+    offset = _course_offset(x, dataset, k_fix, lever, noise)
+    if offset is not None:
+        heading, sig_heading = float(wrap_pi(heading + offset[0])), float(np.hypot(sig_heading, offset[1]))
     sig_ba = np.full(3, noise.acc_turn_on_sigma_mps2)
     if static is not None:
         st = _static_alignment(x, static, k_imu, heading, lever, noise)
         (roll_a, pitch_a), bg, sig_bg, ba = st.roll_pitch, st.bg, st.sig_bg, st.ba
     else:
         bg, ba, sig_bg = np.zeros(3), np.zeros(3), np.full(3, noise.gyro_turn_on_sigma_radps)
-        heading, sig_heading, (roll_a, pitch_a) = _in_motion(x, k_fix, k_imu, heading, sig_heading, noise)
+        heading, sig_heading, (roll_a, pitch_a) = _in_motion(x, k_fix, k_imu, heading, sig_heading, noise,
+                                                             offset)
         info["gyro_bias_source"] = "zero (no static period)"
         info["acc_bias_source"] = "zero (no static period)"
     roll_a, pitch_a, bg, ba = _apply_overrides(x, roll_a, pitch_a, bg, ba)

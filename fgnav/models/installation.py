@@ -14,12 +14,14 @@ from ..types import Dataset
 from .measurements import Calib
 
 
-def initial_calib(dataset: Dataset, cfg: Config) -> tuple[Calib, dict]:
+def initial_calib(dataset: Dataset, cfg: Config, initial=None) -> tuple[Calib, dict]:
     """The starting :class:`Calib` and a dict saying where each value came from.
 
     Lever arm: ``aiding.gnss.lever_arm_b_m`` if set, else ``dataset.lever_arm_b_m``, else zero.
     Mounting: ``aiding.constraints.mounting_rpy_deg`` if set (roll, pitch, yaw of the IMU body in the vehicle
-    frame, R_v_b = euler_to_R(roll, pitch, yaw)), else ``dataset.R_v_b``, else identity.
+    frame, R_v_b = euler_to_R(roll, pitch, yaw)), else the alignment's estimate (``initial.info
+    ["mounting_from_alignment"]``, :class:`fgnav.types.InitialState` ``initial``: the course offset by acceleration
+    matching, :mod:`fgnav.ins.course_offset`), else ``dataset.R_v_b``, else identity.
     NHC point: ``aiding.constraints.nhc_point_b_m``.
     """
     gc, cc = cfg.aiding.gnss, cfg.aiding.constraints
@@ -36,6 +38,10 @@ def initial_calib(dataset: Dataset, cfg: Config) -> tuple[Calib, dict]:
     if len(cc.mounting_rpy_deg) == 3:
         R_v_b = euler_to_R(*(np.array(cc.mounting_rpy_deg, float) * DEG))
         info["mounting_source"] = "config"
+    elif initial is not None and "mounting_from_alignment" in initial.info:
+        R_v_b = euler_to_R(*(np.array(initial.info["mounting_from_alignment"]["rpy_deg"], float) * DEG))
+        info["mounting_source"] = "alignment (course offset by acceleration matching)"
+        info["mounting_initial_sigma_rpy_deg"] = list(initial.info["mounting_from_alignment"]["sigma_rpy_deg"])
     elif dataset.R_v_b is not None:
         R_v_b = np.asarray(dataset.R_v_b, float).copy()
         info["mounting_source"] = "dataset"

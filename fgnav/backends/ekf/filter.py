@@ -181,7 +181,10 @@ def _initial(init: InitialState, calib: Calib, cfg: Config, layout: Layout, nois
     if layout.lever is not None:
         P[layout.lever, layout.lever] = np.eye(3) * cfg.aiding.gnss.lever_arm_sigma_m**2
     if layout.mount is not None:
-        P[layout.mount, layout.mount] = np.eye(3) * (cc.mounting_sigma_deg * DEG) ** 2
+        # the alignment's mounting estimate (course offset) carries its own sigmas, never below the configured one
+        sig_m = np.maximum(cc.mounting_sigma_deg, init.info.get("mounting_from_alignment", {}).get(
+            "sigma_rpy_deg", [cc.mounting_sigma_deg] * 3))
+        P[layout.mount, layout.mount] = np.diag(np.asarray(sig_m, float) * DEG) ** 2
     if layout.nhc_point is not None:
         P[layout.nhc_point, layout.nhc_point] = np.eye(3) * cc.nhc_point_sigma_m**2
     if layout.gnss_err is not None:
@@ -245,7 +248,7 @@ class _Filter:
         self.cfg = cfg
         ec, gc, cc = cfg.ekf, cfg.aiding.gnss, cfg.aiding.constraints
         self.noise = to_si(cfg.imu)
-        calib, self.calib_info = initial_calib(dataset, cfg)
+        calib, self.calib_info = initial_calib(dataset, cfg, init)
         self.layout = Layout.build(ec.n_states, gc.estimate_lever_arm, cc.estimate_mounting, cc.estimate_nhc_point,
                                    gc.correlated_error)
         self.nom, self.P = _initial(init, calib, cfg, self.layout, self.noise)

@@ -59,7 +59,7 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self.gc = cfg.graph
         self.noise = to_si(cfg.imu)
         self.init = initial if initial is not None else align(dataset, cfg)
-        self.calib, self.calib_info = initial_calib(dataset, cfg)
+        self.calib, self.calib_info = initial_calib(dataset, cfg, self.init)
         self.frame = LocalFrame.at(self.init.lat_rad, self.init.lon_rad, self.init.h_m)
         self.res = _Causal()
         #: per-axis scale-factor variables (``graph.scale_factors``; ``auto`` = ``ekf.n_states >= 21``)

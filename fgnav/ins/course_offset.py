@@ -1,0 +1,351 @@
+"""Course offset by acceleration matching: the IMU heading minus the GNSS course for an unknown mounting.
+
+A body mounted at an unknown yaw μ (a phone in a car) has a heading ψ = χ + μ, χ the GNSS course; the kinematic
+alignment's ψ = χ is then μ off. The mounting is rigid, so μ is one constant over a window, found by matching the
+IMU specific force with the GNSS acceleration, fix interval by fix interval, in the path frame P of the interval
+(R_n_P = R_z(χ) R_y(θ_p), χ and θ_p = atan2(−v_D, v_h) of the interval's mean GNSS velocity v̄):
+
+- GNSS side (antenna), interval j between fixes k and k+1 of length Δt:
+  y_j = R_P_n (ā_n − γ_n + 2 ω_ie^n × v̄),  ā_n = (v_{k+1} − v_k) / Δt  (Groves 2013 eq. 5.54 averaged; the
+  transport rate, < 2e-4 m/s², neglected);
+- IMU side: u_j = mean over the interval of R_bm_b(t) f̃_b(t) (body at the interval's middle, gyros integrated
+  over ±Δt/2 only, so a gyro bias of 1 deg/s tilts u_j by < 0.01 deg on average) plus the lever-arm term
+  [R_bm_b (ω × l_b)]_{t_k}^{t_{k+1}} / Δt (the antenna's velocity is v_imu + R_n_b (ω × l_b));
+- model: y_j = M u_j + c_z e_z + r_j, M = R_P_b constant (the mounting, relative to the path), c_z a vertical
+  offset (the accelerometer bias along gravity; its horizontal part is absorbed by M's tilt as in a static
+  alignment).
+
+M is solved as a weighted Wahba problem (SVD, Markley 1988) and refined by Gauss-Newton with the full residual
+covariance C_j = C_gnss + C_rot + C_imu per interval:
+
+- C_gnss: the GNSS acceleration, (σ_v,k² + σ_v,k+1²) / Δt² per NED axis (reported or differenced velocities,
+  :func:`fgnav.ins.motion_alignment.velocity_sigma`);
+- C_rot = [y_j]× diag(0, σ_θ², σ_χ² + ε²) [y_j]×ᵀ: the path frame's own error (course σ_χ = σ_v,cross(v̄) / v_h,
+  path pitch σ_θ = σ_v,D(v̄) / v_h) and the course-vs-body error of a turning vehicle ε = |ω_z| L / v_h at an IMU
+  L = :data:`~fgnav.ins.motion_alignment.SIDESLIP_ARM_M` from the non-holonomic point;
+- C_imu = σ_f² / n I, σ_f the interval's sample-to-sample specific-force spread (vibration, sensor noise).
+The accelerometer's calibration (u → (I + E) u, each entry of E with the grade's scale-factor sigma: scale factor
+and cross-axis sensitivity are one datasheet class) is common to all intervals and enters the sigma only.
+
+The offset's sigma is linear error propagation through the Gauss-Newton step: the GNSS part exactly over the
+velocities (shared fixes of neighbouring intervals combined, :func:`~fgnav.ins.motion_alignment.functional_variance`),
+the other parts per interval, all scaled by √max(1, χ²_h / (2n − 3)) with χ²_h the horizontal residuals'
+normalised sum (the data's own misfit; never below the predicted noise). Without horizontal acceleration
+(a straight drive at constant speed) the yaw is unobservable and the sigma says so (up to π). Intervals whose
+χ² exceeds :data:`OUTLIER_CHI2` (scaled by the residuals' median) are removed (GNSS outliers, jumps).
+Windows: :data:`WINDOWS_S` around the alignment epoch (data before it first, as
+:func:`fgnav.ins.motion_alignment._windows`); the first whose sigma is below :data:`SIGMA_ENOUGH_RAD` is taken,
+else the one with the smallest sigma. A window reaching past the epoch uses fixes the estimator processes again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..constants import DEG, OMEGA_IE_RADPS
+from ..rotations import R_to_euler, euler_to_R, exp_so3, skew, wrap_pi
+from .motion_alignment import SIDESLIP_ARM_M, MotionData, functional_variance, velocity_sigma
+
+#: total window lengths tried for the course offset [s] (the offset is constant: long windows are allowed)
+WINDOWS_S = (10.0, 20.0, 40.0, 60.0, 90.0, 120.0)
+#: the first window whose offset sigma is below this is taken: beyond it the course's own sigma dominates [rad]
+SIGMA_ENOUGH_RAD = 1.0 * DEG
+#: longest fix interval used for a GNSS acceleration (longer: an outage) [s]
+MAX_INTERVAL_S = 2.5
+#: largest course sigma of an interval's mean velocity for the small-angle path-frame model [rad]
+MAX_COURSE_SIGMA_RAD = 0.2
+#: χ² (3 dof, p = 1e-4) above which an interval is an outlier (scaled by median χ² / 2.37, the χ²₃ median)
+OUTLIER_CHI2 = 21.1
+CHI2_3_MEDIAN = 2.366
+#: fewest intervals for an estimate
+MIN_INTERVALS = 5
+#: the offset sigma reported when the yaw is unobservable [rad]
+SIGMA_UNKNOWN_RAD = np.pi
+#: the linearised yaw sigma is trusted up to this; above it (or without significant excitation) the yaw is
+#: reported unknown (:data:`SIGMA_UNKNOWN_RAD`) [rad]
+MAX_LINEAR_SIGMA_RAD = 0.5
+#: sigma of the path pitch where the fixes have no vertical velocity (speed and course only): a main road's grade
+#: stays within about ±10 % [rad]
+ROAD_GRADE_SIGMA_RAD = 0.1
+#: data contradict an assumed mounting yaw when the offset differs from it by more than this many combined sigmas
+CONTRADICTION_K = 4.0
+
+
+@dataclass
+class Intervals:
+    """Fix intervals of the offset problem (J of them); frames as in the module docstring."""
+
+    k: np.ndarray          # (J,) first fix index of each interval
+    t_mid: np.ndarray      # (J,) middle time [s]
+    dt: np.ndarray         # (J,) length [s]
+    y: np.ndarray          # (J, 3) GNSS specific force, path frame [m/s²]
+    u: np.ndarray          # (J, 3) IMU mean specific force, body at the middle [m/s²]
+    R_n_P: np.ndarray      # (J, 3, 3) path frame -> NED
+    C_gnss: np.ndarray     # (J, 3, 3) covariance of y from the GNSS acceleration [m²/s⁴]
+    C_rot: np.ndarray      # (J, 3, 3) covariance from the path frame's error and turns [m²/s⁴]
+    C_imu: np.ndarray      # (J, 3, 3) covariance of u [m²/s⁴]
+    free: np.ndarray       # (J,) bool: a velocity of the interval has no stated sigma (scale from the residuals)
+
+
+@dataclass
+class OffsetResult:
+    """Course offset μ = heading − course [rad] with its sigma [rad], mounting M = R_P_b, window, parts."""
+
+    offset_rad: float
+    sigma_rad: float
+    R_P_b: np.ndarray
+    tilt_sigma_rad: float
+    window_s: tuple[float, float]
+    n_intervals: int
+    excitation_mps2: float
+    parts_rad: dict
+
+
+def with_speed_course(d: MotionData, speed_mps: np.ndarray | None, course_rad: np.ndarray | None):
+    """(MotionData, scale_free (n,) bool): fixes without a velocity but with a reported speed and course get
+    v = speed (cos χ, sin χ, 0) as a reported velocity. Their sigma is not stated: the horizontal one is the
+    config's default velocity sigma for the weights only (``scale_free``: the offset's sigma then takes its scale
+    from the residuals alone); the vertical one is a road grade, :data:`ROAD_GRADE_SIGMA_RAD` × speed."""
+    n = d.g.n
+    free = np.zeros(n, bool)
+    if speed_mps is None or course_rad is None:
+        return d, free
+    free = ~d.reported & np.isfinite(speed_mps) & np.isfinite(course_rad)
+    if not free.any():
+        return d, free
+    v = d.v_ned.copy()
+    v[free] = np.stack([speed_mps * np.cos(course_rad), speed_mps * np.sin(course_rad), np.zeros(n)], axis=1)[free]
+    sv = d.g.sigma_vel_ned_mps.copy()
+    sv[free] = np.stack([np.full(n, d.vel_sigma_default_mps), np.full(n, d.vel_sigma_default_mps),
+                         ROAD_GRADE_SIGMA_RAD * np.maximum(speed_mps, 1.0)], axis=1)[free]
+    g = replace(d.g, vel_ned_mps=np.where(free[:, None], v, d.g.vel_ned_mps), sigma_vel_ned_mps=sv)
+    return replace(d, g=g, v_ned=v, speed_h=np.hypot(v[:, 0], v[:, 1]), reported=d.reported | free), free
+
+
+def _body_mean_force(d: MotionData, ta: float, tb: float, lever_b: np.ndarray):
+    """(u (3,), σ_f² / n, yaw rate [rad/s]) over the IMU rows of (ta, tb], body at the middle (module docstring)."""
+    rows = np.flatnonzero((d.t > ta) & (d.t <= tb))
+    if rows.size < 2 or rows[0] == 0:
+        return None
+    dts = d.t[rows] - d.t[rows - 1]
+    steps = exp_so3(d.gyro[rows] * dts[:, None])                 # R_b(i-1)_b(i), row i's mean rate
+    half = exp_so3(d.gyro[rows] * (0.5 * dts)[:, None])
+    R = np.empty((rows.size + 1, 3, 3))
+    R[0] = np.eye(3)
+    for i in range(rows.size):
+        R[i + 1] = R[i] @ steps[i]                                # R_b(ta)_b(t_i)
+    m = rows.size // 2
+    R_m = R[m].T                                                  # R_bm_b(ta)
+    R_mid = np.einsum("ij,njk,nkl->nil", R_m, R[:-1], half)     # body at each row's middle
+    u = np.einsum("nij,nj,n->i", R_mid, d.acc[rows], dts) / dts.sum()
+    # antenna velocity v_imu + R_n_b (ω × l_b): its change over the interval, body-middle axes
+    w0, w1 = d.gyro[rows[0]], d.gyro[rows[-1]]
+    u = u + (R_m @ R[-1] @ np.cross(w1, lever_b) - R_m @ np.cross(w0, lever_b)) / (tb - ta)
+    var_f = float(np.max(np.var(np.diff(d.acc[rows], axis=0), axis=0)) / 2.0) / rows.size if rows.size > 2 else 0.0
+    down_b = -u / max(np.linalg.norm(u), 1e-9)
+    return u, var_f, float(d.gyro[rows].mean(axis=0) @ down_b)
+
+
+def _path_frame(v: np.ndarray) -> np.ndarray:
+    """R_n_P (3, 3) of a mean NED velocity ``v``: R_z(χ) R_y(θ_p), χ = atan2(v_E, v_N), θ_p = atan2(−v_D, v_h)."""
+    return euler_to_R(0.0, float(np.arctan2(-v[2], np.hypot(v[0], v[1]))), float(np.arctan2(v[1], v[0])))
+
+
+def intervals(d: MotionData, k_lo: int, k_hi: int, gam_n: np.ndarray, lat_rad: float,
+              lever_b: np.ndarray, free: np.ndarray) -> Intervals | None:
+    """The usable fix intervals (k, k+1) for k_lo ≤ k < k_hi (module docstring): both velocities finite, inside
+    the IMU data, at most :data:`MAX_INTERVAL_S` long, mean velocity's course sigma ≤ :data:`MAX_COURSE_SIGMA_RAD`."""
+    g = d.g
+    w_ie = OMEGA_IE_RADPS * np.array([np.cos(lat_rad), 0.0, -np.sin(lat_rad)])
+    sig_v = {}
+    rows: list = []
+    for k in range(max(k_lo, 0), min(k_hi, g.n - 1)):
+        dt = float(g.t_s[k + 1] - g.t_s[k])
+        v0, v1 = d.v_ned[k], d.v_ned[k + 1]
+        if not (0.0 < dt <= MAX_INTERVAL_S) or not np.all(np.isfinite(np.r_[v0, v1])):
+            continue
+        vm = 0.5 * (v0 + v1)
+        vh = float(np.hypot(vm[0], vm[1]))
+        for kk in (k, k + 1):
+            if kk not in sig_v:
+                sig_v[kk] = velocity_sigma(d, kk)
+        s0, s1 = sig_v[k], sig_v[k + 1]
+        chi = np.arctan2(vm[1], vm[0])
+        c = np.array([-np.sin(chi), np.cos(chi), 0.0])
+        sig_chi = 0.5 * float(np.sqrt(np.sum(c**2 * (s0**2 + s1**2)))) / max(vh, 1e-9)
+        if sig_chi > MAX_COURSE_SIGMA_RAD:
+            continue
+        imu = _body_mean_force(d, float(g.t_s[k]), float(g.t_s[k + 1]), lever_b)
+        if imu is None:
+            continue
+        u, var_f, yaw_rate = imu
+        R_n_P = _path_frame(vm)
+        y = R_n_P.T @ ((v1 - v0) / dt - gam_n + 2.0 * np.cross(w_ie, vm))
+        sig_th = 0.5 * float(np.hypot(s0[2], s1[2])) / max(vh, 1e-9)
+        eps = abs(yaw_rate) * SIDESLIP_ARM_M / max(vh, 1e-9)
+        Y = skew(y)
+        rows.append((k, float(g.t_s[k]) + 0.5 * dt, dt, y, u, R_n_P,
+                     R_n_P.T @ np.diag((s0**2 + s1**2) / dt**2) @ R_n_P,
+                     Y @ np.diag([0.0, sig_th**2, sig_chi**2 + eps**2]) @ Y.T, var_f * np.eye(3),
+                     bool(free[k] or free[k + 1])))
+    if len(rows) < MIN_INTERVALS:
+        return None
+    cols = list(zip(*rows))
+    return Intervals(*(np.array(c, dtype=int if i == 0 else bool if i == len(cols) - 1 else float)
+                       for i, c in enumerate(cols)))
+
+
+def _wahba(y: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """M (3, 3) minimising Σ w_j |y_j − M u_j|² (SVD solution, Markley 1988: B = Σ w y uᵀ = U S Vᵀ,
+    M = U diag(1, 1, det U det V) Vᵀ)."""
+    U, _, Vt = np.linalg.svd(np.einsum("n,ni,nj->ij", w, y, u))
+    return U @ np.diag([1.0, 1.0, np.linalg.det(U) * np.linalg.det(Vt)]) @ Vt
+
+
+def _jacobians(M: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """(J, 3, 4) ∂r/∂(δ, c_z) of r = y − Exp(δ) M u − c_z e_z at δ = 0: [[M u]×, −e_z]."""
+    J = np.zeros((u.shape[0], 3, 4))
+    J[:, :, :3] = skew(u @ M.T)
+    J[:, 2, 3] = -1.0
+    return J
+
+
+def solve(iv: Intervals, sel: np.ndarray, iterations: int = 4):
+    """(M, c_z, H⁻¹ (4, 4), residuals (J_sel, 3), gains G (J_sel, 4, 3)) on the intervals ``sel`` (bool (J,)):
+    SVD start, then Gauss-Newton with the weights C_j⁻¹ (module docstring). G_j = −H⁻¹ J_jᵀ C_j⁻¹ maps the
+    residual noise of interval j onto (δ, c_z)."""
+    y, u = iv.y[sel], iv.u[sel]
+    C = iv.C_gnss[sel] + iv.C_rot[sel] + iv.C_imu[sel]
+    W = np.linalg.inv(C)
+    M = _wahba(y, u, 3.0 / np.trace(C, axis1=1, axis2=2))
+    cz = 0.0
+    for _ in range(iterations):
+        r = y - u @ M.T - cz * np.array([0.0, 0.0, 1.0])
+        J = _jacobians(M, u)
+        H = np.einsum("nji,njk,nkl->il", J, W, J)
+        Hinv = np.linalg.pinv(H, rcond=1e-12)
+        step = -Hinv @ np.einsum("nji,njk,nk->i", J, W, r)
+        M = exp_so3(step[:3]) @ M
+        cz += step[3]
+    r = y - u @ M.T - cz * np.array([0.0, 0.0, 1.0])
+    J = _jacobians(M, u)
+    Hinv = np.linalg.pinv(np.einsum("nji,njk,nkl->il", J, W, J), rcond=1e-12)
+    G = -np.einsum("ij,nkj,nkl->nil", Hinv, J, W)
+    return M, cz, Hinv, r, G
+
+
+def _chi2(iv: Intervals, sel: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Per-interval r_jᵀ C_j⁻¹ r_j (3 dof)."""
+    C = iv.C_gnss[sel] + iv.C_rot[sel] + iv.C_imu[sel]
+    return np.einsum("ni,nij,nj->n", r, np.linalg.inv(C), r)
+
+
+def yaw_sigma(d: MotionData, iv: Intervals, sel: np.ndarray, r: np.ndarray, G: np.ndarray, M: np.ndarray,
+              acc_cal_sigma: float) -> dict:
+    """Sigma parts [rad] of the yaw δ_z (module docstring): ``gnss_velocity`` (exact over the shared velocities),
+    ``course_and_turns``, ``imu``, and ``residual_scale`` (dimensionless) applied to all of them: ≥ 1 when every
+    velocity has a stated sigma, the residuals' own scale when one has not (``Intervals.free``)."""
+    g_z = G[:, 2, :]                                   # (J_sel, 3): δ_z = Σ g_j · r_j
+    weights: dict = {}
+    for gj, k, dt, R in zip(g_z, iv.k[sel], iv.dt[sel], iv.R_n_P[sel]):
+        a = R @ gj / dt                                # y_j ∝ R_P_n (v_{k+1} − v_k) / Δt
+        weights[int(k) + 1] = weights.get(int(k) + 1, 0.0) + a
+        weights[int(k)] = weights.get(int(k), 0.0) - a
+    var_gnss = functional_variance(d, weights)
+    var_rot = float(np.einsum("ni,nij,nj->", g_z, iv.C_rot[sel], g_z))
+    var_imu = float(np.einsum("ni,nij,nj->", g_z, iv.C_imu[sel], g_z))
+    # accelerometer calibration u -> (I + E) u, every entry of E of sigma acc_cal_sigma (scale factor and
+    # cross-axis sensitivity, one datasheet class), the same for all intervals: ∂δ_z/∂E_ab = −Σ_j (Mᵀ g_j)_a u_j,b
+    dE = np.einsum("ia,ni,nb->ab", M, g_z, iv.u[sel])
+    var_cal = float(acc_cal_sigma**2 * np.sum(dE**2))
+    Ch = (iv.C_gnss[sel] + iv.C_rot[sel] + iv.C_imu[sel])[:, :2, :2]
+    chi2_h = float(np.einsum("ni,nij,nj->", r[:, :2], np.linalg.inv(Ch), r[:, :2]))
+    dof = max(2 * int(sel.sum()) - 3, 1)
+    s = float(np.sqrt(chi2_h / dof if iv.free[sel].any() else max(1.0, chi2_h / dof)))
+    return {"gnss_velocity": s * np.sqrt(var_gnss), "course_and_turns": s * np.sqrt(var_rot),
+            "imu": s * np.sqrt(var_imu), "acc_calibration": float(np.sqrt(var_cal)), "residual_scale": s}
+
+
+def excitation(iv: Intervals, sel: np.ndarray) -> float:
+    """Q − 2n: the horizontal GNSS specific force's energy above its noise, Σ y_h,jᵀ C_hh,j⁻¹ y_h,j − 2n
+    (dimensionless; its expectation without any horizontal acceleration is 0). The linearised yaw information uses
+    the noisy u_j as if it were the true excitation; scaling it by (Q − 2n) / Q removes the noise's share."""
+    Ch = (iv.C_gnss[sel] + iv.C_rot[sel] + iv.C_imu[sel])[:, :2, :2]
+    yh = iv.y[sel][:, :2]
+    return float(np.einsum("ni,nij,nj->", yh, np.linalg.inv(Ch), yh)) - 2.0 * int(sel.sum())
+
+
+def _estimate(d: MotionData, iv: Intervals, sel: np.ndarray, theta_p1: float,
+              acc_cal_sigma: float) -> OffsetResult | None:
+    """Offset over the intervals ``sel`` with outliers removed (module docstring), or None (too few intervals)."""
+    sel = sel.copy()
+    for _ in range(4):
+        if sel.sum() < MIN_INTERVALS:
+            return None
+        M, _, Hinv, r, G = solve(iv, sel)
+        chi2 = _chi2(iv, sel, r)
+        bad = chi2 > OUTLIER_CHI2 * max(1.0, float(np.median(chi2)) / CHI2_3_MEDIAN)
+        if not bad.any():
+            break
+        sel[np.flatnonzero(sel)[bad]] = False
+    parts = yaw_sigma(d, iv, sel, r, G, M, acc_cal_sigma)
+    e = excitation(iv, sel)
+    q = e + 2.0 * int(sel.sum())
+    sig = float(np.sqrt(sum(v**2 for k, v in parts.items() if k != "residual_scale")))
+    parts["excitation_noise_share"] = float(np.sqrt(q / e)) if e > 0 else np.inf
+    sig *= parts["excitation_noise_share"]
+    if not sig <= MAX_LINEAR_SIGMA_RAD:
+        sig = SIGMA_UNKNOWN_RAD
+    # heading of the IMU at the epoch minus the course there: yaw of R_y(θ_p) M (R_z(χ) adds χ to the yaw)
+    mu = float(R_to_euler(euler_to_R(0.0, theta_p1, 0.0) @ M)[2])
+    tilt = float(parts["residual_scale"] * np.sqrt(max(Hinv[0, 0], Hinv[1, 1])))
+    t_sel = iv.t_mid[sel]
+    return OffsetResult(mu, sig, M, tilt, (float(t_sel[0]), float(t_sel[-1])), int(sel.sum()),
+                        float(np.sqrt(max(e, 0.0) / max(int(sel.sum()), 1))) if e > 0 else 0.0,
+                        {k: float(v) for k, v in parts.items()})
+
+
+def _window_bounds(d: MotionData, k1: int, T: float) -> tuple[float, float]:
+    """(t_a, t_b) of a window of length T containing the epoch: data before it first, then after."""
+    t_g = d.g.t_s
+    t1 = float(t_g[k1])
+    t_lo, t_hi = max(float(t_g[0]), float(d.t[0])), min(float(t_g[-1]), float(d.t[-1]))
+    tb = min(T, t1 - t_lo)
+    return t1 - tb, min(t1 + T - tb, t_hi)
+
+
+def course_offset(d: MotionData, k1: int, gam_n: np.ndarray, lever_b: np.ndarray, acc_cal_sigma: float,
+                  free: np.ndarray | None = None) -> OffsetResult | None:
+    """The course offset at fix ``k1`` (module docstring): the first window of :data:`WINDOWS_S` whose sigma is
+    below :data:`SIGMA_ENOUGH_RAD`, else the smallest sigma; None without :data:`MIN_INTERVALS` intervals.
+    ``acc_cal_sigma``: the accelerometer scale-factor sigma [-], taken for every entry of its calibration
+    matrix; ``free`` (n,) bool: fixes whose velocity sigma is not stated (:func:`with_speed_course`)."""
+    g = d.g
+    ta, tb = _window_bounds(d, k1, max(WINDOWS_S))
+    k_lo = int(np.searchsorted(g.t_s, ta - 1e-6))
+    k_hi = int(np.searchsorted(g.t_s, tb + 1e-6))
+    free = np.zeros(g.n, bool) if free is None else free
+    iv = intervals(d, k_lo, k_hi, gam_n, float(g.lat_rad[k1]), np.asarray(lever_b, float), free)
+    if iv is None:
+        return None
+    v1 = d.v_ned[k1]
+    theta_p1 = float(np.arctan2(-v1[2], np.hypot(v1[0], v1[1]))) if np.all(np.isfinite(v1)) else 0.0
+    best = None
+    for T in WINDOWS_S:
+        wa, wb = _window_bounds(d, k1, T)
+        res = _estimate(d, iv, (iv.t_mid >= wa) & (iv.t_mid <= wb), theta_p1, acc_cal_sigma)
+        if res is not None and (best is None or res.sigma_rad < best.sigma_rad):
+            best = res
+        if best is not None and best.sigma_rad <= SIGMA_ENOUGH_RAD:
+            break
+    return best
+
+
+def contradicts(res: OffsetResult, assumed_rad: float, assumed_sigma_rad: float) -> bool:
+    """True when the offset differs from the assumed mounting yaw by more than :data:`CONTRADICTION_K` combined
+    sigmas: |wrap(μ̂ − μ₀)| > K √(σ_μ² + σ₀²)."""
+    diff = abs(float(wrap_pi(res.offset_rad - assumed_rad)))
+    return res.sigma_rad < SIGMA_UNKNOWN_RAD and diff > CONTRADICTION_K * float(np.hypot(res.sigma_rad,
+                                                                                           assumed_sigma_rad))
