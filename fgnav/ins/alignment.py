@@ -435,7 +435,8 @@ def _course_offset(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, 
     out = {"mode": ac.course_offset, "assumed_deg": float(assumed / DEG)}
     if res is not None:
         out.update(offset_deg=float(res.offset_rad / DEG), sigma_deg=float(res.sigma_rad / DEG),
-                   window_s=res.window_s, n_intervals=res.n_intervals, excitation=res.excitation_mps2,
+                   window_s=res.window_s, n_intervals=res.n_intervals, excitation_snr=res.excitation_snr,
+                   imu_ahead_of_nhc_point_m=res.imu_ahead_m, gnss_time_offset_s=res.time_offset_s,
                    parts=res.parts_rad,
                    contradicts_assumed=contradicts(res, assumed, cc.mounting_sigma_deg * DEG))
     use = ac.course_offset == "estimate" or bool(out.get("contradicts_assumed"))

@@ -11,18 +11,22 @@ IMU specific force with the GNSS acceleration, fix interval by fix interval, in 
 - IMU side: u_j = mean over the interval of R_bm_b(t) f̃_b(t) (body at the interval's middle, gyros integrated
   over ±Δt/2 only, so a gyro bias of 1 deg/s tilts u_j by < 0.01 deg on average) plus the lever-arm term
   [R_bm_b (ω × l_b)]_{t_k}^{t_{k+1}} / Δt (the antenna's velocity is v_imu + R_n_b (ω × l_b));
-- model: y_j = M u_j + c_z e_z + r_j, M = R_P_b constant (the mounting, relative to the path), c_z a vertical
-  offset (the accelerometer bias along gravity; its horizontal part is absorbed by M's tilt as in a static
-  alignment).
+- model: y_j + L (ω_z,j / v_h,j) (e_z × y_j) = M u_j + c_z e_z + r_j, M = R_P_b constant (the mounting,
+  relative to the path), c_z a vertical offset (the accelerometer bias along gravity; its horizontal part is
+  absorbed by M's tilt as in a static alignment), L the IMU's distance ahead of the non-holonomic point: in a turn
+  at yaw rate ω_z the IMU's course leads the body's heading by ε = ω_z L / v_h (rigid body, no sideslip at that
+  point), so the path frame is turned back by ε; prior L ~ N(0, SIDESLIP_ARM_M²). And a time offset τ
+  between the GNSS velocities and the IMU (a receiver's velocity latency, a stamp offset): u_j is the IMU over the
+  interval shifted by −τ, u_j + τ ∂u_j/∂τ (numerical derivative over ±:data:`TIME_STEP_S`); prior
+  τ ~ N(0, :data:`TIME_OFFSET_SIGMA_S`²).
 
 M is solved as a weighted Wahba problem (SVD, Markley 1988) and refined by Gauss-Newton with the full residual
 covariance C_j = C_gnss + C_rot + C_imu per interval:
 
 - C_gnss: the GNSS acceleration, (σ_v,k² + σ_v,k+1²) / Δt² per NED axis (reported or differenced velocities,
   :func:`fgnav.ins.motion_alignment.velocity_sigma`);
-- C_rot = [y_j]× diag(0, σ_θ², σ_χ² + ε²) [y_j]×ᵀ: the path frame's own error (course σ_χ = σ_v,cross(v̄) / v_h,
-  path pitch σ_θ = σ_v,D(v̄) / v_h) and the course-vs-body error of a turning vehicle ε = |ω_z| L / v_h at an IMU
-  L = :data:`~fgnav.ins.motion_alignment.SIDESLIP_ARM_M` from the non-holonomic point;
+- C_rot = [y_j]× diag(0, σ_θ², σ_χ²) [y_j]×ᵀ: the path frame's own error (course σ_χ = σ_v,cross(v̄) / v_h,
+  path pitch σ_θ = σ_v,D(v̄) / v_h);
 - C_imu = σ_f² / n I, σ_f the interval's sample-to-sample specific-force spread (vibration, sensor noise).
 The accelerometer's calibration (u → (I + E) u, each entry of E with the grade's scale-factor sigma: scale factor
 and cross-axis sensitivity are one datasheet class) is common to all intervals and enters the sigma only.
@@ -32,7 +36,8 @@ velocities (shared fixes of neighbouring intervals combined, :func:`~fgnav.ins.m
 the other parts per interval, all scaled by √max(1, χ²_h / (2n − 3)) with χ²_h the horizontal residuals'
 normalised sum (the data's own misfit; never below the predicted noise). Without horizontal acceleration
 (a straight drive at constant speed) the yaw is unobservable and the sigma says so (up to π). Intervals whose
-χ² exceeds :data:`OUTLIER_CHI2` (scaled by the residuals' median) are removed (GNSS outliers, jumps).
+χ² exceeds :data:`OUTLIER_CHI2` (scaled by the residuals' median) are removed (GNSS outliers, jumps), unless
+more than :data:`MAX_OUTLIER_SHARE` of them do (then the model, not the data, is wrong: the residual scale says so).
 Windows: :data:`WINDOWS_S` around the alignment epoch (data before it first, as
 :func:`fgnav.ins.motion_alignment._windows`); the first whose sigma is below :data:`SIGMA_ENOUGH_RAD` is taken,
 else the one with the smallest sigma. A window reaching past the epoch uses fixes the estimator processes again.
@@ -59,6 +64,12 @@ MAX_COURSE_SIGMA_RAD = 0.2
 #: χ² (3 dof, p = 1e-4) above which an interval is an outlier (scaled by median χ² / 2.37, the χ²₃ median)
 OUTLIER_CHI2 = 21.1
 CHI2_3_MEDIAN = 2.366
+#: prior sigma of the GNSS-to-IMU time offset τ (a receiver's velocity latency, a stamp offset) [s]
+TIME_OFFSET_SIGMA_S = 0.5
+#: step of the numerical derivative ∂u/∂τ [s]
+TIME_STEP_S = 0.1
+#: at most this share of the intervals is removed as outliers (more: the model is wrong, the residuals say so)
+MAX_OUTLIER_SHARE = 0.2
 #: fewest intervals for an estimate
 MIN_INTERVALS = 5
 #: the offset sigma reported when the yaw is unobservable [rad]
@@ -86,12 +97,17 @@ class Intervals:
     C_gnss: np.ndarray     # (J, 3, 3) covariance of y from the GNSS acceleration [m²/s⁴]
     C_rot: np.ndarray      # (J, 3, 3) covariance from the path frame's error and turns [m²/s⁴]
     C_imu: np.ndarray      # (J, 3, 3) covariance of u [m²/s⁴]
+    w_over_v: np.ndarray   # (J,) yaw rate / horizontal speed [1/m]
+    du_dtau: np.ndarray    # (J, 3) ∂u/∂τ: the IMU interval shifted earlier by τ (GNSS stamps late by τ) [m/s³]
     free: np.ndarray       # (J,) bool: a velocity of the interval has no stated sigma (scale from the residuals)
 
 
 @dataclass
 class OffsetResult:
-    """Course offset μ = heading − course [rad] with its sigma [rad], mounting M = R_P_b, window, parts."""
+    """Course offset μ = heading − course [rad] with its sigma [rad], mounting M = R_P_b, tilt sigma of M [rad],
+    window (first, last interval middle) [s], intervals used, excitation (RMS horizontal signal-to-noise ratio per
+    interval, √((Q − 2n) / n), dimensionless), the IMU's distance ahead of the non-holonomic point L [m], the GNSS
+    time offset τ [s], the yaw sigma's parts [rad]."""
 
     offset_rad: float
     sigma_rad: float
@@ -99,7 +115,9 @@ class OffsetResult:
     tilt_sigma_rad: float
     window_s: tuple[float, float]
     n_intervals: int
-    excitation_mps2: float
+    excitation_snr: float
+    imu_ahead_m: float
+    time_offset_s: float
     parts_rad: dict
 
 
@@ -177,18 +195,21 @@ def intervals(d: MotionData, k_lo: int, k_hi: int, gam_n: np.ndarray, lat_rad: f
         sig_chi = 0.5 * float(np.sqrt(np.sum(c**2 * (s0**2 + s1**2)))) / max(vh, 1e-9)
         if sig_chi > MAX_COURSE_SIGMA_RAD:
             continue
-        imu = _body_mean_force(d, float(g.t_s[k]), float(g.t_s[k + 1]), lever_b)
-        if imu is None:
+        ta, tb = float(g.t_s[k]), float(g.t_s[k + 1])
+        imu = _body_mean_force(d, ta, tb, lever_b)
+        early = _body_mean_force(d, ta - TIME_STEP_S, tb - TIME_STEP_S, lever_b)
+        late = _body_mean_force(d, ta + TIME_STEP_S, tb + TIME_STEP_S, lever_b)
+        if imu is None or early is None or late is None:
             continue
         u, var_f, yaw_rate = imu
+        du = (early[0] - late[0]) / (2.0 * TIME_STEP_S)
         R_n_P = _path_frame(vm)
         y = R_n_P.T @ ((v1 - v0) / dt - gam_n + 2.0 * np.cross(w_ie, vm))
         sig_th = 0.5 * float(np.hypot(s0[2], s1[2])) / max(vh, 1e-9)
-        eps = abs(yaw_rate) * SIDESLIP_ARM_M / max(vh, 1e-9)
         Y = skew(y)
         rows.append((k, float(g.t_s[k]) + 0.5 * dt, dt, y, u, R_n_P,
                      R_n_P.T @ np.diag((s0**2 + s1**2) / dt**2) @ R_n_P,
-                     Y @ np.diag([0.0, sig_th**2, sig_chi**2 + eps**2]) @ Y.T, var_f * np.eye(3),
+                     Y @ np.diag([0.0, sig_th**2, sig_chi**2]) @ Y.T, var_f * np.eye(3), yaw_rate / max(vh, 1e-9), du,
                      bool(free[k] or free[k + 1])))
     if len(rows) < MIN_INTERVALS:
         return None
@@ -204,36 +225,47 @@ def _wahba(y: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
     return U @ np.diag([1.0, 1.0, np.linalg.det(U) * np.linalg.det(Vt)]) @ Vt
 
 
-def _jacobians(M: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """(J, 3, 4) ∂r/∂(δ, c_z) of r = y − Exp(δ) M u − c_z e_z at δ = 0: [[M u]×, −e_z]."""
-    J = np.zeros((u.shape[0], 3, 4))
+def _residuals(iv: Intervals, sel: np.ndarray, M: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(J_sel, 3) r_j = y_j + L (ω_j / v_j) (e_z × y_j) − M (u_j + τ ∂u_j/∂τ) − c_z e_z for p = (c_z, L, τ)
+    (module docstring)."""
+    y = iv.y[sel]
+    ez_y = np.stack([-y[:, 1], y[:, 0], np.zeros(len(y))], axis=1)
+    return (y + p[1] * iv.w_over_v[sel, None] * ez_y - (iv.u[sel] + p[2] * iv.du_dtau[sel]) @ M.T
+            - p[0] * np.array([0.0, 0.0, 1.0]))
+
+
+def _jacobians(iv: Intervals, sel: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """(J_sel, 3, 6) ∂r/∂(δ, c_z, L, τ) at δ = 0 for M → Exp(δ) M: [[M u]×, −e_z, (ω/v) e_z × y, −M ∂u/∂τ]."""
+    y, u = iv.y[sel], iv.u[sel]
+    J = np.zeros((len(y), 3, 6))
     J[:, :, :3] = skew(u @ M.T)
     J[:, 2, 3] = -1.0
+    J[:, :, 4] = iv.w_over_v[sel, None] * np.stack([-y[:, 1], y[:, 0], np.zeros(len(y))], axis=1)
+    J[:, :, 5] = -iv.du_dtau[sel] @ M.T
     return J
 
 
 def solve(iv: Intervals, sel: np.ndarray, iterations: int = 4):
-    """(M, c_z, H⁻¹ (4, 4), residuals (J_sel, 3), gains G (J_sel, 4, 3)) on the intervals ``sel`` (bool (J,)):
-    SVD start, then Gauss-Newton with the weights C_j⁻¹ (module docstring). G_j = −H⁻¹ J_jᵀ C_j⁻¹ maps the
-    residual noise of interval j onto (δ, c_z)."""
-    y, u = iv.y[sel], iv.u[sel]
+    """(M, (c_z, L, τ), H⁻¹ (6, 6), residuals (J_sel, 3), gains G (J_sel, 6, 3)) on the intervals ``sel``
+    (bool (J,)): SVD start, then Gauss-Newton with the weights C_j⁻¹ and the priors L ~ N(0, SIDESLIP_ARM_M²),
+    τ ~ N(0, TIME_OFFSET_SIGMA_S²) (module docstring). G_j = −H⁻¹ J_jᵀ C_j⁻¹ maps the residual noise of
+    interval j onto (δ, c_z, L, τ)."""
     C = iv.C_gnss[sel] + iv.C_rot[sel] + iv.C_imu[sel]
     W = np.linalg.inv(C)
-    M = _wahba(y, u, 3.0 / np.trace(C, axis1=1, axis2=2))
-    cz = 0.0
-    for _ in range(iterations):
-        r = y - u @ M.T - cz * np.array([0.0, 0.0, 1.0])
-        J = _jacobians(M, u)
-        H = np.einsum("nji,njk,nkl->il", J, W, J)
-        Hinv = np.linalg.pinv(H, rcond=1e-12)
-        step = -Hinv @ np.einsum("nji,njk,nk->i", J, W, r)
+    M = _wahba(iv.y[sel], iv.u[sel], 3.0 / np.trace(C, axis1=1, axis2=2))
+    p = np.zeros(3)
+    prior = np.diag([0.0, 0.0, 0.0, 0.0, 1.0 / SIDESLIP_ARM_M**2, 1.0 / TIME_OFFSET_SIGMA_S**2])
+    for it in range(iterations + 1):
+        r = _residuals(iv, sel, M, p)
+        J = _jacobians(iv, sel, M)
+        Hinv = np.linalg.pinv(np.einsum("nji,njk,nkl->il", J, W, J) + prior, rcond=1e-12)
+        if it == iterations:
+            break
+        step = -Hinv @ (np.einsum("nji,njk,nk->i", J, W, r) + prior @ np.r_[np.zeros(3), p])
         M = exp_so3(step[:3]) @ M
-        cz += step[3]
-    r = y - u @ M.T - cz * np.array([0.0, 0.0, 1.0])
-    J = _jacobians(M, u)
-    Hinv = np.linalg.pinv(np.einsum("nji,njk,nkl->il", J, W, J), rcond=1e-12)
+        p = p + step[3:]
     G = -np.einsum("ij,nkj,nkl->nil", Hinv, J, W)
-    return M, cz, Hinv, r, G
+    return M, p, Hinv, r, G
 
 
 def _chi2(iv: Intervals, sel: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -284,10 +316,10 @@ def _estimate(d: MotionData, iv: Intervals, sel: np.ndarray, theta_p1: float,
     for _ in range(4):
         if sel.sum() < MIN_INTERVALS:
             return None
-        M, _, Hinv, r, G = solve(iv, sel)
+        M, p, Hinv, r, G = solve(iv, sel)
         chi2 = _chi2(iv, sel, r)
         bad = chi2 > OUTLIER_CHI2 * max(1.0, float(np.median(chi2)) / CHI2_3_MEDIAN)
-        if not bad.any():
+        if not bad.any() or bad.sum() > MAX_OUTLIER_SHARE * bad.size:
             break
         sel[np.flatnonzero(sel)[bad]] = False
     parts = yaw_sigma(d, iv, sel, r, G, M, acc_cal_sigma)
@@ -303,15 +335,18 @@ def _estimate(d: MotionData, iv: Intervals, sel: np.ndarray, theta_p1: float,
     tilt = float(parts["residual_scale"] * np.sqrt(max(Hinv[0, 0], Hinv[1, 1])))
     t_sel = iv.t_mid[sel]
     return OffsetResult(mu, sig, M, tilt, (float(t_sel[0]), float(t_sel[-1])), int(sel.sum()),
-                        float(np.sqrt(max(e, 0.0) / max(int(sel.sum()), 1))) if e > 0 else 0.0,
+                        float(np.sqrt(max(e, 0.0) / max(int(sel.sum()), 1))), float(p[1]), float(p[2]),
                         {k: float(v) for k, v in parts.items()})
 
 
-def _window_bounds(d: MotionData, k1: int, T: float) -> tuple[float, float]:
-    """(t_a, t_b) of a window of length T containing the epoch: data before it first, then after."""
+def _window_bounds(d: MotionData, k1: int, T: float, iv: Intervals | None = None) -> tuple[float, float]:
+    """(t_a, t_b) of a window of length T containing the epoch: data before it first, then after; with ``iv``,
+    "data" are its usable intervals (a standstill before the epoch has none)."""
     t_g = d.g.t_s
     t1 = float(t_g[k1])
     t_lo, t_hi = max(float(t_g[0]), float(d.t[0])), min(float(t_g[-1]), float(d.t[-1]))
+    if iv is not None:
+        t_lo, t_hi = max(t_lo, float(iv.t_mid.min())), min(t_hi, float(iv.t_mid.max()))
     tb = min(T, t1 - t_lo)
     return t1 - tb, min(t1 + T - tb, t_hi)
 
@@ -323,9 +358,9 @@ def course_offset(d: MotionData, k1: int, gam_n: np.ndarray, lever_b: np.ndarray
     ``acc_cal_sigma``: the accelerometer scale-factor sigma [-], taken for every entry of its calibration
     matrix; ``free`` (n,) bool: fixes whose velocity sigma is not stated (:func:`with_speed_course`)."""
     g = d.g
-    ta, tb = _window_bounds(d, k1, max(WINDOWS_S))
-    k_lo = int(np.searchsorted(g.t_s, ta - 1e-6))
-    k_hi = int(np.searchsorted(g.t_s, tb + 1e-6))
+    span = max(WINDOWS_S)
+    k_lo = int(np.searchsorted(g.t_s, g.t_s[k1] - span - 1e-6))
+    k_hi = int(np.searchsorted(g.t_s, g.t_s[k1] + span + 1e-6))
     free = np.zeros(g.n, bool) if free is None else free
     iv = intervals(d, k_lo, k_hi, gam_n, float(g.lat_rad[k1]), np.asarray(lever_b, float), free)
     if iv is None:
@@ -334,7 +369,7 @@ def course_offset(d: MotionData, k1: int, gam_n: np.ndarray, lever_b: np.ndarray
     theta_p1 = float(np.arctan2(-v1[2], np.hypot(v1[0], v1[1]))) if np.all(np.isfinite(v1)) else 0.0
     best = None
     for T in WINDOWS_S:
-        wa, wb = _window_bounds(d, k1, T)
+        wa, wb = _window_bounds(d, k1, T, iv)
         res = _estimate(d, iv, (iv.t_mid >= wa) & (iv.t_mid <= wb), theta_p1, acc_cal_sigma)
         if res is not None and (best is None or res.sigma_rad < best.sigma_rad):
             best = res
