@@ -371,9 +371,10 @@ def _motion_data(x: _Inputs) -> MotionData:
 
 
 def _in_motion(x: _Inputs, k_fix: int, k_imu: int, heading: float, sig_heading: float, noise,
-               offset: tuple[float, float] | None = None):
+               offset: tuple[float, float, float, float] | None = None):
     """Windowed heading (when kinematic) and tilt without a static period; returns (heading, σ, (roll, pitch)).
-    ``offset`` (μ, σ_μ) [rad]: the course offset added to the windowed course (:func:`_course_offset`)."""
+    ``offset`` (μ, σ_μ, χ, σ_χ) [rad] (:func:`_course_offset`): μ is added to the windowed course, which replaces
+    the heading passed in (χ + μ) only when its sigma is smaller than σ_χ."""
     g, info = x.g, x.info
     roll_q, pitch_q = _kinematic_tilt(x.t, x.acc, g, x.v_ned, k_fix, heading, grav_fn=gravity_ecef)
     d = _motion_data(x)
@@ -387,6 +388,8 @@ def _in_motion(x: _Inputs, k_fix: int, k_imu: int, heading: float, sig_heading: 
         # the windowed course needs the body's yaw at t1 equal to the course there (ψ(t₁) = ψ_ref): heading − μ
         R_course = R_n_b1 if offset is None else euler_to_R(roll_q, pitch_q, heading - offset[0])
         hw = windowed_heading(d, k_fix, rot, R_course, sig, x.cfg.alignment.sigma_heading_deg * DEG)
+    if hw is not None and offset is not None and hw.sigma_rad > _floored_course_sigma(x, offset[3]):
+        hw = None
     if hw is not None:
         heading, sig_heading = hw.value[0], hw.sigma_rad
         if offset is not None:
@@ -417,8 +420,26 @@ def _offset_result(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, 
     return course_offset(d, k_fix, _gamma_n(x.g, k_fix), lever, noise.acc_sf_sigma, free)
 
 
-def _course_offset(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, noise) -> tuple[float, float] | None:
-    """(μ, σ_μ) [rad] to add to the kinematic heading, or None to keep the course plus the stated mounting.
+def _floored_course_sigma(x: _Inputs, sigma_rad: float) -> float:
+    """A course sigma floored at ``sigma_heading_deg`` (the course-vs-heading model error, step 3)."""
+    return max(float(sigma_rad), x.cfg.alignment.sigma_heading_deg * DEG)
+
+
+def _offset_heading(x: _Inputs, heading: float, sig: float, offset: tuple) -> tuple[float, float]:
+    """Heading and sigma [rad] with the course offset: (course, σ) of the kinematic heading, or of the epoch fix's
+    velocity with its speed and course (:func:`fgnav.ins.course_offset._epoch_course`) when its sigma is smaller,
+    plus μ: σ² = σ_course² + σ_μ²."""
+    mu, sig_mu, chi, sig_chi = offset
+    if np.isfinite(chi) and _floored_course_sigma(x, sig_chi) < sig:
+        heading, sig = chi, _floored_course_sigma(x, sig_chi)
+        x.info["heading_source"] = "kinematic (GNSS course)"
+        x.info["heading_course_source"] = "the alignment fix's speed and course (sigma scaled by the residuals)"
+    return float(wrap_pi(heading + mu)), float(np.hypot(sig, sig_mu))
+
+
+def _course_offset(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, noise) -> tuple | None:
+    """(μ, σ_μ, χ, σ_χ) [rad]: the offset to add to the kinematic heading and the course of the alignment fix
+    (NaN, inf: none), or None to keep the course plus the stated mounting.
 
     Only for a heading from the GNSS course and a mounting the config does not state. ``alignment.course_offset``
     ``estimate``: always the acceleration-matching offset (unknown, σ = π, without usable intervals); ``assume``:
@@ -446,7 +467,7 @@ def _course_offset(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, 
         return None
     if res is None:
         info["heading_offset_source"] = "unknown mounting yaw (no fix intervals to match accelerations)"
-        return 0.0, SIGMA_UNKNOWN_RAD
+        return 0.0, SIGMA_UNKNOWN_RAD, np.nan, np.inf
     info["heading_offset_source"] = "course offset by acceleration matching (fgnav.ins.course_offset)"
     tilt = max(res.tilt_sigma_rad, cc.mounting_sigma_deg * DEG)
     info["mounting_from_alignment"] = {"rpy_deg": (R_to_euler(res.R_P_b) / DEG).tolist(),
@@ -456,7 +477,7 @@ def _course_offset(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, 
         warnings.warn(f"alignment: the course offset from acceleration matching, {res.offset_rad / DEG:.1f} ± "
                       f"{res.sigma_rad / DEG:.1f} deg, contradicts the assumed mounting yaw {assumed / DEG:.1f} deg: "
                       "the heading and the NHC mounting take the estimate", AlignmentWarning, stacklevel=4)
-    return res.offset_rad, res.sigma_rad
+    return res.offset_rad, res.sigma_rad, res.course_rad, res.course_sigma_rad
 
 
 def _gamma_n(g, k: int) -> np.ndarray:
@@ -509,7 +530,10 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     still = detect_stillness(dataset.imu, cfg.aiding.constraints, float(g.lat_rad[0]), float(g.h_m[0]))
     v_ned = _velocities(g)
     info["velocity_source"] = "reported" if np.all(np.isfinite(g.vel_ned_mps)) else "reported/differenced"
-    x = _Inputs(t, gyro, acc, g, v_ned, np.hypot(v_ned[:, 0], v_ned[:, 1]), cfg, info)
+    # the reported speed where the fixes have one (a phone's Doppler speed), else that of the velocities: speeds
+    # differenced from 7-m phone fixes exceed min_speed_mps at a standstill
+    speed_h = np.where(np.isfinite(g.speed_mps), g.speed_mps, np.hypot(v_ned[:, 0], v_ned[:, 1]))
+    x = _Inputs(t, gyro, acc, g, v_ned, speed_h, cfg, info)
     if ac.mode == "given" and (ac.roll_deg is None or ac.pitch_deg is None or ac.heading_deg is None):
         raise ConfigError("config key 'alignment.mode': 'given' needs roll_deg, pitch_deg and heading_deg")
 
@@ -523,7 +547,7 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     heading, sig_heading = _kinematic_heading(x, k_fix)
     offset = _course_offset(x, dataset, k_fix, lever, noise)
     if offset is not None:
-        heading, sig_heading = float(wrap_pi(heading + offset[0])), float(np.hypot(sig_heading, offset[1]))
+        heading, sig_heading = _offset_heading(x, heading, sig_heading, offset)
     sig_ba = np.full(3, noise.acc_turn_on_sigma_mps2)
     if static is not None:
         st = _static_alignment(x, static, k_imu, heading, lever, noise)

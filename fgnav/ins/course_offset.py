@@ -107,7 +107,8 @@ class OffsetResult:
     """Course offset μ = heading − course [rad] with its sigma [rad], mounting M = R_P_b, tilt sigma of M [rad],
     window (first, last interval middle) [s], intervals used, excitation (RMS horizontal signal-to-noise ratio per
     interval, √((Q − 2n) / n), dimensionless), the IMU's distance ahead of the non-holonomic point L [m], the GNSS
-    time offset τ [s], the yaw sigma's parts [rad]."""
+    time offset τ [s], the yaw sigma's parts [rad], the course of the epoch's fix and its sigma [rad]
+    (:func:`_epoch_course`)."""
 
     offset_rad: float
     sigma_rad: float
@@ -119,6 +120,8 @@ class OffsetResult:
     imu_ahead_m: float
     time_offset_s: float
     parts_rad: dict
+    course_rad: float = np.nan
+    course_sigma_rad: float = np.inf
 
 
 def with_speed_course(d: MotionData, speed_mps: np.ndarray | None, course_rad: np.ndarray | None):
@@ -375,7 +378,21 @@ def course_offset(d: MotionData, k1: int, gam_n: np.ndarray, lever_b: np.ndarray
             best = res
         if best is not None and best.sigma_rad <= SIGMA_ENOUGH_RAD:
             break
+    if best is not None:
+        best.course_rad, best.course_sigma_rad = _epoch_course(d, k1, best, free)
     return best
+
+
+def _epoch_course(d: MotionData, k1: int, res: OffsetResult, free: np.ndarray) -> tuple[float, float]:
+    """(χ, σ_χ) [rad] of fix ``k1``'s velocity in ``d`` (with the speed-and-course velocities): σ_χ = σ_v,cross / v_h,
+    σ_v,cross scaled by the residual scale where the velocity has no stated sigma (``free``)."""
+    v = d.v_ned[k1]
+    if not np.all(np.isfinite(v)):
+        return np.nan, np.inf
+    chi = float(np.arctan2(v[1], v[0]))
+    cross = np.array([-np.sin(chi), np.cos(chi), 0.0])
+    sig = float(np.sqrt(functional_variance(d, {k1: cross}))) / max(float(np.hypot(v[0], v[1])), 1e-9)
+    return chi, sig * (res.parts_rad["residual_scale"] if free[k1] else 1.0)
 
 
 def contradicts(res: OffsetResult, assumed_rad: float, assumed_sigma_rad: float) -> bool:
