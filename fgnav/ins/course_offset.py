@@ -34,7 +34,9 @@ and cross-axis sensitivity are one datasheet class) is common to all intervals a
 The offset's sigma is linear error propagation through the Gauss-Newton step: the GNSS part exactly over the
 velocities (shared fixes of neighbouring intervals combined, :func:`~fgnav.ins.motion_alignment.functional_variance`),
 the other parts per interval, all scaled by √max(1, χ²_h / (2n − 3)) with χ²_h the horizontal residuals'
-normalised sum (the data's own misfit; never below the predicted noise). Without horizontal acceleration
+normalised sum (the data's own misfit; never below the predicted noise where the velocities state their sigma;
+where they do not, speed and course only, the covariances are first scaled per path-frame axis by variance-
+component estimation, :func:`_axis_scales`). Without horizontal acceleration
 (a straight drive at constant speed) the yaw is unobservable and the sigma says so (up to π). Intervals whose
 χ² exceeds :data:`OUTLIER_CHI2` (scaled by the residuals' median) are removed (GNSS outliers, jumps), unless
 more than :data:`MAX_OUTLIER_SHARE` of them do (then the model, not the data, is wrong: the residual scale says so).
@@ -278,17 +280,18 @@ def _chi2(iv: Intervals, sel: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 def yaw_sigma(d: MotionData, iv: Intervals, sel: np.ndarray, r: np.ndarray, G: np.ndarray, M: np.ndarray,
-              acc_cal_sigma: float) -> dict:
+              acc_cal_sigma: float, gnss_ratio: float = 1.0) -> dict:
     """Sigma parts [rad] of the yaw δ_z (module docstring): ``gnss_velocity`` (exact over the shared velocities),
     ``course_and_turns``, ``imu``, and ``residual_scale`` (dimensionless) applied to all of them: ≥ 1 when every
-    velocity has a stated sigma, the residuals' own scale when one has not (``Intervals.free``)."""
+    velocity has a stated sigma, the residuals' own scale when one has not (``Intervals.free``). ``gnss_ratio``
+    multiplies the GNSS variance (the per-axis scales of :func:`_axis_scales`)."""
     g_z = G[:, 2, :]                                   # (J_sel, 3): δ_z = Σ g_j · r_j
     weights: dict = {}
     for gj, k, dt, R in zip(g_z, iv.k[sel], iv.dt[sel], iv.R_n_P[sel]):
         a = R @ gj / dt                                # y_j ∝ R_P_n (v_{k+1} − v_k) / Δt
         weights[int(k) + 1] = weights.get(int(k) + 1, 0.0) + a
         weights[int(k)] = weights.get(int(k), 0.0) - a
-    var_gnss = functional_variance(d, weights)
+    var_gnss = functional_variance(d, weights) * gnss_ratio
     var_rot = float(np.einsum("ni,nij,nj->", g_z, iv.C_rot[sel], g_z))
     var_imu = float(np.einsum("ni,nij,nj->", g_z, iv.C_imu[sel], g_z))
     # accelerometer calibration u -> (I + E) u, every entry of E of sigma acc_cal_sigma (scale factor and
@@ -312,10 +315,34 @@ def excitation(iv: Intervals, sel: np.ndarray) -> float:
     return float(np.einsum("ni,nij,nj->", yh, np.linalg.inv(Ch), yh)) - 2.0 * int(sel.sum())
 
 
+def _scaled(iv: Intervals, S: np.ndarray) -> Intervals:
+    """``iv`` with every covariance scaled per path-frame axis: S C S, S = diag(S) (3,)."""
+    D = np.diag(S)
+    return replace(iv, C_gnss=D @ iv.C_gnss @ D, C_rot=D @ iv.C_rot @ D, C_imu=D @ iv.C_imu @ D)
+
+
+def _axis_scales(iv: Intervals, sel: np.ndarray, iterations: int = 4) -> np.ndarray:
+    """Per-axis scales S (3,) of the residual covariance (forward, lateral, vertical of the path frame) for
+    velocities without a stated sigma: variance-component estimation, S_a² ← S_a² mean_j(r_ja² / C_j,aa) n / (n − 2)
+    (a speed's noise and a course's noise differ, and the road-grade prior of the vertical is an upper bound)."""
+    S = np.ones(3)
+    n = int(sel.sum())
+    for _ in range(iterations):
+        ivs = _scaled(iv, S)
+        r = solve(ivs, sel)[3]
+        C = (ivs.C_gnss + ivs.C_rot + ivs.C_imu)[sel]
+        S = S * np.sqrt(np.mean(r**2 / np.diagonal(C, axis1=1, axis2=2), axis=0) * n / max(n - 2, 1))
+    return S
+
+
 def _estimate(d: MotionData, iv: Intervals, sel: np.ndarray, theta_p1: float,
               acc_cal_sigma: float) -> OffsetResult | None:
-    """Offset over the intervals ``sel`` with outliers removed (module docstring), or None (too few intervals)."""
+    """Offset over the intervals ``sel`` with outliers removed (module docstring), or None (too few intervals).
+    Velocities without a stated sigma: the covariances scaled per axis first (:func:`_axis_scales`)."""
     sel = sel.copy()
+    iv0 = iv
+    if iv.free[sel].any() and sel.sum() >= MIN_INTERVALS:
+        iv = _scaled(iv, _axis_scales(iv, sel))
     for _ in range(4):
         if sel.sum() < MIN_INTERVALS:
             return None
@@ -325,7 +352,10 @@ def _estimate(d: MotionData, iv: Intervals, sel: np.ndarray, theta_p1: float,
         if not bad.any() or bad.sum() > MAX_OUTLIER_SHARE * bad.size:
             break
         sel[np.flatnonzero(sel)[bad]] = False
-    parts = yaw_sigma(d, iv, sel, r, G, M, acc_cal_sigma)
+    g_z = G[:, 2, :]
+    ratio = float(np.einsum("ni,nij,nj->", g_z, iv.C_gnss[sel], g_z) /
+                  np.einsum("ni,nij,nj->", g_z, iv0.C_gnss[sel], g_z))
+    parts = yaw_sigma(d, iv, sel, r, G, M, acc_cal_sigma, ratio)
     e = excitation(iv, sel)
     q = e + 2.0 * int(sel.sum())
     sig = float(np.sqrt(sum(v**2 for k, v in parts.items() if k != "residual_scale")))
