@@ -140,6 +140,10 @@ class AlignmentSummary:
     quality: str | None = None
     tilt_window_s: tuple[float, ...] | None = None
     heading_window_s: tuple[float, ...] | None = None
+    #: the heading's offset from the GNSS course by acceleration matching and its sigma [deg], when the heading
+    #: uses it (``fgnav.ins.course_offset``; None: the course plus the stated mounting)
+    course_offset_deg: float | None = None
+    sigma_course_offset_deg: float | None = None
 
     @classmethod
     def from_info(cls, a: dict | None) -> AlignmentSummary | None:
@@ -151,7 +155,15 @@ class AlignmentSummary:
                    None if a.get("sigma_heading_deg") is None else float(a["sigma_heading_deg"]),
                    _floats(a.get("static_period_s")),
                    None if a.get("sigma_roll_pitch_deg") is None else float(a["sigma_roll_pitch_deg"]),
-                   a.get("alignment_quality"), _floats(a.get("tilt_window_s")), _floats(a.get("heading_window_s")))
+                   a.get("alignment_quality"), _floats(a.get("tilt_window_s")), _floats(a.get("heading_window_s")),
+                   *_course_offset(a.get("course_offset")))
+
+
+def _course_offset(co: dict | None) -> tuple[float | None, float | None]:
+    """(offset, sigma) [deg] of the alignment's course offset when the heading used it, else (None, None)."""
+    if not co or not co.get("used") or co.get("offset_deg") is None:
+        return None, None
+    return float(co["offset_deg"]), float(co["sigma_deg"])
 
 
 @dataclass(frozen=True)
