@@ -36,8 +36,9 @@ velocities (shared fixes of neighbouring intervals combined, :func:`~fgnav.ins.m
 the other parts per interval, all scaled by √max(1, χ²_h / (2n − 3)) with χ²_h the horizontal residuals'
 normalised sum (the data's own misfit; never below the predicted noise where the velocities state their sigma;
 where they do not, speed and course only, the covariances are first scaled per path-frame axis by variance-
-component estimation, :func:`_axis_scales`). Without horizontal acceleration
-(a straight drive at constant speed) the yaw is unobservable and the sigma says so (up to π). Intervals whose
+component estimation, :func:`_axis_scales`), and by √(Q / (Q − N)), the share of the IMU's own noise in the
+excitation the linearisation uses (:func:`excitation`). Without horizontal acceleration (a straight drive at
+constant speed) the yaw is unobservable: above :data:`MAX_LINEAR_SIGMA_RAD` the sigma is π. Intervals whose
 χ² exceeds :data:`OUTLIER_CHI2` (scaled by the residuals' median) are removed (GNSS outliers, jumps), unless
 more than :data:`MAX_OUTLIER_SHARE` of them do (then the model, not the data, is wrong: the residual scale says so).
 Windows: :data:`WINDOWS_S` around the alignment epoch (data before it first, as
@@ -108,7 +109,7 @@ class Intervals:
 class OffsetResult:
     """Course offset μ = heading − course [rad] with its sigma [rad], mounting M = R_P_b, tilt sigma of M [rad],
     window (first, last interval middle) [s], intervals used, excitation (RMS horizontal signal-to-noise ratio per
-    interval, √((Q − 2n) / n), dimensionless), the IMU's distance ahead of the non-holonomic point L [m], the GNSS
+    interval, √((Q − N) / n) of :func:`excitation`, dimensionless), the IMU's distance ahead of the non-holonomic point L [m], the GNSS
     time offset τ [s], the yaw sigma's parts [rad], the course of the epoch's fix and its sigma [rad]
     (:func:`_epoch_course`)."""
 
@@ -306,13 +307,16 @@ def yaw_sigma(d: MotionData, iv: Intervals, sel: np.ndarray, r: np.ndarray, G: n
             "imu": s * np.sqrt(var_imu), "acc_calibration": float(np.sqrt(var_cal)), "residual_scale": s}
 
 
-def excitation(iv: Intervals, sel: np.ndarray) -> float:
-    """Q − 2n: the horizontal GNSS specific force's energy above its noise, Σ y_h,jᵀ C_hh,j⁻¹ y_h,j − 2n
-    (dimensionless; its expectation without any horizontal acceleration is 0). The linearised yaw information uses
-    the noisy u_j as if it were the true excitation; scaling it by (Q − 2n) / Q removes the noise's share."""
-    Ch = (iv.C_gnss[sel] + iv.C_rot[sel] + iv.C_imu[sel])[:, :2, :2]
-    yh = iv.y[sel][:, :2]
-    return float(np.einsum("ni,nij,nj->", yh, np.linalg.inv(Ch), yh)) - 2.0 * int(sel.sum())
+def excitation(iv: Intervals, sel: np.ndarray, M: np.ndarray) -> tuple[float, float]:
+    """(Q, N): the horizontal IMU specific force's energy in units of the residual noise,
+    Q = Σ (M u_j)_hᵀ C_hh,j⁻¹ (M u_j)_h, and the share of it that is the IMU's own noise, N = Σ tr(C_hh,j⁻¹ (M C_imu,j
+    Mᵀ)_hh) (dimensionless). The linearised yaw information uses u_j as the excitation: scaling the variance by
+    Q / (Q − N) removes the noise's share (nothing on a clean IMU, the vibration's share on a real one)."""
+    C = (iv.C_gnss[sel] + iv.C_rot[sel] + iv.C_imu[sel])[:, :2, :2]
+    Ci = np.linalg.inv(C)
+    uh = (iv.u[sel] @ M.T)[:, :2]
+    Cu = (M @ iv.C_imu[sel] @ M.T)[:, :2, :2]
+    return (float(np.einsum("ni,nij,nj->", uh, Ci, uh)), float(np.einsum("nij,nji->", Ci, Cu)))
 
 
 def _scaled(iv: Intervals, S: np.ndarray) -> Intervals:
@@ -356,8 +360,8 @@ def _estimate(d: MotionData, iv: Intervals, sel: np.ndarray, theta_p1: float,
     ratio = float(np.einsum("ni,nij,nj->", g_z, iv.C_gnss[sel], g_z) /
                   np.einsum("ni,nij,nj->", g_z, iv0.C_gnss[sel], g_z))
     parts = yaw_sigma(d, iv, sel, r, G, M, acc_cal_sigma, ratio)
-    e = excitation(iv, sel)
-    q = e + 2.0 * int(sel.sum())
+    q, noise = excitation(iv, sel, M)
+    e = q - noise
     sig = float(np.sqrt(sum(v**2 for k, v in parts.items() if k != "residual_scale")))
     parts["excitation_noise_share"] = float(np.sqrt(q / e)) if e > 0 else np.inf
     sig *= parts["excitation_noise_share"]
