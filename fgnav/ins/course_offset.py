@@ -6,8 +6,8 @@ IMU specific force with the GNSS acceleration, fix interval by fix interval, in 
 (R_n_P = R_z(χ) R_y(θ_p), χ and θ_p = atan2(−v_D, v_h) of the interval's mean GNSS velocity v̄):
 
 - GNSS side (antenna), interval j between fixes k and k+1 of length Δt:
-  y_j = R_P_n (ā_n − γ_n + 2 ω_ie^n × v̄),  ā_n = (v_{k+1} − v_k) / Δt  (Groves 2013 eq. 5.54 averaged; the
-  transport rate, < 2e-4 m/s², neglected);
+  y_j = R_P_n (ā_n − γ_n + 2 ω_ie^n × v̄),  ā_n = (v_{k+1} − v_k) / Δt  (the NED velocity equation v̇ = R_n_b f + γ − 2 ω_ie × v
+  averaged over the interval; the transport rate, < 2e-4 m/s², neglected);
 - IMU side: u_j = mean over the interval of R_bm_b(t) f̃_b(t) (body at the interval's middle, gyros integrated
   over ±Δt/2 only, so a gyro bias of 1 deg/s tilts u_j by < 0.01 deg on average) plus the lever-arm term
   [R_bm_b (ω × l_b)]_{t_k}^{t_{k+1}} / Δt (the antenna's velocity is v_imu + R_n_b (ω × l_b));
@@ -41,9 +41,9 @@ excitation the linearisation uses (:func:`excitation`). Without horizontal accel
 constant speed) the yaw is unobservable: above :data:`MAX_LINEAR_SIGMA_RAD` the sigma is π. Intervals whose
 χ² exceeds :data:`OUTLIER_CHI2` (scaled by the residuals' median) are removed (GNSS outliers, jumps), unless
 more than :data:`MAX_OUTLIER_SHARE` of them do (then the model, not the data, is wrong: the residual scale says so).
-Windows: :data:`WINDOWS_S` around the alignment epoch (data before it first, as
-:func:`fgnav.ins.motion_alignment._windows`); the first whose sigma is below :data:`SIGMA_ENOUGH_RAD` is taken,
-else the one with the smallest sigma. A window reaching past the epoch uses fixes the estimator processes again.
+Windows: :data:`WINDOWS_S` around the alignment epoch over the usable intervals (those before it first, as
+:func:`fgnav.ins.motion_alignment._windows`; a standstill has none); the first whose sigma is below
+:data:`SIGMA_ENOUGH_RAD` is taken, else the one with the smallest sigma. A window reaching past the epoch uses fixes the estimator processes again.
 """
 
 from __future__ import annotations
@@ -109,9 +109,9 @@ class Intervals:
 class OffsetResult:
     """Course offset μ = heading − course [rad] with its sigma [rad], mounting M = R_P_b, tilt sigma of M [rad],
     window (first, last interval middle) [s], intervals used, excitation (RMS horizontal signal-to-noise ratio per
-    interval, √((Q − N) / n) of :func:`excitation`, dimensionless), the IMU's distance ahead of the non-holonomic point L [m], the GNSS
-    time offset τ [s], the yaw sigma's parts [rad], the course of the epoch's fix and its sigma [rad]
-    (:func:`_epoch_course`)."""
+    interval, √((Q − N) / n) of :func:`excitation`, dimensionless), the IMU's distance ahead of the non-holonomic
+    point L [m], the GNSS time offset τ [s], the yaw sigma's parts [rad], the course of the epoch's fix and its
+    sigma [rad] (:func:`_epoch_course`)."""
 
     offset_rad: float
     sigma_rad: float
