@@ -36,6 +36,11 @@
    course-vs-heading model error (mounting yaw, sideslip), which no velocity noise shows. ``sigma_roll_pitch_deg``
    and ``sigma_vel_mps`` floor the in-motion tilt and a differenced velocity's sigma only when the config sets them
    (a value different from the default); a static alignment does not use them, so it is unchanged.
+   Course offset (:mod:`fgnav.ins.course_offset`, ``alignment.course_offset``): the course is the heading of the
+   body only up to its mounting yaw; unless the config states the mounting, the offset is estimated by matching the
+   IMU specific force to the GNSS acceleration and added (σ² = σ_course² + σ_offset²) always (``estimate``, the
+   ``phone-in-car`` profile) or when it contradicts the stated mounting (``assume``); see :func:`_course_offset`.
+   The speed of a fix is its reported speed where it has one (step 1 too), else that of its velocity.
    Alignment quality: ``info["alignment_quality"]`` "poor" and an :class:`AlignmentWarning` when the roll/pitch
    sigma exceeds ``POOR_TILT_SIGMA_DEG`` or the heading sigma ``POOR_HEADING_SIGMA_DEG``.
 4. Position and velocity moved from the antenna to the IMU with the lever arm (:func:`initial_calib`):
