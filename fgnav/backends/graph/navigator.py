@@ -74,6 +74,10 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         cc = cfg.aiding.constraints
         self.nhc_calib = NhcCalibration(self.calib.R_v_b, self.calib.nhc_point_b_m, cc, cc.estimate_mounting,
                                         getattr(cc, "estimate_nhc_point", False))
+        # a mounting from the alignment's course offset: its own (pitch, yaw) sigma, never below the configured one
+        sig0 = self.calib_info.get("mounting_initial_sigma_rpy_deg")
+        if sig0 is not None:
+            self.nhc_calib.sig_m = max(self.nhc_calib.sig_m, max(sig0[1:]) * DEG)
         if self.nhc_calib.active and self.gc.nhc_factor != "between":
             warnings.warn("graph.nhc_factor = 'custom' does not estimate the mounting/NHC point; using the "
                           "initial values", stacklevel=2)
