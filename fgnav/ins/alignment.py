@@ -446,7 +446,8 @@ def _course_offset(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, 
     """(μ, σ_μ, χ, σ_χ) [rad]: the offset to add to the kinematic heading and the course of the alignment fix
     (NaN, inf: none), or None to keep the course plus the stated mounting.
 
-    Only for a heading from the GNSS course and a mounting the config does not state. ``alignment.course_offset``
+    Only for a heading from the GNSS course, a mounting the config does not state and a vehicle with the NHC
+    (``aiding.constraints.nhc``; not the ``pedestrian`` profile). ``alignment.course_offset``
     ``estimate``: always the acceleration-matching offset (unknown, σ = π, without usable intervals); ``assume``:
     only when it contradicts the stated mounting yaw (dataset R_v_b, else 0) by more than
     :data:`fgnav.ins.course_offset.CONTRADICTION_K` sigmas with the mounting's own sigma
@@ -454,7 +455,10 @@ def _course_offset(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, 
     ``info["mounting_from_alignment"]`` (the NHC's initial mounting, :func:`fgnav.models.installation.initial_calib`).
     """
     ac, cc, info = x.cfg.alignment, x.cfg.aiding.constraints, x.info
-    if not str(info.get("heading_source", "")).startswith("kinematic") or info.get("mounting_source") == "config":
+    # the offset is that of a body in a non-holonomic vehicle (course = the vehicle's heading); a walker's course
+    # is not his body's heading (no NHC: the pedestrian profile)
+    if (not str(info.get("heading_source", "")).startswith("kinematic") or info.get("mounting_source") == "config"
+            or not cc.nhc):
         return None
     res = _offset_result(x, dataset, k_fix, lever, noise)
     assumed = float(np.radians(info.get("mounting_initial_rpy_deg", [0.0, 0.0, 0.0])[2]))
@@ -550,6 +554,7 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     t_state = float(t[k_imu])
     static = _static_period(x, still, t_fix)
     heading, sig_heading = _kinematic_heading(x, k_fix)
+    sig_heading = min(sig_heading, SIGMA_UNKNOWN_RAD)   # beyond 180 deg a heading sigma means "unknown"
     offset = _course_offset(x, dataset, k_fix, lever, noise)
     if offset is not None:
         heading, sig_heading = _offset_heading(x, heading, sig_heading, offset)

@@ -347,14 +347,14 @@ def _estimate(d: MotionData, iv: Intervals, sel: np.ndarray, theta_p1: float,
     iv0 = iv
     if iv.free[sel].any() and sel.sum() >= MIN_INTERVALS:
         iv = _scaled(iv, _axis_scales(iv, sel))
-    for _ in range(4):
+    for it in range(4):
         if sel.sum() < MIN_INTERVALS:
             return None
         M, p, Hinv, r, G = solve(iv, sel)
         chi2 = _chi2(iv, sel, r)
         bad = chi2 > OUTLIER_CHI2 * max(1.0, float(np.median(chi2)) / CHI2_3_MEDIAN)
-        if not bad.any() or bad.sum() > MAX_OUTLIER_SHARE * bad.size:
-            break
+        if not bad.any() or bad.sum() > MAX_OUTLIER_SHARE * bad.size or it == 3:
+            break   # the last pass keeps its intervals: M, r, G belong to this selection
         sel[np.flatnonzero(sel)[bad]] = False
     g_z = G[:, 2, :]
     ratio = float(np.einsum("ni,nij,nj->", g_z, iv.C_gnss[sel], g_z) /
