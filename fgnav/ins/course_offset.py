@@ -251,23 +251,28 @@ def _jacobians(iv: Intervals, sel: np.ndarray, M: np.ndarray) -> np.ndarray:
     return J
 
 
+#: prior information of (δ, c_z, L, τ): the rotation update uninformative at π (without excitation the yaw's sigma
+#: is then π), none on c_z, L and τ as in the module docstring
+PRIOR_INFO = np.diag([np.pi**-2] * 3 + [0.0, 1.0 / SIDESLIP_ARM_M**2, 1.0 / TIME_OFFSET_SIGMA_S**2])
+
+
 def solve(iv: Intervals, sel: np.ndarray, iterations: int = 4):
     """(M, (c_z, L, τ), H⁻¹ (6, 6), residuals (J_sel, 3), gains G (J_sel, 6, 3)) on the intervals ``sel``
     (bool (J,)): SVD start, then Gauss-Newton with the weights C_j⁻¹ and the priors L ~ N(0, SIDESLIP_ARM_M²),
-    τ ~ N(0, TIME_OFFSET_SIGMA_S²) (module docstring). G_j = −H⁻¹ J_jᵀ C_j⁻¹ maps the residual noise of
+    τ ~ N(0, TIME_OFFSET_SIGMA_S²) (module docstring) and σ = π on each rotation update (no information). G_j = −H⁻¹ J_jᵀ C_j⁻¹ maps the residual noise of
     interval j onto (δ, c_z, L, τ)."""
     C = iv.C_gnss[sel] + iv.C_rot[sel] + iv.C_imu[sel]
     W = np.linalg.inv(C)
     M = _wahba(iv.y[sel], iv.u[sel], 3.0 / np.trace(C, axis1=1, axis2=2))
     p = np.zeros(3)
-    prior = np.diag([0.0, 0.0, 0.0, 0.0, 1.0 / SIDESLIP_ARM_M**2, 1.0 / TIME_OFFSET_SIGMA_S**2])
+    prior = PRIOR_INFO
     for it in range(iterations + 1):
         r = _residuals(iv, sel, M, p)
         J = _jacobians(iv, sel, M)
-        Hinv = np.linalg.pinv(np.einsum("nji,njk,nkl->il", J, W, J) + prior, rcond=1e-12)
+        Hinv = np.linalg.inv(np.einsum("nji,njk,nkl->il", J, W, J) + prior)
         if it == iterations:
             break
-        step = -Hinv @ (np.einsum("nji,njk,nk->i", J, W, r) + prior @ np.r_[np.zeros(3), p])
+        step = -Hinv @ (np.einsum("nji,njk,nk->i", J, W, r) + prior[:, 3:] @ p)
         M = exp_so3(step[:3]) @ M
         p = p + step[3:]
     G = -np.einsum("ij,nkj,nkl->nil", Hinv, J, W)
@@ -360,6 +365,9 @@ def _estimate(d: MotionData, iv: Intervals, sel: np.ndarray, theta_p1: float,
     ratio = float(np.einsum("ni,nij,nj->", g_z, iv.C_gnss[sel], g_z) /
                   np.einsum("ni,nij,nj->", g_z, iv0.C_gnss[sel], g_z))
     parts = yaw_sigma(d, iv, sel, r, G, M, acc_cal_sigma, ratio)
+    # the priors' share of the posterior (H⁻¹ P H⁻¹): π without excitation, the L and τ priors through their
+    # correlation with the yaw otherwise
+    parts["priors"] = float(np.sqrt((Hinv @ PRIOR_INFO @ Hinv)[2, 2]))
     q, noise = excitation(iv, sel, M)
     e = q - noise
     sig = float(np.sqrt(sum(v**2 for k, v in parts.items() if k != "residual_scale")))
