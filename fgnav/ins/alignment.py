@@ -442,6 +442,10 @@ def _offset_heading(x: _Inputs, heading: float, sig: float, offset: tuple) -> tu
     return float(wrap_pi(heading + mu)), float(np.hypot(sig, sig_mu))
 
 
+#: entries of the course offset's sigma parts that are scales, not angles
+_DIMENSIONLESS = ("residual_scale", "excitation_noise_share")
+
+
 def _course_offset(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, noise) -> tuple | None:
     """(μ, σ_μ, χ, σ_χ) [rad]: the offset to add to the kinematic heading and the course of the alignment fix
     (NaN, inf: none), or None to keep the course plus the stated mounting.
@@ -467,7 +471,7 @@ def _course_offset(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, 
         out.update(offset_deg=float(res.offset_rad / DEG), sigma_deg=float(res.sigma_rad / DEG),
                    window_s=res.window_s, n_intervals=res.n_intervals, excitation_snr=res.excitation_snr,
                    imu_ahead_of_nhc_point_m=res.imu_ahead_m, gnss_time_offset_s=res.time_offset_s,
-                   parts=res.parts_rad,
+                   sigma_parts_deg={k: float(v if k in _DIMENSIONLESS else v / DEG) for k, v in res.parts_rad.items()},
                    contradicts_assumed=contradicts(res, assumed, cc.mounting_sigma_deg * DEG))
     use = ac.course_offset == "estimate" or bool(out.get("contradicts_assumed"))
     out["used"] = use

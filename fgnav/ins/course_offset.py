@@ -98,7 +98,7 @@ class Intervals:
     u: np.ndarray          # (J, 3) IMU mean specific force, body at the middle [m/s²]
     R_n_P: np.ndarray      # (J, 3, 3) path frame -> NED
     C_gnss: np.ndarray     # (J, 3, 3) covariance of y from the GNSS acceleration [m²/s⁴]
-    C_rot: np.ndarray      # (J, 3, 3) covariance from the path frame's error and turns [m²/s⁴]
+    C_rot: np.ndarray      # (J, 3, 3) covariance from the path frame's course and pitch error [m²/s⁴]
     C_imu: np.ndarray      # (J, 3, 3) covariance of u [m²/s⁴]
     w_over_v: np.ndarray   # (J,) yaw rate / horizontal speed [1/m]
     du_dtau: np.ndarray    # (J, 3) ∂u/∂τ: the IMU interval shifted earlier by τ (GNSS stamps late by τ) [m/s³]
