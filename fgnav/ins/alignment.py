@@ -41,6 +41,11 @@
    course-vs-heading model error (mounting yaw, sideslip), which no velocity noise shows. ``sigma_roll_pitch_deg``
    and ``sigma_vel_mps`` floor the in-motion tilt and a differenced velocity's sigma only when the config sets them
    (a value different from the default); a static alignment does not use them, so it is unchanged.
+   Course offset (:mod:`fgnav.ins.course_offset`, ``alignment.course_offset``): the course is the heading of the
+   body only up to its mounting yaw; unless the config states the mounting, the offset is estimated by matching the
+   IMU specific force to the GNSS acceleration and added (σ² = σ_course² + σ_offset²) always (``estimate``, the
+   ``phone-in-car`` profile) or when it contradicts the stated mounting (``assume``); see :func:`_course_offset`.
+   The speed of a fix is its reported speed where it has one (step 1 too), else that of its velocity.
    Alignment quality: ``info["alignment_quality"]`` "poor" and an :class:`AlignmentWarning` when the roll/pitch
    sigma exceeds ``POOR_TILT_SIGMA_DEG`` or the heading sigma ``POOR_HEADING_SIGMA_DEG``.
 4. Position and velocity moved from the antenna to the IMU with the lever arm (:func:`initial_calib`):
@@ -67,6 +72,7 @@ from ..models.stream import T_EPS_S, gnss_table, imu_arrays
 from ..timing import timed
 from ..rotations import R_to_euler, euler_to_R, exp_so3, wrap_pi
 from ..types import Dataset, InitialState
+from .course_offset import SIGMA_UNKNOWN_RAD, OffsetResult, contradicts, course_offset, with_speed_course
 from .motion_alignment import (WINDOW_CANDIDATES_S, ImuSigmas, MotionData, WindowResult, body_rotations,
                                velocity_sigma, windowed_heading, windowed_tilt)
 from .noise import to_si
@@ -406,8 +412,11 @@ def _motion_data(x: _Inputs) -> MotionData:
     return MotionData(x.t, x.gyro, x.acc, x.g, x.v_ned, x.speed_h, reported, x.cfg.aiding.gnss.vel_sigma_default_mps)
 
 
-def _in_motion(x: _Inputs, k_fix: int, k_imu: int, heading: float, sig_heading: float, noise):
-    """Windowed heading (when kinematic) and tilt without a static period; returns (heading, σ, (roll, pitch))."""
+def _in_motion(x: _Inputs, k_fix: int, k_imu: int, heading: float, sig_heading: float, noise,
+               offset: tuple[float, float, float, float] | None = None):
+    """Windowed heading (when kinematic) and tilt without a static period; returns (heading, σ, (roll, pitch)).
+    ``offset`` (μ, σ_μ, χ, σ_χ) [rad] (:func:`_course_offset`): μ is added to the windowed course, which replaces
+    the heading passed in (χ + μ) only when its sigma is smaller than σ_χ."""
     g, info = x.g, x.info
     roll_q, pitch_q = _kinematic_tilt(x.t, x.acc, g, x.v_ned, k_fix, heading, grav_fn=gravity_ecef)
     d = _motion_data(x)
@@ -418,9 +427,15 @@ def _in_motion(x: _Inputs, k_fix: int, k_imu: int, heading: float, sig_heading: 
     sig = ImuSigmas(noise.gyro_turn_on_sigma_radps, noise.acc_turn_on_sigma_mps2, noise.gyro_wn_radps_rthz)
     hw = None
     if info.get("heading_source") == "kinematic (GNSS course)":
-        hw = windowed_heading(d, k_fix, rot, R_n_b1, sig, x.cfg.alignment.sigma_heading_deg * DEG)
+        # the windowed course needs the body's yaw at t1 equal to the course there (ψ(t₁) = ψ_ref): heading − μ
+        R_course = R_n_b1 if offset is None else euler_to_R(roll_q, pitch_q, heading - offset[0])
+        hw = windowed_heading(d, k_fix, rot, R_course, sig, x.cfg.alignment.sigma_heading_deg * DEG)
+    if hw is not None and offset is not None and hw.sigma_rad > _floored_course_sigma(x, offset[3]):
+        hw = None
     if hw is not None:
         heading, sig_heading = hw.value[0], hw.sigma_rad
+        if offset is not None:
+            heading, sig_heading = float(wrap_pi(heading + offset[0])), float(np.hypot(sig_heading, offset[1]))
         info["heading_source"] = "kinematic (GNSS course of the fixes in the heading window, carried by the gyros)"
         info["heading_window_s"] = hw.window_s
         info["heading_sigma_parts_deg"] = {k: float(v / DEG) for k, v in hw.parts_rad.items()}
@@ -435,6 +450,84 @@ def _in_motion(x: _Inputs, k_fix: int, k_imu: int, heading: float, sig_heading: 
     info["tilt_sigma_predicted_deg"] = float(tw.sigma_rad / DEG)
     info["tilt_sigma_parts_deg"] = {k: float(v / DEG) for k, v in tw.parts_rad.items()}
     return heading, sig_heading, tw.value
+
+
+def _offset_result(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, noise) -> OffsetResult | None:
+    """:func:`fgnav.ins.course_offset.course_offset` at the alignment fix, with the fixes' speed and course where
+    they have no velocity."""
+    ga = dataset.gnss_available()
+    speed = ga[S.SPEED].to_numpy(float) if S.SPEED in ga.columns else None
+    course = ga[S.COURSE].to_numpy(float) * DEG if S.COURSE in ga.columns else None
+    d, free = with_speed_course(_motion_data(x), speed, course)
+    return course_offset(d, k_fix, _gamma_n(x.g, k_fix), lever, noise.acc_sf_sigma, free)
+
+
+def _floored_course_sigma(x: _Inputs, sigma_rad: float) -> float:
+    """A course sigma floored at ``sigma_heading_deg`` (the course-vs-heading model error, step 3)."""
+    return max(float(sigma_rad), x.cfg.alignment.sigma_heading_deg * DEG)
+
+
+def _offset_heading(x: _Inputs, heading: float, sig: float, offset: tuple) -> tuple[float, float]:
+    """Heading and sigma [rad] with the course offset: (course, σ) of the kinematic heading, or of the epoch fix's
+    velocity with its speed and course (:func:`fgnav.ins.course_offset._epoch_course`) when its sigma is smaller,
+    plus μ: σ² = σ_course² + σ_μ²."""
+    mu, sig_mu, chi, sig_chi = offset
+    if np.isfinite(chi) and _floored_course_sigma(x, sig_chi) < sig:
+        heading, sig = chi, _floored_course_sigma(x, sig_chi)
+        x.info["heading_source"] = "kinematic (GNSS course)"
+        x.info["heading_course_source"] = "the alignment fix's speed and course (sigma scaled by the residuals)"
+    return float(wrap_pi(heading + mu)), float(np.hypot(sig, sig_mu))
+
+
+#: entries of the course offset's sigma parts that are scales, not angles
+_DIMENSIONLESS = ("residual_scale", "excitation_noise_share")
+
+
+def _course_offset(x: _Inputs, dataset: Dataset, k_fix: int, lever: np.ndarray, noise) -> tuple | None:
+    """(μ, σ_μ, χ, σ_χ) [rad]: the offset to add to the kinematic heading and the course of the alignment fix
+    (NaN, inf: none), or None to keep the course plus the stated mounting.
+
+    Only for a heading from the GNSS course, a mounting the config does not state and a vehicle with the NHC
+    (``aiding.constraints.nhc``; not the ``pedestrian`` profile). ``alignment.course_offset``
+    ``estimate``: always the acceleration-matching offset (unknown, σ = π, without usable intervals); ``assume``:
+    only when it contradicts the stated mounting yaw (dataset R_v_b, else 0) by more than
+    :data:`fgnav.ins.course_offset.CONTRADICTION_K` sigmas with the mounting's own sigma
+    (``aiding.constraints.mounting_sigma_deg``). When used, its mounting R_P_b goes into
+    ``info["mounting_from_alignment"]`` (the NHC's initial mounting, :func:`fgnav.models.installation.initial_calib`).
+    """
+    ac, cc, info = x.cfg.alignment, x.cfg.aiding.constraints, x.info
+    # the offset is that of a body in a non-holonomic vehicle (course = the vehicle's heading); a walker's course
+    # is not his body's heading (no NHC: the pedestrian profile)
+    if (not str(info.get("heading_source", "")).startswith("kinematic") or info.get("mounting_source") == "config"
+            or not cc.nhc):
+        return None
+    res = _offset_result(x, dataset, k_fix, lever, noise)
+    assumed = float(np.radians(info.get("mounting_initial_rpy_deg", [0.0, 0.0, 0.0])[2]))
+    out = {"mode": ac.course_offset, "assumed_deg": float(assumed / DEG)}
+    if res is not None:
+        out.update(offset_deg=float(res.offset_rad / DEG), sigma_deg=float(res.sigma_rad / DEG),
+                   window_s=res.window_s, n_intervals=res.n_intervals, excitation_snr=res.excitation_snr,
+                   imu_ahead_of_nhc_point_m=res.imu_ahead_m, gnss_time_offset_s=res.time_offset_s,
+                   sigma_parts_deg={k: float(v if k in _DIMENSIONLESS else v / DEG) for k, v in res.parts_rad.items()},
+                   contradicts_assumed=contradicts(res, assumed, cc.mounting_sigma_deg * DEG))
+    use = ac.course_offset == "estimate" or bool(out.get("contradicts_assumed"))
+    out["used"] = use
+    info["course_offset"] = out
+    if not use:
+        return None
+    if res is None:
+        info["heading_offset_source"] = "unknown mounting yaw (no fix intervals to match accelerations)"
+        return 0.0, SIGMA_UNKNOWN_RAD, np.nan, np.inf
+    info["heading_offset_source"] = "course offset by acceleration matching (fgnav.ins.course_offset)"
+    tilt = max(res.tilt_sigma_rad, cc.mounting_sigma_deg * DEG)
+    info["mounting_from_alignment"] = {"rpy_deg": (R_to_euler(res.R_P_b) / DEG).tolist(),
+                                       "sigma_rpy_deg": [tilt / DEG, tilt / DEG,
+                                                         max(res.sigma_rad, cc.mounting_sigma_deg * DEG) / DEG]}
+    if ac.course_offset == "assume":
+        warnings.warn(f"alignment: the course offset from acceleration matching, {res.offset_rad / DEG:.1f} ± "
+                      f"{res.sigma_rad / DEG:.1f} deg, contradicts the assumed mounting yaw {assumed / DEG:.1f} deg: "
+                      "the heading and the NHC mounting take the estimate", AlignmentWarning, stacklevel=4)
+    return res.offset_rad, res.sigma_rad, res.course_rad, res.course_sigma_rad
 
 
 def _gamma_n(g, k: int) -> np.ndarray:
@@ -487,7 +580,10 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     still = detect_stillness(dataset.imu, cfg.aiding.constraints, float(g.lat_rad[0]), float(g.h_m[0]))
     v_ned = _velocities(g)
     info["velocity_source"] = "reported" if np.all(np.isfinite(g.vel_ned_mps)) else "reported/differenced"
-    x = _Inputs(t, gyro, acc, g, v_ned, np.hypot(v_ned[:, 0], v_ned[:, 1]), cfg, info)
+    # the reported speed where the fixes have one (a phone's Doppler speed), else that of the velocities: speeds
+    # differenced from 7-m phone fixes exceed min_speed_mps at a standstill
+    speed_h = np.where(np.isfinite(g.speed_mps), g.speed_mps, np.hypot(v_ned[:, 0], v_ned[:, 1]))
+    x = _Inputs(t, gyro, acc, g, v_ned, speed_h, cfg, info)
     if ac.mode == "given" and (ac.roll_deg is None or ac.pitch_deg is None or ac.heading_deg is None):
         raise ConfigError("config key 'alignment.mode': 'given' needs roll_deg, pitch_deg and heading_deg")
 
@@ -499,13 +595,18 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     t_state = float(t[k_imu])
     static = _static_period(x, still, t_fix)
     heading, sig_heading = _kinematic_heading(x, k_fix)
+    sig_heading = min(sig_heading, SIGMA_UNKNOWN_RAD)   # beyond 180 deg a heading sigma means "unknown"
+    offset = _course_offset(x, dataset, k_fix, lever, noise)
+    if offset is not None:
+        heading, sig_heading = _offset_heading(x, heading, sig_heading, offset)
     sig_ba = np.full(3, noise.acc_turn_on_sigma_mps2)
     if static is not None:
         st = _static_alignment(x, static, k_imu, heading, lever, noise)
         (roll_a, pitch_a), bg, sig_bg, ba = st.roll_pitch, st.bg, st.sig_bg, st.ba
     else:
         bg, ba, sig_bg = np.zeros(3), np.zeros(3), np.full(3, noise.gyro_turn_on_sigma_radps)
-        heading, sig_heading, (roll_a, pitch_a) = _in_motion(x, k_fix, k_imu, heading, sig_heading, noise)
+        heading, sig_heading, (roll_a, pitch_a) = _in_motion(x, k_fix, k_imu, heading, sig_heading, noise,
+                                                             offset)
         info["gyro_bias_source"] = "zero (no static period)"
         info["acc_bias_source"] = "zero (no static period)"
     roll_a, pitch_a, bg, ba = _apply_overrides(x, roll_a, pitch_a, bg, ba)
