@@ -33,6 +33,13 @@ CACHE_FILE = "datasets.json"
 #: the packages whose data some loaders read
 DATA_PACKAGES = ("onavdata", "gtsam")
 PACKAGE_DIR = Path(__file__).resolve().parent
+#: the configs shipped in the package
+REPO_CONFIGS = PACKAGE_DIR / "configs"
+
+
+def config_folders() -> tuple[Path, Path]:
+    """Where configs are found by name, first match wins: ``./configs``, then the package's."""
+    return Path.cwd() / "configs", REPO_CONFIGS
 
 
 def cache_dir() -> Path:

@@ -84,12 +84,11 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_datasets(args) -> int:
-    from .catalog import ADD_A_DRIVE, catalogue_lines  # noqa: PLC0415 (loads data only on a cache miss)
+    from .catalog import ADD_A_DRIVE, catalogue_lines, config_folders  # noqa: PLC0415 (data only on a miss)
     from .config import load_config  # noqa: PLC0415
 
-    folders = [Path.cwd() / "configs", Path(__file__).resolve().parent / "configs"]
     seen = {}
-    for folder in folders:
+    for folder in config_folders():
         for p in sorted(folder.glob("*.toml")) if folder.is_dir() else []:
             seen.setdefault(p.stem, p)
     rows, loadable = [], []

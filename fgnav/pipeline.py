@@ -20,6 +20,7 @@ from pathlib import Path
 from . import heap, timing
 from . import schema as S
 from .backends import BACKEND_NAMES, get_backend
+from .catalog import REPO_CONFIGS, config_folders
 from .config import Config, ConfigError, load_config, resolved_toml
 from .datasets import load_dataset
 from .evaluation import (evaluate_raw_gnss, evaluate_with_errors, section_table_markdown, start_figures,
@@ -35,7 +36,6 @@ from .util import atomic_write_text
 log = logging.getLogger(__name__)
 
 #: the configs shipped with the package (package data; the repository's top-level configs/ points here)
-REPO_CONFIGS = Path(__file__).resolve().parent / "configs"
 DEFAULT_DATASET = "hguide-hill"
 
 
@@ -48,7 +48,7 @@ def resolve_config_path(name_or_path: str | None) -> Path | None:
         if not p.is_file():
             raise ConfigError(f"config file {p} does not exist")
         return p
-    for folder in (Path.cwd() / "configs", REPO_CONFIGS):
+    for folder in config_folders():
         cand = folder / f"{name_or_path}.toml"
         if cand.is_file():
             return cand
