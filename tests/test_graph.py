@@ -286,6 +286,18 @@ def test_lever_arm_is_estimated():
     np.testing.assert_allclose(sol.info["lever_arm_smoothed_b_m"][:2], data.lever_arm_b_m[:2], atol=0.1)
 
 
+@pytest.mark.parametrize("runner", [run_isam2, run_batch])
+def test_installation_estimate_without_nhc_factors(runner):
+    """The car profile estimates the mounting, but with the NHC off (or a thesis policy without outages) no NHC
+    factor ever refers to the installation variable: the whole-graph solves still find it (a KITTI run with
+    ``aiding.constraints.nhc = false`` ended in "key m0 does not exist")."""
+    data = simulate_drive(duration_s=60.0, seed=8)
+    cfg = _with_constraints(_cfg(), nhc=False, estimate_mounting=True)
+    sol = runner(data, cfg, progress=False)
+    out = sol.smoothed if sol.smoothed is not None else sol
+    assert len(out.traj) and np.isfinite(out.traj[S.LAT].to_numpy(float)).all()
+
+
 def test_mounting_angles_are_estimated():
     """IMU mounted 1.5° pitched and −2.5° yawed in the car (unknown to the estimator): the graph's installation
     estimate (NHC with the installation variable) recovers pitch and yaw; roll is not observable from NHC."""

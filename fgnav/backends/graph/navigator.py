@@ -378,6 +378,8 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self.info["stream"] = self.stream_info
         if res.install_key is not None:
             T = solver.calculateEstimatePose3(res.install_key)
+            if not res.departed.exists(res.install_key):
+                res.departed.insert(res.install_key, T)   # the whole-graph solves need it when no NHC factor ran
             self.nhc_calib.rpy = R_to_euler(T.rotation().matrix().T)
             self.nhc_calib.c = np.asarray(T.translation(), float)
             self.info["installation_causal"] = self.nhc_calib.info()

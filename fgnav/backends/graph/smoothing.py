@@ -234,10 +234,10 @@ def _smooth(nav: GraphNavigator, res: _Causal, info: dict, method: str):
     n = len(res.t_key)
     tic = time.perf_counter()
     init = res.departed if gg.smoother == "fixed_lag" else res.solver.calculateEstimate()
-    if res.install_key is not None and init.exists(res.install_key):
+    calibrating = (nav.nhc_calib.active and bool(res.nhc_meta)) or bool(res.vel_meta)
+    if calibrating and res.install_key is not None and init.exists(res.install_key):
         init = gtsam.Values(init)
         init.erase(res.install_key)           # the whole-graph solves carry the installation in the NHC factors
-    calibrating = (nav.nhc_calib.active and bool(res.nhc_meta)) or bool(res.vel_meta)
     rounds = 1 + (gg.installation_iterations if calibrating else 0)
     # all-C++ factors with the causal installation / lever-arm estimates (no Python callback over the whole graph)
     graph = _cut_diverged(nav, nav.graph_for_smoothing(init) if calibrating else res.graph, init)
