@@ -169,6 +169,9 @@ class AidingPolicyConfig:
     Adaptive IMU noise (:mod:`fgnav.aiding.noise_scale`): blocks of ``adapt_imu_noise_block`` GNSS position epochs
     whose innovations are too large and correlated in time scale the IMU process noise up (0: the stated noise
     only).
+    Smoothers' second pass (``smoother_second_pass``, :mod:`fgnav.backends.second_pass`): after a first pass that
+    learnt a larger IMU noise or re-admitted GNSS, ekf-rts and batch run again with that noise and without the
+    causal gate, the fixes judged by the first smoothed solution.
     """
 
     gate_probability: float = 0.9999
@@ -185,6 +188,10 @@ class AidingPolicyConfig:
     max_fix_vspeed_mps: float = 50.0
     max_fix_acc_mps2: float = 50.0
     adapt_imu_noise_block: int = 10
+    #: the smoothers (ekf-rts, batch) solve the drive once more when their first pass found the IMU noisier than
+    #: stated or re-admitted GNSS after a run of rejections: with the learnt IMU noise from the start and the
+    #: fixes judged by the first smoothed solution instead of the causal gate (:mod:`fgnav.backends.second_pass`)
+    smoother_second_pass: bool = True
 
     def __post_init__(self):
         check(self.adapt_imu_noise_block >= 0, "aiding.policy.adapt_imu_noise_block", "must be >= 0")

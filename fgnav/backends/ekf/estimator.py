@@ -40,6 +40,7 @@ from ...constants import DEG
 from ...ins.alignment import align
 from ...models.stillness import detect_stillness
 from ...models.stream import T_EPS_S, Epoch, imu_arrays, imu_segment, iter_epochs
+from ..second_pass import with_second_pass
 from ...rotations import R_to_euler
 from ...types import Dataset, InitialState, Solution
 from ..api import drive
@@ -351,9 +352,12 @@ def filter_and_smoother(dataset: Dataset, cfg: Config, progress: bool = True,
 def run_rts(dataset: Dataset, cfg: Config, progress: bool = True, init: InitialState | None = None) -> Solution:
     """The ``ekf-rts`` backend: the filter plus a Rauch–Tung–Striebel backward pass (output at the epochs).
 
-    The innovations are the forward filter's; :func:`filter_and_smoother` returns both solutions.
+    The innovations are the forward filter's; :func:`filter_and_smoother` returns both solutions (one pass).
+    A first pass that learnt a larger IMU noise or re-admitted GNSS is followed by a second one
+    (:mod:`fgnav.backends.second_pass`, from the same ``init``).
     """
-    return filter_and_smoother(dataset, cfg, progress, init)[1]
+    first = filter_and_smoother(dataset, cfg, progress, init)[1]
+    return with_second_pass(lambda d, c: filter_and_smoother(d, c, progress, init)[1], dataset, cfg, first)
 
 
 __all__ = ["EkfEstimator", "run", "run_rts", "filter_and_smoother"]

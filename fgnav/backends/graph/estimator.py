@@ -14,6 +14,7 @@ from ...config import Config
 from ...models.stream import T_EPS_S, Epoch
 from ...types import Dataset, InitialState, Solution
 from ..api import drive
+from ..second_pass import with_second_pass
 from .navigator import GraphNavigator
 from .output import (_base_info, _innovations, _mark_invalid, _mark_partial, _sf_info, _smoothed_frame,
                      filtered_rows)
@@ -147,5 +148,8 @@ def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: Ini
 
 
 def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: InitialState | None = None) -> Solution:
-    """The ``batch`` backend: Levenberg–Marquardt over the whole graph, initialised from the causal iSAM2 run."""
-    return _run(dataset, cfg, "batch", progress, initial)
+    """The ``batch`` backend: Levenberg–Marquardt over the whole graph, initialised from the causal iSAM2 run;
+    a first pass that learnt a larger IMU noise or re-admitted GNSS is followed by a second one
+    (:mod:`fgnav.backends.second_pass`)."""
+    first = _run(dataset, cfg, "batch", progress, initial)
+    return with_second_pass(lambda d, c: _run(d, c, "batch", progress, initial), dataset, cfg, first)
