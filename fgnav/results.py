@@ -30,7 +30,7 @@ _TYPED_KEYS = frozenset({
     "lever_arm_estimated_b_m", "lever_arm_sigma_b_m", "lever_arm_smoothed_b_m", "mounting_estimated_rpy_deg",
     "mounting_sigma_deg", "nhc_point_estimated_b_m", "nhc_point_sigma_b_m", "reinitialisations", "divergences",
     "invalid_intervals_s", "invalid_rows", "partial", "partial_output", "output", "point", "imu_noise_scale",
-    "imu_noise_scale_history",
+    "imu_noise_scale_history", "second_pass",
 })
 
 
@@ -210,6 +210,33 @@ class ImuNoiseScaleInfo:
 
 
 @dataclass(frozen=True)
+class SecondPass:
+    """The smoothers' second pass (:mod:`fgnav.backends.second_pass`): why it ran (``reasons``), the IMU noise
+    scale it used (maximum likelihood; ``likelihood_scales``: the (scale, ln L) evaluated), the fixes left out by
+    the last solve (judged by the previous smoothed solution), the number of solves after the first, and the
+    first pass's largest adaptive scale and wall time [s]."""
+
+    reasons: tuple[str, ...]
+    imu_noise_scale: float
+    likelihood_scales: tuple[tuple[float, float], ...]
+    fixes_left_out: int
+    solves: int
+    first_pass_imu_noise_scale_max: float
+    first_pass_wall_time_s: float
+
+    @classmethod
+    def from_info(cls, info: dict) -> SecondPass | None:
+        d = info.get("second_pass")
+        if not d:
+            return None
+        first = d.get("first_pass_imu_noise_scale") or {}
+        return cls(tuple(d.get("reasons") or ()), float(d["imu_noise_scale"]),
+                   tuple((float(a), float(b)) for a, b in d.get("likelihood_scales") or ()),
+                   int(d.get("fixes_left_out", 0)), len(d.get("passes") or ()), float(first.get("max", 1.0)),
+                   float(d.get("first_pass_wall_time_s", float("nan"))))
+
+
+@dataclass(frozen=True)
 class Divergence:
     """One divergence event: detected at ``t_detected_s`` for ``reason``; rows (``invalid_from_s``,
     ``t_detected_s``] are marked invalid; ``t_realigned_s``: where the re-initialisation started (None: none)."""
@@ -244,6 +271,7 @@ class RunInfo:
     output : row type (``epochs``, ``keyframes``, ``imu``), None where the backend does not say
     point : where the trajectory refers to (``imu``; ``antenna`` for the raw fixes)
     imu_noise_scale : the adaptive IMU noise scale (:class:`ImuNoiseScaleInfo`)
+    second_pass : the smoothers' second pass (:class:`SecondPass`), None where none ran
     extra : every other ``info`` key, backend-specific
     """
 
@@ -260,6 +288,7 @@ class RunInfo:
     output: str | None = None
     point: str = POINT_IMU
     imu_noise_scale: ImuNoiseScaleInfo = field(default_factory=ImuNoiseScaleInfo)
+    second_pass: SecondPass | None = None
     extra: dict = field(default_factory=dict, repr=False)
 
     @classmethod
@@ -276,6 +305,7 @@ class RunInfo:
                    invalid_rows=int(info.get("invalid_rows", 0)), partial=bool(info.get("partial", False)),
                    partial_output=info.get("partial_output"), output=info.get("output"),
                    point=info.get("point", POINT_IMU), imu_noise_scale=ImuNoiseScaleInfo.from_info(info),
+                   second_pass=SecondPass.from_info(info),
                    extra={k: v for k, v in info.items() if k not in _TYPED_KEYS})
 
     def summary_json(self) -> dict:
@@ -285,4 +315,4 @@ class RunInfo:
         return d
 
 
-__all__ = ["POINT_ANTENNA", "POINT_IMU", "AlignmentSummary", "Counts", "Divergence", "ImuNoiseScaleInfo", "Installation", "Latency", "RunInfo", "Timing"]
+__all__ = ["POINT_ANTENNA", "POINT_IMU", "AlignmentSummary", "Counts", "Divergence", "ImuNoiseScaleInfo", "Installation", "Latency", "RunInfo", "SecondPass", "Timing"]

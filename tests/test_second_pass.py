@@ -129,3 +129,7 @@ def test_the_second_pass_repairs_a_smoother_whose_imu_is_worse_than_stated():
     lik = dict((s, l) for s, l in sp["likelihood_scales"])
     assert lik[sp["imu_noise_scale"]] == max(lik.values())
     assert rms["on"] * SECOND_PASS_GAIN_MIN <= rms["off"], (rms, sp["imu_noise_scale"], first_max)
+    # the typed record in metrics.json
+    rec = on.metrics["run"]["second_pass"]
+    assert rec["imu_noise_scale"] == sp["imu_noise_scale"] and rec["solves"] >= 1 and rec["reasons"]
+    assert off.metrics["run"]["second_pass"] is None
