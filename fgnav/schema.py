@@ -179,6 +179,55 @@ def imu_gaps(imu: pd.DataFrame, factor: float = IMU_GAP_FACTOR) -> list[Gap]:
 IMU_BRIDGE_MAX_S = 0.1
 
 
+#: a sample lies on the chord of its neighbours (is linearly interpolated) when every channel's distance from the
+#: chord is at most this fraction of max(1, |value|) (SI units: a text file's ~15 significant digits)
+INTERPOLATED_REL_TOL = 1e-9
+#: the interpolation test is made only on a stream whose median chord distance exceeds this on every channel
+#: [SI units]: a noisy sensor; an error-free simulation is smooth and may be linear over long stretches
+INTERPOLATED_NOISE_MIN = 1e-7
+
+
+def interpolated_stretches(imu: pd.DataFrame, min_s: float = IMU_BRIDGE_MAX_S) -> list[Gap]:
+    """Stretches longer than ``min_s`` [s] in which every gyro and accelerometer sample lies on the straight line
+    between the two rows that bound it: a dropout filled by linear interpolation (the KITTI file of the gtsam wheel has 29
+    over 0.1 s, up to 1.05 s, some in its sharpest turns). They carry no more information than a gap of their length
+    between the bounding rows: :func:`bridge_lengths_s` makes them gaps for the covariance growth. ``Gap.row`` is
+    the bounding row after the stretch, ``t_start_s`` / ``t_end_s`` the bounding rows' times. Empty on a stream
+    without sensor noise (:data:`INTERPOLATED_NOISE_MIN`) or shorter than 3 rows.
+
+    The chord distance of row i: |x_i − (x_{i−1} + (t_i − t_{i−1}) / (t_{i+1} − t_{i−1}) · (x_{i+1} − x_{i−1}))|.
+    """
+    t = imu[T].to_numpy(float)
+    if t.size < 3:
+        return []
+    x = imu[GYRO + ACC].to_numpy(float)
+    w = ((t[1:-1] - t[:-2]) / (t[2:] - t[:-2]))[:, None]
+    dist = np.abs(x[1:-1] - (x[:-2] + w * (x[2:] - x[:-2])))
+    if not np.all(np.median(dist, axis=0) > INTERPOLATED_NOISE_MIN):
+        return []
+    on_chord = np.all(dist <= INTERPOLATED_REL_TOL * np.maximum(1.0, np.abs(x[1:-1])), axis=1)
+    edges = np.diff(np.r_[0, on_chord.astype(np.int8), 0])
+    first, stop = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)   # runs on_chord[first:stop]
+    # rows first + 1 .. stop are interpolated; rows ``first`` and ``stop + 1`` bound them
+    return [Gap(int(b) + 1, float(t[a]), float(t[b + 1])) for a, b in zip(first, stop)
+            if t[b + 1] - t[a] > min_s]
+
+
+def bridge_lengths_s(imu: pd.DataFrame, max_bridge_s: float = IMU_BRIDGE_MAX_S) -> np.ndarray:
+    """(n,) [s] per IMU row: the length of the gap bridged up to it — the interval from the previous row, or, at
+    the row that ends an interpolated stretch (:func:`interpolated_stretches`), the stretch's length — where it
+    exceeds ``max_bridge_s``, else 0. The backends grow their covariance by it (:func:`fgnav.aiding.policy.
+    bridge_growth`); only true gaps can be too long to bridge (``REINIT_GAP_S``)."""
+    t = imu[T].to_numpy(float)
+    out = np.zeros(t.size)
+    if t.size > 1:
+        out[1:] = np.diff(t)
+    for g in interpolated_stretches(imu, max_bridge_s):
+        out[g.row] = max(out[g.row], g.length_s)
+    out[out <= max_bridge_s] = 0.0
+    return out
+
+
 def check_imu_for_run(imu: pd.DataFrame, source: str = "IMU", max_bridge_s: float = IMU_BRIDGE_MAX_S) -> list[Gap]:
     """The checks a backend makes before integrating an IMU stream (whatever built the Dataset).
 
@@ -201,6 +250,13 @@ def check_imu_for_run(imu: pd.DataFrame, source: str = "IMU", max_bridge_s: floa
                       f"{longest.length_s:.3f} s at t = {longest.t_start_s:.3f} s (row {longest.row}), first at "
                       f"t = {gaps[0].t_start_s:.3f} s; bridged with the next sample's mean rate", InputWarning,
                       stacklevel=3)
+    filled = interpolated_stretches(imu, max_bridge_s)
+    if filled:
+        longest = max(filled, key=lambda g: g.length_s)
+        warnings.warn(f"{source}: {len(filled)} stretch(es) of linearly interpolated samples longer than "
+                      f"{max_bridge_s:g} s (dropouts filled by the logger or converter), longest {longest.length_s:.3f} "
+                      f"s at t = {longest.t_start_s:.3f} s (up to row {longest.row - 1}), first at t = "
+                      f"{filled[0].t_start_s:.3f} s; treated as gaps of their length", InputWarning, stacklevel=3)
     return gaps
 
 

@@ -107,6 +107,36 @@ def test_heading_inside_3_sigma_after_a_10s_imu_gap(fault_drive, backend):
         [str(w.message)[:160] for w in run.warnings]
 
 
+#: the filled dropout: this long, placed where the drive turns fastest after the alignment has settled [s]
+FILLED_S = 1.5
+
+
+@pytest.mark.parametrize("backend", RECOVERY_BACKENDS)
+def test_a_dropout_filled_by_interpolation_in_a_turn_is_a_gap(fault_drive, backend):
+    """1.5 s of the sharpest turn replaced by the straight line between its end samples (a logger's fill, as in
+    KITTI's OXTS file): warned, no re-initialisation, the heading sigma grows across it (a gap of its length) and
+    the heading error stays inside 3σ after it."""
+    imu = fault_drive.data.imu
+    t_imu = imu[S.T].to_numpy()
+    late = t_imu > T0_S + 100.0
+    t_turn = float(t_imu[late][np.argmax(np.abs(imu[S.GYRO[2]].to_numpy()[late]))])
+    data, fault = F.imu_interpolated(fault_drive.data, t_turn - 0.5 * FILLED_S, FILLED_S)
+    run = run_backend(backend, data, fault_drive.cfg)
+    assert run.exc is None, run.exc
+    assert any("linearly interpolated" in str(w.message) for w in run.warnings)
+    assert run.sol.run_info.reinitialisations == 0
+    df = run.sol.traj
+    t = df[S.T].to_numpy()
+    sig = df[S.ATT_SIGMA[2]].to_numpy()
+    before = sig[(t > fault.t_start_s - 3.0) & (t <= fault.t_start_s)].max()
+    across = sig[(t > fault.t_end_s) & (t <= fault.t_end_s + 1.5)].max()
+    assert across > 2.0 * before, (before, across)
+    err = (df[S.ATT[2]].to_numpy() - fault_drive.traj.truth(t)[S.ATT[2]].to_numpy() + 180.0) % 360.0 - 180.0
+    after = t > fault.t_end_s
+    ratio = np.abs(err[after]) / sig[after]
+    assert ratio.max() < 3.0, f"{backend}: heading error {ratio.max():.2f} sigma after the filled dropout"
+
+
 # --- the policy's scaling and lock-out rules (unit level) ------------------------------------------------------
 
 def test_nis_matching_scale_makes_the_innovation_plausible():

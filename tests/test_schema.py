@@ -99,3 +99,47 @@ def test_gnss_optional_nan_allowed_but_not_inf():
     df.loc[1, S.VEL[0]] = np.inf
     with pytest.raises(S.InputError, match="vel_north_mps', row 1: infinite"):
         S.validate_gnss(df, source="f")
+
+
+def _noisy_imu(n: int = 1000, rate_hz: float = 100.0, seed: int = 2) -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    t = 100.0 + np.arange(n) / rate_hz + rng.uniform(-2e-3, 2e-3, n)      # jittered stamps
+    cols = {S.T: t}
+    for c in S.GYRO:
+        cols[c] = 0.1 * np.sin(0.3 * t) + rng.normal(0.0, 1e-3, n)
+    for c in S.ACC:
+        cols[c] = 9.8 * (c == S.ACC[2]) + rng.normal(0.0, 1e-2, n)
+    return pd.DataFrame(cols)
+
+
+def _fill(df: pd.DataFrame, a: int, b: int) -> pd.DataFrame:
+    """Rows a+1 .. b-1 on the straight line between rows a and b (a logger's fill)."""
+    out = df.copy()
+    t = out[S.T].to_numpy()
+    w = (t[a + 1:b] - t[a]) / (t[b] - t[a])
+    for c in S.GYRO + S.ACC:
+        x = out[c].to_numpy().copy()
+        x[a + 1:b] = x[a] + w * (x[b] - x[a])
+        out[c] = x
+    return out
+
+
+def test_interpolated_stretches_are_found_and_bridged_as_gaps():
+    df = _fill(_fill(_noisy_imu(), 200, 260), 500, 505)      # 0.6 s and 0.05 s fills
+    st = S.interpolated_stretches(df)
+    t = df[S.T].to_numpy()
+    assert len(st) == 1                                       # the 0.05-s one is within IMU_BRIDGE_MAX_S
+    assert st[0].row == 260 and st[0].t_start_s == t[200] and st[0].t_end_s == t[260]
+    b = S.bridge_lengths_s(df)
+    assert b[260] == pytest.approx(t[260] - t[200]) and np.count_nonzero(b) == 1
+    assert not S.interpolated_stretches(_noisy_imu())         # a noisy stream has none
+    with pytest.warns(S.InputWarning, match="1 stretch.*linearly interpolated"):
+        S.check_imu_for_run(df)
+
+
+def test_a_noise_free_stream_is_not_taken_for_interpolation():
+    """An error-free simulation can be linear for seconds (constant rates): no stretch, no bridge."""
+    df = _noisy_imu()
+    for c in S.GYRO + S.ACC:
+        df[c] = 0.05 if c != S.ACC[2] else 9.8
+    assert not S.interpolated_stretches(df) and not np.count_nonzero(S.bridge_lengths_s(df))

@@ -25,6 +25,10 @@ DIVERGENCE_WINDOW_S = 60.0
 INFLATE_MAX = 1e4
 #: a bridged step longer than this (attitude σ growth 0.1 rad: the error state stops being small) re-initialises [s]
 REINIT_GAP_S = 0.5
+#: the error of bridging an IMU gap (a held sample, or a dropout filled by interpolation) is bounded by the change
+#: of the vehicle's acceleration and turn rate over the gap (car: about 2 m/s² and 0.2 rad/s, a 90 deg turn in 8 s)
+BRIDGE_ACC_MPS2 = 2.0
+BRIDGE_RATE_RADPS = 0.2
 
 
 
@@ -37,6 +41,14 @@ def chi2_quantile(p: float, dof: int) -> float:
 
 class DivergenceWarning(UserWarning):
     """The filter diverged (NaN, covariance blow-up, repeated gate-run resets, IMU gap) and was re-initialised."""
+
+
+def bridge_growth(gap_s: float) -> tuple[float, float, float]:
+    """Variances added per axis for an IMU gap of ``gap_s`` [s] (:data:`BRIDGE_ACC_MPS2`, :data:`BRIDGE_RATE_RADPS`):
+    position (½ a g²)² [m²], velocity (a g)² [m²/s²], attitude (ω g)² [rad²]; the EKF adds them to P, the graph
+    spreads them over the keyframe interval as extra white-noise density."""
+    g = float(gap_s)
+    return (0.5 * BRIDGE_ACC_MPS2 * g**2) ** 2, (BRIDGE_ACC_MPS2 * g) ** 2, (BRIDGE_RATE_RADPS * g) ** 2
 
 
 def book_gate_reset(reset_times: list, invalid: list, t_gnss_ok_s: float, t_s: float) -> bool:

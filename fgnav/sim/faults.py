@@ -235,6 +235,20 @@ def _replace_imu(ds: Dataset, rows: np.ndarray, gyro: np.ndarray, acc: np.ndarra
     return out, f
 
 
+def imu_interpolated(ds: Dataset, t_start_s: float, duration_s: float) -> tuple[Dataset, Fault]:
+    """A dropout filled by linear interpolation: the rows in [t_start_s, +duration_s) replaced by the straight line
+    between the rows around them (what a logger or a resampling converter writes for missing samples).
+    ``params["stretch_s"]`` is the interval between those two rows."""
+    rows = _imu_rows(ds, t_start_s, duration_s, None)
+    t = ds.imu[S.T].to_numpy(float)
+    a, b = rows[0] - 1, rows[-1] + 1
+    w = ((t[rows] - t[a]) / (t[b] - t[a]))[:, None]
+    g = ds.imu[S.GYRO].to_numpy(float)
+    f = ds.imu[S.ACC].to_numpy(float)
+    return _replace_imu(ds, rows, g[a] + w * (g[b] - g[a]), f[a] + w * (f[b] - f[a]), "imu_interpolated",
+                        {"n_samples": int(rows.size), "stretch_s": float(t[b] - t[a])})
+
+
 def imu_spike_burst(ds: Dataset, t_start_s: float, duration_s: float, seed: int,
                     gyro_full_scale_radps: float = GYRO_FULL_SCALE_RADPS,
                     acc_full_scale_mps2: float = ACC_FULL_SCALE_MPS2) -> tuple[Dataset, Fault]:

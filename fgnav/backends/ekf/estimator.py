@@ -88,6 +88,8 @@ class EkfEstimator:
         self._arrays: tuple | None = None            # imu_views(dataset), from start()
         self._still: np.ndarray | None = None        # stillness detector flags per IMU row
         self._t_imu = dataset.imu[S.T].to_numpy(float)
+        #: per IMU row, the gap bridged up to it (a long row interval or a filled dropout, schema.bridge_lengths_s)
+        self._bridge_s = S.bridge_lengths_s(dataset.imu)
         self._imu_out: ImuOutput | None = None     # ekf.output = "imu": the IMU-rate solution so far
         self._rows_done = 0                          # epoch records returned by estimates()
         self._imu_done = 0                           # IMU rows [0, _imu_done) returned by estimates()
@@ -152,8 +154,10 @@ class EkfEstimator:
             self._diverged(f"IMU gap of {gap:.2f} s (t = {t_gap_end - gap:.3f} to {t_gap_end:.3f} s): too long to "
                            f"bridge", ep.t_s, max(t_gap_end, ep.t_s))
             return
-        if gap > S.IMU_BRIDGE_MAX_S:
-            f.inflate_for_gap(gap)
+        # the covariance grows for a gap or an interpolated stretch (only a true gap is too long to bridge)
+        bridged = max(gap, float(self._bridge_s[seg.rows].max())) if seg.n else gap
+        if bridged > S.IMU_BRIDGE_MAX_S:
+            f.inflate_for_gap(bridged)
         if boundary and rts:
             Phi = np.zeros((n, n))   # no smoothing across a re-initialisation
         P_pred = f.P.copy() if rts else None

@@ -44,7 +44,7 @@ Propagated exactly after every segment (:meth:`_Filter.propagate_gnss_err`), smo
 the final estimate is ``info["gnss_err_final_ned_m"]``.
 
 Faults (issue 8): an IMU gap longer than ``schema.IMU_BRIDGE_MAX_S`` is bridged with the next row's mean rate and
-the covariance grows by the bridge's error bound (``BRIDGE_ACC_MPS2``, ``BRIDGE_RATE_RADPS``;
+the covariance grows by the bridge's error bound (:func:`fgnav.aiding.policy.bridge_growth`;
 :meth:`_Filter.inflate_for_gap`). Divergence (:meth:`_Filter.divergence`) = NaN/inf in the state or covariance, a
 covariance blow-up (position σ > ``DIVERGED_POS_SIGMA_M`` or velocity σ > ``DIVERGED_VEL_SIGMA_MPS``), or a
 re-admission whose innovation no covariance scale up to ``INFLATE_MAX`` explains (an explained one is no lock-out,
@@ -61,7 +61,8 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
 from ...aiding.noise_scale import interval_nis
-from ...aiding.policy import INFLATE_MAX, READMIT_KINDS, AidingPolicy, constraint_skip, counter_key, divergence_reason
+from ...aiding.policy import (INFLATE_MAX, READMIT_KINDS, AidingPolicy, bridge_growth, constraint_skip, counter_key,
+                              divergence_reason)
 from ...config import Config
 from ...constants import DEG, OMEGA_IE_RADPS
 from ...frames import R_ecef_ned, ecef_to_lla, lla_to_ecef
@@ -79,11 +80,6 @@ from . import kernel as kern
 from .kernel import _propagate
 
 OMEGA_IE_E = np.array([0.0, 0.0, OMEGA_IE_RADPS])
-#: the error of bridging an IMU gap with a held sample is bounded by the change of the vehicle's acceleration and
-#: turn rate over the gap (car: about 2 m/s² and 0.2 rad/s, a 90 deg turn in 8 s): P grows by (a g)² in velocity,
-#: (½ a g²)² in position and (ω g)² in attitude
-BRIDGE_ACC_MPS2 = 2.0
-BRIDGE_RATE_RADPS = 0.2
 #: at a re-initialisation the filter keeps its own attitude if it is within this of the new alignment's [deg]
 REALIGN_KEEP_ATT_DEG = 3.0
 #: ekf.zaru_hold_attitude: a segment is a rest segment only if the previous ZARU epoch lies this close [s]: the
@@ -559,11 +555,13 @@ class _Filter:
         return ZaruMeas(t, w, float(np.sqrt(cc.zaru_sigma_radps**2 + overlap * self.noise.gyro_wn_radps_rthz**2 / T)))
 
     def inflate_for_gap(self, gap_s: float) -> None:
-        """Covariance growth for an IMU gap of ``gap_s`` bridged by a held sample (see BRIDGE_ACC_MPS2)."""
+        """Covariance growth for an IMU gap of ``gap_s`` bridged by a held sample or filled by interpolation
+        (:func:`fgnav.aiding.policy.bridge_growth`)."""
         eye = np.eye(3)
-        self.P[Err.POS, Err.POS] += eye * (0.5 * BRIDGE_ACC_MPS2 * gap_s**2) ** 2
-        self.P[Err.VEL, Err.VEL] += eye * (BRIDGE_ACC_MPS2 * gap_s) ** 2
-        self.P[Err.ATT, Err.ATT] += eye * (BRIDGE_RATE_RADPS * gap_s) ** 2
+        var_pos, var_vel, var_att = bridge_growth(gap_s)
+        self.P[Err.POS, Err.POS] += eye * var_pos
+        self.P[Err.VEL, Err.VEL] += eye * var_vel
+        self.P[Err.ATT, Err.ATT] += eye * var_att
         self.count("imu_gap_bridged")
 
     def divergence(self) -> str | None:
@@ -582,7 +580,7 @@ class _Filter:
         If the filter's attitude agrees with the new alignment within ``REALIGN_KEEP_ATT_DEG`` the attitude, the
         IMU error states and their covariance are kept (a converged attitude is better than a kinematic one).
         After an IMU gap (``after_gap``) the filter's attitude was bridged with a held sample: its error bound is
-        BRIDGE_RATE_RADPS × gap (0.2 rad per second of gap), so its agreement with the alignment is chance and
+        ``BRIDGE_RATE_RADPS`` × gap (0.2 rad per second of gap), so its agreement with the alignment is chance and
         its pre-gap covariance is no measure of it (a 10 s gap once kept a heading 25–33° wrong reporting 2.9°):
         the new alignment's attitude and sigmas are taken. Returns True if the attitude was kept.
         """

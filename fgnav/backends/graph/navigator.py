@@ -14,7 +14,7 @@ from gtsam.symbol_shorthand import S as SF
 
 from ... import schema as S
 from ...aiding.fix_screen import screen_dataset
-from ...aiding.policy import REINIT_GAP_S, AidingPolicy, divergence_reason
+from ...aiding.policy import REINIT_GAP_S, AidingPolicy, bridge_growth, divergence_reason
 from ...aiding.recovery import record_divergence
 from ...config import Config, ConfigError
 from ...constants import DEG
@@ -119,26 +119,41 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self.divergences: list[dict] = []
         # the causal pass (begin / next_epoch / push / end)
         self._t_imu = dataset.imu[S.T].to_numpy(float)
+        #: per IMU row, the gap bridged up to it (a long row interval or a filled dropout, schema.bridge_lengths_s)
+        self._bridge_s = S.bridge_lengths_s(dataset.imu)
         self.stream_info: dict = {}
         self._ended = False
 
     # --- parameters ------------------------------------------------------------------------------------
-    def _imu_params(self, pos_t: np.ndarray):
+    def _imu_params(self, pos_t: np.ndarray, bridge_s: float = 0.0, interval_s: float = 1.0):
+        """Preintegration parameters at ``pos_t`` (cached while gravity and the noise scale hold). An interval of
+        ``interval_s`` [s] that bridges a gap or an interpolated stretch of ``bridge_s`` [s] gets its own: the
+        gap's velocity and attitude variances (:func:`fgnav.aiding.policy.bridge_growth`, the EKF's P growth) as
+        extra white-noise density spread over the interval (variance / interval)."""
+        if bridge_s > S.IMU_BRIDGE_MAX_S:
+            self._imu_params(pos_t)             # the cached ones stay current (the measurements read their gravity)
+            _, var_vel, var_att = bridge_growth(bridge_s)
+            T = max(float(interval_s), MIN_DT_S)
+            return self._make_params(pos_t, var_att / T, var_vel / T)
         if (self._params is not None and np.linalg.norm(pos_t - self._gravity_pos) < GRAVITY_UPDATE_M
                 and self._params_scale == self.noise_scale.scale):
             return self._params
-        n = self.noise_q
         self._params_scale = self.noise_scale.scale
+        self._params, self._gravity_pos = self._make_params(pos_t), np.asarray(pos_t, float).copy()
+        return self._params
+
+    def _make_params(self, pos_t: np.ndarray, extra_gyro_q: float = 0.0, extra_acc_q: float = 0.0):
+        """``PreintegrationCombinedParams`` of the current (scaled) noise, densities + the extra ones [SI²/Hz]."""
+        n = self.noise_q
         p = gtsam.PreintegrationCombinedParams(self.frame.gravity_t(pos_t))
-        p.setGyroscopeCovariance(np.eye(3) * n.gyro_wn_radps_rthz**2)
-        p.setAccelerometerCovariance(np.eye(3) * n.acc_wn_mps2_rthz**2)
+        p.setGyroscopeCovariance(np.eye(3) * (n.gyro_wn_radps_rthz**2 + extra_gyro_q))
+        p.setAccelerometerCovariance(np.eye(3) * (n.acc_wn_mps2_rthz**2 + extra_acc_q))
         p.setIntegrationCovariance(np.eye(3) * self.gc.integration_sigma**2)
         # Gauss-Markov bias approximated by a random walk of the same driving density q = 2σ²/τ
         p.setBiasOmegaCovariance(np.eye(3) * n.gyro_bias_q)
         p.setBiasAccCovariance(np.eye(3) * n.acc_bias_q)
         if self.gc.use_earth_rate:
             p.setOmegaCoriolis(self.frame.omega_ie_t)
-        self._params, self._gravity_pos = p, np.asarray(pos_t, float).copy()
         return p
 
     def _isam2_params(self, tight: bool = False, factorization: str | None = None,
@@ -429,7 +444,8 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
             bias_lin = state.bias
         # rotation compensation of the specific force to the sample's mid-interval attitude (thesis step 4)
         f_c = f + 0.5 * np.cross(w * dts[:, None], f)
-        params = self._imu_params(state.pose.translation())
+        bridged = float(self._bridge_s[seg.rows[use]].max()) if seg.n else 0.0
+        params = self._imu_params(state.pose.translation(), bridged, tb - ta)
         pim = (gtsam.PreintegratedImuMeasurements(params, bias_lin) if self.sf_on
                else gtsam.PreintegratedCombinedMeasurements(params, bias_lin))
         iv = _Interval(self._k, state, params, pim, gtsam.NavState(state.pose, state.vel), bias_lin,
