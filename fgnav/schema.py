@@ -191,7 +191,8 @@ def interpolated_stretches(imu: pd.DataFrame, min_s: float = IMU_BRIDGE_MAX_S) -
     """Stretches longer than ``min_s`` [s] in which every gyro and accelerometer sample lies on the straight line
     between the two rows that bound it: a dropout filled by linear interpolation (the KITTI file of the gtsam wheel has 29
     over 0.1 s, up to 1.05 s, some in its sharpest turns). They carry no more information than a gap of their length
-    between the bounding rows: :func:`bridge_lengths_s` makes them gaps for the covariance growth. ``Gap.row`` is
+    between the bounding rows: :func:`bridge_lengths_s` makes them gaps for the covariance growth. Rows equal to
+    their predecessor on every channel (a held or clipped value) are not counted as interpolated. ``Gap.row`` is
     the bounding row after the stretch, ``t_start_s`` / ``t_end_s`` the bounding rows' times. Empty on a stream
     without sensor noise (:data:`INTERPOLATED_NOISE_MIN`) or shorter than 3 rows.
 
@@ -206,6 +207,8 @@ def interpolated_stretches(imu: pd.DataFrame, min_s: float = IMU_BRIDGE_MAX_S) -
     if not np.all(np.median(dist, axis=0) > INTERPOLATED_NOISE_MIN):
         return []
     on_chord = np.all(dist <= INTERPOLATED_REL_TOL * np.maximum(1.0, np.abs(x[1:-1])), axis=1)
+    # a held or clipped value (every channel equal to the previous row: saturation, a frozen sensor) is not a fill
+    on_chord &= np.any(x[1:-1] != x[:-2], axis=1)
     edges = np.diff(np.r_[0, on_chord.astype(np.int8), 0])
     first, stop = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)   # runs on_chord[first:stop]
     # rows first + 1 .. stop are interpolated; rows ``first`` and ``stop + 1`` bound them

@@ -185,23 +185,24 @@ def test_persistent_30m_jump_is_followed_without_reinitialisation(fault_drive, b
     np.testing.assert_allclose(np.median(eh[late]), 30.0, atol=GNSS_LEVEL_H_M)
 
 
-#: converged horizontal RMS bound of the filters on configs/kitti.toml, seed 1 [m]: measured 2.0 (ekf) and 2.1
-#: (isam2), 2.0-2.8 over seeds 1-5; 9.1 and 7.1 before the adaptive IMU noise scale and the drift re-admission
-#: (fgnav.aiding.noise_scale); the issue's target of 1.5 m is not met
-KITTI_FILTER_RMS_MAX_M = 3.0
+#: the issue's target for the filters on configs/kitti.toml (seed 1) [m]: measured 0.95 (ekf) and 1.00 (isam2),
+#: 0.94-1.15 over seeds 1-5 (2.0-2.8 while the file's interpolated dropouts were integrated as data)
+KITTI_FILTER_RMS_MAX_M = 1.5
 
 
 @pytest.mark.parametrize("backend", RECOVERY_BACKENDS)
-def test_kitti_config_learns_that_its_imu_is_worse_than_stated(backend):
-    """configs/kitti.toml (kitti kind + car profile + the metadata's stated noise): the gyro under-reports some
-    sharp turns by ~10 deg, the stated noise cannot explain it; the adaptive scale must grow and the filter stay
-    within KITTI_FILTER_RMS_MAX_M without a re-initialisation."""
+def test_kitti_config_meets_the_filter_target_with_the_stated_noise(backend):
+    """configs/kitti.toml (kitti kind + car profile + the metadata's stated noise): its IMU file's dropouts filled
+    by linear interpolation (where the yaw rate misses ~10 deg of a sharp turn) are warned about and bridged as
+    gaps; then the stated noise is consistent (the adaptive scale stays 1), nothing is re-initialised and the
+    filter meets the issue's 1.5 m."""
     from fgnav.pipeline import get_config, run
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         res = run(get_config("kitti", backend), None, progress=False, figures=False)
-    assert res.solution.info["imu_noise_scale"]["max"] > 1.0
+    assert any("linearly interpolated" in str(w.message) for w in caught)
+    assert res.solution.info["imu_noise_scale"]["max"] == 1.0
     assert res.metrics["run"]["reinitialisations"] == 0
     assert res.metrics["errors"]["converged"]["horizontal_m"]["rms"] <= KITTI_FILTER_RMS_MAX_M
 
@@ -209,8 +210,7 @@ def test_kitti_config_learns_that_its_imu_is_worse_than_stated(backend):
 @pytest.mark.parametrize("backend", RECOVERY_BACKENDS)
 def test_noisy_kitti_without_reinitialisation(backend):
     """KITTI (gtsam wheel) with σ = 1.5 m white noise on the fixes, out of the box: no re-initialisation (it was
-    9-15 from gate-run lock-outs). The accuracy (about 14 m converged RMS, target 1.5 m) is the alignment's part
-    of issue 13."""
+    9-15 from gate-run lock-outs) with the default config (no profile)."""
     cfg = Config(backend=backend, dataset=DatasetConfig(name="kitti", kind="kitti",
                                                         options={"position_noise_m": 1.5, "seed": 1}))
     data = load_dataset(cfg.dataset)

@@ -96,12 +96,15 @@ def test_reasons():
     assert second_pass_reasons(quiet) == []
     noisy = Solution("ekf-rts", pd.DataFrame(columns=S.SOLUTION_COLUMNS), info={"imu_noise_scale": {"max": 40.0}})
     assert second_pass_reasons(noisy) and "40" in second_pass_reasons(noisy)[0]
+    cut = Solution("ekf-rts", pd.DataFrame(columns=S.SOLUTION_COLUMNS),
+                   info={"imu_noise_scale": {"max": 40.0}, "reinitialisations": 1})
+    assert second_pass_reasons(cut) == []       # a re-initialised first pass keeps its cut and invalid rows
 
 
-#: a phone-grade IMU (the simulator's MOTOX) declared industrial-grade on a 300-s car drive with single-point
-#: fixes (seed 21, as tests/test_noise_scale.py): the second pass must beat the one-pass smoother by this factor
-#: (converged horizontal RMS; measured 6.23 m -> 1.45 m, the likelihood scale at the 1e6 cap, the first pass's
-#: adaptive scale 3.2e5)
+#: a phone IMU (the simulator's MOTOX) declared with the consumer grade on a 300-s car drive with single-point fixes
+#: (seed 21, as tests/test_noise_scale.py): the first pass learns a 10x noise late, no re-initialisation; the second
+#: pass must beat the one-pass smoother by this factor (converged horizontal RMS; measured 6.65 m -> 1.52 m). (The
+#: same IMU declared industrial re-initialises twice: its first pass is final.)
 SECOND_PASS_GAIN_MIN = 2.0
 
 
@@ -112,13 +115,13 @@ def _wrong_grade_rts(second_pass: bool):
         "backend": "ekf-rts", "profile": {"platform": "car"},
         "dataset": {"name": "sim-phone", "kind": "sim",
                     "options": {"seed": 21, "duration_s": 300.0, "imu_grade": "motox", "gnss_model": "spp"}},
-        "imu": {"grade": "industrial"}, "aiding": {"policy": {"smoother_second_pass": second_pass}}})
+        "imu": {"grade": "consumer"}, "aiding": {"policy": {"smoother_second_pass": second_pass}}})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return run(cfg, None, progress=False, figures=False)
 
 
-def test_the_second_pass_repairs_a_smoother_whose_imu_is_worse_than_stated():
+def test_the_second_pass_repairs_a_smoother_that_learnt_its_imu_noise_late():
     on, off = _wrong_grade_rts(True), _wrong_grade_rts(False)
     rms = {k: r.metrics["errors"]["converged"]["horizontal_m"]["rms"] for k, r in (("on", on), ("off", off))}
     sp = on.solution.info["second_pass"]

@@ -60,8 +60,12 @@ ML_T_DOF = 4.0
 
 
 def second_pass_reasons(first: Solution) -> list[str]:
-    """Why ``first`` (a smoother's first-pass solution) should be solved again; empty: it is final."""
+    """Why ``first`` (a smoother's first-pass solution) should be solved again; empty: it is final. A first pass
+    that re-initialised is final: its chain was cut at a fault (an IMU gap, a spike burst) whose rows it marked
+    invalid, and a gate-free solve would run through the fault instead."""
     ri = first.run_info
+    if ri.reinitialisations:
+        return []
     out = []
     if ri.imu_noise_scale.max > SCALE_TRIGGER:
         out.append(f"IMU noise scale rose to {ri.imu_noise_scale.max:.3g}")
