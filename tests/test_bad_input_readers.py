@@ -738,3 +738,27 @@ def test_course_check_allows_for_noisy_fixes_but_still_catches_unit_and_sign_err
     flipped[S.GYRO[2]] *= -1.0
     with pytest.raises(S.InputError, match="opposite sign"):
         checks.check_imu_gnss(flipped, noisy, "imu.csv", "gnss.pos")
+
+
+#: phone-class fixes (a walker's or a phone's 8-m fixes at 1 Hz): their differenced course is noise
+PHONE_FIX_SIGMA_M = 8.0
+
+
+def test_course_check_skips_courses_within_the_fix_noise(car):
+    """Differenced from fixes whose reported sigma makes every displacement of the drive (at most ~20 m per second
+    here) smaller than 3 × its noise (3 √2 × 8 m = 34 m), the course says nothing: no check, so a walker's noisy
+    fixes are not taken for a sign error; the same fixes reported at 1.5 m are checked (and a flip is caught)."""
+    imu, gnss = car
+    rng = np.random.default_rng(2)
+    noisy = gnss.iloc[::4].reset_index(drop=True).copy()
+    noisy[S.VEL] = np.nan
+    lat = np.radians(noisy[S.LAT].to_numpy())
+    noisy[S.LAT] += np.degrees(rng.normal(0.0, PHONE_FIX_SIGMA_M, len(noisy)) / 6.378e6)
+    noisy[S.LON] += np.degrees(rng.normal(0.0, PHONE_FIX_SIGMA_M, len(noisy)) / (6.378e6 * np.cos(lat)))
+    flipped = imu.copy()
+    flipped[S.GYRO[2]] *= -1.0
+    noisy[S.POS_SIGMA] = PHONE_FIX_SIGMA_M
+    assert checks.gyro_course_ratio(flipped, noisy) is None
+    checks.check_imu_gnss(flipped, noisy, "imu.csv", "gnss.pos")
+    noisy[S.POS_SIGMA] = NOISY_FIX_SIGMA_M
+    assert checks.gyro_course_ratio(flipped, noisy) is not None

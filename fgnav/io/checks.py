@@ -72,6 +72,8 @@ COURSE_SLOPE_FLOOR = 0.1
 COURSE_SLOPE_CEIL = 10.0
 #: GNSS intervals longer than this multiple of the median are skipped by the course check
 COURSE_MAX_GAP_FACTOR = 2.5
+#: a course differenced from positions is used only where the displacement exceeds this many sigmas of its noise
+COURSE_MIN_DISP_SIGMAS = 3.0
 
 _DEG_PER_RAD = 180.0 / np.pi
 
@@ -114,22 +116,28 @@ def _moving_mean(x: np.ndarray, n: int) -> np.ndarray:
     return (c[hi] - c[lo]) / (hi - lo)[:, None]
 
 
-def _gnss_course(gnss: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """GNSS times [s], horizontal speed [m/s] and course over ground [rad] (from velocity, else positions)."""
+def _gnss_course(gnss: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """GNSS times [s], horizontal speed [m/s], course over ground [rad] (from velocity, else positions) and
+    whether each course is defined: from positions, the displacement between the two fixes must exceed
+    :data:`COURSE_MIN_DISP_SIGMAS` × its own noise √(σ_a² + σ_b²) (σ: the fixes' reported horizontal sigma per
+    axis, when given); the course of a walker's 8-m phone fixes is noise."""
     t = gnss[S.T].to_numpy(float)
     if all(c in gnss.columns for c in S.VEL[:2]) and np.isfinite(gnss[S.VEL[:2]].to_numpy(float)).mean() > 0.5:
         vn = gnss[S.VEL[0]].to_numpy(float)
         ve = gnss[S.VEL[1]].to_numpy(float)
-    else:
-        # spherical approximation: enough for the course (direction), not for distances
-        lat = np.radians(gnss[S.LAT].to_numpy(float))
-        lon = np.radians(gnss[S.LON].to_numpy(float))
-        dt = np.diff(t)
-        vn_mid = np.diff(lat) * WGS84_A_M / dt
-        ve_mid = np.diff(np.unwrap(lon)) * WGS84_A_M * np.cos(0.5 * (lat[1:] + lat[:-1])) / dt
-        t = 0.5 * (t[1:] + t[:-1])
-        vn, ve = vn_mid, ve_mid
-    return t, np.hypot(vn, ve), np.arctan2(ve, vn)
+        return t, np.hypot(vn, ve), np.arctan2(ve, vn), np.ones(t.size, bool)
+    # spherical approximation: enough for the course (direction), not for distances
+    lat = np.radians(gnss[S.LAT].to_numpy(float))
+    lon = np.radians(gnss[S.LON].to_numpy(float))
+    dt = np.diff(t)
+    dn = np.diff(lat) * WGS84_A_M
+    de = np.diff(np.unwrap(lon)) * WGS84_A_M * np.cos(0.5 * (lat[1:] + lat[:-1]))
+    defined = np.ones(dt.size, bool)
+    if all(c in gnss.columns for c in S.POS_SIGMA[:2]):
+        var_h = np.mean(gnss[S.POS_SIGMA[:2]].to_numpy(float) ** 2, axis=1)
+        noise = np.sqrt(var_h[1:] + var_h[:-1])
+        defined = ~(np.hypot(dn, de) <= COURSE_MIN_DISP_SIGMAS * noise)     # NaN sigmas: defined
+    return 0.5 * (t[1:] + t[:-1]), np.hypot(dn, de) / dt, np.arctan2(de, dn), defined
 
 
 def gyro_course_ratio(imu: pd.DataFrame, gnss: pd.DataFrame) -> CourseCheck | None:
@@ -154,8 +162,8 @@ def gyro_course_ratio(imu: pd.DataFrame, gnss: pd.DataFrame) -> CourseCheck | No
     # row k is the mean rate over (t[k-1], t[k]]: the angle at t[k] is the sum of rate[j] Δt[j] for j <= k
     dt_row = np.concatenate([[med], np.where(dt_i > S.IMU_GAP_FACTOR * med, med, dt_i)])
     psi = np.cumsum(rate_v * dt_row)
-    t_g, speed, course = _gnss_course(gnss)
-    ok = np.isfinite(speed) & (speed > COURSE_MIN_SPEED_MPS) & (t_g > t_i[0]) & (t_g < t_i[-1])
+    t_g, speed, course, defined = _gnss_course(gnss)
+    ok = np.isfinite(speed) & (speed > COURSE_MIN_SPEED_MPS) & defined & (t_g > t_i[0]) & (t_g < t_i[-1])
     if np.count_nonzero(ok) < 3:
         return None
     dtg = np.diff(t_g)
