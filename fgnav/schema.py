@@ -202,13 +202,24 @@ def interpolated_stretches(imu: pd.DataFrame, min_s: float = IMU_BRIDGE_MAX_S) -
     if t.size < 3:
         return []
     x = imu[GYRO + ACC].to_numpy(float)
-    w = ((t[1:-1] - t[:-2]) / (t[2:] - t[:-2]))[:, None]
-    dist = np.abs(x[1:-1] - (x[:-2] + w * (x[2:] - x[:-2])))
-    if not np.all(np.median(dist, axis=0) > INTERPOLATED_NOISE_MIN):
+    w = (t[1:-1] - t[:-2]) / (t[2:] - t[:-2])
+
+    def dist(rows: np.ndarray) -> np.ndarray:
+        """(len(rows), 6) chord distances of the middle samples ``rows`` (indices into 1 .. n − 2)."""
+        a, b = x[rows - 1], x[rows + 1]
+        return np.abs(x[rows] - (a + w[rows - 1, None] * (b - a)))
+
+    # the noise level from every 16th row (a median needs no more); then one channel first, the rest where it fits
+    if not np.all(np.median(dist(np.arange(1, t.size - 1, 16)), axis=0) > INTERPOLATED_NOISE_MIN):
         return []
-    on_chord = np.all(dist <= INTERPOLATED_REL_TOL * np.maximum(1.0, np.abs(x[1:-1])), axis=1)
+    x0 = np.ascontiguousarray(x[:, 0])
+    d0 = np.abs(x0[1:-1] - (x0[:-2] + w * (x0[2:] - x0[:-2])))
+    cand = 1 + np.flatnonzero(d0 <= INTERPOLATED_REL_TOL * np.maximum(1.0, np.abs(x0[1:-1])))
+    ok = np.all(dist(cand) <= INTERPOLATED_REL_TOL * np.maximum(1.0, np.abs(x[cand])), axis=1)
     # a held or clipped value (every channel equal to the previous row: saturation, a frozen sensor) is not a fill
-    on_chord &= np.any(x[1:-1] != x[:-2], axis=1)
+    ok &= np.any(x[cand] != x[cand - 1], axis=1)
+    on_chord = np.zeros(t.size - 2, bool)
+    on_chord[cand[ok] - 1] = True
     edges = np.diff(np.r_[0, on_chord.astype(np.int8), 0])
     first, stop = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)   # runs on_chord[first:stop]
     # rows first + 1 .. stop are interpolated; rows ``first`` and ``stop + 1`` bound them
