@@ -136,3 +136,22 @@ def test_the_second_pass_repairs_a_smoother_that_learnt_its_imu_noise_late():
     rec = on.metrics["run"]["second_pass"]
     assert rec["imu_noise_scale"] == sp["imu_noise_scale"] and rec["solves"] >= 1 and rec["reasons"]
     assert off.metrics["run"]["second_pass"] is None
+
+
+def test_isam2_second_solve_changes_only_its_end_of_run_smoothing():
+    """isam2 is causal: its filtered rows are the first pass's whatever the second solve does; the end-of-run
+    smoothing (``smoothed``) is the second solve's, as batch's (rtklib-car: one GNSS re-admission triggers it)."""
+    from fgnav.backends import get_backend
+    from fgnav.pipeline import get_config
+    from fgnav.preprocess.apply import prepare
+
+    cfg = get_config("rtklib-car", "isam2")
+    off_cfg = replace(cfg, aiding=replace(cfg.aiding, policy=replace(cfg.aiding.policy, smoother_second_pass=False)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        data, _ = prepare(load_dataset(cfg.dataset), cfg)
+        on, off = get_backend("isam2")(data, cfg, False), get_backend("isam2")(data, off_cfg, False)
+    pd.testing.assert_frame_equal(on.traj, off.traj)
+    assert "second_pass" in on.smoothed.info and "second_pass" not in off.smoothed.info
+    moved_deg = np.abs(on.smoothed.traj[S.LAT].to_numpy(float) - off.smoothed.traj[S.LAT].to_numpy(float)).max()
+    assert moved_deg > 1e-7                                # the second solve moved the smoothing (> 1 cm)

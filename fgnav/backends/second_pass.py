@@ -1,5 +1,6 @@
 """The smoothers' second pass: the whole drive solved again with what the first pass learnt (``ekf-rts``,
-``batch``; ``aiding.policy.smoother_second_pass``).
+``batch`` and the end-of-run smoothing of ``isam2``, whose causal output stays the first pass's;
+``aiding.policy.smoother_second_pass``).
 
 A causal pass makes two decisions it cannot revisit. It learns the IMU noise only after its innovations have shown
 it too small (:mod:`fgnav.aiding.noise_scale`: the IMU factors / process noise before that carry the stated noise),
@@ -166,16 +167,20 @@ def ml_noise_scale(dataset: Dataset, cfg: Config, s0: float) -> tuple[float, lis
     return s, sorted(seen.items())
 
 
-def with_second_pass(solve, dataset: Dataset, cfg: Config, first: Solution) -> Solution:
-    """``first`` if it is final (:func:`second_pass_reasons`), else the drive solved again by
-    ``solve(dataset', cfg')`` on the fixes the first smoothed pass agrees with and with the maximum-likelihood IMU
-    noise (module docstring), once more if its own smoothed solution leaves out other fixes; the passes in
-    ``info["second_pass"]``. ``solve(dataset, cfg) -> Solution`` is the smoother's one-pass run."""
+def with_second_pass(solve, dataset: Dataset, cfg: Config, first: Solution,
+                     smoothed: Solution | None = None) -> Solution:
+    """The first pass's smoothed solution (``smoothed``, default ``first``) if ``first`` is final
+    (:func:`second_pass_reasons`), else the drive solved again by ``solve(dataset', cfg') -> smoothed Solution``
+    on the fixes the first smoothed solution agrees with and with the maximum-likelihood IMU noise (module
+    docstring), once more if its own smoothed solution leaves out other fixes; the passes in
+    ``info["second_pass"]``. ``first`` is the first pass's solution that carries its run information (for isam2
+    the causal one, whose ``smoothed`` is the end-of-run smoothing)."""
+    smoothed = first if smoothed is None else smoothed
     reasons = second_pass_reasons(first) if cfg.aiding.policy.smoother_second_pass else []
     if not reasons:
-        return first
+        return smoothed
     tic = time.perf_counter()
-    bad = fixes_off_smoothed(dataset, cfg, first)
+    bad = fixes_off_smoothed(dataset, cfg, smoothed)
     keep = lambda b: dataset if not b.any() else replace(dataset, gnss=dataset.gnss.loc[~b].reset_index(drop=True))  # noqa: E731
     scale, evaluated = ml_noise_scale(keep(bad), cfg, first.run_info.imu_noise_scale.max)
     passes = []
@@ -186,17 +191,28 @@ def with_second_pass(solve, dataset: Dataset, cfg: Config, first: Solution) -> S
             if np.array_equal(bad_next, bad):
                 break
             bad = bad_next
-        prev = solve(keep(bad), second_pass_config(cfg, scale))
+        try:
+            prev_n = solve(keep(bad), second_pass_config(cfg, scale))
+        except (RuntimeError, np.linalg.LinAlgError) as e:   # a solver failure (GraphSolverError) of a re-solve
+            why = f"second smoother pass at IMU noise scale {scale:.3g} failed ({str(e).splitlines()[0][:200]})"
+            warnings.warn(f"{why}; keeping the {'first' if prev is None else 'previous'} pass", RuntimeWarning,
+                          stacklevel=2)
+            if prev is None:
+                smoothed.info["second_pass_failed"] = why
+                return smoothed
+            prev.info["second_pass_failed"] = why
+            break
+        prev = prev_n
         passes.append({"imu_noise_scale": float(scale), "fixes_left_out": int(bad.sum()),
                        "fixes_left_out_t_s": [float(t) for t in dataset.gnss[S.T].to_numpy(float)[bad][:50]]})
     prev.info["second_pass"] = {
         "reasons": reasons, "passes": passes, "imu_noise_scale": float(scale),
         "likelihood_scales": [[float(k), float(v)] for k, v in evaluated], "fixes_left_out": passes[-1]["fixes_left_out"],
-        "first_pass_wall_time_s": float(first.wall_time_s), "extra_wall_time_s": time.perf_counter() - tic,
+        "first_pass_wall_time_s": float(smoothed.wall_time_s), "extra_wall_time_s": time.perf_counter() - tic,
         "first_pass_imu_noise_scale": first.info.get("imu_noise_scale"),
         "first_pass_gate_resets": dict(first.run_info.counts.gate_resets),
     }
-    prev.wall_time_s = float(first.wall_time_s) + (time.perf_counter() - tic)
+    prev.wall_time_s = float(smoothed.wall_time_s) + (time.perf_counter() - tic)
     return prev
 
 

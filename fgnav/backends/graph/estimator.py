@@ -143,8 +143,14 @@ def online_estimator(dataset: Dataset, cfg: Config, initial: InitialState) -> Gr
 
 
 def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: InitialState | None = None) -> Solution:
-    """The ``isam2`` backend: filtered output per keyframe (``traj``) and, at the end, the smoothed trajectory."""
-    return _run(dataset, cfg, "isam2", progress, initial)
+    """The ``isam2`` backend: filtered output per keyframe (``traj``) and, at the end, the smoothed trajectory
+    (``smoothed``; after a first pass that learnt a larger IMU noise or re-admitted GNSS, from a second solve,
+    :mod:`fgnav.backends.second_pass`; the filtered output is always the causal first pass's)."""
+    first = _run(dataset, cfg, "isam2", progress, initial)
+    if first.smoothed is not None:
+        first.smoothed = with_second_pass(lambda d, c: _run(d, c, "isam2", progress, initial).smoothed,
+                                          dataset, cfg, first, first.smoothed)
+    return first
 
 
 def run_batch(dataset: Dataset, cfg: Config, progress: bool = True, initial: InitialState | None = None) -> Solution:
