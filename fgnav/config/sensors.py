@@ -70,17 +70,29 @@ class GnssAidingConfig:
     #: and the standard deviations above (floors/scales applied); fixes without those columns stay diagonal
     full_covariance: bool = False
     #: time-correlated GNSS position error (slowly varying single-point biases: atmosphere, orbit/clock, multipath):
-    #: a first-order Gauss-Markov error of the fixes, per local axis north/east (``correlated_sigma_h_m``) and down
-    #: (``correlated_sigma_v_m``), steady-state sigma and correlation time ``correlated_tau_s``, estimated as extra
-    #: EKF states / graph variables, on top of the fixes' reported (floored, scaled) covariance, which is then taken
-    #: as the white part. Off by default.
-    correlated_error: bool = False
+    #: a first-order Gauss-Markov error of the fixes with correlation time ``correlated_tau_s``, estimated as extra
+    #: EKF states / graph variables (:mod:`fgnav.models.gnss_error`). ``"off"``: the reported covariance is white
+    #: noise. ``"fixed"`` (``true``): steady-state sigma ``correlated_sigma_h_m`` per local axis north/east and
+    #: ``correlated_sigma_v_m`` down, on top of the fixes' reported (floored, scaled) covariance, which is then the
+    #: white part. ``"reported"``: the reported covariance is the TOTAL error covariance, per fix a share
+    #: ``correlated_fraction`` of it Gauss-Markov and the rest white (``false`` = ``"off"``).
+    correlated_error: bool | Literal["off", "fixed", "reported"] = "off"
     correlated_sigma_h_m: float = 1.0
     correlated_sigma_v_m: float = 2.0
+    #: mode ``"reported"``: Gauss-Markov share f of the reported position variance [-], 0 < f < 1. 0.8: single-point
+    #: errors are mostly slowly varying atmosphere/orbit/clock/multipath terms, the white part is code noise and
+    #: fast multipath (Groves 2013 §9.3; Misra & Enge 2011 ch. 5; reasoning in fgnav.models.gnss_error)
+    correlated_fraction: float = 0.8
     correlated_tau_s: float = 60.0
 
     def __post_init__(self):
         check(len(self.lever_arm_b_m) in (0, 3), "aiding.gnss.lever_arm_b_m", "must have 3 elements or be empty")
+        if isinstance(self.correlated_error, bool):        # the shipped configs' true / false
+            object.__setattr__(self, "correlated_error", "fixed" if self.correlated_error else "off")
+        check(self.correlated_error in ("off", "fixed", "reported"), "aiding.gnss.correlated_error",
+              f"must be one of ['off', 'fixed', 'reported'] or true/false, got {self.correlated_error!r}")
+        check(0.0 < self.correlated_fraction < 1.0, "aiding.gnss.correlated_fraction",
+              f"must be in (0, 1), got {self.correlated_fraction!r}")
         for name in ("correlated_sigma_h_m", "correlated_sigma_v_m", "correlated_tau_s"):
             check(getattr(self, name) > 0, f"aiding.gnss.{name}", f"must be > 0, got {getattr(self, name)!r}")
         for name in ("pos_sigma_floor_m", "vel_sigma_floor_mps", "pos_sigma_scale", "vel_sigma_scale",

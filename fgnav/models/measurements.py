@@ -43,6 +43,7 @@ import numpy as np
 from ..constants import OMEGA_IE_ECEF
 from ..frames import lla_to_ecef
 from ..rotations import skew, wrap_pi
+from .gnss_error import split_reported
 from .world import World
 
 
@@ -129,6 +130,9 @@ class GnssPosMeas:
     sigma_ned_m : (3,) standard deviations north, east, down [m] (floors/scales already applied)
     cov_ned_m2 : optional (3, 3) full NED covariance [m²] (``aiding.gnss.full_covariance``: the receiver's
         correlations with the standard deviations ``sigma_ned_m``); replaces diag(sigma_ned_m²) when given
+    gm_fraction : share f of the reported covariance that is the Gauss-Markov part (``aiding.gnss.correlated_error
+        = "reported"``, :func:`fgnav.models.gnss_error.split_reported`): ``linearize``'s covariance is the white
+        rest (1 − f) R; 0 = all of it white
     """
 
     t_s: float
@@ -138,17 +142,27 @@ class GnssPosMeas:
     sigma_ned_m: np.ndarray
     kind: str = "gnss_pos"
     cov_ned_m2: np.ndarray | None = None
+    gm_fraction: float = 0.0
 
     @property
     def pos_ecef(self) -> np.ndarray:
         return lla_to_ecef(self.lat_rad, self.lon_rad, self.h_m)
 
+    def total_cov_w(self, world: World) -> np.ndarray:
+        """(3, 3) reported (floored, scaled) covariance of the fix in the world frame [m²]: white and
+        Gauss-Markov parts together."""
+        return _ned_cov_in_world(world.R_w_ned(self.lat_rad, self.lon_rad), self.sigma_ned_m, self.cov_ned_m2)
+
+    def gm_cov_w(self, world: World) -> np.ndarray:
+        """(3, 3) Gauss-Markov part Σ_k = f R_k of the reported covariance in the world frame [m²] (zero when
+        ``gm_fraction`` is 0)."""
+        return split_reported(self.total_cov_w(world), self.gm_fraction)[1]
+
     def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
-        R_w_ned = world.R_w_ned(self.lat_rad, self.lon_rad)
         z_w = world.pos_from_ecef(self.pos_ecef)
         l_w = nav.R_w_b @ calib.lever_arm_b_m
         h = nav.pos_w + l_w + np.asarray(calib.gnss_err_w_m, float)
-        cov = _ned_cov_in_world(R_w_ned, self.sigma_ned_m, self.cov_ned_m2)
+        cov = split_reported(self.total_cov_w(world), self.gm_fraction)[0]
         jac = {"pos": np.eye(3), "att": -_skew(l_w), "lever": nav.R_w_b.copy(), "gnss_err": np.eye(3)}
         return Linearized(self.kind, self.t_s, z_w - h, jac, cov)
 

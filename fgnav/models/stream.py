@@ -45,6 +45,7 @@ from ..config import Config
 from ..constants import DEG
 from ..covariance import covariance_neu
 from ..types import Dataset
+from .gnss_error import gm_fraction
 from .measurements import GnssPosMeas, GnssVelMeas, HeadingMeas, HeightMeas, NhcMeas, OdometerMeas, ZuptMeas
 from .stillness import detect_stillness
 
@@ -310,6 +311,7 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
     last_slot = -1
     t_prev = t0
     all_fix_t = g.t_s
+    gm_share = gm_fraction(gc)      # correlated_error = "reported": the fixes' Gauss-Markov share
     for te, fix, row in zip(times.tolist(), is_fix.tolist(), fix_row.tolist()):
         seg = imu_segment(t, gyro, acc, t_prev, te)
         t_prev = te
@@ -325,7 +327,8 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
             if gc.use_position:
                 meas.append(GnssPosMeas(te, float(g.lat_rad[row]), float(g.lon_rad[row]), float(g.h_m[row]),
                                         g.sigma_ned_m[row].copy(),
-                                        cov_ned_m2=None if g.cov_ned_m2 is None else g.cov_ned_m2[row].copy()))
+                                        cov_ned_m2=None if g.cov_ned_m2 is None else g.cov_ned_m2[row].copy(),
+                                        gm_fraction=gm_share))
             if cc.zupt and slow:
                 meas.append(ZuptMeas(te, cc.zupt_sigma_mps, "gnss_speed"))
                 zupt = True

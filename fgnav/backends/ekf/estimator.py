@@ -155,6 +155,7 @@ class EkfEstimator:
             f.inflate_for_gap(gap)
         if boundary and rts:
             Phi = np.zeros((n, n))   # no smoothing across a re-initialisation
+        Phi = f.gnss_err_at_fix(ep.measurements, Phi)     # correlated_error = "reported": this fix's Σ_k
         P_pred = f.P.copy() if rts else None
         dx = f.update(ep.t_s, ep.measurements)
         if rts and f.policy.reset_times and f.policy.reset_times[-1] == ep.t_s:

@@ -67,7 +67,7 @@ from ...constants import DEG, OMEGA_IE_RADPS
 from ...frames import R_ecef_ned, ecef_to_lla, lla_to_ecef
 from ...ins.error_model import Err, Layout, qc_diagonal
 from ...ins.noise import to_si
-from ...models.gnss_error import gm_phi, gnss_gm_cov
+from ...models.gnss_error import GmVarianceTrack, gm_mode, gnss_gm_cov
 from ...models.installation import initial_calib
 from ...models.measurements import Calib, HeightMeas, NavPoint, NhcMeas, ZaruMeas, ZuptMeas
 from ...models.registry import check_registered
@@ -256,7 +256,7 @@ class _Filter:
         self.noise = to_si(cfg.imu)
         calib, self.calib_info = initial_calib(dataset, cfg, init)
         self.layout = Layout.build(ec.n_states, gc.estimate_lever_arm, cc.estimate_mounting, cc.estimate_nhc_point,
-                                   gc.correlated_error)
+                                   gm_mode(gc) != "off")
         self.nom, self.P = _initial(init, calib, cfg, self.layout, self.noise)
         self.qc = qc_diagonal(self.layout, self.noise)
         # the IMU part of Q, scaled by the adaptive noise scale (fgnav.aiding.noise_scale)
@@ -270,8 +270,11 @@ class _Filter:
         self.qc_rest = self.qc.copy()
         self.qc_rest[Err.ATT] = 0.0
         # time-correlated GNSS error: Σ (ECEF) and τ, propagated exactly after the INS kernel (propagate_gnss_err)
+        # (mode "reported": Σ_k from each fix, fgnav.models.gnss_error.GmVarianceTrack; gm_cov is then the
+        # placeholder prior held until the first fix)
         self.gm_cov = (gnss_err_cov_ecef(gc, init.lat_rad, init.lon_rad) if self.layout.gnss_err is not None
                        else None)
+        self.gm_track = self._new_gm_track()
         self.rts = rts
         # for the ZARU's window-mean gyro rate
         self.imu_t, self.imu_w, _ = imu_arrays(dataset) if arrays is None else arrays
@@ -338,20 +341,59 @@ class _Filter:
             self.propagate_gnss_err(float(seg.dt_s.sum()), Phi_seg)
         return Phi_seg if self.rts else None
 
+    def _new_gm_track(self) -> GmVarianceTrack | None:
+        """The Gauss-Markov prior-variance track (ECEF): stationary at Σ (mode "fixed"), started by the first fix
+        (mode "reported"), or None."""
+        if self.gm_cov is None:
+            return None
+        tau = self.cfg.aiding.gnss.correlated_tau_s
+        return GmVarianceTrack(tau, self.gm_cov if gm_mode(self.cfg.aiding.gnss) == "fixed" else None)
+
     def propagate_gnss_err(self, dt_s: float, Phi_seg: np.ndarray) -> None:
         """Exact first-order Gauss-Markov propagation of the GNSS-error block over ``dt_s`` (Groves 2013 eq. 3.59
-        / 3.60): g ← φ g, Φ_g = φ I, Q_g = (1 − φ²) Σ, φ = exp(−Δt/τ). The INS kernel left the block constant
-        (F and Q zero there, no coupling), so scaling its rows and columns of P by φ and adding Q_g completes
-        Φ P Φᵀ + Q exactly; the block of the segment's Φ (RTS) is scaled likewise."""
+        / 3.60): g ← φ g, Φ_g = φ I, Q_g = (1 − φ²) Σ, φ = exp(−Δt/τ), Σ the steady state held since the last
+        fix (:meth:`fgnav.models.gnss_error.GmVarianceTrack.relax`; before the first fix of mode "reported" the
+        placeholder ``gm_cov``). The INS kernel left the block constant (F and Q zero there, no coupling), so
+        scaling its rows and columns of P by φ and adding Q_g completes Φ P Φᵀ + Q exactly; the block of the
+        segment's Φ (RTS) is scaled likewise."""
         sl = self.layout.gnss_err
-        phi = gm_phi(dt_s, self.cfg.aiding.gnss.correlated_tau_s)
+        phi, Q = self.gm_track.relax(dt_s)
+        if not self.gm_track.started:
+            Q = (1.0 - phi**2) * self.gm_cov
         c = self.nom.calib
         c.gnss_err_w_m = c.gnss_err_w_m * phi
         self.P[sl, :] *= phi
         self.P[:, sl] *= phi
-        self.P[sl, sl] += (1.0 - phi**2) * self.gm_cov
+        self.P[sl, sl] += Q
         if self.rts:
             Phi_seg[sl, sl] *= phi
+
+    def gnss_err_at_fix(self, measurements, Phi: np.ndarray | None) -> np.ndarray | None:
+        """Mode "reported", at an epoch with a GNSS position fix (before its update): the fix's Σ_k = f R_k
+        (:meth:`fgnav.models.measurements.GnssPosMeas.gm_cov_w`) raises the error block by Q⁺ = [Σ_k − M]₊
+        (:meth:`fgnav.models.gnss_error.GmVarianceTrack.at_fix`), part of this epoch's process noise (so the RTS's
+        P_pred holds it). The first fix of a chain (start, or after a re-alignment that reset the block) starts
+        the error at its marginal: ĝ = 0, block = Σ_k, no cross-covariance, and no smoothing back through it
+        (its Φ block 0; before it the block was an unobserved placeholder). Returns the epoch's Φ."""
+        if self.gm_track is None or gm_mode(self.cfg.aiding.gnss) != "reported":
+            return Phi
+        fix = next((m for m in measurements if m.kind == "gnss_pos"), None)
+        if fix is None:
+            return Phi
+        sl = self.layout.gnss_err
+        first = not self.gm_track.started
+        Qp = self.gm_track.at_fix(fix.gm_cov_w(ECEF))
+        if not first:
+            self.P[sl, sl] += Qp
+            return Phi
+        self.P[sl, :] = 0.0
+        self.P[:, sl] = 0.0
+        self.P[sl, sl] = Qp
+        self.nom.calib.gnss_err_w_m = np.zeros(3)
+        if self.rts:
+            Phi = np.eye(self.layout.n) if Phi is None else Phi
+            Phi[sl, sl] = 0.0
+        return Phi
 
     def nav_point(self) -> NavPoint:
         R = self.nom.R_e_b
@@ -594,6 +636,8 @@ class _Filter:
             nom = replace_dc(self.nom.copy(), r=nom.r, v=nom.v)
             rest = slice(Err.ATT.start, self.layout.n)
             P[rest, rest] = self.P[rest, rest]
+        elif self.gm_track is not None:
+            self.gm_track = self._new_gm_track()      # the error block is back at its prior
         self.nom, self.P = nom, P
         self.prev_dth = np.zeros(3)
         self.prev_dv = np.zeros(3)

@@ -17,7 +17,7 @@ from gtsam.symbol_shorthand import B, G, V, X
 
 from ...aiding.noise_scale import interval_nis, scaled_process_noise
 from ...aiding.policy import READMIT_KINDS, constraint_skip, counter_key, nis_matching_scale
-from ...models.gnss_error import gm_phi, gnss_gm_cov
+from ...models.gnss_error import gm_mode, gm_phi, gnss_gm_cov, split_reported
 from ...models.measurements import Calib, HeightMeas, NavPoint
 from ...models.registry import check_registered
 from ...models.world import ECEF
@@ -212,8 +212,10 @@ class MeasurementFactors:
             counts[kind] = counts.get(kind, 0) + 1
             # the predicted Gauss-Markov GNSS error (φ ĝ, its covariance P_g in t) before the innovation, so that
             # the recorded z − h and S are the ones the gate uses: h = p + R l + φ ĝ, S += R_e_t P_g R_e_tᵀ
-            gm = (self._gm_predict(p.t_s, self._R_t_ned0(), p.k - 1 if p.k > 0 else None, p.dt_prev_s)
-                  if kind == "gnss_pos" and self.cfg.aiding.gnss.correlated_error else None)
+            gm = None
+            if kind == "gnss_pos" and gm_mode(self.cfg.aiding.gnss) != "off":
+                self._gm_track_fix(p.t_s, m)
+                gm = self._gm_predict(p.t_s, self._R_t_ned0(), p.k - 1 if p.k > 0 else None, p.dt_prev_s)
             build = _FACTOR_BUILDERS.get(kind, MeasurementFactors._model_factor)
             first = None
             if kind not in ("nhc", "height") or (kind == "nhc" and p.k > 0):
@@ -258,7 +260,8 @@ class MeasurementFactors:
         k, gm, pred = c.p.k, g.gm, c.p.pred
         z_t = fr.world.pos_from_ecef(m.pos_ecef)
         R_t_ned = fr.R_t_ned(m.lat_rad, m.lon_rad)
-        cov = _ned_cov_t(R_t_ned, m.sigma_ned_m, m.cov_ned_m2)
+        # the white part: all of the reported covariance, or (1 − f) of it (correlated_error = "reported")
+        cov = split_reported(_ned_cov_t(R_t_ned, m.sigma_ned_m, m.cov_ned_m2), m.gm_fraction)[0]
         if c.P_pos is not None:
             r = z_t - (pred.pose.translation() + c.R_hat @ c.lever)
             S_gate = c.P_pos + cov
@@ -411,6 +414,32 @@ class MeasurementFactors:
         """NED axes at the anchor in t (the Gauss-Markov Σ is defined there; over a city they turn by < 1e-3)."""
         return self.frame.R_t_ned(self.frame.lat0_rad, self.frame.lon0_rad)
 
+    def _gm_track_fix(self, t_s: float, m) -> None:
+        """Mode "reported": advance the Gauss-Markov prior-variance track (t frame) to the fix at ``t_s`` and
+        raise it by the fix's Σ_k = f R_k (:class:`fgnav.models.gnss_error.GmVarianceTrack`; every fix, gated or
+        not, as the EKF)."""
+        if gm_mode(self.cfg.aiding.gnss) != "reported":
+            return
+        tr = self._gm_track
+        if tr.started:
+            tr.relax(t_s - self._gm_track_t)
+        tr.at_fix(m.gm_cov_w(self.frame.world))
+        self._gm_track_t = float(t_s)
+
+    def _gm_sigma(self, R_t_ned: np.ndarray) -> np.ndarray:
+        """The marginal covariance of a chain's first error variable in t: Σ (mode "fixed") or the track's
+        current prior variance M (mode "reported")."""
+        if gm_mode(self.cfg.aiding.gnss) == "reported":
+            return self._gm_track.M.copy()
+        return gnss_gm_cov(self.cfg.aiding.gnss, R_t_ned)
+
+    def _gm_drive(self, phi: float, Sig: np.ndarray, take: bool = False) -> np.ndarray:
+        """Driving covariance since the chain's last error variable: (1 − φ²) Σ (mode "fixed") or the track's
+        accumulated Q (mode "reported"; ``take``: and restart its accumulation)."""
+        if gm_mode(self.cfg.aiding.gnss) != "reported":
+            return (1.0 - phi**2) * Sig
+        return self._gm_track.take() if take else self._gm_track.Q_acc.copy()
+
     def _gm_predict(self, t_s: float, R_t_ned: np.ndarray, k_prev: int | None = None, dt_s: float = 0.0
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Predicted Gauss-Markov GNSS error at ``t_s`` in t: (φ ĝ_j, φ² P_j + (1 − φ²) Σ, C), or (0, Σ, 0) at the
@@ -423,12 +452,13 @@ class MeasurementFactors:
         of h = p + R l + g overstates the spread (measured on tests/test_gnss_correlated.py, seed 1: normalised
         innovation RMS 0.51 without C, EKF 1.01).
         """
-        Sig = gnss_gm_cov(self.cfg.aiding.gnss, R_t_ned)
+        Sig = self._gm_sigma(R_t_ned)
         C = np.zeros((3, 3))
         if self._gm_last is None:
             return np.zeros(3), Sig, C
         k_j, t_j, R_j, g_j = self._gm_last
         phi = gm_phi(t_s - t_j, self.cfg.aiding.gnss.correlated_tau_s)
+        Q = self._gm_drive(phi, gnss_gm_cov(self.cfg.aiding.gnss, R_t_ned))
         solver = self.res.solver
         try:
             g_j = R_j @ (np.asarray(solver.calculateEstimatePoint3(G(k_j)), float) - self._lever_hat)
@@ -446,7 +476,7 @@ class MeasurementFactors:
                 # order [rot_b, pos_b (x), v_t, a_j]: δp_t = R δp_b, δg_t = R_j δa
                 R_p = self.res.filt_R[k_prev]
                 C = phi * (R_p @ J[3:6, 9:12] + dt_s * J[6:9, 9:12]) @ R_j.T
-        return phi * g_j, phi**2 * P_j + (1.0 - phi**2) * Sig, C
+        return phi * g_j, phi**2 * P_j + Q, C
 
     def _gm_factors(self, k: int, t_s: float, R_hat: np.ndarray, lever: np.ndarray, g_pred: np.ndarray,
                     graph: gtsam.NonlinearFactorGraph) -> None:
@@ -454,7 +484,7 @@ class MeasurementFactors:
         transition factor from the previous fix's variable."""
         gc = self.cfg.aiding.gnss
         lever = np.asarray(lever, float)
-        Sig = gnss_gm_cov(gc, self._R_t_ned0())
+        Sig = self._gm_sigma(self._R_t_ned0())
         lin = gtsam.Values()
         lin.insert(G(k), np.zeros(3))
         # Jacobian factors take diagonal noise only: whiten by the Cholesky factor, Σ = C Cᵀ
@@ -463,12 +493,13 @@ class MeasurementFactors:
             # g_k = R̂ (a_k − l) ~ N(0, Σ)
             Ci = np.linalg.inv(np.linalg.cholesky(Sig))
             jf = gtsam.JacobianFactor(G(k), Ci @ R_hat, Ci @ R_hat @ lever, unit)
+            self._gm_drive(0.0, Sig, take=True)          # the track's accumulation restarts with the chain
         else:
             k_j, t_j, R_j, _ = self._gm_last
             phi = gm_phi(t_s - t_j, gc.correlated_tau_s)
             lin.insert(G(k_j), np.zeros(3))
-            # g_k − φ g_j = R̂_k a_k − φ R̂_j a_j − (R̂_k − φ R̂_j) l ~ N(0, (1 − φ²) Σ)
-            Ci = np.linalg.inv(np.linalg.cholesky((1.0 - phi**2) * Sig))
+            # g_k − φ g_j = R̂_k a_k − φ R̂_j a_j − (R̂_k − φ R̂_j) l ~ N(0, Q), Q = (1 − φ²) Σ for a constant Σ
+            Ci = np.linalg.inv(np.linalg.cholesky(self._gm_drive(phi, Sig, take=True)))
             jf = gtsam.JacobianFactor(G(k_j), -phi * Ci @ R_j, G(k), Ci @ R_hat, Ci @ (R_hat - phi * R_j) @ lever,
                                       unit)
         graph.add(gtsam.LinearContainerFactor(jf, lin))

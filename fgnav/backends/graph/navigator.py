@@ -20,6 +20,7 @@ from ...config import Config, ConfigError
 from ...constants import DEG
 from ...ins.alignment import align
 from ...ins.noise import to_si
+from ...models.gnss_error import GmVarianceTrack, gm_mode
 from ...models.installation import initial_calib
 from ...models.stream import T_EPS_S, Epoch, imu_arrays, imu_segment, iter_epochs
 from ...rotations import R_to_euler
@@ -101,13 +102,16 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self._install_hat = None          # causal estimate of (R_v_b, c_b) when the installation is a variable
         self.info["gnss_covariance"] = "full" if cfg.aiding.gnss.full_covariance else "diagonal"
         gnss_cfg = cfg.aiding.gnss
-        if gnss_cfg.correlated_error and gnss_cfg.estimate_lever_arm:
+        if gm_mode(gnss_cfg) != "off" and gnss_cfg.estimate_lever_arm:
             raise ConfigError("aiding.gnss.correlated_error with estimate_lever_arm is not supported by the graph "
                               "backends (both use the GNSS factor's lever-arm slot)")
         #: Gauss-Markov GNSS error chain: (k, t_s, R̂_t_b, ĝ_t) of the last fix with a g variable, and the new
         #: variables' initial values / stamps for the next solver update
         self._gm_last: tuple | None = None
         self._gm_keys: set[int] = set()
+        #: mode "reported": the error's prior-variance track in t and the time it is at (GmVarianceTrack)
+        self._gm_track = GmVarianceTrack(gnss_cfg.correlated_tau_s)
+        self._gm_track_t = float("nan")
         self._extra_values = gtsam.Values()
         self._extra_stamps: dict = {}
         # divergence handling (module docstring)
