@@ -11,12 +11,26 @@ from __future__ import annotations
 
 from .base import ConfigError
 
+#: ``aiding.gnss.correlated_error`` of the car, pedestrian and phone-in-car profiles (issue 13, "inside 3 sigma"):
+#: ``"off"`` (the fixes' reported covariance is white noise) or ``"reported"`` (it is the total error covariance,
+#: a share ``correlated_fraction`` of it a Gauss-Markov error: :mod:`fgnav.models.gnss_error`). The one switch
+#: by which the profiles' value is changed; an explicit key in a config file always wins.
+PROFILE_GNSS_CORRELATED_ERROR = "off"
+
+
+def _gnss_profile() -> dict:
+    """The profiles' ``[aiding.gnss]`` keys: empty while :data:`PROFILE_GNSS_CORRELATED_ERROR` is ``"off"``."""
+    if PROFILE_GNSS_CORRELATED_ERROR == "off":
+        return {}
+    return {"correlated_error": PROFILE_GNSS_CORRELATED_ERROR}
+
+
 #: platform name -> partial config. ``none`` = the dataclass defaults (a car with a standstill start, NHC only in
 #: GNSS outages: the thesis's policy)
 PLATFORMS: dict[str, dict] = {
     "none": {},
     "car": {
-        "aiding": {"constraints": {
+        "aiding": {"gnss": _gnss_profile(), "constraints": {
             # a car's body does not move sideways or vertically at its rear axle: the NHC at every epoch. Its
             # sigmas stay the defaults (0.1 m/s): the RMS rear-axle sideslip of normal driving (slip angle ~0.5 deg
             # at 10 m/s; Gillespie 1992 ch. 6); hard turns (1-2 deg at 0.3 g: 0.2-0.35 m/s) are the tail that the
@@ -31,7 +45,7 @@ PLATFORMS: dict[str, dict] = {
         }},
     },
     "pedestrian": {
-        "aiding": {"constraints": {
+        "aiding": {"gnss": _gnss_profile(), "constraints": {
             # a walking person has no non-holonomic constraint (side steps, turning on the spot)
             "nhc": False,
             # standing still, a body-worn or hand-held IMU sways: gyro spread ~0.02-0.05 rad/s and specific-force
@@ -55,7 +69,7 @@ PLATFORMS: dict[str, dict] = {
         },
     },
     "phone-in-car": {
-        "aiding": {"constraints": {
+        "aiding": {"gnss": _gnss_profile(), "constraints": {
             # a car (see "car"), seen by a phone in a holder or a pocket: its mounting is unknown up to tens of
             # degrees and it sits far from the rear axle, so both are estimated with wide priors
             "policy": "always",
