@@ -38,10 +38,12 @@ Installation parameters: ``aiding.gnss.estimate_lever_arm`` adds lever-arm state
 is then applied at every constraint slot, :mod:`fgnav.backends.ekf.estimator`).
 
 Time-correlated GNSS error (``aiding.gnss.correlated_error``): three more states (``Layout.gnss_err``, world frame),
-the first-order Gauss-Markov error of the fixes with steady-state sigma ``correlated_sigma_h_m`` / ``_v_m`` and
-correlation time ``correlated_tau_s``; GNSS position h = p + R l + g (the reported covariance is the white part).
-Propagated exactly after every segment (:meth:`_Filter.propagate_gnss_err`), smoothed by the RTS like every state;
-the final estimate is ``info["gnss_err_final_ned_m"]``.
+the first-order Gauss-Markov error of the fixes with correlation time ``correlated_tau_s``; GNSS position
+h = p + R l + g. Mode ``"fixed"``: steady-state sigma ``correlated_sigma_h_m`` / ``_v_m``, the reported covariance
+is the white part; mode ``"reported"``: per fix Σ_k = f R_k and white (1 − f) R_k
+(:mod:`fgnav.models.gnss_error`; the rise [Σ_k − M]₊ is added at the fix's epoch before its update,
+:meth:`_Filter.gnss_err_at_fix`). Propagated exactly after every segment (:meth:`_Filter.propagate_gnss_err`),
+smoothed by the RTS like every state; the final estimate is ``info["gnss_err_final_ned_m"]``.
 
 Faults (issue 8): an IMU gap longer than ``schema.IMU_BRIDGE_MAX_S`` is bridged with the next row's mean rate and
 the covariance grows by the bridge's error bound (``BRIDGE_ACC_MPS2``, ``BRIDGE_RATE_RADPS``;

@@ -77,7 +77,11 @@ Time-correlated GNSS position error (``aiding.gnss.correlated_error``)
     (R R̂ᵀ − I) g, i.e. the attitude correction times g: millimetres). The Gauss-Markov dynamics between
     consecutive fixes, g_k − φ g_j ~ N(0, (1 − φ²) Σ) with φ = exp(−Δt/τ) (exact discretisation, Groves 2013
     eq. 3.59), and the prior g ~ N(0, Σ) at the first fix of a chain are linear in a with R̂ fixed at the keyframe's
-    predicted attitude: ``LinearContainerFactor`` s of exact Jacobian factors (C++, flat cost).
+    predicted attitude: ``LinearContainerFactor`` s of exact Jacobian factors (C++, flat cost). Mode
+    ``"reported"`` (Σ_k = f R_k per fix, white part (1 − f) R_k): the transition's covariance is the driving
+    covariance accumulated since the previous variable, Q_jk = M_k − φ² M_j, and a chain's first variable has the
+    prior N(0, M_k), M the prior-variance track advanced at every fix (:class:`fgnav.models.gnss_error.
+    GmVarianceTrack`, the EKF's own).
 Installation and lever arm (``estimate_mounting``, ``estimate_nhc_point``, ``estimate_lever_arm``)
     In the causal pass they are graph variables (``m0`` = T_b_v, ``l0``), jointly estimated like the EKF's extra
     states: the NHC factors of :func:`nhc_installation_factor` and the GNSS velocity factors of
