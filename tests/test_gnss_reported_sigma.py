@@ -221,3 +221,31 @@ def test_ekf_and_graph_agree_in_reported_mode(results, pair):
     d = np.abs(np.array([r for r, _ in a]) - np.array([r for r, _ in b]))
     assert np.all(d < ATOL_BACKENDS_M), d
     np.testing.assert_allclose(_pooled_nrms(a), _pooled_nrms(b), rtol=RTOL_NRMS_BACKENDS)
+
+
+def test_ekf_error_block_starts_at_the_first_fix_and_rises_with_the_reported_sigma():
+    """The EKF's Gauss-Markov block: Σ_1 = f R_1 at the first fix (no cross-covariance, no smoothing back through
+    it), then + [Σ_k − M]₊ at a fix whose reported sigma rose, before the update."""
+    from fgnav.backends.ekf.filter import _Filter
+    from test_graph_sim import truth_initial_state
+    data = simulate_drive(duration_s=30.0, seed=1)
+    f = _Filter(data, _cfg("ekf", "reported"), truth_initial_state(data, 1000.0), rts=True)
+    sl = f.layout.gnss_err
+    lat, lon = 35.0 * DEG, 137.0 * DEG
+    R = R_ecef_ned(lat, lon)
+
+    def fix(sig_h):
+        return GnssPosMeas(1.0, lat, lon, 10.0, np.array([sig_h, sig_h, V_OVER_H * sig_h]), gm_fraction=FRACTION)
+
+    f.P[sl, 0:3] = f.P[0:3, sl] = 0.1 * np.eye(3)            # placeholder cross-terms: dropped at the start
+    Phi = f.gnss_err_at_fix([fix(SIGMA_OPEN_M)], None)
+    Sig1 = FRACTION * (R * (SIGMA_OPEN_M * np.array([1.0, 1.0, V_OVER_H])) ** 2) @ R.T
+    np.testing.assert_allclose(f.P[sl, sl], Sig1, atol=ATOL_M2)
+    np.testing.assert_allclose(f.P[sl, 0:3], 0.0, atol=ATOL_M2)
+    np.testing.assert_allclose(Phi[sl, sl], 0.0, atol=ATOL_M2)
+    f.propagate_gnss_err(1.0, np.eye(f.layout.n))
+    before = f.P[sl, sl].copy()
+    f.gnss_err_at_fix([fix(SIGMA_CANYON_M)], None)
+    Sig2 = (SIGMA_CANYON_M / SIGMA_OPEN_M) ** 2 * Sig1
+    np.testing.assert_allclose(f.gm_track.M, Sig2, atol=1e-9)                      # a rise: M = Σ_k at once
+    np.testing.assert_allclose(f.P[sl, sl] - before, Sig2 - Sig1, atol=1e-9)        # Q⁺ = Σ_k − M (M was Σ_1)
