@@ -747,7 +747,7 @@ PHONE_FIX_SIGMA_M = 8.0
 def test_course_check_skips_courses_within_the_fix_noise(car):
     """Differenced from fixes whose reported sigma makes every displacement of the drive (at most ~20 m per second
     here) smaller than 3 × its noise (3 √2 × 8 m = 34 m), the course says nothing: no check, so a walker's noisy
-    fixes are not taken for a sign error; the same fixes reported at 1.5 m are checked (and a flip is caught)."""
+    fixes are not taken for a sign error (1.5-m fixes are still checked: the test above)."""
     imu, gnss = car
     rng = np.random.default_rng(2)
     noisy = gnss.iloc[::4].reset_index(drop=True).copy()
@@ -760,5 +760,21 @@ def test_course_check_skips_courses_within_the_fix_noise(car):
     noisy[S.POS_SIGMA] = PHONE_FIX_SIGMA_M
     assert checks.gyro_course_ratio(flipped, noisy) is None
     checks.check_imu_gnss(flipped, noisy, "imu.csv", "gnss.pos")
-    noisy[S.POS_SIGMA] = NOISY_FIX_SIGMA_M
-    assert checks.gyro_course_ratio(flipped, noisy) is not None
+
+
+def test_a_course_check_that_cannot_tell_the_sign_is_inconclusive(car):
+    """Five course changes from jumped fixes (a walker's outliers): a slope of −33 ± 88 says nothing about the
+    gyro's sign; a check whose slope lies within COURSE_SIGN_SIGMAS standard errors of 0 returns None."""
+    imu, gnss = car
+    one_hz = gnss.iloc[::4].reset_index(drop=True).copy()
+    one_hz[S.VEL] = np.nan
+    rng = np.random.default_rng(3)
+    lat = np.radians(one_hz[S.LAT].to_numpy())
+    big = rng.normal(0.0, 200.0, len(one_hz))               # course noise of ± tens of degrees per interval
+    one_hz[S.LAT] += np.degrees(big / 6.378e6)
+    one_hz[S.LON] += np.degrees(rng.normal(0.0, 200.0, len(one_hz)) / (6.378e6 * np.cos(lat)))
+    one_hz[S.POS_SIGMA] = 0.01                                # reported as RTK: the displacement rule lets them in
+    flipped = imu.copy()
+    flipped[S.GYRO[2]] *= -1.0
+    assert checks.gyro_course_ratio(flipped, one_hz) is None
+    checks.check_imu_gnss(flipped, one_hz, "imu.csv", "gnss.pos")

@@ -74,6 +74,9 @@ COURSE_SLOPE_CEIL = 10.0
 COURSE_MAX_GAP_FACTOR = 2.5
 #: a course differenced from positions is used only where the displacement exceeds this many sigmas of its noise
 COURSE_MIN_DISP_SIGMAS = 3.0
+#: a check whose slope (course change per gyro rotation, 1 when right) lies within this many standard errors of 0
+#: is inconclusive (None): not even its sign is known (a walker's few jumped fixes: slope −33 ± 88)
+COURSE_SIGN_SIGMAS = 3.0
 
 _DEG_PER_RAD = 180.0 / np.pi
 
@@ -147,7 +150,7 @@ def gyro_course_ratio(imu: pd.DataFrame, gnss: pd.DataFrame) -> CourseCheck | No
     ``ω · d_b`` (positive = clockwise seen from above, as the course) is integrated between consecutive GNSS epochs
     where the speed exceeds :data:`COURSE_MIN_SPEED_MPS`. The ratio is ``Σ Δψ_gyro² / Σ Δψ_gyro Δχ_gnss`` (the
     gyro, much less noisy than the course, is the regressor). Returns None with less than
-    :data:`COURSE_MIN_TURN_RAD` of total turning.
+    :data:`COURSE_MIN_TURN_RAD` of total turning or a slope within :data:`COURSE_SIGN_SIGMAS` standard errors of 0.
     """
     t_i = imu[S.T].to_numpy(float)
     if t_i.size < MIN_ROWS_STATS or len(gnss) < 3:
@@ -184,6 +187,8 @@ def gyro_course_ratio(imu: pd.DataFrame, gnss: pd.DataFrame) -> CourseCheck | No
     resid = d_chi - slope * d_psi
     dof = max(i0.size - 1, 1)
     slope_se = float(np.sqrt(np.sum(resid**2) / dof / ss_psi)) if ss_psi > 0 else np.inf
+    if abs(slope) < COURSE_SIGN_SIGMAS * slope_se:
+        return None         # the course changes scatter too much to tell even the sign (a few jumped fixes)
     return CourseCheck(ss_psi / den, total, int(i0.size), slope_se)
 
 
