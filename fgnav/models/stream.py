@@ -259,6 +259,25 @@ def odometer_speed(dataset: Dataset, cfg: Config):
     return speed
 
 
+def _epoch_times(t_fix_s: np.ndarray, t0: float, t_end: float, slot_dt: float):
+    """(times [s], is_fix, fix_row) of the epochs after ``t0``: every fix inside (t0, t_end], a constraint slot
+    every ``slot_dt`` [s] where no fix falls, and a last epoch at ``t_end`` (every IMU sample is processed);
+    ``fix_row`` indexes ``t_fix_s`` (−1 for a slot)."""
+    gi = np.flatnonzero((t_fix_s > t0 + T_EPS_S) & (t_fix_s <= t_end + T_EPS_S))
+    t_g = t_fix_s[gi]
+    grid = t0 + slot_dt * np.arange(1, int(np.floor((t_end - t0) / slot_dt)) + 1)
+    if t_g.size:
+        k = np.searchsorted(t_g, grid - T_EPS_S, side="left")
+        has_fix = (k < t_g.size) & (t_g[np.minimum(k, t_g.size - 1)] < grid + slot_dt - T_EPS_S)
+        grid = grid[~has_fix]
+    last = [t_end] if max(t_g.max() if t_g.size else t0, grid.max() if grid.size else t0) < t_end - T_EPS_S else []
+    times = np.concatenate([t_g, grid, last])
+    is_fix = np.concatenate([np.ones(t_g.size, bool), np.zeros(grid.size + len(last), bool)])
+    fix_row = np.concatenate([gi, -np.ones(grid.size + len(last), int)])
+    order = np.argsort(times, kind="stable")
+    return times[order], is_fix[order], fix_row[order]
+
+
 def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, still: np.ndarray | None = None,
                 force_nhc: bool = False, info: dict | None = None, arrays: tuple | None = None):
     """Yield the :class:`Epoch` sequence from ``t_start_s`` (default: the first IMU time) to the end of the IMU data.
@@ -284,22 +303,8 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
     gnss_dt = float(np.median(np.diff(g.t_s))) if g.n > 1 else 1.0
     outage_gap = 1.5 * gnss_dt
 
-    sel = (g.t_s > t0 + T_EPS_S) & (g.t_s <= t_end + T_EPS_S)
-    gi = np.flatnonzero(sel)
-    t_g = g.t_s[gi]
     slot_dt = 1.0 / cc.rate_hz
-    grid = t0 + slot_dt * np.arange(1, int(np.floor((t_end - t0) / slot_dt)) + 1)
-    if t_g.size:
-        k = np.searchsorted(t_g, grid - T_EPS_S, side="left")
-        has_fix = (k < t_g.size) & (t_g[np.minimum(k, t_g.size - 1)] < grid + slot_dt - T_EPS_S)
-        grid = grid[~has_fix]
-    # a last epoch at the end of the IMU data, so that every sample is processed
-    last = [t_end] if max(t_g.max() if t_g.size else t0, grid.max() if grid.size else t0) < t_end - T_EPS_S else []
-    times = np.concatenate([t_g, grid, last])
-    is_fix = np.concatenate([np.ones(t_g.size, bool), np.zeros(grid.size + len(last), bool)])
-    fix_row = np.concatenate([gi, -np.ones(grid.size + len(last), int)])
-    order = np.argsort(times, kind="stable")
-    times, is_fix, fix_row = times[order], is_fix[order], fix_row[order]
+    times, is_fix, fix_row = _epoch_times(g.t_s, t0, t_end, slot_dt)
 
     policy = cc.policy
     has_heading = g.heading_rad is not None
