@@ -181,7 +181,10 @@ def with_second_pass(solve, dataset: Dataset, cfg: Config, first: Solution,
         return smoothed
     tic = time.perf_counter()
     bad = fixes_off_smoothed(dataset, cfg, smoothed)
-    keep = lambda b: dataset if not b.any() else replace(dataset, gnss=dataset.gnss.loc[~b].reset_index(drop=True))  # noqa: E731
+
+    def keep(b: np.ndarray) -> Dataset:
+        return dataset if not b.any() else replace(dataset, gnss=dataset.gnss.loc[~b].reset_index(drop=True))
+
     scale, evaluated = ml_noise_scale(keep(bad), cfg, first.run_info.imu_noise_scale.max)
     passes = []
     prev = None
