@@ -155,3 +155,25 @@ def test_isam2_second_solve_changes_only_its_end_of_run_smoothing():
     assert "second_pass" in on.smoothed.info and "second_pass" not in off.smoothed.info
     moved_deg = np.abs(on.smoothed.traj[S.LAT].to_numpy(float) - off.smoothed.traj[S.LAT].to_numpy(float)).max()
     assert moved_deg > 1e-7                                # the second solve moved the smoothing (> 1 cm)
+
+
+def test_a_failed_end_of_run_smoothing_keeps_the_isam2_filter_output(monkeypatch):
+    """A final iSAM2 smoothing that GTSAM cannot solve ("indeterminate near x182", as on the campaign's phone seed
+    3006 and a consumer-grade simulated drive) leaves the causal rows — the isam2 backend's product — with a
+    warning, instead of failing the run."""
+    from fgnav.backends import get_backend
+    from fgnav.backends.graph import estimator as graph_estimator
+    from fgnav.backends.graph.state import GraphSolverError
+
+    def fail(*_a, **_k):
+        raise GraphSolverError("final iSAM2 smoothing: the linear system is indeterminate near x182")
+
+    monkeypatch.setattr(graph_estimator, "_smooth", fail)
+    cfg = _sim_cfg("isam2")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        data = load_dataset(cfg.dataset)
+        sol = get_backend("isam2")(data, cfg, False)
+    assert sol.smoothed is None and "indeterminate" in sol.info["smoothing_failed"]
+    assert any("without its end-of-run smoothing" in str(w.message) for w in caught)
+    assert len(sol.traj) > 100 and np.isfinite(sol.traj[S.LAT].to_numpy(float)).all()

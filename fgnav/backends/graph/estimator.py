@@ -5,6 +5,7 @@ one epoch at a time and, at :meth:`GraphEstimator.finish`, the whole-graph solve
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -19,6 +20,7 @@ from .navigator import GraphNavigator
 from .output import (_base_info, _innovations, _mark_invalid, _mark_partial, _sf_info, _smoothed_frame,
                      filtered_rows)
 from .smoothing import _smooth
+from .state import GraphSolverError
 
 #: the two whole-graph methods: the final iSAM2 smoothing (``isam2``) and Levenberg-Marquardt (``batch``)
 METHODS = ("isam2", "batch")
@@ -96,7 +98,15 @@ class GraphEstimator:
             _mark_partial(info, "filtered trajectory to the stop; final smoothing skipped")
         elif cfg.graph.smoothed_output:
             cpu1 = time.process_time()
-            est, Pp, Pv, marg = _smooth(nav, res, info, "isam2")
+            try:
+                est, Pp, Pv, marg = _smooth(nav, res, info, "isam2")
+            except GraphSolverError as e:
+                # the causal rows are the backend's product and stay valid: no smoothing rather than no run
+                info["smoothing_failed"] = str(e).splitlines()[0]
+                warnings.warn(f"isam2: {info['smoothing_failed']}; the filtered trajectory is kept without its "
+                              f"end-of-run smoothing", RuntimeWarning, stacklevel=2)
+                return Solution("isam2", traj, alignment_time_s=nav.init.t_s, innovations=_innovations(res),
+                                wall_time_s=time.perf_counter() - self._tic, info=info, smoothed=None)
             info["smoothing_cpu_time_s"] = time.process_time() - cpu1
             smoothed = Solution("isam2-smoothed", _mark_invalid(_smoothed_frame(nav, est, Pp, Pv, marg), nav),
                                 alignment_time_s=nav.init.t_s,
