@@ -227,22 +227,25 @@ def interpolated_stretches(imu: pd.DataFrame, min_s: float = IMU_BRIDGE_MAX_S) -
             if t[b + 1] - t[a] > min_s]
 
 
-def bridge_lengths_s(imu: pd.DataFrame, max_bridge_s: float = IMU_BRIDGE_MAX_S) -> np.ndarray:
+def bridge_lengths_s(imu: pd.DataFrame, max_bridge_s: float = IMU_BRIDGE_MAX_S,
+                     filled: list[Gap] | None = None) -> np.ndarray:
     """(n,) [s] per IMU row: the length of the gap bridged up to it — the interval from the previous row, or, at
     the row that ends an interpolated stretch (:func:`interpolated_stretches`), the stretch's length — where it
     exceeds ``max_bridge_s``, else 0. The backends grow their covariance by it (:func:`fgnav.aiding.policy.
-    bridge_growth`); only true gaps can be too long to bridge (``REINIT_GAP_S``)."""
+    bridge_growth`); only true gaps can be too long to bridge (``REINIT_GAP_S``). ``filled``: the stretches if the
+    caller has them already."""
     t = imu[T].to_numpy(float)
     out = np.zeros(t.size)
     if t.size > 1:
         out[1:] = np.diff(t)
-    for g in interpolated_stretches(imu, max_bridge_s):
+    for g in interpolated_stretches(imu, max_bridge_s) if filled is None else filled:
         out[g.row] = max(out[g.row], g.length_s)
     out[out <= max_bridge_s] = 0.0
     return out
 
 
-def check_imu_for_run(imu: pd.DataFrame, source: str = "IMU", max_bridge_s: float = IMU_BRIDGE_MAX_S) -> list[Gap]:
+def check_imu_for_run(imu: pd.DataFrame, source: str = "IMU", max_bridge_s: float = IMU_BRIDGE_MAX_S,
+                      filled: list[Gap] | None = None) -> list[Gap]:
     """The checks a backend makes before integrating an IMU stream (whatever built the Dataset).
 
     Every gyro/accelerometer value must be finite (:class:`InputError` naming the column and the first bad row);
@@ -264,7 +267,7 @@ def check_imu_for_run(imu: pd.DataFrame, source: str = "IMU", max_bridge_s: floa
                       f"{longest.length_s:.3f} s at t = {longest.t_start_s:.3f} s (row {longest.row}), first at "
                       f"t = {gaps[0].t_start_s:.3f} s; bridged with the next sample's mean rate", InputWarning,
                       stacklevel=3)
-    filled = interpolated_stretches(imu, max_bridge_s)
+    filled = interpolated_stretches(imu, max_bridge_s) if filled is None else filled
     if filled:
         longest = max(filled, key=lambda g: g.length_s)
         warnings.warn(f"{source}: {len(filled)} stretch(es) of linearly interpolated samples longer than "
@@ -272,6 +275,14 @@ def check_imu_for_run(imu: pd.DataFrame, source: str = "IMU", max_bridge_s: floa
                       f"s at t = {longest.t_start_s:.3f} s (up to row {longest.row - 1}), first at t = "
                       f"{filled[0].t_start_s:.3f} s; treated as gaps of their length", InputWarning, stacklevel=3)
     return gaps
+
+
+def imu_bridges_for_run(imu: pd.DataFrame, source: str = "IMU") -> np.ndarray:
+    """What a backend does with its IMU before integrating it: :func:`check_imu_for_run` (errors, warnings) and
+    the per-row :func:`bridge_lengths_s`, from one search for interpolated stretches."""
+    filled = interpolated_stretches(imu)
+    check_imu_for_run(imu, source, filled=filled)
+    return bridge_lengths_s(imu, filled=filled)
 
 
 @timed("validate")

@@ -71,7 +71,8 @@ class EkfEstimator:
 
     def __init__(self, dataset: Dataset, cfg: Config, rts: bool = False, calibration_pass: bool = True):
         self._t_wall = time.perf_counter()
-        S.check_imu_for_run(dataset.imu, source=f"{dataset.name}: IMU")
+        #: per IMU row, the gap bridged up to it (a long row interval or a filled dropout, schema.bridge_lengths_s)
+        self._bridge_s = S.imu_bridges_for_run(dataset.imu, source=f"{dataset.name}: IMU")
         self.screen_info: dict = {}     # implausible fixes rejected before fusion (fgnav.aiding.fix_screen)
         dataset = screen_dataset(dataset, cfg.aiding.policy, self.screen_info)
         self.dataset, self.cfg, self.rts = dataset, cfg, rts
@@ -88,8 +89,6 @@ class EkfEstimator:
         self._arrays: tuple | None = None            # imu_views(dataset), from start()
         self._still: np.ndarray | None = None        # stillness detector flags per IMU row
         self._t_imu = dataset.imu[S.T].to_numpy(float)
-        #: per IMU row, the gap bridged up to it (a long row interval or a filled dropout, schema.bridge_lengths_s)
-        self._bridge_s = S.bridge_lengths_s(dataset.imu)
         self._imu_out: ImuOutput | None = None     # ekf.output = "imu": the IMU-rate solution so far
         self._rows_done = 0                          # epoch records returned by estimates()
         self._imu_done = 0                           # IMU rows [0, _imu_done) returned by estimates()

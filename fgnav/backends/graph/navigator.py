@@ -52,7 +52,8 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
 
     def __init__(self, dataset: Dataset, cfg: Config, initial: InitialState | None = None):
         # non-finite IMU values: InputError naming column and row; gaps over schema.IMU_BRIDGE_MAX_S: InputWarning
-        S.check_imu_for_run(dataset.imu, source=f"{dataset.name}: IMU")
+        #: per IMU row, the gap bridged up to it (a long row interval or a filled dropout, schema.bridge_lengths_s)
+        self._bridge_s = S.imu_bridges_for_run(dataset.imu, source=f"{dataset.name}: IMU")
         screen_info: dict = {}          # implausible fixes rejected before fusion (fgnav.aiding.fix_screen)
         dataset = screen_dataset(dataset, cfg.aiding.policy, screen_info)
         self.data = dataset
@@ -123,8 +124,6 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self.divergences: list[dict] = []
         # the causal pass (begin / next_epoch / push / end)
         self._t_imu = dataset.imu[S.T].to_numpy(float)
-        #: per IMU row, the gap bridged up to it (a long row interval or a filled dropout, schema.bridge_lengths_s)
-        self._bridge_s = S.bridge_lengths_s(dataset.imu)
         self.stream_info: dict = {}
         self._ended = False
 
