@@ -72,6 +72,7 @@ import pandas as pd
 
 from . import schema as S
 from .backends import ONLINE_BACKENDS, get_estimator_factory
+from .backends.consider import ConsiderSigmas, WhiteFromResiduals
 from .backends.api import Driver
 from .config import Config
 from .datasets import load_dataset
@@ -412,7 +413,8 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
     factory = estimator_factory if estimator_factory is not None else get_estimator_factory(backend)
     est = factory(delivered, cfg, initial)
     run = _Run(stream, _Clock(speed, _first_arrival(stream)), 1.0 / cfg.aiding.constraints.rate_hz,
-               "phone_gnss" in lookahead, alignment_ready_time(stream, delivered, initial), float(initial.t_s))
+               "phone_gnss" in lookahead, alignment_ready_time(stream, delivered, initial), float(initial.t_s),
+               consider=_consider(delivered, cfg))
     driver = Driver(est, initial, before_push=run.before_push, stop_every=1)
     wall0 = time.perf_counter()
     run.clock.start_epoch(run.ready_prev)
@@ -427,6 +429,12 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
         yield from run.emit(step)
     yield _summary(run, stream, data, backend, lat, speed, driver, est, initial, time.perf_counter() - wall0,
                    {"info": pre_info, "look_ahead": lookahead}, backend_lookahead(cfg, backend))
+
+
+def _consider(delivered: Dataset, cfg: Config) -> WhiteFromResiduals | None:
+    """The position sigmas' consider term of ``fgnav run`` (:mod:`fgnav.backends.consider`) for the live rows."""
+    term = ConsiderSigmas.for_run(delivered, cfg)
+    return None if term is None else WhiteFromResiduals(term, delivered)
 
 
 def _first_arrival(stream: MessageStream) -> float:
@@ -444,6 +452,9 @@ class _Run:
     ready_prev: float
     epoch_t_s: float
     epoch_gnss: bool = False
+    #: the position sigmas' consider term, as ``fgnav run`` applies it (:mod:`fgnav.backends.consider`; the
+    #: latest delivered fix per row, w² from the fix epochs so far, the fix interval of the whole log)
+    consider: WhiteFromResiduals | None = None
     latencies: list = field(default_factory=list)
     computes: list = field(default_factory=list)
     waits: list = field(default_factory=list)
@@ -461,6 +472,11 @@ class _Run:
         """The estimate dicts of one driver step, stamped with the clock time at which they exist."""
         emitted = self.clock.finish_epoch(step.compute_s)
         self.computes.append(step.compute_s)
+        if self.consider is not None and len(step.rows):
+            rows = step.rows.copy()
+            term = self.consider.add(step.rows.iloc[-1:]) if self.epoch_gnss else self.consider.term
+            rows[S.POS_SIGMA] = term.sigmas(rows[S.T].to_numpy(float), rows[S.POS_SIGMA].to_numpy(float))
+            step = replace(step, rows=rows)
         for d in _estimate_dicts(step.rows, emitted, self.epoch_t_s, step.compute_s, self.epoch_gnss):
             self.latencies.append(d["latency_s"])
             yield d

@@ -30,7 +30,7 @@ _TYPED_KEYS = frozenset({
     "lever_arm_estimated_b_m", "lever_arm_sigma_b_m", "lever_arm_smoothed_b_m", "mounting_estimated_rpy_deg",
     "mounting_sigma_deg", "nhc_point_estimated_b_m", "nhc_point_sigma_b_m", "reinitialisations", "divergences",
     "invalid_intervals_s", "invalid_rows", "partial", "partial_output", "output", "point", "imu_noise_scale",
-    "imu_noise_scale_history", "second_pass",
+    "imu_noise_scale_history", "second_pass", "consider_sigma",
 })
 
 
@@ -237,6 +237,29 @@ class SecondPass:
 
 
 @dataclass(frozen=True)
+class ConsiderSigma:
+    """The consider term in the position sigmas (:mod:`fgnav.backends.consider`): the fixes' Gauss-Markov share
+    ``fraction`` and correlation time ``tau_s`` [s], the fix interval [s], the fixes' white sigma north/east/up
+    that bounds the Gauss-Markov variance [m] (None: too few fix pairs) and the median ratio of the reported to
+    the estimator's own horizontal sigma."""
+
+    fraction: float
+    tau_s: float
+    fix_interval_s: float
+    white_sigma_ned_m: tuple[float, ...] | None
+    median_horizontal_ratio: float | None
+
+    @classmethod
+    def from_info(cls, info: dict) -> ConsiderSigma | None:
+        d = info.get("consider_sigma")
+        if not d:
+            return None
+        r = d.get("median_horizontal_ratio")
+        return cls(float(d["fraction"]), float(d["tau_s"]), float(d["fix_interval_s"]),
+                   _floats(d.get("white_sigma_ned_m")), None if r is None else float(r))
+
+
+@dataclass(frozen=True)
 class Divergence:
     """One divergence event: detected at ``t_detected_s`` for ``reason``; rows (``invalid_from_s``,
     ``t_detected_s``] are marked invalid; ``t_realigned_s``: where the re-initialisation started (None: none)."""
@@ -272,6 +295,7 @@ class RunInfo:
     point : where the trajectory refers to (``imu``; ``antenna`` for the raw fixes)
     imu_noise_scale : the adaptive IMU noise scale (:class:`ImuNoiseScaleInfo`)
     second_pass : the smoothers' second pass (:class:`SecondPass`), None where none ran
+    consider_sigma : the consider term in the position sigmas (:class:`ConsiderSigma`), None where not applied
     extra : every other ``info`` key, backend-specific
     """
 
@@ -289,6 +313,7 @@ class RunInfo:
     point: str = POINT_IMU
     imu_noise_scale: ImuNoiseScaleInfo = field(default_factory=ImuNoiseScaleInfo)
     second_pass: SecondPass | None = None
+    consider_sigma: ConsiderSigma | None = None
     extra: dict = field(default_factory=dict, repr=False)
 
     @classmethod
@@ -305,7 +330,7 @@ class RunInfo:
                    invalid_rows=int(info.get("invalid_rows", 0)), partial=bool(info.get("partial", False)),
                    partial_output=info.get("partial_output"), output=info.get("output"),
                    point=info.get("point", POINT_IMU), imu_noise_scale=ImuNoiseScaleInfo.from_info(info),
-                   second_pass=SecondPass.from_info(info),
+                   second_pass=SecondPass.from_info(info), consider_sigma=ConsiderSigma.from_info(info),
                    extra={k: v for k, v in info.items() if k not in _TYPED_KEYS})
 
     def summary_json(self) -> dict:
@@ -315,4 +340,4 @@ class RunInfo:
         return d
 
 
-__all__ = ["POINT_ANTENNA", "POINT_IMU", "AlignmentSummary", "Counts", "Divergence", "ImuNoiseScaleInfo", "Installation", "Latency", "RunInfo", "SecondPass", "Timing"]
+__all__ = ["POINT_ANTENNA", "POINT_IMU", "AlignmentSummary", "ConsiderSigma", "Counts", "Divergence", "ImuNoiseScaleInfo", "Installation", "Latency", "RunInfo", "SecondPass", "Timing"]

@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 
 from fgnav import replay as R
-from fgnav.backends import get_estimator_factory
+from fgnav.backends import get_backend, get_estimator_factory
 from fgnav import schema as S
 from fgnav.constants import DEG
 from fgnav.datasets import load_dataset
@@ -32,6 +32,9 @@ ATOL_POS_M = 1e-6        # 1 µm
 ATOL_VEL_MPS = 1e-9
 ATOL_ATT_DEG = 1e-9
 RTOL_SIGMA = 1e-9
+#: position sigmas carry the consider term (fgnav.backends.consider), whose fix residuals the replay computes on
+#: its live rows and the run on its whole trajectory: the same to rounding (≈ 1e-9 m on the residuals)
+ATOL_CONSIDER_SIGMA_M = 1e-7
 #: statistical tolerance of a mean of exponential draws, in standard errors
 N_SIGMA = 4.0
 
@@ -49,10 +52,8 @@ def drive():
 
 @pytest.fixture(scope="module")
 def batch_isam2(drive):
-    from fgnav.backends.graph import run_isam2
-
     cfg, data = drive
-    return run_isam2(data, cfg, False)
+    return get_backend("isam2")(data, cfg, False)      # what fgnav run gives (position sigmas with the consider term)
 
 
 def _estimates(out):
@@ -72,8 +73,10 @@ def assert_same_trajectory(replayed: pd.DataFrame, batch: pd.DataFrame) -> None:
                                atol=ATOL_VEL_MPS)
     d_att = replayed[S.ATT].to_numpy(float) - batch[S.ATT].to_numpy(float)
     np.testing.assert_allclose((d_att + 180.0) % 360.0 - 180.0, 0.0, rtol=0, atol=ATOL_ATT_DEG)
-    sig = S.POS_SIGMA + S.VEL_SIGMA + S.ATT_SIGMA
+    sig = S.VEL_SIGMA + S.ATT_SIGMA
     np.testing.assert_allclose(replayed[sig].to_numpy(float), batch[sig].to_numpy(float), rtol=RTOL_SIGMA, atol=0)
+    np.testing.assert_allclose(replayed[S.POS_SIGMA].to_numpy(float), batch[S.POS_SIGMA].to_numpy(float),
+                               rtol=RTOL_SIGMA, atol=ATOL_CONSIDER_SIGMA_M)
 
 
 # --- the message stream ------------------------------------------------------------------------------------------
@@ -229,14 +232,12 @@ def test_replayed_isam2_equals_the_batch_filtered_output(drive, batch_isam2):
 
 def test_replayed_isam2_imu_rate_output_equals_the_batch_filtered_output(drive):
     """graph.output = "imu": the replay emits the keyframes and the IMU rows between them with their propagated
-    sigmas, exactly the rows of run_isam2 (sigmas finite on every row)."""
-    from fgnav.backends.graph import run_isam2
-
+    sigmas, exactly the rows of the run (sigmas finite on every row)."""
     cfg, data = drive
     cfg = replace(cfg, graph=replace(cfg.graph, output="imu"))
     lat = R.LatencyModel(gnss_delay_s=0.1, gnss_jitter_s=0.2, max_delay_s=3.0, seed=5)
     est, _ = _estimates(list(R.replay(cfg, "isam2", data=data, latency=lat)))
-    batch = run_isam2(data, cfg, False).traj
+    batch = get_backend("isam2")(data, cfg, False).traj
     assert len(batch) > 10 * len(data.gnss)          # IMU rate, not keyframes only
     assert_same_trajectory(est, batch)
     sig = S.POS_SIGMA + S.VEL_SIGMA + S.ATT_SIGMA
@@ -245,14 +246,12 @@ def test_replayed_isam2_imu_rate_output_equals_the_batch_filtered_output(drive):
 
 @pytest.mark.parametrize("output", ["gnss", "imu"])
 def test_replayed_ekf_equals_the_batch_filtered_output(drive, output):
-    from fgnav.backends.ekf import run as run_ekf
-
     cfg, data = drive
     cfg = replace(cfg, backend="ekf", ekf=replace(cfg.ekf, output=output))
     lat = R.LatencyModel(gnss_delay_s=0.1, gnss_jitter_s=0.2, max_delay_s=3.0, seed=5)
     est, summary = _estimates(list(R.replay(cfg, "ekf", data=data, latency=lat)))
     assert summary["messages"]["gnss_dropped"] == 0
-    assert_same_trajectory(est, run_ekf(data, cfg, False).traj)
+    assert_same_trajectory(est, get_backend("ekf")(data, cfg, False).traj)
     assert "ekf_installation_pass" not in summary["backend_look_ahead"]
     cc = cfg.aiding.constraints
     passing = replace(cfg, ekf=replace(cfg.ekf, installation_calibration="pass"),
@@ -263,8 +262,6 @@ def test_replayed_ekf_equals_the_batch_filtered_output(drive, output):
 
 
 def test_fixes_later_than_the_maximum_delay_are_dropped_and_the_rest_used(drive):
-    from fgnav.backends.graph import run_isam2
-
     cfg, data = drive
     lat = R.LatencyModel(gnss_delay_s=0.1, gnss_jitter_s=0.25, max_delay_s=0.5, in_order=False, seed=2)
     # the documented model: delay + exponential jitter, dropped beyond max_delay
@@ -278,7 +275,7 @@ def test_fixes_later_than_the_maximum_delay_are_dropped_and_the_rest_used(drive)
     assert summary["messages"]["gnss_used"] == n_avail - n_dropped
     delivered = R.message_stream(data, lat).delivered(data)
     assert len(delivered.gnss) == len(data.gnss) - n_dropped
-    assert_same_trajectory(est, run_isam2(delivered, cfg, False).traj)
+    assert_same_trajectory(est, get_backend("isam2")(delivered, cfg, False).traj)
 
 
 def test_paced_replay_follows_the_wall_clock(drive, batch_isam2):
@@ -335,7 +332,6 @@ def test_bad_replay_arguments_are_rejected(drive, kwargs, match):
 
 
 def test_preprocessing_is_applied_as_in_batch_and_its_look_ahead_reported(drive):
-    from fgnav.backends.graph import run_isam2
     from fgnav.preprocess.apply import prepare
 
     cfg, data = drive
@@ -346,7 +342,7 @@ def test_preprocessing_is_applied_as_in_batch_and_its_look_ahead_reported(drive)
         est, summary = _estimates(list(R.replay(cfg, "isam2", data=data)))
     assert "denoise" in summary["preprocess"]["look_ahead"] and "denoise" in summary["preprocess"]["info"]
     prepared, _ = prepare(data, cfg)
-    assert_same_trajectory(est, run_isam2(prepared, cfg, False).traj)
+    assert_same_trajectory(est, get_backend("isam2")(prepared, cfg, False).traj)
 
 
 def test_fix_velocities_from_central_differences_wait_for_the_next_fix(drive):

@@ -12,6 +12,7 @@ below this package imports gtsam except the graph backend.
 
 from __future__ import annotations
 
+import functools
 import importlib
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable
@@ -90,8 +91,17 @@ def _load(target: str, name: str):
 
 
 def get_backend(name: str) -> Callable[[Dataset, Config, bool], Solution]:
-    """The ``run(dataset, cfg, progress=True) -> Solution`` callable of backend ``name``."""
-    return _load(backend_entry(name).target, name)
+    """The ``run(dataset, cfg, progress=True) -> Solution`` callable of backend ``name``; its position sigmas
+    include the consider term of the fixes' correlated error (:mod:`fgnav.backends.consider`)."""
+    run = _load(backend_entry(name).target, name)
+
+    @functools.wraps(run)
+    def run_with_consider(data: Dataset, cfg: Config, progress: bool = True) -> Solution:
+        from .consider import add_consider_sigmas  # noqa: PLC0415 (the catalogue imports no backend code)
+
+        return add_consider_sigmas(run(data, cfg, progress), data, cfg)
+
+    return run_with_consider
 
 
 def get_estimator_factory(name: str) -> Callable:

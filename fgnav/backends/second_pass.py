@@ -44,7 +44,9 @@ from .. import schema as S
 from ..aiding.noise_scale import SCALE_MAX
 from ..aiding.policy import chi2_quantile
 from ..config import Config
-from ..evaluation.errors import POS_ERR, compute_errors
+from ..evaluation.errors import POS_ERR
+from ..models.stream import fix_position_sigmas
+from .consider import fix_residuals
 from ..types import Dataset, Solution
 
 #: a first pass whose adaptive IMU noise scale stayed below this is taken as consistent (no second pass)
@@ -87,20 +89,14 @@ def fixes_off_smoothed(dataset: Dataset, cfg: Config, smoothed: Solution) -> np.
     traj = smoothed.traj
     if p <= 0 or len(g) == 0 or len(traj) < 2:
         return bad
-    fixes = g.assign(**{c: np.nan for c in S.SOLUTION_COLUMNS if c not in g.columns})[S.SOLUTION_COLUMNS]
-    fixes = fixes.assign(row=np.arange(len(g)))
-    lever = dataset.lever_arm_b_m
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")          # evaluation warnings about the reference do not apply here
-        err = compute_errors(fixes, traj, point="antenna" if lever is not None else "imu",
-                             antenna_lever_arm_b_m=lever)
+    err = fix_residuals(dataset, traj)
     if not len(err):
         return bad
     t_fix = g[S.T].to_numpy(float)
     rows = np.searchsorted(t_fix, err[S.T].to_numpy(float))
     rows = np.clip(rows, 0, len(g) - 1)
     gc = cfg.aiding.gnss
-    sig_fix = np.maximum(g[S.POS_SIGMA].to_numpy(float)[rows] * gc.pos_sigma_scale, gc.pos_sigma_floor_m)
+    sig_fix = fix_position_sigmas(g, gc)[rows]
     t_sm = traj[S.T].to_numpy(float)
     sig_sm = np.column_stack([np.interp(err[S.T].to_numpy(float), t_sm, traj[c].to_numpy(float))
                               for c in S.POS_SIGMA])

@@ -79,11 +79,17 @@ class GnssAidingConfig:
     correlated_error: bool | Literal["off", "fixed", "reported"] = "off"
     correlated_sigma_h_m: float = 1.0
     correlated_sigma_v_m: float = 2.0
-    #: mode ``"reported"``: Gauss-Markov share f of the reported position variance [-], 0 < f < 1. 0.8: single-point
+    #: mode ``"reported"`` and the consider term below: Gauss-Markov share f of the reported position variance [-],
+    #: 0 < f < 1. 0.8: single-point
     #: errors are mostly slowly varying atmosphere/orbit/clock/multipath terms, the white part is code noise and
     #: fast multipath (Groves 2013 §9.3; Misra & Enge 2011 ch. 5; reasoning in fgnav.models.gnss_error)
     correlated_fraction: float = 0.8
     correlated_tau_s: float = 60.0
+    #: mode ``"off"``: the solution's position sigmas include the part of the fixes' correlated error (share
+    #: ``correlated_fraction``, correlation time ``correlated_tau_s``) that the estimator, treating the fixes as
+    #: white, cannot average out: a consider term (:func:`fgnav.models.gnss_error.consider_gm_var`, applied by
+    #: :mod:`fgnav.backends.consider`); the estimate is unchanged. ``false``: the estimator's own sigmas.
+    consider_correlated: bool = True
 
     def __post_init__(self):
         check(len(self.lever_arm_b_m) in (0, 3), "aiding.gnss.lever_arm_b_m", "must have 3 elements or be empty")

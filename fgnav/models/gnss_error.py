@@ -169,5 +169,52 @@ class GnssErrorStep:
         return r, jac, self.Q_w
 
 
+def consider_gm_var(var_est_m2: np.ndarray, var_fix_m2: np.ndarray, var_gm_m2: np.ndarray, dt_fix_s: float,
+                    tau_s: float) -> np.ndarray:
+    """The variance [m²] per axis that the fixes' Gauss-Markov error leaves in a position estimate made as if the
+    fixes were white (mode ``"off"``): a consider term, added to the estimator's own variance, never estimated.
+
+    ``var_est_m2`` (n, 3): the estimator's position variance; ``var_fix_m2`` (n, 3): the variance of the fixes
+    it used (floored, scaled; the latest fix per row); ``var_gm_m2`` (n, 3) or (3,): the variance of the fixes'
+    first-order Gauss-Markov error of correlation time τ = ``tau_s`` [s] (:func:`gm_var_bound`); same axes;
+    ``dt_fix_s``: the fix interval [s].
+
+    An estimator that treats fixes of variance r² as white and reports s² has averaged N = r² / s² of them
+    (an information count); as an exponential average of memory T over fixes Δt apart, s² = r² Δt / (2T), so
+    T = N Δt / 2. The same average applied to a Gauss-Markov error of variance g² leaves g² τ / (τ + T) (a
+    first-order low-pass of time constant T on a first-order process of correlation time τ: the integral of the
+    product of their spectra, Gelb 1974 §3.8; Maybeck 1979 §4.11). Hence
+
+        Δσ² = g² τ / (τ + r² Δt / (2 s²)),
+
+    at most g² (T ≪ τ, e.g. far into an outage, where s² is mostly the INS drift and is kept whole) and about
+    2 g² τ s² / (r² Δt) for a long average (T ≫ τ: the white-model variance shrinks with every fix, the
+    correlated error does not). The white part's own contribution stays inside s² (conservative by at most the
+    share of s² that the Gauss-Markov part of r² accounts for). NaN where a variance is not finite.
+    """
+    s2 = np.asarray(var_est_m2, float)
+    r2 = np.asarray(var_fix_m2, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        memory_s = r2 * float(dt_fix_s) / (2.0 * s2)
+        return np.asarray(var_gm_m2, float) * float(tau_s) / (float(tau_s) + memory_s)
+
+
+def gm_var_bound(var_fix_m2: np.ndarray, var_white_m2: np.ndarray | None, fraction: float) -> np.ndarray:
+    """The Gauss-Markov variance g² [m²] per axis assumed for the consider term: the share f = ``fraction`` of
+    the fixes' variance ``var_fix_m2`` (n, 3), bounded by f / (1 − f) times the white variance the fixes show
+    (``var_white_m2`` (3,), from their fix-to-fix differences against the solution; None: no bound).
+
+    The reported variance is taken as the fixes' total error, f of it slowly varying (module docstring); the
+    white part is observable (differences of consecutive fixes against the INS-carried solution), the slow part
+    is not (the solution follows it). A receiver that reports sigmas several times its actual error would
+    otherwise make the term as conservative as its sigmas; the bound keeps the assumed split f : (1 − f) of the
+    errors the data do show.
+    """
+    g2 = float(fraction) * np.asarray(var_fix_m2, float)
+    if var_white_m2 is None:
+        return g2
+    cap = float(fraction) / (1.0 - float(fraction)) * np.asarray(var_white_m2, float)
+    return np.minimum(g2, np.where(np.isfinite(cap), cap, np.inf))
+
 __all__ = ["GM_MODES", "gm_phi", "gm_mode", "gm_fraction", "split_reported", "gnss_gm_cov", "psd_part",
-           "GmVarianceTrack", "GnssErrorStep"]
+           "consider_gm_var", "gm_var_bound", "GmVarianceTrack", "GnssErrorStep"]

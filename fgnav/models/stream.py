@@ -133,14 +133,20 @@ class GnssTable:
         return np.all(np.isfinite(self.vel_ned_mps), axis=1)
 
 
+def fix_position_sigmas(gnss, gnss_cfg) -> np.ndarray:
+    """(n, 3) north/east/up position sigmas [m] of the fixes frame ``gnss`` as the estimators use them: the
+    reported sigmas × ``pos_sigma_scale``, floored at ``pos_sigma_floor_m`` (``gnss_cfg``: ``aiding.gnss``)."""
+    sig = gnss[S.POS_SIGMA].to_numpy(float)
+    return np.maximum(sig * gnss_cfg.pos_sigma_scale, gnss_cfg.pos_sigma_floor_m)
+
+
 def gnss_table(dataset: Dataset, cfg: Config) -> GnssTable:
     """The available GNSS fixes with the configured sigma floors and scales applied."""
     g = dataset.gnss_available()
     gc = cfg.aiding.gnss
     n = len(g)
     t = g[S.T].to_numpy(float)
-    sig = g[S.POS_SIGMA].to_numpy(float)  # north, east, up -> NED magnitudes are the same
-    sig = np.maximum(sig * gc.pos_sigma_scale, gc.pos_sigma_floor_m)
+    sig = fix_position_sigmas(g, gc)  # north, east, up -> NED magnitudes are the same
     if all(c in g.columns for c in S.VEL):
         v = g[S.VEL].to_numpy(float) * np.array([1.0, 1.0, -1.0])  # up -> down
         if all(c in g.columns for c in S.VEL_SIGMA):
@@ -368,4 +374,4 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
         info["nhc_forced_for_calibration"] = bool(force_nhc)
 
 
-__all__ = ["ImuSegment", "Epoch", "GnssTable", "gnss_table", "imu_arrays", "imu_segment", "iter_epochs", "odometer_speed", "T_EPS_S"]
+__all__ = ["ImuSegment", "Epoch", "GnssTable", "fix_position_sigmas", "gnss_table", "imu_arrays", "imu_segment", "iter_epochs", "odometer_speed", "T_EPS_S"]

@@ -1,0 +1,251 @@
+"""Honest position sigmas for estimators that treat the GNSS fixes as white (``aiding.gnss.correlated_error =
+"off"``, the default): every navigation backend's solution reports, per north/east/up axis,
+
+    σ² = s² + Δσ²,   Δσ² = g² τ / (τ + r² Δt / (2 s²))      (:func:`fgnav.models.gnss_error.consider_gm_var`)
+
+with s the estimator's own sigma, r the sigma of the latest fix it used (floored, scaled), Δt the fix interval, τ
+the correlation time of the fixes' slowly varying error (``correlated_tau_s``) and g² its variance: the share f
+(``correlated_fraction``) of r², bounded by f / (1 − f) times the white variance w² that the fixes show
+(:func:`fgnav.models.gnss_error.gm_var_bound`). w² per axis, at each fix, is half the robust variance
+(1.4826 × MAD)² of the differences of consecutive fix residuals e_k = fix_k − solution(t_k) at the antenna over
+the last :data:`WINDOW_PAIRS` pairs (a local noise level, causal): over one fix interval the solution's
+displacement is the INS's, accurate to far below the fix noise, and the slow error barely changes.
+
+The estimate is untouched: this is a consider term (an error source known to exist, not estimated), so the
+sigmas cover the slowly varying fix error that averaging many fixes cannot remove. ``consider_correlated =
+false`` keeps the estimator's own sigmas; the modes ``"fixed"`` / ``"reported"`` estimate the correlated error
+and never get the term. The term is causal (the latest fix at or before each row, w² from the fixes up to it),
+so ``fgnav replay`` gives its live rows the same sigmas as ``fgnav run`` (:class:`WhiteFromResiduals`).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pandas as pd
+
+from .. import schema as S
+from ..config import Config
+from ..evaluation.errors import POS_ERR, compute_errors
+from ..models.gnss_error import consider_gm_var, gm_mode, gm_var_bound
+from ..models.stream import fix_position_sigmas
+from ..types import Dataset, Solution
+
+#: backends whose sigmas are the receiver's own (no averaging: nothing to add)
+RAW_BACKENDS = ("gnss",)
+#: consecutive fixes further apart than this many fix intervals give no white-noise difference
+PAIR_MAX_INTERVALS = 1.5
+#: fewer differences than this in the window: no bound on g² yet (the reported share f alone)
+MIN_PAIRS = 10
+#: differences of consecutive residuals per w² estimate (the most recent ones; 5 min of 1-Hz fixes)
+WINDOW_PAIRS = 300
+#: w² is estimated at every this many fixes (fix rows k = 0, STRIDE, 2 STRIDE ...) and held until the next
+STRIDE_FIXES = 10
+#: estimates per block of the windowed median (bounds the temporary (block, 3, window) array: ≈ 7 MB)
+BLOCK_FIXES = 1024
+#: MAD -> standard deviation of a normal distribution
+MAD_TO_SIGMA = 1.4826
+
+
+def fix_residuals(dataset: Dataset, traj: pd.DataFrame) -> pd.DataFrame:
+    """fix − solution at the antenna (IMU point without a lever arm), north/east/up [m] (:data:`POS_ERR`), at the
+    times ``t_s`` of ``dataset.gnss``'s fixes inside the solution's span: :func:`fgnav.evaluation.errors.
+    compute_errors` with the fixes as the solution and ``traj`` as the reference; empty where nothing overlaps."""
+    g = dataset.gnss
+    if len(g) == 0 or len(traj) < 2:
+        return pd.DataFrame(columns=[S.T, *POS_ERR])
+    fixes = g.assign(**{c: np.nan for c in S.SOLUTION_COLUMNS if c not in g.columns})[S.SOLUTION_COLUMNS]
+    lever = dataset.lever_arm_b_m
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")          # evaluation warnings about the reference do not apply here
+        return compute_errors(fixes, traj, point="antenna" if lever is not None else "imu",
+                              antenna_lever_arm_b_m=lever)
+
+
+def pair_differences(t_s: np.ndarray, resid_m: np.ndarray, dt_fix_s: float) -> np.ndarray:
+    """(n, 3) differences e_k − e_{k−1} of consecutive residuals ``resid_m`` (n, 3) at ``t_s`` (n,) [s]; NaN for
+    the first and where the two are more than :data:`PAIR_MAX_INTERVALS` fix intervals apart (an outage)."""
+    e = np.asarray(resid_m, float)
+    d = np.full(e.shape, np.nan)
+    if len(e) > 1:
+        d[1:] = np.diff(e, axis=0)
+        d[1:][np.diff(np.asarray(t_s, float)) > PAIR_MAX_INTERVALS * dt_fix_s] = np.nan
+    return d
+
+
+def white_var_trailing(diffs_m: np.ndarray) -> np.ndarray:
+    """(n, 3) white variance w² [m²] at each fix k from the finite differences ``diffs_m`` (n, 3)
+    (:func:`pair_differences`) among the last :data:`WINDOW_PAIRS` up to fix k − k mod :data:`STRIDE_FIXES`:
+    half the robust variance (1.4826 MAD)² (module docstring); NaN with fewer than :data:`MIN_PAIRS`. Causal: no
+    difference after fix k enters it. The slow error's own change over one interval is
+    in it too, g² (1 − e^(−Δt/τ)) ≈ g² Δt / τ: a small overestimate of w², which only loosens the bound of
+    :func:`fgnav.models.gnss_error.gm_var_bound`."""
+    d = np.asarray(diffs_m, float)
+    n = len(d)
+    pad = np.concatenate([np.full((WINDOW_PAIRS - 1, 3), np.nan), d])
+    win_all = np.lib.stride_tricks.sliding_window_view(pad, WINDOW_PAIRS, axis=0)[::STRIDE_FIXES]
+    est = np.full((len(win_all), 3), np.nan)
+    for a in range(0, len(win_all), BLOCK_FIXES):
+        est[a:a + BLOCK_FIXES] = _window_white_var(win_all[a:a + BLOCK_FIXES])
+    return np.repeat(est, STRIDE_FIXES, axis=0)[:n]
+
+
+def white_var_at(diffs_m: np.ndarray, k: int) -> np.ndarray:
+    """(3,) the estimate of :func:`white_var_trailing` at fix ``k`` from the differences ``diffs_m`` (≥ k + 1,
+    3) alone (one window: the replay's fix-by-fix form)."""
+    kr = k - k % STRIDE_FIXES
+    lo = max(0, kr - WINDOW_PAIRS + 1)
+    win = np.concatenate([np.full((WINDOW_PAIRS - (kr + 1 - lo), 3), np.nan), np.asarray(diffs_m, float)[lo:kr + 1]])
+    return _window_white_var(win.T[None])[0]
+
+
+def _window_white_var(win: np.ndarray) -> np.ndarray:
+    """(b, 3) half the robust variance of the finite values of each window ``win`` (b, 3, window); NaN with
+    fewer than :data:`MIN_PAIRS`."""
+    count = np.isfinite(win).sum(axis=2)
+    med = _median_finite(win, count)
+    mad = _median_finite(np.abs(win - med[..., None]), count)
+    return np.where(count >= MIN_PAIRS, (MAD_TO_SIGMA * mad) ** 2 / 2.0, np.nan)
+
+
+def _median_finite(x: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Median over the last axis of ``x`` of its ``count`` finite values (NaN sorts last; a sort is several
+    times faster than ``np.nanmedian`` on many short rows); NaN where ``count`` is 0."""
+    xs = np.sort(x, axis=-1)
+    lo = np.clip((count - 1) // 2, 0, None)[..., None]
+    hi = np.clip(count // 2, 0, None)[..., None]
+    med = 0.5 * (np.take_along_axis(xs, lo, -1) + np.take_along_axis(xs, hi, -1))[..., 0]
+    return np.where(count > 0, med, np.nan)
+
+
+@dataclass(frozen=True)
+class ConsiderSigmas:
+    """The fixes of a run as the consider term needs them (module docstring).
+
+    Attributes
+    ----------
+    fix_t_s : (m,) fix times [s], increasing
+    fix_var_m2 : (m, 3) fix variances north/east/up [m²] (floored, scaled)
+    dt_fix_s : median fix interval [s]
+    fraction : Gauss-Markov share f of the fix variance [-]
+    tau_s : correlation time τ [s]
+    white_var_m2 : (m, 3) white variance w² the fixes show, per fix [m²] (:func:`white_var_trailing`; NaN: no
+        bound on g² there), or None (none yet)
+    """
+
+    fix_t_s: np.ndarray
+    fix_var_m2: np.ndarray
+    dt_fix_s: float
+    fraction: float
+    tau_s: float
+    white_var_m2: np.ndarray | None = None
+
+    @classmethod
+    def for_run(cls, dataset: Dataset, cfg: Config) -> ConsiderSigmas | None:
+        """The term for ``cfg`` on ``dataset``'s available fixes, without w² yet; None where it does not apply
+        (switched off, the correlated error estimated, fewer than two fixes)."""
+        gc = cfg.aiding.gnss
+        if not gc.consider_correlated or gm_mode(gc) != "off":
+            return None
+        g = dataset.gnss_available()
+        if len(g) < 2:
+            return None
+        t = g[S.T].to_numpy(float)
+        dt = float(np.median(np.diff(t)))
+        if not (np.isfinite(dt) and dt > 0):
+            return None
+        return cls(t, fix_position_sigmas(g, gc) ** 2, dt, float(gc.correlated_fraction), float(gc.correlated_tau_s))
+
+    def with_white_from(self, dataset: Dataset, traj: pd.DataFrame) -> ConsiderSigmas:
+        """This term with w² at every fix from the residuals of ``dataset``'s available fixes against ``traj``."""
+        res = fix_residuals(dataset, traj)
+        return replace(self, white_var_m2=white_var_trailing(
+            pair_differences(self.fix_t_s, self.residuals_at_fixes(res), self.dt_fix_s)))
+
+    def residuals_at_fixes(self, res) -> np.ndarray:
+        """(m, 3) the residuals of :func:`fix_residuals` ``res`` on the rows of :attr:`fix_t_s` (NaN where a
+        fix has none: outside the solution's span)."""
+        out = np.full((len(self.fix_t_s), 3), np.nan)
+        t = res[S.T].to_numpy(float)
+        k = np.clip(np.searchsorted(self.fix_t_s, t), 0, len(self.fix_t_s) - 1)
+        hit = self.fix_t_s[k] == t               # the available fixes only (outages left out)
+        out[k[hit]] = res[POS_ERR].to_numpy(float)[hit]
+        return out
+
+    def sigmas(self, t_s: np.ndarray, sigma_m: np.ndarray) -> np.ndarray:
+        """(n, 3) position sigmas [m] with the consider term, for rows at ``t_s`` (n,) [s] whose estimator sigmas
+        are ``sigma_m`` (n, 3) north/east/up [m]; NaN stays NaN."""
+        sig = np.asarray(sigma_m, float)
+        k = np.clip(np.searchsorted(self.fix_t_s, np.asarray(t_s, float), side="right") - 1, 0, len(self.fix_t_s) - 1)
+        r2 = self.fix_var_m2[k]
+        g2 = gm_var_bound(r2, None if self.white_var_m2 is None else self.white_var_m2[k], self.fraction)
+        s2 = sig**2
+        return np.sqrt(s2 + consider_gm_var(s2, r2, g2, self.dt_fix_s, self.tau_s))
+
+    def apply(self, solution: Solution) -> None:
+        """Replace ``solution``'s position sigma columns in place; ``info["consider_sigma"]`` records f, τ, Δt,
+        the median w over the fixes and the median ratio of the new to the estimator's horizontal sigma."""
+        traj = solution.traj
+        sig = traj[S.POS_SIGMA].to_numpy(float)
+        new = self.sigmas(traj[S.T].to_numpy(float), sig)
+        for j, c in enumerate(S.POS_SIGMA):
+            traj[c] = new[:, j]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.hypot(new[:, 0], new[:, 1]) / np.hypot(sig[:, 0], sig[:, 1])
+        ratio = ratio[np.isfinite(ratio)]
+        w2 = np.full((1, 3), np.nan) if self.white_var_m2 is None else self.white_var_m2
+        white = ([float(v) for v in np.sqrt(np.nanmedian(w2, axis=0))]
+                 if np.isfinite(w2).all(axis=1).any() else None)
+        solution.info["consider_sigma"] = {"fraction": self.fraction, "tau_s": self.tau_s,
+                                           "fix_interval_s": self.dt_fix_s, "white_sigma_ned_m": white,  # median
+                                           "median_horizontal_ratio": float(np.median(ratio)) if ratio.size else None}
+
+
+class WhiteFromResiduals:
+    """:class:`ConsiderSigmas` as a replay goes: at each epoch with a fix, the fix's residual against the epoch's
+    row, its difference with the previous fix's, and w² at that fix from the differences so far — the same
+    values :meth:`ConsiderSigmas.with_white_from` gives the whole run at that fix."""
+
+    def __init__(self, term: ConsiderSigmas, dataset: Dataset):
+        m = len(term.fix_t_s)
+        self.term = replace(term, white_var_m2=np.full((m, 3), np.nan))
+        self.dataset = dataset
+        self.resid = np.full((m, 3), np.nan)
+        self.diffs = np.full((m, 3), np.nan)
+        self.last_row: pd.DataFrame | None = None
+
+    def add(self, row: pd.DataFrame) -> ConsiderSigmas:
+        """Record the last row (estimator sigmas, before the term) of an epoch with a fix; returns the term."""
+        if self.last_row is not None:
+            res = fix_residuals(self.dataset, pd.concat([self.last_row, row], ignore_index=True))
+            got = self.term.residuals_at_fixes(res)
+            new = np.isfinite(got).all(axis=1) & ~np.isfinite(self.resid).all(axis=1)
+            for k in np.flatnonzero(new):
+                self.resid[k] = got[k]
+                if k > 0:
+                    self.diffs[k] = pair_differences(self.term.fix_t_s[k - 1:k + 1], self.resid[k - 1:k + 1],
+                                                     self.term.dt_fix_s)[1]
+                self.term.white_var_m2[k] = white_var_at(self.diffs, k)
+        self.last_row = row
+        return self.term
+
+
+def add_consider_sigmas(solution: Solution, dataset: Dataset, cfg: Config) -> Solution:
+    """``solution`` (and its ``smoothed`` solution) with the consider term in its position sigmas (in place;
+    returned for chaining; w² from each one's own residuals); unchanged for the raw-fixes baseline or where
+    :meth:`ConsiderSigmas.for_run` is None."""
+    if solution.backend in RAW_BACKENDS:
+        return solution
+    term = ConsiderSigmas.for_run(dataset, cfg)
+    if term is None:
+        return solution
+    for sol in (solution, solution.smoothed):
+        if sol is not None and len(sol.traj):
+            term.with_white_from(dataset, sol.traj).apply(sol)
+    return solution
+
+
+__all__ = ["ConsiderSigmas", "MIN_PAIRS", "RAW_BACKENDS", "WINDOW_PAIRS", "WhiteFromResiduals", "add_consider_sigmas",
+           "fix_residuals", "pair_differences", "white_var_at", "white_var_trailing"]
