@@ -67,7 +67,9 @@ def test_consider_term_limits_and_bound():
     np.testing.assert_allclose(small, 2 * g2 * 60.0 * s2, rtol=1e-2)
     r2 = np.array([[4.0, 4.0, 9.0]])
     np.testing.assert_allclose(gm_var_bound(r2, None, 0.8), 0.8 * r2)
-    np.testing.assert_allclose(gm_var_bound(r2, np.array([0.25, 4.0, 0.25]), 0.8), [[1.0, 3.2, 1.0]])
+    # f r², r² − w² (fixes as white as reported: nothing), f/(1 − f) w² (sigmas far above the white part seen)
+    np.testing.assert_allclose(gm_var_bound(r2, np.array([1.0, 4.0, 0.25]), 0.8), [[3.0, 0.0, 1.0]])
+    np.testing.assert_allclose(gm_var_bound(r2, np.array([0.1, np.nan, 5.0]), 0.8), [[0.4, 3.2, 4.0]])
 
 
 def test_white_variance_from_residuals_ignores_the_slow_error_and_outliers():

@@ -96,7 +96,8 @@ def test_noise_free_free_inertial_300_s(noise_free_drive):
 
 
 def test_backend_registry_finds_ekf():
-    assert get_backend("ekf") is run and get_backend("ekf-rts") is run_rts
+    # the catalogue's callable is the backend's run with the position sigmas' consider term (fgnav.backends.consider)
+    assert get_backend("ekf").__wrapped__ is run and get_backend("ekf-rts").__wrapped__ is run_rts
 
 
 # --- consistency ---------------------------------------------------------------------------------------------

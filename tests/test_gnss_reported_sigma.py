@@ -173,8 +173,11 @@ def _with_reported_errors(data, seed: int):
 
 
 def _cfg(backend: str, mode: str) -> Config:
+    """``mode``: a ``correlated_error`` mode, "off" with the estimator's own sigmas, or "consider" ("off" with the
+    position sigmas' consider term, fgnav.backends.consider)."""
     cfg = Config(backend=backend, imu=TACTICAL)
-    gc = replace(cfg.aiding.gnss, correlated_error=mode, correlated_fraction=FRACTION, correlated_tau_s=TAU_S)
+    gc = replace(cfg.aiding.gnss, correlated_error="off" if mode == "consider" else mode,
+                 consider_correlated=mode == "consider", correlated_fraction=FRACTION, correlated_tau_s=TAU_S)
     cfg = replace(cfg, aiding=replace(cfg.aiding, gnss=gc))
     if backend == "isam2":
         cfg = replace(cfg, graph=replace(cfg.graph, smoothed_output=False))   # the causal (filtered) output
@@ -188,7 +191,7 @@ def results():
     for seed in SEEDS:
         drive = _with_reported_errors(simulate_drive(duration_s=DURATION_S, seed=seed, sigma_pos_h_m=0.0,
                                                      sigma_pos_v_m=0.0), seed=200 + seed)
-        for mode in ("off", "reported"):
+        for mode in ("off", "consider", "reported"):
             for be in BACKENDS:
                 sol = get_backend(be)(drive, _cfg(be, mode), False)
                 e = truth_errors(sol.traj, drive.truth)
@@ -208,6 +211,17 @@ def test_reported_mode_is_consistent(results, backend):
     inside = np.array([np.mean(np.abs(z) <= 3.0, axis=0) for _, z in runs])      # (seeds, 3)
     assert inside.min() >= MIN_INSIDE_3SIGMA, inside
     assert NRMS_BAND[0] < _pooled_nrms(runs) < NRMS_BAND[1], _pooled_nrms(runs)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_consider_term_covers_the_correlated_error_of_the_white_model(results, backend):
+    """The white-noise model's estimate with the consider term in its position sigmas: inside 3σ as the
+    reported mode, and not over-confident (a consider bound may be conservative, not below the band)."""
+    runs = results["consider", backend]
+    inside = np.array([np.mean(np.abs(z) <= 3.0, axis=0) for _, z in runs])      # (seeds, 3)
+    assert inside.min() >= MIN_INSIDE_3SIGMA, inside
+    assert _pooled_nrms(runs) < NRMS_BAND[1], _pooled_nrms(runs)
+    print(backend, _pooled_nrms(runs), inside.min())
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

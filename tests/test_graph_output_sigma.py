@@ -16,6 +16,7 @@ import pytest
 
 from fgnav import schema as S
 from fgnav.backends import get_backend
+from fgnav.backends.ekf import run as run_ekf
 from fgnav.backends.graph import run_batch, run_isam2
 from fgnav.config import Config
 from test_graph_sim import TACTICAL, simulate_drive, truth_errors
@@ -134,7 +135,7 @@ def test_position_sigma_grows_between_keyframes_in_the_outage(runs):
 @pytest.fixture(scope="module")
 def ekf_run(runs):
     data = runs[0][0]
-    return _run(get_backend("ekf"), data, _cfg("ekf"))
+    return _run(run_ekf, data, _cfg("ekf"))        # the estimator's own sigmas (no consider term)
 
 
 def test_sigma_growth_matches_the_ekf_in_the_outage(runs, ekf_run):

@@ -4,12 +4,13 @@
     σ² = s² + Δσ²,   Δσ² = g² τ / (τ + r² Δt / (2 s²))      (:func:`fgnav.models.gnss_error.consider_gm_var`)
 
 with s the estimator's own sigma, r the sigma of the latest fix it used (floored, scaled), Δt the fix interval, τ
-the correlation time of the fixes' slowly varying error (``correlated_tau_s``) and g² its variance: the share f
-(``correlated_fraction``) of r², bounded by f / (1 − f) times the white variance w² that the fixes show
-(:func:`fgnav.models.gnss_error.gm_var_bound`). w² per axis, at each fix, is half the robust variance
-(1.4826 × MAD)² of the differences of consecutive fix residuals e_k = fix_k − solution(t_k) at the antenna over
-the last :data:`WINDOW_PAIRS` pairs (a local noise level, causal): over one fix interval the solution's
-displacement is the INS's, accurate to far below the fix noise, and the slow error barely changes.
+the correlation time of the fixes' slowly varying error (``correlated_tau_s``) and g² its variance: what the
+reported total r² leaves beyond the white variance w² that the fixes show, at most the share f
+(``correlated_fraction``) of r² and f / (1 − f) times w² (:func:`fgnav.models.gnss_error.gm_var_bound`). w² per axis, at fix k, is ρ² r_k², the white share ρ² being
+half the robust variance (1.4826 × MAD)² of the differences of consecutive fix residuals e_k = fix_k −
+solution(t_k) at the antenna, each divided by its fixes' reported sigma, over the last :data:`WINDOW_PAIRS` pairs
+(causal; the share, not the level, so that a canyon's larger sigmas count at once): over one fix interval the
+solution's displacement is the INS's, accurate to far below the fix noise, and the slow error barely changes.
 
 The estimate is untouched: this is a consider term (an error source known to exist, not estimated), so the
 sigmas cover the slowly varying fix error that averaging many fixes cannot remove. ``consider_correlated =
@@ -29,7 +30,7 @@ import pandas as pd
 from .. import schema as S
 from ..config import Config
 from ..evaluation.errors import POS_ERR, compute_errors
-from ..models.gnss_error import consider_gm_var, gm_mode, gm_var_bound
+from ..models.gnss_error import consider_gm_var, gm_mode, gm_prior_var_diag, gm_prior_var_step, gm_var_bound
 from ..models.stream import fix_position_sigmas
 from ..types import Dataset, Solution
 
@@ -64,14 +65,20 @@ def fix_residuals(dataset: Dataset, traj: pd.DataFrame) -> pd.DataFrame:
                               antenna_lever_arm_b_m=lever)
 
 
-def pair_differences(t_s: np.ndarray, resid_m: np.ndarray, dt_fix_s: float) -> np.ndarray:
+def pair_differences(t_s: np.ndarray, resid_m: np.ndarray, dt_fix_s: float,
+                     var_fix_m2: np.ndarray | None = None) -> np.ndarray:
     """(n, 3) differences e_k − e_{k−1} of consecutive residuals ``resid_m`` (n, 3) at ``t_s`` (n,) [s]; NaN for
-    the first and where the two are more than :data:`PAIR_MAX_INTERVALS` fix intervals apart (an outage)."""
+    the first and where the two are more than :data:`PAIR_MAX_INTERVALS` fix intervals apart (an outage). With
+    the fixes' variances ``var_fix_m2`` (n, 3): divided by √((r_k² + r_{k−1}²) / 2) (dimensionless), so that a
+    window of them measures the white share of the reported variance even where the reported sigma changes."""
     e = np.asarray(resid_m, float)
     d = np.full(e.shape, np.nan)
     if len(e) > 1:
         d[1:] = np.diff(e, axis=0)
         d[1:][np.diff(np.asarray(t_s, float)) > PAIR_MAX_INTERVALS * dt_fix_s] = np.nan
+        if var_fix_m2 is not None:
+            r2 = np.asarray(var_fix_m2, float)
+            d[1:] /= np.sqrt(0.5 * (r2[1:] + r2[:-1]))
     return d
 
 
@@ -131,8 +138,12 @@ class ConsiderSigmas:
     dt_fix_s : median fix interval [s]
     fraction : Gauss-Markov share f of the fix variance [-]
     tau_s : correlation time τ [s]
-    white_var_m2 : (m, 3) white variance w² the fixes show, per fix [m²] (:func:`white_var_trailing`; NaN: no
-        bound on g² there), or None (none yet)
+    white_var_m2 : (m, 3) white variance w² the fixes show, per fix [m²] (the white share of
+        :func:`white_var_trailing` × r²; NaN: no bound on g² there)
+    gm_var_m2 : (m, 3) the Gauss-Markov error's prior variance after each fix [m²]: the steady states
+        :func:`fgnav.models.gnss_error.gm_var_bound` through the recursion of
+        :func:`fgnav.models.gnss_error.gm_prior_var_diag` (a bias drawn under a worse sky decays with τ/2, it
+        does not vanish when the receiver reports less)
     """
 
     fix_t_s: np.ndarray
@@ -140,7 +151,8 @@ class ConsiderSigmas:
     dt_fix_s: float
     fraction: float
     tau_s: float
-    white_var_m2: np.ndarray | None = None
+    white_var_m2: np.ndarray
+    gm_var_m2: np.ndarray
 
     @classmethod
     def for_run(cls, dataset: Dataset, cfg: Config) -> ConsiderSigmas | None:
@@ -156,13 +168,26 @@ class ConsiderSigmas:
         dt = float(np.median(np.diff(t)))
         if not (np.isfinite(dt) and dt > 0):
             return None
-        return cls(t, fix_position_sigmas(g, gc) ** 2, dt, float(gc.correlated_fraction), float(gc.correlated_tau_s))
+        nan = np.full((len(t), 3), np.nan)
+        return cls(t, fix_position_sigmas(g, gc) ** 2, dt, float(gc.correlated_fraction), float(gc.correlated_tau_s),
+                   nan, nan.copy()).with_white(nan)
+
+    def steady_state(self, k, white_var_m2: np.ndarray) -> np.ndarray:
+        """The Gauss-Markov steady state(s) Σ'_k [m²] of fix(es) ``k`` given their w² (NaN: none)."""
+        return gm_var_bound(self.fix_var_m2[k], white_var_m2, self.fraction)
+
+    def with_white(self, white_var_m2: np.ndarray) -> ConsiderSigmas:
+        """This term with w² (m, 3) at every fix, and the Gauss-Markov variance that follows from it."""
+        w2 = np.asarray(white_var_m2, float)
+        sig = self.steady_state(slice(None), w2)
+        return replace(self, white_var_m2=w2, gm_var_m2=gm_prior_var_diag(self.fix_t_s, sig, self.tau_s))
 
     def with_white_from(self, dataset: Dataset, traj: pd.DataFrame) -> ConsiderSigmas:
         """This term with w² at every fix from the residuals of ``dataset``'s available fixes against ``traj``."""
         res = fix_residuals(dataset, traj)
-        return replace(self, white_var_m2=white_var_trailing(
-            pair_differences(self.fix_t_s, self.residuals_at_fixes(res), self.dt_fix_s)))
+        share = white_var_trailing(pair_differences(self.fix_t_s, self.residuals_at_fixes(res), self.dt_fix_s,
+                                                    self.fix_var_m2))
+        return self.with_white(share * self.fix_var_m2)
 
     def residuals_at_fixes(self, res) -> np.ndarray:
         """(m, 3) the residuals of :func:`fix_residuals` ``res`` on the rows of :attr:`fix_t_s` (NaN where a
@@ -179,10 +204,8 @@ class ConsiderSigmas:
         are ``sigma_m`` (n, 3) north/east/up [m]; NaN stays NaN."""
         sig = np.asarray(sigma_m, float)
         k = np.clip(np.searchsorted(self.fix_t_s, np.asarray(t_s, float), side="right") - 1, 0, len(self.fix_t_s) - 1)
-        r2 = self.fix_var_m2[k]
-        g2 = gm_var_bound(r2, None if self.white_var_m2 is None else self.white_var_m2[k], self.fraction)
         s2 = sig**2
-        return np.sqrt(s2 + consider_gm_var(s2, r2, g2, self.dt_fix_s, self.tau_s))
+        return np.sqrt(s2 + consider_gm_var(s2, self.fix_var_m2[k], self.gm_var_m2[k], self.dt_fix_s, self.tau_s))
 
     def apply(self, solution: Solution) -> None:
         """Replace ``solution``'s position sigma columns in place; ``info["consider_sigma"]`` records f, τ, Δt,
@@ -195,7 +218,7 @@ class ConsiderSigmas:
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.hypot(new[:, 0], new[:, 1]) / np.hypot(sig[:, 0], sig[:, 1])
         ratio = ratio[np.isfinite(ratio)]
-        w2 = np.full((1, 3), np.nan) if self.white_var_m2 is None else self.white_var_m2
+        w2 = self.white_var_m2
         white = ([float(v) for v in np.sqrt(np.nanmedian(w2, axis=0))]
                  if np.isfinite(w2).all(axis=1).any() else None)
         solution.info["consider_sigma"] = {"fraction": self.fraction, "tau_s": self.tau_s,
@@ -210,11 +233,13 @@ class WhiteFromResiduals:
 
     def __init__(self, term: ConsiderSigmas, dataset: Dataset):
         m = len(term.fix_t_s)
-        self.term = replace(term, white_var_m2=np.full((m, 3), np.nan))
+        self.term = replace(term, white_var_m2=np.full((m, 3), np.nan), gm_var_m2=np.full((m, 3), np.nan))
         self.dataset = dataset
         self.resid = np.full((m, 3), np.nan)
         self.diffs = np.full((m, 3), np.nan)
         self.last_row: pd.DataFrame | None = None
+        self.n_tracked = 0           # fixes whose Gauss-Markov variance is final (their w² is)
+        self._track(1)               # the first fix's w² is unknown (no difference yet) whatever comes
 
     def add(self, row: pd.DataFrame) -> ConsiderSigmas:
         """Record the last row (estimator sigmas, before the term) of an epoch with a fix; returns the term."""
@@ -226,10 +251,26 @@ class WhiteFromResiduals:
                 self.resid[k] = got[k]
                 if k > 0:
                     self.diffs[k] = pair_differences(self.term.fix_t_s[k - 1:k + 1], self.resid[k - 1:k + 1],
-                                                     self.term.dt_fix_s)[1]
-                self.term.white_var_m2[k] = white_var_at(self.diffs, k)
+                                                     self.term.dt_fix_s, self.term.fix_var_m2[k - 1:k + 1])[1]
+                self.term.white_var_m2[k] = white_var_at(self.diffs, k) * self.term.fix_var_m2[k]
         self.last_row = row
+        return self.term_at(float(row[S.T].iloc[-1]))
+
+    def term_at(self, t_s: float) -> ConsiderSigmas:
+        """The term for rows up to ``t_s`` [s]: the Gauss-Markov variance of every fix up to then (a fix the
+        replay has no row for, e.g. before the alignment, has no w², as in the run)."""
+        self._track(int(np.searchsorted(self.term.fix_t_s, t_s, side="right")))
         return self.term
+
+    def _track(self, upto: int) -> None:
+        """The Gauss-Markov variance of fixes [n_tracked, upto) (gm_prior_var_diag, one step at a time)."""
+        tm = self.term
+        for k in range(self.n_tracked, upto):
+            prev = tm.gm_var_m2[k - 1] if k else None
+            sig_prev = tm.steady_state(k - 1, tm.white_var_m2[k - 1]) if k else None
+            tm.gm_var_m2[k] = gm_prior_var_step(prev, sig_prev, tm.steady_state(k, tm.white_var_m2[k]),
+                                                tm.fix_t_s[k] - tm.fix_t_s[k - 1] if k else 0.0, tm.tau_s)
+        self.n_tracked = max(self.n_tracked, upto)
 
 
 def add_consider_sigmas(solution: Solution, dataset: Dataset, cfg: Config) -> Solution:

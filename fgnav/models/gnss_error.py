@@ -200,21 +200,54 @@ def consider_gm_var(var_est_m2: np.ndarray, var_fix_m2: np.ndarray, var_gm_m2: n
 
 
 def gm_var_bound(var_fix_m2: np.ndarray, var_white_m2: np.ndarray | None, fraction: float) -> np.ndarray:
-    """The Gauss-Markov variance g² [m²] per axis assumed for the consider term: the share f = ``fraction`` of
-    the fixes' variance ``var_fix_m2`` (n, 3), bounded by f / (1 − f) times the white variance the fixes show
-    (``var_white_m2`` (3,), from their fix-to-fix differences against the solution; None: no bound).
+    """The Gauss-Markov variance g² [m²] per axis assumed for the consider term, from the fixes' variance
+    ``var_fix_m2`` r² (n, 3) and the white variance w² the fixes show (``var_white_m2``, (n, 3) or (3,), from
+    their fix-to-fix differences against the solution; None or NaN: unknown):
 
-    The reported variance is taken as the fixes' total error, f of it slowly varying (module docstring); the
-    white part is observable (differences of consecutive fixes against the INS-carried solution), the slow part
-    is not (the solution follows it). A receiver that reports sigmas several times its actual error would
-    otherwise make the term as conservative as its sigmas; the bound keeps the assumed split f : (1 − f) of the
-    errors the data do show.
+        g² = max(0, min(f r²,  r² − w²,  f / (1 − f) · w²)),   f = ``fraction``.
+
+    The reported variance is taken as the fixes' total error, at most f of it slowly varying (module
+    docstring); the white part is observable (differences of consecutive fixes against the INS-carried
+    solution), the slow part is not (the solution follows it). So the slow part is what the total leaves beyond
+    the white part seen (r² − w²: nothing for fixes as white as they report), and no more than f / (1 − f) times
+    that white part: a receiver that reports sigmas several times its actual error would otherwise make the term
+    as conservative as its sigmas. With w² unknown: f r².
     """
-    g2 = float(fraction) * np.asarray(var_fix_m2, float)
+    r2 = np.asarray(var_fix_m2, float)
+    g2 = float(fraction) * r2
     if var_white_m2 is None:
         return g2
-    cap = float(fraction) / (1.0 - float(fraction)) * np.asarray(var_white_m2, float)
-    return np.minimum(g2, np.where(np.isfinite(cap), cap, np.inf))
+    w2 = np.broadcast_to(np.asarray(var_white_m2, float), r2.shape)
+    known = np.isfinite(w2)
+    bound = np.minimum(r2 - w2, float(fraction) / (1.0 - float(fraction)) * w2)
+    return np.where(known, np.maximum(0.0, np.minimum(g2, bound)), g2)
+
+def gm_prior_var_step(M_prev: np.ndarray | None, sigma_prev: np.ndarray | None, sigma_k: np.ndarray, dt_s: float,
+                      tau_s: float) -> np.ndarray:
+    """The prior variance M_k (3,) [m²] of the Gauss-Markov error after fix k for a diagonal steady state: the
+    recursion of :class:`GmVarianceTrack` per axis, M ← φ² M + (1 − φ²) Σ_{k−1} over ``dt_s``, then M ← max(M, Σ_k)
+    (for diagonal matrices M + [Σ_k − M]₊ is the element-wise maximum); ``M_prev`` None: the first fix, M = Σ_k.
+    NaN in Σ_k leaves M's axis at its relaxed value."""
+    sig_k = np.asarray(sigma_k, float)
+    if M_prev is None:
+        return sig_k.copy()
+    phi2 = gm_phi(dt_s, tau_s) ** 2
+    M = phi2 * np.asarray(M_prev, float) + (1.0 - phi2) * np.asarray(sigma_prev, float)
+    return np.fmax(M, sig_k)
+
+
+def gm_prior_var_diag(t_s: np.ndarray, sigma_m2: np.ndarray, tau_s: float) -> np.ndarray:
+    """(m, 3) the prior variance M_k [m²] after each fix at ``t_s`` (m,) [s] of steady states ``sigma_m2`` (m, 3)
+    (:func:`gm_prior_var_step` in sequence)."""
+    sig = np.asarray(sigma_m2, float)
+    t = np.asarray(t_s, float)
+    out = np.empty_like(sig)
+    M = None
+    for k in range(len(t)):
+        M = gm_prior_var_step(M, sig[k - 1] if k else None, sig[k], t[k] - t[k - 1] if k else 0.0, tau_s)
+        out[k] = M
+    return out
 
 __all__ = ["GM_MODES", "gm_phi", "gm_mode", "gm_fraction", "split_reported", "gnss_gm_cov", "psd_part",
-           "consider_gm_var", "gm_var_bound", "GmVarianceTrack", "GnssErrorStep"]
+           "consider_gm_var", "gm_var_bound", "gm_prior_var_diag", "gm_prior_var_step",
+           "GmVarianceTrack", "GnssErrorStep"]
