@@ -22,7 +22,8 @@ _totals_s: dict[str, float] = {}
 #: CPU seconds of this process (all its threads; not its child processes) per stage, exclusive as the wall times:
 #: under load the wall times grow, the CPU times much less (what the stage costs, not what it waited for)
 _cpu_s: dict[str, float] = {}
-#: the process's peak resident memory [MB] at the end of each stage's last run (where the memory goes)
+#: the process's peak resident memory [MB] at the end of each stage's first run (where the memory goes: a stage
+#: entered again late in the run, e.g. ``read`` of a reference, keeps the peak of its first exit, not the run's)
 _peak_mb: dict[str, float] = {}
 #: per open stage: the seconds its inner stages took (subtracted from its own time)
 _inner_s: list[float] = []
@@ -52,7 +53,8 @@ def stage(name: str) -> Iterator[None]:
         inner, inner_cpu = _inner_s.pop(), _inner_cpu_s.pop()
         _totals_s[name] = _totals_s.get(name, 0.0) + elapsed - inner
         _cpu_s[name] = _cpu_s.get(name, 0.0) + cpu - inner_cpu
-        _peak_mb[name] = peak_rss_mb()
+        if name not in _peak_mb:
+            _peak_mb[name] = peak_rss_mb()
         if _inner_s:
             _inner_s[-1] += elapsed
             _inner_cpu_s[-1] += cpu
@@ -87,7 +89,7 @@ def peak_rss_mb() -> float:
 
 
 def peak_snapshot() -> dict[str, float]:
-    """Peak resident memory [MB] at the end of each stage so far (same order as :func:`snapshot`)."""
+    """Peak resident memory [MB] at the first end of each stage so far (same order as :func:`snapshot`)."""
     return {k: round(_peak_mb[k], 1) for k in snapshot() if k in _peak_mb}
 
 

@@ -33,6 +33,23 @@ def test_stages_are_exclusive_and_add_up():
     assert timing.snapshot() == {}
 
 
+def test_peak_memory_is_the_one_at_a_stages_first_exit(monkeypatch):
+    """A stage entered again late in the run (``read`` of a reference after the estimate) keeps the peak of its
+    first exit, not the run's final peak."""
+    peaks = iter([100.0, 200.0, 350.0])
+    monkeypatch.setattr(timing, "peak_rss_mb", lambda: next(peaks))
+    timing.reset()
+    with timing.stage("read"):
+        pass
+    with timing.stage("estimate"):
+        pass
+    with timing.stage("read"):
+        pass
+    assert timing.peak_snapshot() == {"read": 100.0, "estimate": 200.0}
+    timing.reset()
+    assert timing.peak_snapshot() == {}
+
+
 def test_stage_cpu_seconds_are_exclusive():
     # the inner stage burns CPU, the outer one only sleeps: the inner CPU is not counted again in the outer one;
     # a stage timed only by add() has wall seconds and no CPU seconds
