@@ -16,9 +16,10 @@ Truth ``.nav`` (11 columns; 8 without attitude, 5 without velocity are read too)
     ``week  sow  lat lon [deg]  h [m]  vN vE vD [m/s]  roll pitch yaw [deg]`` — yaw is the heading (wrapped to
     [0, 360) on reading, written in (-180, 180]).
 
-Time in fgnav is GPS seconds since 1980-01-06 (``t_s = week · 604800 + sow``). Writers use ``%.17g`` (the IMU and
-GNSS files) or the shortest round-trip form (``.nav``: :mod:`fgnav.io.textout`, the solution's track) so that a
-write -> read round trip reproduces every value to the last bit of the time stamps.
+Time in fgnav is GPS seconds since 1980-01-06 (``t_s = week · 604800 + sow``). The IMU and GNSS writers use
+``%.17g``, so that a write -> read round trip reproduces every value to the last bit; the ``.nav`` writer (truths,
+the solution's track) fixed decimals as KF-GINS (:data:`NAV_DECIMALS`: 9, latitude and longitude 12), which keep
+the time stamps to the last bit.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from ..constants import SECONDS_PER_WEEK
 from ..rotations import wrap_180
 from ..util import atomic_open
 from .common import _cut_last_line, gps_seconds, gps_week_sow, numeric, read_csv_checked
-from .textout import write_text_table
+from .textout import write_fixed_table
 
 _FMT = "%.17g"
 
@@ -175,19 +176,28 @@ def read_kfgins_nav(path: str | Path) -> pd.DataFrame:
     return S.validate_truth(df, source=source)
 
 
-def write_kfgins_nav(path: str | Path, truth: pd.DataFrame) -> None:
-    """Write a truth/solution DataFrame (needs velocity and attitude) as a KF-GINS ``.nav`` file."""
+#: decimals of the ``.nav`` columns ``week sow lat lon h vN vE vD roll pitch yaw``: KF-GINS writes ``%-15.9lf``
+#: (9 decimals) throughout; here the seconds of week, height, velocity and attitude keep those 9 (sow to 1 ns: the
+#: GPS seconds ``week · 604800 + sow`` of any time after 1980-04-13 read back bit for bit, their double being
+#: coarser than 1 ns), latitude and longitude 12 (1e-12 deg ≈ 0.1 µm, where 9 would be ≈ 0.1 mm)
+NAV_DECIMALS = (0, 9, 12, 12, 9, 9, 9, 9, 9, 9, 9)
+
+
+def write_kfgins_nav(path, truth) -> None:
+    """Write a truth/solution (a DataFrame, or arrays by column name; needs velocity and attitude) as a KF-GINS
+    ``.nav`` file: to ``path`` (atomically) or into an open text file. Fixed decimals per column
+    (:data:`NAV_DECIMALS`, :func:`fgnav.io.textout.write_fixed_table`), each value to within half a unit of its
+    last decimal."""
     missing = [c for c in S.VEL + S.ATT if c not in truth]
     if missing:
         raise ValueError(f".nav output needs the columns {missing}")
-    week, sow = gps_week_sow(truth[S.T].to_numpy(float))
-    v = truth[S.VEL].to_numpy(float) * np.array([1.0, 1.0, -1.0])
-    att = truth[S.ATT].to_numpy(float).copy()
-    att[:, 2] = wrap_180(att[:, 2])
-    pos = truth[[S.LAT, S.LON, S.H]].to_numpy(float)
-    columns = [week, sow, *pos.T, *v.T, *att.T]
+    week, sow = gps_week_sow(np.asarray(truth[S.T], float))
+    vn, ve, vu = (np.asarray(truth[c], float) for c in S.VEL)
+    roll, pitch, heading = (np.asarray(truth[c], float) for c in S.ATT)
+    columns = [week, sow, *(np.asarray(truth[c], float) for c in (S.LAT, S.LON, S.H)), vn, ve, -vu, roll, pitch,
+               wrap_180(heading)]
     if isinstance(path, (str, Path)):
         with atomic_open(path, "w") as f:
-            write_text_table(f, columns, " ", nan_empty=False)
+            write_fixed_table(f, columns, NAV_DECIMALS, " ")
     else:
-        write_text_table(path, columns, " ", nan_empty=False)
+        write_fixed_table(path, columns, NAV_DECIMALS, " ")

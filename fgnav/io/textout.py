@@ -1,17 +1,21 @@
-"""Fast writing of numeric text tables (solution CSV, KF-GINS ``.nav``, TUM): pyarrow's C++ CSV writer.
+"""Fast writing of numeric text tables (solution CSV, KF-GINS ``.nav``, TUM): numba kernels that write the digits
+straight into a byte buffer (:mod:`fgnav.io._numfmt`), :data:`CHUNK_ROWS` rows at a time (the text of a long table
+never sits in memory whole: one chunk's buffer, reused).
 
-Floats are written in the shortest representation that reads back to the same double (as Python's ``repr``, e.g.
-``0.1``, ``1e-7``, ``1400000000.123456``; integral values without a decimal point: ``3``), so a write -> read round
-trip reproduces every value to the last bit, at about ten times the speed of ``DataFrame.to_csv`` or
-``numpy.savetxt("%.17g")``. Rows are formatted in chunks of :data:`CHUNK_ROWS`, by up to :data:`MAX_THREADS`
-threads at once (pyarrow formats without holding the GIL; the chunks are written in order), so the text of a long
-table never sits in memory whole: at most ``2 × threads`` chunks are in flight.
+- :func:`write_text_table` (the solution CSV): floats in the shortest representation that reads back to the same
+  double (as Python's ``repr``: ``0.1``, ``1391385724.005``; positional, ``0.0000012`` rather than ``1.2e-06``;
+  integral values without a decimal point: ``3``), so a write -> read round trip reproduces every value to the
+  last bit. The rare values the kernel does not write (``0 < |x| < 1e-6``, ``|x| >= 1e17``, infinities) are
+  Python's ``repr`` (``1e-07``, ``inf``), copied in; a table with integers beyond 2^53 is written by pyarrow.
+- :func:`write_fixed_table` (``.nav``, TUM, fixed-precision by nature): a number of decimals per column.
+
+Both load the kernels on their first use in a process (from numba's cache, ≈ 10 ms where numba already runs; a
+compile of ≈ 2 s once per machine), timed as the stage ``compile`` (:mod:`fgnav.timing`).
 """
 
 from __future__ import annotations
 
 import os
-from collections import deque
 from collections.abc import Sequence
 from typing import IO
 
@@ -19,8 +23,6 @@ import numpy as np
 
 #: rows formatted per chunk (≈ 1.5 MB of text for a 20-column solution)
 CHUNK_ROWS = 1 << 12
-#: formatting threads at most (fewer on a machine with fewer CPUs)
-MAX_THREADS = 4
 
 
 def write_text_table(f: IO[str], columns: Sequence[np.ndarray], sep: str = ",", header: Sequence[str] | None = None,
@@ -36,75 +38,107 @@ def write_text_table(f: IO[str], columns: Sequence[np.ndarray], sep: str = ",", 
     nan_empty : NaN as an empty field (CSV); False writes ``nan`` (the whitespace formats, where an empty field
         would shift the columns)
     """
-    import pyarrow as pa  # noqa: PLC0415 (deferred: pyarrow loads only when a table is written)
-
-    arrays = [_arrow_column(np.asarray(c), nan_empty, pa) for c in columns]
+    arrays = [np.asarray(c) for c in columns]
     if header is not None:
         f.write(sep.join(header) + "\n")
     n = len(arrays[0]) if arrays else 0
     if n == 0:
         return
-    table = pa.table({f"c{j}": a for j, a in enumerate(arrays)})
-    put = _sink(f)
-    starts = range(0, n, CHUNK_ROWS)
-    threads = min(MAX_THREADS, os.cpu_count() or 1, len(starts))
-    if threads < 2:
-        for start in starts:
-            put(_format_rows(table, start, sep))
+    integer = np.array([a.dtype == bool or np.issubdtype(a.dtype, np.integer) for a in arrays])
+    if any(i and np.abs(a).max(initial=0) >= 2**53 for a, i in zip(arrays, integer)):
+        _write_arrow(f, arrays, sep, nan_empty)       # integers a float64 block would not hold exactly
         return
-    pool, pending = _pool(), deque()
-    try:
-        for start in starts:
-            pending.append(pool.submit(_format_rows, table, start, sep))
-            if len(pending) >= 2 * threads:   # bounded: the chunks are written in order as they complete
-                put(pending.popleft().result())
-        while pending:
-            put(pending.popleft().result())
-    finally:
-        for fut in pending:                   # after an error: the chunks not written yet are not formatted
-            fut.cancel()
+    fmt = _kernels()
+    rows = min(CHUNK_ROWS, n)
+    block = np.empty((len(arrays), rows))
+    out = np.empty(rows * (1 + len(arrays) * fmt.SHORTEST_BYTES), np.uint8)
+    put, sep_byte = _sink(f), ord(sep)
+    no_side, no_side_at = np.zeros(0, np.uint8), np.zeros(1, np.int64)
+    for start in range(0, n, rows):
+        k = min(rows, n - start)
+        for j, a in enumerate(arrays):
+            block[j, :k] = a[start:start + k]
+        side, side_at = no_side, no_side_at
+        hard = fmt.is_hard(block[:, :k].T)
+        hard[:, integer] = False
+        if hard.any():                                # rare values: Python's repr, copied in by the kernel
+            text = [repr(float(v)).encode() for v in block[:, :k].T[hard]]
+            side = np.frombuffer(b"".join(text), np.uint8)
+            side_at = np.cumsum([0] + [len(t) for t in text], dtype=np.int64)
+            if out.size < rows * (1 + len(arrays) * fmt.SHORTEST_BYTES) + side.size:
+                out = np.empty(rows * (1 + len(arrays) * fmt.SHORTEST_BYTES) + side.size, np.uint8)
+        end = fmt.format_shortest_block(block, k, integer, sep_byte, nan_empty, side, side_at, out)
+        put(out[:end])
 
 
-#: the formatting threads, made at the first long table and kept for the next ones (a writer of many chunked
-#: tables, e.g. the track files, starts no threads per table; its threads' heaps are reused); None in a forked child
-_POOL = None
+def write_fixed_table(f: IO[str], columns: Sequence[np.ndarray], decimals: Sequence[int], sep: str = " ") -> None:
+    """Write the equal-length 1-D arrays ``columns`` as text rows of fixed-decimal numbers to the open text file ``f``.
+
+    For the formats that are fixed-precision by nature (KF-GINS ``.nav``, TUM): column ``j`` is written with
+    ``decimals[j]`` decimals, its trailing zeros dropped (``%.9f`` of ``-12.5`` -> ``-12.5``; 0 decimals: an
+    integer), each value within half a unit of its last decimal (:mod:`fgnav.io._numfmt`: the rounding is on the
+    value's exact fraction, so a GPS time of 1.4e9 s keeps its 9 decimals); NaN as ``nan``.
+    """
+    arrays = [np.asarray(c) for c in columns]
+    dec = np.asarray(decimals, np.int64)
+    if len(dec) != len(arrays):
+        raise ValueError(f"{len(arrays)} columns, {len(dec)} decimals")
+    n = len(arrays[0]) if arrays else 0
+    if n == 0:
+        return
+    fmt = _kernels()
+    if dec.min() < 0 or dec.max() > fmt.MAX_DECIMALS:
+        raise ValueError(f"decimals must be in [0, {fmt.MAX_DECIMALS}], got {list(dec)}")
+    rows = min(CHUNK_ROWS, n)
+    block = np.empty((len(arrays), rows))
+    out = np.empty(rows * (1 + int((fmt.VALUE_BYTES + dec).sum())), np.uint8)
+    put, sep_byte = _sink(f), ord(sep)
+    for start in range(0, n, rows):
+        k = min(rows, n - start)
+        for j, a in enumerate(arrays):
+            block[j, :k] = a[start:start + k]
+        end = fmt.format_fixed_block(block, k, dec, sep_byte, out)
+        put(out[:end])
 
 
-def _pool():
-    """The process's formatting thread pool (:data:`MAX_THREADS` threads at most)."""
-    global _POOL
-    if _POOL is None:
-        from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415 (deferred: only for long tables)
-
-        _POOL = ThreadPoolExecutor(min(MAX_THREADS, os.cpu_count() or 1), thread_name_prefix="fgnav-text")
-    return _POOL
+#: :mod:`fgnav.io._numfmt` once its kernels are loaded (:func:`_kernels`)
+_KERNELS = None
 
 
-def _forget_pool() -> None:
-    """In a forked child the parent's threads do not exist: the child makes its own pool when it needs one."""
-    global _POOL
-    _POOL = None
+def _kernels():
+    """:mod:`fgnav.io._numfmt`, its kernels loaded (from numba's cache, or compiled) inside the stage ``compile``
+    on the first call in the process."""
+    global _KERNELS
+    if _KERNELS is None:
+        from .. import timing  # noqa: PLC0415 (deferred, as the kernels)
+        from . import _numfmt  # noqa: PLC0415 (deferred: numba loads only when a table is written)
+
+        with timing.stage("compile"):
+            buf = np.empty(256, np.uint8)
+            _numfmt.format_fixed_block(np.zeros((1, 1)), 1, np.zeros(1, np.int64), 32, buf)
+            _numfmt.format_shortest_block(np.zeros((1, 1)), 1, np.zeros(1, np.bool_), 32, True, np.zeros(0, np.uint8),
+                                          np.zeros(1, np.int64), buf)
+        _KERNELS = _numfmt
+    return _KERNELS
 
 
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_forget_pool)
-
-
-def _format_rows(table, start: int, sep: str):
-    """The CSV text (an Arrow buffer of ASCII, ``\\n`` line ends) of rows ``[start, start + CHUNK_ROWS)`` of
-    ``table``: formatted into Arrow memory and handed on as it is (no copy into a Python object)."""
-    import pyarrow as pa  # noqa: PLC0415 (deferred, as in write_text_table)
+def _write_arrow(f: IO[str], arrays: Sequence[np.ndarray], sep: str, nan_empty: bool) -> None:
+    """The rows as CSV text by pyarrow's writer, :data:`CHUNK_ROWS` at a time (tables with integers beyond 2^53)."""
+    import pyarrow as pa  # noqa: PLC0415 (deferred: pyarrow loads only for such a table)
     import pyarrow.csv as pacsv  # noqa: PLC0415 (as above)
 
-    sink = pa.BufferOutputStream()
-    pacsv.write_csv(table.slice(start, CHUNK_ROWS), sink,
-                    pacsv.WriteOptions(include_header=False, delimiter=sep, quoting_style="none"))
-    return sink.getvalue()
+    table = pa.table({f"c{j}": _arrow_column(a, nan_empty, pa) for j, a in enumerate(arrays)})
+    put = _sink(f)
+    for start in range(0, len(table), CHUNK_ROWS):
+        sink = pa.BufferOutputStream()
+        pacsv.write_csv(table.slice(start, CHUNK_ROWS), sink,
+                        pacsv.WriteOptions(include_header=False, delimiter=sep, quoting_style="none"))
+        put(sink.getvalue())
 
 
 def _sink(f: IO[str]):
-    """A writer of ASCII chunks (Arrow buffers) into the text file ``f``: straight into its byte buffer where the
-    text layer would not change the bytes (ASCII, ``\\n`` kept as is), else decoded through ``f``."""
+    """A writer of ASCII chunks (byte arrays, Arrow buffers) into the text file ``f``: straight into its byte buffer
+    where the text layer would not change the bytes (ASCII, ``\\n`` kept as is), else decoded through ``f``."""
     raw = getattr(f, "buffer", None)
     ascii_safe = str(getattr(f, "encoding", "")).lower().replace("-", "") in ("utf8", "ascii")
     if raw is None or not ascii_safe or os.linesep != "\n":
@@ -122,4 +156,4 @@ def _arrow_column(x: np.ndarray, nan_empty: bool, pa):
     return pa.array(x, from_pandas=nan_empty)  # from_pandas: NaN -> null -> empty field
 
 
-__all__ = ["CHUNK_ROWS", "MAX_THREADS", "write_text_table"]
+__all__ = ["CHUNK_ROWS", "write_fixed_table", "write_text_table"]
