@@ -150,3 +150,18 @@ def test_bad_inputs_name_file_column_row(tmp_path):
     z.write_text("1 30 114 20 1 0 2\n")
     with pytest.raises(S.InputError, match=r"zero_sigma\.txt, column 'sigma_east_m', row 0"):
         kfgins.read_kfgins_gnss(z, WEEK)
+
+
+def test_nav_fixed_decimals_on_hand_checked_values(tmp_path):
+    """The .nav writer's fixed decimals (NAV_DECIMALS) on values whose text is known: a carry into the integer
+    part, negatives, a value rounding to zero (no -0), the seconds of week to 1 ns."""
+    t = gps_seconds(WEEK, np.array([0.0, 345724.0050001144]))
+    truth = pd.DataFrame({S.T: t, S.LAT: [-0.9999999999995, 30.5], S.LON: [114.3, -0.0000000000004],
+                          S.H: [0.9999999995001, -12.5], "vel_north_mps": [-1e-10, 1.0], "vel_east_mps": [2.0, 0.0],
+                          "vel_up_mps": [0.25, -0.0], "roll_deg": [0.0, -180.0], "pitch_deg": [89.9999999996, 0.0],
+                          "heading_deg": [359.9999999999, 180.0]})
+    p = tmp_path / "hand.nav"
+    kfgins.write_kfgins_nav(p, truth)
+    rows = [ln.split() for ln in p.read_text().splitlines()]
+    assert rows[0] == [str(WEEK), "0", "-1", "114.3", "1", "0", "2", "-0.25", "0", "90", "0"]
+    assert rows[1] == [str(WEEK), "345724.005000114", "30.5", "0", "-12.5", "1", "0", "0", "-180", "0", "180"]

@@ -84,9 +84,8 @@ def test_tracks_written_in_chunks_are_the_same_bytes(tmp_path, monkeypatch, writ
 
 
 def test_text_tables_written_again_in_a_forked_child(tmp_path):
-    """The formatting threads of fgnav.io.textout are kept between tables: a child forked after a long table was
-    written (a campaign worker, a figure helper) makes its own and writes the same bytes (no wait on the parent's
-    threads, which do not exist in the child: its alarm would end it)."""
+    """A child forked after a long table was written (a campaign worker, a figure helper) writes the same bytes
+    with the kernels the parent loaded (no wait on anything of the parent's: its alarm would end it)."""
     import os
     import signal
 
@@ -106,3 +105,48 @@ def test_text_tables_written_again_in_a_forked_child(tmp_path):
     _, status = os.waitpid(pid, 0)
     assert os.waitstatus_to_exitcode(status) == 0
     assert (tmp_path / "child.txt").read_bytes() == (tmp_path / "parent.txt").read_bytes()
+
+
+def _rough_traj(n=400, seed=4):
+    """Negative coordinates and velocities, every attitude quadrant (roll ±180, pitch near ±90, heading across
+    0/360), GPS times at full-rate steps."""
+    rng = np.random.default_rng(seed)
+    t = 1391385724.005 + np.arange(n) * 0.005
+    return pd.DataFrame({S.T: t, S.LAT: -33.8 + 1e-4 * rng.normal(size=n), S.LON: -70.6 + 1e-4 * rng.normal(size=n),
+                         S.H: -12.0 + rng.normal(size=n), "vel_north_mps": rng.normal(size=n) * 20,
+                         "vel_east_mps": -rng.random(n) * 1e-9, "vel_up_mps": rng.normal(size=n),
+                         "roll_deg": rng.uniform(-180, 180, n), "pitch_deg": rng.uniform(-89.9, 89.9, n),
+                         "heading_deg": rng.uniform(0, 360, n)})
+
+
+def test_nav_reads_back_to_its_stated_decimals_and_the_time_bit_for_bit(tmp_path):
+    """.nav in fixed decimals (kfgins.NAV_DECIMALS): lat/lon within 0.5e-12 deg, the rest within 0.5e-9; the GPS
+    seconds week · 604800 + sow read back to the same double; heading as yaw in (-180, 180]."""
+    traj = _rough_traj()
+    back = kfgins.read_kfgins_nav(tracks.write_nav(traj, tmp_path / "s.nav"))
+    assert np.array_equal(back[S.T].to_numpy(), traj[S.T].to_numpy())
+    for c, d in [(S.LAT, 12), (S.LON, 12), (S.H, 9), *((c, 9) for c in S.VEL + S.ATT[:2])]:
+        assert np.max(np.abs(back[c] - traj[c])) <= 0.5 * 10.0**-d + 1e-13, c
+    dh = np.mod(back[S.ATT[2]] - traj[S.ATT[2]] + 180.0, 360.0) - 180.0
+    assert np.max(np.abs(dh)) <= 0.5e-9 + 1e-12
+
+
+def test_tum_reads_back_to_its_stated_decimals_and_the_quaternion_is_the_rotation_matrix_one(tmp_path):
+    """TUM in fixed decimals (tracks.TUM_DECIMALS): time bit for bit, ENU to 0.5 µm, the quaternion (from the
+    half-angles) within 0.5e-9 of R_to_quat(R_enu_ned · R_ned_b · R_frd_flu); the origin line reads as numbers."""
+    from fgnav.frames import R_ENU_NED, ecef_to_enu, lla_to_ecef
+    from fgnav.rotations import R_to_quat, euler_to_R
+
+    traj = _rough_traj()
+    p = tracks.write_tum(traj, tmp_path / "s.tum")
+    first = p.read_text().splitlines()[0].split()
+    assert first[:5] == ["#", "origin", "lat_deg", "lon_deg", "h_m"]
+    assert [float(v) for v in first[5:]] == [traj[S.LAT][0], traj[S.LON][0], traj[S.H][0]]
+    x = np.loadtxt(p)
+    assert np.array_equal(x[:, 0], traj[S.T].to_numpy())
+    ref = tuple(np.radians([traj[S.LAT][0], traj[S.LON][0]])) + (traj[S.H][0],)
+    enu = ecef_to_enu(lla_to_ecef(np.radians(traj[S.LAT]), np.radians(traj[S.LON]), traj[S.H].to_numpy()), ref)
+    assert np.max(np.abs(x[:, 1:4] - enu)) <= 0.5e-6 + 1e-9
+    att = np.radians(traj[S.ATT].to_numpy())
+    q = R_to_quat(R_ENU_NED @ euler_to_R(att[:, 0], att[:, 1], att[:, 2]) @ tracks.R_FRD_FLU)
+    assert np.max(np.abs(x[:, 4:8] - q[:, [1, 2, 3, 0]])) <= 0.5e-9 + 1e-12

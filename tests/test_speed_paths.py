@@ -178,3 +178,97 @@ def test_evaluation_of_only_the_needed_rows_equals_evaluating_all(monkeypatch, t
         assert evaluated[0] == evaluated[1]
     else:  # 2 Hz + the outages' 50 Hz epochs, not all 6000
         assert evaluated[0] < 0.3 * evaluated[1]
+
+
+def _written(columns, **kw) -> list[str]:
+    buf = io.StringIO()
+    write_text_table(buf, columns, ",", **kw)
+    return buf.getvalue().splitlines()
+
+
+def test_text_table_is_the_shortest_round_trip_form_and_exact_at_the_edges():
+    """The kernel's digits: every value reads back to the same bits (the sign of -0.0 too), in as few significant
+    digits as Python's repr; values past the kernel's powers of ten (tiny, huge, infinite) are written too."""
+    rng = np.random.default_rng(7)
+    n = 20000
+    x = np.concatenate([
+        rng.normal(size=n) * 10.0 ** rng.integers(-6, 16, n),                 # every decade the kernel writes
+        1.4e9 + np.arange(n) * 0.005, rng.uniform(-180.0, 180.0, n), np.round(rng.normal(size=n), 4),
+        2.0 ** rng.integers(-19, 53, n) * rng.choice([-1.0, 1.0], n),          # powers of two: the narrow side
+        (rng.integers(0, 2**52, n, dtype=np.int64) | np.int64(0x3FF0000000000000)).view(float),
+        [0.1, 0.3, -0.0, 0.0, 1e-6, 9.999999999999999e-7, 1e16, 9999999999999998.0, 99999999999999984.0,
+         1e17, 1e-7, -5e-324, 1e300, -1.7976931348623157e308, np.inf, -np.inf, 0.9999999999999999, 123456.0]])
+    lines = _written([x], nan_empty=False)
+    back = np.array([float(s) for s in lines])
+    assert np.array_equal(back.view(np.int64), x.view(np.int64))
+    ordinary = (np.abs(x) >= 1e-4) & (np.abs(x) < 1e16)
+
+    def digits(s):
+        return len(s.lower().split("e")[0].lstrip("-").replace(".", "").lstrip("0").rstrip("0")) or 1
+
+    ours = np.array([digits(s) for s in lines])
+    python = np.array([digits(repr(float(v))) for v in x])
+    assert np.array_equal(ours[ordinary], python[ordinary])
+    assert lines[-18:-14] == ["0.1", "0.3", "-0", "0"] and lines[-1] == "123456"
+
+
+def test_text_table_writes_tiny_values_among_ordinary_ones_in_every_chunk(monkeypatch):
+    """A chunk holding values the kernel hands to Python's repr (0 < |x| < 1e-6) keeps its order, NaN as empty
+    fields, integers and bools as integers; with chunks smaller than the table, the same text."""
+    rng = np.random.default_rng(8)
+    n = 1000
+    a = rng.normal(size=n)
+    a[::7] *= 1e-9
+    b = np.where(rng.random(n) < 0.1, np.nan, rng.normal(size=n) * 1e5)
+    cols = [a, b, np.arange(n) - 500, a > 0]
+    whole = _written(cols)
+    from fgnav.io import textout
+
+    monkeypatch.setattr(textout, "CHUNK_ROWS", 64)
+    assert _written(cols) == whole
+    back = pd.read_csv(io.StringIO("\n".join(["a,b,i,v", *whole])))
+    assert np.array_equal(back["a"].to_numpy(), a)
+    assert np.array_equal(back["b"].to_numpy(), b, equal_nan=True)
+    assert back["i"].tolist() == list(range(-500, 500)) and back["v"].tolist() == [int(v) for v in a > 0]
+
+
+@pytest.mark.parametrize("decimals", [0, 3, 6, 9, 12])
+def test_fixed_table_is_printf_rounded_with_the_trailing_zeros_dropped(decimals):
+    """write_fixed_table as '%.{d}f' (rounded on the exact fraction; the carry as 0.99999999951 -> 1, the sign of a
+    value rounding to zero dropped), the trailing zeros and a bare point left out."""
+    from fgnav.io.textout import write_fixed_table
+
+    rng = np.random.default_rng(decimals)
+    n = 20000
+    x = np.concatenate([rng.normal(size=n) * 10.0 ** rng.integers(-3, 6, n), 1.4e9 + rng.random(n) * 1e4,
+                        -rng.random(n), [0.99999999951, -0.99999999951, 0.99999999949, -1e-13, -0.0, 5e-324]])
+    buf = io.StringIO()
+    write_fixed_table(buf, [x], [decimals])
+    lines = buf.getvalue().splitlines()
+
+    def printf(v):
+        s = f"{v:.{decimals}f}"
+        s = (s.rstrip("0").rstrip(".") if "." in s else s)
+        return "0" if s in ("-0", "") else s
+
+    scaled = np.abs(x) * 10.0 ** decimals
+    tie = np.abs(scaled - np.floor(scaled) - 0.5) < 1e-6 * np.maximum(1.0, scaled * 1e-10)   # printf's own tie rule
+    expected = [printf(v) for v in x]
+    assert [s for s, t in zip(lines, tie) if not t] == [s for s, t in zip(expected, tie) if not t]
+    back = np.array([float(s) for s in lines])
+    assert np.all(np.abs(back - x) <= 0.5 * 10.0 ** -decimals + 4 * np.spacing(np.abs(x)))
+
+
+def test_fixed_table_special_and_huge_values():
+    from fgnav.io.textout import write_fixed_table
+
+    buf = io.StringIO()
+    x = np.array([np.nan, np.inf, -np.inf, 1e20, -1.5e300, 2.0**53, 0.99999999951, -12.25])
+    write_fixed_table(buf, [x, np.arange(8)], [9, 0])
+    rows = [ln.split() for ln in buf.getvalue().splitlines()]
+    assert [r[1] for r in rows] == [str(k) for k in range(8)]
+    assert [r[0] for r in rows][:3] == ["nan", "inf", "-inf"] and rows[6][0] == "1" and rows[7][0] == "-12.25"
+    back = np.array([float(r[0]) for r in rows[3:6]])
+    np.testing.assert_allclose(back, x[3:6], rtol=1e-15)
+    with pytest.raises(ValueError, match="decimals"):
+        write_fixed_table(buf, [x], [18])

@@ -1,6 +1,6 @@
 """The numba kernels of :mod:`fgnav.io.textout`: numbers as text, digits written straight into a byte array
-(imported on the first table written: numba loads only then). ``cache=True``: compiled once per machine (about
-2 s), later processes load them from numba's cache (≈ 10 ms once numba runs in the process).
+(imported on the first table written: numba loads only then). ``cache=True``: compiled once per machine (≈ 3 s
+of CPU), later processes load them from numba's cache (≈ 10 ms once numba runs in the process).
 
 Fixed decimals (:func:`format_fixed_block`)
     A value ``x`` of a column with ``d`` decimals is written as ``%.{d}f`` would write it, trailing zeros of the

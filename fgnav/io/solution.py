@@ -2,9 +2,11 @@
 
 The solution file has one header line with the :data:`fgnav.schema.SOLUTION_COLUMNS` names (``t_s``, ``lat_deg``,
 ``lon_deg``, ``h_m``, ``vel_north_mps`` ... ``heading_deg`` and their ``sigma_*`` columns), comma separated, one row
-per epoch. Floats are written in the shortest round-trip representation (as Python's ``repr``;
-:mod:`fgnav.io.textout`), so latitude and longitude survive a write/read cycle bit for bit (1e-9 deg ≈ 0.1 mm would need 11 significant digits; repr
-keeps all 17). Unknown values (e.g. the attitude of the ``gnss`` baseline) are empty fields. A last column
+per epoch. Floats are written in the shortest round-trip representation (as Python's ``repr``, positional;
+:func:`fgnav.io.textout.write_text_table`), every column alike, so every value survives a write/read cycle bit for
+bit and ``fgnav evaluate`` on the file scores exactly what the run scored (no fixed precision would: 1e-9 deg of
+latitude ≈ 0.1 mm needs 11 significant digits, and velocities and sigmas near zero have no fixed decimal count that
+keeps their bits). Unknown values (e.g. the attitude of the ``gnss`` baseline) are empty fields. A last column
 ``valid`` (1 / 0) follows when the solution has one (every navigation backend: 0 on rows inside a divergence's
 invalid interval); reading accepts 1/0 and true/false.
 """

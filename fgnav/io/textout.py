@@ -10,7 +10,7 @@ never sits in memory whole: one chunk's buffer, reused).
 - :func:`write_fixed_table` (``.nav``, TUM, fixed-precision by nature): a number of decimals per column.
 
 Both load the kernels on their first use in a process (from numba's cache, ≈ 10 ms where numba already runs; a
-compile of ≈ 2 s once per machine), timed as the stage ``compile`` (:mod:`fgnav.timing`).
+compile of ≈ 3 s of CPU once per machine), timed as the stage ``compile`` (:mod:`fgnav.timing`).
 """
 
 from __future__ import annotations
