@@ -105,17 +105,31 @@ def _put_fixed(x, d, out, pos, p10f, p10i, pairs):
             i += 1
             q -= p10i[d]
         nd = d if q else 0
-        while nd > 0 and q % 10 == 0:                               # trailing zeros dropped
-            q //= 10
-            nd -= 1
+        if nd:                                                      # trailing zeros dropped
+            u, c10 = np.uint64(q), np.uint64(10)
+            w = u // c10
+            while u == w * c10:
+                u = w
+                w = u // c10
+                nd -= 1
+            q = np.int64(u)
         if neg and (i != 0 or nd != 0):
             out[pos] = 45
             pos += 1
+        if nd == 0:
+            return _put_uint(i, out, pos, p10i, pairs)
+        if i < p10i[18 - nd]:                                       # one run of digits, the point moved in
+            ni = _ndigits(i, p10i)
+            end = _put_digits(i * p10i[nd] + q, ni + nd, out, pos, pairs)
+            b = end
+            while b > pos + ni:
+                out[b] = out[b - 1]
+                b -= 1
+            out[b] = 46
+            return end + 1
         pos = _put_uint(i, out, pos, p10i, pairs)
-        if nd > 0:
-            out[pos] = 46
-            pos = _put_digits(q, nd, out, pos + 1, pairs)
-        return pos
+        out[pos] = 46
+        return _put_digits(q, nd, out, pos + 1, pairs)
     # no fraction left: 16 significant digits and an exponent
     e = np.int64(np.floor(np.log10(a))) - 15
     m = np.int64(np.floor(a / 10.0 ** e + 0.5))
