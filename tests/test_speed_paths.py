@@ -220,9 +220,16 @@ def test_text_table_writes_tiny_values_among_ordinary_ones_in_every_chunk(monkey
     a = rng.normal(size=n)
     a[::7] *= 1e-9
     b = np.where(rng.random(n) < 0.1, np.nan, rng.normal(size=n) * 1e5)
+    import numba  # noqa: F401 (loaded: the kernel writes even a short table)
+
+    from fgnav.io import textout
+
     cols = [a, b, np.arange(n) - 500, a > 0]
     whole = _written(cols)
-    from fgnav.io import textout
+    arrow = io.StringIO()
+    textout._write_arrow(arrow, cols, ",", True)  # the writer of short tables without numba: the same values
+    assert pd.read_csv(io.StringIO(arrow.getvalue()), header=None).equals(
+        pd.read_csv(io.StringIO("\n".join(whole)), header=None))
 
     monkeypatch.setattr(textout, "CHUNK_ROWS", 64)
     assert _written(cols) == whole

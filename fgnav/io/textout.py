@@ -6,7 +6,8 @@ never sits in memory whole: one chunk's buffer, reused).
   double (as Python's ``repr``: ``0.1``, ``1391385724.005``; positional, ``0.0000012`` rather than ``1.2e-06``;
   integral values without a decimal point: ``3``), so a write -> read round trip reproduces every value to the
   last bit. The rare values the kernel does not write (``0 < |x| < 1e-6``, ``|x| >= 1e17``, infinities) are
-  Python's ``repr`` (``1e-07``, ``inf``), copied in; a table with integers beyond 2^53 is written by pyarrow.
+  Python's ``repr`` (``1e-07``, ``inf``), copied in. pyarrow's CSV writer (the same shortest digits; ``1e-7``)
+  writes a table with integers beyond 2^53, and a short one (:data:`SMALL_ROWS`) in a process without numba.
 - :func:`write_fixed_table` (``.nav``, TUM, fixed-precision by nature): a number of decimals per column.
 
 Both load the kernels on their first use in a process (from numba's cache, ≈ 10 ms where numba already runs; a
@@ -16,6 +17,7 @@ compile of ≈ 3 s of CPU once per machine), timed as the stage ``compile`` (:mo
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Sequence
 from typing import IO
 
@@ -23,6 +25,9 @@ import numpy as np
 
 #: rows formatted per chunk (≈ 1.5 MB of text for a 20-column solution)
 CHUNK_ROWS = 1 << 12
+#: a table of at most this many rows is written by pyarrow where numba is not loaded yet (the ``gnss`` baseline's
+#: 1 Hz solution: loading numba, ≈ 0.8 s of CPU, would cost more than the kernel saves)
+SMALL_ROWS = 50_000
 
 
 def write_text_table(f: IO[str], columns: Sequence[np.ndarray], sep: str = ",", header: Sequence[str] | None = None,
@@ -45,8 +50,9 @@ def write_text_table(f: IO[str], columns: Sequence[np.ndarray], sep: str = ",", 
     if n == 0:
         return
     integer = np.array([a.dtype == bool or np.issubdtype(a.dtype, np.integer) for a in arrays])
-    if any(i and np.abs(a).max(initial=0) >= 2**53 for a, i in zip(arrays, integer)):
-        _write_arrow(f, arrays, sep, nan_empty)       # integers a float64 block would not hold exactly
+    if (any(i and np.abs(a).max(initial=0) >= 2**53 for a, i in zip(arrays, integer))   # a float64 block would
+            or (n <= SMALL_ROWS and "numba" not in sys.modules)):                         # not hold them; or short
+        _write_arrow(f, arrays, sep, nan_empty)
         return
     fmt = _kernels()
     rows = min(CHUNK_ROWS, n)
