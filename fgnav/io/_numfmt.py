@@ -79,6 +79,45 @@ def _put_digits(v, nd, out, pos, pairs):
 
 
 @njit(cache=True, error_model="numpy")
+def _put_digits_point(v, nd, point, out, pos, pairs):
+    """Write the int64 ``v >= 0`` as exactly ``nd`` digits (zero-padded) with a point after the first ``point``
+    (``0 < point < nd``) at ``out[pos:pos + nd + 1]``; returns ``pos + nd + 1``."""
+    u = np.uint64(v)
+    c100, c10, two, one = np.uint64(100), np.uint64(10), np.uint64(2), np.uint64(1)
+    end = pos + nd + 1
+    k = np.uint64(end)
+    f = nd - point
+    while f >= 2:
+        w = u // c100
+        r = two * (u - w * c100)
+        u = w
+        k -= two
+        out[k + one] = pairs[r + one]
+        out[k] = pairs[r]
+        f -= 2
+    if f:
+        w = u // c10
+        k -= one
+        out[k] = np.uint8(48) + np.uint8(u - w * c10)
+        u = w
+    k -= one
+    out[k] = 46
+    i = point
+    while i >= 2:
+        w = u // c100
+        r = two * (u - w * c100)
+        u = w
+        k -= two
+        out[k + one] = pairs[r + one]
+        out[k] = pairs[r]
+        i -= 2
+    if i:
+        k -= one
+        out[k] = np.uint8(48) + np.uint8(u % c10)
+    return end
+
+
+@njit(cache=True, error_model="numpy")
 def _put_uint(v, out, pos, p10i, pairs):
     return _put_digits(v, _ndigits(v, p10i), out, pos, pairs)
 
@@ -118,15 +157,9 @@ def _put_fixed(x, d, out, pos, p10f, p10i, pairs):
             pos += 1
         if nd == 0:
             return _put_uint(i, out, pos, p10i, pairs)
-        if i < p10i[18 - nd]:                                       # one run of digits, the point moved in
+        if i < p10i[18 - nd]:                                       # one run of digits and the point
             ni = _ndigits(i, p10i)
-            end = _put_digits(i * p10i[nd] + q, ni + nd, out, pos, pairs)
-            b = end
-            while b > pos + ni:
-                out[b] = out[b - 1]
-                b -= 1
-            out[b] = 46
-            return end + 1
+            return _put_digits_point(i * p10i[nd] + q, ni + nd, ni, out, pos, pairs)
         pos = _put_uint(i, out, pos, p10i, pairs)
         out[pos] = 46
         return _put_digits(q, nd, out, pos + 1, pairs)
@@ -259,14 +292,8 @@ def _put_shortest(x, bits, nan_empty, out, pos, p10f, p10i, pairs, pow2):
             pos += 1
         return pos
     point = nd + ex                                                 # digits before the point
-    if point > 0:                                                   # the digits, then the fraction's moved on
-        end = _put_digits(d, nd, out, pos, pairs)                   # by one for the point
-        b = end
-        while b > pos + point:
-            out[b] = out[b - 1]
-            b -= 1
-        out[b] = 46
-        return end + 1
+    if point > 0:
+        return _put_digits_point(d, nd, point, out, pos, pairs)
     out[pos] = 48
     out[pos + 1] = 46
     pos += 2
