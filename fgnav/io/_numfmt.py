@@ -1,6 +1,7 @@
 """The numba kernels of :mod:`fgnav.io.textout`: numbers as text, digits written straight into a byte array
-(imported on the first table written: numba loads only then). ``cache=True``: compiled once per machine (≈ 3 s
-of CPU), later processes load them from numba's cache (≈ 10 ms once numba runs in the process).
+(imported on the first table written: numba loads only then). ``cache=True``: compiled once per machine (≈ 3-4 s
+of CPU on a loaded 2-core machine), later processes load them from numba's cache (≈ 30 ms once numba runs in the
+process).
 
 Fixed decimals (:func:`format_fixed_block`)
     A value ``x`` of a column with ``d`` decimals is written as ``%.{d}f`` would write it, trailing zeros of the
@@ -14,7 +15,8 @@ Fixed decimals (:func:`format_fixed_block`)
 
 Shortest round trip (:func:`format_shortest_block`)
     The shortest decimal that reads back to the same double (as Python's ``repr``; the closer one of two such),
-    positional (``0.1``, ``1391385724.005``, ``-0.0012``, ``3``; ``-0`` for -0.0), NaN as an empty field. Exact:
+    positional (``0.1``, ``1391385724.005``, ``-0.0012``, ``3``; ``-0`` for -0.0; from 1e16 on every integer
+    digit, where repr would switch to an exponent), NaN as an empty field. Exact:
     ``X = |x| · 10^s`` (s such that ``X`` has 17 integer digits) is formed without rounding error as ``p + e``
     (Dekker's product: 10^s is exact for ``s <= 22``), the 17-digit integer nearest to it is the correctly
     rounded 17 significant digits (which always read back to ``x``), and digits are dropped while the shortened
