@@ -47,7 +47,8 @@ from ..api import drive
 from .filter import _Filter
 from .kernel import kernel_cached
 from .imu_output import ImuOutput
-from .output import _blocks, _info, _innovations, _mark_invalid, _traj, epoch_rows
+from .output import _blocks, _info, _innovations, _mark_invalid, _traj, epoch_rows, warm_up_traj
+from .traj_kernel import convert_cached
 from .rts import smooth
 
 log = logging.getLogger(__name__)
@@ -318,14 +319,16 @@ def _calibration_pass(dataset: Dataset, cfg: Config, init: InitialState) -> tupl
 
 
 def _warm_up(f: _Filter, store) -> float:
-    """Compile the filter's kernel before the first epoch (:meth:`_Filter.warm_up`): on a first run after an
+    """Compile the filter's kernel before the first epoch (:meth:`_Filter.warm_up`), and the output conversion's
+    (:func:`~fgnav.backends.ekf.output.warm_up_traj`): on a first run after an
     install this is its own phase of the run, announced, with the timing stage ``compile``; afterwards numba loads
     the code from its disk cache in a fraction of a second. Returns the seconds it took."""
     t0 = time.perf_counter()
     with timing.stage("compile"):
-        if not kernel_cached():
+        if not (kernel_cached() and convert_cached()):
             log.info("compiling the EKF kernels, once (cached on disk for later runs; about half a minute)")
         f.warm_up(store)
+        warm_up_traj(store is not None, store is None or f.rts)
     return time.perf_counter() - t0
 
 

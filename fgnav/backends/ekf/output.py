@@ -1,9 +1,9 @@
-"""EKF output: Solution trajectory frames, covariance blocks, the Euler-angle Jacobian, the info dict, invalid-row
-marking and the innovations frame.
+"""EKF output: Solution trajectory frames, covariance blocks, the info dict, invalid-row marking and the
+innovations frame.
 
 Output: one row per epoch (the GNSS fixes, and the constraint grid where there is no fix, e.g. in outages) or,
-with ``ekf.output = "imu"``, one per IMU sample; sigmas from P (attitude sigmas through the Euler-angle Jacobian of
-:func:`_euler_jacobian`); ``Solution.innovations`` holds every linearised measurement (innovation, its sigma,
+with ``ekf.output = "imu"``, one per IMU sample; sigmas from P (attitude sigmas through the Euler-angle Jacobian,
+:mod:`fgnav.backends.ekf.traj_kernel`); ``Solution.innovations`` holds every linearised measurement (innovation, its sigma,
 normalised value, NIS, accepted). Output rows from the last GNSS fix that passed the gate before a gate-run reset or
 a divergence up to that event are marked ``valid = False`` (:func:`_mark_invalid`: the state was wrong there and its
 sigmas did not know it).
@@ -20,28 +20,13 @@ from ...frames import R_ned_ecef, ecef_to_lla
 from ...ins.error_model import Err
 from ...ins.noise import DEG_PER_H, MG
 from ...models.stream import T_EPS_S
-from ...rotations import R_to_euler, quat_to_R
+from ...rotations import R_to_euler
 from ...types import InitialState
 from .filter import _Filter
+from .traj_kernel import N_OUT, convert_rows
 
 
-def _euler_jacobian(R_n_b: np.ndarray) -> np.ndarray:
-    """∂(roll, pitch, heading)/∂δn for a left NED perturbation, shape (n, 3, 3): M(φ, θ) R_b_n."""
-    eul = R_to_euler(R_n_b)
-    sr, cr = np.sin(eul[:, 0]), np.cos(eul[:, 0])
-    tp, cp = np.tan(eul[:, 1]), np.cos(eul[:, 1])
-    M = np.zeros((eul.shape[0], 3, 3))
-    M[:, 0, 0] = 1.0
-    M[:, 0, 1] = sr * tp
-    M[:, 0, 2] = cr * tp
-    M[:, 1, 1] = cr
-    M[:, 1, 2] = -sr
-    M[:, 2, 1] = sr / cp
-    M[:, 2, 2] = cr / cp
-    return M @ np.swapaxes(R_n_b, 1, 2)
-
-
-#: rows converted at a time by :func:`traj_into` (bounds the temporaries of IMU-rate output: ≈ 0.8 kB a row)
+#: rows converted at a time by :func:`traj_into` (bounds the temporaries of IMU-rate output: 152 B a row)
 TRAJ_CHUNK = 16_384
 
 
@@ -57,41 +42,29 @@ def _traj(t, r, v, q, Pb, rows: np.ndarray | None = None) -> pd.DataFrame:
 
 def traj_into(cols: dict[str, np.ndarray], at: int, t, r, v, q, Pb, rows: np.ndarray | None = None) -> int:
     """Convert the ``rows`` (default all) of the state arrays (as :func:`_traj`) into ``cols[c][at:at + n]`` for
-    every column of :data:`_TRAJ_COLUMNS`, TRAJ_CHUNK rows at a time; returns n."""
-    idx = np.arange(len(t)) if rows is None else np.asarray(rows)
+    every column of :data:`_TRAJ_COLUMNS`, TRAJ_CHUNK rows at a time; returns n. The conversion (LLA, NED
+    velocity with up positive, roll/pitch/heading, the sigmas from the blocks rotated to NED, the attitude sigmas
+    through the Euler-angle Jacobian M(φ, θ) R_b_n) is :func:`fgnav.backends.ekf.traj_kernel.convert_rows`."""
+    idx = np.arange(len(t)) if rows is None else np.asarray(rows, np.int64)
     n = idx.size
+    arrays = [np.asarray(x, float) for x in (t, r, v, q)]
+    Pb = np.asarray(Pb)
     for i in range(0, n, TRAJ_CHUNK):
         k = idx[i:i + TRAJ_CHUNK]
-        contiguous = k.size and k[-1] - k[0] == k.size - 1
-        sel = slice(int(k[0]), int(k[-1]) + 1) if contiguous else k
-        part = _traj_chunk(t[sel], r[sel], v[sel], q[sel], np.asarray(Pb[sel], float))
-        for c, x in part.items():
+        out = np.empty((N_OUT, k.size))
+        convert_rows(*arrays, Pb, k, out)
+        for c, x in zip(_TRAJ_COLUMNS, out):
             cols[c][at + i:at + i + k.size] = x
     return n
 
 
-def _traj_chunk(t, r, v, q, Pb) -> dict[str, np.ndarray]:
-    """:func:`_traj` for at most TRAJ_CHUNK rows: LLA, NED velocity (up positive), roll/pitch/heading, sigmas."""
-    lat, lon, h = ecef_to_lla(r)
-    R_n_e = R_ned_ecef(lat, lon)
-    vel_ned = np.einsum("nij,nj->ni", R_n_e, v)
-    R_n_b = R_n_e @ quat_to_R(q)
-    eul = R_to_euler(R_n_b)
-    R_e_n = np.swapaxes(R_n_e, 1, 2)
-    P_pos = R_n_e @ Pb[:, 0] @ R_e_n
-    P_vel = R_n_e @ Pb[:, 1] @ R_e_n
-    J = _euler_jacobian(R_n_b) @ R_n_e
-    P_att = J @ Pb[:, 2] @ np.swapaxes(J, 1, 2)
-    out = {S.T: t, S.LAT: lat / DEG, S.LON: lon / DEG, S.H: h,
-           S.VEL[0]: vel_ned[:, 0], S.VEL[1]: vel_ned[:, 1], S.VEL[2]: -vel_ned[:, 2],
-           S.ATT[0]: eul[:, 0] / DEG, S.ATT[1]: eul[:, 1] / DEG, S.ATT[2]: np.mod(eul[:, 2] / DEG, 360.0)}
-    for i, c in enumerate(S.POS_SIGMA):
-        out[c] = np.sqrt(np.maximum(P_pos[:, i, i], 0.0))
-    for i, c in enumerate(S.VEL_SIGMA):
-        out[c] = np.sqrt(np.maximum(P_vel[:, i, i], 0.0))
-    for i, c in enumerate(S.ATT_SIGMA):
-        out[c] = np.sqrt(np.maximum(P_att[:, i, i], 0.0)) / DEG
-    return out
+def warm_up_traj(imu_rate: bool, epochs: bool) -> None:
+    """Compile (or load from numba's disk cache) the conversion kernel for the covariance blocks the run converts:
+    float32 (``imu_rate``: ``ekf.output = "imu"``, the kernel's store), float64 (``epochs``: the epoch records)."""
+    for dtype, used in ((np.float32, imu_rate), (np.float64, epochs)):
+        if used:
+            _traj(np.zeros(1), np.ones((1, 3)), np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0, 0.0]]),
+                  np.zeros((1, 3, 3, 3), dtype))
 
 
 #: the columns of :func:`_traj`, in order
