@@ -27,12 +27,26 @@ def skew(v):
 def exp_so3(phi):
     """Rotation matrix of the rotation vector ``phi`` [rad] (Rodrigues), shape (..., 3, 3)."""
     phi = np.asarray(phi, float)
+    if phi.shape == (3,):
+        return _exp_so3_one(phi)
     th2 = np.sum(phi * phi, axis=-1)[..., None, None]
     th = np.sqrt(th2)
     small = th2 < 1e-12
     safe = np.where(small, 1.0, th)
     a = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
     b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    k = skew(phi)
+    return np.eye(3) + a * k + b * (k @ k)
+
+
+def _exp_so3_one(phi: np.ndarray) -> np.ndarray:
+    """:func:`exp_so3` of one rotation vector (3,) -> (3, 3): the same operations on scalars (no masks)."""
+    th2 = np.sum(phi * phi)
+    if th2 < 1e-12:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = np.sqrt(th2)
+        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / (th * th)
     k = skew(phi)
     return np.eye(3) + a * k + b * (k @ k)
 
@@ -54,14 +68,20 @@ def quat_mul(p, q):
     """Hamilton product p ⊗ q of scalar-first quaternions, shape (..., 4)."""
     p = np.asarray(p, float)
     q = np.asarray(q, float)
-    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([
+    if p.shape == q.shape == (4,):     # one product: the same operations on Python floats
+        return np.array(_hamilton(*p.tolist(), *q.tolist()))
+    return np.stack(_hamilton(p[..., 0], p[..., 1], p[..., 2], p[..., 3], q[..., 0], q[..., 1], q[..., 2], q[..., 3]),
+                    axis=-1)
+
+
+def _hamilton(pw, px, py, pz, qw, qx, qy, qz) -> list:
+    """The four components (w, x, y, z) of p ⊗ q from the components of p and q (scalars or arrays)."""
+    return [
         pw * qw - px * qx - py * qy - pz * qz,
         pw * qx + px * qw + py * qz - pz * qy,
         pw * qy - px * qz + py * qw + pz * qx,
         pw * qz + px * qy - py * qx + pz * qw,
-    ], axis=-1)
+    ]
 
 
 def quat_conj(q):
@@ -73,6 +93,11 @@ def quat_conj(q):
 def quat_from_rotvec(phi):
     """Unit quaternion of the rotation vector ``phi`` [rad], exact sin/cos form (thesis mechanization step 3)."""
     phi = np.asarray(phi, float)
+    if phi.shape == (3,):            # one rotation vector: the same operations on scalars (no masks)
+        th = np.linalg.norm(phi, axis=-1)
+        half = 0.5 * th
+        k = 0.5 - th * th / 48.0 if th < 1e-8 else np.sin(half) / th
+        return np.concatenate([[np.cos(half)], k * phi])
     th = np.linalg.norm(phi, axis=-1)[..., None]
     half = 0.5 * th
     small = th < 1e-8

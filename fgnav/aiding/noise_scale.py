@@ -101,14 +101,9 @@ class ImuNoiseScale:
 
     def _test(self, t_s: float) -> bool:
         """The window's three tests (module docstring) and the scale update; True when the scale changed."""
-        rho = float(np.median([x for e in self._window for x in e[0]]))
-        Z = np.vstack([e[1] for e in self._window])
-        den = float(np.sum(Z**2))
-        lag1 = float(np.sum(Z[1:] * Z[:-1]) / den) if den > 0 else 0.0
-        d = [e[2] for e in self._window if e[2] is not None]
-        rho_d = _trimmed_mean(d, TRIM_FRACTION) if len(d) >= self.block // 2 else 0.0
+        rho = _median([x for e in self._window for x in e[0]])
         old = self.scale
-        if rho > RHO_HIGH and lag1 > LAG1_MIN and rho_d > RHO_INTERVAL:
+        if rho > RHO_HIGH and self._lag1() > LAG1_MIN and self._rho_interval() > RHO_INTERVAL:
             self.scale = min(SCALE_MAX, self.scale * min(rho, GROWTH_MAX))
         elif rho < RHO_LOW and self.scale > 1.0:
             self.scale = max(1.0, self.scale * max(rho, 1.0 / GROWTH_MAX))
@@ -116,6 +111,17 @@ class ImuNoiseScale:
             self.history.append((float(t_s), self.scale))
             return True
         return False
+
+    def _lag1(self) -> float:
+        """Pooled lag-1 autocorrelation of the window's normalised position innovations (module docstring)."""
+        Z = np.vstack([e[1] for e in self._window])
+        den = float(np.sum(Z**2))
+        return float(np.sum(Z[1:] * Z[:-1]) / den) if den > 0 else 0.0
+
+    def _rho_interval(self) -> float:
+        """Trimmed mean of the window's interval-test ratios (0 with fewer than half a window of them)."""
+        d = [e[2] for e in self._window if e[2] is not None]
+        return _trimmed_mean(d, TRIM_FRACTION) if len(d) >= self.block // 2 else 0.0
 
     def restart(self) -> None:
         """Forget the current window (after a change of the scale: its evidence is used once). A re-initialisation
@@ -127,6 +133,13 @@ class ImuNoiseScale:
         """``{"final", "max", "changes", "block"}`` for the run's metadata."""
         return {"final": self.scale, "max": max([1.0] + [s for _, s in self.history]),
                 "changes": len(self.history), "block": self.block}
+
+
+def _median(x: list[float]) -> float:
+    """Median of the finite values ``x`` (as ``np.median``: the mean of the two middle values of an even count)."""
+    v = sorted(x)
+    m = len(v) // 2
+    return float(v[m]) if len(v) % 2 else float((v[m - 1] + v[m]) / 2.0)
 
 
 def _trimmed_mean(x: list[float], trim: float) -> float:

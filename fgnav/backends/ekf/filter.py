@@ -60,7 +60,7 @@ from dataclasses import dataclass, field
 from dataclasses import replace as replace_dc
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg import cho_factor, cho_solve, get_lapack_funcs
 
 from ...aiding.noise_scale import interval_nis
 from ...aiding.policy import (INFLATE_MAX, READMIT_KINDS, AidingPolicy, bridge_growth, constraint_skip, counter_key,
@@ -207,6 +207,25 @@ def _H_of(lin, layout: Layout) -> np.ndarray:
         for sl in layout.columns(block):
             H[:, sl] += J
     return H
+
+
+#: LAPACK's Cholesky factorisation and solve, as scipy.linalg.cho_factor / cho_solve call them (float64)
+_POTRF, _POTRS = get_lapack_funcs(("potrf", "potrs"), (np.zeros((1, 1)),))
+
+
+def _cho_solve_t(S_: np.ndarray, PHt: np.ndarray) -> np.ndarray:
+    """K = PHt S⁻¹ (n, m) for the innovation covariance ``S_`` (m, m) and ``PHt`` = P Hᵀ (n, m): ``cho_solve(
+    cho_factor(S_), PHt.T).T`` with the same LAPACK calls (dpotrf upper, dpotrs) without scipy's per-call checks
+    (~60 µs an update); a non-finite input goes through scipy itself (its ValueError)."""
+    if not (np.isfinite(S_).all() and np.isfinite(PHt).all()):
+        return cho_solve(cho_factor(S_), PHt.T).T
+    c, info = _POTRF(S_, lower=False, overwrite_a=False, clean=False)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"{info}-th leading minor of the array is not positive definite")
+    x, info = _POTRS(c, PHt.T, lower=False, overwrite_b=False)
+    if info != 0:
+        raise ValueError(f"illegal value in {-info}th argument of internal potrs")
+    return x.T
 
 
 def _kernel_par(cfg: Config, layout: Layout, noise) -> np.ndarray:
@@ -534,8 +553,7 @@ class _Filter:
         P = self.P
         PHt = P @ H.T
         S_ = H @ PHt + Rm
-        cf = cho_factor(S_)
-        K = cho_solve(cf, PHt.T).T
+        K = _cho_solve_t(S_, PHt)
         dx = K @ y
         IKH = np.eye(self.layout.n) - K @ H
         P = IKH @ P @ IKH.T + K @ Rm @ K.T      # Joseph form
