@@ -35,12 +35,22 @@ def lla_to_ecef(lat_rad, lon_rad, h_m):
     lat = np.asarray(lat_rad, float)
     lon = np.asarray(lon_rad, float)
     h = np.asarray(h_m, float)
+    if lat.ndim == lon.ndim == h.ndim == 0:
+        return _lla_to_ecef_one(float(lat), float(lon), float(h))
     _, n_m = radii_of_curvature(lat)
     cl = np.cos(lat)
     x = (n_m + h) * cl * np.cos(lon)
     y = (n_m + h) * cl * np.sin(lon)
     z = (n_m * (1.0 - WGS84_E2) + h) * np.sin(lat)
     return np.stack([x, y, z], axis=-1)
+
+
+def _lla_to_ecef_one(lat: float, lon: float, h: float) -> np.ndarray:
+    """:func:`lla_to_ecef` of one point -> (3,): the same operations on scalars (no (1,)-array temporaries)."""
+    sl = np.sin(lat)
+    n_m = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * (sl * sl))
+    cl = np.cos(lat)
+    return np.array([(n_m + h) * cl * np.cos(lon), (n_m + h) * cl * np.sin(lon), (n_m * (1.0 - WGS84_E2) + h) * sl])
 
 
 def ecef_to_lla(pos_ecef):
@@ -74,6 +84,8 @@ def R_ecef_ned(lat_rad, lon_rad):
     lon = np.asarray(lon_rad, float)
     sl, cl = np.sin(lat), np.cos(lat)
     so, co = np.sin(lon), np.cos(lon)
+    if lat.ndim == lon.ndim == 0:   # one point: the same products, without the 0-d assignments
+        return np.array([[-sl * co, -so, -cl * co], [-sl * so, co, -cl * so], [cl, 0.0, -sl]])
     r = np.empty(lat.shape + (3, 3))
     r[..., 0, 0] = -sl * co
     r[..., 0, 1] = -so

@@ -108,6 +108,11 @@ def quat_from_rotvec(phi):
 def quat_to_R(q):
     """Rotation matrix of a unit quaternion ``q_a_b`` -> ``R_a_b``, shape (..., 3, 3)."""
     q = np.asarray(q, float)
+    if q.shape == (4,):              # one quaternion: the same operations on Python floats
+        w, x, y, z = q.tolist()
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     R = np.empty(q.shape[:-1] + (3, 3))
     R[..., 0, 0] = 1 - 2 * (y * y + z * z)

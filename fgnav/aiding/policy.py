@@ -278,9 +278,10 @@ def divergence_reason(finite: bool, var_pos: np.ndarray, var_vel: np.ndarray, lo
     """
     if not finite:
         return "NaN/inf in the state or its covariance"
-    if min(np.min(var_pos), np.min(var_vel)) < 0:
+    var_pos, var_vel = np.asarray(var_pos), np.asarray(var_vel)
+    if min(var_pos.min(), var_vel.min()) < 0:
         return "negative variance in the covariance"
-    if np.max(var_pos) > DIVERGED_POS_SIGMA_M**2 or np.max(var_vel) > DIVERGED_VEL_SIGMA_MPS**2:
+    if var_pos.max() > DIVERGED_POS_SIGMA_M**2 or var_vel.max() > DIVERGED_VEL_SIGMA_MPS**2:
         return (f"covariance blow-up (position sigma {np.sqrt(np.max(var_pos)):.3g} m, velocity sigma "
                 f"{np.sqrt(np.max(var_vel)):.3g} m/s)")
     if lockout:

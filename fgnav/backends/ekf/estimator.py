@@ -166,7 +166,7 @@ class EkfEstimator:
         if rts and f.policy.reset_times and f.policy.reset_times[-1] == ep.t_s:
             Phi = np.zeros((n, n))   # gate-run reset: no smoothing back into the wrong state
         if self._imu_out is not None and seg.n:
-            self._imu_out.set_row(int(seg.rows[-1]), f.nom.r, f.nom.v, f.nom.q, _blocks(f.P[None, :9, :9])[0])
+            self._imu_out.set_row(int(seg.rows[-1]), f.nom.r, f.nom.v, f.nom.q, f.P)
         f.record(ep.t_s, P_pred, Phi if Phi is not None else (np.eye(n) if rts else None), dx)
         reason = f.divergence()
         if reason is not None:

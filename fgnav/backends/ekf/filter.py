@@ -201,12 +201,32 @@ def gnss_err_cov_ecef(gc, lat_rad: float, lon_rad: float) -> np.ndarray:
     return gnss_gm_cov(gc, R_ecef_ned(lat_rad, lon_rad))
 
 
-def _H_of(lin, layout: Layout) -> np.ndarray:
+def _H_of(lin, layout: Layout, columns: dict[str, list[slice]] | None = None) -> np.ndarray:
+    """H (m, n) of a linearised measurement: each Jacobian block added into its state columns
+    (:meth:`fgnav.ins.error_model.Layout.columns`; ``columns``: those of the usual blocks, precomputed)."""
     H = np.zeros((lin.dim, layout.n))
     for block, J in lin.jac.items():
-        for sl in layout.columns(block):
+        sls = None if columns is None else columns.get(block)
+        for sl in layout.columns(block) if sls is None else sls:
             H[:, sl] += J
     return H
+
+
+class _HeightRef:
+    """The height constraint's reference (module docstring): the IMU height [m] and its sigma [m] at the last epoch
+    with an accepted GNSS position, from that epoch's ECEF position ``r`` (3,) [m] and position covariance ``P_pos``
+    (3, 3) [m²]; converted when a height constraint first asks for it (:meth:`value`)."""
+
+    def __init__(self, r: np.ndarray, P_pos: np.ndarray):
+        self._r, self._P_pos, self._value = r, P_pos, None
+
+    def value(self) -> tuple[float, float]:
+        """(h [m], sigma_h [m]): the ellipsoidal height and the standard deviation along the local up axis."""
+        if self._value is None:
+            lat, lon, h = ecef_to_lla(self._r)
+            up = -R_ecef_ned(lat, lon)[:, 2]
+            self._value = (float(h), float(np.sqrt(up @ self._P_pos @ up)))
+        return self._value
 
 
 #: LAPACK's Cholesky factorisation and solve, as scipy.linalg.cho_factor / cho_solve call them (float64)
@@ -275,6 +295,9 @@ class _Filter:
         self.layout = Layout.build(ec.n_states, gc.estimate_lever_arm, cc.estimate_mounting, cc.estimate_nhc_point,
                                    gm_mode(gc) != "off")
         self.nom, self.P = _initial(init, calib, cfg, self.layout, self.noise)
+        #: the state columns of every measurement-model Jacobian block (_H_of)
+        self._columns = {b: self.layout.columns(b) for b in ("pos", "vel", "att", "bg", "lever", "mount", "nhc_point",
+                                                              "gnss_err")}
         self.qc = qc_diagonal(self.layout, self.noise)
         # the IMU part of Q, scaled by the adaptive noise scale (fgnav.aiding.noise_scale)
         self.qc_imu = np.zeros(self.layout.n, bool)
@@ -440,12 +463,14 @@ class _Filter:
                 if self.last_h is None:
                     self.count("height_no_reference")
                     continue
-                m = m.with_value(*self.last_h)
+                m = m.with_value(*self.last_h.value())
             check_registered(m)      # UnregisteredMeasurementError: never silently ignored
             lin = m.linearize(nav, self.nom.calib, ECEF)
-            H = _H_of(lin, self.layout)
+            H = _H_of(lin, self.layout, self._columns)
             S_ = H @ self.P @ H.T + lin.cov
             y = lin.residual
+            sig = np.sqrt(np.diag(S_))
+            z = y / sig
             try:
                 nis = float(y @ np.linalg.solve(S_, y))
             except np.linalg.LinAlgError:
@@ -453,7 +478,7 @@ class _Filter:
             if m.kind in READMIT_KINDS:
                 if m.kind == "gnss_pos":
                     fix_now = (t, H, y, lin.cov)
-                if self.noise_scale.observe(t, m.kind, y / np.sqrt(np.diag(S_)), nis, lin.dim,
+                if self.noise_scale.observe(t, m.kind, z, nis, lin.dim,
                                             interval_nis(self._fix_prev, t, y, lin.cov) if m.kind == "gnss_pos" else None):
                     self._scale_imu_noise()
             d = self.policy.decide(m.kind, nis, lin.dim, t, counter_key(m.kind, getattr(m, "source", None)),
@@ -477,9 +502,8 @@ class _Filter:
                     rest_ok["zaru" if isinstance(m, ZaruMeas) else "zupt"] = True
                 if m.kind == "gnss_pos":
                     gnss_pos_ok = True
-            sig = np.sqrt(np.diag(S_))
-            for i in range(lin.dim):
-                self.innov.append((t, m.kind, i, float(y[i]), float(sig[i]), float(y[i] / sig[i]), accepted, nis))
+            for i, (yi, si, zi) in enumerate(zip(y.tolist(), sig.tolist(), z.tolist())):
+                self.innov.append((t, m.kind, i, yi, si, zi, accepted, nis))
         dx = self._joseph_update(rows_H, rows_y, rows_R) if rows_H else np.zeros(self.layout.n)
         if fix_now is not None:        # post-fit residual of the fix, for the next fix's interval test
             self._fix_prev = (fix_now[0], fix_now[2] - fix_now[1] @ dx, fix_now[3])
@@ -487,9 +511,7 @@ class _Filter:
         # window whose ZUPT/ZARU the gate rejected is a vehicle creeping smoothly, not at rest
         self.hold_t = t if hold and rest_ok["zupt"] and rest_ok["zaru"] else None
         if gnss_pos_ok:
-            lat, lon, h = ecef_to_lla(self.nom.r)
-            up = -R_ecef_ned(lat, lon)[:, 2]
-            self.last_h = (float(h), float(np.sqrt(up @ self.P[Err.POS, Err.POS] @ up)))
+            self.last_h = _HeightRef(self.nom.r.copy(), self.P[Err.POS, Err.POS].copy())
         return dx
 
     def _scale_imu_noise(self) -> None:
@@ -629,10 +651,11 @@ class _Filter:
     def divergence(self) -> str | None:
         """Why the filter must be re-initialised (module docstring), or None."""
         nom, P = self.nom, self.P
-        if not all(np.all(np.isfinite(x)) for x in (nom.r, nom.v, nom.q, P)):
+        if not (np.isfinite(P).all() and np.isfinite(nom.r).all() and np.isfinite(nom.v).all()
+                and np.isfinite(nom.q).all()):
             return "NaN/inf in the state or its covariance"
-        d = np.diag(P)
-        if np.any(d < 0):
+        d = P.diagonal()
+        if (d < 0).any():
             return "negative variance in the covariance"
         return divergence_reason(True, d[Err.POS], d[Err.VEL], self.policy.lockout_cause())
 

@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from ... import heap
+from ...ins.error_model import Err
 from .output import _TRAJ_COLUMNS, traj_into
 
 #: IMU rows of the store window (≈ 200 B each: 32768 rows ≈ 6.4 MB)
@@ -60,10 +61,13 @@ class ImuOutput:
                 self._grow(last - self.base + 1)
         return replace(seg, rows=seg.rows - self.base)
 
-    def set_row(self, row: int, r: np.ndarray, v: np.ndarray, q: np.ndarray, P_blocks: np.ndarray) -> None:
-        """Overwrite the state of IMU row ``row`` (in the window): r, v (3,), q (4,), P blocks (3, 3, 3)."""
+    def set_row(self, row: int, r: np.ndarray, v: np.ndarray, q: np.ndarray, P: np.ndarray) -> None:
+        """Overwrite the state of IMU row ``row`` (in the window): r, v (3,), q (4,), and the pos/vel/att blocks of
+        the covariance ``P`` (n, n) (its first 9 rows and columns: ``Err.POS``, ``Err.VEL``, ``Err.ATT``)."""
         j = row - self.base
-        self.store[1][j], self.store[2][j], self.store[3][j], self.store[4][j] = r, v, q, P_blocks
+        self.store[1][j], self.store[2][j], self.store[3][j] = r, v, q
+        for b, sl in enumerate((Err.POS, Err.VEL, Err.ATT)):
+            self.store[4][j, b] = P[sl, sl]
 
     def rows(self, a: int, b: int) -> pd.DataFrame:
         """Solution rows of the final IMU rows ``[a, b)`` (a new frame; rows never written are skipped)."""
