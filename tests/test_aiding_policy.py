@@ -30,6 +30,16 @@ def test_gate_threshold_is_the_chi2_quantile():
         assert p.passes(q * (1 - 1e-9), d) and not p.passes(q * (1 + 1e-9), d)
 
 
+def test_the_tabulated_chi2_quantiles_are_scipys_bit_for_bit():
+    from scipy.special import gammaincinv  # noqa: PLC0415
+
+    from fgnav.aiding.policy import _CHI2_KNOWN, chi2_quantile  # noqa: PLC0415
+
+    for (prob, dof), q in _CHI2_KNOWN.items():
+        assert q == float(2.0 * gammaincinv(dof / 2.0, prob)) == chi2_quantile(prob, dof)
+    assert chi2_quantile(0.99, 3) == float(2.0 * gammaincinv(1.5, 0.99))
+
+
 def test_no_gate_accepts_everything():
     p = _policy(0.0, 10)
     assert all(p.decide("gnss_pos", FAR_NIS, 3, T0).accepted for _ in range(30))

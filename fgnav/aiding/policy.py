@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import gammaincinv
 
 from .noise_scale import ImuNoiseScale
 
@@ -32,10 +31,27 @@ BRIDGE_RATE_RADPS = 0.2
 
 
 
+#: ``chi2_quantile`` of the default gate probability and of the median (the noise scale's), as
+#: ``scipy.special.gammaincinv`` gives them (bit for bit: tests/test_aiding_policy.py), so that a run with the defaults
+#: does not import ``scipy.special`` (≈ 0.3 s: its array-API layer imports ``numpy.f2py``)
+_CHI2_KNOWN = {
+    (0.5, 1): 0.454936423119572, (0.5, 2): 1.386294361119891, (0.5, 3): 2.3659738843753377,
+    (0.5, 4): 3.3566939800333224, (0.5, 5): 4.351460191095526, (0.5, 6): 5.348120627447118,
+    (0.9999, 1): 15.136705226623606, (0.9999, 2): 18.420680743952584, (0.9999, 3): 21.107513466160444,
+    (0.9999, 4): 23.512742444991076, (0.9999, 5): 25.74483195905612, (0.9999, 6): 27.85634123601417,
+}
+
+
 def chi2_quantile(p: float, dof: int) -> float:
     """The chi-square quantile of probability ``p`` with ``dof`` degrees of freedom: ``2 · P⁻¹(dof/2, p)``, P the
     regularised lower incomplete gamma function (the formula of ``scipy.stats.chi2.ppf``, bit for bit, without
-    importing ``scipy.stats``: half a second and tens of MB at start-up)."""
+    importing ``scipy.stats``: half a second and tens of MB at start-up; the usual values from
+    :data:`_CHI2_KNOWN`)."""
+    known = _CHI2_KNOWN.get((p, dof))
+    if known is not None:
+        return known
+    from scipy.special import gammaincinv  # noqa: PLC0415 (deferred: see _CHI2_KNOWN)
+
     return float(2.0 * gammaincinv(dof / 2.0, p))
 
 
