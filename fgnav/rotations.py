@@ -24,6 +24,14 @@ def skew(v):
     return s
 
 
+def cross3(a, b) -> np.ndarray:
+    """a × b of two (3,) vectors: the products and differences of ``np.cross``, in its order, without its
+    per-call overhead (~25 µs)."""
+    a0, a1, a2 = np.asarray(a, float).tolist()
+    b0, b1, b2 = np.asarray(b, float).tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def exp_so3(phi):
     """Rotation matrix of the rotation vector ``phi`` [rad] (Rodrigues), shape (..., 3, 3)."""
     phi = np.asarray(phi, float)

@@ -51,9 +51,10 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 
 from ..constants import DEG, OMEGA_IE_RADPS
-from ..rotations import R_to_euler, euler_to_R, exp_so3, skew, wrap_pi
+from ..rotations import R_to_euler, cross3, euler_to_R, exp_so3, skew, wrap_pi
 from .motion_alignment import SIDESLIP_ARM_M, MotionData, functional_variance, velocity_sigma
 
 #: total window lengths tried for the course offset [s] (the offset is constant: long windows are allowed)
@@ -156,20 +157,33 @@ def _body_mean_force(d: MotionData, ta: float, tb: float, lever_b: np.ndarray):
     dts = d.t[rows] - d.t[rows - 1]
     steps = exp_so3(d.gyro[rows] * dts[:, None])                 # R_b(i-1)_b(i), row i's mean rate
     half = exp_so3(d.gyro[rows] * (0.5 * dts)[:, None])
-    R = np.empty((rows.size + 1, 3, 3))
-    R[0] = np.eye(3)
-    for i in range(rows.size):
-        R[i + 1] = R[i] @ steps[i]                                # R_b(ta)_b(t_i)
+    R = _chain(steps)                                             # R_b(ta)_b(t_i)
     m = rows.size // 2
     R_m = R[m].T                                                  # R_bm_b(ta)
     R_mid = np.einsum("ij,njk,nkl->nil", R_m, R[:-1], half)     # body at each row's middle
     u = np.einsum("nij,nj,n->i", R_mid, d.acc[rows], dts) / dts.sum()
     # antenna velocity v_imu + R_n_b (ω × l_b): its change over the interval, body-middle axes
     w0, w1 = d.gyro[rows[0]], d.gyro[rows[-1]]
-    u = u + (R_m @ R[-1] @ np.cross(w1, lever_b) - R_m @ np.cross(w0, lever_b)) / (tb - ta)
+    u = u + (R_m @ R[-1] @ cross3(w1, lever_b) - R_m @ cross3(w0, lever_b)) / (tb - ta)
     var_f = float(np.max(np.var(np.diff(d.acc[rows], axis=0), axis=0)) / 2.0) / rows.size if rows.size > 2 else 0.0
     down_b = -u / max(np.linalg.norm(u), 1e-9)
     return u, var_f, float(d.gyro[rows].mean(axis=0) @ down_b)
+
+
+@njit(cache=True)
+def _chain(steps: np.ndarray) -> np.ndarray:
+    """The running products of the rotations ``steps`` (m, 3, 3): R (m + 1, 3, 3), R[0] = I, R[i + 1] = R[i] steps[i]
+    (numba: a Python loop of 3 × 3 products cost ~3 µs a row; its cache is keyed on this file, which it calls nothing
+    outside of)."""
+    m = steps.shape[0]
+    R = np.zeros((m + 1, 3, 3))
+    for i in range(3):
+        R[0, i, i] = 1.0
+    for n in range(m):
+        for i in range(3):
+            for j in range(3):
+                R[n + 1, i, j] = R[n, i, 0] * steps[n, 0, j] + R[n, i, 1] * steps[n, 1, j] + R[n, i, 2] * steps[n, 2, j]
+    return R
 
 
 def _path_frame(v: np.ndarray) -> np.ndarray:
@@ -210,7 +224,7 @@ def intervals(d: MotionData, k_lo: int, k_hi: int, gam_n: np.ndarray, lat_rad: f
         u, var_f, yaw_rate = imu
         du = (early[0] - late[0]) / (2.0 * TIME_STEP_S)
         R_n_P = _path_frame(vm)
-        y = R_n_P.T @ ((v1 - v0) / dt - gam_n + 2.0 * np.cross(w_ie, vm))
+        y = R_n_P.T @ ((v1 - v0) / dt - gam_n + 2.0 * cross3(w_ie, vm))
         sig_th = 0.5 * float(np.hypot(s0[2], s1[2])) / max(vh, 1e-9)
         Y = skew(y)
         rows.append((k, float(g.t_s[k]) + 0.5 * dt, dt, y, u, R_n_P,

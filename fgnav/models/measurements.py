@@ -42,20 +42,13 @@ import numpy as np
 
 from ..constants import OMEGA_IE_ECEF
 from ..frames import lla_to_ecef
-from ..rotations import skew, wrap_pi
+from ..rotations import cross3, skew, wrap_pi
 from .gnss_error import split_reported
 from .world import World
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b of two (3,) vectors, the same products and differences as ``np.cross`` (which costs ~25 µs a call)."""
-    a0, a1, a2 = np.asarray(a, float).tolist()
-    b0, b1, b2 = np.asarray(b, float).tolist()
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 @dataclass
@@ -199,7 +192,7 @@ class GnssVelMeas:
         R_w_ned = world.R_w_ned(self.lat_rad, self.lon_rad)
         z_w = R_w_ned @ self.vel_ned_mps
         l = calib.lever_arm_b_m
-        u_w = nav.R_w_b @ _cross(nav.omega_eb_b, l)
+        u_w = nav.R_w_b @ cross3(nav.omega_eb_b, l)
         h = nav.vel_w + u_w
         cov = _ned_cov_in_world(R_w_ned, self.sigma_ned_mps, self.cov_ned_mps2)
         jac = {"vel": np.eye(3), "att": -_skew(u_w), "bg": nav.R_w_b @ _skew(l),
@@ -272,7 +265,7 @@ class NhcMeas:
     def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
         R_b_w = nav.R_w_b.T
         v_b = R_b_w @ nav.vel_w
-        u_b = v_b + _cross(nav.omega_eb_b, calib.nhc_point_b_m)
+        u_b = v_b + cross3(nav.omega_eb_b, calib.nhc_point_b_m)
         u_v = calib.R_v_b @ u_b
         S = calib.R_v_b[1:3]
         jac = {"vel": S @ R_b_w,
