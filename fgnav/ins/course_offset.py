@@ -51,7 +51,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numba import njit
 
 from ..constants import DEG, OMEGA_IE_RADPS
 from ..rotations import R_to_euler, cross3, euler_to_R, exp_so3, skew, wrap_pi
@@ -170,19 +169,19 @@ def _body_mean_force(d: MotionData, ta: float, tb: float, lever_b: np.ndarray):
     return u, var_f, float(d.gyro[rows].mean(axis=0) @ down_b)
 
 
-@njit(cache=True)
 def _chain(steps: np.ndarray) -> np.ndarray:
-    """The running products of the rotations ``steps`` (m, 3, 3): R (m + 1, 3, 3), R[0] = I, R[i + 1] = R[i] steps[i]
-    (numba: a Python loop of 3 × 3 products cost ~3 µs a row; its cache is keyed on this file, which it calls nothing
-    outside of)."""
-    m = steps.shape[0]
-    R = np.zeros((m + 1, 3, 3))
-    for i in range(3):
-        R[0, i, i] = 1.0
-    for n in range(m):
-        for i in range(3):
-            for j in range(3):
-                R[n + 1, i, j] = R[n, i, 0] * steps[n, 0, j] + R[n, i, 1] * steps[n, 1, j] + R[n, i, 2] * steps[n, 2, j]
+    """The running products of the rotations ``steps`` (m, 3, 3): R (m + 1, 3, 3), R[0] = I, R[i + 1] = R[i] steps[i].
+
+    As a prefix scan (Hillis & Steele 1986): log₂ m batched 3 × 3 products, each row's earlier factors on the left
+    (a Python loop of single products costs ~2 µs a row; the two orders of the products agree to rounding)."""
+    P = np.array(steps, float)
+    k = 1
+    while k < len(P):
+        P[k:] = P[:-k] @ P[k:]
+        k *= 2
+    R = np.empty((len(P) + 1, 3, 3))
+    R[0] = np.eye(3)
+    R[1:] = P
     return R
 
 
