@@ -27,6 +27,24 @@ from ..frames import normal_gravity
 BLOCK_ROWS = 1 << 14
 
 
+def row_max(x: np.ndarray) -> np.ndarray:
+    """(m,) maximum of each row of ``x`` (m, k): ``x.max(axis=1)`` column by column (a reduction over a short last
+    axis costs ~20× more)."""
+    out = x[:, 0].copy()
+    for j in range(1, x.shape[1]):
+        np.maximum(out, x[:, j], out=out)
+    return out
+
+
+def row_norm(x: np.ndarray) -> np.ndarray:
+    """(m,) Euclidean norm of each row of ``x`` (m, k): ``np.linalg.norm(x, axis=1)``, its squares summed in the same
+    order (left to right), column by column."""
+    s = x[:, 0] * x[:, 0]
+    for j in range(1, x.shape[1]):
+        s += x[:, j] * x[:, j]
+    return np.sqrt(s)
+
+
 def _window_mean_std(c1: np.ndarray, c2: np.ndarray, s: int, rows: np.ndarray,
                      n: int) -> tuple[np.ndarray, np.ndarray]:
     """Trailing-window mean and std over ``n`` samples (fewer at the start) ending at each of ``rows``, shapes
@@ -70,8 +88,8 @@ def _sensor_flags(x_cols: list[np.ndarray], n: int, std_max: float, mean_ok, cha
         mean_before = _window_mean_std(c1, c2, s, np.maximum(rows - n, 0), n)[0]
         mean += x0
         mean_before += x0
-        ok[a:b] = ((std.max(axis=1) < std_max) & mean_ok(mean)
-                   & (np.abs(mean - mean_before).max(axis=1) < change_max))
+        ok[a:b] = ((row_max(std) < std_max) & mean_ok(mean)
+                   & (row_max(np.abs(mean - mean_before)) < change_max))
         s_next = max(b - 2 * n, 0)
         h1, h2, s = c1[s_next - s:].copy(), c2[s_next - s:].copy(), s_next
     return ok
@@ -107,10 +125,10 @@ def detect_stillness(imu, cons: ConstraintConfig, lat_rad: float = 0.0, h_m: flo
     gyro_cols = [imu[c].to_numpy(float) for c in S.GYRO]
     acc_cols = [imu[c].to_numpy(float) for c in S.ACC]
     still = _sensor_flags(gyro_cols, n, cons.zupt_gyro_std_radps,
-                          lambda mean: np.linalg.norm(mean, axis=1) < cons.zupt_gyro_std_radps,
+                          lambda mean: row_norm(mean) < cons.zupt_gyro_std_radps,
                           cons.zupt_gyro_change_radps)
     still &= _sensor_flags(acc_cols, n, cons.zupt_acc_vibration_max_mps2,
-                           lambda mean: np.abs(np.linalg.norm(mean, axis=1) - g) < cons.zupt_acc_std_mps2,
+                           lambda mean: np.abs(row_norm(mean) - g) < cons.zupt_acc_std_mps2,
                            cons.zupt_acc_change_mps2)
     still &= _full_windows(t, n, 0.5 * cons.zupt_window_s)  # a full-enough window
     return still
