@@ -2,9 +2,9 @@
 innovations frame.
 
 Output: one row per epoch (the GNSS fixes, and the constraint grid where there is no fix, e.g. in outages) or,
-with ``ekf.output = "imu"``, one per IMU sample; sigmas from P (attitude sigmas through the Euler-angle Jacobian,
-:mod:`fgnav.backends.ekf.traj_kernel`); ``Solution.innovations`` holds every linearised measurement (innovation, its sigma,
-normalised value, NIS, accepted). Output rows from the last GNSS fix that passed the gate before a gate-run reset or
+with ``ekf.output = "imu"``, one per IMU sample; sigmas from P (attitude sigmas through the Euler-angle Jacobian;
+the conversion is :mod:`fgnav.backends.ekf.traj_kernel`); ``Solution.innovations`` holds every linearised
+measurement (innovation, its sigma, normalised value, NIS, accepted). Output rows from the last GNSS fix that passed the gate before a gate-run reset or
 a divergence up to that event are marked ``valid = False`` (:func:`_mark_invalid`: the state was wrong there and its
 sigmas did not know it).
 """

@@ -4,9 +4,10 @@ covariance blocks to solution columns, one row at a time (no (n, 3, 3) temporari
 Per row: ECEF position → geodetic latitude, longitude, height (:func:`fgnav.frames.ecef_to_lla`: Bowring start and
 three fixed-point iterations); the NED velocity (up positive); roll, pitch, heading of R_ned_b = R_ned_ecef R_e_b
 (:func:`fgnav.rotations.R_to_euler`); the position / velocity sigmas = √diag(R_n_e P R_e_n); the attitude sigmas =
-√diag(J P Jᵀ) with J = M(φ, θ) R_b_n R_n_e the Euler-angle Jacobian (:func:`fgnav.backends.ekf.output._euler_jacobian`).
-The same formulas as the numpy functions named, in the same order of operations (results differ from them at most
-by the last bits of the trigonometric functions).
+√diag(J P Jᵀ) with J = M(φ, θ) R_b_n R_n_e the Euler-angle Jacobian for a left NED attitude perturbation, M's rows
+(1, sφ tθ, cφ tθ), (0, cφ, −sφ), (0, sφ/cθ, cφ/cθ). The same formulas as the numpy functions named, in the same
+order of operations (the results differ from theirs by rounding: the trigonometric functions' last bits, the
+products without BLAS).
 
 Cache rule: numba's on-disk cache (``cache=True``) of :func:`convert_rows` is keyed on THIS file only; it calls no
 compiled function of another module, so a change to the formulas is a change to this file.
