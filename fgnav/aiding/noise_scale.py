@@ -33,6 +33,7 @@ preintegration covariances; both record the history in the run's metadata.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -81,7 +82,7 @@ class ImuNoiseScale:
         """One GNSS innovation at ``t_s`` (``kind`` gnss_pos / gnss_vel; ``z`` (dim,) innovation divided by its
         predicted sigma per axis, ``nis`` = νᵀ S⁻¹ ν; ``interval_nis``: a position fix's interval test
         (:func:`interval_nis`) or None); returns True when the scale changed."""
-        if not self.enabled or not np.isfinite(nis) or not np.all(np.isfinite(z)):
+        if not self.enabled or not math.isfinite(nis) or not np.isfinite(z).all():
             return False
         self._pending_nis.append(nis / self._median_chi2[dim])
         if kind != "gnss_pos":
