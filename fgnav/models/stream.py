@@ -317,6 +317,7 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
     t_prev = t0
     all_fix_t = g.t_s
     gm_share = gm_fraction(gc)      # correlated_error = "reported": the fixes' Gauss-Markov share
+    has_velocity = g.has_velocity   # (n_fix,) once: the property evaluates every fix
     for te, fix, row in zip(times.tolist(), is_fix.tolist(), fix_row.tolist()):
         seg = imu_segment(t, gyro, acc, t_prev, te)
         t_prev = te
@@ -337,7 +338,7 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
             if cc.zupt and slow:
                 meas.append(ZuptMeas(te, cc.zupt_sigma_mps, "gnss_speed"))
                 zupt = True
-            elif gc.use_velocity and g.has_velocity[row]:
+            elif gc.use_velocity and has_velocity[row]:
                 meas.append(GnssVelMeas(te, float(g.lat_rad[row]), float(g.lon_rad[row]), g.vel_ned_mps[row].copy(),
                                         g.sigma_vel_ned_mps[row].copy(), cov_ned_mps2=None if g.cov_vel_ned_mps2
                                         is None else g.cov_vel_ned_mps2[row].copy()))

@@ -564,7 +564,7 @@ class _Filter:
     def _joseph_update(self, rows_H: list, rows_y: list, rows_R: list) -> np.ndarray:
         """One Kalman update with the stacked accepted rows (H (m, n), y (m,), R block-diagonal), Joseph form
         P = (I−KH) P (I−KH)ᵀ + K R Kᵀ symmetrised, and the feedback of dx = K y; returns dx (n,)."""
-        H = np.vstack(rows_H)
+        H = np.concatenate(rows_H, axis=0)
         y = np.concatenate(rows_y)
         Rm = np.zeros((y.size, y.size))
         k = 0
