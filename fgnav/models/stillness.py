@@ -45,23 +45,26 @@ def row_norm(x: np.ndarray) -> np.ndarray:
     return np.sqrt(s)
 
 
-def _window_mean_std(c1: np.ndarray, c2: np.ndarray, s: int, rows: np.ndarray,
-                     n: int) -> tuple[np.ndarray, np.ndarray]:
+def _window_mean_std(c1: np.ndarray, c2: np.ndarray | None, s: int, rows: np.ndarray,
+                     n: int) -> tuple[np.ndarray, np.ndarray | None]:
     """Trailing-window mean and std over ``n`` samples (fewer at the start) ending at each of ``rows``, shapes
     (len(rows), k), from the cumulative sums ``c1`` of x and ``c2`` of x² (leading zero row: ``c[i]`` is the sum
-    of rows ``< i``), of which the arrays hold rows ``s, s + 1, ...`` (k columns). Consecutive ``rows`` whose
-    windows are all full are read as slices (the same values as the gathered rows, without the gather)."""
+    of rows ``< i``), of which the arrays hold rows ``s, s + 1, ...`` (k columns); ``c2`` None: the mean only
+    (std None). Consecutive ``rows`` whose windows are all full are read as slices (the same values as the
+    gathered rows, without the gather)."""
     if rows.size and rows[0] >= n and rows[-1] - rows[0] == rows.size - 1:
         i0, i1 = int(rows[0]) + 1 - s, int(rows[-1]) + 2 - s
-        hi1, lo1, hi2, lo2 = c1[i0:i1], c1[i0 - n:i1 - n], c2[i0:i1], c2[i0 - n:i1 - n]
-        cnt = np.full((rows.size, 1), float(n))
+        sel_hi, sel_lo = slice(i0, i1), slice(i0 - n, i1 - n)
+        cnt = float(n)
     else:
         idx = rows + 1
         lo = np.maximum(idx - n, 0)
         cnt = (idx - lo)[:, None].astype(float)
-        hi1, lo1, hi2, lo2 = c1[idx - s], c1[lo - s], c2[idx - s], c2[lo - s]
-    mean = (hi1 - lo1) / cnt
-    var = np.maximum((hi2 - lo2) / cnt - mean**2, 0.0)
+        sel_hi, sel_lo = idx - s, lo - s
+    mean = (c1[sel_hi] - c1[sel_lo]) / cnt
+    if c2 is None:
+        return mean, None
+    var = np.maximum((c2[sel_hi] - c2[sel_lo]) / cnt - mean**2, 0.0)
     return mean, np.sqrt(var)
 
 
@@ -85,7 +88,7 @@ def _sensor_flags(x_cols: list[np.ndarray], n: int, std_max: float, mean_ok, cha
         c2 = np.vstack([h2, np.cumsum(np.vstack([h2[-1:], d * d]), axis=0)[1:]])
         rows = np.arange(a, b)
         mean, std = _window_mean_std(c1, c2, s, rows, n)
-        mean_before = _window_mean_std(c1, c2, s, np.maximum(rows - n, 0), n)[0]
+        mean_before = _window_mean_std(c1, None, s, np.maximum(rows - n, 0), n)[0]
         mean += x0
         mean_before += x0
         ok[a:b] = ((row_max(std) < std_max) & mean_ok(mean)
