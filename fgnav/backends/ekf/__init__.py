@@ -12,7 +12,10 @@ Modules, by concern:
   ZUPT/ZARU rest logic, gate-run resets, divergence checks, restart); the maths of the update and the constraint
   rules are described there;
 - :mod:`.rts` — the RTS backward pass;
-- :mod:`.output` — Solution frames, covariance blocks, Euler-angle Jacobian, ``info``, invalid rows, innovations;
+- :mod:`.output` — Solution frames, covariance blocks, ``info``, invalid rows, innovations;
+- :mod:`.traj_kernel` — the numba kernel of the state-to-solution conversion (LLA, NED, Euler angles, sigmas
+  through the Euler-angle Jacobian), row by row;
+- :mod:`.imu_output` — the IMU-rate output window (``ekf.output = "imu"``);
 - :mod:`.estimator` — :class:`EkfEstimator` (the step API of :mod:`fgnav.backends.api`: calibration pass,
   divergence re-alignment) and ``run`` / ``run_rts`` / ``filter_and_smoother``.
 
