@@ -47,7 +47,8 @@ from ..api import drive
 from .filter import _Filter
 from .kernel import kernel_cached
 from .imu_output import ImuOutput
-from .output import _blocks, _info, _innovations, _mark_invalid, _traj, epoch_rows
+from .output import _blocks, _info, _innovations, _mark_invalid, _traj, epoch_rows, warm_up_traj
+from .traj_kernel import convert_cached
 from .rts import smooth
 
 log = logging.getLogger(__name__)
@@ -165,7 +166,7 @@ class EkfEstimator:
         if rts and f.policy.reset_times and f.policy.reset_times[-1] == ep.t_s:
             Phi = np.zeros((n, n))   # gate-run reset: no smoothing back into the wrong state
         if self._imu_out is not None and seg.n:
-            self._imu_out.set_row(int(seg.rows[-1]), f.nom.r, f.nom.v, f.nom.q, _blocks(f.P[None, :9, :9])[0])
+            self._imu_out.set_row(int(seg.rows[-1]), f.nom.r, f.nom.v, f.nom.q, f.P)
         f.record(ep.t_s, P_pred, Phi if Phi is not None else (np.eye(n) if rts else None), dx)
         reason = f.divergence()
         if reason is not None:
@@ -318,14 +319,16 @@ def _calibration_pass(dataset: Dataset, cfg: Config, init: InitialState) -> tupl
 
 
 def _warm_up(f: _Filter, store) -> float:
-    """Compile the filter's kernel before the first epoch (:meth:`_Filter.warm_up`): on a first run after an
+    """Compile the filter's kernel before the first epoch (:meth:`_Filter.warm_up`), and the output conversion's
+    (:func:`~fgnav.backends.ekf.output.warm_up_traj`): on a first run after an
     install this is its own phase of the run, announced, with the timing stage ``compile``; afterwards numba loads
     the code from its disk cache in a fraction of a second. Returns the seconds it took."""
     t0 = time.perf_counter()
     with timing.stage("compile"):
-        if not kernel_cached():
+        if not (kernel_cached() and convert_cached()):
             log.info("compiling the EKF kernels, once (cached on disk for later runs; about half a minute)")
         f.warm_up(store)
+        warm_up_traj(store is not None, store is None or f.rts)
     return time.perf_counter() - t0
 
 
