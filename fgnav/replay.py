@@ -474,8 +474,7 @@ class _Run:
         self.computes.append(step.compute_s)
         if self.consider is not None and len(step.rows):
             rows = step.rows.copy()
-            term = (self.consider.add(step.rows.iloc[-1:]) if self.epoch_gnss and step.epoch is not None
-                    else self.consider.term_at(float(rows[S.T].iloc[-1])))
+            term = self.consider.add(step.rows, self.epoch_gnss and step.epoch is not None)
             rows[S.POS_SIGMA] = term.sigmas(rows[S.T].to_numpy(float), rows[S.POS_SIGMA].to_numpy(float))
             step = replace(step, rows=rows)
         for d in _estimate_dicts(step.rows, emitted, self.epoch_t_s, step.compute_s, self.epoch_gnss):

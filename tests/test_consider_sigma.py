@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from fgnav import schema as S
-from fgnav.backends.consider import MIN_PAIRS, WINDOW_PAIRS, pair_differences, white_var_trailing
+from fgnav.backends.consider import (MAD_VAR_REL_SE, MIN_PAIRS, WHITE_SE_MARGIN, WINDOW_PAIRS, step_residuals,
+                                     white_var_trailing)
 from fgnav.config import config_from_dict
 from fgnav.datasets import load_dataset
 from fgnav.evaluation import solution_errors
@@ -72,6 +73,14 @@ def test_consider_term_limits_and_bound():
     np.testing.assert_allclose(gm_var_bound(r2, np.array([0.1, np.nan, 5.0]), 0.8), [[0.4, 3.2, 4.0]])
 
 
+def _steps(t, e, dt):
+    """Differences of consecutive values, NaN first and across a gap (the shape step_residuals gives)."""
+    d = np.full(e.shape, np.nan)
+    d[1:] = np.diff(e, axis=0)
+    d[1:][np.diff(t) > 1.5 * dt] = np.nan
+    return d
+
+
 def test_white_variance_from_residuals_ignores_the_slow_error_and_outliers():
     rng = np.random.default_rng(3)
     n, dt, tau, sw, sg = 3000, 1.0, 60.0, 0.4, 1.5
@@ -83,18 +92,19 @@ def test_white_variance_from_residuals_ignores_the_slow_error_and_outliers():
     e[rng.choice(n, n // 50, replace=False)] += 30.0          # 2 % outliers
     t = np.arange(n) * dt
     t[1500:] += 100.0                                           # an outage: no difference across it
-    d = pair_differences(t, e, dt)
-    assert np.isnan(d[[0, 1500]]).all() and np.isfinite(d[[1, 1499, 1501]]).all()
+    d = _steps(t, e, dt)
     w2 = white_var_trailing(d)
     assert np.isnan(w2[:MIN_PAIRS]).all() and np.isfinite(w2[MIN_PAIRS + 1:]).all()
     w = np.sqrt(np.median(w2[WINDOW_PAIRS:], axis=0))
-    # the slow error's own change over one interval adds g² (1 − φ) (white_var_trailing's docstring)
-    np.testing.assert_allclose(w, np.sqrt(sw**2 + sg**2 * (1 - phi)), rtol=WHITE_SIGMA_RTOL)
+    # the slow error's own change over one interval adds g² (1 − φ), and the estimate is taken WHITE_SE_MARGIN
+    # standard errors high (white_var_trailing's docstring)
+    margin = 1.0 + WHITE_SE_MARGIN * MAD_VAR_REL_SE / np.sqrt(WINDOW_PAIRS)
+    np.testing.assert_allclose(w, np.sqrt((sw**2 + sg**2 * (1 - phi)) * margin), rtol=WHITE_SIGMA_RTOL)
     assert (np.sqrt(w2[WINDOW_PAIRS:]) < 0.5 * sg).all()      # far below the slow error, in every window
     # trailing: the estimate at a fix uses no later residual
     e2 = e.copy()
     e2[2000:] += rng.normal(0.0, 5.0, (n - 2000, 3))
-    np.testing.assert_array_equal(white_var_trailing(pair_differences(t, e2, dt))[:2000], w2[:2000])
+    np.testing.assert_array_equal(white_var_trailing(_steps(t, e2, dt))[:2000], w2[:2000])
 
 
 def _sim_cfg(consider: bool):

@@ -30,8 +30,10 @@ import pandas as pd
 from .. import schema as S
 from ..config import Config
 from ..evaluation.errors import POS_ERR, compute_errors
+from ..frames import R_ecef_ned, lla_to_ecef
 from ..models.gnss_error import consider_gm_var, gm_mode, gm_prior_var_diag, gm_prior_var_step, gm_var_bound
 from ..models.stream import fix_position_sigmas
+from ..rotations import euler_to_R
 from ..types import Dataset, Solution
 
 #: backends whose sigmas are the receiver's own (no averaging: nothing to add)
@@ -48,6 +50,11 @@ STRIDE_FIXES = 10
 BLOCK_FIXES = 1024
 #: MAD -> standard deviation of a normal distribution
 MAD_TO_SIGMA = 1.4826
+#: relative standard error × √n of a variance from the MAD of n normal values: √(2 / 0.37), the MAD's
+#: asymptotic efficiency being 37 % of the sample variance's (Huber & Ronchetti 2009 §5.1)
+MAD_VAR_REL_SE = 2.32
+#: standard errors added to the white variance estimate (:func:`white_var_trailing`)
+WHITE_SE_MARGIN = 2.0
 
 
 def fix_residuals(dataset: Dataset, traj: pd.DataFrame) -> pd.DataFrame:
@@ -65,30 +72,55 @@ def fix_residuals(dataset: Dataset, traj: pd.DataFrame) -> pd.DataFrame:
                               antenna_lever_arm_b_m=lever)
 
 
-def pair_differences(t_s: np.ndarray, resid_m: np.ndarray, dt_fix_s: float,
-                     var_fix_m2: np.ndarray | None = None) -> np.ndarray:
-    """(n, 3) differences e_k − e_{k−1} of consecutive residuals ``resid_m`` (n, 3) at ``t_s`` (n,) [s]; NaN for
-    the first and where the two are more than :data:`PAIR_MAX_INTERVALS` fix intervals apart (an outage). With
-    the fixes' variances ``var_fix_m2`` (n, 3): divided by √((r_k² + r_{k−1}²) / 2) (dimensionless), so that a
-    window of them measures the white share of the reported variance even where the reported sigma changes."""
-    e = np.asarray(resid_m, float)
-    d = np.full(e.shape, np.nan)
-    if len(e) > 1:
-        d[1:] = np.diff(e, axis=0)
-        d[1:][np.diff(np.asarray(t_s, float)) > PAIR_MAX_INTERVALS * dt_fix_s] = np.nan
-        if var_fix_m2 is not None:
-            r2 = np.asarray(var_fix_m2, float)
-            d[1:] /= np.sqrt(0.5 * (r2[1:] + r2[:-1]))
-    return d
+def step_residuals(fix_t_s: np.ndarray, fix_lla: np.ndarray, traj: pd.DataFrame, lever_b_m,
+                   dt_fix_s: float) -> np.ndarray:
+    """(m, 3) per fix k: its step from fix k − 1 minus the solution's over the same interval, north/east/down
+    [m] at the antenna, d_k = (p_k − p_{k−1}) − ∫ v dt − (R_k − R_{k−1}) l (NaN for the first fix, across an
+    outage — fixes more than :data:`PAIR_MAX_INTERVALS` intervals apart — and outside the solution's span).
+
+    ``fix_t_s`` (m,) [s], ``fix_lla`` (m, 3) latitude, longitude [deg], height [m]; ``traj`` the solution rows
+    (velocity and attitude, any rate: the velocity is integrated by trapezoids between the rows and linearly
+    interpolated at the fix times); ``lever_b_m`` (3,) antenna from the IMU, body [m], or None. The solution's
+    positions are not used: an update's pull towards its own fix does not enter d_k, which for fixes with white
+    errors n_k is n_k − n_{k−1} (plus the slow error's change and the INS's own error over one interval)."""
+    t_f = np.asarray(fix_t_s, float)
+    m = len(t_f)
+    out = np.full((m, 3), np.nan)
+    t = traj[S.T].to_numpy(float)
+    if m < 2 or len(t) < 2:
+        return out
+    lla = np.asarray(fix_lla, float)
+    p = lla_to_ecef(np.radians(lla[:, 0]), np.radians(lla[:, 1]), lla[:, 2])
+    C_ne = np.swapaxes(R_ecef_ned(np.radians(lla[:-1, 0]), np.radians(lla[:-1, 1])), -1, -2)
+    step_fix = np.einsum("kij,kj->ki", C_ne, np.diff(p, axis=0))            # NED at fix k − 1
+    v = traj[S.VEL].to_numpy(float) * np.array([1.0, 1.0, -1.0])          # up -> down
+    cum = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t)[:, None], axis=0)])
+    at = np.column_stack([np.interp(t_f, t, cum[:, j]) for j in range(3)])
+    step = step_fix - np.diff(at, axis=0)
+    if lever_b_m is not None:
+        att = np.radians(np.column_stack([np.interp(t_f, t, traj[c].to_numpy(float)) for c in S.ATT[:2]]
+                                         + [_interp_angle(t_f, t, traj[S.ATT[2]].to_numpy(float))]))
+        arm = euler_to_R(att[:, 0], att[:, 1], att[:, 2]) @ np.asarray(lever_b_m, float)
+        step -= np.diff(arm, axis=0)
+    ok = (np.diff(t_f) <= PAIR_MAX_INTERVALS * dt_fix_s) & (t_f[:-1] >= t[0]) & (t_f[1:] <= t[-1])
+    out[1:][ok] = step[ok]
+    return out
+
+
+def _interp_angle(t_new: np.ndarray, t: np.ndarray, deg: np.ndarray) -> np.ndarray:
+    """Heading [deg] interpolated across the ±180° wrap."""
+    return np.degrees(np.interp(t_new, t, np.unwrap(np.radians(deg))))
 
 
 def white_var_trailing(diffs_m: np.ndarray) -> np.ndarray:
     """(n, 3) white variance w² [m²] at each fix k from the finite differences ``diffs_m`` (n, 3)
-    (:func:`pair_differences`) among the last :data:`WINDOW_PAIRS` up to fix k − k mod :data:`STRIDE_FIXES`:
-    half the robust variance (1.4826 MAD)² (module docstring); NaN with fewer than :data:`MIN_PAIRS`. Causal: no
-    difference after fix k enters it. The slow error's own change over one interval is
-    in it too, g² (1 − e^(−Δt/τ)) ≈ g² Δt / τ: a small overestimate of w², which only loosens the bound of
-    :func:`fgnav.models.gnss_error.gm_var_bound`."""
+    (:func:`step_residuals`, normalised) among the last :data:`WINDOW_PAIRS` up to fix k − k mod :data:`STRIDE_FIXES`:
+    half the robust variance (1.4826 MAD)² (module docstring), taken at the upper end of its uncertainty:
+    × (1 + :data:`WHITE_SE_MARGIN` · :data:`MAD_VAR_REL_SE` / √n) for n differences, so that fixes exactly as
+    white as they report get no term from the estimate's sampling noise alone; NaN with fewer than
+    :data:`MIN_PAIRS`. Causal: no difference after fix k enters it. The slow error's own change over one
+    interval is in it too, g² (1 − e^(−Δt/τ)) ≈ g² Δt / τ: a small overestimate of w², which only loosens the
+    bound of :func:`fgnav.models.gnss_error.gm_var_bound`."""
     d = np.asarray(diffs_m, float)
     n = len(d)
     pad = np.concatenate([np.full((WINDOW_PAIRS - 1, 3), np.nan), d])
@@ -114,7 +146,8 @@ def _window_white_var(win: np.ndarray) -> np.ndarray:
     count = np.isfinite(win).sum(axis=2)
     med = _median_finite(win, count)
     mad = _median_finite(np.abs(win - med[..., None]), count)
-    return np.where(count >= MIN_PAIRS, (MAD_TO_SIGMA * mad) ** 2 / 2.0, np.nan)
+    margin = 1.0 + WHITE_SE_MARGIN * MAD_VAR_REL_SE / np.sqrt(np.maximum(count, 1))
+    return np.where(count >= MIN_PAIRS, (MAD_TO_SIGMA * mad) ** 2 / 2.0 * margin, np.nan)
 
 
 def _median_finite(x: np.ndarray, count: np.ndarray) -> np.ndarray:
@@ -173,8 +206,16 @@ class ConsiderSigmas:
                    nan, nan.copy()).with_white(nan)
 
     def steady_state(self, k, white_var_m2: np.ndarray) -> np.ndarray:
-        """The Gauss-Markov steady state(s) Σ'_k [m²] of fix(es) ``k`` given their w² (NaN: none)."""
-        return gm_var_bound(self.fix_var_m2[k], white_var_m2, self.fraction)
+        """The Gauss-Markov steady state(s) Σ'_k [m²] of fix(es) ``k`` given their w²; NaN where w² is NaN
+        (unknown: the fixes before :data:`MIN_PAIRS` steps; :meth:`gm_var` then assumes f r² for them
+        alone, the track starts at the first known one)."""
+        w2 = np.asarray(white_var_m2, float)
+        return np.where(np.isfinite(w2), gm_var_bound(self.fix_var_m2[k], w2, self.fraction), np.nan)
+
+    def gm_var(self, k) -> np.ndarray:
+        """The Gauss-Markov variance [m²] of fix(es) ``k``: the tracked one, f r² where none is known yet."""
+        M = self.gm_var_m2[k]
+        return np.where(np.isfinite(M), M, self.fraction * self.fix_var_m2[k])
 
     def with_white(self, white_var_m2: np.ndarray) -> ConsiderSigmas:
         """This term with w² (m, 3) at every fix, and the Gauss-Markov variance that follows from it."""
@@ -184,20 +225,17 @@ class ConsiderSigmas:
 
     def with_white_from(self, dataset: Dataset, traj: pd.DataFrame) -> ConsiderSigmas:
         """This term with w² at every fix from the residuals of ``dataset``'s available fixes against ``traj``."""
-        res = fix_residuals(dataset, traj)
-        share = white_var_trailing(pair_differences(self.fix_t_s, self.residuals_at_fixes(res), self.dt_fix_s,
-                                                    self.fix_var_m2))
-        return self.with_white(share * self.fix_var_m2)
+        return self.with_white(white_var_trailing(self.normalised_steps(dataset, traj)) * self.fix_var_m2)
 
-    def residuals_at_fixes(self, res) -> np.ndarray:
-        """(m, 3) the residuals of :func:`fix_residuals` ``res`` on the rows of :attr:`fix_t_s` (NaN where a
-        fix has none: outside the solution's span)."""
-        out = np.full((len(self.fix_t_s), 3), np.nan)
-        t = res[S.T].to_numpy(float)
-        k = np.clip(np.searchsorted(self.fix_t_s, t), 0, len(self.fix_t_s) - 1)
-        hit = self.fix_t_s[k] == t               # the available fixes only (outages left out)
-        out[k[hit]] = res[POS_ERR].to_numpy(float)[hit]
-        return out
+    def normalised_steps(self, dataset: Dataset, traj: pd.DataFrame, rows=slice(None)) -> np.ndarray:
+        """The fixes' :func:`step_residuals` against ``traj`` divided by √((r_k² + r_{k−1}²) / 2) (the white
+        share's scale), for the fixes ``rows`` of :attr:`fix_t_s` (a contiguous slice)."""
+        g = dataset.gnss_available()
+        d = step_residuals(self.fix_t_s[rows], g[[S.LAT, S.LON, S.H]].to_numpy(float)[rows], traj,
+                           dataset.lever_arm_b_m, self.dt_fix_s)
+        r2 = self.fix_var_m2[rows]
+        d[1:] /= np.sqrt(0.5 * (r2[1:] + r2[:-1]))
+        return d
 
     def sigmas(self, t_s: np.ndarray, sigma_m: np.ndarray) -> np.ndarray:
         """(n, 3) position sigmas [m] with the consider term, for rows at ``t_s`` (n,) [s] whose estimator sigmas
@@ -205,7 +243,7 @@ class ConsiderSigmas:
         sig = np.asarray(sigma_m, float)
         k = np.clip(np.searchsorted(self.fix_t_s, np.asarray(t_s, float), side="right") - 1, 0, len(self.fix_t_s) - 1)
         s2 = sig**2
-        return np.sqrt(s2 + consider_gm_var(s2, self.fix_var_m2[k], self.gm_var_m2[k], self.dt_fix_s, self.tau_s))
+        return np.sqrt(s2 + consider_gm_var(s2, self.fix_var_m2[k], self.gm_var(k), self.dt_fix_s, self.tau_s))
 
     def apply(self, solution: Solution) -> None:
         """Replace ``solution``'s position sigma columns in place; ``info["consider_sigma"]`` records f, τ, Δt,
@@ -227,34 +265,37 @@ class ConsiderSigmas:
 
 
 class WhiteFromResiduals:
-    """:class:`ConsiderSigmas` as a replay goes: at each epoch with a fix, the fix's residual against the epoch's
-    row, its difference with the previous fix's, and w² at that fix from the differences so far — the same
-    values :meth:`ConsiderSigmas.with_white_from` gives the whole run at that fix."""
+    """:class:`ConsiderSigmas` as a replay goes: at each epoch with a fix, the fix's step against the rows since
+    the previous fix epoch (:func:`step_residuals`), and w² at that fix from the steps so far — the values
+    :meth:`ConsiderSigmas.with_white_from` gives the whole run at that fix (to rounding)."""
 
     def __init__(self, term: ConsiderSigmas, dataset: Dataset):
         m = len(term.fix_t_s)
         self.term = replace(term, white_var_m2=np.full((m, 3), np.nan), gm_var_m2=np.full((m, 3), np.nan))
         self.dataset = dataset
-        self.resid = np.full((m, 3), np.nan)
-        self.diffs = np.full((m, 3), np.nan)
-        self.last_row: pd.DataFrame | None = None
+        self.steps = np.full((m, 3), np.nan)
+        self.rows: list[pd.DataFrame] = []   # since the last fix epoch's last row (inclusive)
         self.n_tracked = 0           # fixes whose Gauss-Markov variance is final (their w² is)
-        self._track(1)               # the first fix's w² is unknown (no difference yet) whatever comes
+        self._track(1)               # the first fix's w² is unknown (no step yet) whatever comes
 
-    def add(self, row: pd.DataFrame) -> ConsiderSigmas:
-        """Record the last row (estimator sigmas, before the term) of an epoch with a fix; returns the term."""
-        if self.last_row is not None:
-            res = fix_residuals(self.dataset, pd.concat([self.last_row, row], ignore_index=True))
-            got = self.term.residuals_at_fixes(res)
-            new = np.isfinite(got).all(axis=1) & ~np.isfinite(self.resid).all(axis=1)
-            for k in np.flatnonzero(new):
-                self.resid[k] = got[k]
-                if k > 0:
-                    self.diffs[k] = pair_differences(self.term.fix_t_s[k - 1:k + 1], self.resid[k - 1:k + 1],
-                                                     self.term.dt_fix_s, self.term.fix_var_m2[k - 1:k + 1])[1]
-                self.term.white_var_m2[k] = white_var_at(self.diffs, k) * self.term.fix_var_m2[k]
-        self.last_row = row
-        return self.term_at(float(row[S.T].iloc[-1]))
+    def add(self, rows: pd.DataFrame, gnss: bool) -> ConsiderSigmas:
+        """Record an epoch's rows (estimator sigmas, before the term); ``gnss``: the epoch has a fix. Returns the
+        term for the rows."""
+        self.rows.append(rows)
+        t_end = float(rows[S.T].iloc[-1])
+        if gnss and len(self.rows) > 1:
+            tm = self.term
+            lo = int(np.searchsorted(tm.fix_t_s, float(self.rows[0][S.T].iloc[-1]), side="right")) - 1
+            hi = int(np.searchsorted(tm.fix_t_s, t_end, side="right"))
+            if lo >= 0 and hi - lo >= 2:
+                d = tm.normalised_steps(self.dataset, pd.concat(self.rows, ignore_index=True), slice(lo, hi))
+                for k in range(lo + 1, hi):        # every fix since the last epoch: its step (NaN across a gap)
+                    if not np.isfinite(self.steps[k]).all():
+                        self.steps[k] = d[k - lo]
+                    tm.white_var_m2[k] = white_var_at(self.steps, k) * tm.fix_var_m2[k]
+        if gnss:
+            self.rows = [rows.iloc[-1:]]
+        return self.term_at(t_end)
 
     def term_at(self, t_s: float) -> ConsiderSigmas:
         """The term for rows up to ``t_s`` [s]: the Gauss-Markov variance of every fix up to then (a fix the
@@ -289,4 +330,4 @@ def add_consider_sigmas(solution: Solution, dataset: Dataset, cfg: Config) -> So
 
 
 __all__ = ["ConsiderSigmas", "MIN_PAIRS", "RAW_BACKENDS", "WINDOW_PAIRS", "WhiteFromResiduals", "add_consider_sigmas",
-           "fix_residuals", "pair_differences", "white_var_at", "white_var_trailing"]
+           "fix_residuals", "step_residuals", "white_var_at", "white_var_trailing"]

@@ -227,12 +227,15 @@ def gm_prior_var_step(M_prev: np.ndarray | None, sigma_prev: np.ndarray | None, 
     """The prior variance M_k (3,) [m²] of the Gauss-Markov error after fix k for a diagonal steady state: the
     recursion of :class:`GmVarianceTrack` per axis, M ← φ² M + (1 − φ²) Σ_{k−1} over ``dt_s``, then M ← max(M, Σ_k)
     (for diagonal matrices M + [Σ_k − M]₊ is the element-wise maximum); ``M_prev`` None: the first fix, M = Σ_k.
-    NaN in Σ_k leaves M's axis at its relaxed value."""
+    NaN marks an unknown steady state: in Σ_k it leaves M's axis at its relaxed value, in Σ_{k−1} M is held, and
+    an unknown M (NaN) starts again at Σ_k."""
     sig_k = np.asarray(sigma_k, float)
     if M_prev is None:
         return sig_k.copy()
+    M_prev = np.asarray(M_prev, float)
     phi2 = gm_phi(dt_s, tau_s) ** 2
-    M = phi2 * np.asarray(M_prev, float) + (1.0 - phi2) * np.asarray(sigma_prev, float)
+    sig_prev = np.asarray(sigma_prev, float)
+    M = phi2 * M_prev + (1.0 - phi2) * np.where(np.isfinite(sig_prev), sig_prev, M_prev)
     return np.fmax(M, sig_k)
 
 
@@ -247,6 +250,7 @@ def gm_prior_var_diag(t_s: np.ndarray, sigma_m2: np.ndarray, tau_s: float) -> np
         M = gm_prior_var_step(M, sig[k - 1] if k else None, sig[k], t[k] - t[k - 1] if k else 0.0, tau_s)
         out[k] = M
     return out
+
 
 __all__ = ["GM_MODES", "gm_phi", "gm_mode", "gm_fraction", "split_reported", "gnss_gm_cov", "psd_part",
            "consider_gm_var", "gm_var_bound", "gm_prior_var_diag", "gm_prior_var_step",
