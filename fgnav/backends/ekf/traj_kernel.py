@@ -9,8 +9,10 @@ three fixed-point iterations); the NED velocity (up positive); roll, pitch, head
 order of operations (the results differ from theirs by rounding: the trigonometric functions' last bits, the
 products without BLAS).
 
-Cache rule: numba's on-disk cache (``cache=True``) of :func:`convert_rows` is keyed on THIS file only; it calls no
-compiled function of another module, so a change to the formulas is a change to this file.
+Cache rule: numba's on-disk cache (``cache=True``) of :func:`convert_rows` is keyed on THIS file only; the one
+compiled function of another module it calls, :func:`fgnav.ins.mechanization.quat_to_R_nb` (the quaternion's
+rotation matrix, shared with the propagation kernel), falls under the rule of :mod:`fgnav.backends.ekf.kernel`:
+a change to it must come with a change to this file (or a cleared ``__pycache__``).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from ...constants import DEG, WGS84_A_M, WGS84_E2, WGS84_F
+from ...ins.mechanization import quat_to_R_nb
 
 #: rows of :func:`convert_rows`' output, in the order of :data:`fgnav.backends.ekf.output._TRAJ_COLUMNS`:
 #: t, lat, lon, h, vel n/e/up, roll, pitch, heading, sigma pos n/e/d, sigma vel n/e/d, sigma roll/pitch/heading
@@ -56,21 +59,6 @@ def _sandwich_diag(A, P, d):
         d[i] = s
 
 
-@njit(cache=True, inline="always")
-def _quat_to_R(q, R):
-    """R (3, 3) ← R_a_b of the unit quaternion q_a_b (4,) (:func:`fgnav.rotations.quat_to_R`)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    R[0, 0] = 1 - 2 * (y * y + z * z)
-    R[0, 1] = 2 * (x * y - w * z)
-    R[0, 2] = 2 * (x * z + w * y)
-    R[1, 0] = 2 * (x * y + w * z)
-    R[1, 1] = 1 - 2 * (x * x + z * z)
-    R[1, 2] = 2 * (y * z - w * x)
-    R[2, 0] = 2 * (x * z - w * y)
-    R[2, 1] = 2 * (y * z + w * x)
-    R[2, 2] = 1 - 2 * (x * x + y * y)
-
-
 @njit(cache=True)
 def convert_rows(t, r, v, q, Pb, idx, out):
     """Solution columns of the rows ``idx`` (m,) int of the state arrays: t (N,) [s], r (N, 3) ECEF [m],
@@ -96,7 +84,7 @@ def convert_rows(t, r, v, q, Pb, idx, out):
         for i in range(3):
             vn = Rne[i, 0] * v[j, 0] + Rne[i, 1] * v[j, 1] + Rne[i, 2] * v[j, 2]
             out[4 + i, o] = -vn if i == 2 else vn
-        _quat_to_R(q[j], Reb)
+        quat_to_R_nb(q[j], Reb)
         for i in range(3):
             for k in range(3):
                 Rnb[i, k] = Rne[i, 0] * Reb[0, k] + Rne[i, 1] * Reb[1, k] + Rne[i, 2] * Reb[2, k]
