@@ -266,6 +266,28 @@ def test_fixed_table_is_printf_rounded_with_the_trailing_zeros_dropped(decimals)
     assert np.all(np.abs(back - x) <= 0.5 * 10.0 ** -decimals + 4 * np.spacing(np.abs(x)))
 
 
+def test_short_fixed_table_without_numba_is_the_kernels_text(monkeypatch):
+    """A short table in a process without numba is written by Python: the same text as the kernel's except at
+    a last-decimal tie (printf's rule there, the test above)."""
+    from fgnav.io import textout
+
+    rng = np.random.default_rng(11)
+    n = 3000
+    cols = [1.4e9 + rng.random(n) * 1e4, rng.normal(size=n) * 50.0, -rng.random(n), np.where(rng.random(n) < 0.1,
+            np.nan, rng.normal(size=n))]
+    dec = [9, 12, 6, 3]
+    monkeypatch.setattr(textout, "SMALL_ROWS", 0)                  # the kernel
+    kernel = io.StringIO()
+    textout.write_fixed_table(kernel, cols, dec)
+    python = io.StringIO()
+    textout._write_fixed_python(python, [np.asarray(c) for c in cols], np.asarray(dec), " ")
+    a, b = kernel.getvalue().splitlines(), python.getvalue().splitlines()
+    assert len(a) == len(b) == n
+    scaled = [np.abs(c) * 10.0**d for c, d in zip(cols, dec)]
+    tie = np.any([np.abs(s - np.floor(s) - 0.5) < 1e-6 * np.maximum(1.0, s * 1e-10) for s in scaled], axis=0)
+    assert [x for x, t in zip(a, tie) if not t] == [y for y, t in zip(b, tie) if not t]
+
+
 def test_fixed_table_special_and_huge_values():
     from fgnav.io.textout import write_fixed_table
 

@@ -8,7 +8,9 @@ never sits in memory whole: one chunk's buffer, reused).
   last bit. The rare values the kernel does not write (``0 < |x| < 1e-6``, ``|x| >= 1e17``, infinities) are
   Python's ``repr`` (``1e-07``, ``inf``), copied in. pyarrow's CSV writer (the same shortest digits; ``1e-7``)
   writes a table with integers beyond 2^53, and a short one (:data:`SMALL_ROWS`) in a process without numba.
-- :func:`write_fixed_table` (``.nav``, TUM, fixed-precision by nature): a number of decimals per column.
+- :func:`write_fixed_table` (``.nav``, TUM, fixed-precision by nature): a number of decimals per column (a short
+  table in a process without numba: Python's formatting, the same text but where a value lies within rounding
+  of a half-unit tie).
 
 Both load the kernels on their first use in a process (from numba's cache, ≈ 10 ms where numba already runs; a
 compile of ≈ 3 s of CPU once per machine), timed as the stage ``compile`` (:mod:`fgnav.timing`).
@@ -92,6 +94,9 @@ def write_fixed_table(f: IO[str], columns: Sequence[np.ndarray], decimals: Seque
     n = len(arrays[0]) if arrays else 0
     if n == 0:
         return
+    if n <= SMALL_ROWS and "numba" not in sys.modules:   # short: Python's formatting (_write_fixed_python)
+        _write_fixed_python(f, arrays, dec, sep)
+        return
     fmt = _kernels()
     if dec.min() < 0 or dec.max() > fmt.MAX_DECIMALS:
         raise ValueError(f"decimals must be in [0, {fmt.MAX_DECIMALS}], got {list(dec)}")
@@ -105,6 +110,26 @@ def write_fixed_table(f: IO[str], columns: Sequence[np.ndarray], decimals: Seque
             block[j, :k] = a[start:start + k]
         end = fmt.format_fixed_block(block, k, dec, sep_byte, out)
         put(out[:end])
+
+
+def _fixed_text(x: float, decimals: int) -> str:
+    """One value as :func:`write_fixed_table` writes it: ``%.{decimals}f`` (correctly rounded), trailing zeros
+    and a bare point dropped, ``-0`` as ``0``, NaN as ``nan``."""
+    if x != x:
+        return "nan"
+    t = f"{x:.{decimals}f}"
+    if decimals > 0 and "." in t:
+        t = t.rstrip("0").rstrip(".")
+    return "0" if t == "-0" else t
+
+
+def _write_fixed_python(f: IO[str], arrays: Sequence[np.ndarray], dec: np.ndarray, sep: str) -> None:
+    """The rows of :func:`write_fixed_table` formatted by Python (a short table in a process without numba:
+    loading it, ≈ 0.8 s of CPU, would cost more than the kernel saves). Python rounds the exact binary value
+    correctly; the kernel may round a value within ~1e-6 of a last-decimal tie the other way (both within half
+    a unit)."""
+    cols = [[_fixed_text(v, int(d)) for v in np.asarray(a, float).tolist()] for a, d in zip(arrays, dec)]
+    f.write("".join(sep.join(row) + "\n" for row in zip(*cols)))
 
 
 #: :mod:`fgnav.io._numfmt` once its kernels are loaded (:func:`_kernels`)
