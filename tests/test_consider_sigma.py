@@ -148,3 +148,18 @@ def test_estimated_correlated_error_gets_no_consider_term():
         warnings.simplefilter("ignore")
         r = run(cfg, None, progress=False, figures=False)
     assert r.solution.run_info.consider_sigma is None
+
+
+def test_velocity_integral_in_chunks_equals_the_whole_trapezoid(monkeypatch):
+    """The solution's displacement between fixes, integrated CHUNK_ROWS rows at a time: the same as one
+    trapezoid sum over the whole track (a 200 Hz velocity, fixes at 1 Hz and between rows)."""
+    from fgnav.backends import consider
+
+    t = np.arange(0.0, 60.0, 0.005)
+    y = np.sin(0.3 * t) * 12.0 + 0.01 * t**2
+    t_at = np.concatenate([np.arange(0.0, 59.0, 1.0), [12.3456, 59.99]])
+    whole = np.interp(t_at, t, np.concatenate([[0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(t))]))
+    monkeypatch.setattr(consider, "CHUNK_ROWS", 777)
+    np.testing.assert_allclose(consider._integral_at(t, y, t_at), whole, rtol=0, atol=1e-9)
+    exact = 40.0 * (1.0 - np.cos(0.3 * t_at)) + 0.01 * t_at**3 / 3.0        # ∫ y dt: the trapezoids converge
+    np.testing.assert_allclose(consider._integral_at(t, y, t_at), exact, rtol=0, atol=1e-4)

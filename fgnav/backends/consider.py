@@ -46,6 +46,8 @@ MIN_PAIRS = 10
 WINDOW_PAIRS = 300
 #: w² is estimated at every this many fixes (fix rows k = 0, STRIDE, 2 STRIDE ...) and held until the next
 STRIDE_FIXES = 10
+#: solution rows per block where the term walks an IMU-rate solution (bounded temporaries)
+CHUNK_ROWS = 1 << 15
 #: estimates per block of the windowed median (bounds the temporary (block, 3, window) array: ≈ 7 MB)
 BLOCK_FIXES = 1024
 #: MAD -> standard deviation of a normal distribution
@@ -93,9 +95,8 @@ def step_residuals(fix_t_s: np.ndarray, fix_lla: np.ndarray, traj: pd.DataFrame,
     p = lla_to_ecef(np.radians(lla[:, 0]), np.radians(lla[:, 1]), lla[:, 2])
     C_ne = np.swapaxes(R_ecef_ned(np.radians(lla[:-1, 0]), np.radians(lla[:-1, 1])), -1, -2)
     step_fix = np.einsum("kij,kj->ki", C_ne, np.diff(p, axis=0))            # NED at fix k − 1
-    v = traj[S.VEL].to_numpy(float) * np.array([1.0, 1.0, -1.0])          # up -> down
-    cum = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t)[:, None], axis=0)])
-    at = np.column_stack([np.interp(t_f, t, cum[:, j]) for j in range(3)])
+    at = np.column_stack([_integral_at(t, traj[c].to_numpy(float), t_f) * sign
+                          for c, sign in zip(S.VEL, (1.0, 1.0, -1.0))])             # up -> down
     step = step_fix - np.diff(at, axis=0)
     if lever_b_m is not None:
         att = np.radians(np.column_stack([np.interp(t_f, t, traj[c].to_numpy(float)) for c in S.ATT[:2]]
@@ -104,6 +105,20 @@ def step_residuals(fix_t_s: np.ndarray, fix_lla: np.ndarray, traj: pd.DataFrame,
         step -= np.diff(arm, axis=0)
     ok = (np.diff(t_f) <= PAIR_MAX_INTERVALS * dt_fix_s) & (t_f[:-1] >= t[0]) & (t_f[1:] <= t[-1])
     out[1:][ok] = step[ok]
+    return out
+
+
+def _integral_at(t: np.ndarray, y: np.ndarray, t_at: np.ndarray) -> np.ndarray:
+    """∫ y dt from ``t[0]`` to each of ``t_at`` (trapezoids between the rows ``t``, ``y``; linear inside a row
+    interval), :data:`CHUNK_ROWS` rows at a time (no full-length temporaries for an IMU-rate solution)."""
+    out = np.full(len(t_at), np.nan)
+    carry = 0.0
+    for a in range(0, len(t) - 1, CHUNK_ROWS):
+        b = min(len(t) - 1, a + CHUNK_ROWS)                      # rows a..b (the next chunk starts at b)
+        cum = np.concatenate([[carry], carry + np.cumsum(0.5 * (y[a + 1:b + 1] + y[a:b]) * np.diff(t[a:b + 1]))])
+        sel = (t_at >= t[a]) & (t_at <= t[b])
+        out[sel] = np.interp(t_at[sel], t[a:b + 1], cum)
+        carry = float(cum[-1])
     return out
 
 
@@ -249,12 +264,20 @@ class ConsiderSigmas:
         """Replace ``solution``'s position sigma columns in place; ``info["consider_sigma"]`` records f, τ, Δt,
         the median w over the fixes and the median ratio of the new to the estimator's horizontal sigma."""
         traj = solution.traj
-        sig = traj[S.POS_SIGMA].to_numpy(float)
-        new = self.sigmas(traj[S.T].to_numpy(float), sig)
-        for j, c in enumerate(S.POS_SIGMA):
-            traj[c] = new[:, j]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.hypot(new[:, 0], new[:, 1]) / np.hypot(sig[:, 0], sig[:, 1])
+        t = traj[S.T].to_numpy(float)
+        old = [traj[c].to_numpy(float) for c in S.POS_SIGMA]
+        new = [np.empty(len(t)) for _ in S.POS_SIGMA]
+        ratio = np.empty(len(t))
+        for a in range(0, len(t), CHUNK_ROWS):              # bounded temporaries on an IMU-rate solution
+            b = min(len(t), a + CHUNK_ROWS)
+            sig = np.column_stack([o[a:b] for o in old])
+            got = self.sigmas(t[a:b], sig)
+            for j in range(3):
+                new[j][a:b] = got[:, j]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio[a:b] = np.hypot(got[:, 0], got[:, 1]) / np.hypot(sig[:, 0], sig[:, 1])
+        for c, col in zip(S.POS_SIGMA, new):
+            traj[c] = col
         ratio = ratio[np.isfinite(ratio)]
         w2 = self.white_var_m2
         white = ([float(v) for v in np.sqrt(np.nanmedian(w2, axis=0))]
