@@ -121,3 +121,16 @@ def dumps_json(obj: Any, indent: int | None = 2) -> str:
 def write_json(path: str | Path, obj: Any, indent: int | None = 2) -> Path:
     """Write ``obj`` as strict JSON to ``path`` atomically (NaN -> null); returns the path."""
     return atomic_write_text(path, dumps_json(obj, indent))
+
+
+def numba_cached(dispatcher) -> bool:
+    """True when the numba function ``dispatcher`` needs no compiling: compiled in this process already, or its
+    code is in numba's on-disk cache (``cache=True``: ``__pycache__`` beside its file, or numba's user-wide cache
+    directory when the installed package's folder is not writable; ``NUMBA_CACHE_DIR`` overrides both). A stale
+    entry (other numba or CPU) still compiles, so this is a hint for the progress display, not a guarantee."""
+    if dispatcher.signatures:
+        return True
+    try:
+        return os.path.exists(dispatcher._cache._cache_file._index_path)
+    except AttributeError:  # numba's cache internals changed: assume a compile
+        return False

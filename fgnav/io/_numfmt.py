@@ -85,38 +85,34 @@ def _put_digits_point(v, nd, point, out, pos, pairs):
     """Write the int64 ``v >= 0`` as exactly ``nd`` digits (zero-padded) with a point after the first ``point``
     (``0 < point < nd``) at ``out[pos:pos + nd + 1]``; returns ``pos + nd + 1``."""
     u = np.uint64(v)
-    c100, c10, two, one = np.uint64(100), np.uint64(10), np.uint64(2), np.uint64(1)
+    one = np.uint64(1)
     end = pos + nd + 1
-    k = np.uint64(end)
-    f = nd - point
-    while f >= 2:
+    u, k = _digits_backwards(u, nd - point, np.uint64(end), out, pairs)   # the fraction, last digit first
+    k -= one
+    out[k] = 46
+    _digits_backwards(u, point, k, out, pairs)                           # the integer part
+    return end
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _digits_backwards(u, n, k, out, pairs):
+    """Write the ``n`` lowest decimal digits of the uint64 ``u`` ending just before ``out[k]`` (two at a time from
+    the ``pairs`` table); returns (u without them, the index of the first digit written)."""
+    c100, c10, two, one = np.uint64(100), np.uint64(10), np.uint64(2), np.uint64(1)
+    while n >= 2:
         w = u // c100
         r = two * (u - w * c100)
         u = w
         k -= two
         out[k + one] = pairs[r + one]
         out[k] = pairs[r]
-        f -= 2
-    if f:
+        n -= 2
+    if n:
         w = u // c10
         k -= one
         out[k] = np.uint8(48) + np.uint8(u - w * c10)
         u = w
-    k -= one
-    out[k] = 46
-    i = point
-    while i >= 2:
-        w = u // c100
-        r = two * (u - w * c100)
-        u = w
-        k -= two
-        out[k + one] = pairs[r + one]
-        out[k] = pairs[r]
-        i -= 2
-    if i:
-        k -= one
-        out[k] = np.uint8(48) + np.uint8(u % c10)
-    return end
+    return u, k
 
 
 @njit(cache=True, error_model="numpy")

@@ -28,14 +28,13 @@ old compiled code. Last such change: mechanization step 4 to third order (⅙[Δ
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 from numba import njit
 
 from ...constants import OMEGA_IE_RADPS
 from ...ins.error_model import Err, fill_F, propagate_cov
 from ...ins.mechanization import correct_increments, mech_step, mech_workspace, quat_to_R_nb
+from ...util import numba_cached
 
 # indices of the kernel's parameter vector ``par`` (float64; flags are 0.0 / 1.0)
 PAR_N_CORE = 0          # core error-state size (15, 21, 27)
@@ -209,9 +208,4 @@ def kernel_cached() -> bool:
     on-disk cache (``cache=True``: ``__pycache__`` beside this file, or numba's user-wide cache directory when the
     installed package's folder is not writable; ``NUMBA_CACHE_DIR`` overrides both). A stale cache entry (other
     numba or CPU) still compiles, so this is a hint for the progress display, not a guarantee."""
-    if _propagate.signatures:
-        return True
-    try:
-        return os.path.exists(_propagate._cache._cache_file._index_path)
-    except AttributeError:  # numba's cache internals changed: assume a compile
-        return False
+    return numba_cached(_propagate)

@@ -17,13 +17,12 @@ a change to it must come with a change to this file (or a cleared ``__pycache__`
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 from numba import njit
 
 from ...constants import DEG, WGS84_A_M, WGS84_E2, WGS84_F
 from ...ins.mechanization import quat_to_R_nb
+from ...util import numba_cached
 
 #: rows of :func:`convert_rows`' output, in the order of :data:`fgnav.backends.ekf.output._TRAJ_COLUMNS`:
 #: t, lat, lon, h, vel n/e/up, roll, pitch, heading, sigma pos n/e/d, sigma vel n/e/d, sigma roll/pitch/heading
@@ -121,12 +120,7 @@ def convert_rows(t, r, v, q, Pb, idx, out):
 
 def convert_cached() -> bool:
     """True when :func:`convert_rows` needs no compiling (as :func:`fgnav.backends.ekf.kernel.kernel_cached`)."""
-    if convert_rows.signatures:
-        return True
-    try:
-        return os.path.exists(convert_rows._cache._cache_file._index_path)
-    except AttributeError:  # numba's cache internals changed: assume a compile
-        return False
+    return numba_cached(convert_rows)
 
 
 __all__ = ["N_OUT", "convert_rows", "convert_cached"]
