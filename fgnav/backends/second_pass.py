@@ -140,7 +140,7 @@ def ml_noise_scale(dataset: Dataset, cfg: Config, s0: float) -> tuple[float, lis
     half-decade steps inside [1, ``SCALE_MAX``]; returns (s, [(s, ln L) evaluated])."""
     from . import get_backend  # noqa: PLC0415 (the catalogue's lazy entry: the EKF module imports this one)
 
-    ekf = get_backend("ekf")
+    ekf = get_backend("ekf").__wrapped__   # the innovations only: no consider term on its sigmas
     seen: dict[float, float] = {}
 
     def loglik(sc: float) -> float:
