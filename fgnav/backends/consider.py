@@ -7,10 +7,11 @@ with s the estimator's own sigma, r the sigma of the latest fix it used (floored
 the correlation time of the fixes' slowly varying error (``correlated_tau_s``) and g² its variance: what the
 reported total r² leaves beyond the white variance w² that the fixes show, at most the share f
 (``correlated_fraction``) of r² and f / (1 − f) times w² (:func:`fgnav.models.gnss_error.gm_var_bound`). w² per axis, at fix k, is ρ² r_k², the white share ρ² being
-half the robust variance (1.4826 × MAD)² of the differences of consecutive fix residuals e_k = fix_k −
-solution(t_k) at the antenna, each divided by its fixes' reported sigma, over the last :data:`WINDOW_PAIRS` pairs
-(causal; the share, not the level, so that a canyon's larger sigmas count at once): over one fix interval the
-solution's displacement is the INS's, accurate to far below the fix noise, and the slow error barely changes.
+half the robust variance (1.4826 × MAD)² of the fixes' steps d_k = (fix_k − fix_{k−1}) − ∫ v dt (the solution's
+velocity integrated over the interval, and the lever arm's turn: :func:`step_residuals`), each divided by its
+fixes' reported sigma, over the last :data:`WINDOW_PAIRS` steps (causal; the share, not the level, so that a
+canyon's larger sigmas count at once): over one fix interval the INS's displacement is accurate to far below the
+fix noise, and the slow error barely changes.
 
 The estimate is untouched: this is a consider term (an error source known to exist, not estimated), so the
 sigmas cover the slowly varying fix error that averaging many fixes cannot remove. ``consider_correlated =
@@ -21,7 +22,6 @@ so ``fgnav replay`` gives its live rows the same sigmas as ``fgnav run`` (:class
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -29,7 +29,6 @@ import pandas as pd
 
 from .. import schema as S
 from ..config import Config
-from ..evaluation.errors import POS_ERR, compute_errors
 from ..frames import R_ecef_ned, lla_to_ecef
 from ..models.gnss_error import consider_gm_var, gm_mode, gm_prior_var_diag, gm_prior_var_step, gm_var_bound
 from ..models.stream import fix_position_sigmas
@@ -38,11 +37,11 @@ from ..types import Dataset, Solution
 
 #: backends whose sigmas are the receiver's own (no averaging: nothing to add)
 RAW_BACKENDS = ("gnss",)
-#: consecutive fixes further apart than this many fix intervals give no white-noise difference
+#: consecutive fixes further apart than this many fix intervals give no step
 PAIR_MAX_INTERVALS = 1.5
-#: fewer differences than this in the window: no bound on g² yet (the reported share f alone)
+#: fewer steps than this in the window: no bound on g² yet (the reported share f alone)
 MIN_PAIRS = 10
-#: differences of consecutive residuals per w² estimate (the most recent ones; 5 min of 1-Hz fixes)
+#: fix steps per w² estimate (the most recent ones; 5 min of 1-Hz fixes)
 WINDOW_PAIRS = 300
 #: w² is estimated at every this many fixes (fix rows k = 0, STRIDE, 2 STRIDE ...) and held until the next
 STRIDE_FIXES = 10
@@ -57,21 +56,6 @@ MAD_TO_SIGMA = 1.4826
 MAD_VAR_REL_SE = 2.32
 #: standard errors added to the white variance estimate (:func:`white_var_trailing`)
 WHITE_SE_MARGIN = 2.0
-
-
-def fix_residuals(dataset: Dataset, traj: pd.DataFrame) -> pd.DataFrame:
-    """fix − solution at the antenna (IMU point without a lever arm), north/east/up [m] (:data:`POS_ERR`), at the
-    times ``t_s`` of ``dataset.gnss``'s fixes inside the solution's span: :func:`fgnav.evaluation.errors.
-    compute_errors` with the fixes as the solution and ``traj`` as the reference; empty where nothing overlaps."""
-    g = dataset.gnss
-    if len(g) == 0 or len(traj) < 2:
-        return pd.DataFrame(columns=[S.T, *POS_ERR])
-    fixes = g.assign(**{c: np.nan for c in S.SOLUTION_COLUMNS if c not in g.columns})[S.SOLUTION_COLUMNS]
-    lever = dataset.lever_arm_b_m
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")          # evaluation warnings about the reference do not apply here
-        return compute_errors(fixes, traj, point="antenna" if lever is not None else "imu",
-                              antenna_lever_arm_b_m=lever)
 
 
 def step_residuals(fix_t_s: np.ndarray, fix_lla: np.ndarray, traj: pd.DataFrame, lever_b_m,
@@ -182,6 +166,7 @@ class ConsiderSigmas:
     Attributes
     ----------
     fix_t_s : (m,) fix times [s], increasing
+    fix_lla : (m, 3) fix latitude, longitude [deg], height [m]
     fix_var_m2 : (m, 3) fix variances north/east/up [m²] (floored, scaled)
     dt_fix_s : median fix interval [s]
     fraction : Gauss-Markov share f of the fix variance [-]
@@ -195,6 +180,7 @@ class ConsiderSigmas:
     """
 
     fix_t_s: np.ndarray
+    fix_lla: np.ndarray
     fix_var_m2: np.ndarray
     dt_fix_s: float
     fraction: float
@@ -204,7 +190,7 @@ class ConsiderSigmas:
 
     @classmethod
     def for_run(cls, dataset: Dataset, cfg: Config) -> ConsiderSigmas | None:
-        """The term for ``cfg`` on ``dataset``'s available fixes, without w² yet; None where it does not apply
+        """The term for ``cfg`` on ``dataset``'s available fixes, w² unknown; None where it does not apply
         (switched off, the correlated error estimated, fewer than two fixes)."""
         gc = cfg.aiding.gnss
         if not gc.consider_correlated or gm_mode(gc) != "off":
@@ -217,8 +203,8 @@ class ConsiderSigmas:
         if not (np.isfinite(dt) and dt > 0):
             return None
         nan = np.full((len(t), 3), np.nan)
-        return cls(t, fix_position_sigmas(g, gc) ** 2, dt, float(gc.correlated_fraction), float(gc.correlated_tau_s),
-                   nan, nan.copy()).with_white(nan)
+        return cls(t, g[[S.LAT, S.LON, S.H]].to_numpy(float), fix_position_sigmas(g, gc) ** 2, dt,
+                   float(gc.correlated_fraction), float(gc.correlated_tau_s), nan, nan.copy()).with_white(nan)
 
     def steady_state(self, k, white_var_m2: np.ndarray) -> np.ndarray:
         """The Gauss-Markov steady state(s) Σ'_k [m²] of fix(es) ``k`` given their w²; NaN where w² is NaN
@@ -239,15 +225,13 @@ class ConsiderSigmas:
         return replace(self, white_var_m2=w2, gm_var_m2=gm_prior_var_diag(self.fix_t_s, sig, self.tau_s))
 
     def with_white_from(self, dataset: Dataset, traj: pd.DataFrame) -> ConsiderSigmas:
-        """This term with w² at every fix from the residuals of ``dataset``'s available fixes against ``traj``."""
+        """This term with w² at every fix from the fixes' steps against ``traj`` (``dataset``: its lever arm)."""
         return self.with_white(white_var_trailing(self.normalised_steps(dataset, traj)) * self.fix_var_m2)
 
     def normalised_steps(self, dataset: Dataset, traj: pd.DataFrame, rows=slice(None)) -> np.ndarray:
         """The fixes' :func:`step_residuals` against ``traj`` divided by √((r_k² + r_{k−1}²) / 2) (the white
         share's scale), for the fixes ``rows`` of :attr:`fix_t_s` (a contiguous slice)."""
-        g = dataset.gnss_available()
-        d = step_residuals(self.fix_t_s[rows], g[[S.LAT, S.LON, S.H]].to_numpy(float)[rows], traj,
-                           dataset.lever_arm_b_m, self.dt_fix_s)
+        d = step_residuals(self.fix_t_s[rows], self.fix_lla[rows], traj, dataset.lever_arm_b_m, self.dt_fix_s)
         r2 = self.fix_var_m2[rows]
         d[1:] /= np.sqrt(0.5 * (r2[1:] + r2[:-1]))
         return d
@@ -353,4 +337,4 @@ def add_consider_sigmas(solution: Solution, dataset: Dataset, cfg: Config) -> So
 
 
 __all__ = ["ConsiderSigmas", "MIN_PAIRS", "RAW_BACKENDS", "WINDOW_PAIRS", "WhiteFromResiduals", "add_consider_sigmas",
-           "fix_residuals", "step_residuals", "white_var_at", "white_var_trailing"]
+           "step_residuals", "white_var_at", "white_var_trailing"]

@@ -39,14 +39,14 @@ import warnings
 from dataclasses import replace
 
 import numpy as np
+import pandas as pd
 
 from .. import schema as S
 from ..aiding.noise_scale import SCALE_MAX
 from ..aiding.policy import chi2_quantile
 from ..config import Config
-from ..evaluation.errors import POS_ERR
+from ..evaluation.errors import POS_ERR, compute_errors
 from ..models.stream import fix_position_sigmas
-from .consider import fix_residuals
 from ..types import Dataset, Solution
 
 #: a first pass whose adaptive IMU noise scale stayed below this is taken as consistent (no second pass)
@@ -78,6 +78,21 @@ def second_pass_reasons(first: Solution) -> list[str]:
     return out
 
 
+def _fix_residuals(dataset: Dataset, traj: pd.DataFrame) -> pd.DataFrame:
+    """fix − solution at the antenna (IMU point without a lever arm), north/east/up [m] (:data:`POS_ERR`), at the
+    times ``t_s`` of ``dataset.gnss``'s fixes inside the solution's span: :func:`fgnav.evaluation.errors.
+    compute_errors` with the fixes as the solution and ``traj`` as the reference; empty where nothing overlaps."""
+    g = dataset.gnss
+    if len(g) == 0 or len(traj) < 2:
+        return pd.DataFrame(columns=[S.T, *POS_ERR])
+    fixes = g.assign(**{c: np.nan for c in S.SOLUTION_COLUMNS if c not in g.columns})[S.SOLUTION_COLUMNS]
+    lever = dataset.lever_arm_b_m
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")          # evaluation warnings about the reference do not apply here
+        return compute_errors(fixes, traj, point="antenna" if lever is not None else "imu",
+                              antenna_lever_arm_b_m=lever)
+
+
 def fixes_off_smoothed(dataset: Dataset, cfg: Config, smoothed: Solution) -> np.ndarray:
     """Rows of ``dataset.gnss`` (bool, its length) whose position disagrees with ``smoothed`` at the antenna
     beyond the χ²(3) gate of ``aiding.policy.gate_probability`` (module docstring; fix sigmas with the configured
@@ -89,7 +104,7 @@ def fixes_off_smoothed(dataset: Dataset, cfg: Config, smoothed: Solution) -> np.
     traj = smoothed.traj
     if p <= 0 or len(g) == 0 or len(traj) < 2:
         return bad
-    err = fix_residuals(dataset, traj)
+    err = _fix_residuals(dataset, traj)
     if not len(err):
         return bad
     t_fix = g[S.T].to_numpy(float)
