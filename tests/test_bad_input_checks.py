@@ -168,3 +168,25 @@ def test_dataset_loading_rejects_a_gyro_in_deg_per_s(monkeypatch):
     monkeypatch.setattr(real_mod, "load_rtklib_car", in_deg_per_s)
     with pytest.raises(InputError, match="deg/s"):
         datasets.load_dataset(DatasetConfig(name="rtklib-car", kind="rtklib-car"))
+
+
+def test_a_few_fast_intervals_of_jumped_walker_fixes_are_no_sign_error():
+    """A walker (1 m/s) whose only intervals above the course check's speed floor are a multi-epoch jump of its
+    fixes (fresh campaign seed 5015: 4 intervals, 495° of course change) is inconclusive, not an InputError; a
+    car's sign error (the real rtklib-car drive, gyros negated) is still caught."""
+    from fgnav.sim.scenarios import scenario
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        data, spec = scenario(5015)
+    assert spec.platform == "pedestrian"
+    assert checks.gyro_course_ratio(data.imu, data.gnss) is None
+    checks.check_imu_gnss(data.imu, data.gnss, "imu", "gnss")          # no InputError
+    from fgnav import datasets
+    from fgnav.config import DatasetConfig
+
+    car = datasets.load_dataset(DatasetConfig(name="rtklib-car", kind="rtklib-car"))
+    flipped = car.imu.copy()
+    flipped[S.GYRO] = -flipped[S.GYRO].to_numpy()
+    with pytest.raises(S.InputError, match="opposite sign"):
+        checks.check_imu_gnss(flipped, car.gnss, "imu", "gnss")

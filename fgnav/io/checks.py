@@ -77,6 +77,9 @@ COURSE_MIN_DISP_SIGMAS = 3.0
 #: a check whose slope (course change per gyro rotation, 1 when right) lies within this many standard errors of 0
 #: is inconclusive (None): not even its sign is known (a walker's few jumped fixes: slope −33 ± 88)
 COURSE_SIGN_SIGMAS = 3.0
+#: fewer GNSS intervals than this above the speed floor: inconclusive (a walker whose only "fast" intervals are a
+#: multi-epoch jump of its fixes: 4 intervals, 495° of course change, a slope of −123 that looked significant)
+COURSE_MIN_INTERVALS = 20
 
 _DEG_PER_RAD = 180.0 / np.pi
 
@@ -150,7 +153,8 @@ def gyro_course_ratio(imu: pd.DataFrame, gnss: pd.DataFrame) -> CourseCheck | No
     ``ω · d_b`` (positive = clockwise seen from above, as the course) is integrated between consecutive GNSS epochs
     where the speed exceeds :data:`COURSE_MIN_SPEED_MPS`. The ratio is ``Σ Δψ_gyro² / Σ Δψ_gyro Δχ_gnss`` (the
     gyro, much less noisy than the course, is the regressor). Returns None with less than
-    :data:`COURSE_MIN_TURN_RAD` of total turning or a slope within :data:`COURSE_SIGN_SIGMAS` standard errors of 0.
+    :data:`COURSE_MIN_TURN_RAD` of total turning, fewer than :data:`COURSE_MIN_INTERVALS` intervals, or a slope
+    within :data:`COURSE_SIGN_SIGMAS` standard errors of 0.
     """
     t_i = imu[S.T].to_numpy(float)
     if t_i.size < MIN_ROWS_STATS or len(gnss) < 3:
@@ -175,6 +179,8 @@ def gyro_course_ratio(imu: pd.DataFrame, gnss: pd.DataFrame) -> CourseCheck | No
     if not pair.any():
         return None
     i0 = np.flatnonzero(pair)
+    if i0.size < COURSE_MIN_INTERVALS:
+        return None
     d_chi = np.angle(np.exp(1j * (course[i0 + 1] - course[i0])))
     psi_g = np.interp(t_g, t_i, psi)
     d_psi = psi_g[i0 + 1] - psi_g[i0]
