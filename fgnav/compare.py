@@ -48,6 +48,8 @@ import numpy as np
 from . import schema as S
 from .backends import BACKEND_NAMES, get_backend
 from .backends import ONLINE_BACKENDS as _ONLINE
+from .backends.consider import RAW_BACKENDS
+from .backends.time_offset import calibrate_time_offset
 from .config import Config, ConfigError, resolved_toml
 from .datasets import load_dataset
 from .evaluation import (comparison_table_markdown, consistency_comparison_markdown, outage_table_markdown,
@@ -306,7 +308,12 @@ def _compare_into(cfg: Config, backends: list[str], staging: Staging | None, pro
     if data is None:
         data = load_dataset(cfg.dataset)
     data, preprocess_info = prepare(data, cfg)
-    solutions, failed, partial = _run_backends(data, cfg, backends, progress)
+    data_est, offset = calibrate_time_offset(data, cfg, *backends)
+    solutions, failed, partial = _run_backends(data, data_est, cfg, backends, progress)
+    for sol in solutions.values():
+        if sol.backend not in RAW_BACKENDS:
+            sol.info["gnss_time_offset"] = offset.as_info()
+    del data_est
     result = _evaluate_rows(cfg, data, solutions, preprocess_info)
     result.failed, result.partial = failed, partial or len(solutions) + len(failed) < len(backends)
     if staging is not None:
@@ -314,7 +321,8 @@ def _compare_into(cfg: Config, backends: list[str], staging: Staging | None, pro
     return result
 
 
-def _run_backends(data: Dataset, cfg: Config, backends: list[str], progress: bool):
+def _run_backends(data: Dataset, data_est: Dataset, cfg: Config, backends: list[str], progress: bool):
+    """Each backend on ``data_est`` (the raw-fix baseline on ``data``: the receiver's own stamps)."""
     solutions: dict[str, Solution] = {}
     failed: dict[str, str] = {}
     partial = False
@@ -325,7 +333,7 @@ def _run_backends(data: Dataset, cfg: Config, backends: list[str], progress: boo
         log.info("compare: running %s", name)
         t0 = time.perf_counter()
         try:
-            sol = get_backend(name)(data, replace(cfg, backend=name), progress)
+            sol = get_backend(name)(data if name in RAW_BACKENDS else data_est, replace(cfg, backend=name), progress)
         except (ArithmeticError, LookupError, RuntimeError, ValueError, NotImplementedError) as e:
             # one backend failing (e.g. a solver error) must not cost the others' results: reported, not hidden
             if isinstance(e, (S.InputError, ConfigError)):

@@ -20,6 +20,7 @@ from pathlib import Path
 from . import heap, timing
 from . import schema as S
 from .backends import BACKEND_NAMES, get_backend
+from .backends.time_offset import calibrate_time_offset
 from .catalog import REPO_CONFIGS, config_folders
 from .config import Config, ConfigError, load_config, resolved_toml
 from .datasets import load_dataset
@@ -119,8 +120,12 @@ def _run_into(cfg: Config, staging: Staging | None, progress: bool, figures: boo
         data, preprocess_info = prepare(data, cfg)
     if stop_requested():
         raise KeyboardInterrupt  # stopped before the backend began: there are no results to keep
+    with timing.stage("time offset"):
+        data_est, offset = calibrate_time_offset(data, cfg, cfg.backend)
     with timing.stage("estimate"):
-        solution = get_backend(cfg.backend)(data, cfg, progress)
+        solution = get_backend(cfg.backend)(data_est, cfg, progress)
+    solution.info["gnss_time_offset"] = offset.as_info()
+    del data_est
     heap.release()
     partial = solution.run_info.partial
     with timing.stage("evaluate"):

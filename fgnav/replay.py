@@ -73,6 +73,7 @@ import pandas as pd
 from . import schema as S
 from .backends import ONLINE_BACKENDS, get_estimator_factory
 from .backends.consider import ConsiderSigmas, WhiteFromResiduals
+from .backends.time_offset import calibrate_time_offset
 from .backends.api import Driver
 from .config import Config
 from .datasets import load_dataset
@@ -404,6 +405,9 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
         data = load_dataset(cfg.dataset)
     lookahead = preprocess_lookahead(cfg)
     data, pre_info = prepare(data, cfg)           # on the whole log, as fgnav run (see the module docstring)
+    data, offset = calibrate_time_offset(data, cfg, backend)   # the whole log's first fixes, as fgnav run
+    if offset.source == "estimated":
+        lookahead["time_offset"] = f"GNSS time offset searched on the first {offset.window_s:.0f} s of fixes"
     stream = message_stream(data, lat)
     delivered = stream.delivered(data)
     if lookahead:
@@ -428,7 +432,7 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
             raise ReplayError(f"backend failed during replay: {type(e).__name__}: {e}") from e
         yield from run.emit(step)
     yield _summary(run, stream, data, backend, lat, speed, driver, est, initial, time.perf_counter() - wall0,
-                   {"info": pre_info, "look_ahead": lookahead}, backend_lookahead(cfg, backend))
+                   {"info": pre_info, "look_ahead": lookahead, "gnss_time_offset": offset.as_info()}, backend_lookahead(cfg, backend))
 
 
 def _consider(delivered: Dataset, cfg: Config) -> WhiteFromResiduals | None:

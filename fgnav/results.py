@@ -30,7 +30,7 @@ _TYPED_KEYS = frozenset({
     "lever_arm_estimated_b_m", "lever_arm_sigma_b_m", "lever_arm_smoothed_b_m", "mounting_estimated_rpy_deg",
     "mounting_sigma_deg", "nhc_point_estimated_b_m", "nhc_point_sigma_b_m", "reinitialisations", "divergences",
     "invalid_intervals_s", "invalid_rows", "partial", "partial_output", "output", "point", "imu_noise_scale",
-    "imu_noise_scale_history", "second_pass", "consider_sigma",
+    "imu_noise_scale_history", "second_pass", "consider_sigma", "gnss_time_offset",
 })
 
 
@@ -260,6 +260,33 @@ class ConsiderSigma:
 
 
 @dataclass(frozen=True)
+class TimeOffset:
+    """The GNSS time-stamp offset (:mod:`fgnav.backends.time_offset`): ``source`` (``estimated``, ``stated``,
+    ``off``, ``shared-clock``, ``not-searched``), the offset applied to the fixes' stamps [s] (t − offset), the
+    search's estimate and curvature sigma [s] (None where no search ran), its log-likelihood gain over no offset,
+    the number of EKF runs, and why it was or was not applied."""
+
+    source: str
+    offset_s: float
+    estimate_s: float | None
+    sigma_s: float | None
+    loglik_gain: float | None
+    runs: int
+    reason: str
+
+    @classmethod
+    def from_info(cls, info: dict) -> TimeOffset | None:
+        d = info.get("gnss_time_offset")
+        if not d:
+            return None
+
+        def f(k):
+            return None if d.get(k) is None else float(d[k])
+        return cls(str(d["source"]), float(d["offset_s"]), f("estimate_s"), f("sigma_s"), f("loglik_gain"),
+                   len(d.get("evaluated") or ()), str(d.get("reason", "")))
+
+
+@dataclass(frozen=True)
 class Divergence:
     """One divergence event: detected at ``t_detected_s`` for ``reason``; rows (``invalid_from_s``,
     ``t_detected_s``] are marked invalid; ``t_realigned_s``: where the re-initialisation started (None: none)."""
@@ -296,6 +323,8 @@ class RunInfo:
     imu_noise_scale : the adaptive IMU noise scale (:class:`ImuNoiseScaleInfo`)
     second_pass : the smoothers' second pass (:class:`SecondPass`), None where none ran
     consider_sigma : the consider term in the position sigmas (:class:`ConsiderSigma`), None where not applied
+    gnss_time_offset : the GNSS time-stamp offset applied to the fixes (:class:`TimeOffset`), None where the
+        caller did not calibrate (a backend called directly)
     extra : every other ``info`` key, backend-specific
     """
 
@@ -314,6 +343,7 @@ class RunInfo:
     imu_noise_scale: ImuNoiseScaleInfo = field(default_factory=ImuNoiseScaleInfo)
     second_pass: SecondPass | None = None
     consider_sigma: ConsiderSigma | None = None
+    gnss_time_offset: TimeOffset | None = None
     extra: dict = field(default_factory=dict, repr=False)
 
     @classmethod
@@ -331,6 +361,7 @@ class RunInfo:
                    partial_output=info.get("partial_output"), output=info.get("output"),
                    point=info.get("point", POINT_IMU), imu_noise_scale=ImuNoiseScaleInfo.from_info(info),
                    second_pass=SecondPass.from_info(info), consider_sigma=ConsiderSigma.from_info(info),
+                   gnss_time_offset=TimeOffset.from_info(info),
                    extra={k: v for k, v in info.items() if k not in _TYPED_KEYS})
 
     def summary_json(self) -> dict:
@@ -340,4 +371,5 @@ class RunInfo:
         return d
 
 
-__all__ = ["POINT_ANTENNA", "POINT_IMU", "AlignmentSummary", "ConsiderSigma", "Counts", "Divergence", "ImuNoiseScaleInfo", "Installation", "Latency", "RunInfo", "SecondPass", "Timing"]
+__all__ = ["POINT_ANTENNA", "POINT_IMU", "AlignmentSummary", "ConsiderSigma", "Counts", "Divergence", "ImuNoiseScaleInfo", "Installation", "Latency", "RunInfo", "SecondPass",
+           "TimeOffset", "Timing"]

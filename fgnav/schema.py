@@ -131,6 +131,12 @@ def _check_positive(df: pd.DataFrame, cols, source: str, row_offset: int) -> Non
                              int(bad[0]) + row_offset)
 
 
+#: ``Dataset.meta`` key saying how the GNSS and IMU stamps relate; :data:`CLOCK_SHARED`: one clock by the data's
+#: format or origin (an integrated GNSS/INS unit's log, fgnav's simulator), so no time offset is searched
+#: (:mod:`fgnav.backends.time_offset`); absent: not known
+GNSS_IMU_CLOCK_KEY = "gnss_imu_clock"
+CLOCK_SHARED = "shared"
+
 #: a fix whose position sigma exceeds this carries no information for a ground or air track, and a sigma this large
 #: overflows the estimators' information matrices (1e30 m: "not positive definite" / "Singular matrix") [m]
 POS_SIGMA_UNUSABLE_M = 1.0e4

@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 #: the stage names in the order of a run (others may appear, after these)
-STAGE_ORDER = ("import", "read", "validate", "preprocess", "compile", "align", "estimate", "evaluate", "write",
+STAGE_ORDER = ("import", "read", "validate", "preprocess", "time offset", "compile", "align", "estimate", "evaluate", "write",
                "figures")
 
 _totals_s: dict[str, float] = {}

@@ -134,7 +134,7 @@ def second_pass_config(cfg: Config, scale: float) -> Config:
     return replace(cfg, imu=imu, aiding=replace(cfg.aiding, policy=policy))
 
 
-def _gnss_log_likelihood(sol: Solution) -> float:
+def gnss_log_likelihood(sol: Solution) -> float:
     """ln L of the GNSS innovations of a causal run under a multivariate Student t of ``ML_T_DOF`` degrees of
     freedom (module docstring, up to a constant); −inf without any."""
     inn = sol.innovations
@@ -164,7 +164,7 @@ def ml_noise_scale(dataset: Dataset, cfg: Config, s0: float) -> tuple[float, lis
             c = replace(c, aiding=replace(c.aiding, policy=replace(c.aiding.policy, adapt_imu_noise_block=0)))
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")      # the likelihood runs' own warnings are the search's business
-                seen[sc] = _gnss_log_likelihood(ekf(dataset, c, False))
+                seen[sc] = gnss_log_likelihood(ekf(dataset, c, False))
         return seen[sc]
 
     s = float(np.clip(s0, 1.0, SCALE_MAX))

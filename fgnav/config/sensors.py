@@ -7,6 +7,7 @@ bias instability ``[deg/h] -> rad/s : × π/180 / 3600``, ``[mg] -> m/s² : × 9
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -90,9 +91,18 @@ class GnssAidingConfig:
     #: white, cannot average out: a consider term (:func:`fgnav.models.gnss_error.consider_gm_var`, applied by
     #: :mod:`fgnav.backends.consider`); the estimate is unchanged. ``false``: the estimator's own sigmas.
     consider_correlated: bool = True
+    #: GNSS time-stamp offset against the IMU clock (fixes stamped this late: each is re-stamped t − offset) [s]:
+    #: a number states it; ``"auto"`` estimates it by maximum likelihood of the EKF's GNSS innovations and applies
+    #: it when it is clear and matters (:mod:`fgnav.backends.time_offset`; not searched for datasets whose two
+    #: streams share one clock); ``"off"`` keeps the stamps
+    time_offset: float | Literal["auto", "off"] = "auto"
 
     def __post_init__(self):
         check(len(self.lever_arm_b_m) in (0, 3), "aiding.gnss.lever_arm_b_m", "must have 3 elements or be empty")
+        to = self.time_offset
+        check(to in ("auto", "off") or (isinstance(to, (int, float)) and not isinstance(to, bool)
+                                        and math.isfinite(to) and abs(to) < 10.0),
+              "aiding.gnss.time_offset", f"must be \"auto\", \"off\" or a number of seconds (|x| < 10), got {to!r}")
         if isinstance(self.correlated_error, bool):        # the shipped configs' true / false
             object.__setattr__(self, "correlated_error", "fixed" if self.correlated_error else "off")
         check(self.correlated_error in ("off", "fixed", "reported"), "aiding.gnss.correlated_error",

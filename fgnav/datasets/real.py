@@ -87,6 +87,7 @@ def load_hguide(cfg: DatasetConfig) -> Dataset:
         "lever_arm": "antenna lever arm not given by the data set (a prototype estimated about "
                      "[-1.48, 0.06, -1.39] m FRD, notes/hguide-calibration.md); estimate it",
         **_rates(d.imu, d.gnss),
+        S.GNSS_IMU_CLOCK_KEY: S.CLOCK_SHARED,     # one unit: IMU and receiver on the receiver's GPS time
     }
     return Dataset(name=cfg.name, imu=d.imu, gnss=d.gnss, truth=d.truth, lever_arm_b_m=None,
                    truth_lever_arm_b_m=np.zeros(3), R_v_b=None, t_display0_s=d.t_display0_s, meta=meta)
@@ -169,6 +170,7 @@ def load_kitti(cfg: DatasetConfig) -> Dataset:
         "gnss_sigma_m": sigma_m,
         "position_noise_m": noise_m,
         **_rates(imu, gnss),
+        S.GNSS_IMU_CLOCK_KEY: S.CLOCK_SHARED,     # OXTS RT3003: one GNSS/INS unit, one clock
     }
     return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=np.zeros(3),
                    truth_lever_arm_b_m=np.zeros(3), R_v_b=None, t_display0_s=float(imu[S.T].iloc[0]), meta=meta)
@@ -191,6 +193,7 @@ def load_kfgins(cfg: DatasetConfig) -> Dataset:
     gnss = kfgins.read_kfgins_gnss(paths["gnss"], week)
     truth = kfgins.read_kfgins_nav(paths["truth"]) if paths["truth"] else None
     meta = {"source": f"KF-GINS text files {opt['imu']}, {opt['gnss']}", "licence": "see the data set",
-            "truth_source": opt["truth"] or "none", "gps_week": week, **_rates(imu, gnss)}
+            "truth_source": opt["truth"] or "none", "gps_week": week, **_rates(imu, gnss),
+            S.GNSS_IMU_CLOCK_KEY: S.CLOCK_SHARED}     # the format: both files in GPS seconds of one week
     return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=lever, meta=meta,
                    t_display0_s=float(imu[S.T].iloc[0]))

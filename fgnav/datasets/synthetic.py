@@ -158,6 +158,7 @@ def load_sim(cfg: DatasetConfig) -> Dataset:
         "truth_source": "the simulated trajectory (exact), at the IMU point",
         "gnss_source": gnss_source, "gnss_model": gm.name if opt["gnss_errors"] == "model" else "nagoya",
         "seed": seed, **_imu_meta(model, info), **_rates(imu, gnss),
+        S.GNSS_IMU_CLOCK_KEY: S.CLOCK_SHARED,     # synthesized on the truth's clock
     }
     odometer = None
     if opt["odometer_sigma_mps"] is not None:
@@ -215,6 +216,7 @@ def load_nagoya(cfg: DatasetConfig) -> Dataset:
         "gnss_source": "real 1 Hz single-point fixes (RTKLIB, Q=5), unchanged",
         "lever_arm": "POS LV point = IMU = antenna (no lever arm in the set)",
         "seed": seed, **_imu_meta(model, info), **_fit_meta(traj), **_rates(imu, gnss),
+        S.GNSS_IMU_CLOCK_KEY: S.CLOCK_SHARED,     # IMU on the reference's GPS time, fixes GPS-stamped
     }
     return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=np.zeros(3),
                    truth_lever_arm_b_m=np.zeros(3), R_v_b=None, t_display0_s=float(t_ref[0]), meta=meta)
@@ -251,6 +253,7 @@ def load_hguide_motox(cfg: DatasetConfig) -> Dataset:
         "gnss_source": f"synthesized at the n380's GNSS epochs, model {gm.name}: {gm.source}",
         "gnss_model": gm.name, "lever_arm": "phone at the IMU point (zero lever arm)",
         "seed": seed, **_imu_meta(model, info), **_fit_meta(traj), **_rates(imu, gnss),
+        S.GNSS_IMU_CLOCK_KEY: S.CLOCK_SHARED,     # synthesized on the truth's clock
     }
     return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=np.zeros(3),
                    truth_lever_arm_b_m=np.zeros(3), R_v_b=None, t_display0_s=d.t_display0_s, meta=meta)
