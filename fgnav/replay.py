@@ -432,7 +432,8 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
             raise ReplayError(f"backend failed during replay: {type(e).__name__}: {e}") from e
         yield from run.emit(step)
     yield _summary(run, stream, data, backend, lat, speed, driver, est, initial, time.perf_counter() - wall0,
-                   {"info": pre_info, "look_ahead": lookahead, "gnss_time_offset": offset.as_info()}, backend_lookahead(cfg, backend))
+                   {"info": pre_info, "look_ahead": lookahead, "gnss_time_offset": offset.as_info()},
+                   backend_lookahead(cfg, backend))
 
 
 def _consider(delivered: Dataset, cfg: Config) -> WhiteFromResiduals | None:

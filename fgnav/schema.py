@@ -131,11 +131,13 @@ def _check_positive(df: pd.DataFrame, cols, source: str, row_offset: int) -> Non
                              int(bad[0]) + row_offset)
 
 
-#: ``Dataset.meta`` key saying how the GNSS and IMU stamps relate; :data:`CLOCK_SHARED`: one clock by the data's
-#: format or origin (an integrated GNSS/INS unit's log, fgnav's simulator), so no time offset is searched
-#: (:mod:`fgnav.backends.time_offset`); absent: not known
+#: ``Dataset.meta`` key saying how the GNSS and IMU stamps relate: :data:`CLOCK_SHARED`, one clock by the data's
+#: format or origin (an integrated GNSS/INS unit's log, fgnav's simulator); :data:`CLOCK_STATED`, an offset between
+#: them stated by the data's documentation or the config (``time_offset_s`` of a stream) and applied by the reader.
+#: Either way no time offset is searched (:mod:`fgnav.backends.time_offset`); absent: not known
 GNSS_IMU_CLOCK_KEY = "gnss_imu_clock"
 CLOCK_SHARED = "shared"
+CLOCK_STATED = "stated"
 
 #: a fix whose position sigma exceeds this carries no information for a ground or air track, and a sigma this large
 #: overflows the estimators' information matrices (1e30 m: "not positive definite" / "Singular matrix") [m]

@@ -134,20 +134,30 @@ def second_pass_config(cfg: Config, scale: float) -> Config:
     return replace(cfg, imu=imu, aiding=replace(cfg.aiding, policy=policy))
 
 
-def gnss_log_likelihood(sol: Solution) -> float:
-    """ln L of the GNSS innovations of a causal run under a multivariate Student t of ``ML_T_DOF`` degrees of
-    freedom (module docstring, up to a constant); −inf without any."""
+def gnss_log_likelihood_terms(sol: Solution) -> pd.Series:
+    """Per GNSS epoch (index ``t_s``, time order), the ln L term of its innovations (position and velocity
+    summed) under a multivariate Student t of ``ML_T_DOF`` degrees of freedom (module docstring, up to a
+    constant); empty without any."""
     inn = sol.innovations
     if inn is None or not len(inn):
-        return -np.inf
+        return pd.Series(dtype=float)
     g = inn[inn["kind"].isin(("gnss_pos", "gnss_vel"))]
     if not len(g):
-        return -np.inf
+        return pd.Series(dtype=float)
     per = g.groupby([S.T, "kind"], sort=False)
     log_det = per["sigma"].apply(lambda x: float(np.sum(np.log(np.asarray(x, float) ** 2)))).to_numpy()
     nis, m = per["nis"].first().to_numpy(float), per["sigma"].size().to_numpy(float)
     nu = ML_T_DOF
-    return float(np.sum(-0.5 * log_det - 0.5 * (nu + m) * np.log1p(nis / nu)))
+    terms = pd.Series(-0.5 * log_det - 0.5 * (nu + m) * np.log1p(nis / nu),
+                      index=per.size().index.get_level_values(0))
+    return terms.groupby(level=0).sum().sort_index()
+
+
+def gnss_log_likelihood(sol: Solution) -> float:
+    """ln L of the GNSS innovations of a causal run (the sum of :func:`gnss_log_likelihood_terms`); −inf without
+    any."""
+    terms = gnss_log_likelihood_terms(sol)
+    return float(terms.sum()) if len(terms) else -np.inf
 
 
 def ml_noise_scale(dataset: Dataset, cfg: Config, s0: float) -> tuple[float, list[tuple[float, float]]]:

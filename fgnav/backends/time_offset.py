@@ -7,25 +7,32 @@ the fixes' own slowly varying error. It shows in turns and speed changes, where 
 turned: the fixes then disagree with the IMU's path, and a filter's GNSS innovations grow.
 
 ``"auto"`` (the default) estimates δt by maximum likelihood of those innovations (the prediction-error method,
-as :func:`fgnav.backends.second_pass.ml_noise_scale` does for the IMU noise): the causal EKF runs on the first
-:data:`WINDOW_S` of fixes with every fix re-stamped t − δt, and ln L(δt) (the innovations' Student-t
-log-likelihood, :func:`fgnav.backends.second_pass.gnss_log_likelihood`) is searched from δt = 0 in steps of
-:data:`STEP_S` until it falls, then refined at the vertex of the parabola through the best three values
-(:func:`search_max`). Its curvature gives a sigma, σ = h / √(−(L₋ − 2 L₀ + L₊)) for spacing h; this treats the
-innovations as independent, so it is a lower bound where the fixes' errors are correlated.
+as :func:`fgnav.backends.second_pass.ml_noise_scale` does for the IMU noise). The causal EKF runs on the first
+:data:`WINDOW_S` of fixes with every fix re-stamped t − δt, every run from one initial state (the alignment of
+the un-shifted data) and without the χ² gate, so that every run scores the same fixes; ln L(δt), the innovations'
+Student-t log-likelihood (:func:`fgnav.backends.second_pass.gnss_log_likelihood_terms`), is searched from
+δt = 0 in steps of :data:`STEP_S` while it rises, then refined at the vertex of the parabola through the best
+three values (:func:`search_max`). The fixes' errors are correlated, so the curvature of ln L overstates the
+evidence; the decision uses the sandwich sigma instead (:func:`sandwich_sigma_s`: the per-fix scores' long-run
+variance over one correlation time ``correlated_tau_s``).
 
-The estimate is applied (every fix re-stamped t − δt̂ for every backend; the raw-fix baseline keeps the receiver's
-stamps) only when it matters and is clear:
+The estimate is applied (every fix re-stamped t − δt̂ for every navigation backend; the raw-fix baseline keeps the
+receiver's stamps) only when it is clear and matters:
 
-- ln L(δt̂) − ln L(0) ≥ :data:`MIN_LOGLIK_GAIN` (a likelihood-ratio test of one parameter at 0.1 %), and
+- |δt̂| ≥ :data:`Z_APPLY` robust sigmas (two-sided 0.1 %), and
 - |δt̂| × the fixes' median speed ≥ :data:`MIN_EFFECT_FRACTION` × their median horizontal sigma: an offset whose
-  displacement is far inside the fix noise (a walker's 0.2 m) is not worth a correction that the innovations of
-  a slow, shaking platform can fake.
+  displacement is far inside the fix noise (a walker's decimetres) is not worth a correction that the innovations
+  of a slow, shaking platform can fake.
 
-A number states the offset (no search); ``"off"`` keeps the stamps. Datasets whose two streams carry one clock by
-their format (``Dataset.meta[schema.GNSS_IMU_CLOCK_KEY] == schema.CLOCK_SHARED``: an integrated GNSS/INS unit's log, fgnav's
-simulator sets) are not searched under ``"auto"``. The search's runs and decision are in the run's
-``info["gnss_time_offset"]`` (:class:`fgnav.results.TimeOffset`; :func:`calibrate_time_offset`), with a warning naming the offset when applied.
+Only the relative offset is observable. fgnav keeps the IMU clock (its output rows are IMU epochs) and moves the
+fixes; when the truth is on the GNSS clock and the IMU stamps were the late ones (a logging delay), state that
+delay as the IMU stream's ``time_offset_s`` instead.
+
+A number states the offset (no search); ``"off"`` keeps the stamps. Datasets whose streams share one clock by
+their format or origin, or whose offset is stated (``Dataset.meta[schema.GNSS_IMU_CLOCK_KEY]``: an integrated
+GNSS/INS unit's log, fgnav's simulator sets, a stream's ``time_offset_s``) are not searched under ``"auto"``.
+The search's runs and decision are in the run's ``info["gnss_time_offset"]`` (:class:`fgnav.results.TimeOffset`;
+:func:`calibrate_time_offset`), with a warning naming the offset when one is applied.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import pandas as pd
 
 from .. import schema as S
 from ..config import Config
@@ -48,8 +56,8 @@ WINDOW_S = 300.0
 STEP_S = 0.1
 #: largest offset searched [s]
 MAX_ABS_S = 1.0
-#: smallest log-likelihood gain over δt = 0 to apply the estimate: ½ χ²(1 dof, 0.999)
-MIN_LOGLIK_GAIN = 5.41
+#: the estimate is applied when it is this many robust sigmas from 0 (two-sided 0.1 % of a normal)
+Z_APPLY = 3.29
 #: smallest |δt̂| × median speed, as a share of the fixes' median horizontal sigma, to apply the estimate
 MIN_EFFECT_FRACTION = 0.25
 #: fewest fixes in the window for a search
@@ -63,9 +71,10 @@ class TimeOffsetWarning(UserWarning):
 @dataclass
 class OffsetCalibration:
     """The outcome of :func:`calibrate_time_offset`: ``source`` ``"estimated"`` / ``"stated"`` / ``"off"`` /
-    ``"shared-clock"`` / ``"not-searched"``; ``offset_s`` the offset applied (fixes re-stamped t − offset) [s];
-    ``estimate_s``, ``sigma_s`` the search's maximum and its curvature sigma [s]; ``loglik_gain`` ln L(δt̂) − ln L(0);
-    ``evaluated`` [(δt, ln L)]; ``reason`` why the estimate was or was not applied; ``wall_time_s``."""
+    ``"shared-clock"`` / ``"stated-by-data"`` / ``"not-searched"``; ``offset_s`` the offset applied (fixes
+    re-stamped t − offset) [s]; ``estimate_s`` the search's maximum, ``sigma_s`` its curvature sigma and
+    ``sigma_robust_s`` its sandwich sigma [s]; ``loglik_gain`` ln L(δt̂) − ln L(0); ``evaluated`` [(δt, ln L)];
+    ``window_s`` the searched span of fixes [s]; ``reason`` why the estimate was or was not applied."""
 
     source: str
     offset_s: float = 0.0
@@ -76,12 +85,13 @@ class OffsetCalibration:
     window_s: float | None = None
     reason: str = ""
     wall_time_s: float = 0.0
+    sigma_robust_s: float | None = None
 
     def as_info(self) -> dict:
         return {"source": self.source, "offset_s": self.offset_s, "estimate_s": self.estimate_s,
                 "sigma_s": self.sigma_s, "loglik_gain": self.loglik_gain,
                 "evaluated": [[float(a), float(b)] for a, b in self.evaluated], "window_s": self.window_s,
-                "reason": self.reason, "wall_time_s": self.wall_time_s}
+                "sigma_robust_s": self.sigma_robust_s, "reason": self.reason, "wall_time_s": self.wall_time_s}
 
 
 def restamped(data: Dataset, offset_s: float) -> Dataset:
@@ -110,8 +120,18 @@ def leading_window(data: Dataset, window_s: float) -> Dataset:
                    outages=[(a, b) for a, b in data.outages if a <= t_imu_hi])
 
 
-def search_max(loglik, step_s: float = STEP_S, max_abs_s: float = MAX_ABS_S) -> tuple[float, float | None]:
-    """(δt̂, σ) maximising ``loglik(δt)``: the grid k·``step_s`` walked from 0 uphill while it rises (|δt| ≤
+@dataclass(frozen=True)
+class SearchResult:
+    """:func:`search_max`'s answer: the maximiser [s], its parabola sigma [s] (None: no concave bracket) and the
+    grid bracket (δt₋, δt₀, δt₊) around the best grid point (None at the edge of the search)."""
+
+    estimate_s: float
+    sigma_s: float | None
+    bracket_s: tuple[float, float, float] | None
+
+
+def search_max(loglik, step_s: float = STEP_S, max_abs_s: float = MAX_ABS_S) -> SearchResult:
+    """The δt maximising ``loglik(δt)``: the grid k·``step_s`` walked from 0 uphill while it rises (|δt| ≤
     ``max_abs_s``), then the vertex of the parabola through the best grid value and its two neighbours (kept if it
     is better); σ = step / √(−second difference) from that parabola (None when it is not concave)."""
     f0, fp, fm = loglik(0.0), loglik(step_s), loglik(-step_s)
@@ -122,14 +142,33 @@ def search_max(loglik, step_s: float = STEP_S, max_abs_s: float = MAX_ABS_S) -> 
         while abs(k + d) * step_s <= max_abs_s + 1e-12 and loglik((k + d) * step_s) > loglik(k * step_s):
             k += d
     if abs(k) * step_s + step_s > max_abs_s + 1e-12:
-        return k * step_s, None                       # at the edge of the search: no bracket
-    lo, mid, hi = loglik((k - 1) * step_s), loglik(k * step_s), loglik((k + 1) * step_s)
+        return SearchResult(k * step_s, None, None)   # at the edge of the search: no bracket
+    bracket = ((k - 1) * step_s, k * step_s, (k + 1) * step_s)
+    lo, mid, hi = (loglik(x) for x in bracket)
     second = lo - 2.0 * mid + hi
     if not np.isfinite(second) or second >= 0.0:
-        return k * step_s, None
+        return SearchResult(k * step_s, None, bracket)
     x_v = k * step_s + 0.5 * step_s * (lo - hi) / second  # vertex of the parabola through the three values
     best = x_v if loglik(x_v) > mid else k * step_s
-    return best, float(step_s / np.sqrt(-second))
+    return SearchResult(best, float(step_s / np.sqrt(-second)), bracket)
+
+
+def sandwich_sigma_s(terms: tuple, step_s: float, lag: int) -> float | None:
+    """Robust sigma [s] of the maximum-likelihood offset from the per-fix ln L terms at the bracket (δt₋, δt₀,
+    δt₊) of spacing ``step_s`` (three aligned arrays, one value per fix): σ² = J / H² (Huber 1967's sandwich for a
+    likelihood that treats correlated innovations as independent), with H = −Σ_i ∂²l_i and J the Newey–West
+    (1987) long-run variance of the per-fix scores s_i = ∂l_i (central differences) with Bartlett weights up to
+    ``lag`` fixes. None when the curvature is not negative."""
+    lo, mid, hi = (np.asarray(x, float) for x in terms)
+    score = (hi - lo) / (2.0 * step_s)
+    H = -float(np.sum(hi - 2.0 * mid + lo)) / step_s ** 2
+    if not H > 0.0 or score.size < 2:
+        return None
+    u = score - score.mean()
+    J = float(u @ u)
+    for k in range(1, min(lag, u.size - 1) + 1):
+        J += 2.0 * (1.0 - k / (lag + 1.0)) * float(u[k:] @ u[:-k])
+    return float(np.sqrt(max(J, 0.0)) / H)
 
 
 def _median_speed_mps(gnss) -> float:
@@ -148,39 +187,57 @@ def _median_speed_mps(gnss) -> float:
 
 def _estimate(data: Dataset, cfg: Config) -> OffsetCalibration:
     """The search of the module docstring on ``data`` (already checked to hold enough fixes)."""
+    from ..ins.alignment import align                 # noqa: PLC0415
     from . import get_backend                          # noqa: PLC0415 (the EKF module imports this package)
-    from .second_pass import gnss_log_likelihood       # noqa: PLC0415
+    from .second_pass import gnss_log_likelihood_terms  # noqa: PLC0415
 
     ekf = get_backend("ekf").__wrapped__               # the innovations only: no consider term, no search
     window = leading_window(data, WINDOW_S)
-    c = replace(cfg, aiding=replace(cfg.aiding, gnss=replace(cfg.aiding.gnss, time_offset="off")))
-    seen: dict[float, float] = {}
+    c = replace(cfg, aiding=replace(cfg.aiding, gnss=replace(cfg.aiding.gnss, time_offset="off"),
+                                    policy=replace(cfg.aiding.policy, gate_probability=0.0)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")               # the run itself reports the alignment
+        init = align(window, c)
+    terms: dict[float, pd.Series] = {}
 
     def loglik(dt_s: float) -> float:
         key = round(float(dt_s), 9)
-        if key not in seen:
+        if key not in terms:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")       # the search runs' own warnings are its business
                 try:
-                    seen[key] = gnss_log_likelihood(ekf(restamped(window, key), c, False))
+                    t = gnss_log_likelihood_terms(ekf(restamped(window, key), c, False, init))
+                    t.index = np.round(t.index.to_numpy(float) + key, 6)   # keyed by the fix's own stamp
                 except (RuntimeError, ValueError, np.linalg.LinAlgError):
-                    seen[key] = -np.inf
-        return seen[key]
+                    t = pd.Series(dtype=float)
+                terms[key] = t
+        t = terms[key]
+        return float(t.sum()) if len(t) else -np.inf
 
-    est, sigma = search_max(loglik)
+    res = search_max(loglik)
+    est = float(res.estimate_s)
     gain = loglik(est) - loglik(0.0)
+    robust = None
+    if res.bracket_s is not None:
+        per = pd.concat([terms[round(x, 9)] for x in res.bracket_s], axis=1, join="inner").sort_index()
+        lag = int(np.ceil(cfg.aiding.gnss.correlated_tau_s * max(data.gnss_rate_hz, 1e-3)))
+        robust = sandwich_sigma_s(tuple(per[k].to_numpy() for k in per.columns), STEP_S, lag)
     span = float(window.gnss[S.T].iloc[-1] - window.gnss[S.T].iloc[0])
-    out = OffsetCalibration("estimated", 0.0, float(est), sigma, float(gain), sorted(seen.items()), span)
+    out = OffsetCalibration("estimated", 0.0, est, res.sigma_s, float(gain),
+                            sorted((k, float(v.sum()) if len(v) else -np.inf) for k, v in terms.items()), span,
+                            sigma_robust_s=robust)
     sig_h = float(np.median(np.mean(fix_position_sigmas(data.gnss, cfg.aiding.gnss)[:, :2], axis=1)))
     effect_m = abs(est) * _median_speed_mps(data.gnss)
-    if not np.isfinite(gain) or gain < MIN_LOGLIK_GAIN:
-        out.reason = f"likelihood gain {gain:.1f} < {MIN_LOGLIK_GAIN}: not applied"
+    if robust is None or not abs(est) >= Z_APPLY * robust:
+        rs = "none" if robust is None else f"{1e3 * robust:.0f} ms"
+        out.reason = f"|estimate| {1e3 * abs(est):.0f} ms < {Z_APPLY} × its robust sigma ({rs}): not applied"
     elif effect_m < MIN_EFFECT_FRACTION * sig_h:
         out.reason = (f"displacement {effect_m:.2f} m (offset × median speed) < {MIN_EFFECT_FRACTION} × the fixes' "
                       f"median horizontal sigma {sig_h:.2f} m: not applied")
     else:
-        out.offset_s = float(est)
-        out.reason = f"likelihood gain {gain:.1f}, displacement {effect_m:.2f} m: applied"
+        out.offset_s = est
+        out.reason = (f"{abs(est) / robust:.1f} robust sigmas, likelihood gain {gain:.1f}, displacement "
+                      f"{effect_m:.2f} m: applied")
     return out
 
 
@@ -200,12 +257,15 @@ def calibrate_time_offset(data: Dataset, cfg: Config, *backends: str) -> tuple[D
         cal = OffsetCalibration("off", reason="aiding.gnss.time_offset = \"off\"")
     elif data.meta.get(S.GNSS_IMU_CLOCK_KEY) == S.CLOCK_SHARED:
         cal = OffsetCalibration("shared-clock", reason="the dataset's GNSS and IMU stamps come from one clock")
+    elif data.meta.get(S.GNSS_IMU_CLOCK_KEY) == S.CLOCK_STATED:
+        cal = OffsetCalibration("stated-by-data", reason="the offset between the dataset's streams is stated "
+                                                         "(a stream's time_offset_s) and applied by its reader")
     elif len(data.gnss) < MIN_FIXES:
         cal = OffsetCalibration("not-searched", reason=f"fewer than {MIN_FIXES} fixes")
     else:
         cal = _estimate(data, cfg)
         if cal.offset_s != 0.0:
-            sig = f" ± {1e3 * cal.sigma_s:.0f}" if cal.sigma_s is not None else ""
+            sig = f" ± {1e3 * cal.sigma_robust_s:.0f}" if cal.sigma_robust_s is not None else ""
             warnings.warn(f"GNSS time stamps are {1e3 * cal.offset_s:+.0f}{sig} ms late against the IMU clock "
                           f"(maximum likelihood of the EKF's GNSS innovations over the first {cal.window_s:.0f} s "
                           f"of fixes, {len(cal.evaluated)} runs); every fix is re-stamped t − offset. Set "

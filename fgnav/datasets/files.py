@@ -361,6 +361,8 @@ def load_files(cfg: DatasetConfig) -> Dataset:
             "imu_rate_hz": _rates(imu), "gnss_rate_hz": _rates(gnss)}
     if odometer is not None:
         meta.update(odometer_source=o_odo["path"], odometer_rate_hz=_rates(odometer))
+    if any("time_offset_s" in (cfg.__dict__[name] or {}) for name in ("imu", "gnss")):
+        meta[S.GNSS_IMU_CLOCK_KEY] = S.CLOCK_STATED      # the user stated the streams' offset
     return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=lever,
                    truth_lever_arm_b_m=np.zeros(3) if truth_lever is None else truth_lever, R_v_b=None,
                    t_display0_s=float(imu[S.T].iloc[0]), meta=meta, odometer=odometer)

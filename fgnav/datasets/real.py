@@ -115,6 +115,7 @@ def load_rtklib_car(cfg: DatasetConfig) -> Dataset:
         "imu_frame": "sensor -> body FRD with R_b_sensor = euler_to_R([180, -6.79, 185.35] deg).T (README "
                      "orientation + misalignment, upstream's additive Euler convention); body = vehicle axes",
         "imu_time_offset_s": _opt_number(opt, "time_offset_s"),
+        S.GNSS_IMU_CLOCK_KEY: S.CLOCK_STATED,     # the upstream README's IMU logging delay, applied
         "truth_source": "the RTK solution itself (Q=1 fix ~1 cm) at the antenna; no attitude truth",
         **_rates(imu, gnss),
     }
