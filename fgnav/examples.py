@@ -189,6 +189,8 @@ t_end_s = {t_end}
 [dataset.imu]
 path = "gnss_log.txt"
 format = "gnsslogger"
+# the IMU's logging delay was removed when these files were written: the streams' offset is stated, zero
+time_offset_s = 0.0
 [dataset.gnss]
 path = "gnss_log.txt"
 format = "gnsslogger"
@@ -202,6 +204,8 @@ t_end_s = {t_end}
 path = "drive_bag"
 format = "rosbag"
 topic = "/imu/data"
+# the IMU's logging delay was removed when this bag was written: the streams' offset is stated, zero
+time_offset_s = 0.0
 [dataset.gnss]
 path = "drive_bag"
 format = "rosbag"

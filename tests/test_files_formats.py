@@ -38,11 +38,13 @@ def test_gnsslogger_streams_read_back_the_drive(car, tmp_path):
     fix = car.gnss.set_index(S.T)
     kg = np.searchsorted(fix.index.to_numpy(), d.gnss[S.T].to_numpy() - 1e-4)
     np.testing.assert_allclose(d.gnss[S.LAT].to_numpy(), fix[S.LAT].to_numpy()[kg], atol=1e-9)
-    # end to end: the car's noise settings on the phone-format streams, truth from the .pos
+    # end to end: the car's noise settings on the phone-format streams, truth from the .pos; the streams were
+    # written from the drive with its stated IMU delay applied, so the offset between them is stated: zero
     base = load_config(REPO_CONFIGS / "rtklib-car-files.toml")
     cfg = replace(base, dataset=replace(base.dataset, imu={"path": str(p), "format": "gnsslogger"},
                                         gnss={"path": str(p), "format": "gnsslogger",
                                               "lever_arm_b_m": [0, -0.05, 0]}, t_end_s=SPAN_S - 5.0))
+    cfg = replace(cfg, aiding=replace(cfg.aiding, gnss=replace(cfg.aiding.gnss, time_offset=0.0)))
     res = run(cfg, out_dir=None, progress=False, figures=False)
     assert res.solution.info["reinitialisations"] == 0
     assert res.metrics["errors"]["converged"]["horizontal_m"]["rms"] < MAX_HORIZONTAL_RMS_M

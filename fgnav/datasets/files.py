@@ -67,6 +67,9 @@ FORMATS = {
     "truth": ("rtklib-pos", "kfgins-nav", "nmea", "csv", "rosbag", "hguide"),
     "odometer": ("csv", "rosbag"),
 }
+#: formats whose IMU and GNSS streams, read from the same log, carry one clock (an integrated GNSS/INS unit's
+#: output or a format that stamps both in GPS time: KF-GINS text, HGuide n380 CSV, KITTI OXTS)
+ONE_CLOCK_FORMATS = ("kfgins", "hguide", "kitti")
 _COMMON = {"path": None, "format": None, "columns": {}, "topic": None, "time": "gps", "week": None, "date": None,
            "clock_offset_s": 0.0, "time_scale": 1.0, "time_offset_s": 0.0}
 _ALLOWED = {
@@ -363,6 +366,8 @@ def load_files(cfg: DatasetConfig) -> Dataset:
         meta.update(odometer_source=o_odo["path"], odometer_rate_hz=_rates(odometer))
     if any("time_offset_s" in (cfg.__dict__[name] or {}) for name in ("imu", "gnss")):
         meta[S.GNSS_IMU_CLOCK_KEY] = S.CLOCK_STATED      # the user stated the streams' offset
+    elif o_imu["format"] == o_gnss["format"] and o_imu["format"] in ONE_CLOCK_FORMATS:
+        meta[S.GNSS_IMU_CLOCK_KEY] = S.CLOCK_SHARED      # both streams from one integrated unit's log
     return Dataset(name=cfg.name, imu=imu, gnss=gnss, truth=truth, lever_arm_b_m=lever,
                    truth_lever_arm_b_m=np.zeros(3) if truth_lever is None else truth_lever, R_v_b=None,
                    t_display0_s=float(imu[S.T].iloc[0]), meta=meta, odometer=odometer)
