@@ -263,13 +263,14 @@ class ConsiderSigma:
 class TimeOffset:
     """The GNSS time-stamp offset (:mod:`fgnav.backends.time_offset`): ``source`` (``estimated``, ``stated``,
     ``off``, ``shared-clock``, ``not-searched``), the offset applied to the fixes' stamps [s] (t − offset), the
-    search's estimate and curvature sigma [s] (None where no search ran), its log-likelihood gain over no offset,
-    the number of EKF runs, and why it was or was not applied."""
+    search's estimate, curvature sigma and robust (sandwich) sigma [s] (None where no search ran), its
+    log-likelihood gain over no offset, the number of EKF runs, and why it was or was not applied."""
 
     source: str
     offset_s: float
     estimate_s: float | None
     sigma_s: float | None
+    sigma_robust_s: float | None
     loglik_gain: float | None
     runs: int
     reason: str
@@ -282,8 +283,8 @@ class TimeOffset:
 
         def f(k):
             return None if d.get(k) is None else float(d[k])
-        return cls(str(d["source"]), float(d["offset_s"]), f("estimate_s"), f("sigma_s"), f("loglik_gain"),
-                   len(d.get("evaluated") or ()), str(d.get("reason", "")))
+        return cls(str(d["source"]), float(d["offset_s"]), f("estimate_s"), f("sigma_s"), f("sigma_robust_s"),
+                   f("loglik_gain"), len(d.get("evaluated") or ()), str(d.get("reason", "")))
 
 
 @dataclass(frozen=True)

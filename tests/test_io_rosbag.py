@@ -61,6 +61,7 @@ def test_bag_config_runs_end_to_end(bag, car):
     """The car's noise settings, IMU and GNSS from the bag, truth from the .pos: follows the RTK track."""
     base = load_config(REPO_CONFIGS / "rtklib-car-files.toml")
     imu, gnss = _streams(bag)
+    imu = {**imu, "time_offset_s": 0.0}   # the bag was written from the drive with its IMU delay applied: stated
     cfg = replace(base, dataset=replace(base.dataset, imu=imu, gnss=gnss, t_end_s=SPAN_S - 5.0))
     res = run(cfg, out_dir=None, progress=False, figures=False)
     assert res.solution.info["reinitialisations"] == 0
