@@ -7,12 +7,15 @@ import tomllib
 
 import pytest
 
+from fgnav.config.profiles import GRADE_STATE_MODELS
 from fgnav.config import (GRADES, PLATFORMS, Config, ConfigError, config_from_dict, load_config, resolved_toml)
 from fgnav.pipeline import get_config, resolve_config_path
 from fgnav.sim import imu as sim_imu
 
 #: relative tolerance of a grade figure against the simulator preset it copies (rounded to 4 digits in the table)
 RTOL_GRADE = 1e-3
+#: a consumer grade worth scale-factor states: sensitivity tolerance of at least 1 % (10 000 ppm)
+CONSUMER_SF_MIN_PPM = 1.0e4
 DEFAULT = Config()
 
 
@@ -54,6 +57,16 @@ def test_grade_over_profile_and_explicit_over_grade():
     assert cfg.imu.noise_inflation == DEFAULT.imu.noise_inflation  # default (no grade sets it)
 
 
+def test_consumer_grade_estimates_scale_factors_unless_stated():
+    """A consumer MEMS's 1-3 % sensitivity tolerance is estimated (21 states); an explicit n_states wins, and the
+    other grades keep the 15-state model."""
+    assert config_from_dict({"imu": {"grade": "consumer"}}).ekf.n_states == 21
+    assert config_from_dict({"imu": {"grade": "consumer"}, "ekf": {"n_states": 15}}).ekf.n_states == 15
+    for grade in ("industrial", "tactical", "navigation", "none"):
+        assert config_from_dict({"imu": {"grade": grade}}).ekf.n_states == 15, grade
+    assert GRADES["consumer"]["gyro_sf_sigma_ppm"] >= CONSUMER_SF_MIN_PPM
+
+
 def test_grades_are_ordered_by_class():
     keys = ("gyro_arw_deg_rthr", "gyro_bias_sigma_deg_per_h", "gyro_turn_on_sigma_deg_per_h", "acc_turn_on_sigma_mg",
             "gyro_sf_sigma_ppm")
@@ -80,7 +93,7 @@ def test_unknown_names_are_errors_naming_the_key():
         config_from_dict({"profile": {"platform": "boat"}})
     with pytest.raises(ConfigError, match=r"imu.grade.*'military'"):
         config_from_dict({"imu": {"grade": "military"}})
-    for table in (*PLATFORMS.values(), *({"imu": g} for g in GRADES.values())):
+    for table in (*PLATFORMS.values(), *({"imu": g} for g in GRADES.values()), *GRADE_STATE_MODELS.values()):
         config_from_dict(table)  # every preset key is a real config key with a valid value
 
 

@@ -127,6 +127,15 @@ GRADES: dict[str, dict] = {
 }
 
 
+#: IMU grade -> the state model it needs beyond ``[imu]``. A consumer MEMS's sensitivity tolerance (1-3 %, the
+#: grade's ``gyro_sf_sigma_ppm`` / ``acc_sf_sigma_ppm``) is 2 % of every turn's angle (1.8° per 90° turn) and of
+#: every acceleration, 40-70 times the industrial class's: the scale factors are estimated (``ekf.n_states = 21``;
+#: the graph follows, ``graph.scale_factors = "auto"``), as the shipped phone configs do. Other grades keep 15.
+GRADE_STATE_MODELS: dict[str, dict] = {
+    "consumer": {"ekf": {"n_states": 21}},
+}
+
+
 def deep_merge(base: dict, over: dict) -> dict:
     """``base`` with ``over``'s keys replacing its own, table by table (neither is modified)."""
     out = dict(base)
@@ -144,9 +153,9 @@ def _choice(data: dict, section: str, key: str, table: dict) -> str:
 
 
 def apply_presets(data: dict) -> dict:
-    """``data`` (a parsed config dict) with the platform profile and the IMU grade filled in under its own keys:
-    defaults < profile < grade < explicit keys. Unknown names raise :class:`ConfigError` naming the key."""
+    """``data`` (a parsed config dict) with the platform profile and the IMU grade (its ``[imu]`` keys and
+    :data:`GRADE_STATE_MODELS`) filled in under its own keys: defaults < profile < grade < explicit keys. Unknown names raise :class:`ConfigError` naming the key."""
     platform = _choice(data, "profile", "platform", PLATFORMS)
     grade = _choice(data, "imu", "grade", GRADES)
-    presets = deep_merge(PLATFORMS[platform], {"imu": GRADES[grade]})
+    presets = deep_merge(deep_merge(PLATFORMS[platform], {"imu": GRADES[grade]}), GRADE_STATE_MODELS.get(grade, {}))
     return deep_merge(presets, data)
