@@ -213,30 +213,32 @@ def test_text_table_is_the_shortest_round_trip_form_and_exact_at_the_edges():
 
 
 def test_text_table_writes_tiny_values_among_ordinary_ones_in_every_chunk(monkeypatch):
-    """A chunk holding values the kernel hands to Python's repr (0 < |x| < 1e-6) keeps its order, NaN as empty
+    """A chunk holding tiny values (0 < |x| < 1e-6, written with an exponent) keeps its order, NaN as empty
     fields, integers and bools as integers; with chunks smaller than the table, the same text."""
     rng = np.random.default_rng(8)
     n = 1000
     a = rng.normal(size=n)
     a[::7] *= 1e-9
     b = np.where(rng.random(n) < 0.1, np.nan, rng.normal(size=n) * 1e5)
-    import numba  # noqa: F401 (loaded: the kernel writes even a short table)
-
     from fgnav.io import textout
 
     cols = [a, b, np.arange(n) - 500, a > 0]
     whole = _written(cols)
-    arrow = io.StringIO()
-    textout._write_arrow(arrow, cols, ",", True)  # the writer of short tables without numba: the same values
-    assert pd.read_csv(io.StringIO(arrow.getvalue()), header=None).equals(
-        pd.read_csv(io.StringIO("\n".join(whole)), header=None))
-
     monkeypatch.setattr(textout, "CHUNK_ROWS", 64)
     assert _written(cols) == whole
     back = pd.read_csv(io.StringIO("\n".join(["a,b,i,v", *whole])))
     assert np.array_equal(back["a"].to_numpy(), a)
     assert np.array_equal(back["b"].to_numpy(), b, equal_nan=True)
     assert back["i"].tolist() == list(range(-500, 500)) and back["v"].tolist() == [int(v) for v in a > 0]
+
+
+def _printf(v: float, decimals: int) -> str:
+    """'%.{d}f' with the trailing zeros and a bare point dropped, '-0' as '0', NaN as 'nan'."""
+    if v != v:
+        return "nan"
+    s = f"{v:.{decimals}f}"
+    s = (s.rstrip("0").rstrip(".") if "." in s else s)
+    return "0" if s in ("-0", "") else s
 
 
 @pytest.mark.parametrize("decimals", [0, 3, 6, 9, 12])
@@ -253,22 +255,17 @@ def test_fixed_table_is_printf_rounded_with_the_trailing_zeros_dropped(decimals)
     write_fixed_table(buf, [x], [decimals])
     lines = buf.getvalue().splitlines()
 
-    def printf(v):
-        s = f"{v:.{decimals}f}"
-        s = (s.rstrip("0").rstrip(".") if "." in s else s)
-        return "0" if s in ("-0", "") else s
-
     scaled = np.abs(x) * 10.0 ** decimals
     tie = np.abs(scaled - np.floor(scaled) - 0.5) < 1e-6 * np.maximum(1.0, scaled * 1e-10)   # printf's own tie rule
-    expected = [printf(v) for v in x]
+    expected = [_printf(v, decimals) for v in x]
     assert [s for s, t in zip(lines, tie) if not t] == [s for s, t in zip(expected, tie) if not t]
     back = np.array([float(s) for s in lines])
     assert np.all(np.abs(back - x) <= 0.5 * 10.0 ** -decimals + 4 * np.spacing(np.abs(x)))
 
 
-def test_short_fixed_table_without_numba_is_the_kernels_text(monkeypatch):
-    """A short table in a process without numba is written by Python: the same text as the kernel's except at
-    a last-decimal tie (printf's rule there, the test above)."""
+def test_fixed_table_of_several_columns_with_nan_is_printf_text_in_every_chunk(monkeypatch):
+    """Several columns (NaN among them) are printf's text except at a last-decimal tie (the test above), and
+    chunks smaller than the table give the same text."""
     from fgnav.io import textout
 
     rng = np.random.default_rng(11)
@@ -276,16 +273,26 @@ def test_short_fixed_table_without_numba_is_the_kernels_text(monkeypatch):
     cols = [1.4e9 + rng.random(n) * 1e4, rng.normal(size=n) * 50.0, -rng.random(n), np.where(rng.random(n) < 0.1,
             np.nan, rng.normal(size=n))]
     dec = [9, 12, 6, 3]
-    monkeypatch.setattr(textout, "SMALL_ROWS", 0)                  # the kernel
-    kernel = io.StringIO()
-    textout.write_fixed_table(kernel, cols, dec)
-    python = io.StringIO()
-    textout._write_fixed_python(python, [np.asarray(c) for c in cols], np.asarray(dec), " ")
-    a, b = kernel.getvalue().splitlines(), python.getvalue().splitlines()
+    written = io.StringIO()
+    textout.write_fixed_table(written, cols, dec)
+    a = written.getvalue().splitlines()
+    b = [" ".join(_printf(v, d) for v, d in zip(row, dec)) for row in zip(*cols)]
     assert len(a) == len(b) == n
     scaled = [np.abs(c) * 10.0**d for c, d in zip(cols, dec)]
     tie = np.any([np.abs(s - np.floor(s) - 0.5) < 1e-6 * np.maximum(1.0, s * 1e-10) for s in scaled], axis=0)
     assert [x for x, t in zip(a, tie) if not t] == [y for y, t in zip(b, tie) if not t]
+    monkeypatch.setattr(textout, "CHUNK_ROWS", 100)
+    chunked = io.StringIO()
+    textout.write_fixed_table(chunked, cols, dec)
+    assert chunked.getvalue() == written.getvalue()
+
+
+def test_writing_text_tables_loads_no_numba():
+    """The writers need no compiled kernels (nothing compiles on a first run for them)."""
+    code = ("import io, sys, numpy as np\nfrom fgnav.io.textout import write_fixed_table, write_text_table\n"
+            "x = np.arange(100000) * 0.1\nwrite_text_table(io.StringIO(), [x, x > 1])\n"
+            "write_fixed_table(io.StringIO(), [x], [9])\nassert 'numba' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_fixed_table_special_and_huge_values():

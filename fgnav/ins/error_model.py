@@ -173,17 +173,23 @@ def fill_F(F, n_core, R, f_e, f_b, w_b, r_e, tau_b, tau_s):
 def propagate_cov(P, F, qc, dt, second_order, Phi_out):
     """P ← Φ P Φᵀ + Q_k with Φ = I + FΔt (+ ½(FΔt)²), Q_k = ½Δt(Φ Qc Φᵀ + Qc); Φ written to Phi_out."""
     n = P.shape[0]
-    Fd = F * dt
-    Phi_out[:, :] = Fd
+    for i in range(n):          # element loops, not array expressions: numba compiles those for seconds
+        for j in range(n):
+            Phi_out[i, j] = F[i, j] * dt
     if second_order:
-        Phi_out += 0.5 * (Fd @ Fd)
+        FdFd = Phi_out @ Phi_out
+        for i in range(n):
+            for j in range(n):
+                Phi_out[i, j] += 0.5 * FdFd[i, j]
     for i in range(n):
         Phi_out[i, i] += 1.0
     # Φ (P + ½Δt Qc) Φᵀ + ½Δt Qc
     for i in range(n):
         P[i, i] += 0.5 * dt * qc[i]
-    T = Phi_out @ P
-    P[:, :] = T @ Phi_out.T
+    PhiPPhi = (Phi_out @ P) @ Phi_out.T
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = PhiPPhi[i, j]
     for i in range(n):
         P[i, i] += 0.5 * dt * qc[i]
     for i in range(n):

@@ -1,35 +1,29 @@
-"""Fast writing of numeric text tables (solution CSV, KF-GINS ``.nav``, TUM): numba kernels that write the digits
-straight into a byte buffer (:mod:`fgnav.io._numfmt`), :data:`CHUNK_ROWS` rows at a time (the text of a long table
-never sits in memory whole: one chunk's buffer, reused).
+"""Fast writing of numeric text tables (solution CSV, KF-GINS ``.nav``, TUM) with pyarrow (a dependency, loaded by
+pandas anyway): no compiled kernels, so nothing to compile on a first run. :data:`CHUNK_ROWS` rows at a time (the
+text of a long table never sits in memory whole).
 
-- :func:`write_text_table` (the solution CSV): floats in the shortest representation that reads back to the same
-  double (as Python's ``repr``: ``0.1``, ``1391385724.005``; positional, ``0.0000012`` rather than ``1.2e-06``;
-  integral values without a decimal point: ``3``), so a write -> read round trip reproduces every value to the
-  last bit. The rare values the kernel does not write (``0 < |x| < 1e-6``, ``|x| >= 1e17``, infinities) are
-  Python's ``repr`` (``1e-07``, ``inf``), copied in. pyarrow's CSV writer (the same shortest digits; ``1e-7``)
-  writes a table with integers beyond 2^53, and a short one (:data:`SMALL_ROWS`) in a process without numba.
-- :func:`write_fixed_table` (``.nav``, TUM, fixed-precision by nature): a number of decimals per column (a short
-  table in a process without numba: Python's formatting, the same text but where a value lies within rounding
-  of a half-unit tie).
-
-Both load the kernels on their first use in a process (from numba's cache, ≈ 10 ms where numba already runs; a
-compile of ≈ 3 s of CPU once per machine), timed as the stage ``compile`` (:mod:`fgnav.timing`).
+- :func:`write_text_table` (the solution CSV): pyarrow's CSV writer; floats in the shortest representation that
+  reads back to the same double (as Python's ``repr``: ``0.1``, ``1391385724.005``, integral values as ``3``; with
+  an exponent below 1e-6 and from 1e16 on: ``1e-7``, ``1e+16``), so a write -> read round trip reproduces every value
+  to the last bit; integers (any int64) and bools (1 / 0) as integers.
+- :func:`write_fixed_table` (``.nav``, TUM, fixed-precision by nature): a number of decimals per column, the digits
+  formed by numpy (:func:`_fixed_parts`) and joined into text by ``pyarrow.compute``.
 """
 
 from __future__ import annotations
 
 import os
-import sys
 from collections.abc import Sequence
 from typing import IO
 
 import numpy as np
 
-#: rows formatted per chunk (≈ 1.5 MB of text for a 20-column solution)
-CHUNK_ROWS = 1 << 12
-#: a table of at most this many rows is written by pyarrow where numba is not loaded yet (the ``gnss`` baseline's
-#: 1 Hz solution: loading numba, ≈ 0.8 s of CPU, would cost more than the kernel saves)
-SMALL_ROWS = 50_000
+#: rows formatted per chunk (≈ 12 MB of text for a 20-column solution)
+CHUNK_ROWS = 1 << 15
+#: the most decimals a fixed column may have (10^17 and the integer parts stay exact in int64)
+MAX_DECIMALS = 17
+#: |x| from which a fixed-decimal value has no fraction left (2^53): written by :func:`_fixed_huge`
+_TWO53 = 9007199254740992.0
 
 
 def write_text_table(f: IO[str], columns: Sequence[np.ndarray], sep: str = ",", header: Sequence[str] | None = None,
@@ -45,38 +39,22 @@ def write_text_table(f: IO[str], columns: Sequence[np.ndarray], sep: str = ",", 
     nan_empty : NaN as an empty field (CSV); False writes ``nan`` (the whitespace formats, where an empty field
         would shift the columns)
     """
+    import pyarrow as pa  # noqa: PLC0415 (deferred: start-up imports stay light)
+    import pyarrow.csv as pacsv  # noqa: PLC0415 (as above)
+
     arrays = [np.asarray(c) for c in columns]
     if header is not None:
         f.write(sep.join(header) + "\n")
     n = len(arrays[0]) if arrays else 0
     if n == 0:
         return
-    integer = np.array([a.dtype == bool or np.issubdtype(a.dtype, np.integer) for a in arrays])
-    if (any(i and np.abs(a).max(initial=0) >= 2**53 for a, i in zip(arrays, integer))   # a float64 block would
-            or (n <= SMALL_ROWS and "numba" not in sys.modules)):                         # not hold them; or short
-        _write_arrow(f, arrays, sep, nan_empty)
-        return
-    fmt = _kernels()
-    rows = min(CHUNK_ROWS, n)
-    block = np.empty((len(arrays), rows))
-    out = np.empty(rows * (1 + len(arrays) * fmt.SHORTEST_BYTES), np.uint8)
-    put, sep_byte = _sink(f), ord(sep)
-    no_side, no_side_at = np.zeros(0, np.uint8), np.zeros(1, np.int64)
-    for start in range(0, n, rows):
-        k = min(rows, n - start)
-        for j, a in enumerate(arrays):
-            block[j, :k] = a[start:start + k]
-        side, side_at = no_side, no_side_at
-        hard = fmt.is_hard(block[:, :k].T)
-        hard[:, integer] = False
-        if hard.any():                                # rare values: Python's repr, copied in by the kernel
-            text = [repr(float(v)).encode() for v in block[:, :k].T[hard]]
-            side = np.frombuffer(b"".join(text), np.uint8)
-            side_at = np.cumsum([0] + [len(t) for t in text], dtype=np.int64)
-            if out.size < rows * (1 + len(arrays) * fmt.SHORTEST_BYTES) + side.size:
-                out = np.empty(rows * (1 + len(arrays) * fmt.SHORTEST_BYTES) + side.size, np.uint8)
-        end = fmt.format_shortest_block(block, k, integer, sep_byte, nan_empty, side, side_at, out)
-        put(out[:end])
+    table = pa.table({f"c{j}": _arrow_column(a, nan_empty, pa) for j, a in enumerate(arrays)})
+    options = pacsv.WriteOptions(include_header=False, delimiter=sep, quoting_style="none")
+    put = _sink(f)
+    for start in range(0, n, CHUNK_ROWS):
+        sink = pa.BufferOutputStream()
+        pacsv.write_csv(table.slice(start, CHUNK_ROWS), sink, options)
+        put(sink.getvalue())
 
 
 def write_fixed_table(f: IO[str], columns: Sequence[np.ndarray], decimals: Sequence[int], sep: str = " ") -> None:
@@ -84,87 +62,78 @@ def write_fixed_table(f: IO[str], columns: Sequence[np.ndarray], decimals: Seque
 
     For the formats that are fixed-precision by nature (KF-GINS ``.nav``, TUM): column ``j`` is written with
     ``decimals[j]`` decimals, its trailing zeros dropped (``%.9f`` of ``-12.5`` -> ``-12.5``; 0 decimals: an
-    integer), each value within half a unit of its last decimal (:mod:`fgnav.io._numfmt`: the rounding is on the
-    value's exact fraction, so a GPS time of 1.4e9 s keeps its 9 decimals); NaN as ``nan``.
+    integer), each value within half a unit of its last decimal (:func:`_fixed_parts`: the rounding is on the
+    value's exact fraction, so a GPS time of 1.4e9 s keeps its 9 decimals); a value rounding to 0 is ``0``, never
+    ``-0``; NaN as ``nan``, infinities as ``inf``, ``-inf``; |x| >= 2^53 as 16 significant digits and an exponent.
     """
-    arrays = [np.asarray(c) for c in columns]
-    dec = np.asarray(decimals, np.int64)
+    import pyarrow as pa  # noqa: PLC0415 (deferred: start-up imports stay light)
+    import pyarrow.compute as pc  # noqa: PLC0415 (as above)
+
+    arrays = [np.asarray(c, float) for c in columns]
+    dec = [int(d) for d in decimals]
     if len(dec) != len(arrays):
         raise ValueError(f"{len(arrays)} columns, {len(dec)} decimals")
+    if dec and (min(dec) < 0 or max(dec) > MAX_DECIMALS):
+        raise ValueError(f"decimals must be in [0, {MAX_DECIMALS}], got {dec}")
     n = len(arrays[0]) if arrays else 0
-    if n == 0:
-        return
-    if n <= SMALL_ROWS and "numba" not in sys.modules:   # short: Python's formatting (_write_fixed_python)
-        _write_fixed_python(f, arrays, dec, sep)
-        return
-    fmt = _kernels()
-    if dec.min() < 0 or dec.max() > fmt.MAX_DECIMALS:
-        raise ValueError(f"decimals must be in [0, {fmt.MAX_DECIMALS}], got {list(dec)}")
-    rows = min(CHUNK_ROWS, n)
-    block = np.empty((len(arrays), rows))
-    out = np.empty(rows * (1 + int((fmt.VALUE_BYTES + dec).sum())), np.uint8)
-    put, sep_byte = _sink(f), ord(sep)
-    for start in range(0, n, rows):
-        k = min(rows, n - start)
-        for j, a in enumerate(arrays):
-            block[j, :k] = a[start:start + k]
-        end = fmt.format_fixed_block(block, k, dec, sep_byte, out)
-        put(out[:end])
+    put = _sink(f)
+    for start in range(0, n, CHUNK_ROWS):
+        texts = [_fixed_column(a[start:start + CHUNK_ROWS], d, pa, pc) for a, d in zip(arrays, dec)]
+        lines = pc.binary_join_element_wise(pc.binary_join_element_wise(*texts, sep), "", "\n")
+        offsets = np.frombuffer(lines.buffers()[1], np.int32)            # the lines' text, one run of bytes
+        begin, end = offsets[lines.offset], offsets[lines.offset + len(lines)]
+        put(lines.buffers()[2].slice(int(begin), int(end - begin)))
 
 
-def _fixed_text(x: float, decimals: int) -> str:
-    """One value as :func:`write_fixed_table` writes it: ``%.{decimals}f`` (correctly rounded), trailing zeros
-    and a bare point dropped, ``-0`` as ``0``, NaN as ``nan``."""
+def _fixed_parts(x: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(integer part, fraction digits as an integer of ``d`` digits, where a sign is written) of ``x`` rounded to
+    ``d`` decimals on its exact fraction: ``|x| = i + f`` with ``i = floor(|x|)`` and ``f = |x| - i`` (both exact),
+    ``q = floor(f · 10^d + 0.5)`` (one rounding of ``f · 10^d``), a carry into ``i`` where ``q`` reaches ``10^d``
+    (``0.9999999996`` at 9 decimals -> ``1``). Rows with NaN, infinities or |x| >= 2^53 give (0, 0, False)."""
+    a = np.abs(x)
+    ok = a < _TWO53                                       # False for NaN and infinities too
+    a = np.where(ok, a, 0.0)
+    ip = np.floor(a)
+    q = np.floor((a - ip) * 10.0 ** d + 0.5).astype(np.int64)
+    i = ip.astype(np.int64)
+    carry = q >= 10 ** d
+    i += carry
+    q[carry] -= 10 ** d
+    return i, q, ok & (x < 0.0) & ((i != 0) | (q != 0))
+
+
+def _fixed_column(x: np.ndarray, d: int, pa, pc):
+    """The text of one column of :func:`write_fixed_table` (an Arrow string array)."""
+    i, q, neg = _fixed_parts(x, d)
+    text = pc.cast(pa.array(i), pa.string())
+    if d:
+        frac = pc.utf8_rtrim(pc.utf8_lpad(pc.cast(pa.array(q), pa.string()), width=d, padding="0"), characters="0")
+        text = pc.if_else(pa.array(q != 0), pc.binary_join_element_wise(text, frac, "."), text)
+    text = pc.if_else(pa.array(neg), pc.binary_join_element_wise("-", text, ""), text)
+    special = ~(np.abs(x) < _TWO53)
+    if special.any():
+        text = pc.replace_with_mask(text, pa.array(special), pa.array([_fixed_huge(v) for v in x[special]],
+                                                                       pa.string()))
+    return text
+
+
+def _fixed_huge(x: float) -> str:
+    """A value of :func:`write_fixed_table` without a fraction (|x| >= 2^53) or not finite: ``nan``, ``inf``,
+    ``-inf``, else 16 significant digits and an exponent (``1e20``, ``-15e299``; trailing zeros into the exponent)."""
     if x != x:
         return "nan"
-    t = f"{x:.{decimals}f}"
-    if decimals > 0 and "." in t:
-        t = t.rstrip("0").rstrip(".")
-    return "0" if t == "-0" else t
-
-
-def _write_fixed_python(f: IO[str], arrays: Sequence[np.ndarray], dec: np.ndarray, sep: str) -> None:
-    """The rows of :func:`write_fixed_table` formatted by Python (a short table in a process without numba:
-    loading it, ≈ 0.8 s of CPU, would cost more than the kernel saves). Python rounds the exact binary value
-    correctly; the kernel may round a value within ~1e-6 of a last-decimal tie the other way (both within half
-    a unit)."""
-    cols = [[_fixed_text(v, int(d)) for v in np.asarray(a, float).tolist()] for a, d in zip(arrays, dec)]
-    f.write("".join(sep.join(row) + "\n" for row in zip(*cols)))
-
-
-#: :mod:`fgnav.io._numfmt` once its kernels are loaded (:func:`_kernels`)
-_KERNELS = None
-
-
-def _kernels():
-    """:mod:`fgnav.io._numfmt`, its kernels loaded (from numba's cache, or compiled) inside the stage ``compile``
-    on the first call in the process."""
-    global _KERNELS
-    if _KERNELS is None:
-        from .. import timing  # noqa: PLC0415 (deferred, as the kernels)
-        from . import _numfmt  # noqa: PLC0415 (deferred: numba loads only when a table is written)
-
-        with timing.stage("compile"):
-            buf = np.empty(256, np.uint8)
-            _numfmt.format_fixed_block(np.zeros((1, 1)), 1, np.zeros(1, np.int64), 32, buf)
-            _numfmt.format_shortest_block(np.zeros((1, 1)), 1, np.zeros(1, np.bool_), 32, True, np.zeros(0, np.uint8),
-                                          np.zeros(1, np.int64), buf)
-        _KERNELS = _numfmt
-    return _KERNELS
-
-
-def _write_arrow(f: IO[str], arrays: Sequence[np.ndarray], sep: str, nan_empty: bool) -> None:
-    """The rows as CSV text by pyarrow's writer, :data:`CHUNK_ROWS` at a time (tables with integers beyond 2^53)."""
-    import pyarrow as pa  # noqa: PLC0415 (deferred: pyarrow loads only for such a table)
-    import pyarrow.csv as pacsv  # noqa: PLC0415 (as above)
-
-    table = pa.table({f"c{j}": _arrow_column(a, nan_empty, pa) for j, a in enumerate(arrays)})
-    put = _sink(f)
-    for start in range(0, len(table), CHUNK_ROWS):
-        sink = pa.BufferOutputStream()
-        pacsv.write_csv(table.slice(start, CHUNK_ROWS), sink,
-                        pacsv.WriteOptions(include_header=False, delimiter=sep, quoting_style="none"))
-        put(sink.getvalue())
+    if abs(x) == np.inf:
+        return "inf" if x > 0 else "-inf"
+    a = abs(float(x))
+    e = int(np.floor(np.log10(a))) - 15
+    m = int(np.floor(a / 10.0 ** e + 0.5))
+    while m >= 10_000_000_000_000_000:
+        m = (m + 5) // 10
+        e += 1
+    while m % 10 == 0:
+        m //= 10
+        e += 1
+    return ("-" if x < 0 else "") + str(m) + (f"e{e}" if e else "")
 
 
 def _sink(f: IO[str]):
@@ -187,4 +156,4 @@ def _arrow_column(x: np.ndarray, nan_empty: bool, pa):
     return pa.array(x, from_pandas=nan_empty)  # from_pandas: NaN -> null -> empty field
 
 
-__all__ = ["CHUNK_ROWS", "write_fixed_table", "write_text_table"]
+__all__ = ["CHUNK_ROWS", "MAX_DECIMALS", "write_fixed_table", "write_text_table"]

@@ -129,6 +129,14 @@ def _rate_at_end(w_out, dth_last, w_prev, dts):
 
 
 @njit(cache=True)
+def _mat_assign(A, B):
+    """A[:, :] ← B for (n, n) arrays, element by element (numba compiles the array assignment for seconds)."""
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            A[i, j] = B[i, j]
+
+
+@njit(cache=True)
 def _propagate(nom, P, qc, par, seg, mem, Phi_seg, out):
     """Mechanize the segment's sub-steps and propagate P (module docstring for the argument groups). In place.
 
@@ -158,6 +166,7 @@ def _propagate(nom, P, qc, par, seg, mem, Phi_seg, out):
     s_fe = np.zeros(3)
     s_dv = np.zeros(3)
     s_dth = np.zeros(3)
+    m_fe, m_dv, m_dth = np.empty(3), np.empty(3), np.empty(3)
     acc_dt = 0.0
     n_acc = 0
     m = dts.size
@@ -182,15 +191,16 @@ def _propagate(nom, P, qc, par, seg, mem, Phi_seg, out):
         n_acc += 1
         if acc_dt >= cov_dt or k == m - 1:
             quat_to_R_nb(q, R)
-            if sf_mode == 0:
-                fill_F(F, n_core, R, s_fe / acc_dt, s_dv / acc_dt, s_dth / acc_dt, r, tau_b, tau_s)
-            else:
-                fill_F(F, n_core, R, s_fe / acc_dt, sf_reg[:3], sf_reg[3:], r, tau_b, tau_s)
+            for i in range(3):      # the interval's means (sf_mode 1: the regressor's, copied)
+                m_fe[i] = s_fe[i] / acc_dt
+                m_dv[i] = s_dv[i] / acc_dt if sf_mode == 0 else sf_reg[i]
+                m_dth[i] = s_dth[i] / acc_dt if sf_mode == 0 else sf_reg[3 + i]
+            fill_F(F, n_core, R, m_fe, m_dv, m_dth, r, tau_b, tau_s)
             if rest:
                 _zero_gyro_coupling(F, n_core)
             propagate_cov(P, F, qc, acc_dt, n_acc > 1, Phi)
             if do_phi:
-                Phi_seg[:, :] = Phi @ Phi_seg
+                _mat_assign(Phi_seg, Phi @ Phi_seg)
             s_fe[:] = 0.0
             s_dv[:] = 0.0
             s_dth[:] = 0.0
