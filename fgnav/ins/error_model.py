@@ -35,6 +35,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -131,7 +133,7 @@ def fill_F(F, n_core, R, f_e, f_b, w_b, r_e, tau_b, tau_s):
     F[:, :] = 0.0
     W = OMEGA_IE_RADPS
     rn2 = r_e[0] ** 2 + r_e[1] ** 2 + r_e[2] ** 2
-    rn = np.sqrt(rn2)
+    rn = math.sqrt(rn2)
     c = -WGS84_GM_M3PS2 / (rn2 * rn)
     for i in range(3):
         F[i, 3 + i] = 1.0

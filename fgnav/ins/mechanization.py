@@ -24,6 +24,8 @@ The loops are numba-compiled (``cache=True``); :func:`mechanize` is the array in
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -36,7 +38,7 @@ from ..rotations import R_to_euler, quat_to_R
 def _gravity(r0, r1, r2):
     """Gravity (gravitation J2 + centrifugal) in ECEF [m/s²], as :func:`fgnav.frames.gravity_ecef`."""
     rn2 = r0 * r0 + r1 * r1 + r2 * r2
-    rn = np.sqrt(rn2)
+    rn = math.sqrt(rn2)
     z2 = r2 * r2 / rn2
     k = 1.5 * WGS84_J2 * WGS84_A_M * WGS84_A_M / rn2
     c = -WGS84_GM_M3PS2 / (rn2 * rn)
@@ -50,13 +52,13 @@ def _gravity(r0, r1, r2):
 @njit(cache=True, inline="always")
 def _quat_rotvec(x, y, z, out):
     th2 = x * x + y * y + z * z
-    th = np.sqrt(th2)
+    th = math.sqrt(th2)
     if th < 1e-8:
         k = 0.5 - th2 / 48.0
         out[0] = 1.0 - th2 / 8.0
     else:
-        k = np.sin(0.5 * th) / th
-        out[0] = np.cos(0.5 * th)
+        k = math.sin(0.5 * th) / th
+        out[0] = math.cos(0.5 * th)
     out[1] = k * x
     out[2] = k * y
     out[3] = k * z
@@ -125,12 +127,12 @@ def mech_step(r, v, q, dth, dv, dt, R, tmp4a, tmp4b, fe_out):
     # step 3: q ← q(−ω_ie Δt) ⊗ q ⊗ q(Δθ_ib)
     _quat_rotvec(dth[0], dth[1], dth[2], tmp4a)
     _qmul(q, tmp4a, tmp4b)
-    tmp4a[0] = np.cos(0.5 * we)
+    tmp4a[0] = math.cos(0.5 * we)
     tmp4a[1] = 0.0
     tmp4a[2] = 0.0
-    tmp4a[3] = -np.sin(0.5 * we)
+    tmp4a[3] = -math.sin(0.5 * we)
     _qmul(tmp4a, tmp4b, q)
-    nq = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    nq = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     for i in range(4):
         q[i] /= nq
     # step 5: Coriolis and gravity at the predicted mid-step state

@@ -28,6 +28,8 @@ old compiled code. Last such change: mechanization step 4 to third order (⅙[Δ
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -58,7 +60,7 @@ _GYRO_ERR_COLS = ((Err.BG.start, Err.BG.stop), (Err.SG.start, Err.SG.stop), (Err
 _OUT_BLOCKS = (Err.POS.start, Err.VEL.start, Err.ATT.start)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sf_regressor_add(sf_reg, sf_acc, dv, dth, dt, par):
     """Accumulate one sample's corrected increments ``dv``, ``dth`` (3,) [m/s], [rad] into ``sf_acc`` (7,); when
     the window of ``par[PAR_SF_WINDOW_S]`` is complete, ``sf_reg`` (6,) ← its mean [f, ω] with every axis whose mean
@@ -83,12 +85,12 @@ def _sf_regressor_add(sf_reg, sf_acc, dv, dth, dt, par):
         kappa = par[PAR_SF_KAPPA]
         for i in range(6):
             mean = sf_acc[i] / T
-            sf_reg[i] = mean if abs(mean) > kappa * par[PAR_SF_NOISE + i] / np.sqrt(T) else 0.0
+            sf_reg[i] = mean if abs(mean) > kappa * par[PAR_SF_NOISE + i] / math.sqrt(T) else 0.0
             sf_acc[i] = 0.0
         sf_acc[6] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _zero_gyro_coupling(F, n_core):
     """Rest segment: the attitude rows of F lose their gyro-error columns (δθ̇ = −Ω_ie δθ, :func:`_propagate`)."""
     for i in range(_ATT_ROWS[0], _ATT_ROWS[1]):
@@ -97,7 +99,7 @@ def _zero_gyro_coupling(F, n_core):
                 F[i, j] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _store_row(out, j, t, r, v, q, P):
     """Row ``j`` of the ``out`` arrays (module docstring) ← time, state and the pos/vel/att covariance blocks."""
     out_t, out_r, out_v, out_q, out_P = out
@@ -114,7 +116,7 @@ def _store_row(out, j, t, r, v, q, P):
                 out_P[j, b, i, l] = P[o + i, o + l]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rate_at_end(w_out, dth_last, w_prev, dts):
     """ω_ib^b [rad/s] at the END of a segment into ``w_out`` (3,): the last sub-step's mean rate ω̄_m = Δθ_m / Δt_m
     (a mid-interval value) extrapolated linearly through the previous sub-step's mean ``w_prev``:
@@ -128,7 +130,7 @@ def _rate_at_end(w_out, dth_last, w_prev, dts):
         w_out[i] = w_m + (w_m - w_prev[i]) * dts[m - 1] / (dts[m - 1] + dts[m - 2]) if m > 1 else w_m
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _mat_assign(A, B):
     """A[:, :] ← B for (n, n) arrays, element by element (numba compiles the array assignment for seconds)."""
     for i in range(A.shape[0]):

@@ -17,6 +17,8 @@ a change to it must come with a change to this file (or a cleared ``__pycache__`
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -32,18 +34,18 @@ N_OUT = 19
 @njit(cache=True, inline="always")
 def _lla(x, y, z):
     """(lat [rad], lon [rad], h [m]) of the ECEF point (x, y, z) [m] (:func:`fgnav.frames.ecef_to_lla`)."""
-    lon = np.arctan2(y, x)
-    rho = np.hypot(x, y)
+    lon = math.atan2(y, x)
+    rho = math.hypot(x, y)
     b = WGS84_A_M * (1.0 - WGS84_F)
     ep2 = WGS84_E2 / (1.0 - WGS84_E2)
-    beta = np.arctan2(z * WGS84_A_M, rho * b)
-    lat = np.arctan2(z + ep2 * b * np.sin(beta) ** 3, rho - WGS84_E2 * WGS84_A_M * np.cos(beta) ** 3)
+    beta = math.atan2(z * WGS84_A_M, rho * b)
+    lat = math.atan2(z + ep2 * b * math.sin(beta) ** 3, rho - WGS84_E2 * WGS84_A_M * math.cos(beta) ** 3)
     for _ in range(3):
-        beta = np.arctan2((1.0 - WGS84_F) * np.sin(lat), np.cos(lat))
-        lat = np.arctan2(z + ep2 * b * np.sin(beta) ** 3, rho - WGS84_E2 * WGS84_A_M * np.cos(beta) ** 3)
-    s2 = np.sin(lat) ** 2
-    n_m = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * s2)
-    h = rho * np.cos(lat) + z * np.sin(lat) - WGS84_A_M**2 / n_m
+        beta = math.atan2((1.0 - WGS84_F) * math.sin(lat), math.cos(lat))
+        lat = math.atan2(z + ep2 * b * math.sin(beta) ** 3, rho - WGS84_E2 * WGS84_A_M * math.cos(beta) ** 3)
+    s2 = math.sin(lat) ** 2
+    n_m = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s2)
+    h = rho * math.cos(lat) + z * math.sin(lat) - WGS84_A_M**2 / n_m
     return lat, lon, h
 
 
@@ -75,7 +77,7 @@ def convert_rows(t, r, v, q, Pb, idx, out):
     for o in range(idx.size):
         j = idx[o]
         lat, lon, h = _lla(r[j, 0], r[j, 1], r[j, 2])
-        sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
+        sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
         Rne[0, 0], Rne[0, 1], Rne[0, 2] = -sl * co, -sl * so, cl
         Rne[1, 0], Rne[1, 1], Rne[1, 2] = -so, co, 0.0
         Rne[2, 0], Rne[2, 1], Rne[2, 2] = -cl * co, -cl * so, -sl
@@ -87,9 +89,9 @@ def convert_rows(t, r, v, q, Pb, idx, out):
         for i in range(3):
             for k in range(3):
                 Rnb[i, k] = Rne[i, 0] * Reb[0, k] + Rne[i, 1] * Reb[1, k] + Rne[i, 2] * Reb[2, k]
-        roll = np.arctan2(Rnb[2, 1], Rnb[2, 2])
-        pitch = -np.arcsin(min(max(Rnb[2, 0], -1.0), 1.0))
-        heading = np.arctan2(Rnb[1, 0], Rnb[0, 0])
+        roll = math.atan2(Rnb[2, 1], Rnb[2, 2])
+        pitch = -math.asin(min(max(Rnb[2, 0], -1.0), 1.0))
+        heading = math.atan2(Rnb[1, 0], Rnb[0, 0])
         out[7, o], out[8, o], out[9, o] = roll / DEG, pitch / DEG, np.mod(heading / DEG, 360.0)
         for b in range(2):
             for i in range(3):
@@ -97,9 +99,9 @@ def convert_rows(t, r, v, q, Pb, idx, out):
                     P[i, k] = Pb[j, b, i, k]
             _sandwich_diag(Rne, P, d)
             for i in range(3):
-                out[10 + 3 * b + i, o] = np.sqrt(max(d[i], 0.0))
+                out[10 + 3 * b + i, o] = math.sqrt(max(d[i], 0.0))
         # J = M(φ, θ) R_b_n R_n_e (output._euler_jacobian), M's first row (1, sφ tθ, cφ tθ)
-        sr, cr, tp, cp = np.sin(roll), np.cos(roll), np.tan(pitch), np.cos(pitch)
+        sr, cr, tp, cp = math.sin(roll), math.cos(roll), math.tan(pitch), math.cos(pitch)
         M[0, 1], M[0, 2] = sr * tp, cr * tp
         M[1, 1], M[1, 2] = cr, -sr
         M[2, 1], M[2, 2] = sr / cp, cr / cp
@@ -115,7 +117,7 @@ def convert_rows(t, r, v, q, Pb, idx, out):
                 P[i, k] = Pb[j, 2, i, k]
         _sandwich_diag(J, P, d)
         for i in range(3):
-            out[16 + i, o] = np.sqrt(max(d[i], 0.0)) / DEG
+            out[16 + i, o] = math.sqrt(max(d[i], 0.0)) / DEG
 
 
 def convert_cached() -> bool:
