@@ -18,8 +18,8 @@ from typing import IO
 
 import numpy as np
 
-#: rows formatted per chunk (≈ 12 MB of text for a 20-column solution)
-CHUNK_ROWS = 1 << 15
+#: rows formatted per chunk (≈ 3 MB of text for a 20-column solution)
+CHUNK_ROWS = 1 << 13
 #: the most decimals a fixed column may have (10^17 and the integer parts stay exact in int64)
 MAX_DECIMALS = 17
 #: |x| from which a fixed-decimal value has no fraction left (2^53): written by :func:`_fixed_huge`
@@ -107,9 +107,13 @@ def _fixed_column(x: np.ndarray, d: int, pa, pc):
     i, q, neg = _fixed_parts(x, d)
     text = pc.cast(pa.array(i), pa.string())
     if d:
-        frac = pc.utf8_rtrim(pc.utf8_lpad(pc.cast(pa.array(q), pa.string()), width=d, padding="0"), characters="0")
-        text = pc.if_else(pa.array(q != 0), pc.binary_join_element_wise(text, frac, "."), text)
-    text = pc.if_else(pa.array(neg), pc.binary_join_element_wise("-", text, ""), text)
+        frac = pc.ascii_rtrim(pc.ascii_lpad(pc.cast(pa.array(q), pa.string()), width=d, padding="0"), characters="0")
+        joined = pc.binary_join_element_wise(text, frac, ".")
+        has_frac = q != 0
+        text = joined if has_frac.all() else pc.if_else(pa.array(has_frac), joined, text)
+    if neg.any():
+        signed = pc.binary_join_element_wise("-", text, "")
+        text = signed if neg.all() else pc.if_else(pa.array(neg), signed, text)
     special = ~(np.abs(x) < _TWO53)
     if special.any():
         text = pc.replace_with_mask(text, pa.array(special), pa.array([_fixed_huge(v) for v in x[special]],
