@@ -249,19 +249,15 @@ class ConsiderSigmas:
         the median w over the fixes and the median ratio of the new to the estimator's horizontal sigma."""
         traj = solution.traj
         t = traj[S.T].to_numpy(float)
-        old = [traj[c].to_numpy(float) for c in S.POS_SIGMA]
-        new = [np.empty(len(t)) for _ in S.POS_SIGMA]
+        at = [traj.columns.get_loc(c) for c in S.POS_SIGMA]
         ratio = np.empty(len(t))
         for a in range(0, len(t), CHUNK_ROWS):              # bounded temporaries on an IMU-rate solution
             b = min(len(t), a + CHUNK_ROWS)
-            sig = np.column_stack([o[a:b] for o in old])
+            sig = traj.iloc[a:b, at].to_numpy(float)
             got = self.sigmas(t[a:b], sig)
-            for j in range(3):
-                new[j][a:b] = got[:, j]
+            traj.iloc[a:b, at] = got                        # in place: no second set of full-length columns
             with np.errstate(divide="ignore", invalid="ignore"):
                 ratio[a:b] = np.hypot(got[:, 0], got[:, 1]) / np.hypot(sig[:, 0], sig[:, 1])
-        for c, col in zip(S.POS_SIGMA, new):
-            traj[c] = col
         ratio = ratio[np.isfinite(ratio)]
         w2 = self.white_var_m2
         white = ([float(v) for v in np.sqrt(np.nanmedian(w2, axis=0))]

@@ -20,8 +20,8 @@ from ... import heap
 from ...ins.error_model import Err
 from .output import _TRAJ_COLUMNS, traj_into
 
-#: IMU rows of the store window (≈ 200 B each: 32768 rows ≈ 6.4 MB)
-WINDOW_ROWS = 1 << 15
+#: IMU rows of the store window (≈ 200 B each: 8192 rows ≈ 1.6 MB; a segment longer than it grows it)
+WINDOW_ROWS = 1 << 13
 
 
 def _store(n: int) -> tuple[np.ndarray, ...]:
