@@ -107,12 +107,12 @@ def test_discretisation_matches_thesis_formula_and_stays_spd():
     P0 = A @ A.T * 1e-4 + np.eye(layout.n) * 1e-6
     P = P0.copy()
     Phi = np.empty_like(P)
-    propagate_cov(P, F, qc, DT_S, False, Phi)
+    propagate_cov(P, F, qc, DT_S, False, Phi, np.empty_like(P))
     Phi_ref = np.eye(layout.n) + F * DT_S
     Qc = np.diag(qc)
     ref = Phi_ref @ P0 @ Phi_ref.T + 0.5 * DT_S * (Phi_ref @ Qc @ Phi_ref.T + Qc)
     np.testing.assert_allclose(P, ref, rtol=1e-12, atol=1e-18)
     for _ in range(2000):
-        propagate_cov(P, F, qc, DT_S, False, Phi)
+        propagate_cov(P, F, qc, DT_S, False, Phi, np.empty_like(P))
     np.testing.assert_array_equal(P, P.T)
     assert np.linalg.eigvalsh(P).min() > 0

@@ -172,26 +172,26 @@ def fill_F(F, n_core, R, f_e, f_b, w_b, r_e, tau_b, tau_s):
 
 
 @njit(cache=True)
-def propagate_cov(P, F, qc, dt, second_order, Phi_out):
-    """P ← Φ P Φᵀ + Q_k with Φ = I + FΔt (+ ½(FΔt)²), Q_k = ½Δt(Φ Qc Φᵀ + Qc); Φ written to Phi_out."""
+def propagate_cov(P, F, qc, dt, second_order, Phi_out, work):
+    """P ← Φ P Φᵀ + Q_k with Φ = I + FΔt (+ ½(FΔt)²), Q_k = ½Δt(Φ Qc Φᵀ + Qc); Φ written to Phi_out; ``work``
+    (n, n) scratch. Element loops and ``np.dot`` into given arrays, not array expressions: numba compiles those
+    for seconds (the products are the same BLAS calls as ``@``)."""
     n = P.shape[0]
-    for i in range(n):          # element loops, not array expressions: numba compiles those for seconds
+    for i in range(n):
         for j in range(n):
             Phi_out[i, j] = F[i, j] * dt
     if second_order:
-        FdFd = Phi_out @ Phi_out
+        np.dot(Phi_out, Phi_out, work)
         for i in range(n):
             for j in range(n):
-                Phi_out[i, j] += 0.5 * FdFd[i, j]
+                Phi_out[i, j] += 0.5 * work[i, j]
     for i in range(n):
         Phi_out[i, i] += 1.0
     # Φ (P + ½Δt Qc) Φᵀ + ½Δt Qc
     for i in range(n):
         P[i, i] += 0.5 * dt * qc[i]
-    PhiPPhi = (Phi_out @ P) @ Phi_out.T
-    for i in range(n):
-        for j in range(n):
-            P[i, j] = PhiPPhi[i, j]
+    np.dot(Phi_out, P, work)
+    np.dot(work, Phi_out.T, P)
     for i in range(n):
         P[i, i] += 0.5 * dt * qc[i]
     for i in range(n):

@@ -165,6 +165,7 @@ def _propagate(nom, P, qc, par, seg, mem, Phi_seg, out):
     R, t4a, t4b, fe, dth, dv = mech_workspace()
     F = np.zeros((n, n))
     Phi = np.empty((n, n))
+    work = np.empty((n, n))
     s_fe = np.zeros(3)
     s_dv = np.zeros(3)
     s_dth = np.zeros(3)
@@ -200,9 +201,10 @@ def _propagate(nom, P, qc, par, seg, mem, Phi_seg, out):
             fill_F(F, n_core, R, m_fe, m_dv, m_dth, r, tau_b, tau_s)
             if rest:
                 _zero_gyro_coupling(F, n_core)
-            propagate_cov(P, F, qc, acc_dt, n_acc > 1, Phi)
+            propagate_cov(P, F, qc, acc_dt, n_acc > 1, Phi, work)
             if do_phi:
-                _mat_assign(Phi_seg, Phi @ Phi_seg)
+                np.dot(Phi, Phi_seg, work)
+                _mat_assign(Phi_seg, work)
             s_fe[:] = 0.0
             s_dv[:] = 0.0
             s_dth[:] = 0.0
