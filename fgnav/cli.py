@@ -154,6 +154,13 @@ def _cmd_replay(args) -> int:
     return 0
 
 
+def _cmd_warm_up(args) -> int:
+    from .backends.ekf.warmup import warm_up_kernels  # noqa: PLC0415 (deferred: numba loads only here)
+
+    print(f"numba kernels compiled or loaded from the cache in {warm_up_kernels():.1f} CPU s")
+    return 0
+
+
 def _cmd_sweep(args) -> int:
     from .campaigns.cli import sweep_command  # deferred: dask is imported only by the campaign commands
 
@@ -259,6 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("reference")
     e.add_argument("--out", default=None, help="folder for metrics.json and table.md")
     e.set_defaults(func=_cmd_evaluate)
+
+    w = sub.add_parser("warm-up", help="compile the numba kernels now (once per install; else the first run does)")
+    w.set_defaults(func=_cmd_warm_up)
 
     sw = sub.add_parser("sweep", help="run a campaign (spec TOML, or --monte-carlo N CONFIG) on a dask cluster")
     sw.add_argument("spec", nargs="?", default=None, help="campaign spec TOML (or the CONFIG with --monte-carlo)")

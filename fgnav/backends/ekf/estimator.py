@@ -326,7 +326,7 @@ def _warm_up(f: _Filter, store) -> float:
     t0 = time.perf_counter()
     with timing.stage("compile"):
         if not (kernel_cached() and convert_cached()):
-            log.info("compiling the EKF kernels, once (cached on disk for later runs; about half a minute)")
+            log.info("compiling the EKF kernels, once (cached on disk for later runs; `fgnav warm-up` does it ahead)")
         f.warm_up(store)
         warm_up_traj(store is not None, store is None or f.rts)
     return time.perf_counter() - t0
