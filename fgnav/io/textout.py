@@ -105,15 +105,15 @@ def _fixed_parts(x: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray, np.ndar
 def _fixed_column(x: np.ndarray, d: int, pa, pc):
     """The text of one column of :func:`write_fixed_table` (an Arrow string array)."""
     i, q, neg = _fixed_parts(x, d)
-    text = pc.cast(pa.array(i), pa.string())
+    text = pc.cast(pa.array(np.where(neg, -i, i)), pa.string())         # the sign with the integer part
+    minus_zero = neg & (i == 0)
+    if minus_zero.any():                                                  # -0.25: the sign the integer lacks
+        text = pc.if_else(pa.array(minus_zero), "-0", text)
     if d:
         frac = pc.ascii_rtrim(pc.ascii_lpad(pc.cast(pa.array(q), pa.string()), width=d, padding="0"), characters="0")
         joined = pc.binary_join_element_wise(text, frac, ".")
         has_frac = q != 0
         text = joined if has_frac.all() else pc.if_else(pa.array(has_frac), joined, text)
-    if neg.any():
-        signed = pc.binary_join_element_wise("-", text, "")
-        text = signed if neg.all() else pc.if_else(pa.array(neg), signed, text)
     special = ~(np.abs(x) < _TWO53)
     if special.any():
         text = pc.replace_with_mask(text, pa.array(special), pa.array([_fixed_huge(v) for v in x[special]],
