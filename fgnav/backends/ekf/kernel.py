@@ -23,7 +23,8 @@ The error state is indexed through :class:`fgnav.ins.error_model.Err`.
 Cache rule: numba's on-disk cache (``cache=True``) of :func:`_propagate` is keyed on THIS file's modification time
 and size, not on the functions it compiles in (:mod:`fgnav.ins.mechanization`, :mod:`fgnav.ins.error_model`); a
 change to those must come with a change to this file (or a cleared ``__pycache__``), or the EKF keeps running the
-old compiled code. Last such change: mechanization step 4 to third order (⅙[Δθ_eb ×]² rotation compensation).
+old compiled code. Last such change: ``propagate_cov`` takes a scratch array (its products ``np.dot`` into given
+arrays) and the scalar functions are ``math.*`` (issue 15, compile time; the same bits).
 """
 
 from __future__ import annotations
