@@ -35,6 +35,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -131,7 +133,7 @@ def fill_F(F, n_core, R, f_e, f_b, w_b, r_e, tau_b, tau_s):
     F[:, :] = 0.0
     W = OMEGA_IE_RADPS
     rn2 = r_e[0] ** 2 + r_e[1] ** 2 + r_e[2] ** 2
-    rn = np.sqrt(rn2)
+    rn = math.sqrt(rn2)
     c = -WGS84_GM_M3PS2 / (rn2 * rn)
     for i in range(3):
         F[i, 3 + i] = 1.0
@@ -170,20 +172,26 @@ def fill_F(F, n_core, R, f_e, f_b, w_b, r_e, tau_b, tau_s):
 
 
 @njit(cache=True)
-def propagate_cov(P, F, qc, dt, second_order, Phi_out):
-    """P ← Φ P Φᵀ + Q_k with Φ = I + FΔt (+ ½(FΔt)²), Q_k = ½Δt(Φ Qc Φᵀ + Qc); Φ written to Phi_out."""
+def propagate_cov(P, F, qc, dt, second_order, Phi_out, work):
+    """P ← Φ P Φᵀ + Q_k with Φ = I + FΔt (+ ½(FΔt)²), Q_k = ½Δt(Φ Qc Φᵀ + Qc); Φ written to Phi_out; ``work``
+    (n, n) scratch. Element loops and ``np.dot`` into given arrays, not array expressions: numba compiles those
+    for seconds (the products are the same BLAS calls as ``@``)."""
     n = P.shape[0]
-    Fd = F * dt
-    Phi_out[:, :] = Fd
+    for i in range(n):
+        for j in range(n):
+            Phi_out[i, j] = F[i, j] * dt
     if second_order:
-        Phi_out += 0.5 * (Fd @ Fd)
+        np.dot(Phi_out, Phi_out, work)
+        for i in range(n):
+            for j in range(n):
+                Phi_out[i, j] += 0.5 * work[i, j]
     for i in range(n):
         Phi_out[i, i] += 1.0
     # Φ (P + ½Δt Qc) Φᵀ + ½Δt Qc
     for i in range(n):
         P[i, i] += 0.5 * dt * qc[i]
-    T = Phi_out @ P
-    P[:, :] = T @ Phi_out.T
+    np.dot(Phi_out, P, work)
+    np.dot(work, Phi_out.T, P)
     for i in range(n):
         P[i, i] += 0.5 * dt * qc[i]
     for i in range(n):

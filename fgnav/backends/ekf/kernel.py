@@ -23,10 +23,13 @@ The error state is indexed through :class:`fgnav.ins.error_model.Err`.
 Cache rule: numba's on-disk cache (``cache=True``) of :func:`_propagate` is keyed on THIS file's modification time
 and size, not on the functions it compiles in (:mod:`fgnav.ins.mechanization`, :mod:`fgnav.ins.error_model`); a
 change to those must come with a change to this file (or a cleared ``__pycache__``), or the EKF keeps running the
-old compiled code. Last such change: mechanization step 4 to third order (⅙[Δθ_eb ×]² rotation compensation).
+old compiled code. Last such change: ``propagate_cov`` takes a scratch array (its products ``np.dot`` into given
+arrays) and the scalar functions are ``math.*`` (issue 15, compile time; the same bits).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
@@ -58,7 +61,7 @@ _GYRO_ERR_COLS = ((Err.BG.start, Err.BG.stop), (Err.SG.start, Err.SG.stop), (Err
 _OUT_BLOCKS = (Err.POS.start, Err.VEL.start, Err.ATT.start)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sf_regressor_add(sf_reg, sf_acc, dv, dth, dt, par):
     """Accumulate one sample's corrected increments ``dv``, ``dth`` (3,) [m/s], [rad] into ``sf_acc`` (7,); when
     the window of ``par[PAR_SF_WINDOW_S]`` is complete, ``sf_reg`` (6,) ← its mean [f, ω] with every axis whose mean
@@ -83,12 +86,12 @@ def _sf_regressor_add(sf_reg, sf_acc, dv, dth, dt, par):
         kappa = par[PAR_SF_KAPPA]
         for i in range(6):
             mean = sf_acc[i] / T
-            sf_reg[i] = mean if abs(mean) > kappa * par[PAR_SF_NOISE + i] / np.sqrt(T) else 0.0
+            sf_reg[i] = mean if abs(mean) > kappa * par[PAR_SF_NOISE + i] / math.sqrt(T) else 0.0
             sf_acc[i] = 0.0
         sf_acc[6] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _zero_gyro_coupling(F, n_core):
     """Rest segment: the attitude rows of F lose their gyro-error columns (δθ̇ = −Ω_ie δθ, :func:`_propagate`)."""
     for i in range(_ATT_ROWS[0], _ATT_ROWS[1]):
@@ -97,7 +100,7 @@ def _zero_gyro_coupling(F, n_core):
                 F[i, j] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _store_row(out, j, t, r, v, q, P):
     """Row ``j`` of the ``out`` arrays (module docstring) ← time, state and the pos/vel/att covariance blocks."""
     out_t, out_r, out_v, out_q, out_P = out
@@ -114,7 +117,7 @@ def _store_row(out, j, t, r, v, q, P):
                 out_P[j, b, i, l] = P[o + i, o + l]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rate_at_end(w_out, dth_last, w_prev, dts):
     """ω_ib^b [rad/s] at the END of a segment into ``w_out`` (3,): the last sub-step's mean rate ω̄_m = Δθ_m / Δt_m
     (a mid-interval value) extrapolated linearly through the previous sub-step's mean ``w_prev``:
@@ -126,6 +129,14 @@ def _rate_at_end(w_out, dth_last, w_prev, dts):
     for i in range(3):
         w_m = dth_last[i] / dts[m - 1]
         w_out[i] = w_m + (w_m - w_prev[i]) * dts[m - 1] / (dts[m - 1] + dts[m - 2]) if m > 1 else w_m
+
+
+@njit(cache=True, inline="always")
+def _mat_assign(A, B):
+    """A[:, :] ← B for (n, n) arrays, element by element (numba compiles the array assignment for seconds)."""
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            A[i, j] = B[i, j]
 
 
 @njit(cache=True)
@@ -155,9 +166,11 @@ def _propagate(nom, P, qc, par, seg, mem, Phi_seg, out):
     R, t4a, t4b, fe, dth, dv = mech_workspace()
     F = np.zeros((n, n))
     Phi = np.empty((n, n))
+    work = np.empty((n, n))
     s_fe = np.zeros(3)
     s_dv = np.zeros(3)
     s_dth = np.zeros(3)
+    m_fe, m_dv, m_dth = np.empty(3), np.empty(3), np.empty(3)
     acc_dt = 0.0
     n_acc = 0
     m = dts.size
@@ -182,15 +195,17 @@ def _propagate(nom, P, qc, par, seg, mem, Phi_seg, out):
         n_acc += 1
         if acc_dt >= cov_dt or k == m - 1:
             quat_to_R_nb(q, R)
-            if sf_mode == 0:
-                fill_F(F, n_core, R, s_fe / acc_dt, s_dv / acc_dt, s_dth / acc_dt, r, tau_b, tau_s)
-            else:
-                fill_F(F, n_core, R, s_fe / acc_dt, sf_reg[:3], sf_reg[3:], r, tau_b, tau_s)
+            for i in range(3):      # the interval's means (sf_mode 1: the regressor's, copied)
+                m_fe[i] = s_fe[i] / acc_dt
+                m_dv[i] = s_dv[i] / acc_dt if sf_mode == 0 else sf_reg[i]
+                m_dth[i] = s_dth[i] / acc_dt if sf_mode == 0 else sf_reg[3 + i]
+            fill_F(F, n_core, R, m_fe, m_dv, m_dth, r, tau_b, tau_s)
             if rest:
                 _zero_gyro_coupling(F, n_core)
-            propagate_cov(P, F, qc, acc_dt, n_acc > 1, Phi)
+            propagate_cov(P, F, qc, acc_dt, n_acc > 1, Phi, work)
             if do_phi:
-                Phi_seg[:, :] = Phi @ Phi_seg
+                np.dot(Phi, Phi_seg, work)
+                _mat_assign(Phi_seg, work)
             s_fe[:] = 0.0
             s_dv[:] = 0.0
             s_dth[:] = 0.0
