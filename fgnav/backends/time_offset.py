@@ -19,7 +19,8 @@ variance over one correlation time ``correlated_tau_s``).
 The estimate is applied (every fix re-stamped t − δt̂ for every navigation backend; the raw-fix baseline keeps the
 receiver's stamps) only when it is clear and matters:
 
-- |δt̂| ≥ :data:`Z_APPLY` robust sigmas (two-sided 0.1 %), and
+- |δt̂| ≥ :data:`Z_APPLY` sigmas (two-sided 0.1 %), the sigma being the larger of the sandwich and the curvature
+  sigma, and
 - |δt̂| × the fixes' median speed ≥ :data:`MIN_EFFECT_FRACTION` × their median horizontal sigma: an offset whose
   displacement is far inside the fix noise (a walker's decimetres) is not worth a correction that the innovations
   of a slow, shaking platform can fake.
@@ -60,6 +61,8 @@ MAX_ABS_S = 1.0
 Z_APPLY = 3.29
 #: smallest |δt̂| × median speed, as a share of the fixes' median horizontal sigma, to apply the estimate
 MIN_EFFECT_FRACTION = 0.25
+#: baseline of the fixes' speed where they carry no velocity [s]
+SPEED_BASELINE_S = 10.0
 #: fewest fixes in the window for a search
 MIN_FIXES = 30
 
@@ -172,7 +175,8 @@ def sandwich_sigma_s(terms: tuple, step_s: float, lag: int) -> float | None:
 
 
 def _median_speed_mps(gnss) -> float:
-    """Median horizontal speed of the fixes [m/s]: their velocity columns, else their position steps (3-D)."""
+    """Median horizontal speed of the fixes [m/s]: their velocity columns, else their displacement over
+    :data:`SPEED_BASELINE_S` (3-D; over one fix interval a walker's 3-m fix noise would read as 4 m/s)."""
     if all(c in gnss.columns for c in S.VEL[:2]):
         v = np.hypot(*(gnss[c].to_numpy(float) for c in S.VEL[:2]))
         v = v[np.isfinite(v)]
@@ -180,9 +184,13 @@ def _median_speed_mps(gnss) -> float:
             return float(np.median(v))
     lla = gnss[[S.LAT, S.LON, S.H]].to_numpy(float)
     p = lla_to_ecef(np.radians(lla[:, 0]), np.radians(lla[:, 1]), lla[:, 2])
-    dt = np.diff(gnss[S.T].to_numpy(float))
-    ok = dt > 0
-    return float(np.median(np.linalg.norm(np.diff(p, axis=0)[ok], axis=1) / dt[ok])) if ok.any() else 0.0
+    t = gnss[S.T].to_numpy(float)
+    j = np.searchsorted(t, t + SPEED_BASELINE_S)
+    ok = j < t.size
+    if not ok.any():
+        return 0.0
+    i, j = np.flatnonzero(ok), j[ok]
+    return float(np.median(np.linalg.norm(p[j] - p[i], axis=1) / (t[j] - t[i])))
 
 
 def _estimate(data: Dataset, cfg: Config) -> OffsetCalibration:
@@ -228,15 +236,18 @@ def _estimate(data: Dataset, cfg: Config) -> OffsetCalibration:
                             sigma_robust_s=robust)
     sig_h = float(np.median(np.mean(fix_position_sigmas(data.gnss, cfg.aiding.gnss)[:, :2], axis=1)))
     effect_m = abs(est) * _median_speed_mps(data.gnss)
-    if robust is None or not abs(est) >= Z_APPLY * robust:
-        rs = "none" if robust is None else f"{1e3 * robust:.0f} ms"
-        out.reason = f"|estimate| {1e3 * abs(est):.0f} ms < {Z_APPLY} × its robust sigma ({rs}): not applied"
+    # the decision's sigma: the sandwich's, never below the curvature's (a likelihood that treats the fixes as
+    # independent already states the most evidence they can hold)
+    sig = None if robust is None or res.sigma_s is None else max(robust, res.sigma_s)
+    if sig is None or not abs(est) >= Z_APPLY * sig:
+        rs = "none" if sig is None else f"{1e3 * sig:.0f} ms"
+        out.reason = f"|estimate| {1e3 * abs(est):.0f} ms < {Z_APPLY} × its sigma ({rs}): not applied"
     elif effect_m < MIN_EFFECT_FRACTION * sig_h:
         out.reason = (f"displacement {effect_m:.2f} m (offset × median speed) < {MIN_EFFECT_FRACTION} × the fixes' "
                       f"median horizontal sigma {sig_h:.2f} m: not applied")
     else:
         out.offset_s = est
-        out.reason = (f"{abs(est) / robust:.1f} robust sigmas, likelihood gain {gain:.1f}, displacement "
+        out.reason = (f"{abs(est) / sig:.1f} sigmas, likelihood gain {gain:.1f}, displacement "
                       f"{effect_m:.2f} m: applied")
     return out
 
