@@ -34,6 +34,11 @@ _TYPED_KEYS = frozenset({
 })
 
 
+def _opt_float(d: dict, key: str) -> float | None:
+    """``d[key]`` as a float, None where it is missing or None."""
+    return None if d.get(key) is None else float(d[key])
+
+
 def _floats(x) -> tuple[float, ...] | None:
     return None if x is None else tuple(float(v) for v in np.asarray(x, float).ravel())
 
@@ -280,11 +285,9 @@ class TimeOffset:
         d = info.get("gnss_time_offset")
         if not d:
             return None
-
-        def f(k):
-            return None if d.get(k) is None else float(d[k])
-        return cls(str(d["source"]), float(d["offset_s"]), f("estimate_s"), f("sigma_s"), f("sigma_robust_s"),
-                   f("loglik_gain"), len(d.get("evaluated") or ()), str(d.get("reason", "")))
+        return cls(str(d["source"]), float(d["offset_s"]), _opt_float(d, "estimate_s"), _opt_float(d, "sigma_s"),
+                   _opt_float(d, "sigma_robust_s"), _opt_float(d, "loglik_gain"), len(d.get("evaluated") or ()),
+                   str(d.get("reason", "")))
 
 
 @dataclass(frozen=True)
@@ -299,9 +302,8 @@ class Divergence:
 
     @classmethod
     def from_info(cls, d: dict) -> Divergence:
-        def f(k):
-            return None if d.get(k) is None else float(d[k])
-        return cls(float(d["t_detected_s"]), str(d.get("reason", "")), f("invalid_from_s"), f("t_realigned_s"))
+        return cls(float(d["t_detected_s"]), str(d.get("reason", "")), _opt_float(d, "invalid_from_s"),
+                   _opt_float(d, "t_realigned_s"))
 
 
 @dataclass(frozen=True)
