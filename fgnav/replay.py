@@ -77,7 +77,7 @@ from .backends.time_offset import calibrate_time_offset
 from .backends.api import Driver
 from .config import Config
 from .datasets import load_dataset
-from .ins.alignment import align
+from .backends.initial_heading import aligned
 from .models import stream as _stream
 from .preprocess.apply import prepare
 from .types import Dataset, InitialState
@@ -413,7 +413,7 @@ def replay(cfg: Config, backend: str = "isam2", data: Dataset | None = None, lat
     if lookahead:
         warnings.warn("replay: pre-processing steps that look ahead in the log are applied to the whole log first: "
                       + "; ".join(f"{k}: {v}" for k, v in lookahead.items()), stacklevel=2)
-    initial = align(delivered, cfg)
+    initial = aligned(delivered, cfg)
     factory = estimator_factory if estimator_factory is not None else get_estimator_factory(backend)
     est = factory(delivered, cfg, initial)
     run = _Run(stream, _Clock(speed, _first_arrival(stream)), 1.0 / cfg.aiding.constraints.rate_hz,

@@ -35,7 +35,7 @@ from fgnav.config import Config
 from fgnav.constants import DEG
 from fgnav.models.gnss_error import GnssErrorStep, gm_phi, gnss_gm_cov
 from fgnav.models.measurements import (Calib, GnssPosMeas, GnssVelMeas, HeadingMeas, HeightMeas, NavPoint, NhcMeas,
-                                       OdometerMeas, ZaruMeas, ZuptMeas)
+                                       OdometerMeas, StepSpeedMeas, ZaruMeas, ZuptMeas)
 from fgnav.models.registry import REGISTRY, UnregisteredMeasurementError, model_of
 from fgnav.rotations import euler_to_R, skew
 
@@ -433,7 +433,7 @@ def _generic_cases(host, st):
     h_ref = host.frame.world.lla(np.asarray(st.pose.translation()))[2] + 0.8
     return [OdometerMeas(1.0, 12.1, 0.05), ZaruMeas(1.0, np.array([0.02, -0.01, 0.05]), 1e-3),
             _gnss_pos(host, st), _gnss_vel(), ZuptMeas(1.0, 0.02), NhcMeas(1.0, 0.1, 0.15),
-            HeightMeas(1.0, h_ref, 0.4), HeadingMeas(1.0, 2.05, 0.02)]
+            HeightMeas(1.0, h_ref, 0.4), HeadingMeas(1.0, 2.05, 0.02), StepSpeedMeas(1.0, 1.3, 0.15)]
 
 
 @pytest.mark.parametrize("with_keys", [False, True])

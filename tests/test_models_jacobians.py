@@ -6,7 +6,8 @@ import pytest
 from fgnav.constants import DEG, OMEGA_IE_ECEF
 from fgnav.frames import R_ecef_ned, lla_to_ecef
 from fgnav.models.measurements import (Calib, GnssPosMeas, GnssVelMeas, HeadingMeas, HeightMeas, NavPoint, NhcMeas,
-                                       OdometerMeas, ZaruMeas, ZuptMeas, att_jacobian_body)
+                                       OdometerMeas, StepSpeedMeas, ZaruMeas, ZuptMeas,
+                                       att_jacobian_body)
 from fgnav.models.world import ECEF, local_ned
 from fgnav.rotations import euler_to_R, exp_so3
 
@@ -53,7 +54,7 @@ def _measurements():
     return [GnssPosMeas(1.0, lat + 1e-6, lon - 2e-6, 223.0, np.array([0.5, 0.6, 1.2])),
             GnssVelMeas(1.0, lat, lon, np.array([12.1, -4.9, 0.3]), np.array([0.05, 0.05, 0.1])),
             ZuptMeas(1.0, 0.01), NhcMeas(1.0, 0.1, 0.1), OdometerMeas(1.0, 12.5, 0.05), HeightMeas(1.0, 219.0, 0.3),
-            HeadingMeas(1.0, 1.95, 0.01)]
+            HeadingMeas(1.0, 1.95, 0.01), StepSpeedMeas(1.0, 1.3, 0.15)]
 
 
 @pytest.mark.parametrize("world_name", ["ecef", "ned0"])

@@ -45,20 +45,26 @@ PLATFORMS: dict[str, dict] = {
         }},
     },
     "pedestrian": {
-        "aiding": {"gnss": _gnss_profile(), "constraints": {
-            # a walking person has no non-holonomic constraint (side steps, turning on the spot)
-            "nhc": False,
-            # standing still, a body-worn or hand-held IMU sways: gyro spread ~0.02-0.05 rad/s and specific-force
-            # spread ~0.1-0.3 m/s² (postural sway, hand tremor); the window mean changes correspondingly more
-            "zupt_gyro_std_radps": 0.05,
-            "zupt_acc_std_mps2": 0.3,
-            "zupt_gyro_change_radps": 0.02,
-            "zupt_acc_change_mps2": 0.1,
-            # walking is 1.2-1.5 m/s: a GNSS-speed ZUPT needs a speed well below it; a receiver's speed noise at
-            # rest is 0.05-0.1 m/s
-            "zupt_gnss_speed_mps": 0.2,
-            "zupt_imu_max_speed_mps": 0.5,
-        }},
+        "aiding": {
+            "gnss": _gnss_profile(),
+            "constraints": {
+                # a walking person has no non-holonomic constraint (side steps, turning on the spot)
+                "nhc": False,
+                # standing still, a body-worn or hand-held IMU sways: gyro spread ~0.02-0.05 rad/s and specific-force
+                # spread ~0.1-0.3 m/s² (postural sway, hand tremor); the window mean changes correspondingly more
+                "zupt_gyro_std_radps": 0.05,
+                "zupt_acc_std_mps2": 0.3,
+                "zupt_gyro_change_radps": 0.02,
+                "zupt_acc_change_mps2": 0.1,
+                # walking is 1.2-1.5 m/s: a GNSS-speed ZUPT needs a speed well below it; a receiver's speed noise at
+                # rest is 0.05-0.1 m/s
+                "zupt_gnss_speed_mps": 0.2,
+                "zupt_imu_max_speed_mps": 0.5,
+            },
+            # in a GNSS outage a walker's speed is its cadence × the stride the fixes before it showed: the drift
+            # follows the heading error, not the accelerometer bias's t² (fgnav.models.steps)
+            "steps": {"use": True},
+        },
         "alignment": {
             # walking speed 1.2-1.5 m/s: the course of the GNSS velocity is usable from ~0.8 m/s (0.1 m/s velocity
             # noise -> ~7 deg heading sigma); a pedestrian's start rarely has 10 s of stillness

@@ -277,12 +277,27 @@ class OdometerConfig:
 
 
 @dataclass(frozen=True)
+class StepsConfig:
+    """A walker's step speed (section ``[aiding.steps]``; :mod:`fgnav.models.steps`): inside GNSS outages, the
+    horizontal speed from the IMU's step cadence × the stride the fixes before the outage showed, one update per
+    constraint epoch (:class:`fgnav.models.measurements.StepSpeedMeas`). The ``pedestrian`` profile turns it on."""
+
+    use: bool = False
+    #: the speed's fluctuation within a step (the trunk surges 0.1-0.2 m/s at the step frequency) [m/s]
+    sigma_cycle_mps: float = 0.15
+
+    def __post_init__(self):
+        check(self.sigma_cycle_mps > 0, "aiding.steps.sigma_cycle_mps", f"must be > 0, got {self.sigma_cycle_mps!r}")
+
+
+@dataclass(frozen=True)
 class AidingConfig:
     """Section ``[aiding]``."""
 
     gnss: GnssAidingConfig = field(default_factory=GnssAidingConfig)
     constraints: ConstraintConfig = field(default_factory=ConstraintConfig)
     odometer: OdometerConfig = field(default_factory=OdometerConfig)
+    steps: StepsConfig = field(default_factory=StepsConfig)
     policy: AidingPolicyConfig = field(default_factory=AidingPolicyConfig)
 
 
@@ -303,6 +318,9 @@ class AlignmentConfig:
     #: `estimate` = always the acceleration-matching estimate (fgnav.ins.course_offset), for a body whose
     #: mounting is unknown (the `phone-in-car` profile)
     course_offset: Literal["assume", "estimate"] = "assume"
+    #: `auto`: a heading the alignment could not give (sigma over 30 deg) is found by likelihood over a bank of
+    #: headings (fgnav.backends.initial_heading); `off`: the alignment's heading and sigma as they are
+    heading_search: Literal["auto", "off"] = "auto"
     #: overrides (NaN/empty = automatic)
     t_start_s: float | None = None
     roll_deg: float | None = None

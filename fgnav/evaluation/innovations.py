@@ -31,6 +31,7 @@ KIND_LABELS = {
     "height": ("height", "the height constraint sigma"),
     "heading": ("heading", "the heading sigmas"),
     "odometer": ("odometer", "aiding.odometer.sigma_mps"),
+    "step_speed": ("step speed", "the stride spread and aiding.steps.sigma_cycle_mps"),
 }
 #: kinds that are sensor measurements (their sigmas are reported by the sensor or stated by its datasheet); the
 #: others are pseudo-measurements (ZUPT, ZARU, NHC, height) whose sigmas are conservative on purpose: that they

@@ -30,7 +30,7 @@ error is ``h - z = -residual`` with the same Jacobians.
 The models implement the thesis's loosely-coupled update (thesis, "Error-state EKF"):
 antenna position ``p + R_w_b l_b``, antenna velocity ``v + R_w_b (ω_eb^b × l_b)``, ZUPT ``v = 0``, NHC
 (lateral and vertical velocity of the NHC point in the vehicle frame = 0), odometer speed (its forward velocity),
-height and external heading. :mod:`fgnav.models.registry` lists every kind.
+a walker's step speed (its horizontal speed), height and external heading. :mod:`fgnav.models.registry` lists every kind.
 """
 
 from __future__ import annotations
@@ -45,6 +45,9 @@ from ..frames import lla_to_ecef
 from ..rotations import cross3, skew, wrap_pi
 from .gnss_error import split_reported
 from .world import World
+
+#: below this horizontal speed the step-speed direction is the body's forward axis [m/s]
+STEP_SPEED_MIN_DIRECTION_MPS = 0.2
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -309,6 +312,41 @@ class OdometerMeas:
                "nhc_point": S @ _skew(nav.omega_eb_b),
                "mount": -_skew(u_v)[0:1]}
         return Linearized(self.kind, self.t_s, np.array([self.speed_mps - u_v[0]]), jac,
+                          np.array([[self.sigma_mps**2]]))
+
+
+@dataclass(frozen=True)
+class StepSpeedMeas:
+    """A walker's horizontal speed from the step cycle (cadence × stride, :mod:`fgnav.models.steps`).
+
+    h = ‖v_h‖, the horizontal part of the IMU velocity (v_h = v − (v·u) u, u the local up axis); below
+    :data:`STEP_SPEED_MIN_DIRECTION_MPS` the direction is the horizontal projection of the body's forward axis
+    instead (‖v_h‖ has no derivative at rest). z = the step speed [m/s].
+
+    Attributes
+    ----------
+    t_s : epoch time
+    speed_mps : step speed [m/s]
+    sigma_mps : its standard deviation [m/s] (stride reference, within-step speed fluctuation)
+    """
+
+    t_s: float
+    speed_mps: float
+    sigma_mps: float
+    kind: str = "step_speed"
+
+    def linearize(self, nav: NavPoint, calib: Calib, world: World) -> Linearized:
+        lat, lon, _ = world.lla(nav.pos_w)
+        up_w = -world.R_w_ned(lat, lon)[:, 2]
+        v = np.asarray(nav.vel_w, float)
+        v_h = v - (v @ up_w) * up_w
+        n_h = float(np.linalg.norm(v_h))
+        if n_h >= STEP_SPEED_MIN_DIRECTION_MPS:
+            u = v_h / n_h
+        else:
+            fwd = nav.R_w_b[:, 0] - (nav.R_w_b[:, 0] @ up_w) * up_w
+            u = fwd / max(float(np.linalg.norm(fwd)), 1e-9)
+        return Linearized(self.kind, self.t_s, np.array([self.speed_mps - float(u @ v_h)]), {"vel": u[None, :]},
                           np.array([[self.sigma_mps**2]]))
 
 

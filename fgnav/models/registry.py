@@ -10,8 +10,8 @@ model class and one line in :data:`REGISTRY` (see ``odometer``).
 from __future__ import annotations
 
 from .gnss_error import GnssErrorStep
-from .measurements import (GnssPosMeas, GnssVelMeas, HeadingMeas, HeightMeas, NhcMeas, OdometerMeas, ZaruMeas,
-                           ZuptMeas)
+from .measurements import (GnssPosMeas, GnssVelMeas, HeadingMeas, HeightMeas, NhcMeas, OdometerMeas, StepSpeedMeas,
+                           ZaruMeas, ZuptMeas)
 
 #: kind -> model class
 REGISTRY: dict[str, type] = {
@@ -21,6 +21,7 @@ REGISTRY: dict[str, type] = {
     "zaru": ZaruMeas,
     "nhc": NhcMeas,
     "odometer": OdometerMeas,
+    "step_speed": StepSpeedMeas,
     "height": HeightMeas,
     "heading": HeadingMeas,
     "gnss_err": GnssErrorStep,

@@ -28,6 +28,9 @@ Measurements at an epoch
     - Odometer speed (:class:`OdometerMeas`) at the first epoch of each constraint slot when ``aiding.odometer.use``
       and the dataset has an odometer: the speed linearly interpolated at the epoch time × ``scale``, sigma
       ``sigma_mps``; none where the bracketing samples are more than ``max_gap_s`` apart or outside the record.
+    - A walker's step speed (:class:`StepSpeedMeas`, :mod:`fgnav.models.steps`) at the first epoch of each
+      constraint slot inside a GNSS outage when ``aiding.steps.use``, the IMU is not still and the walker has a
+      gait and a stride reference; its sigma grows with the updates since the last fix (a shared stride error).
 
 IMU segments follow the convention that row k holds the mean rate over (t[k-1], t[k]]; an epoch time that falls
 inside a sample interval splits that interval into two sub-steps with the same mean rates (exact for increments).
@@ -46,8 +49,10 @@ from ..constants import DEG
 from ..covariance import covariance_neu
 from ..types import Dataset
 from .gnss_error import gm_fraction
-from .measurements import GnssPosMeas, GnssVelMeas, HeadingMeas, HeightMeas, NhcMeas, OdometerMeas, ZuptMeas
+from .measurements import (GnssPosMeas, GnssVelMeas, HeadingMeas, HeightMeas, NhcMeas, OdometerMeas, StepSpeedMeas,
+                           ZuptMeas)
 from .stillness import detect_stillness
+from .steps import StepSpeed
 
 #: time stamps closer than this are the same instant [s]
 T_EPS_S = 1e-6
@@ -318,6 +323,9 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
         warnings.warn("aiding.constraints.heading is on but the GNSS data have no heading_deg/sigma_heading_deg "
                       "columns: no heading updates", stacklevel=2)
     odo_speed = odometer_speed(dataset, cfg)
+    steps = (StepSpeed(t, acc, g.t_s, g.lat_rad, g.lon_rad, g.speed_mps, cfg.aiding.steps.sigma_cycle_mps)
+             if cfg.aiding.steps.use else None)
+    n_steps_in_outage = 0
     counts: dict[str, int] = {}
     last_slot = -1
     t_prev = t0
@@ -363,6 +371,11 @@ def iter_epochs(dataset: Dataset, cfg: Config, t_start_s: float | None = None, s
             speed = odo_speed(te) if odo_speed is not None else None
             if speed is not None and np.isfinite(speed):
                 meas.append(OdometerMeas(te, speed, cfg.aiding.odometer.sigma_mps))
+            n_steps_in_outage = n_steps_in_outage if outage else 0
+            step = steps.at(te, n_steps_in_outage + 1) if steps is not None and outage and not is_still else None
+            if step is not None:
+                n_steps_in_outage += 1
+                meas.append(StepSpeedMeas(te, *step))
         if info is not None:
             for m in meas:
                 key = m.kind if m.kind != "zupt" else f"zupt_{m.source}"

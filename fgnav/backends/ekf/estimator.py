@@ -37,7 +37,7 @@ from ...aiding.policy import REINIT_GAP_S
 from ...aiding.recovery import record_divergence
 from ...config import Config
 from ...constants import DEG
-from ...ins.alignment import align
+from ..initial_heading import aligned
 from ...models.stillness import detect_stillness
 from ...models.stream import T_EPS_S, Epoch, imu_arrays, imu_segment, iter_epochs
 from ..second_pass import with_second_pass
@@ -334,7 +334,7 @@ def _warm_up(f: _Filter, store) -> float:
 
 def _drive(dataset: Dataset, cfg: Config, progress: bool, init: InitialState | None, rts: bool) -> dict:
     est = EkfEstimator(dataset, cfg, rts=rts)
-    initial = init if init is not None else align(est.dataset, cfg)   # the screened fixes
+    initial = init if init is not None else aligned(est.dataset, cfg)   # the screened fixes
     total_s = float(dataset.imu[S.T].iloc[-1] - initial.t_s)
     return drive(est, initial, progress, total_s=total_s)
 

@@ -18,7 +18,7 @@ from ...aiding.policy import REINIT_GAP_S, AidingPolicy, bridge_growth, divergen
 from ...aiding.recovery import record_divergence
 from ...config import Config, ConfigError
 from ...constants import DEG
-from ...ins.alignment import align
+from ..initial_heading import aligned
 from ...ins.noise import to_si
 from ...models.gnss_error import GmVarianceTrack, gm_mode
 from ...models.installation import initial_calib
@@ -60,7 +60,7 @@ class GraphNavigator(MeasurementFactors, SmoothingGraph):
         self.cfg = cfg
         self.gc = cfg.graph
         self.noise = to_si(cfg.imu)
-        self.init = initial if initial is not None else align(dataset, cfg)
+        self.init = initial if initial is not None else aligned(dataset, cfg)
         self.calib, self.calib_info = initial_calib(dataset, cfg, self.init)
         self.frame = LocalFrame.at(self.init.lat_rad, self.init.lon_rad, self.init.h_m)
         self.res = _Causal()
