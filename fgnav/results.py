@@ -149,19 +149,24 @@ class AlignmentSummary:
     #: uses it (``fgnav.ins.course_offset``; None: the course plus the stated mounting)
     course_offset_deg: float | None = None
     sigma_course_offset_deg: float | None = None
+    #: the search of an unknown heading (``fgnav.backends.initial_heading``): its decision and the best heading's
+    #: ln L lead over the median hypothesis (None: not searched)
+    heading_search: str | None = None
+    heading_search_loglik_gain: float | None = None
 
     @classmethod
     def from_info(cls, a: dict | None) -> AlignmentSummary | None:
         if not a:
             return None
         t = a.get("state_time_s")
+        hs = a.get("heading_search") or {}
         return cls(None if t is None else float(t), _floats(a.get("roll_pitch_heading_deg")),
                    a.get("heading_source"), a.get("tilt_source"),
                    None if a.get("sigma_heading_deg") is None else float(a["sigma_heading_deg"]),
                    _floats(a.get("static_period_s")),
                    None if a.get("sigma_roll_pitch_deg") is None else float(a["sigma_roll_pitch_deg"]),
                    a.get("alignment_quality"), _floats(a.get("tilt_window_s")), _floats(a.get("heading_window_s")),
-                   *_course_offset(a.get("course_offset")))
+                   *_course_offset(a.get("course_offset")), hs.get("reason"), _opt_float(hs, "loglik_gain"))
 
 
 def _course_offset(co: dict | None) -> tuple[float | None, float | None]:

@@ -10,6 +10,7 @@ from fgnav.backends import initial_heading as ih
 from fgnav.config import replace as cfg_replace
 from fgnav.constants import DEG
 from fgnav.ins.alignment import align
+from fgnav.results import AlignmentSummary
 from fgnav.rotations import R_to_euler
 from fgnav.sim.scenarios import build, draw_spec, scenario_config
 
@@ -56,6 +57,8 @@ def test_an_unknown_heading_is_found_within_the_banks_half_spacing(walker):
     # honest: the start's sigma covers at least the half-spacing and the error
     assert init.sigma_att_rad[2] >= max(half, abs(err)) - 1e-12
     assert init.info["sigma_heading_deg"] == pytest.approx(init.sigma_att_rad[2] / DEG)
+    summary = AlignmentSummary.from_info(init.info)     # what run_info and metrics.json carry
+    assert summary.heading_search == rec["reason"] and summary.heading_search_loglik_gain >= ih.MIN_GAIN
 
 
 def test_off_keeps_the_alignments_heading(walker):
