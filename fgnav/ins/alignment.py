@@ -174,6 +174,12 @@ def _kinematic_tilt(t, acc, g, v_ned, k_fix, heading, grav_fn):
     return float(sol.x[0]), float(sol.x[1])
 
 
+#: an IMU still run is a standstill when its fixes' speeds or positions are within this many sigmas of not moving,
+#: over at least REST_MIN_FIXES fixes (:func:`_fixes_at_rest`)
+REST_SPEED_SIGMAS = 3.0
+REST_MIN_FIXES = 5
+
+
 @dataclass
 class _Inputs:
     """What every alignment stage reads: IMU arrays, GNSS table and velocities, config, the info being filled."""
@@ -198,8 +204,65 @@ class _Static:
     ba: np.ndarray
 
 
-def _alignment_epoch(x: _Inputs) -> int:
-    """Index of the alignment fix (step 1)."""
+def _fixes_at_rest(t: np.ndarray, still: np.ndarray, g, speed_h: np.ndarray) -> np.ndarray:
+    """(m,) the fixes inside a standstill: an IMU still run whose fixes do not move, by their speeds (median within
+    :data:`REST_SPEED_SIGMAS` of their median velocity sigma) or by their positions (the median position of the
+    run's last third within :data:`REST_SPEED_SIGMAS` × √2 median position sigmas of its first third's), over at
+    least :data:`REST_MIN_FIXES` fixes. A steady drive that looks still to a vibration-free IMU moves on both.
+    Their velocities are zero for the alignment: an urban receiver's Doppler at rest jumps to 8-16 m/s at 0.5 m/s
+    sigma (the Nagoya error transplant), which would give a course, end the static period and start the alignment
+    while the vehicle stands."""
+    out = np.zeros(g.n, bool)
+    sig_v = np.nanmax(g.sigma_vel_ned_mps[:, :2], axis=1) if g.n else np.zeros(0)
+    sig_p = np.max(g.sigma_ned_m[:, :2], axis=1) if g.n else np.zeros(0)
+    en = np.stack([(g.lon_rad - g.lon_rad[0]) * np.cos(g.lat_rad[0]), g.lat_rad - g.lat_rad[0]], axis=1) \
+        * 6371000.0 if g.n else np.zeros((0, 2))
+    for a, b in still_runs(t, still):
+        k = np.flatnonzero((g.t_s >= t[a]) & (g.t_s <= t[b]))
+        if k.size < REST_MIN_FIXES:
+            continue
+        v, sv = speed_h[k], sig_v[k]
+        slow = bool(np.isfinite(v).any() and np.isfinite(sv).any()
+                    and np.nanmedian(v) <= REST_SPEED_SIGMAS * np.nanmedian(sv))
+        third = max(k.size // 3, 1)
+        d = float(np.linalg.norm(np.median(en[k[-third:]], axis=0) - np.median(en[k[:third]], axis=0)))
+        still_pos = d <= REST_SPEED_SIGMAS * np.sqrt(2.0) * float(np.median(sig_p[k]))
+        if slow or still_pos:
+            out[k] = True
+    return out
+
+
+def _velocity_agrees_with_imu(x: _Inputs, still: np.ndarray):
+    """``agrees(k) -> bool``: the reported velocity of fix k changes from each neighbour's by no more than the IMU
+    allows, |v_k − v_j| ≤ ∫ |f − f_rest| dt + :data:`REST_SPEED_SIGMAS` ‖√(σ_k² + σ_j²)‖ (f_rest the specific force
+    of the first standstill: gravity in the body; attitude changes only loosen the bound). An urban Doppler glitch
+    (18 m/s in a 10 m/s drive) fails it. Always True without a standstill or reported velocities."""
+    g, t = x.g, x.t
+    runs = still_runs(t, still)
+    if not runs or g.n < 2:
+        return lambda k: True
+    a, b = runs[0]
+    f_rest = x.acc[a:b + 1].mean(axis=0)
+    dev = np.linalg.norm(x.acc - f_rest, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (dev[1:] + dev[:-1]) * np.diff(t))])
+    v, sv = g.vel_ned_mps, g.sigma_vel_ned_mps
+
+    def agrees(k: int) -> bool:
+        for j in (k - 1, k + 1):
+            if j < 0 or j >= g.n or not (np.all(np.isfinite(v[j])) and np.all(np.isfinite(v[k]))):
+                continue
+            bound = abs(float(np.interp(g.t_s[j], t, cum) - np.interp(g.t_s[k], t, cum)))
+            sig = float(np.linalg.norm(np.sqrt(np.nan_to_num(sv[k]) ** 2 + np.nan_to_num(sv[j]) ** 2)))
+            if float(np.linalg.norm(v[k] - v[j])) > bound + REST_SPEED_SIGMAS * sig:
+                return False
+        return True
+
+    return agrees
+
+
+def _alignment_epoch(x: _Inputs, still: np.ndarray) -> int:
+    """Index of the alignment fix (step 1): the first fix above ``min_speed_mps`` with a low yaw rate whose
+    velocity agrees with the IMU (:func:`_velocity_agrees_with_imu`)."""
     ac, t, g, info = x.cfg.alignment, x.t, x.g, x.info
     in_imu = (g.t_s > t[0] + YAW_WINDOW_S) & (g.t_s <= t[-1])
     if ac.t_start_s is not None:
@@ -208,7 +271,11 @@ def _alignment_epoch(x: _Inputs) -> int:
             raise ConfigError(f"config key 'alignment.t_start_s': no GNSS fix at or after {ac.t_start_s}")
         info["alignment_epoch_source"] = "config t_start_s"
         return int(cand[0])
+    agrees = _velocity_agrees_with_imu(x, still)
     for k in np.flatnonzero(in_imu & (x.speed_h > ac.min_speed_mps)):
+        if not agrees(int(k)):
+            info["alignment_fixes_disagreeing"] = info.get("alignment_fixes_disagreeing", 0) + 1
+            continue
         w_sel = (t > g.t_s[k] - YAW_WINDOW_S) & (t <= g.t_s[k])
         f_m = x.acc[w_sel].mean(axis=0)
         down_b = -f_m / np.linalg.norm(f_m)
@@ -583,11 +650,15 @@ def align(dataset: Dataset, cfg: Config) -> InitialState:
     # the reported speed where the fixes have one (a phone's Doppler speed), else that of the velocities: speeds
     # differenced from 7-m phone fixes exceed min_speed_mps at a standstill
     speed_h = np.where(np.isfinite(g.speed_mps), g.speed_mps, np.hypot(v_ned[:, 0], v_ned[:, 1]))
+    at_rest = _fixes_at_rest(t, still, g, speed_h)
+    if at_rest.any():
+        v_ned[at_rest], speed_h[at_rest] = 0.0, 0.0
+        info["fixes_at_rest"] = int(at_rest.sum())
     x = _Inputs(t, gyro, acc, g, v_ned, speed_h, cfg, info)
     if ac.mode == "given" and (ac.roll_deg is None or ac.pitch_deg is None or ac.heading_deg is None):
         raise ConfigError("config key 'alignment.mode': 'given' needs roll_deg, pitch_deg and heading_deg")
 
-    k_fix = _alignment_epoch(x)
+    k_fix = _alignment_epoch(x, still)
     t_fix = float(g.t_s[k_fix])
     info["alignment_fix_time_s"] = t_fix
     info["alignment_speed_mps"] = float(x.speed_h[k_fix])
