@@ -7,7 +7,8 @@ text of a long table never sits in memory whole).
   an exponent below 1e-6 and from 1e16 on: ``1e-7``, ``1e+16``), so a write -> read round trip reproduces every value
   to the last bit; integers (any int64) and bools (1 / 0) as integers.
 - :func:`write_fixed_table` (``.nav``, TUM, fixed-precision by nature): a number of decimals per column, the digits
-  formed by numpy (:func:`_fixed_parts`) and joined into text by ``pyarrow.compute``.
+  formed by numpy (:func:`_fixed_parts`) in a character matrix whose kept characters are the text
+  (:func:`_fixed_rows`).
 """
 
 from __future__ import annotations
@@ -24,6 +25,9 @@ CHUNK_ROWS = 1 << 13
 MAX_DECIMALS = 17
 #: |x| from which a fixed-decimal value has no fraction left (2^53): written by :func:`_fixed_huge`
 _TWO53 = 9007199254740992.0
+#: the characters of the fixed tables' layout (:func:`_fixed_rows`)
+_ZERO, _POINT, _MINUS = ord("0"), ord("."), ord("-")
+_NEWLINE = np.frombuffer(b"\n", np.uint8)
 
 
 def write_text_table(f: IO[str], columns: Sequence[np.ndarray], sep: str = ",", header: Sequence[str] | None = None,
@@ -65,10 +69,8 @@ def write_fixed_table(f: IO[str], columns: Sequence[np.ndarray], decimals: Seque
     integer), each value within half a unit of its last decimal (:func:`_fixed_parts`: the rounding is on the
     value's exact fraction, so a GPS time of 1.4e9 s keeps its 9 decimals); a value rounding to 0 is ``0``, never
     ``-0``; NaN as ``nan``, infinities as ``inf``, ``-inf``; |x| >= 2^53 as 16 significant digits and an exponent.
+    ``sep``: ASCII field separator.
     """
-    import pyarrow as pa  # noqa: PLC0415 (deferred: start-up imports stay light)
-    import pyarrow.compute as pc  # noqa: PLC0415 (as above)
-
     arrays = [np.asarray(c, float) for c in columns]
     dec = [int(d) for d in decimals]
     if len(dec) != len(arrays):
@@ -77,12 +79,75 @@ def write_fixed_table(f: IO[str], columns: Sequence[np.ndarray], decimals: Seque
         raise ValueError(f"decimals must be in [0, {MAX_DECIMALS}], got {dec}")
     n = len(arrays[0]) if arrays else 0
     put = _sink(f)
+    gap = np.frombuffer(sep.encode("ascii"), np.uint8)
     for start in range(0, n, CHUNK_ROWS):
-        texts = [_fixed_column(a[start:start + CHUNK_ROWS], d, pa, pc) for a, d in zip(arrays, dec)]
-        lines = pc.binary_join_element_wise(pc.binary_join_element_wise(*texts, sep), "", "\n")
-        offsets = np.frombuffer(lines.buffers()[1], np.int32)            # the lines' text, one run of bytes
-        begin, end = offsets[lines.offset], offsets[lines.offset + len(lines)]
-        put(lines.buffers()[2].slice(int(begin), int(end - begin)))
+        put(_fixed_rows([a[start:start + CHUNK_ROWS] for a in arrays], dec, gap))
+
+
+def _fixed_rows(columns: list[np.ndarray], dec: list[int], gap: np.ndarray) -> np.ndarray:
+    """(bytes,) uint8: the text of the rows of ``columns`` ((k,) floats; ``dec`` decimals each), fields separated
+    by ``gap`` (ASCII bytes), each line ended by a newline. Every field is laid out at a fixed width in a (k, width)
+    character matrix with a mask of the characters kept (:func:`_fill_fixed`); the kept ones, row by row, are the
+    text."""
+    fields = []
+    for x, d in zip(columns, dec):
+        i, q, neg = _fixed_parts(x, d)
+        special = np.flatnonzero(~(np.abs(x) < _TWO53))
+        texts = [_fixed_huge(v).encode("ascii") for v in x[special]]
+        width = max([1 + len(str(int(i.max()))) + (d + 1 if d else 0), *map(len, texts)])
+        fields.append((i, q, neg, d, special, texts, width))
+    k = len(columns[0])
+    text = np.empty((k, sum(fl[-1] for fl in fields) + gap.size * (len(fields) - 1) + 1), np.uint8)
+    keep = np.zeros(text.shape, bool)
+    at = 0
+    for j, (i, q, neg, d, special, texts, width) in enumerate(fields):
+        _fill_fixed(text[:, at:at + width], keep[:, at:at + width], i, q, neg, d)
+        for row, t in zip(special, texts):
+            text[row, at:at + len(t)] = np.frombuffer(t, np.uint8)
+            keep[row, at:at + width] = np.arange(width) < len(t)
+        at += width
+        tail = gap if j < len(fields) - 1 else _NEWLINE
+        text[:, at:at + tail.size] = tail
+        keep[:, at:at + tail.size] = True
+        at += tail.size
+    return text[keep]
+
+
+def _fill_fixed(text: np.ndarray, keep: np.ndarray, i: np.ndarray, q: np.ndarray, neg: np.ndarray, d: int) -> None:
+    """Lay out the (k,) values of :func:`_fixed_parts` (integer part ``i``, fraction digits ``q``, sign ``neg``)
+    in the (k, w) character matrix ``text`` and its mask ``keep``: column 0 room for the sign, the integer digits
+    right-aligned in columns 1..m (m = digits of ``i.max()``), then the point and ``d`` fraction digits; kept: the
+    sign where ``neg``, the integer's digits without leading zeros, the point and the fraction digits up to the
+    last nonzero one (none where ``q`` is 0)."""
+    m = len(str(int(i.max()))) if i.size else 1
+    r = i.astype(np.int32) if m < 10 else i.copy()          # int32 arithmetic where the digits allow: faster
+    digits = np.ones(r.shape, np.int64)
+    for p in range(m):
+        if p:
+            lead = r > 0
+            keep[:, m - p] = lead
+            digits += lead
+        else:
+            keep[:, m] = True
+        r10 = r // 10
+        text[:, m - p] = r - r10 * 10 + _ZERO
+        r = r10
+    rows = np.flatnonzero(neg)
+    text[rows, m - digits[rows]] = _MINUS
+    keep[rows, m - digits[rows]] = True
+    if not d:
+        return
+    r = q.astype(np.int32) if d < 10 else q.copy()
+    seen = np.zeros(r.shape, bool)
+    for c in range(m + 1 + d, m + 1, -1):
+        r10 = r // 10
+        digit = r - r10 * 10
+        text[:, c] = digit + _ZERO
+        seen |= digit != 0
+        keep[:, c] = seen
+        r = r10
+    text[:, m + 1] = _POINT
+    keep[:, m + 1] = seen
 
 
 def _fixed_parts(x: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -100,25 +165,6 @@ def _fixed_parts(x: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray, np.ndar
     i += carry
     q[carry] -= 10 ** d
     return i, q, ok & (x < 0.0) & ((i != 0) | (q != 0))
-
-
-def _fixed_column(x: np.ndarray, d: int, pa, pc):
-    """The text of one column of :func:`write_fixed_table` (an Arrow string array)."""
-    i, q, neg = _fixed_parts(x, d)
-    text = pc.cast(pa.array(np.where(neg, -i, i)), pa.string())         # the sign with the integer part
-    minus_zero = neg & (i == 0)
-    if minus_zero.any():                                                  # -0.25: the sign the integer lacks
-        text = pc.if_else(pa.array(minus_zero), "-0", text)
-    if d:
-        frac = pc.ascii_rtrim(pc.ascii_lpad(pc.cast(pa.array(q), pa.string()), width=d, padding="0"), characters="0")
-        joined = pc.binary_join_element_wise(text, frac, ".")
-        has_frac = q != 0
-        text = joined if has_frac.all() else pc.if_else(pa.array(has_frac), joined, text)
-    special = ~(np.abs(x) < _TWO53)
-    if special.any():
-        text = pc.replace_with_mask(text, pa.array(special), pa.array([_fixed_huge(v) for v in x[special]],
-                                                                       pa.string()))
-    return text
 
 
 def _fixed_huge(x: float) -> str:
