@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import logging
 import os
 import re
@@ -343,5 +344,15 @@ def main(argv: list[str] | None = None) -> int:
         warnings.formatwarning = previous_format
 
 
+def command() -> int:
+    """The ``fgnav`` command (the console script, ``python -m fgnav``): :func:`main` on ``sys.argv``, then the
+    objects left are frozen out of the garbage collector (``gc.freeze``) for the interpreter's shutdown, whose
+    collections would otherwise traverse every object of pandas, numba, scipy (≈ 0.3 s after a run). Not in
+    :func:`main`: a caller's process (tests, notebooks) keeps its collector as it was."""
+    code = main()
+    gc.freeze()
+    return code
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(command())
