@@ -13,8 +13,6 @@ import signal
 import sys
 import threading
 
-from tqdm.auto import tqdm
-
 _stop = threading.Event()
 
 
@@ -58,6 +56,12 @@ def install_stop_handlers():
 
 
 def progress(total: float, desc: str, enabled: bool = True, unit: str = "s"):
-    """A tqdm progress bar over ``total`` units (e.g. seconds of data); disabled when not wanted or not a TTY."""
+    """A tqdm progress bar over ``total`` units (e.g. seconds of data); disabled when not wanted or not a TTY.
+    ``tqdm.auto`` (a widget in a notebook; it loads asyncio) only for a bar that shows: a disabled one is tqdm's
+    plain class (the same no-op bar)."""
+    if enabled:
+        from tqdm.auto import tqdm  # noqa: PLC0415 (deferred: a quiet run never loads it)
+    else:
+        from tqdm.std import tqdm  # noqa: PLC0415 (as above)
     return tqdm(total=total, desc=desc, unit=unit, disable=not enabled, dynamic_ncols=True, leave=False,
                 mininterval=0.5, bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} {unit} [{elapsed}<{remaining}]")
