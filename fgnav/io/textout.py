@@ -53,10 +53,12 @@ def write_text_table(f: IO[str], columns: Sequence[np.ndarray], sep: str = ",", 
     if n == 0:
         return
     table = pa.table({f"c{j}": _arrow_column(a, nan_empty, pa) for j, a in enumerate(arrays)})
-    options = pacsv.WriteOptions(include_header=False, delimiter=sep, quoting_style="none", batch_size=CHUNK_ROWS)
-    # one writer, its text handed to the sink batch by batch (no intermediate buffer per chunk)
-    with pacsv.CSVWriter(pa.PythonFile(_SinkFile(_sink(f)), mode="w"), table.schema, write_options=options) as w:
-        w.write_table(table)
+    options = pacsv.WriteOptions(include_header=False, delimiter=sep, quoting_style="none")
+    put = _sink(f)
+    for start in range(0, n, CHUNK_ROWS):
+        sink = pa.BufferOutputStream()
+        pacsv.write_csv(table.slice(start, CHUNK_ROWS), sink, options)
+        put(sink.getvalue())
 
 
 def write_fixed_table(f: IO[str], columns: Sequence[np.ndarray], decimals: Sequence[int], sep: str = " ") -> None:
@@ -193,28 +195,6 @@ def _sink(f: IO[str]):
         return lambda chunk: f.write(memoryview(chunk).tobytes().decode("ascii"))
     f.flush()
     return lambda chunk: raw.write(memoryview(chunk))
-
-
-class _SinkFile:
-    """A write-only file object (for ``pyarrow.PythonFile``) whose writes go to ``put`` (a :func:`_sink`)."""
-
-    closed = False
-
-    def __init__(self, put):
-        self.put = put
-
-    def write(self, data) -> int:
-        self.put(data)
-        return len(memoryview(data))
-
-    def writable(self) -> bool:
-        return True
-
-    def flush(self) -> None:
-        pass
-
-    def close(self) -> None:
-        self.closed = True   # the text file itself stays open: its caller closes it
 
 
 def _arrow_column(x: np.ndarray, nan_empty: bool, pa):
