@@ -25,6 +25,14 @@ def _gnss_profile() -> dict:
     return {"correlated_error": PROFILE_GNSS_CORRELATED_ERROR}
 
 
+#: ``[preprocess.phone_gnss]`` of the phone-borne platforms (pedestrian, phone-in-car): a phone's fixes carry a
+#: Doppler speed and a bearing but no velocity vector; without these keys that speed is unused. The velocity is
+#: speed × course with sigmas propagated; the speed's sigma, when the fixes state none, is the Doppler speed's own
+#: white noise from its second differences (the phone sets' setting). No effect on fixes that carry a velocity.
+#: Measured on the campaign's seed set 7000 (ekf horizontal RMS): phones in cars 7005 7.73 -> 4.27 m, 7041
+#: 8.26 -> 6.47 m; walkers 7039 12.2 -> 9.0 m, 7040 4.74 -> 3.32 m, 7010 11.7 -> 3.1 m
+_PHONE_FIXES = {"derive_velocity": True, "speed_sigma": "estimated"}
+
 #: platform name -> partial config. ``none`` = the dataclass defaults (a car with a standstill start, NHC only in
 #: GNSS outages: the thesis's policy)
 PLATFORMS: dict[str, dict] = {
@@ -65,6 +73,7 @@ PLATFORMS: dict[str, dict] = {
             # follows the heading error, not the accelerometer bias's t² (fgnav.models.steps)
             "steps": {"use": True},
         },
+        "preprocess": {"phone_gnss": _PHONE_FIXES},
         "alignment": {
             # walking speed 1.2-1.5 m/s: the course of the GNSS velocity is usable from ~0.8 m/s (0.1 m/s velocity
             # noise -> ~7 deg heading sigma); a pedestrian's start rarely has 10 s of stillness
@@ -87,6 +96,7 @@ PLATFORMS: dict[str, dict] = {
         # a phone lies at any yaw in the cabin: the heading is the GNSS course plus a mounting yaw that nothing
         # states, estimated by matching the phone's specific force to the GNSS acceleration (fgnav.ins.course_offset)
         "alignment": {"course_offset": "estimate"},
+        "preprocess": {"phone_gnss": _PHONE_FIXES},
     },
 }
 
