@@ -67,7 +67,11 @@ PLATFORMS: dict[str, dict] = {
                 # walking is 1.2-1.5 m/s: a GNSS-speed ZUPT needs a speed well below it; a receiver's speed noise at
                 # rest is 0.05-0.1 m/s
                 "zupt_gnss_speed_mps": 0.2,
-                "zupt_imu_max_speed_mps": 0.5,
+                # a walker's IMU looks still only at a standstill (every step shakes it), so an IMU-still ZUPT is
+                # refused only above a walker's top speed: at 0.5 m/s a filter whose speed had run away refused the
+                # ZUPTs that would have corrected it (seed 7010: 4.8 m/s while standing). Campaign seeds, ekf
+                # horizontal RMS: 7039 9.0 -> 4.3 m, 1033 40.4 -> 5.1 m, 3008 6.9 -> 7.2 m, 5 others unchanged
+                "zupt_imu_max_speed_mps": 3.0,
             },
             # in a GNSS outage a walker's speed is its cadence × the stride the fixes before it showed: the drift
             # follows the heading error, not the accelerometer bias's t² (fgnav.models.steps)
