@@ -10,6 +10,7 @@ import pytest
 from fgnav import pipeline
 from fgnav.config import replace as cfg_replace
 from fgnav.evaluation import solution_errors
+from fgnav.frames import R_ecef_ned, ecef_to_lla, lla_to_ecef
 from fgnav.models import steps as st
 from fgnav.models.stream import gnss_table, imu_arrays
 from fgnav.sim.scenarios import build, draw_spec, scenario_config, trajectory
@@ -22,6 +23,9 @@ ATOL_CADENCE_HZ = 0.05
 MIN_GAIT_FOUND = 0.95
 #: share of a car's epochs with a gait found (none expected)
 MAX_CAR_GAIT = 0.01
+#: speed from the fixes' displacement on a straight track: the function measures on the ellipsoid (h = 0), the
+#: track lies 100 m above it, a scale of h / R = 1.6e-5 [-]
+RTOL_DISPLACEMENT_SPEED = 3e-5
 #: the simulated outage [s]; step updates in it at least this share of its seconds (the rest: standing, stops)
 OUTAGE_S = 60.0
 MIN_STEP_UPDATES_SHARE = 0.5
@@ -78,13 +82,14 @@ def test_the_stride_reference_is_the_median_and_spread_of_the_last_window():
 
 def test_fix_speeds_without_velocity_come_from_the_displacement():
     t = np.arange(0.0, 60.0, 1.0)
-    north_m = 1.2 * t
-    lat = 0.7 + north_m / 6371000.0
-    v = st.fix_speeds_mps(t, lat, np.full(t.size, 0.3), np.full(t.size, np.nan))
+    ref = (0.7, 0.3, 100.0)
+    ned = np.stack([1.2 * t * np.cos(0.4), 1.2 * t * np.sin(0.4), np.zeros(t.size)], axis=1)   # 1.2 m/s at 23°
+    lat, lon, _ = ecef_to_lla(lla_to_ecef(*ref) + ned @ R_ecef_ned(ref[0], ref[1]).T)
+    v = st.fix_speeds_mps(t, lat, lon, np.full(t.size, np.nan))
     early = t < st.DISPLACEMENT_BASELINE_S          # no fix a baseline earlier yet
     assert np.isnan(v[early]).all()
-    np.testing.assert_allclose(v[~early], 1.2, rtol=1e-9)
-    reported = st.fix_speeds_mps(t, lat, np.full(t.size, 0.3), np.full(t.size, 1.5))
+    np.testing.assert_allclose(v[~early], 1.2, rtol=RTOL_DISPLACEMENT_SPEED)
+    reported = st.fix_speeds_mps(t, lat, lon, np.full(t.size, 1.5))
     np.testing.assert_array_equal(reported, 1.5)
 
 

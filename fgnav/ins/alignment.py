@@ -65,7 +65,7 @@ import numpy as np
 from .. import schema as S
 from ..config import Config, ConfigError
 from ..constants import DEG, OMEGA_IE_RADPS
-from ..frames import R_ecef_ned, ecef_to_lla, gravity_ecef, lla_to_ecef
+from ..frames import R_ecef_ned, ecef_to_lla, gravity_ecef, lla_to_ecef, lla_to_ned
 from ..models.installation import initial_calib
 from ..models.stillness import detect_stillness, still_runs
 from ..models.stream import T_EPS_S, gnss_table, imu_arrays
@@ -215,8 +215,8 @@ def _fixes_at_rest(t: np.ndarray, still: np.ndarray, g, speed_h: np.ndarray) -> 
     out = np.zeros(g.n, bool)
     sig_v = np.nanmax(g.sigma_vel_ned_mps[:, :2], axis=1) if g.n else np.zeros(0)
     sig_p = np.max(g.sigma_ned_m[:, :2], axis=1) if g.n else np.zeros(0)
-    en = np.stack([(g.lon_rad - g.lon_rad[0]) * np.cos(g.lat_rad[0]), g.lat_rad - g.lat_rad[0]], axis=1) \
-        * 6371000.0 if g.n else np.zeros((0, 2))
+    ne = lla_to_ned(g.lat_rad, g.lon_rad, g.h_m, (g.lat_rad[0], g.lon_rad[0], g.h_m[0]))[:, :2] if g.n \
+        else np.zeros((0, 2))
     for a, b in still_runs(t, still):
         k = np.flatnonzero((g.t_s >= t[a]) & (g.t_s <= t[b]))
         if k.size < REST_MIN_FIXES:
@@ -225,7 +225,7 @@ def _fixes_at_rest(t: np.ndarray, still: np.ndarray, g, speed_h: np.ndarray) -> 
         slow = bool(np.isfinite(v).any() and np.isfinite(sv).any()
                     and np.nanmedian(v) <= REST_SPEED_SIGMAS * np.nanmedian(sv))
         third = max(k.size // 3, 1)
-        d = float(np.linalg.norm(np.median(en[k[-third:]], axis=0) - np.median(en[k[:third]], axis=0)))
+        d = float(np.linalg.norm(np.median(ne[k[-third:]], axis=0) - np.median(ne[k[:third]], axis=0)))
         still_pos = d <= REST_SPEED_SIGMAS * np.sqrt(2.0) * float(np.median(sig_p[k]))
         if slow or still_pos:
             out[k] = True

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..frames import lla_to_ned
+
 #: walking step frequencies: 1.4-2.5 Hz for walking, up to 3 Hz running (Weinberg 2002; Groves 2013 §6.4); the
 #: band-pass keeps [0.8, 3.5] Hz of the specific-force magnitude: the bounce, not gravity or vehicle vibration
 STEP_BAND_HZ = (0.8, 3.5)
@@ -103,12 +105,6 @@ def cadence_at(steps: tuple[np.ndarray, np.ndarray], t_query_s: np.ndarray) -> n
     return out
 
 
-def _local_en_m(lat_rad: np.ndarray, lon_rad: np.ndarray) -> np.ndarray:
-    """(n, 2) east/north [m] of the fixes about the first one (spherical Earth: a walk spans a few km)."""
-    r = 6371000.0
-    return np.stack([(lon_rad - lon_rad[0]) * r * np.cos(lat_rad[0]), (lat_rad - lat_rad[0]) * r], axis=1)
-
-
 def fix_speeds_mps(t_s: np.ndarray, lat_rad: np.ndarray, lon_rad: np.ndarray, speed_mps: np.ndarray) -> np.ndarray:
     """(n,) horizontal speed of each fix [m/s]: the reported one where finite, else the displacement from the fix
     :data:`DISPLACEMENT_BASELINE_S` earlier (or the nearest one before that) over its time; NaN for the first
@@ -117,7 +113,8 @@ def fix_speeds_mps(t_s: np.ndarray, lat_rad: np.ndarray, lon_rad: np.ndarray, sp
     v = np.array(speed_mps, float)
     missing = ~np.isfinite(v)
     if missing.any() and t.size > 1:
-        en = _local_en_m(np.asarray(lat_rad, float), np.asarray(lon_rad, float))
+        lat, lon = np.asarray(lat_rad, float), np.asarray(lon_rad, float)
+        en = lla_to_ned(lat, lon, np.zeros(lat.size), (lat[0], lon[0], 0.0))[:, :2]
         j = np.searchsorted(t, t - DISPLACEMENT_BASELINE_S, side="right") - 1
         ok = missing & (j >= 0)
         jj = j[ok]
