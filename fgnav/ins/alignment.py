@@ -213,7 +213,7 @@ def _fixes_at_rest(t: np.ndarray, still: np.ndarray, g, speed_h: np.ndarray) -> 
     sigma (the Nagoya error transplant), which would give a course, end the static period and start the alignment
     while the vehicle stands."""
     out = np.zeros(g.n, bool)
-    sig_v = np.nanmax(g.sigma_vel_ned_mps[:, :2], axis=1) if g.n else np.zeros(0)
+    sig_v = np.fmax(g.sigma_vel_ned_mps[:, 0], g.sigma_vel_ned_mps[:, 1])   # NaN without velocities, no warning
     sig_p = np.max(g.sigma_ned_m[:, :2], axis=1) if g.n else np.zeros(0)
     ne = lla_to_ned(g.lat_rad, g.lon_rad, g.h_m, (g.lat_rad[0], g.lon_rad[0], g.h_m[0]))[:, :2] if g.n \
         else np.zeros((0, 2))
