@@ -93,15 +93,32 @@ def _load(target: str, name: str):
 def get_backend(name: str) -> Callable[[Dataset, Config, bool], Solution]:
     """The ``run(dataset, cfg, progress=True) -> Solution`` callable of backend ``name``; its position sigmas
     include the consider term of the fixes' correlated error (:mod:`fgnav.backends.consider`)."""
-    run = _load(backend_entry(name).target, name)
+    entry = backend_entry(name)
+    run = _load(entry.target, name)
 
     @functools.wraps(run)
     def run_with_consider(data: Dataset, cfg: Config, progress: bool = True) -> Solution:
         from .consider import add_consider_sigmas  # noqa: PLC0415 (the catalogue imports no backend code)
 
+        cfg = smoother_config(cfg) if entry.smoother else cfg
         return add_consider_sigmas(run(data, cfg, progress), data, cfg)
 
     return run_with_consider
+
+
+def smoother_config(cfg: Config) -> Config:
+    """``cfg`` as a smoother runs it: ``aiding.gnss.correlated_error`` set to
+    :func:`fgnav.models.gnss_error.smoother_gm_mode` (``smoother_correlated_error`` while the filters' mode is
+    ``"off"``); unchanged otherwise."""
+    from dataclasses import replace  # noqa: PLC0415
+
+    from ..models.gnss_error import smoother_gm_mode  # noqa: PLC0415 (the catalogue imports no fgnav at load)
+
+    gc = cfg.aiding.gnss
+    mode = smoother_gm_mode(gc)
+    if mode == gc.correlated_error:
+        return cfg
+    return replace(cfg, aiding=replace(cfg.aiding, gnss=replace(gc, correlated_error=mode)))
 
 
 def get_estimator_factory(name: str) -> Callable:
@@ -117,4 +134,5 @@ def available_backends() -> list[str]:
 
 
 __all__ = ["BACKEND_NAMES", "CATALOGUE", "NAVIGATION_BACKENDS", "ONLINE_BACKENDS", "SMOOTHER_BACKENDS",
-           "BackendEntry", "available_backends", "backend_entry", "get_backend", "get_estimator_factory"]
+           "BackendEntry", "available_backends", "backend_entry", "get_backend", "get_estimator_factory",
+           "smoother_config"]

@@ -78,6 +78,15 @@ class GnssAidingConfig:
     #: white part. ``"reported"``: the reported covariance is the TOTAL error covariance, per fix a share
     #: ``correlated_fraction`` of it Gauss-Markov and the rest white (``false`` = ``"off"``).
     correlated_error: bool | Literal["off", "fixed", "reported"] = "off"
+    #: the smoothers' (``ekf-rts``, ``batch``) mode while ``correlated_error`` is ``"off"`` (``"same"``: off too).
+    #: A smoother combines fixes from both sides of every epoch: treating a slow error as white, it averages fixes
+    #: that share one error as if they were independent, and its gain over the filter vanishes (issue 13: on one
+    #: drive with its fixes redrawn, smoother/filter RMS median 0.95 with the simulated receiver's Gauss-Markov
+    #: error, 0.57 with white fixes of the same sigma). ``"fixed"`` adds ``correlated_sigma_h_m`` /
+    #: ``correlated_sigma_v_m`` on top of the reported (white) covariance: the innovation covariance only grows, so
+    #: the fast urban errors that defeat ``"reported"`` (README, issue 13) are not rejected more often. Not with
+    #: ``estimate_lever_arm`` (the graph cannot combine the two): the smoothers then stay white
+    smoother_correlated_error: Literal["same", "off", "fixed", "reported"] = "fixed"
     correlated_sigma_h_m: float = 1.0
     correlated_sigma_v_m: float = 2.0
     #: mode ``"reported"`` and the consider term below: Gauss-Markov share f of the reported position variance [-],
@@ -107,6 +116,9 @@ class GnssAidingConfig:
             object.__setattr__(self, "correlated_error", "fixed" if self.correlated_error else "off")
         check(self.correlated_error in ("off", "fixed", "reported"), "aiding.gnss.correlated_error",
               f"must be one of ['off', 'fixed', 'reported'] or true/false, got {self.correlated_error!r}")
+        check(self.smoother_correlated_error in ("same", "off", "fixed", "reported"),
+              "aiding.gnss.smoother_correlated_error",
+              f"must be one of ['same', 'off', 'fixed', 'reported'], got {self.smoother_correlated_error!r}")
         check(0.0 < self.correlated_fraction < 1.0, "aiding.gnss.correlated_fraction",
               f"must be in (0, 1), got {self.correlated_fraction!r}")
         for name in ("correlated_sigma_h_m", "correlated_sigma_v_m", "correlated_tau_s"):

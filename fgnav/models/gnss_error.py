@@ -56,6 +56,17 @@ def gm_mode(gnss_cfg) -> str:
     return str(gnss_cfg.correlated_error)
 
 
+def smoother_gm_mode(gnss_cfg) -> str:
+    """The mode a smoother (``ekf-rts``, ``batch``) runs with: ``correlated_error`` when it is not ``"off"``,
+    else ``smoother_correlated_error`` (``"same"`` = ``"off"``); ``"off"`` with ``estimate_lever_arm``, which the
+    graph cannot combine with a Gauss-Markov error (both smoothers keep one model)."""
+    mode = gm_mode(gnss_cfg)
+    if mode != "off" or gnss_cfg.estimate_lever_arm:
+        return mode
+    own = str(gnss_cfg.smoother_correlated_error)
+    return "off" if own == "same" else own
+
+
 def gm_fraction(gnss_cfg) -> float:
     """The Gauss-Markov share f of the reported covariance [-]: ``correlated_fraction`` in mode ``"reported"``,
     else 0 (the reported covariance is all white)."""
@@ -252,6 +263,6 @@ def gm_prior_var_diag(t_s: np.ndarray, sigma_m2: np.ndarray, tau_s: float) -> np
     return out
 
 
-__all__ = ["GM_MODES", "gm_phi", "gm_mode", "gm_fraction", "split_reported", "gnss_gm_cov", "psd_part",
+__all__ = ["GM_MODES", "gm_phi", "gm_mode", "smoother_gm_mode", "gm_fraction", "split_reported", "gnss_gm_cov", "psd_part",
            "consider_gm_var", "gm_var_bound", "gm_prior_var_diag", "gm_prior_var_step",
            "GmVarianceTrack", "GnssErrorStep"]
