@@ -318,16 +318,18 @@ class WhiteFromResiduals:
 
 
 def add_consider_sigmas(solution: Solution, dataset: Dataset, cfg: Config) -> Solution:
-    """``solution`` (and its ``smoothed`` solution) with the consider term in its position sigmas (in place;
+    """``solution`` (and its ``smoothed`` solution, under :func:`fgnav.backends.smoother_config`) with the
+    consider term in its position sigmas (in place;
     returned for chaining; w² from each one's own residuals); unchanged for the raw-fixes baseline or where
     :meth:`ConsiderSigmas.for_run` is None."""
     if solution.backend in RAW_BACKENDS:
         return solution
-    term = ConsiderSigmas.for_run(dataset, cfg)
-    if term is None:
-        return solution
-    for sol in (solution, solution.smoothed):
-        if sol is not None and len(sol.traj):
+    from . import smoother_config  # noqa: PLC0415 (the package imports this module lazily)
+
+    # a smoothed solution (isam2's) ran with the smoothers' fix-error model, which may estimate the slow error
+    for sol, c in ((solution, cfg), (solution.smoothed, smoother_config(cfg))):
+        term = ConsiderSigmas.for_run(dataset, c) if sol is not None and len(sol.traj) else None
+        if term is not None:
             term.with_white_from(dataset, sol.traj).apply(sol)
     return solution
 

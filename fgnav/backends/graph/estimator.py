@@ -15,6 +15,7 @@ from ...config import Config
 from ...models.stream import T_EPS_S, Epoch
 from ...types import Dataset, InitialState, Solution
 from ..api import drive
+from .. import smoother_config
 from ..second_pass import with_second_pass
 from .navigator import GraphNavigator
 from .output import (_base_info, _innovations, _mark_invalid, _mark_partial, _sf_info, _smoothed_frame,
@@ -152,14 +153,33 @@ def online_estimator(dataset: Dataset, cfg: Config, initial: InitialState) -> Gr
     return GraphEstimator(dataset, cfg, "isam2", initial)
 
 
+def _own_model_smoothing(dataset: Dataset, sm_cfg: Config, progress: bool,
+                         initial: InitialState | None) -> Solution | None:
+    """isam2's final smoothing under the smoothers' fix-error model ``sm_cfg``; None (with a warning) where that
+    solve fails, so that the first pass's smoothing is kept."""
+    try:
+        return _run(dataset, sm_cfg, "isam2", progress, initial).smoothed
+    except (RuntimeError, np.linalg.LinAlgError) as e:    # GraphSolverError is a RuntimeError
+        warnings.warn(f"isam2: the smoothing with aiding.gnss.correlated_error = "
+                      f"{sm_cfg.aiding.gnss.correlated_error!r} failed ({str(e).splitlines()[0][:200]}); keeping "
+                      f"the first pass's", RuntimeWarning, stacklevel=3)
+        return None
+
+
 def run_isam2(dataset: Dataset, cfg: Config, progress: bool = True, initial: InitialState | None = None) -> Solution:
     """The ``isam2`` backend: filtered output per keyframe (``traj``) and, at the end, the smoothed trajectory
-    (``smoothed``; after a first pass that learnt a larger IMU noise or re-admitted GNSS, from a second solve,
-    :mod:`fgnav.backends.second_pass`; the filtered output is always the causal first pass's)."""
+    (``smoothed``; with the smoothers' fix-error model, :func:`fgnav.backends.smoother_config`, from a solve of
+    its own when that differs from the filter's; after a first pass that learnt a larger IMU noise or re-admitted
+    GNSS, from a second solve, :mod:`fgnav.backends.second_pass`; the filtered output is always the causal first
+    pass's)."""
     first = _run(dataset, cfg, "isam2", progress, initial)
     if first.smoothed is not None:
+        sm_cfg = smoother_config(cfg)
+        smoothed = first.smoothed
+        if sm_cfg is not cfg:       # the smoothers' fix-error model: the drive solved once more with it
+            smoothed = _own_model_smoothing(dataset, sm_cfg, progress, initial) or smoothed
         first.smoothed = with_second_pass(lambda d, c: _run(d, c, "isam2", progress, initial).smoothed,
-                                          dataset, cfg, first, first.smoothed)
+                                          dataset, sm_cfg, first, smoothed)
     return first
 
 
