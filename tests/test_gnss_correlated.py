@@ -80,8 +80,9 @@ def _cfg(backend: str, correlated: bool) -> Config:
         gc = replace(gc, correlated_error=True, correlated_sigma_h_m=GM_SIGMA_H_M,
                      correlated_sigma_v_m=GM_SIGMA_V_M, correlated_tau_s=GM_TAU_S)
     else:
-        # white-noise modelling with the true total sigma (horizontal; the vertical scale follows)
-        gc = replace(gc, pos_sigma_scale=float(np.hypot(WHITE_SIGMA_H_M, GM_SIGMA_H_M) / WHITE_SIGMA_H_M))
+        # white-noise modelling with the true total sigma (horizontal; the vertical scale follows), the smoothers too
+        gc = replace(gc, pos_sigma_scale=float(np.hypot(WHITE_SIGMA_H_M, GM_SIGMA_H_M) / WHITE_SIGMA_H_M),
+                     smoother_correlated_error="same")
     return replace(cfg, aiding=replace(cfg.aiding, gnss=gc))
 
 

@@ -177,7 +177,8 @@ def _cfg(backend: str, mode: str) -> Config:
     position sigmas' consider term, fgnav.backends.consider)."""
     cfg = Config(backend=backend, imu=TACTICAL)
     gc = replace(cfg.aiding.gnss, correlated_error="off" if mode == "consider" else mode,
-                 consider_correlated=mode == "consider", correlated_fraction=FRACTION, correlated_tau_s=TAU_S)
+                 consider_correlated=mode == "consider", correlated_fraction=FRACTION, correlated_tau_s=TAU_S,
+                 smoother_correlated_error="same")        # "off" / "consider": the smoothers white as well
     cfg = replace(cfg, aiding=replace(cfg.aiding, gnss=gc))
     if backend == "isam2":
         cfg = replace(cfg, graph=replace(cfg.graph, smoothed_output=False))   # the causal (filtered) output
