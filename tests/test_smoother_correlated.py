@@ -20,11 +20,14 @@ def _cfg(**gnss) -> Config:
     return replace(cfg, aiding=replace(cfg.aiding, gnss=replace(cfg.aiding.gnss, **gnss)))
 
 
-def test_the_smoothers_model_the_slow_error_by_default():
+def test_the_smoothers_follow_the_filters_by_default():
     gc = GnssAidingConfig()
-    assert gc.correlated_error == "off" and gc.smoother_correlated_error == "fixed"
-    assert smoother_gm_mode(gc) == "fixed"
+    assert gc.correlated_error == "off" and gc.smoother_correlated_error == "same"
+    assert smoother_gm_mode(gc) == "off"
+    assert smoother_gm_mode(GnssAidingConfig(smoother_correlated_error="fixed")) == "fixed"
     assert set(SMOOTHER_BACKENDS) == {"ekf-rts", "batch"}
+    cfg = Config()
+    assert smoother_config(cfg) is cfg
 
 
 @pytest.mark.parametrize("own, filters, expected", [
@@ -41,7 +44,7 @@ def test_lever_arm_estimation_keeps_the_smoothers_white():
 
 
 def test_smoother_config_changes_only_the_mode():
-    cfg = _cfg()
+    cfg = _cfg(smoother_correlated_error="fixed")
     out = smoother_config(cfg)
     assert out.aiding.gnss.correlated_error == "fixed"
     assert replace(out.aiding.gnss, correlated_error="off") == cfg.aiding.gnss

@@ -78,15 +78,16 @@ class GnssAidingConfig:
     #: white part. ``"reported"``: the reported covariance is the TOTAL error covariance, per fix a share
     #: ``correlated_fraction`` of it Gauss-Markov and the rest white (``false`` = ``"off"``).
     correlated_error: bool | Literal["off", "fixed", "reported"] = "off"
-    #: the smoothers' (``ekf-rts``, ``batch``) mode while ``correlated_error`` is ``"off"`` (``"same"``: off too).
-    #: A smoother combines fixes from both sides of every epoch: treating a slow error as white, it averages fixes
-    #: that share one error as if they were independent, and its gain over the filter vanishes (issue 13: on one
-    #: drive with its fixes redrawn, smoother/filter RMS median 0.95 with the simulated receiver's Gauss-Markov
-    #: error, 0.57 with white fixes of the same sigma). ``"fixed"`` adds ``correlated_sigma_h_m`` /
-    #: ``correlated_sigma_v_m`` on top of the reported (white) covariance: the innovation covariance only grows, so
-    #: the fast urban errors that defeat ``"reported"`` (README, issue 13) are not rejected more often. Not with
+    #: the smoothers' (``ekf-rts``, ``batch``, isam2's final smoothing) mode while ``correlated_error`` is ``"off"``
+    #: (``"same"``: white too). A smoother combines fixes from both sides of every epoch: treating a slow error as
+    #: white, it averages fixes that share one error as if they were independent, and its gain over the filter
+    #: vanishes (issue 13: one drive with its fixes redrawn, smoother/filter RMS median 0.95 with the simulated
+    #: receiver's Gauss-Markov error, 0.57 with white fixes of the same sigma). ``"fixed"`` adds
+    #: ``correlated_sigma_h_m`` / ``correlated_sigma_v_m`` on top of the reported (white) covariance. Measured
+    #: (ekf-rts vs the ekf, scenario campaign): open-sky runs gain (seeds 7000 median ratio 0.89 -> 0.61), the urban
+    #: Nagoya transplants and nagoya-ln200 lose (1.620 -> 1.664 m), so not the default. Not with
     #: ``estimate_lever_arm`` (the graph cannot combine the two): the smoothers then stay white
-    smoother_correlated_error: Literal["same", "off", "fixed", "reported"] = "fixed"
+    smoother_correlated_error: Literal["same", "off", "fixed", "reported"] = "same"
     correlated_sigma_h_m: float = 1.0
     correlated_sigma_v_m: float = 2.0
     #: mode ``"reported"`` and the consider term below: Gauss-Markov share f of the reported position variance [-],
