@@ -74,13 +74,12 @@ def _window(data: Dataset, cfg: Config, init: InitialState) -> tuple[Dataset, Co
     return window, replace(cfg, aiding=replace(cfg.aiding, policy=replace(cfg.aiding.policy, gate_probability=0.0)))
 
 
-def _scores(data: Dataset, cfg: Config, init: InitialState, headings_rad: np.ndarray) -> np.ndarray:
+def _scores(window: Dataset, c: Config, init: InitialState, headings_rad: np.ndarray) -> np.ndarray:
     """(K,) ln L of the gate-free EKF from ``init`` turned to each of ``headings_rad`` (K,) over the window."""
     from . import get_backend                          # noqa: PLC0415 (the EKF module imports this package)
     from .second_pass import gnss_log_likelihood       # noqa: PLC0415
 
     ekf = get_backend("ekf").__wrapped__               # the innovations only: no consider term
-    window, c = _window(data, cfg, init)
     half = 0.5 * spacing_deg() * DEG
     out = np.full(headings_rad.size, -np.inf)
     for k, psi in enumerate(headings_rad):
@@ -98,7 +97,8 @@ def search_heading(data: Dataset, cfg: Config, init: InitialState) -> InitialSta
     tic = time.perf_counter()
     heading0 = float(R_to_euler(init.R_ned_b)[2])
     psi = heading0 + np.arange(N_HYPOTHESES) * spacing_deg() * DEG
-    ll = _scores(data, cfg, init, psi)
+    window, c = _window(data, cfg, init)
+    ll = _scores(window, c, init, psi)
     rec = {"hypotheses_deg": [float(np.degrees(np.angle(np.exp(1j * p)))) for p in psi],
            "loglik": [float(x) for x in ll]}
     finite = np.isfinite(ll)
@@ -113,7 +113,7 @@ def search_heading(data: Dataset, cfg: Config, init: InitialState) -> InitialSta
     d = np.angle(np.exp(1j * (psi - psi[best])))        # wrapped distance to the best [rad]
     half = 0.5 * spacing_deg() * DEG
     sigma_bank = float(np.sqrt(half**2 + w @ d**2))
-    heading, sigma = _refined(data, cfg, init, float(psi[best]), sigma_bank)
+    heading, sigma = _refined(window, c, init, float(psi[best]), sigma_bank)
     rec.update(bank_deg=rec["hypotheses_deg"][best], bank_sigma_deg=sigma_bank / DEG,
                chosen_deg=float(np.degrees(np.angle(np.exp(1j * heading)))), sigma_deg=sigma / DEG,
                loglik_gain=gain, reason=f"best of {N_HYPOTHESES} headings by {gain:.1f} in ln L over the median, "
@@ -126,12 +126,11 @@ def search_heading(data: Dataset, cfg: Config, init: InitialState) -> InitialSta
     return _with_heading(init, heading, sigma, info)
 
 
-def _refined(data: Dataset, cfg: Config, init: InitialState, heading_rad: float, sigma_rad: float):
+def _refined(window: Dataset, c: Config, init: InitialState, heading_rad: float, sigma_rad: float):
     """(heading, sigma) [rad] at the start: the RTS-smoothed heading of the window's run from the bank's best
     ``heading_rad``, with the bank's ``sigma_rad`` (module docstring); the bank's heading when that run fails."""
     from .ekf.estimator import filter_and_smoother     # noqa: PLC0415 (the EKF module imports this one)
 
-    window, c = _window(data, cfg, init)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
